@@ -1,0 +1,62 @@
+"""The `companion` command: a thin dispatcher to the subcommands in companion.commands.
+
+Each subcommand module defines `configure(parser)` and `run(args) -> int`; it is imported only
+when chosen, so `companion --help` stays fast and a missing optional dependency of one
+subcommand does not break the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from companion import __version__
+
+SUBCOMMANDS: dict[str, str] = {
+    "demo": "run the dual-quaternion algebra demo",
+    "simulate": "fly a mission offline: physics + controller + mode machine in one process",
+    "montecarlo": "Monte Carlo robustness study (the paper's Sim 2)",
+    "fly": "fly a mission over MAVLink (bundled simulator by default)",
+    "plot": "draw the figures of a run directory",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="companion", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"cargo-dq companion {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module = _load(name)
+        if module is not None:
+            module.configure(p)
+            p.set_defaults(_module=module)
+    return parser
+
+
+def _load(name: str):  # type: ignore[no-untyped-def]
+    try:
+        return importlib.import_module(f"companion.commands.{name}")
+    except ModuleNotFoundError as exc:
+        if exc.name == f"companion.commands.{name}":
+            return None
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    module = getattr(args, "_module", None)
+    if module is None:
+        parser.print_help()
+        return 0 if args.command is None else 2
+    try:
+        return int(module.run(args) or 0)
+    except KeyboardInterrupt:
+        print("companion: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
