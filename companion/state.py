@@ -63,3 +63,18 @@ class Command:
     torque_flu_nm: Vec3 = ZERO3
     # controller internals worth logging (errors, desired cable direction, ...)
     debug: dict[str, float] = field(default_factory=dict, compare=False, hash=False)
+
+
+@dataclass(frozen=True, slots=True)
+class CargoParams:
+    """Nominal parameters a controller uses (the plant may differ: Monte Carlo perturbs the plant)."""
+
+    m_v_kg: float = 0.7
+    m_l_kg: float = 0.05
+    cable_length_m: float = 0.3
+    inertia_diag_kg_m2: Vec3 = (0.005, 0.007, 0.006)
+    g_m_s2: float = 9.81
+
+    @property
+    def m_total_kg(self) -> float:
+        return self.m_v_kg + self.m_l_kg

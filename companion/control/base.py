@@ -1,0 +1,34 @@
+"""The controller contract: every controller, dual-quaternion or geometric, slack or taut.
+
+A controller is constructed with nominal `CargoParams` and its gains, keeps whatever internal
+state it needs (none for the paper's laws), and maps a measured `CargoState` and a `Reference`
+to a `Command` carrying both outputs: attitude setpoint + collective thrust (for an autopilot)
+and body torque (for the paper's torque-level simulations). `tests/test_controller_contract.py`
+runs every implementation through this interface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+from companion.state import CargoState, Command, Reference
+
+
+@runtime_checkable
+class Controller(Protocol):
+    name: str
+
+    def reset(self) -> None: ...
+
+    def update(self, state: CargoState, ref: Reference) -> Command: ...
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSet:
+    """One controller family: `pose` flies the UAV alone (slack cable: Setup, Land),
+    `load` flies the load through the taut cable (Pull, Raise, Track, Hold, Lower)."""
+
+    name: str  # "dq" or "geometric"
+    pose: Controller
+    load: Controller
