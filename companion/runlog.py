@@ -1,0 +1,523 @@
+"""Run logs: a CSV of the closed loop at the control rate and the `summary.json` of a run.
+
+Used by both the offline closed loop (`companion simulate`) and the MAVLink app
+(`companion fly`), so it knows nothing about either: it takes plain rows and transitions.
+
+- `make_row(...)` builds one row with the standard columns (`COLUMNS`) from a measured
+  `CargoState`, the active `Reference`, the `Command` sent and the mode; errors, the cable
+  direction and its desired value are derived here, the same way for every controller.
+- `RunLog(out_dir)` writes `run.csv` (flushed at least every `flush_interval_s` of wall time,
+  on every transition and on close, so an interrupt loses at most that much), records mode
+  transitions and writes `summary.json` on `close(summary)`. It is a context manager; on an
+  exception it still closes the CSV and writes a summary with `completed: false`.
+- `compute_summary(rows, transitions, ...)` derives the summary (phases, setup/pull/raise/lift
+  times, tracking metrics over the Track phase) from rows and transitions.
+
+Definitions (the same for every controller, independent of its internals):
+- position error = measured position − reference position of the reference's target
+  (the load in taut phases, the UAV in slack phases);
+- cable direction q_c = (UAV − load)/|UAV − load| (from the load to the UAV, up when hanging);
+- desired cable direction q_c^d = (a_ref + g e3)/|a_ref + g e3| (what a load following the
+  reference needs, from m_l (a + g e3) = t q_c), its rate from the reference jerk;
+- swing angle = angle between q_c and the vertical e3;
+- `phases[i].reason` is why phase i ended (the reason of the transition out of it); the last
+  phase ends with the run's final reason.
+
+No printing here (`logging` only).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.state import CargoState, Command, Reference
+
+log = logging.getLogger(__name__)
+
+CSV_NAME = "run.csv"
+SUMMARY_NAME = "summary.json"
+G_M_S2 = 9.81
+
+_XYZ = ("x", "y", "z")
+_WXYZ = ("w", "x", "y", "z")
+
+
+def _vec_cols(prefix: str, comps: Sequence[str] = _XYZ) -> list[str]:
+    return [f"{prefix}_{c}" for c in comps]
+
+
+COLUMNS: list[str] = [
+    "t_s",
+    "mode",
+    *_vec_cols("uav_pos_enu_m"),
+    *_vec_cols("uav_vel_enu_m_s"),
+    *_vec_cols("uav_quat", _WXYZ),
+    *_vec_cols("uav_omega_flu_rad_s"),
+    *_vec_cols("load_pos_enu_m"),
+    *_vec_cols("load_vel_enu_m_s"),
+    "ref_target",
+    *_vec_cols("ref_pos_enu_m"),
+    *_vec_cols("ref_vel_enu_m_s"),
+    *_vec_cols("ref_acc_enu_m_s2"),
+    "ref_yaw_rad",
+    *_vec_cols("pos_err_enu_m"),
+    *_vec_cols("vel_err_enu_m_s"),
+    "pos_err_norm_m",
+    "cable_len_m",
+    *_vec_cols("cable_dir"),
+    *_vec_cols("cable_dir_rate_1_s"),
+    *_vec_cols("cable_dir_des"),
+    *_vec_cols("cable_dir_rate_des_1_s"),
+    "cable_dir_err_deg",
+    "swing_angle_deg",
+    *_vec_cols("cmd_quat", _WXYZ),
+    "cmd_thrust_n",
+    *_vec_cols("cmd_rate_ff_flu_rad_s"),
+    *_vec_cols("cmd_torque_flu_nm"),
+    "debug_json",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class TransitionRecord:
+    """A mode change: at `t_s` the run went from `from_mode` to `to_mode` because of `reason`."""
+
+    t_s: float
+    from_mode: str
+    to_mode: str
+    reason: str
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, float]:
+    n = float(np.linalg.norm(v))
+    if n < 1e-12:
+        return np.zeros(3), 0.0
+    return v / n, n
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    c = float(np.clip(np.dot(a, b), -1.0, 1.0))
+    return math.degrees(math.acos(c))
+
+
+def make_row(
+    t_s: float,
+    mode: str,
+    state: CargoState,
+    ref: Reference | None,
+    cmd: Command | None,
+    *,
+    g_m_s2: float = G_M_S2,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One CSV row with the standard columns (see the module docstring for the definitions)."""
+    row: dict[str, Any] = {"t_s": t_s, "mode": mode}
+    for name, vals in (
+        ("uav_pos_enu_m", state.uav_pos_enu_m),
+        ("uav_vel_enu_m_s", state.uav_vel_enu_m_s),
+        ("uav_omega_flu_rad_s", state.uav_omega_flu_rad_s),
+        ("load_pos_enu_m", state.load_pos_enu_m),
+        ("load_vel_enu_m_s", state.load_vel_enu_m_s),
+    ):
+        for c, v in zip(_XYZ, vals):
+            row[f"{name}_{c}"] = v
+    for c, v in zip(_WXYZ, state.uav_quat_wxyz):
+        row[f"uav_quat_{c}"] = v
+
+    uav_p = np.asarray(state.uav_pos_enu_m, dtype=float)
+    load_p = np.asarray(state.load_pos_enu_m, dtype=float)
+    rel_p = uav_p - load_p
+    rel_v = np.asarray(state.uav_vel_enu_m_s, dtype=float) - np.asarray(state.load_vel_enu_m_s, dtype=float)
+    qc, dist = _unit(rel_p)
+    qc_rate = (rel_v - qc * float(np.dot(qc, rel_v))) / dist if dist > 1e-9 else np.zeros(3)
+    row["cable_len_m"] = dist
+    for i, c in enumerate(_XYZ):
+        row[f"cable_dir_{c}"] = float(qc[i])
+        row[f"cable_dir_rate_1_s_{c}"] = float(qc_rate[i])
+    row["swing_angle_deg"] = _angle_deg(qc, np.array([0.0, 0.0, 1.0])) if dist > 1e-9 else math.nan
+
+    if ref is not None:
+        row["ref_target"] = ref.target
+        ref_p = np.asarray(ref.pos_enu_m, dtype=float)
+        ref_v = np.asarray(ref.vel_enu_m_s, dtype=float)
+        ref_a = np.asarray(ref.acc_enu_m_s2, dtype=float)
+        ref_j = np.asarray(ref.jerk_enu_m_s3, dtype=float)
+        if ref.target == "uav":
+            meas_p, meas_v = uav_p, np.asarray(state.uav_vel_enu_m_s, dtype=float)
+        else:
+            meas_p, meas_v = load_p, np.asarray(state.load_vel_enu_m_s, dtype=float)
+        e_p = meas_p - ref_p
+        e_v = meas_v - ref_v
+        f = ref_a + np.array([0.0, 0.0, g_m_s2])
+        qd, fn = _unit(f)
+        qd_rate = (ref_j - qd * float(np.dot(qd, ref_j))) / fn if fn > 1e-9 else np.zeros(3)
+        for i, c in enumerate(_XYZ):
+            row[f"ref_pos_enu_m_{c}"] = float(ref_p[i])
+            row[f"ref_vel_enu_m_s_{c}"] = float(ref_v[i])
+            row[f"ref_acc_enu_m_s2_{c}"] = float(ref_a[i])
+            row[f"pos_err_enu_m_{c}"] = float(e_p[i])
+            row[f"vel_err_enu_m_s_{c}"] = float(e_v[i])
+            row[f"cable_dir_des_{c}"] = float(qd[i])
+            row[f"cable_dir_rate_des_1_s_{c}"] = float(qd_rate[i])
+        row["ref_yaw_rad"] = ref.yaw_rad
+        row["pos_err_norm_m"] = float(np.linalg.norm(e_p))
+        row["cable_dir_err_deg"] = _angle_deg(qc, qd) if dist > 1e-9 and fn > 1e-9 else math.nan
+
+    if cmd is not None:
+        for c, v in zip(_WXYZ, cmd.quat_wxyz):
+            row[f"cmd_quat_{c}"] = v
+        row["cmd_thrust_n"] = cmd.thrust_n
+        for c, v in zip(_XYZ, cmd.body_rate_ff_flu_rad_s):
+            row[f"cmd_rate_ff_flu_rad_s_{c}"] = v
+        for c, v in zip(_XYZ, cmd.torque_flu_nm):
+            row[f"cmd_torque_flu_nm_{c}"] = v
+        if cmd.debug:
+            dbg = {k: _jsonable(v) for k, v in cmd.debug.items()}
+            row["debug_json"] = json.dumps(dbg, separators=(",", ":"))
+    if extra:
+        row.update(extra)
+    return row
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float | int | str | bool) or v is None:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        return v
+    try:
+        return [_jsonable(x) for x in v]
+    except TypeError:
+        return str(v)
+
+
+def _clean_json(obj: Any) -> Any:
+    """Make a summary JSON-safe: NaN/inf → None, numpy scalars → Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): _clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _as_transition(tr: Any) -> TransitionRecord:
+    """Accept a TransitionRecord, any object with t_s/from_mode/to_mode/reason (or src/dst), a
+    mapping with those keys, or a (t_s, from, to, reason) tuple."""
+    if isinstance(tr, TransitionRecord):
+        return tr
+    if isinstance(tr, Mapping):
+        get = tr.get
+    elif isinstance(tr, tuple) and not hasattr(tr, "_fields"):
+        t, a, b, r = tr
+        return TransitionRecord(float(t), str(a), str(b), str(r))
+    else:
+
+        def get(k: str, default: Any = None) -> Any:
+            return getattr(tr, k, default)
+
+    t = get("t_s", get("t"))
+    a = get("from_mode", get("src", get("from")))
+    b = get("to_mode", get("dst", get("to")))
+    r = get("reason", "")
+    return TransitionRecord(float(t), _mode_name(a), _mode_name(b), str(r))
+
+
+def _mode_name(m: Any) -> str:
+    if m is None:
+        return ""
+    name = getattr(m, "value", None)
+    if isinstance(name, str):
+        return name
+    name = getattr(m, "name", None)
+    if isinstance(name, str):
+        return name
+    return str(m)
+
+
+def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
+    out = np.empty(len(rows))
+    for i, r in enumerate(rows):
+        v = r.get(key)
+        try:
+            out[i] = float(v) if v is not None and v != "" else math.nan
+        except (TypeError, ValueError):
+            out[i] = math.nan
+    return out
+
+
+def _phase_duration(phases: list[dict[str, Any]], mode: str) -> float | None:
+    total = None
+    for p in phases:
+        if p["mode"].lower() == mode.lower() and p["end_s"] is not None:
+            total = (total or 0.0) + p["end_s"] - p["start_s"]
+    return total
+
+
+def track_metrics(rows: Sequence[Mapping[str, Any]], mode: str = "track") -> dict[str, Any]:
+    """Tracking metrics over the rows whose mode is `mode` (case-insensitive)."""
+    sel = [r for r in rows if str(r.get("mode", "")).lower() == mode.lower()]
+    out: dict[str, Any] = {
+        "samples": len(sel),
+        "duration_s": None,
+        "load_pos_err_max_m": None,
+        "load_pos_err_rms_m": None,
+        "load_pos_err_max_abs_axis_m": None,
+        "load_vel_err_rms_m_s": None,
+        "cable_dir_err_max_deg": None,
+        "cable_dir_err_rms_deg": None,
+        "swing_angle_max_deg": None,
+    }
+    if not sel:
+        return out
+    t = _col(sel, "t_s")
+    e = np.stack([_col(sel, f"pos_err_enu_m_{c}") for c in _XYZ], axis=1)
+    ev = np.stack([_col(sel, f"vel_err_enu_m_s_{c}") for c in _XYZ], axis=1)
+    en = np.linalg.norm(e, axis=1)
+    evn = np.linalg.norm(ev, axis=1)
+    cde = _col(sel, "cable_dir_err_deg")
+    sw = _col(sel, "swing_angle_deg")
+
+    def finite_max(a: np.ndarray) -> float | None:
+        a = a[np.isfinite(a)]
+        return float(a.max()) if a.size else None
+
+    def finite_rms(a: np.ndarray) -> float | None:
+        a = a[np.isfinite(a)]
+        return float(np.sqrt(np.mean(a * a))) if a.size else None
+
+    out.update(
+        duration_s=float(t[-1] - t[0]) if len(t) > 1 else 0.0,
+        load_pos_err_max_m=finite_max(en),
+        load_pos_err_rms_m=finite_rms(en),
+        load_pos_err_max_abs_axis_m=[finite_max(np.abs(e[:, i])) for i in range(3)],
+        load_vel_err_rms_m_s=finite_rms(evn),
+        cable_dir_err_max_deg=finite_max(cde),
+        cable_dir_err_rms_deg=finite_rms(cde),
+        swing_angle_max_deg=finite_max(sw),
+    )
+    return out
+
+
+def compute_summary(
+    rows: Sequence[Mapping[str, Any]],
+    transitions: Iterable[Any],
+    *,
+    completed: bool,
+    reason: str,
+    controller: str | None = None,
+    mission_name: str | None = None,
+    seed: int | None = None,
+    t_start_s: float | None = None,
+    t_end_s: float | None = None,
+    wall_time_s: float | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The summary of a run from its rows and transitions.
+
+    Keys: completed, reason, controller, mission, seed, phases [{mode, start_s, end_s, reason}],
+    setup_time_s, pull_time_s, raise_time_s, lift_time_s (start of the run → end of Raise),
+    track {...} (see `track_metrics`), sim_time_s, wall_time_s, real_time_factor, rows, plus
+    `extra`.
+    """
+    trs = [_as_transition(t) for t in transitions]
+    if t_start_s is None:
+        t_start_s = float(rows[0]["t_s"]) if rows else (trs[0].t_s if trs else 0.0)
+    if t_end_s is None:
+        t_end_s = float(rows[-1]["t_s"]) if rows else (trs[-1].t_s if trs else t_start_s)
+
+    phases: list[dict[str, Any]] = []
+    first_mode = trs[0].from_mode if trs else (str(rows[0].get("mode", "")) if rows else "")
+    cur_mode, cur_start = first_mode, t_start_s
+    for tr in trs:
+        if tr.from_mode == "" and not phases and tr.t_s <= t_start_s:
+            cur_mode, cur_start = tr.to_mode, tr.t_s
+            continue
+        phases.append({"mode": cur_mode, "start_s": cur_start, "end_s": tr.t_s, "reason": tr.reason})
+        cur_mode, cur_start = tr.to_mode, tr.t_s
+    if cur_mode:
+        phases.append({"mode": cur_mode, "start_s": cur_start, "end_s": t_end_s, "reason": reason})
+
+    # lift: start of the run -> end of the (last) Raise phase, if a transition ended it
+    lift_time = None
+    for i, p in enumerate(phases):
+        if p["mode"].lower() == "raise" and i + 1 < len(phases):
+            lift_time = p["end_s"] - t_start_s
+
+    sim_time = t_end_s - t_start_s
+    summary: dict[str, Any] = {
+        "completed": bool(completed),
+        "reason": reason,
+        "controller": controller,
+        "mission": mission_name,
+        "seed": seed,
+        "phases": phases,
+        "setup_time_s": _phase_duration(phases, "setup"),
+        "pull_time_s": _phase_duration(phases, "pull"),
+        "raise_time_s": _phase_duration(phases, "raise"),
+        "lift_time_s": lift_time,
+        "track": track_metrics(rows, "track"),
+        "sim_time_s": sim_time,
+        "wall_time_s": wall_time_s,
+        "real_time_factor": (sim_time / wall_time_s) if wall_time_s and wall_time_s > 0 else None,
+        "rows": len(rows),
+    }
+    if extra:
+        summary.update(extra)
+    return _clean_json(summary)
+
+
+def write_summary(path: Path, summary: Mapping[str, Any]) -> None:
+    """Write a summary atomically (temp file + rename), so a reader never sees half a file."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(_clean_json(dict(summary)), fh, indent=2, allow_nan=False)
+        fh.write("\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+class RunLog:
+    """CSV + transitions + summary.json of one run in `out_dir` (created if missing).
+
+    `write_row(row)` appends a row (keys outside `columns` are dropped, with one warning);
+    `transition(t_s, from_mode, to_mode, reason)` records a mode change (and flushes);
+    `close(summary)` flushes and closes the CSV and writes `summary.json` (a summary computed
+    from the kept rows, `completed: false`, when `summary` is None). `close` is idempotent.
+    Used as a context manager, an exception inside the block closes the log with
+    `completed: false` and the exception as the reason, then propagates.
+    """
+
+    def __init__(
+        self,
+        out_dir: Path | str,
+        *,
+        columns: Sequence[str] | None = None,
+        extra_columns: Sequence[str] = (),
+        flush_interval_s: float = 0.05,
+        keep_rows: bool = True,
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.csv_path = self.out_dir / CSV_NAME
+        self.summary_path = self.out_dir / SUMMARY_NAME
+        self.columns = list(columns if columns is not None else COLUMNS) + [
+            c for c in extra_columns if c not in (columns or COLUMNS)
+        ]
+        self._colset = set(self.columns)
+        self.flush_interval_s = flush_interval_s
+        self.keep_rows = keep_rows
+        self.meta = dict(meta or {})
+        self.rows: list[dict[str, Any]] = []
+        self.transitions: list[TransitionRecord] = []
+        self.closed = False
+        self._warned_keys: set[str] = set()
+        self._t_wall0 = time.perf_counter()
+        self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
+        self._writer = csv.DictWriter(self._fh, fieldnames=self.columns, extrasaction="ignore", restval="")
+        self._writer.writeheader()
+        self._fh.flush()
+        self._last_flush = time.perf_counter()
+
+    def __enter__(self) -> RunLog:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
+        if self.closed:
+            return
+        if exc is None:
+            self.close(None)
+        else:
+            if isinstance(exc, KeyboardInterrupt):
+                reason = "interrupted"
+            else:
+                reason = f"error: {exc_type.__name__}: {exc}"
+            self.close(self.summarize(completed=False, reason=reason))
+
+    def write_row(self, row: Mapping[str, Any]) -> None:
+        if self.closed:
+            raise ValueError("RunLog is closed")
+        unknown = [k for k in row if k not in self._colset and k not in self._warned_keys]
+        if unknown:
+            self._warned_keys.update(unknown)
+            log.warning("run log: dropping columns not in the header: %s", ", ".join(sorted(unknown)))
+        self._writer.writerow(row)
+        if self.keep_rows:
+            self.rows.append(dict(row))
+        now = time.perf_counter()
+        if now - self._last_flush >= self.flush_interval_s:
+            self._fh.flush()
+            self._last_flush = now
+
+    def transition(self, t_s: float, from_mode: Any, to_mode: Any, reason: str = "") -> None:
+        tr = TransitionRecord(float(t_s), _mode_name(from_mode), _mode_name(to_mode), str(reason))
+        self.transitions.append(tr)
+        log.info("t=%.2f s: %s -> %s (%s)", tr.t_s, tr.from_mode, tr.to_mode, tr.reason)
+        if not self.closed:
+            self._fh.flush()
+
+    def flush(self) -> None:
+        if not self.closed:
+            self._fh.flush()
+
+    def summarize(self, *, completed: bool, reason: str, **kwargs: Any) -> dict[str, Any]:
+        """`compute_summary` over the kept rows and the recorded transitions, with `meta` merged."""
+        meta = dict(self.meta)
+        extra = dict(meta.pop("extra", {}) or {})
+        extra.update(kwargs.pop("extra", {}) or {})
+        meta.update(kwargs)
+        meta.setdefault("wall_time_s", time.perf_counter() - self._t_wall0)
+        return compute_summary(
+            self.rows, self.transitions, completed=completed, reason=reason, extra=extra, **meta
+        )
+
+    def close(self, summary: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Flush and close the CSV and write summary.json; returns the summary written."""
+        if self.closed:
+            return dict(summary or {})
+        self.closed = True
+        try:
+            self._fh.flush()
+        finally:
+            self._fh.close()
+        if summary is None:
+            summary = self.summarize(completed=False, reason="closed without a summary")
+        write_summary(self.summary_path, summary)
+        return dict(summary)
+
+
+def read_csv(path: Path | str) -> dict[str, np.ndarray]:
+    """Read a run CSV into columns: numeric columns as float arrays (blank → NaN), others as
+    object arrays of strings."""
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            return {}
+        raw = [r for r in reader if len(r) == len(header)]
+    cols: dict[str, np.ndarray] = {}
+    for j, name in enumerate(header):
+        vals = [r[j] for r in raw]
+        try:
+            cols[name] = np.array([float(v) if v != "" else math.nan for v in vals], dtype=float)
+        except ValueError:
+            cols[name] = np.array(vals, dtype=object)
+    return cols
