@@ -1,0 +1,573 @@
+"""Reference trajectories: pure functions of time giving a `companion.state.Reference`.
+
+Every trajectory here is a `Trajectory`: `sample(t_s)` takes the time since the trajectory
+began (local time) and returns position, velocity, acceleration, jerk and snap — all
+analytic, never differenced — plus a yaw and yaw rate. Before 0 it returns its start point,
+after `duration_s` its end point, both at rest (all derivatives zero). The caller (the mode
+machine) shifts `Reference.t_s` to its own clock.
+
+Contents:
+- `Hold`: a fixed point.
+- `PaperRaise`: Table I's Raise phase, literal (ż = 0.5 sin(πt/3) for 3 s, climbs 3/π ≈ 0.955 m)
+  or faithful (z = (H/2)(1 − cos(πt/T)), ends at H at rest). Both start and end with an
+  acceleration step (the cosine's acceleration is (H/2)(π/T)² at t = 0 and −(H/2)(π/T)² at T).
+- `PaperTrack`: Table I's Track phase read as velocities (NOTES.md point 4): ẋ = sin(πt/6),
+  ẏ = 0.5 sin(πt/6), ż = max(0, 0.5 sin(πt/3)) for 6 s, integrated analytically from the start
+  point. Honest kinks: acceleration steps at t = 0 (ẍ, ÿ jump to π/6, π/12; z̈ to π/6) and at
+  t = 6 (ẍ, ÿ jump back from −π/6, −π/12), and ż has a corner at t = 3 (z̈ jumps from −π/6 to 0).
+- `Waypoints`: rest-to-rest segments through a list of points, minimum-jerk (quintic; jerk
+  steps at each join) or minimum-snap (septic; velocity, acceleration and jerk zero at each
+  join, snap steps), durations given or computed from a peak speed.
+- `PathTrajectory` with `circle_path` / `lemniscate_path` (Gerono: x = a sin θ,
+  y = (a/2) sin 2θ): a closed curve traversed with a phase θ(t) that ramps from rest to a
+  constant rate and back with a C³ (septic smoothstep) rate profile, so the trajectory starts
+  and ends at rest and its snap is continuous. Derivatives by Faà di Bruno's formula from the
+  curve's analytic θ-derivatives.
+- `make_trajectory(kind, params, start_pos_enu_m, start_yaw_rad)`: the factory the mission
+  loader and the mode machine use; every trajectory starts exactly at `start_pos_enu_m`.
+
+Yaw: "fixed" (the given yaw, default the start yaw) or "tangent" (along the path's tangent,
+atan2(ẏ, ẋ) taken from the curve's θ-derivative so it is defined at rest too; yaw rate
+analytic). No I/O, no numpy needed: plain floats are faster for single samples.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+from companion.state import ZERO3, Reference, Vec3
+
+__all__ = [
+    "TRAJECTORY_TYPES",
+    "Hold",
+    "PaperRaise",
+    "PaperTrack",
+    "PathTrajectory",
+    "Trajectory",
+    "TrajectoryError",
+    "Waypoints",
+    "circle_path",
+    "lemniscate_path",
+    "make_trajectory",
+]
+
+# rest-to-rest peak speed of s(τ) per unit distance and unit time
+MIN_JERK_PEAK = 15.0 / 8.0  # 1.875: max of 30τ²(1−τ)² at τ = 1/2
+MIN_SNAP_PEAK = 35.0 / 16.0  # 2.1875: max of 140τ³(1−τ)³ at τ = 1/2
+
+
+class TrajectoryError(ValueError):
+    """Bad trajectory parameters; `field` names the parameter."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+@runtime_checkable
+class Trajectory(Protocol):
+    duration_s: float
+
+    def sample(self, t_s: float) -> Reference: ...
+
+
+Derivs = tuple[Vec3, Vec3, Vec3, Vec3, Vec3]  # position, velocity, acceleration, jerk, snap
+
+
+def _add(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _scale(k: float, a: Vec3) -> Vec3:
+    return (k * a[0], k * a[1], k * a[2])
+
+
+def _rest(p: Vec3) -> Derivs:
+    return (p, ZERO3, ZERO3, ZERO3, ZERO3)
+
+
+def _ref(t_s: float, d: Derivs, yaw: float, yaw_rate: float, target: str) -> Reference:
+    return Reference(
+        t_s=t_s,
+        pos_enu_m=d[0],
+        vel_enu_m_s=d[1],
+        acc_enu_m_s2=d[2],
+        jerk_enu_m_s3=d[3],
+        snap_enu_m_s4=d[4],
+        yaw_rad=yaw,
+        yaw_rate_rad_s=yaw_rate,
+        target=target,
+    )
+
+
+def _vec3(v: Any, field: str) -> Vec3:
+    if isinstance(v, str | bytes) or not isinstance(v, Sequence) or len(v) != 3:
+        raise TrajectoryError(field, f"expected a list of 3 numbers, got {v!r}")
+    out = []
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise TrajectoryError(field, f"expected a list of 3 finite numbers, got {v!r}")
+        out.append(float(x))
+    return (out[0], out[1], out[2])
+
+
+def _positive(v: Any, field: str, *, allow_zero: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise TrajectoryError(field, f"expected a finite number, got {v!r}")
+    if v < 0 or (v == 0 and not allow_zero):
+        raise TrajectoryError(field, f"must be {'>= 0' if allow_zero else '> 0'}, got {v!r}")
+    return float(v)
+
+
+def _number(v: Any, field: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise TrajectoryError(field, f"expected a finite number, got {v!r}")
+    return float(v)
+
+
+# ---------------------------------------------------------------------------------------------
+# Hold
+
+
+@dataclass(frozen=True, slots=True)
+class Hold:
+    """A fixed point held for `duration_s` (may be math.inf)."""
+
+    pos_enu_m: Vec3
+    duration_s: float = math.inf
+    yaw_rad: float = 0.0
+    target: str = "load"
+
+    def sample(self, t_s: float) -> Reference:
+        return _ref(t_s, _rest(self.pos_enu_m), self.yaw_rad, 0.0, self.target)
+
+
+# ---------------------------------------------------------------------------------------------
+# Table I
+
+
+@dataclass(frozen=True, slots=True)
+class PaperRaise:
+    """Table I's Raise phase, vertical only, from `start_pos_enu_m`.
+
+    profile "literal": ż = v_peak sin(πt/T) with v_peak = 0.5 m/s, T = 3 s (climbs 2 v_peak T/π);
+    profile "cosine": z = (H/2)(1 − cos(πt/T)), climbs exactly `height_m`.
+    Either way z(t) = z0 + (h/2)(1 − cos(πt/T)) with h the climb, so one formula serves both.
+    """
+
+    start_pos_enu_m: Vec3
+    climb_m: float
+    duration_s: float = 3.0
+    yaw_rad: float = 0.0
+    target: str = "load"
+
+    @staticmethod
+    def literal(start_pos_enu_m: Vec3, v_peak_m_s: float = 0.5, duration_s: float = 3.0,
+                yaw_rad: float = 0.0) -> PaperRaise:
+        return PaperRaise(start_pos_enu_m, 2.0 * v_peak_m_s * duration_s / math.pi, duration_s, yaw_rad)
+
+    @staticmethod
+    def cosine(start_pos_enu_m: Vec3, height_m: float, duration_s: float = 3.0,
+               yaw_rad: float = 0.0) -> PaperRaise:
+        return PaperRaise(start_pos_enu_m, height_m, duration_s, yaw_rad)
+
+    def _derivs(self, t: float) -> Derivs:
+        x0, y0, z0 = self.start_pos_enu_m
+        if t <= 0.0:
+            return _rest(self.start_pos_enu_m)
+        if t >= self.duration_s:
+            return _rest((x0, y0, z0 + self.climb_m))
+        w = math.pi / self.duration_s
+        a = 0.5 * self.climb_m
+        c, s = math.cos(w * t), math.sin(w * t)
+        return (
+            (x0, y0, z0 + a * (1.0 - c)),
+            (0.0, 0.0, a * w * s),
+            (0.0, 0.0, a * w * w * c),
+            (0.0, 0.0, -a * w**3 * s),
+            (0.0, 0.0, -a * w**4 * c),
+        )
+
+    def sample(self, t_s: float) -> Reference:
+        return _ref(t_s, self._derivs(t_s), self.yaw_rad, 0.0, self.target)
+
+
+def _sin_vel_axis(t: float, v_peak: float, w: float, t_end: float) -> tuple[float, ...]:
+    """Axis with velocity v_peak sin(w t) on [0, t_end] (then rest): (p − p0, v, a, j, s)."""
+    if t <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0, 0.0)
+    if t >= t_end:
+        return (v_peak / w * (1.0 - math.cos(w * t_end)), 0.0, 0.0, 0.0, 0.0)
+    c, s = math.cos(w * t), math.sin(w * t)
+    return (v_peak / w * (1.0 - c), v_peak * s, v_peak * w * c, -v_peak * w * w * s, -v_peak * w**3 * c)
+
+
+@dataclass(frozen=True, slots=True)
+class PaperTrack:
+    """Table I's Track phase, velocities integrated from `start_pos_enu_m` (NOTES.md point 4).
+
+    ẋ = vx sin(πt/T), ẏ = vy sin(πt/T), ż = max(0, vz sin(2πt/T)) for T = 6 s, with
+    vx, vy, vz = 1, 0.5, 0.5 m/s: the carry is 2T/π·(vx, vy) ≈ (3.82, 1.91) m, up T vz/π ≈ 0.955 m.
+    """
+
+    start_pos_enu_m: Vec3
+    duration_s: float = 6.0
+    v_peak_m_s: Vec3 = (1.0, 0.5, 0.5)
+    yaw_rad: float = 0.0
+    target: str = "load"
+
+    def sample(self, t_s: float) -> Reference:
+        w = math.pi / self.duration_s
+        ax = _sin_vel_axis(t_s, self.v_peak_m_s[0], w, self.duration_s)
+        ay = _sin_vel_axis(t_s, self.v_peak_m_s[1], w, self.duration_s)
+        # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
+        az = _sin_vel_axis(t_s, self.v_peak_m_s[2], 2.0 * w, 0.5 * self.duration_s)
+        p0 = self.start_pos_enu_m
+        d: Derivs = (
+            (p0[0] + ax[0], p0[1] + ay[0], p0[2] + az[0]),
+            (ax[1], ay[1], az[1]),
+            (ax[2], ay[2], az[2]),
+            (ax[3], ay[3], az[3]),
+            (ax[4], ay[4], az[4]),
+        )
+        return _ref(t_s, d, self.yaw_rad, 0.0, self.target)
+
+
+# ---------------------------------------------------------------------------------------------
+# Waypoints
+
+# s(τ) and its τ-derivatives for rest-to-rest blends on τ ∈ [0, 1]
+
+
+def _min_jerk(u: float) -> tuple[float, float, float, float, float]:
+    u2, u3 = u * u, u * u * u
+    return (
+        10 * u3 - 15 * u3 * u + 6 * u3 * u2,
+        30 * u2 - 60 * u3 + 30 * u2 * u2,
+        60 * u - 180 * u2 + 120 * u3,
+        60 - 360 * u + 360 * u2,
+        -360 + 720 * u,
+    )
+
+
+def _min_snap(u: float) -> tuple[float, float, float, float, float]:
+    u2, u3, u4 = u * u, u * u * u, u**4
+    return (
+        35 * u4 - 84 * u4 * u + 70 * u4 * u2 - 20 * u4 * u3,
+        140 * u3 - 420 * u4 + 420 * u4 * u - 140 * u4 * u2,
+        420 * u2 - 1680 * u3 + 2100 * u4 - 840 * u4 * u,
+        840 * u - 5040 * u2 + 8400 * u3 - 4200 * u4,
+        840 - 10080 * u + 25200 * u2 - 16800 * u3,
+    )
+
+
+_BLENDS: dict[str, tuple[Callable[[float], tuple[float, float, float, float, float]], float]] = {
+    "min_jerk": (_min_jerk, MIN_JERK_PEAK),
+    "min_snap": (_min_snap, MIN_SNAP_PEAK),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Waypoints:
+    """Rest-to-rest segments start → points[0] → points[1] → …, each a straight blend.
+
+    `kind` is "min_jerk" (quintic) or "min_snap" (septic). `durations_s[i]` is segment i's
+    duration; `dwell_s` is an optional rest at each reached point. Yaw: fixed `yaw_rad`, or
+    with `yaw_mode="segment"` the direction of each segment (constant within it; it jumps at
+    the joins while at rest).
+    """
+
+    start_pos_enu_m: Vec3
+    points_enu_m: tuple[Vec3, ...]
+    durations_s: tuple[float, ...]
+    kind: str = "min_snap"
+    dwell_s: float = 0.0
+    yaw_rad: float = 0.0
+    yaw_mode: str = "fixed"
+    target: str = "load"
+
+    def __post_init__(self) -> None:
+        if len(self.points_enu_m) != len(self.durations_s) or not self.points_enu_m:
+            raise TrajectoryError("durations_s", "need one positive duration per waypoint")
+        if self.kind not in _BLENDS:
+            raise TrajectoryError("kind", f"must be one of {sorted(_BLENDS)}, got {self.kind!r}")
+        if any(not d > 0 for d in self.durations_s):
+            raise TrajectoryError("durations_s", "every duration must be > 0")
+
+    @staticmethod
+    def from_speed(start_pos_enu_m: Vec3, points_enu_m: Sequence[Vec3], speed_m_s: float,
+                   kind: str = "min_snap", min_duration_s: float = 0.5, **kw: Any) -> Waypoints:
+        """Durations so that each segment's peak speed is `speed_m_s` (not below `min_duration_s`)."""
+        if kind not in _BLENDS:
+            raise TrajectoryError("kind", f"must be one of {sorted(_BLENDS)}, got {kind!r}")
+        peak = _BLENDS[kind][1]
+        durs = []
+        prev = start_pos_enu_m
+        for p in points_enu_m:
+            dist = math.dist(prev, p)
+            durs.append(max(min_duration_s, peak * dist / speed_m_s))
+            prev = p
+        return Waypoints(start_pos_enu_m, tuple(points_enu_m), tuple(durs), kind, **kw)
+
+    @property
+    def duration_s(self) -> float:
+        return sum(self.durations_s) + self.dwell_s * len(self.durations_s)
+
+    def _segment_yaw(self, i: int) -> float:
+        if self.yaw_mode != "segment":
+            return self.yaw_rad
+        a = self.start_pos_enu_m if i == 0 else self.points_enu_m[i - 1]
+        b = self.points_enu_m[i]
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        if math.hypot(dx, dy) < 1e-9:
+            return self.yaw_rad if i == 0 else self._segment_yaw(i - 1)
+        return math.atan2(dy, dx)
+
+    def sample(self, t_s: float) -> Reference:
+        blend = _BLENDS[self.kind][0]
+        if t_s <= 0.0:
+            return _ref(t_s, _rest(self.start_pos_enu_m), self._segment_yaw(0), 0.0, self.target)
+        t = t_s
+        a = self.start_pos_enu_m
+        for i, (b, dur) in enumerate(zip(self.points_enu_m, self.durations_s)):
+            if t < dur:
+                u = t / dur
+                s = blend(u)
+                delta = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+                d: Derivs = (
+                    _add(a, _scale(s[0], delta)),
+                    _scale(s[1] / dur, delta),
+                    _scale(s[2] / dur**2, delta),
+                    _scale(s[3] / dur**3, delta),
+                    _scale(s[4] / dur**4, delta),
+                )
+                return _ref(t_s, d, self._segment_yaw(i), 0.0, self.target)
+            t -= dur
+            if t < self.dwell_s:
+                return _ref(t_s, _rest(b), self._segment_yaw(i), 0.0, self.target)
+            t -= self.dwell_s
+            a = b
+        return _ref(t_s, _rest(a), self._segment_yaw(len(self.points_enu_m) - 1), 0.0, self.target)
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed curves with a smooth timing law
+
+PathFn = Callable[[float], Derivs]  # θ ↦ (f, f', f'', f''', f'''') with ' = d/dθ
+
+
+def circle_path(radius_m: float) -> PathFn:
+    """Circle in the horizontal plane, f(θ) = r (cos θ − 1, sin θ, 0): f(0) = 0, starts heading +y."""
+
+    def f(th: float) -> Derivs:
+        c, s = math.cos(th), math.sin(th)
+        r = radius_m
+        return ((r * (c - 1.0), r * s, 0.0), (-r * s, r * c, 0.0), (-r * c, -r * s, 0.0),
+                (r * s, -r * c, 0.0), (r * c, r * s, 0.0))
+
+    return f
+
+
+def lemniscate_path(half_width_m: float) -> PathFn:
+    """Lemniscate of Gerono, f(θ) = a (sin θ, ½ sin 2θ, 0): f(0) = 0, crosses itself there."""
+
+    def f(th: float) -> Derivs:
+        a = half_width_m
+        s1, c1 = math.sin(th), math.cos(th)
+        s2, c2 = math.sin(2 * th), math.cos(2 * th)
+        return ((a * s1, 0.5 * a * s2, 0.0), (a * c1, a * c2, 0.0), (-a * s1, -2 * a * s2, 0.0),
+                (-a * c1, -4 * a * c2, 0.0), (a * s1, 8 * a * s2, 0.0))
+
+    return f
+
+
+def _smoothstep7(x: float) -> tuple[float, float, float, float, float]:
+    """∫h, h, h', h'', h''' for h(x) = 35x⁴ − 84x⁵ + 70x⁶ − 20x⁷ (h: 0 → 1, h', h'', h''' = 0 at ends)."""
+    x2, x3, x4 = x * x, x**3, x**4
+    return (
+        7 * x4 * x - 14 * x4 * x2 + 10 * x4 * x3 - 2.5 * x4 * x4,
+        35 * x4 - 84 * x4 * x + 70 * x4 * x2 - 20 * x4 * x3,
+        140 * x3 - 420 * x4 + 420 * x4 * x - 140 * x4 * x2,
+        420 * x2 - 1680 * x3 + 2100 * x4 - 840 * x4 * x,
+        840 * x - 5040 * x2 + 8400 * x3 - 4200 * x4,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class PathTrajectory:
+    """A curve `path` (f(0) = 0) traversed from `start_pos_enu_m` for `turns` full turns of θ.
+
+    θ̇ ramps 0 → ω over `ramp_s` (septic smoothstep), holds ω, and ramps back to 0 over the last
+    `ramp_s`, so position starts and ends at rest with continuous snap. ω is chosen so the total
+    θ is 2π·turns within `duration_s`: duration = 2π turns/ω + ramp_s.
+    """
+
+    start_pos_enu_m: Vec3
+    path: PathFn
+    period_s: float
+    turns: float = 1.0
+    ramp_s: float = 2.0
+    yaw_rad: float = 0.0
+    yaw_mode: str = "fixed"
+    target: str = "load"
+
+    def __post_init__(self) -> None:
+        if not self.period_s > 0 or not self.turns > 0:
+            raise TrajectoryError("period_s", "period_s and turns must be > 0")
+        if not 0.0 <= self.ramp_s <= self.turns * self.period_s:
+            raise TrajectoryError("ramp_s", f"must be between 0 and turns * period_s = "
+                                  f"{self.turns * self.period_s:g} s, got {self.ramp_s:g}")
+        if self.yaw_mode not in ("fixed", "tangent"):
+            raise TrajectoryError("yaw_mode", f"must be fixed or tangent, got {self.yaw_mode!r}")
+
+    @property
+    def omega_rad_s(self) -> float:
+        return 2.0 * math.pi / self.period_s
+
+    @property
+    def duration_s(self) -> float:
+        return self.turns * self.period_s + self.ramp_s
+
+    def _theta(self, t: float) -> tuple[float, float, float, float, float]:
+        """θ and its time derivatives up to 4th order."""
+        w, tr, T = self.omega_rad_s, self.ramp_s, self.duration_s
+        if t <= 0.0:
+            return (0.0, 0.0, 0.0, 0.0, 0.0)
+        if t >= T:
+            return (w * (T - tr), 0.0, 0.0, 0.0, 0.0)
+        if tr > 0.0 and t < tr:
+            H, h, h1, h2, h3 = _smoothstep7(t / tr)
+            return (w * tr * H, w * h, w * h1 / tr, w * h2 / tr**2, w * h3 / tr**3)
+        if tr > 0.0 and t > T - tr:
+            # mirror image of the ramp-up: θ(t) = θ_end − θ_up(T − t)
+            H, h, h1, h2, h3 = _smoothstep7((T - t) / tr)
+            return (w * (T - tr) - w * tr * H, w * h, -w * h1 / tr, w * h2 / tr**2, -w * h3 / tr**3)
+        return (w * (t - 0.5 * tr), w, 0.0, 0.0, 0.0)
+
+    def sample(self, t_s: float) -> Reference:
+        th, s1, s2, s3, s4 = self._theta(t_s)
+        f0, f1, f2, f3, f4 = self.path(th)
+        p0 = self.start_pos_enu_m
+        pos = _add(p0, f0)
+        vel = _scale(s1, f1)
+        acc = _add(_scale(s1 * s1, f2), _scale(s2, f1))
+        jerk = _add(_add(_scale(s1**3, f3), _scale(3 * s1 * s2, f2)), _scale(s3, f1))
+        snap = _add(
+            _add(_scale(s1**4, f4), _scale(6 * s1 * s1 * s2, f3)),
+            _add(_scale(3 * s2 * s2 + 4 * s1 * s3, f2), _scale(s4, f1)),
+        )
+        yaw, yaw_rate = self.yaw_rad, 0.0
+        if self.yaw_mode == "tangent":
+            # direction of f'(θ) (θ̇ ≥ 0, so it is the velocity direction whenever moving)
+            n2 = f1[0] ** 2 + f1[1] ** 2
+            if n2 > 1e-18:
+                yaw = math.atan2(f1[1], f1[0])
+                yaw_rate = (f1[0] * f2[1] - f1[1] * f2[0]) / n2 * s1
+        return _ref(t_s, (pos, vel, acc, jerk, snap), yaw, yaw_rate, self.target)
+
+
+# ---------------------------------------------------------------------------------------------
+# Factory
+
+TRAJECTORY_TYPES: dict[str, frozenset[str]] = {
+    "paper_table1": frozenset({"duration_s", "v_peak_m_s"}),
+    "hold": frozenset({"duration_s"}),
+    "waypoints": frozenset({"points_enu_m", "relative", "kind", "speed_m_s", "durations_s", "dwell_s",
+                            "yaw_mode"}),
+    "circle": frozenset({"radius_m", "period_s", "turns", "ramp_s", "heading_deg", "yaw_mode"}),
+    "lemniscate": frozenset({"half_width_m", "period_s", "turns", "ramp_s", "heading_deg", "yaw_mode"}),
+}
+
+
+def _rotate_path(path: PathFn, heading_rad: float) -> PathFn:
+    if heading_rad == 0.0:
+        return path
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+
+    def f(th: float) -> Derivs:
+        d = path(th)
+        return tuple((c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]) for v in d)  # type: ignore[return-value]
+
+    return f
+
+
+def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3, start_yaw_rad: float = 0.0,
+                    target: str = "load") -> Trajectory:
+    """Build a trajectory of `kind` starting exactly at `start_pos_enu_m`.
+
+    Raises `TrajectoryError(field, message)` for unknown kinds, unknown or invalid parameters.
+    Parameters (all optional unless said):
+    - paper_table1: duration_s (6), v_peak_m_s ([1, 0.5, 0.5]).
+    - hold: duration_s (5).
+    - waypoints: points_enu_m (required, list of [x, y, z]), relative (false: absolute ENU;
+      true: offsets from the start), kind (min_snap | min_jerk), speed_m_s (0.5, peak speed) or
+      durations_s (one per point), dwell_s (0), yaw_mode (fixed | segment).
+    - circle: radius_m (1), period_s (8), turns (1), ramp_s (2), heading_deg (0: centre at
+      start + (−r, 0, 0), leaving the start heading +y, counter-clockwise seen from above; the
+      whole figure rotated about the start by heading_deg), yaw_mode (fixed | tangent).
+    - lemniscate: half_width_m (1), period_s (12), turns (1), ramp_s (2), heading_deg (0),
+      yaw_mode (fixed | tangent).
+    """
+    if kind not in TRAJECTORY_TYPES:
+        raise TrajectoryError("type", f"unknown trajectory type {kind!r}; expected one of "
+                              f"{', '.join(sorted(TRAJECTORY_TYPES))}")
+    for key in params:
+        if key not in TRAJECTORY_TYPES[kind]:
+            raise TrajectoryError(str(key), f"unknown parameter for {kind} (allowed: "
+                                  f"{', '.join(sorted(TRAJECTORY_TYPES[kind]))})")
+    p0 = start_pos_enu_m
+    if kind == "paper_table1":
+        return PaperTrack(p0, _positive(params.get("duration_s", 6.0), "duration_s"),
+                          _vec3(params.get("v_peak_m_s", [1.0, 0.5, 0.5]), "v_peak_m_s"),
+                          start_yaw_rad, target)
+    if kind == "hold":
+        return Hold(p0, _positive(params.get("duration_s", 5.0), "duration_s", allow_zero=True),
+                    start_yaw_rad, target)
+    if kind == "waypoints":
+        if "points_enu_m" not in params:
+            raise TrajectoryError("points_enu_m", "required for waypoints")
+        raw = params["points_enu_m"]
+        if isinstance(raw, str | bytes) or not isinstance(raw, Sequence) or not raw:
+            raise TrajectoryError("points_enu_m", "expected a non-empty list of [x, y, z] points")
+        pts = [_vec3(p, f"points_enu_m[{i}]") for i, p in enumerate(raw)]
+        relative = params.get("relative", False)
+        if not isinstance(relative, bool):
+            raise TrajectoryError("relative", f"expected true or false, got {relative!r}")
+        if relative:
+            pts = [_add(p0, p) for p in pts]
+        blend = params.get("kind", "min_snap")
+        if blend not in _BLENDS:
+            raise TrajectoryError("kind", f"must be one of {', '.join(sorted(_BLENDS))}, got {blend!r}")
+        dwell = _positive(params.get("dwell_s", 0.0), "dwell_s", allow_zero=True)
+        yaw_mode = params.get("yaw_mode", "fixed")
+        if yaw_mode not in ("fixed", "segment"):
+            raise TrajectoryError("yaw_mode", f"must be fixed or segment, got {yaw_mode!r}")
+        if "durations_s" in params:
+            if "speed_m_s" in params:
+                raise TrajectoryError("durations_s", "give either durations_s or speed_m_s, not both")
+            raw_d = params["durations_s"]
+            if isinstance(raw_d, str | bytes) or not isinstance(raw_d, Sequence) or len(raw_d) != len(pts):
+                raise TrajectoryError("durations_s", f"expected {len(pts)} durations, one per point")
+            durs = tuple(_positive(d, f"durations_s[{i}]") for i, d in enumerate(raw_d))
+            return Waypoints(p0, tuple(pts), durs, blend, dwell, start_yaw_rad, yaw_mode, target)
+        speed = _positive(params.get("speed_m_s", 0.5), "speed_m_s")
+        return Waypoints.from_speed(p0, pts, speed, blend, dwell_s=dwell, yaw_rad=start_yaw_rad,
+                                    yaw_mode=yaw_mode, target=target)
+    # circle / lemniscate
+    period = _positive(params.get("period_s", 8.0 if kind == "circle" else 12.0), "period_s")
+    turns = _positive(params.get("turns", 1.0), "turns")
+    ramp = _positive(params.get("ramp_s", 2.0), "ramp_s", allow_zero=True)
+    heading = math.radians(_number(params.get("heading_deg", 0.0), "heading_deg"))
+    yaw_mode = params.get("yaw_mode", "fixed")
+    if yaw_mode not in ("fixed", "tangent"):
+        raise TrajectoryError("yaw_mode", f"must be fixed or tangent, got {yaw_mode!r}")
+    if kind == "circle":
+        path = circle_path(_positive(params.get("radius_m", 1.0), "radius_m"))
+    else:
+        path = lemniscate_path(_positive(params.get("half_width_m", 1.0), "half_width_m"))
+    return PathTrajectory(p0, _rotate_path(path, heading), period, turns, ramp, start_yaw_rad, yaw_mode,
+                          target)

@@ -1,0 +1,181 @@
+"""Trajectories: analytic derivatives against finite differences, joins, endpoints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.trajectories import (
+    PaperRaise,
+    PaperTrack,
+    PathTrajectory,
+    TrajectoryError,
+    Waypoints,
+    circle_path,
+    lemniscate_path,
+    make_trajectory,
+)
+
+P0 = (0.3, -0.2, 0.9)
+
+
+def levels(traj, t):
+    r = traj.sample(t)
+    return [np.array(v) for v in (r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3,
+                                  r.snap_enu_m_s4)]
+
+
+def check_fd(traj, times, h=1e-5, rtol=2e-5):
+    """Each level k+1 equals the central difference of level k (scaled tolerance per level)."""
+    for t in times:
+        lo, hi, mid = levels(traj, t - h), levels(traj, t + h), levels(traj, t)
+        for k in range(4):
+            fd = (hi[k] - lo[k]) / (2 * h)
+            scale = max(1.0, float(np.max(np.abs(mid[k + 1]))))
+            np.testing.assert_allclose(fd, mid[k + 1], atol=rtol * scale * 10, rtol=rtol,
+                                       err_msg=f"level {k + 1} at t={t}")
+        r_lo, r_hi, r = traj.sample(t - h), traj.sample(t + h), traj.sample(t)
+        dyaw = math.remainder(r_hi.yaw_rad - r_lo.yaw_rad, 2 * math.pi) / (2 * h)
+        assert dyaw == pytest.approx(r.yaw_rate_rad_s, abs=1e-5)
+
+
+def test_hold_is_constant():
+    tr = make_trajectory("hold", {"duration_s": 2.0}, P0, 0.4)
+    assert tr.duration_s == 2.0
+    for t in (-1.0, 0.0, 1.3, 5.0):
+        r = tr.sample(t)
+        assert r.pos_enu_m == P0 and r.vel_enu_m_s == (0.0, 0.0, 0.0) and r.yaw_rad == 0.4
+
+
+def test_raise_literal_and_cosine():
+    lit = PaperRaise.literal(P0)
+    assert lit.climb_m == pytest.approx(3.0 / math.pi)  # ≈ 0.955 m, past H = 0.9
+    check_fd(lit, np.linspace(0.05, 2.95, 13))
+    # literal velocity profile is exactly 0.5 sin(πt/3)
+    for t in (0.5, 1.5, 2.2):
+        assert lit.sample(t).vel_enu_m_s[2] == pytest.approx(0.5 * math.sin(math.pi * t / 3))
+    cos = PaperRaise.cosine(P0, 0.9)
+    check_fd(cos, np.linspace(0.05, 2.95, 13))
+    end = cos.sample(3.0)
+    assert end.pos_enu_m == pytest.approx((P0[0], P0[1], P0[2] + 0.9))
+    assert end.vel_enu_m_s == (0.0, 0.0, 0.0)
+    assert cos.sample(1.5).vel_enu_m_s[2] == pytest.approx(0.45 * math.pi / 3)  # peak 0.47 m/s
+    # position and velocity continuous at both ends, acceleration steps (documented)
+    for t in (0.0, 3.0):
+        a, b = cos.sample(t - 1e-9), cos.sample(t + 1e-9)
+        assert a.pos_enu_m == pytest.approx(b.pos_enu_m, abs=1e-8)
+        assert a.vel_enu_m_s == pytest.approx(b.vel_enu_m_s, abs=1e-8)
+    assert cos.sample(1e-9).acc_enu_m_s2[2] == pytest.approx(0.45 * (math.pi / 3) ** 2, rel=1e-6)
+
+
+def test_track_table1():
+    tr = make_trajectory("paper_table1", {}, P0)
+    assert isinstance(tr, PaperTrack) and tr.duration_s == 6.0
+    check_fd(tr, [t for t in np.linspace(0.05, 5.95, 25) if abs(t - 3.0) > 1e-3])
+    end = tr.sample(6.0).pos_enu_m
+    np.testing.assert_allclose(np.subtract(end, P0), [12 / math.pi, 6 / math.pi, 3 / math.pi], rtol=1e-12)
+    # velocities are the table's, z clipped at zero on the second half
+    for t in (1.0, 2.5, 4.0, 5.5):
+        v = tr.sample(t).vel_enu_m_s
+        assert v[0] == pytest.approx(math.sin(math.pi * t / 6))
+        assert v[1] == pytest.approx(0.5 * math.sin(math.pi * t / 6))
+        assert v[2] == pytest.approx(max(0.0, 0.5 * math.sin(math.pi * t / 3)), abs=1e-12)
+    # position continuous through the z kink at t = 3, velocity too (acceleration steps)
+    a, b = tr.sample(3 - 1e-9), tr.sample(3 + 1e-9)
+    np.testing.assert_allclose(a.pos_enu_m, b.pos_enu_m, atol=1e-8)
+    np.testing.assert_allclose(a.vel_enu_m_s, b.vel_enu_m_s, atol=1e-8)
+    assert a.acc_enu_m_s2[2] == pytest.approx(-math.pi / 6, rel=1e-6) and b.acc_enu_m_s2[2] == 0.0
+
+
+@pytest.mark.parametrize("kind", ["min_jerk", "min_snap"])
+def test_waypoints(kind):
+    pts = [[1.0, 0.0, 1.0], [1.0, 2.0, 1.5], [0.0, 2.0, 0.5]]
+    tr = make_trajectory("waypoints", {"points_enu_m": pts, "kind": kind, "speed_m_s": 0.8}, P0)
+    assert isinstance(tr, Waypoints)
+    joins = np.cumsum(tr.durations_s)
+    times = [t for t in np.linspace(0.01, tr.duration_s - 0.01, 40) if np.min(np.abs(joins - t)) > 1e-3]
+    check_fd(tr, times)
+    # peak speed per segment equals the requested speed (segments longer than the minimum)
+    for i, d in enumerate(tr.durations_s):
+        t_mid = (joins[i - 1] if i else 0.0) + d / 2
+        assert np.linalg.norm(tr.sample(t_mid).vel_enu_m_s) == pytest.approx(0.8, rel=1e-9)
+    # endpoints and joins: each point reached at rest; min_snap also zero acceleration and jerk
+    assert tr.sample(0.0).pos_enu_m == P0
+    for t, p in zip(joins, pts):
+        for eps in (-1e-9, 1e-9):
+            r = tr.sample(t + eps)
+            np.testing.assert_allclose(r.pos_enu_m, p, atol=1e-7)
+            np.testing.assert_allclose(r.vel_enu_m_s, 0.0, atol=1e-6)
+            np.testing.assert_allclose(r.acc_enu_m_s2, 0.0, atol=1e-4)
+            if kind == "min_snap":
+                np.testing.assert_allclose(r.jerk_enu_m_s3, 0.0, atol=1e-2)
+    assert tr.sample(tr.duration_s + 1.0).pos_enu_m == tuple(pts[-1])
+
+
+def test_waypoints_relative_durations_and_dwell():
+    tr = make_trajectory("waypoints", {"points_enu_m": [[0, 0, 1]], "relative": True, "durations_s": [2.0],
+                                       "dwell_s": 0.5}, P0)
+    assert tr.duration_s == pytest.approx(2.5)
+    assert tr.sample(2.2).pos_enu_m == pytest.approx((P0[0], P0[1], P0[2] + 1))
+    assert tr.sample(1.0).pos_enu_m[2] == pytest.approx(P0[2] + 0.5)  # symmetric blend
+
+
+@pytest.mark.parametrize("kind,yaw_mode", [("circle", "fixed"), ("circle", "tangent"),
+                                           ("lemniscate", "tangent"), ("lemniscate", "fixed")])
+def test_closed_curves(kind, yaw_mode):
+    params = {"period_s": 6.0, "turns": 1.5, "ramp_s": 2.0, "heading_deg": 30.0, "yaw_mode": yaw_mode}
+    tr = make_trajectory(kind, params, P0, 0.2)
+    assert isinstance(tr, PathTrajectory) and tr.duration_s == pytest.approx(11.0)
+    check_fd(tr, np.linspace(0.01, tr.duration_s - 0.01, 50))
+    # starts and ends at rest, continuous snap at the ramp joins
+    for t in (0.0, tr.duration_s):
+        r = tr.sample(t)
+        for v in (r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3, r.snap_enu_m_s4):
+            np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    np.testing.assert_allclose(tr.sample(0.0).pos_enu_m, P0, atol=1e-12)
+    for t in (2.0, tr.duration_s - 2.0):
+        a, b = levels(tr, t - 1e-9), levels(tr, t + 1e-9)
+        for k in range(5):
+            np.testing.assert_allclose(a[k], b[k], atol=1e-5)
+    if yaw_mode == "fixed":
+        assert tr.sample(3.0).yaw_rad == 0.2
+
+
+def test_circle_geometry():
+    tr = make_trajectory("circle", {"radius_m": 1.5, "period_s": 10.0, "turns": 2}, P0)
+    centre = np.add(P0, [-1.5, 0.0, 0.0])
+    for t in np.linspace(0, tr.duration_s, 30):
+        assert np.linalg.norm(np.subtract(tr.sample(t).pos_enu_m, centre)) == pytest.approx(1.5)
+    # cruise speed r ω
+    assert np.linalg.norm(tr.sample(6.0).vel_enu_m_s) == pytest.approx(1.5 * 2 * math.pi / 10.0)
+    # closes on itself after whole turns
+    np.testing.assert_allclose(tr.sample(tr.duration_s).pos_enu_m, P0, atol=1e-9)
+
+
+def test_lemniscate_shape():
+    f = lemniscate_path(2.0)
+    for th in np.linspace(0, 2 * math.pi, 17):
+        x, y, _ = f(th)[0]
+        assert y == pytest.approx(x * math.cos(th))  # Gerono: y = x cos θ, x = a sin θ
+    assert circle_path(1.0)(0.0)[0] == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("kind,params,field", [
+    ("spiral", {}, "type"),
+    ("circle", {"radius": 1.0}, "radius"),
+    ("circle", {"radius_m": -1.0}, "radius_m"),
+    ("circle", {"ramp_s": 20.0}, "ramp_s"),
+    ("circle", {"yaw_mode": "sideways"}, "yaw_mode"),
+    ("waypoints", {}, "points_enu_m"),
+    ("waypoints", {"points_enu_m": [[0, 0]]}, "points_enu_m[0]"),
+    ("waypoints", {"points_enu_m": [[0, 0, 1]], "durations_s": [1, 2]}, "durations_s"),
+    ("waypoints", {"points_enu_m": [[0, 0, 1]], "kind": "cubic"}, "kind"),
+    ("paper_table1", {"duration_s": 0}, "duration_s"),
+    ("lemniscate", {"period_s": "fast"}, "period_s"),
+])
+def test_bad_params(kind, params, field):
+    with pytest.raises(TrajectoryError) as ei:
+        make_trajectory(kind, params, P0)
+    assert ei.value.field == field
