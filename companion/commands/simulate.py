@@ -1,0 +1,87 @@
+"""`companion simulate MISSION.yaml`: fly a mission offline (physics + controller + mode machine).
+
+    companion simulate MISSION.yaml [--controller dq|geometric] [--out DIR] [--seed N]
+                       [--attitude-path inner_loop|torque] [--no-plots]
+
+Writes run.csv, summary.json and the figures to DIR (default runs/simulate-<mission>-<controller>/),
+prints the mode transitions with their times and the key metrics. Exit 0 if the mission
+completed, 1 if not, 2 for bad input (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", metavar="MISSION.yaml", help="mission file (config/missions/...)")
+    parser.add_argument("--controller", choices=("dq", "geometric"), default=None,
+                        help="controller family (default: the mission's)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="output directory (default runs/simulate-<mission>-<controller>/)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="inner_loop",
+                        help="inner_loop: attitude+thrust into the PX4-like inner loop (as in flight); "
+                             "torque: the paper's torque-level law")
+    parser.add_argument("--no-plots", action="store_true", help="do not draw the PNG figures")
+
+
+def _fmt(x: Any, unit: str = "", nd: int = 3) -> str:
+    if x is None:
+        return "n/a"
+    return f"{x:.{nd}f}{unit}"
+
+
+def print_summary(summary: dict[str, Any], out_dir: Path | None) -> None:
+    for p in summary.get("phases", []):
+        print(f"  {p['start_s']:7.2f} s  {p['mode']:<8} ({_fmt(p['end_s'] - p['start_s'], ' s', 2)})"
+              f"  -> {p['reason']}")
+    tr = summary.get("track", {})
+    print(f"setup {_fmt(summary.get('setup_time_s'), ' s', 2)}, "
+          f"pull {_fmt(summary.get('pull_time_s'), ' s', 2)}, "
+          f"lift {_fmt(summary.get('lift_time_s'), ' s', 2)}")
+    print(f"track: load position error max {_fmt(tr.get('load_pos_err_max_m'), ' m', 4)}, "
+          f"rms {_fmt(tr.get('load_pos_err_rms_m'), ' m', 4)}; cable direction error max "
+          f"{_fmt(tr.get('cable_dir_err_max_deg'), ' deg', 2)}; "
+          f"swing max {_fmt(tr.get('swing_angle_max_deg'), ' deg', 2)}")
+    rtf = summary.get("real_time_factor")
+    print(f"{'completed' if summary.get('completed') else 'NOT completed'}: {summary.get('reason')}"
+          f" (sim {_fmt(summary.get('sim_time_s'), ' s', 1)}, {_fmt(rtf, 'x real time', 0)})")
+    if out_dir is not None:
+        print(f"run log: {out_dir}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.mission import MissionError, load_mission
+    from companion.simulate import SimulationError, simulate
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as exc:
+        print(f"companion simulate: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"companion simulate: {args.mission}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    controller = args.controller or getattr(mission, "controller", None) or "dq"
+    name = getattr(mission, "name", None) or Path(args.mission).stem
+    out_dir = Path(args.out) if args.out else Path("runs") / f"simulate-{name}-{controller}"
+    try:
+        result = simulate(mission, controller, seed=args.seed, attitude_path=args.attitude_path,
+                          out_dir=out_dir, plots=not args.no_plots)
+    except SimulationError as exc:
+        print(f"companion simulate: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"companion simulate: interrupted; partial log in {out_dir}", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        print(f"companion simulate: simulation failed: {type(exc).__name__}: {exc} "
+              f"(partial log in {out_dir})", file=sys.stderr)
+        return 1
+    print(f"mission {name}, controller {controller}, attitude path {args.attitude_path}, seed {args.seed}")
+    print_summary(result.summary, out_dir)
+    return 0 if result.completed else 1

@@ -1,0 +1,366 @@
+"""Monte Carlo robustness study (the paper's Sim 2): perturbed plants, disturbed inputs, two
+controllers flown on the same draws, compared run by run.
+
+Model of one run i (all draws from `SeedSequence(seed).spawn(runs)[i]`, so run i is the same
+whatever the number of workers and whichever controller flies it):
+
+- **parameter uncertainty**: the PLANT's m_v, m_l, l and each diagonal entry of J_v get white
+  Gaussian noise at SNR `snr_db` (default 35 dB): x' = x + N(0, σ²), σ = |x|·10^(−snr_db/20)
+  (≈ 1.8 % at 35 dB). The controllers keep the mission's nominal values.
+- **input disturbances**: a force on the UAV (ENU) and a torque on it (FLU), each per axis the
+  sum of a constant bias drawn once per run and white noise drawn every physics step, both with
+  σ at the same SNR relative to the nominal hover wrench: σ_F = m g · 10^(−snr_db/20),
+  σ_τ = (arm · m g / 4) · 10^(−snr_db/20) (one rotor's hover thrust on its arm). Implemented
+  with `sitl_sim.disturbance` (ConstantDisturbance + WhiteNoiseDisturbance with the run's own
+  Generator).
+- every controller in `controllers` flies the full mission on that plant with those
+  disturbances; metrics are taken over the Track phase, on time since Track began.
+
+Per run and controller: completed, L2 norm of the load position error over Track
+(sqrt(∫|e|² dt), m·s^0.5), max and RMS error, velocity smoothness (RMS jerk of the load and of
+the UAV velocity: second differences of the velocity at the control rate, m/s³). Across runs:
+mean/std of |e(t)| and of the load speed over time, per-controller statistics, and for each pair
+a paired comparison (runs where each is better, mean difference with a seeded percentile
+bootstrap 95 % CI). Runs go to a `multiprocessing` pool of `workers` processes; results are
+ordered by run index, so the output depends only on `seed` (and not on the worker count).
+No printing: progress goes to the `progress` callback.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing as mp
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+MONTECARLO_JSON = "montecarlo.json"
+DEFAULT_SNR_DB = 35.0
+BOOTSTRAP_RESAMPLES = 10_000
+
+
+def snr_sigma(x: float, snr_db: float) -> float:
+    """σ of white noise at `snr_db` on a value x: |x|·10^(−snr_db/20)."""
+    return abs(x) * 10.0 ** (-snr_db / 20.0)
+
+
+def run_generator(seed: int, run_index: int, runs: int) -> np.random.Generator:
+    """The Generator of run `run_index` (of `runs`), independent of the worker layout."""
+    seqs = np.random.SeedSequence(seed).spawn(runs)
+    return np.random.Generator(np.random.PCG64(seqs[run_index]))
+
+
+def perturb_params(params: Any, rng: np.random.Generator, snr_db: float = DEFAULT_SNR_DB) -> Any:
+    """`params` (a VehicleParams) with m_v, m_l, cable length and J_v diagonal perturbed."""
+    z = rng.standard_normal(6)
+    j = params.inertia_diag_kg_m2
+    return replace(
+        params,
+        m_v_kg=params.m_v_kg + snr_sigma(params.m_v_kg, snr_db) * float(z[0]),
+        m_l_kg=params.m_l_kg + snr_sigma(params.m_l_kg, snr_db) * float(z[1]),
+        cable_length_m=params.cable_length_m + snr_sigma(params.cable_length_m, snr_db) * float(z[2]),
+        inertia_diag_kg_m2=tuple(j[k] + snr_sigma(j[k], snr_db) * float(z[3 + k]) for k in range(3)),
+    )
+
+
+def make_disturbance(params: Any, rng: np.random.Generator, snr_db: float = DEFAULT_SNR_DB) -> Any:
+    """Constant bias + white noise on the UAV force and torque (see the module docstring)."""
+    from sitl_sim.disturbance import ConstantDisturbance, SumDisturbance, WhiteNoiseDisturbance
+
+    weight = params.m_total_kg * params.g_m_s2
+    sf = snr_sigma(weight, snr_db)
+    st = snr_sigma(params.arm_length_m * weight / 4.0, snr_db)
+    bias = rng.standard_normal(6)
+    noise_rng = np.random.Generator(np.random.PCG64(rng.integers(0, 2**63)))
+    return SumDisturbance(
+        ConstantDisturbance(force_enu_n=tuple(float(sf * b) for b in bias[:3]),
+                            torque_flu_nm=tuple(float(st * b) for b in bias[3:])),
+        WhiteNoiseDisturbance(force_std_n=(sf, sf, sf), torque_std_nm=(st, st, st), rng=noise_rng),
+    )
+
+
+def _track_arrays(rows: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
+    sel = [r for r in rows if str(r.get("mode", "")).lower() == "track"]
+    if not sel:
+        return {}
+
+    def col(k: str) -> np.ndarray:
+        return np.array([float(r.get(k, math.nan)) for r in sel])
+
+    t = col("t_s")
+    e = np.stack([col(f"pos_err_enu_m_{c}") for c in "xyz"], axis=1)
+    vl = np.stack([col(f"load_vel_enu_m_s_{c}") for c in "xyz"], axis=1)
+    vu = np.stack([col(f"uav_vel_enu_m_s_{c}") for c in "xyz"], axis=1)
+    vr = np.stack([col(f"ref_vel_enu_m_s_{c}") for c in "xyz"], axis=1)
+    return {"t": t - t[0], "e": e, "vl": vl, "vu": vu, "vr": vr}
+
+
+def _rms_jerk(v: np.ndarray, dt: float) -> float | None:
+    if len(v) < 3:
+        return None
+    j = (v[2:] - 2.0 * v[1:-1] + v[:-2]) / (dt * dt)
+    return float(np.sqrt(np.mean(np.sum(j * j, axis=1))))
+
+
+def run_metrics(rows: Sequence[dict[str, Any]], summary: dict[str, Any]) -> dict[str, Any]:
+    """Per-run metrics over the Track phase (see the module docstring) + the series for averaging."""
+    a = _track_arrays(rows)
+    out: dict[str, Any] = {
+        "completed": bool(summary.get("completed")),
+        "reason": summary.get("reason"),
+        "lift_time_s": summary.get("lift_time_s"),
+        "track_samples": 0,
+        "l2_err_m_s05": None,
+        "err_max_m": None,
+        "err_rms_m": None,
+        "load_rms_jerk_m_s3": None,
+        "uav_rms_jerk_m_s3": None,
+    }
+    if not a or len(a["t"]) < 2:
+        return out
+    t = a["t"]
+    dt = float(np.median(np.diff(t)))
+    en = np.linalg.norm(a["e"], axis=1)
+    finite = np.isfinite(en)
+    out.update(
+        track_samples=len(t),
+        l2_err_m_s05=float(math.sqrt(np.sum(en[finite] ** 2) * dt)),
+        err_max_m=float(en[finite].max()),
+        err_rms_m=float(np.sqrt(np.mean(en[finite] ** 2))),
+        load_rms_jerk_m_s3=_rms_jerk(a["vl"], dt),
+        uav_rms_jerk_m_s3=_rms_jerk(a["vu"], dt),
+    )
+    out["_series"] = {
+        "dt": dt,
+        "err_norm": en,
+        "load_speed": np.linalg.norm(a["vl"], axis=1),
+        "ref_speed": np.linalg.norm(a["vr"], axis=1),
+    }
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# one run (in a worker)
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(mission: Any, controllers: Sequence[str], seed: int, runs: int, snr_db: float,
+                 attitude_path: str, sim_kwargs: dict[str, Any]) -> None:
+    _WORKER.update(mission=mission, controllers=tuple(controllers), seed=seed, runs=runs, snr_db=snr_db,
+                   attitude_path=attitude_path, sim_kwargs=dict(sim_kwargs))
+
+
+def _nominal_plant(mission: Any) -> Any:
+    from companion.simulate import mission_vehicle
+
+    return mission_vehicle(mission)
+
+
+def one_run(i: int) -> dict[str, Any]:
+    """Run index i for every controller, on the same perturbed plant and disturbance draws."""
+    from companion.simulate import simulate
+
+    w = _WORKER
+    nominal = _nominal_plant(w["mission"])
+    out: dict[str, Any] = {"run": i}
+    for ctrl in w["controllers"]:
+        rng = run_generator(w["seed"], i, w["runs"])  # same draws for every controller
+        plant = perturb_params(nominal, rng, w["snr_db"])
+        dist = make_disturbance(nominal, rng, w["snr_db"])
+        sim_seed = int(rng.integers(0, 2**31))
+        if ctrl == w["controllers"][0]:
+            out["plant"] = {
+                "m_v_kg": plant.m_v_kg, "m_l_kg": plant.m_l_kg, "cable_length_m": plant.cable_length_m,
+                "inertia_diag_kg_m2": list(plant.inertia_diag_kg_m2),
+            }
+        t0 = time.perf_counter()
+        try:
+            res = simulate(w["mission"], ctrl, seed=sim_seed, attitude_path=w["attitude_path"],
+                           plant_params=plant, disturbance=dist, out_dir=None, **w["sim_kwargs"])
+            m = run_metrics(res.rows, res.summary)
+        except Exception as exc:  # one bad run must not kill the study; it is reported as failed
+            m = run_metrics([], {"completed": False, "reason": f"error: {type(exc).__name__}: {exc}"})
+        m["wall_s"] = time.perf_counter() - t0
+        out[ctrl] = m
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# statistics
+
+
+def bootstrap_ci(d: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP_RESAMPLES,
+                 level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap CI of the mean of `d`."""
+    if len(d) == 0:
+        return (math.nan, math.nan)
+    idx = rng.integers(0, len(d), size=(n, len(d)))
+    means = d[idx].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return (float(lo), float(hi))
+
+
+def _stats(x: list[float | None]) -> dict[str, Any]:
+    a = np.array([v for v in x if v is not None and math.isfinite(v)], dtype=float)
+    if a.size == 0:
+        return {"n": 0, "mean": None, "std": None, "median": None, "min": None, "max": None}
+    return {"n": int(a.size), "mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+            "median": float(np.median(a)), "min": float(a.min()), "max": float(a.max())}
+
+
+METRICS = ("l2_err_m_s05", "err_max_m", "err_rms_m", "load_rms_jerk_m_s3", "uav_rms_jerk_m_s3")
+
+
+def paired(runs: Sequence[dict[str, Any]], a: str, b: str, metric: str,
+           rng: np.random.Generator) -> dict[str, Any]:
+    """Paired comparison of `metric` (lower is better) between controllers a and b."""
+    pairs = [(r[a][metric], r[b][metric]) for r in runs
+             if r[a][metric] is not None and r[b][metric] is not None]
+    d = np.array([x - y for x, y in pairs], dtype=float)
+    lo, hi = bootstrap_ci(d, rng)
+    return {
+        "metric": metric,
+        "n_pairs": len(pairs),
+        f"{a}_better": int(np.sum(d < 0)),
+        f"{b}_better": int(np.sum(d > 0)),
+        "ties": int(np.sum(d == 0)),
+        "mean_diff": float(d.mean()) if d.size else None,
+        "diff": f"{a} - {b}",
+        "ci95_mean_diff": [lo, hi] if d.size else None,
+    }
+
+
+def aggregate(runs: list[dict[str, Any]], controllers: Sequence[str], seed: int) -> dict[str, Any]:
+    """Per-controller statistics, mean series over time, paired comparisons."""
+    per: dict[str, Any] = {}
+    series: dict[str, Any] = {}
+    lengths = [len(r[c]["_series"]["err_norm"]) for r in runs for c in controllers if "_series" in r[c]]
+    n_t = min(lengths) if lengths else 0
+    dt = next((r[c]["_series"]["dt"] for r in runs for c in controllers if "_series" in r[c]), 0.0)
+    series["t_s"] = (np.arange(n_t) * dt).tolist()
+    for c in controllers:
+        per[c] = {
+            "completed": int(sum(1 for r in runs if r[c]["completed"])),
+            "runs": len(runs),
+            **{m: _stats([r[c][m] for r in runs]) for m in METRICS},
+        }
+        with_series = [r[c]["_series"] for r in runs if "_series" in r[c]]
+        if with_series and n_t:
+            e = np.stack([s["err_norm"][:n_t] for s in with_series])
+            v = np.stack([s["load_speed"][:n_t] for s in with_series])
+            series[c] = {
+                "err_norm_mean_m": np.nanmean(e, axis=0).tolist(),
+                "err_norm_std_m": np.nanstd(e, axis=0).tolist(),
+                "load_speed_mean_m_s": np.nanmean(v, axis=0).tolist(),
+                "load_speed_std_m_s": np.nanstd(v, axis=0).tolist(),
+            }
+            if "ref_speed_m_s" not in series:
+                series["ref_speed_m_s"] = with_series[0]["ref_speed"][:n_t].tolist()
+        else:
+            series[c] = {"err_norm_mean_m": [], "err_norm_std_m": [], "load_speed_mean_m_s": [],
+                         "load_speed_std_m_s": []}
+    comparisons = []
+    boot_rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, 0xB007])))
+    for i, a in enumerate(controllers):
+        for b in controllers[i + 1:]:
+            for m in METRICS:
+                comparisons.append(paired(runs, a, b, m, boot_rng))
+    return {"per_controller": per, "series": series, "paired": comparisons}
+
+
+# ---------------------------------------------------------------------------------------------
+# the study
+
+
+def montecarlo(
+    mission: Any,
+    runs: int = 100,
+    controllers: Sequence[str] = ("dq", "geometric"),
+    seed: int = 0,
+    workers: int = 1,
+    out_dir: Path | str | None = None,
+    *,
+    snr_db: float = DEFAULT_SNR_DB,
+    attitude_path: str = "inner_loop",
+    plots: bool = True,
+    progress: Callable[[int], None] | None = None,
+    sim_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run the study; returns the `montecarlo.json` content (also written to `out_dir`)."""
+    import json
+
+    from companion.runlog import _clean_json
+
+    if runs < 1:
+        raise ValueError("runs must be >= 1")
+    if workers < 1:
+        raise ValueError("workers must be >= 1")
+    controllers = tuple(controllers)
+    sim_kwargs = dict(sim_kwargs or {})
+    wall0 = time.perf_counter()
+    initargs = (mission, controllers, seed, runs, snr_db, attitude_path, sim_kwargs)
+    results: list[dict[str, Any]] = []
+    if workers == 1:
+        _init_worker(*initargs)
+        for i in range(runs):
+            results.append(one_run(i))
+            if progress:
+                progress(1)
+    else:
+        methods = mp.get_all_start_methods()
+        ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+        with ctx.Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
+            for r in pool.imap(one_run, range(runs), chunksize=1):
+                results.append(r)
+                if progress:
+                    progress(1)
+    results.sort(key=lambda r: r["run"])
+    wall = time.perf_counter() - wall0
+    agg = aggregate(results, controllers, seed)
+    public_runs = [{k: ({kk: vv for kk, vv in v.items() if kk != "_series"} if isinstance(v, dict) else v)
+                    for k, v in r.items()} for r in results]
+    out: dict[str, Any] = {
+        "mission": getattr(mission, "name", None),
+        "runs": runs,
+        "controllers": list(controllers),
+        "seed": seed,
+        "workers": workers,
+        "snr_db": snr_db,
+        "attitude_path": attitude_path,
+        "sim_kwargs": {k: v for k, v in sim_kwargs.items()},
+        "disturbance_model": (
+            "per axis: constant bias N(0, σ²) + white noise N(0, σ²) every physics step; "
+            "σ_F = m g·10^(−snr/20) N on the UAV force (ENU), "
+            "σ_τ = (arm·m g/4)·10^(−snr/20) N·m on the UAV torque (FLU)"
+        ),
+        "parameter_model": (
+            "plant m_v, m_l, l, J_v(diag) each + N(0, (|x|·10^(−snr/20))²); controllers nominal"
+        ),
+        "wall_time_s": wall,
+        **agg,
+        "runs_detail": public_runs,
+    }
+    # keep "runs" the count; plots want the per-run list under "runs"
+    out = _clean_json(out)
+    if out_dir is not None:
+        od = Path(out_dir)
+        od.mkdir(parents=True, exist_ok=True)
+        tmp = od / (MONTECARLO_JSON + ".tmp")
+        tmp.write_text(json.dumps(out, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        tmp.replace(od / MONTECARLO_JSON)
+        if plots:
+            try:
+                from companion.plots import plot_montecarlo
+
+                out["figures"] = [str(p) for p in plot_montecarlo({**out, "runs": out["runs_detail"]}, od)]
+            except Exception as exc:
+                log.warning("Monte Carlo plots failed: %s", exc)
+    return out
