@@ -1,0 +1,138 @@
+"""Thrust-vector → attitude extraction, its analytic body-rate feed-forward, and the UAV attitude law.
+
+Pure core, plain floats. Shared by the DQ pose (slack) and load (taut) controllers.
+
+Extraction (paper eq:qvd with NOTES point 3 and any yaw): q_v^d = q_zd ⊗ q_t, where q_zd is the
+rotation by the desired yaw ψ about e3 and q_t is the shortest arc from the body z axis b = e3 to
+the desired force expressed in the yawed frame, f' = q_zd* ⊗ F_uI ⊗ q_zd. Then
+R(q_v^d) e3 = R_z(ψ) f'/|f'| = F_uI/|F_uI| exactly for every ψ (the paper's q_t, built from F_uI
+itself, only points the thrust right when ψ = 0). q_t's axis is horizontal, so ψ is the twist
+angle of a twist–swing decomposition of q_v^d about e3 (equal to the ZYX yaw when level).
+
+Attitude law (paper eq:drone controller / eq:tau_u, real part of eq:control zero):
+  q_e = q_d* ⊗ q, θ_e = rotation vector of q_e (shortest way), ω_d' = R_eᵀ ω_d, ω_e = ω − ω_d',
+  τ = J (−k_p θ_e − k_v ω_e − ω × ω_d' + R_eᵀ ω̇_d) + ω × J ω
+which is −J(k_p θ_e + k_v ω_e + a_v) with a_v = −J⁻¹ ω × Jω plus the E_{q_e*} ξ_d feed-forward
+(its real part d/dt(R_eᵀ ω_d) = R_eᵀ ω̇_d − ω × ω_d'). Closed loop: θ̈_e ≈ −k_p θ_e − k_v θ̇_e.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.dq import Quaternion
+from companion.state import QuatWXYZ, Vec3
+
+__all__ = ["attitude_error", "attitude_torque", "body_rates_from_force", "force_to_attitude"]
+
+_new = tuple.__new__
+
+
+def _yaw_quat(yaw_rad: float) -> Quaternion:
+    h = 0.5 * yaw_rad
+    return _new(Quaternion, (math.cos(h), 0.0, 0.0, math.sin(h)))
+
+
+def force_to_attitude(force_enu_n: Vec3, yaw_rad: float) -> tuple[Quaternion, Quaternion, Vec3]:
+    """(q_v^d, q_t, u): the desired attitude, its swing part and u = f'/|f'| (the desired thrust
+    direction in the yawed frame). A zero force gives a level attitude with the desired yaw."""
+    c = math.cos(yaw_rad)
+    s = math.sin(yaw_rad)
+    fx, fy, fz = force_enu_n
+    # f' = R_z(ψ)ᵀ F
+    px = c * fx + s * fy
+    py = -s * fx + c * fy
+    n = math.sqrt(px * px + py * py + fz * fz)
+    q_z = _yaw_quat(yaw_rad)
+    if n < 1e-12:
+        return q_z, Quaternion.identity(), (0.0, 0.0, 1.0)
+    ux, uy, uz = px / n, py / n, fz / n
+    w = 1.0 + uz
+    if w < 1e-9:
+        # thrust straight down: half turn about the yawed x axis
+        q_t = _new(Quaternion, (0.0, 1.0, 0.0, 0.0))
+    else:
+        # shortest arc e3 → u: (1 + e3·u, e3 × u) normalised; e3 × u = (−u_y, u_x, 0)
+        k = 1.0 / math.sqrt(2.0 * w)
+        q_t = _new(Quaternion, (w * k, -uy * k, ux * k, 0.0))
+    return q_z * q_t, q_t, (ux, uy, uz)
+
+
+def body_rates_from_force(
+    force_enu_n: Vec3, dforce_enu_n_s: Vec3, yaw_rad: float, yaw_rate_rad_s: float
+) -> Vec3:
+    """Body angular velocity (FLU) of q_v^d(t) = force_to_attitude(F(t), ψ(t)) given Ḟ and ψ̇.
+
+    Analytic: with u = f'/|f'|, u̇ = (I − u uᵀ) ḟ'/|f'| and ḟ' = R_zᵀ Ḟ − ψ̇ e3 × f', the swing's
+    angular velocity (yawed frame) is ω_t = u × u̇ − (u_x u̇_y − u_y u̇_x)/(1 + u_z) u, and the body
+    rate is R_tᵀ(ψ̇ e3 + ω_t)."""
+    c = math.cos(yaw_rad)
+    s = math.sin(yaw_rad)
+    fx, fy, fz = force_enu_n
+    dfx, dfy, dfz = dforce_enu_n_s
+    px = c * fx + s * fy
+    py = -s * fx + c * fy
+    n = math.sqrt(px * px + py * py + fz * fz)
+    if n < 1e-9:
+        return (0.0, 0.0, yaw_rate_rad_s)
+    # ḟ' = R_zᵀ Ḟ − ψ̇ e3 × f'  (e3 × f' = (−f'_y, f'_x, 0))
+    dpx = c * dfx + s * dfy + yaw_rate_rad_s * py
+    dpy = -s * dfx + c * dfy - yaw_rate_rad_s * px
+    dpz = dfz
+    ux, uy, uz = px / n, py / n, fz / n
+    r = (ux * dpx + uy * dpy + uz * dpz) / n
+    dux, duy, duz = dpx / n - r * ux, dpy / n - r * uy, dpz / n - r * uz
+    if uz < -1.0 + 1e-9:
+        twist = 0.0
+    else:
+        twist = -(ux * duy - uy * dux) / (1.0 + uz)
+    # ω_t = u × u̇ + twist u, plus ψ̇ e3
+    wx = uy * duz - uz * duy + twist * ux
+    wy = uz * dux - ux * duz + twist * uy
+    wz = ux * duy - uy * dux + twist * uz + yaw_rate_rad_s
+    _, q_t, _ = force_to_attitude(force_enu_n, yaw_rad)
+    return q_t.rotate_inverse((wx, wy, wz))
+
+
+def attitude_error(quat_wxyz: QuatWXYZ, quat_d: QuatWXYZ) -> tuple[Vec3, Quaternion]:
+    """(θ_e, q_e): q_e = q_d* ⊗ q on the w ≥ 0 hemisphere and its rotation vector (body frame)."""
+    qd = quat_d if type(quat_d) is Quaternion else _new(Quaternion, tuple(quat_d))
+    q = quat_wxyz if type(quat_wxyz) is Quaternion else _new(Quaternion, tuple(quat_wxyz))
+    e0, e1, e2, e3 = qd.conj() * q
+    if e0 < 0.0:
+        e0, e1, e2, e3 = -e0, -e1, -e2, -e3
+    sv = math.sqrt(e1 * e1 + e2 * e2 + e3 * e3)
+    f = 2.0 * math.atan2(sv, e0) / sv if sv > 1e-12 else 2.0 / max(e0, 1e-12)
+    return (e1 * f, e2 * f, e3 * f), _new(Quaternion, (e0, e1, e2, e3))
+
+
+def attitude_torque(
+    inertia_diag_kg_m2: Vec3,
+    quat_wxyz: QuatWXYZ,
+    omega_flu_rad_s: Vec3,
+    quat_d: QuatWXYZ,
+    omega_d_flu_rad_s: Vec3,
+    k_p: Vec3,
+    k_v: Vec3,
+    domega_d_flu_rad_s2: Vec3 = (0.0, 0.0, 0.0),
+) -> tuple[Vec3, Vec3]:
+    """(τ [N m, FLU], θ_e [rad]) of the attitude law in the module docstring."""
+    th, q_e = attitude_error(quat_wxyz, quat_d)
+    wdx, wdy, wdz = q_e.rotate_inverse(omega_d_flu_rad_s)  # ω_d' = R_eᵀ ω_d
+    ax, ay, az = q_e.rotate_inverse(domega_d_flu_rad_s2)
+    wx, wy, wz = omega_flu_rad_s
+    jx, jy, jz = inertia_diag_kg_m2
+    # ω × ω_d'
+    cx = wy * wdz - wz * wdy
+    cy = wz * wdx - wx * wdz
+    cz = wx * wdy - wy * wdx
+    # ω × Jω
+    gx = wy * jz * wz - wz * jy * wy
+    gy = wz * jx * wx - wx * jz * wz
+    gz = wx * jy * wy - wy * jx * wx
+    tau = (
+        jx * (-k_p[0] * th[0] - k_v[0] * (wx - wdx) - cx + ax) + gx,
+        jy * (-k_p[1] * th[1] - k_v[1] * (wy - wdy) - cy + ay) + gy,
+        jz * (-k_p[2] * th[2] - k_v[2] * (wz - wdz) - cz + az) + gz,
+    )
+    return tau, th
