@@ -1,0 +1,151 @@
+"""companion.simulate: the closed loop (with small stand-in mode machines over the real plant)
+and `simulate` on the shipped missions."""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from companion.runlog import COLUMNS, CSV_NAME, SUMMARY_NAME, RunLog
+from companion.simulate import (
+    MeasurementNoise,
+    SimulationError,
+    TorqueActuator,
+    add_noise,
+    cargo_state_from_plant,
+    run_loop,
+)
+from companion.state import CargoState, Command, Reference
+from sitl_sim.params import load_vehicle
+from sitl_sim.physics import Plant
+
+REPO = Path(__file__).resolve().parent.parent
+MISSIONS = REPO / "config" / "missions"
+
+
+# ------------------------------------------------------------------ stand-ins (tests only)
+@dataclass
+class _Step:
+    t_s: float
+    mode: str
+    reference: Reference
+    command: Command
+    done: bool = False
+    aborted: bool = False
+    reason: str = ""
+
+
+@dataclass
+class _HoverMachine:
+    """Stand-in mode machine: a PD altitude hold of the hanging load, 'Hold' then 'Track' after
+    `switch_s`, done at `done_s` (or never)."""
+
+    mass_kg: float
+    switch_s: float = 0.5
+    done_s: float | None = 1.0
+    fail_at_s: float | None = None
+    transitions: list[tuple[float, str, str, str]] = field(default_factory=list)
+    mode: str = "Hold"
+
+    def step(self, s: CargoState) -> _Step:
+        if self.fail_at_s is not None and s.t_s >= self.fail_at_s:
+            raise RuntimeError("stand-in failure")
+        if self.mode == "Hold" and s.t_s >= self.switch_s - 1e-9:
+            self.transitions.append((s.t_s, "Hold", "Track", "timer"))
+            self.mode = "Track"
+        ref = Reference(t_s=s.t_s, pos_enu_m=(0.0, 0.0, 1.0))
+        f = self.mass_kg * 9.81 + 2.0 * (1.0 - s.load_pos_enu_m[2]) - 1.5 * s.load_vel_enu_m_s[2]
+        cmd = Command(quat_wxyz=(1.0, 0.0, 0.0, 0.0), thrust_n=f)
+        done = self.done_s is not None and s.t_s >= self.done_s - 1e-9
+        return _Step(s.t_s, self.mode, ref, cmd, done=done, reason="done" if done else "")
+
+
+def _plant(dt: float = 0.002) -> Plant:
+    params = load_vehicle()
+    plant = Plant(params, dt, np.random.default_rng(0))
+    plant.set_state(uav_pos_enu_m=(0.0, 0.0, 1.0 + params.cable_length_m), load_pos_enu_m=(0.0, 0.0, 1.0))
+    return plant
+
+
+def _loop(machine: Any, plant: Plant, runlog: RunLog | None = None, max_time_s: float = 5.0):
+    return run_loop(machine, TorqueActuator(plant, plant.dt_s), lambda: cargo_state_from_plant(plant.state),
+                    control_dt_s=0.01, max_time_s=max_time_s, runlog=runlog)
+
+
+def test_run_loop_forwards_transitions_and_stops_when_done(tmp_path: Path) -> None:
+    plant = _plant()
+    m = _HoverMachine(plant.params.m_total_kg)
+    with RunLog(tmp_path) as rl:
+        out = _loop(m, plant, rl)
+        rl.close(rl.summarize(completed=out.completed, reason=out.reason))
+    assert out.completed and out.reason == "done"
+    assert [(round(t.t_s, 2), t.from_mode, t.to_mode) for t in out.transitions] == [(0.5, "Hold", "Track")]
+    ts = [r["t_s"] for r in out.rows]
+    assert len(ts) == 101 and ts[0] == 0.0 and ts[-1] == pytest.approx(1.0)
+    assert np.allclose(np.diff(ts), 0.01)
+    s = json.loads((tmp_path / SUMMARY_NAME).read_text())
+    assert [p["mode"] for p in s["phases"]] == ["Hold", "Track"]
+    # hovering the hanging load: it stays at its reference height
+    assert s["track"]["load_pos_err_max_m"] < 1e-3
+
+
+def test_run_loop_timeout_is_not_completed() -> None:
+    plant = _plant()
+    out = _loop(_HoverMachine(plant.params.m_total_kg, done_s=None), plant, max_time_s=0.3)
+    assert not out.completed and out.reason.startswith("timeout")
+    assert len(out.rows) == 31
+
+
+def test_run_loop_detects_divergence() -> None:
+    plant = _plant()
+
+    def measure() -> CargoState:
+        s = cargo_state_from_plant(plant.state)
+        if s.t_s > 0.205:  # a state estimate gone bad
+            return CargoState(s.t_s, (float("nan"), 0.0, 1.3), s.uav_vel_enu_m_s, s.uav_quat_wxyz,
+                              s.uav_omega_flu_rad_s, s.load_pos_enu_m, s.load_vel_enu_m_s)
+        return s
+
+    m = _HoverMachine(plant.params.m_total_kg, done_s=None)
+    out = run_loop(m, TorqueActuator(plant, plant.dt_s), measure, control_dt_s=0.01, max_time_s=5.0)
+    assert not out.completed and out.reason.startswith("diverged: non-finite state at t=0.21")
+    assert len(out.rows) == 21
+
+
+def test_exception_mid_run_leaves_closed_csv_and_incomplete_summary(tmp_path: Path) -> None:
+    plant = _plant()
+    m = _HoverMachine(plant.params.m_total_kg, done_s=None, fail_at_s=0.25)
+    with pytest.raises(RuntimeError, match="stand-in failure"), RunLog(tmp_path) as rl:
+        _loop(m, plant, rl)
+    with open(tmp_path / CSV_NAME, newline="") as fh:
+        lines = list(csv.reader(fh))
+    assert lines[0] == COLUMNS and len(lines) == 1 + 25
+    s = json.loads((tmp_path / SUMMARY_NAME).read_text())
+    assert s["completed"] is False and "stand-in failure" in s["reason"]
+
+
+def test_measurement_noise_is_seeded_and_sized() -> None:
+    s = cargo_state_from_plant(_plant().state)
+    noise = MeasurementNoise(pos_m=0.01, att_rad=0.01)
+    a = [add_noise(s, noise, np.random.default_rng(5)) for _ in range(2)]
+    assert a[0] == a[1]
+    rng = np.random.default_rng(1)
+    d = np.array([np.subtract(add_noise(s, noise, rng).load_pos_enu_m, s.load_pos_enu_m)
+                  for _ in range(2000)])
+    assert d.std() == pytest.approx(0.01, rel=0.1)
+    q = add_noise(s, noise, rng).uav_quat_wxyz
+    assert np.linalg.norm(q) == pytest.approx(1.0)
+    assert add_noise(s, MeasurementNoise(), rng) is s
+
+
+def test_bad_attitude_path_is_rejected() -> None:
+    from companion.simulate import simulate
+
+    with pytest.raises(SimulationError, match="attitude_path"):
+        simulate(None, "dq", attitude_path="wrench")
