@@ -1,0 +1,125 @@
+"""`companion montecarlo MISSION.yaml`: the paper's Sim 2 robustness study.
+
+    companion montecarlo MISSION.yaml [--runs 100] [--controllers dq,geometric] [--seed N]
+                         [--workers K] [--out DIR] [--snr-db 35] [--attitude-path inner_loop|torque]
+                         [--no-plots] [--no-progress]
+
+Each run perturbs the plant's m_v, m_l, l, J_v at the given SNR and disturbs the UAV's force and
+torque; every controller flies the same draws (see companion.montecarlo). Writes
+DIR/montecarlo.json (default runs/montecarlo-<mission>/) and the figures; prints per-controller
+statistics and the paired comparison. A progress bar goes to stderr. Exit 0 when every run of
+every controller completed, 1 otherwise, 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+KINDS = ("dq", "geometric")
+
+
+def _controllers(text: str) -> list[str]:
+    items = [c.strip() for c in text.split(",") if c.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("expected a comma-separated list, e.g. dq,geometric")
+    for c in items:
+        if c not in KINDS:
+            raise argparse.ArgumentTypeError(f"unknown controller {c!r} (expected {', '.join(KINDS)})")
+    if len(set(items)) != len(items):
+        raise argparse.ArgumentTypeError("a controller is listed twice")
+    return items
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", metavar="MISSION.yaml", help="mission file (config/missions/...)")
+    parser.add_argument("--runs", type=_positive_int, default=100, help="number of runs (default 100)")
+    parser.add_argument("--controllers", type=_controllers, default=["dq", "geometric"],
+                        help="comma-separated controller families (default dq,geometric)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every draw (default 0)")
+    parser.add_argument("--workers", type=_positive_int, default=min(2, os.cpu_count() or 1),
+                        help="worker processes (default min(2, cores))")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="output directory (default runs/montecarlo-<mission>/)")
+    parser.add_argument("--snr-db", type=float, default=35.0,
+                        help="SNR of the parameter and input noise (default 35)")
+    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="inner_loop",
+                        help="as for simulate (default inner_loop)")
+    parser.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _f(x: Any, nd: int = 4) -> str:
+    return "n/a" if x is None else f"{x:.{nd}g}"
+
+
+def print_report(res: dict[str, Any], out_dir: Path) -> None:
+    print(f"Monte Carlo: mission {res['mission']}, {res['runs']} runs x "
+          f"{len(res['controllers'])} controllers, "
+          f"seed {res['seed']}, SNR {res['snr_db']:g} dB, {res['workers']} workers, "
+          f"{res['wall_time_s']:.1f} s wall")
+    for c in res["controllers"]:
+        p = res["per_controller"][c]
+        l2 = p["l2_err_m_s05"]
+        print(f"  {c:<10} completed {p['completed']}/{p['runs']}; L2 error mean {_f(l2['mean'])} "
+              f"(sd {_f(l2['std'])}) m·s^0.5; max error mean {_f(p['err_max_m']['mean'])} m; "
+              f"load RMS jerk mean {_f(p['load_rms_jerk_m_s3']['mean'])} m/s³")
+    for cmp in res["paired"]:
+        if cmp["metric"] not in ("l2_err_m_s05", "load_rms_jerk_m_s3"):
+            continue
+        keys = [k for k in cmp if k.endswith("_better")]
+        wins = ", ".join(f"{k.removesuffix('_better')} better in {cmp[k]}" for k in keys)
+        ci = cmp["ci95_mean_diff"]
+        ci_txt = f"[{_f(ci[0])}, {_f(ci[1])}]" if ci else "n/a"
+        print(f"  paired {cmp['metric']} ({cmp['diff']}): {wins}; mean diff {_f(cmp['mean_diff'])}, "
+              f"95% bootstrap CI {ci_txt}")
+    print(f"results: {out_dir}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.mission import MissionError, load_mission
+    from companion.montecarlo import montecarlo
+    from companion.simulate import SimulationError
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as exc:
+        print(f"companion montecarlo: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"companion montecarlo: {args.mission}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    name = getattr(mission, "name", None) or Path(args.mission).stem
+    out_dir = Path(args.out) if args.out else Path("runs") / f"montecarlo-{name}"
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.runs, desc="montecarlo", unit="run", file=sys.stderr)
+    try:
+        res = montecarlo(mission, runs=args.runs, controllers=args.controllers, seed=args.seed,
+                         workers=args.workers, out_dir=out_dir, snr_db=args.snr_db,
+                         attitude_path=args.attitude_path, plots=not args.no_plots,
+                         progress=bar.update if bar is not None else None)
+    except (SimulationError, ValueError) as exc:
+        print(f"companion montecarlo: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if bar is not None:
+            bar.close()
+    print_report(res, out_dir)
+    ok = all(res["per_controller"][c]["completed"] == res["runs"] for c in res["controllers"])
+    return 0 if ok else 1
