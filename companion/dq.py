@@ -365,7 +365,10 @@ class Quaternion(tuple):
         n = _hypot(w, s)
         if n == 0.0:
             raise ValueError("log of a zero quaternion")
-        f = _atan2(s, w) / s if s > 0.0 else (1.0 / w if w > 0.0 else 0.0)
+        if s == 0.0:
+            # real quaternion: log(−|q|) = ln|q| + π n for any unit n; we pick n = x
+            return _new(Quaternion, (math.log(n), 0.0 if w > 0.0 else math.pi, 0.0, 0.0))
+        f = _atan2(s, w) / s
         return _new(Quaternion, (math.log(n), x * f, y * f, z * f))
 
     def exp(self) -> Quaternion:
@@ -657,14 +660,14 @@ class DualQuaternion(tuple):
 
     # -- log / exp --------------------------------------------------------------------------
     def log(self) -> DualQuaternion:
-        """The screw logarithm: exp(log(q̂)) == q̂.
+        """The screw logarithm of the pose, the shortest way round: exp(log(q̂)) == q̂.canonical().
 
-        For a unit q̂ = exp(½(θ n + ε s)) the result is the dual vector ½(θ n) + ε ½ s, where
-        θ n is the rotation vector and s the screw's translational part (for a pure
-        translation s = t; in general s ≠ t — see log_decoupled for the paper's ln). Robust
-        near zero rotation and near π; undefined only at the 2π rotation r = −1 with d ≠ 0.
-        A non-unit q̂ gets the dual-number log of its norm in the scalar parts.
-        No hemisphere flip: call canonical() first for the shortest-way-round log.
+        q̂ and −q̂ are the same pose; the log is taken of the one with real w ≥ 0, so the
+        rotation angle is ≤ π and the result is well conditioned everywhere (no blow-up next
+        to the 2π turn r = −1). For a unit q̂ the result is the dual vector ½ θ n + ε ½ s: θ n
+        the rotation vector, s the screw's translational part (s = t for a pure translation,
+        s ≠ t in general — see log_decoupled for the paper's ln). Exact near zero rotation and
+        near π. A non-unit q̂ gets the dual-number log of its norm in the scalar parts.
         """
         r0, r1, r2, r3, d0, d1, d2, d3 = self
         n2 = r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3
@@ -676,25 +679,30 @@ class DualQuaternion(tuple):
             lg = u.log()
             return _new(DualQuaternion, (math.log(na), lg[1], lg[2], lg[3], nb / na, lg[5], lg[6], lg[7]))
         s = _hypot(r1, r2, r3)
-        phi = _atan2(s, r0)  # half rotation angle ∈ [0, π]
-        f = phi / s if s > 0.0 else 1.0 / r0 if r0 > 0.0 else 0.0
-        ax, ay, az = r1 * f, r2 * f, r3 * f  # a = φ n
-        sc = _sinc(phi)
-        if sc < 1e-12:
-            raise ValueError("log undefined for the 2π rotation (real part −1)")
-        adotb = -d0 / sc
-        c = _dsinc_over_x(phi) * adotb
+        if r0 < 0.0:  # the same pose with w ≥ 0: rotation angle ≤ π, well conditioned
+            r0, r1, r2, r3, d0, d1, d2, d3 = -r0, -r1, -r2, -r3, -d0, -d1, -d2, -d3
+        if s == 0.0:
+            return _new(DualQuaternion, (0.0, 0.0, 0.0, 0.0, 0.0, d1, d2, d3))
+        # r = (cos φ, sin φ n) with s = sin φ; log = a + ε b, a = φ n. From exp:
+        #   d0 = −sin φ (b·n),  d·n = cos φ (b·n),  d⊥ = (sin φ / φ) b⊥
+        # so b·n = cos φ (d·n) − sin φ d0 is well conditioned for every φ, and only b⊥ needs a
+        # division (by sin φ / φ ≥ 2/π, since φ ≤ π/2 after the hemisphere flip).
+        phi = _atan2(s, r0)  # half the rotation angle, ∈ [0, π/2]
+        nx, ny, nz = r1 / s, r2 / s, r3 / s
+        dn = d1 * nx + d2 * ny + d3 * nz
+        bpar = r0 * dn - s * d0
+        isc = phi / s
         return _new(
             DualQuaternion,
             (
                 0.0,
-                ax,
-                ay,
-                az,
+                phi * nx,
+                phi * ny,
+                phi * nz,
                 0.0,
-                (d1 - c * ax) / sc,
-                (d2 - c * ay) / sc,
-                (d3 - c * az) / sc,
+                (d1 - dn * nx) * isc + bpar * nx,
+                (d2 - dn * ny) * isc + bpar * ny,
+                (d3 - dn * nz) * isc + bpar * nz,
             ),
         )
 
