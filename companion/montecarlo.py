@@ -4,15 +4,15 @@ controllers flown on the same draws, compared run by run.
 Model of one run i (all draws from `SeedSequence(seed).spawn(runs)[i]`, so run i is the same
 whatever the number of workers and whichever controller flies it):
 
-- **parameter uncertainty**: the PLANT's m_v, m_l, l and each diagonal entry of J_v get white
-  Gaussian noise at SNR `snr_db` (default 35 dB): x' = x + N(0, σ²), σ = |x|·10^(−snr_db/20)
-  (≈ 1.8 % at 35 dB). The controllers keep the mission's nominal values.
-- **input disturbances**: a force on the UAV (ENU) and a torque on it (FLU), each per axis the
-  sum of a constant bias drawn once per run and white noise drawn every physics step, both with
-  σ at the same SNR relative to the nominal hover wrench: σ_F = m g · 10^(−snr_db/20),
-  σ_τ = (arm · m g / 4) · 10^(−snr_db/20) (one rotor's hover thrust on its arm). Implemented
-  with `sitl_sim.disturbance` (ConstantDisturbance + WhiteNoiseDisturbance with the run's own
-  Generator).
+- **parameter uncertainty**: the PLANT's parameters named in the mission's
+  `montecarlo.perturb` (default m_v, m_l, l and each diagonal entry of J_v) get white Gaussian
+  noise at SNR `snr_db` (mission `montecarlo.snr_db`, default 35 dB): x' = x + N(0, σ²),
+  σ = |x|·10^(−snr_db/20) (≈ 1.8 % at 35 dB). The controllers keep the nominal values.
+- **input disturbances** (mission `montecarlo.disturbance`): a force on the UAV (ENU, N) and a
+  torque on it (FLU, N·m), per axis with standard deviations force_sigma_n / torque_sigma_nm,
+  `model` none | constant (one draw per run) | white (a new draw every control period, held) |
+  ou (Ornstein-Uhlenbeck with time constant tau_s; the default), drawn from the run's own
+  Generator so every controller meets the same disturbance signal.
 - every controller in `controllers` flies the full mission on that plant with those
   disturbances; metrics are taken over the Track phase, on time since Track began.
 
@@ -57,33 +57,97 @@ def run_generator(seed: int, run_index: int, runs: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(seqs[run_index]))
 
 
-def perturb_params(params: Any, rng: np.random.Generator, snr_db: float = DEFAULT_SNR_DB) -> Any:
-    """`params` (a VehicleParams) with m_v, m_l, cable length and J_v diagonal perturbed."""
+PERTURBABLE = ("m_v", "m_l", "cable_length", "inertia")
+
+
+def perturb_params(params: Any, rng: np.random.Generator, snr_db: float = DEFAULT_SNR_DB,
+                   perturb: Sequence[str] = PERTURBABLE) -> Any:
+    """`params` (a VehicleParams) with m_v, m_l, cable length and the J_v diagonal perturbed
+    (only those named in `perturb`; six normals are drawn either way, so the draws of the other
+    parameters do not depend on the selection)."""
     z = rng.standard_normal(6)
     j = params.inertia_diag_kg_m2
+    on = set(perturb)
+
+    def pert(x: float, k: int, name: str) -> float:
+        return x + snr_sigma(x, snr_db) * float(z[k]) if name in on else x
+
     return replace(
         params,
-        m_v_kg=params.m_v_kg + snr_sigma(params.m_v_kg, snr_db) * float(z[0]),
-        m_l_kg=params.m_l_kg + snr_sigma(params.m_l_kg, snr_db) * float(z[1]),
-        cable_length_m=params.cable_length_m + snr_sigma(params.cable_length_m, snr_db) * float(z[2]),
-        inertia_diag_kg_m2=tuple(j[k] + snr_sigma(j[k], snr_db) * float(z[3 + k]) for k in range(3)),
+        m_v_kg=pert(params.m_v_kg, 0, "m_v"),
+        m_l_kg=pert(params.m_l_kg, 1, "m_l"),
+        cable_length_m=pert(params.cable_length_m, 2, "cable_length"),
+        inertia_diag_kg_m2=tuple(pert(j[k], 3 + k, "inertia") for k in range(3)),
     )
 
 
-def make_disturbance(params: Any, rng: np.random.Generator, snr_db: float = DEFAULT_SNR_DB) -> Any:
-    """Constant bias + white noise on the UAV force and torque (see the module docstring)."""
-    from sitl_sim.disturbance import ConstantDisturbance, SumDisturbance, WhiteNoiseDisturbance
+class HeldWhiteDisturbance:
+    """Zero-mean Gaussian force (ENU) and torque (FLU) on the UAV, a new draw every `hold_s`
+    (the control period), held in between; its own Generator, so it is the same sequence for
+    every controller."""
 
-    weight = params.m_total_kg * params.g_m_s2
-    sf = snr_sigma(weight, snr_db)
-    st = snr_sigma(params.arm_length_m * weight / 4.0, snr_db)
-    bias = rng.standard_normal(6)
-    noise_rng = np.random.Generator(np.random.PCG64(rng.integers(0, 2**63)))
-    return SumDisturbance(
-        ConstantDisturbance(force_enu_n=tuple(float(sf * b) for b in bias[:3]),
-                            torque_flu_nm=tuple(float(st * b) for b in bias[3:])),
-        WhiteNoiseDisturbance(force_std_n=(sf, sf, sf), torque_std_nm=(st, st, st), rng=noise_rng),
-    )
+    def __init__(self, force_sigma_n: float, torque_sigma_nm: float, hold_s: float,
+                 rng: np.random.Generator) -> None:
+        self.fs, self.ts, self.hold_s, self.rng = force_sigma_n, torque_sigma_nm, hold_s, rng
+        self._next_t = -math.inf
+        self._sample: Any = None
+
+    def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
+        from sitl_sim.disturbance import DisturbanceSample
+
+        if t_s >= self._next_t - 1e-12:
+            z = self.rng.standard_normal(6)
+            self._sample = DisturbanceSample(
+                force_enu_n=(self.fs * z[0], self.fs * z[1], self.fs * z[2]),
+                torque_flu_nm=(self.ts * z[3], self.ts * z[4], self.ts * z[5]),
+            )
+            self._next_t = (t_s if self._next_t == -math.inf else self._next_t) + self.hold_s
+        return self._sample
+
+
+class OUDisturbance:
+    """Ornstein-Uhlenbeck (first-order Gauss-Markov) force and torque on the UAV: per axis
+    x' = −x/τ + noise, stationary standard deviation σ, started from its stationary law and
+    propagated exactly per physics step (x ← a x + σ√(1−a²) n, a = e^(−dt/τ))."""
+
+    def __init__(self, force_sigma_n: float, torque_sigma_nm: float, tau_s: float,
+                 rng: np.random.Generator) -> None:
+        self.sig = np.array([force_sigma_n] * 3 + [torque_sigma_nm] * 3, dtype=float)
+        self.tau_s = tau_s
+        self.rng = rng
+        self.x = self.sig * rng.standard_normal(6)
+        self._last_t: float | None = None
+
+    def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
+        from sitl_sim.disturbance import DisturbanceSample
+
+        if self._last_t is not None and t_s > self._last_t:
+            a = math.exp(-(t_s - self._last_t) / self.tau_s)
+            self.x = a * self.x + self.sig * math.sqrt(1.0 - a * a) * self.rng.standard_normal(6)
+        self._last_t = t_s
+        x = self.x.tolist()
+        return DisturbanceSample(force_enu_n=(x[0], x[1], x[2]), torque_flu_nm=(x[3], x[4], x[5]))
+
+
+def make_disturbance(model: str, force_sigma_n: float, torque_sigma_nm: float, tau_s: float,
+                     control_dt_s: float, rng: np.random.Generator) -> Any:
+    """The input disturbance of one run: `model` none | constant (one draw per run, held) |
+    white (a draw per control period) | ou (Ornstein-Uhlenbeck, time constant tau_s), with
+    per-axis standard deviations on the UAV force (N, ENU) and torque (N·m, FLU)."""
+    from sitl_sim.disturbance import ConstantDisturbance
+
+    own = np.random.Generator(np.random.PCG64(int(rng.integers(0, 2**63))))
+    if model == "none":
+        return None
+    if model == "constant":
+        z = own.standard_normal(6)
+        return ConstantDisturbance(force_enu_n=tuple(float(force_sigma_n * v) for v in z[:3]),
+                                   torque_flu_nm=tuple(float(torque_sigma_nm * v) for v in z[3:]))
+    if model == "white":
+        return HeldWhiteDisturbance(force_sigma_n, torque_sigma_nm, control_dt_s, own)
+    if model == "ou":
+        return OUDisturbance(force_sigma_n, torque_sigma_nm, tau_s, own)
+    raise ValueError(f"unknown disturbance model {model!r}")
 
 
 def _track_arrays(rows: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
@@ -169,21 +233,25 @@ def one_run(i: int) -> dict[str, Any]:
     from companion.simulate import simulate
 
     w = _WORKER
-    nominal = _nominal_plant(w["mission"])
+    mission = w["mission"]
+    nominal = _nominal_plant(mission)
+    mc = mission.montecarlo
+    dm = mc.disturbance
+    control_dt = 1.0 / float(mission.sim.control_rate_hz)
     out: dict[str, Any] = {"run": i}
     for ctrl in w["controllers"]:
         rng = run_generator(w["seed"], i, w["runs"])  # same draws for every controller
-        plant = perturb_params(nominal, rng, w["snr_db"])
-        dist = make_disturbance(nominal, rng, w["snr_db"])
+        plant = perturb_params(nominal, rng, w["snr_db"], mc.perturb)
+        dist = make_disturbance(dm.model, dm.force_sigma_n, dm.torque_sigma_nm, dm.tau_s, control_dt, rng)
         sim_seed = int(rng.integers(0, 2**31))
-        if ctrl == w["controllers"][0]:
+        if "plant" not in out:
             out["plant"] = {
                 "m_v_kg": plant.m_v_kg, "m_l_kg": plant.m_l_kg, "cable_length_m": plant.cable_length_m,
                 "inertia_diag_kg_m2": list(plant.inertia_diag_kg_m2),
             }
         t0 = time.perf_counter()
         try:
-            res = simulate(w["mission"], ctrl, seed=sim_seed, attitude_path=w["attitude_path"],
+            res = simulate(mission, ctrl, seed=sim_seed, attitude_path=w["attitude_path"],
                            plant_params=plant, disturbance=dist, out_dir=None, **w["sim_kwargs"])
             m = run_metrics(res.rows, res.summary)
         except Exception as exc:  # one bad run must not kill the study; it is reported as failed
@@ -288,8 +356,8 @@ def montecarlo(
     workers: int = 1,
     out_dir: Path | str | None = None,
     *,
-    snr_db: float = DEFAULT_SNR_DB,
-    attitude_path: str = "inner_loop",
+    snr_db: float | None = None,
+    attitude_path: str | None = None,
     plots: bool = True,
     progress: Callable[[int], None] | None = None,
     sim_kwargs: dict[str, Any] | None = None,
@@ -305,6 +373,11 @@ def montecarlo(
         raise ValueError("workers must be >= 1")
     controllers = tuple(controllers)
     sim_kwargs = dict(sim_kwargs or {})
+    if snr_db is None:
+        snr_db = float(mission.montecarlo.snr_db)
+    if attitude_path is None:
+        attitude_path = str(mission.sim.attitude_path)
+    dm = mission.montecarlo.disturbance
     wall0 = time.perf_counter()
     initargs = (mission, controllers, seed, runs, snr_db, attitude_path, sim_kwargs)
     results: list[dict[str, Any]] = []
@@ -336,14 +409,12 @@ def montecarlo(
         "snr_db": snr_db,
         "attitude_path": attitude_path,
         "sim_kwargs": {k: v for k, v in sim_kwargs.items()},
-        "disturbance_model": (
-            "per axis: constant bias N(0, σ²) + white noise N(0, σ²) every physics step; "
-            "σ_F = m g·10^(−snr/20) N on the UAV force (ENU), "
-            "σ_τ = (arm·m g/4)·10^(−snr/20) N·m on the UAV torque (FLU)"
-        ),
-        "parameter_model": (
-            "plant m_v, m_l, l, J_v(diag) each + N(0, (|x|·10^(−snr/20))²); controllers nominal"
-        ),
+        "disturbance": {"model": dm.model, "force_sigma_n": dm.force_sigma_n,
+                        "torque_sigma_nm": dm.torque_sigma_nm, "tau_s": dm.tau_s,
+                        "on": "UAV force (ENU) and torque (FLU), same draws for every controller"},
+        "perturbed": list(mission.montecarlo.perturb),
+        "parameter_model": "plant x + N(0, (|x|·10^(−snr_db/20))²) for each perturbed parameter "
+                           "(J_v per diagonal entry); controllers keep the nominal values",
         "wall_time_s": wall,
         **agg,
         "runs_detail": public_runs,

@@ -291,6 +291,20 @@ class ClosedLoop:
     plant_params_dict: dict[str, Any]
 
 
+def mission_vehicle(mission: Any) -> Any:
+    """The plant's nominal `VehicleParams` of a mission."""
+    return mission.vehicle
+
+
+def _vehicle_dict(vp: Any) -> dict[str, Any]:
+    return {
+        "m_v_kg": vp.m_v_kg,
+        "m_l_kg": vp.m_l_kg,
+        "cable_length_m": vp.cable_length_m,
+        "inertia_diag_kg_m2": list(vp.inertia_diag_kg_m2),
+    }
+
+
 def build_closed_loop(
     mission: Any,
     *,
@@ -301,8 +315,57 @@ def build_closed_loop(
     attitude_path: str,
     physics_dt_s: float | None = None,
 ) -> ClosedLoop:
-    """Plant, inner loop, controllers and mode machine for `mission` (see `simulate`)."""
-    raise NotImplementedError("waiting for companion.mission / companion.modes / sitl_sim.physics")
+    """Plant, inner loop, controllers and mode machine for `mission` (see `simulate`).
+
+    The controllers and the mode machine get the mission's nominal `CargoParams`; the plant gets
+    `plant_params` (default: the mission's vehicle)."""
+    from companion.control.factory import GainsError, make_controller_set
+    from companion.modes import ModeMachine
+    from sitl_sim.physics import Plant
+
+    kind = controller or mission.controller.type
+    if kind not in ("dq", "geometric"):
+        raise SimulationError(f"controller: expected dq or geometric, got {kind!r}")
+    nominal = mission.params
+    gains = mission.controller.gains_for(kind) or None
+    try:
+        ctrls = make_controller_set(kind, nominal, gains)
+    except GainsError as exc:
+        raise SimulationError(f"{mission.source}: controller gains: {exc}") from None
+    machine = ModeMachine(mission, ctrls, nominal)
+    vp = plant_params if plant_params is not None else mission_vehicle(mission)
+    dt = float(physics_dt_s if physics_dt_s is not None else mission.sim.dt_s)
+    control_dt = 1.0 / float(mission.sim.control_rate_hz)
+    n_sub = round(control_dt / dt)
+    if n_sub < 1 or abs(n_sub * dt - control_dt) > 1e-9:
+        raise SimulationError(f"physics step {dt:g} s does not divide the control period {control_dt:g} s")
+    plant = Plant(vp, dt, rng, disturbance)
+    sc = mission.scenario
+    h = 0.5 * math.radians(sc.uav_yaw_deg)
+    plant.set_state(uav_pos_enu_m=sc.uav_pos_enu_m, load_pos_enu_m=sc.load_pos_enu_m,
+                    uav_quat_wxyz=(math.cos(h), 0.0, 0.0, math.sin(h)))
+    actuator: Actuator
+    if attitude_path == "torque":
+        actuator = TorqueActuator(plant, dt)
+    else:
+        from sitl_sim.inner_loop import InnerLoopSim, ThrustCurve
+
+        inner = InnerLoopSim(plant)
+        # the companion's newton→normalised map comes from the NOMINAL vehicle, as in flight
+        curve = ThrustCurve(mission_vehicle(mission))
+        actuator = InnerLoopActuator(inner, curve.newton_to_norm)
+    return ClosedLoop(
+        machine=machine,
+        plant=plant,
+        actuator=actuator,
+        control_dt_s=control_dt,
+        physics_dt_s=dt,
+        max_time_s=float(mission.sim.duration_max_s),
+        controller_name=kind,
+        mission_name=mission.name,
+        g_m_s2=float(nominal.g_m_s2),
+        plant_params_dict=_vehicle_dict(vp),
+    )
 
 
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
@@ -315,7 +378,7 @@ def simulate(
     mission: Any,
     controller: str | None = None,
     seed: int = 0,
-    attitude_path: str = "inner_loop",
+    attitude_path: str | None = None,
     plant_params: Any | None = None,
     disturbance: Any = None,
     out_dir: Path | str | None = None,
@@ -328,6 +391,8 @@ def simulate(
     """Fly `mission` offline; see the module docstring. `controller` overrides the mission's
     ("dq" or "geometric"); `plant_params` replaces the plant's `VehicleParams` (the controller
     keeps the mission's nominal values); `disturbance` is handed to the plant."""
+    if attitude_path is None:
+        attitude_path = getattr(getattr(mission, "sim", None), "attitude_path", "inner_loop")
     if attitude_path not in ATTITUDE_PATHS:
         raise SimulationError(
             f"attitude_path: expected one of {', '.join(ATTITUDE_PATHS)}, got {attitude_path!r}"
