@@ -1,0 +1,960 @@
+"""The asyncio offboard app behind `companion fly`: fly a mission over MAVLink.
+
+One `OffboardApp` owns one backend (pymavlink or MAVSDK), the state intake, the failsafe
+monitor, the mode machine with the same controllers as `companion simulate`, and the logs
+(.tlog, run.csv, summary.json). Its long-lived loops run in one `asyncio.TaskGroup` with named
+tasks:
+
+- `mavlink-rx`     the backend's receive loop → intake, heartbeat status, STATUSTEXT;
+- `gcs-heartbeat`  the companion's own HEARTBEAT (GCS type 6) at 1 Hz;
+- `control`        one control step per telemetry period (see below), setpoints out;
+- `link-health`    a progress line about the link every `health_interval_s`;
+- `sequence`       the flight: heartbeat → healthy telemetry → pre-flight checks → setpoints
+                   streamed ≥ 1 s → OFFBOARD → arm → mission → Hold/Land/disarm.
+
+Control timing: a step is triggered by telemetry, never by a fixed sleep. Against a lockstep
+simulator (parameter SIM_LOCKSTEP = 1, docs/lockstep.md) the trigger is the end-of-burst
+SYSTEM_TIME and the setpoint carries its time_boot_ms (which releases the period); otherwise
+the trigger is the vehicle's state message, rate-limited to the control rate by sample time. A
+period with no telemetry for 3 periods counts as a missed cycle and re-sends the last setpoint;
+the failsafes decide when that becomes a loss of link.
+
+Failsafes (companion.failsafe) stop the controller and streaming at once and command Hold or
+Land; leaving OFFBOARD by another client stops commanding at once (no mode command is sent:
+somebody else is in charge); SIGINT/SIGTERM (or `request_interrupt`) → Hold, then the
+mission's `on_interrupt` choice. Logs are flushed every ≤ 0.1 s and closed on every exit path.
+
+No printing: progress lines go to the `progress` callback (the CLI prints them) and `logging`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import logging
+import math
+import signal
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from companion.failsafe import FailsafeConfig, FailsafeMonitor, Limits, Trip, tilt_deg
+from companion.intake import StateIntake
+from companion.link import boundary
+from companion.link.backend import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    PX4_MAIN_AUTO,
+    PX4_MAIN_OFFBOARD,
+    PX4_SUB_AUTO_LAND,
+    PX4_SUB_AUTO_LOITER,
+    RESULT_NAMES,
+    Backend,
+    BackendError,
+    VehicleStatus,
+)
+from companion.state import CargoParams, CargoState, Command
+from companion.tlog import TlogWriter
+
+log = logging.getLogger(__name__)
+
+EXIT_COMPLETED = 0
+EXIT_ERROR = 1  # link, controller or setup failure
+EXIT_USAGE = 2  # bad mission / arguments / refused (real hardware without the flag)
+EXIT_FAILSAFE = 3  # a failsafe tripped (timeout, tilt, swing, speed, geofence)
+EXIT_MODE_LOST = 4  # the vehicle left OFFBOARD under another client's command
+EXIT_ABORTED = 5  # the mode machine aborted the mission
+EXIT_INTERRUPTED = 130
+
+PRESTREAM_S = 1.2  # PX4 wants ≥ 1 s of setpoints before OFFBOARD
+THRUST_MARGIN = 1.2  # max thrust must be ≥ 1.2 × the loaded weight
+EXTRA_COLUMNS = (
+    "thrust_norm",
+    "thrust_norm_raw",
+    "thrust_saturated",
+    "latency_us",
+    "stale_attitude_s",
+    "stale_load_s",
+    "cable_rate_filt_x",
+    "cable_rate_filt_y",
+    "cable_rate_filt_z",
+    "tilt_deg",
+)
+
+
+class FlyError(Exception):
+    """A one-line reason to stop before or during the flight, with the exit code to use."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_ERROR) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+@dataclass
+class FlyOptions:
+    out_dir: Path
+    rate_hz: float = 100.0
+    real_hardware: bool = False
+    bundled: bool = False  # talking to the in-process simulator started by run_fly
+    heartbeat_timeout_s: float = 10.0
+    telemetry_wait_s: float = 5.0
+    command_timeout_s: float = 1.0
+    command_retries: int = 3
+    health_interval_s: float = 2.0
+    max_flight_s: float = 300.0
+    thr_hover_default: float | None = None  # else the vehicle model's
+    send_body_rates: bool = False
+
+
+@dataclass
+class FlyResult:
+    completed: bool
+    exit_code: int
+    reason: str
+    summary: dict[str, Any] = field(default_factory=dict)
+    out_dir: Path | None = None
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+# --- reading the mission (companion.mission, engineer C1) -------------------------------------
+
+
+def _get(obj: Any, path: str, default: Any = None) -> Any:
+    cur = obj
+    for part in path.split("."):
+        if cur is None:
+            return default
+        cur = cur.get(part) if isinstance(cur, dict) else getattr(cur, part, None)
+    return default if cur is None else cur
+
+
+def mission_limits(mission: Any) -> Limits:
+    d = Limits()
+    return Limits(
+        tilt_max_deg=float(_get(mission, "limits.tilt_max_deg", d.tilt_max_deg)),
+        swing_max_deg=float(_get(mission, "limits.swing_max_deg", d.swing_max_deg)),
+        speed_max_m_s=float(_get(mission, "limits.speed_max_m_s", d.speed_max_m_s)),
+        geofence_min_enu_m=tuple(_get(mission, "limits.geofence.min_enu_m", d.geofence_min_enu_m)),  # type: ignore[arg-type]
+        geofence_max_enu_m=tuple(_get(mission, "limits.geofence.max_enu_m", d.geofence_max_enu_m)),  # type: ignore[arg-type]
+    )
+
+
+def mission_failsafes(mission: Any) -> FailsafeConfig:
+    d = FailsafeConfig()
+    return FailsafeConfig(
+        telemetry_timeout_s=float(_get(mission, "failsafes.telemetry_timeout_s", d.telemetry_timeout_s)),
+        load_timeout_s=float(_get(mission, "failsafes.load_timeout_s", d.load_timeout_s)),
+        action=str(_get(mission, "failsafes.action", d.action)),
+        on_interrupt=str(_get(mission, "failsafes.on_interrupt", d.on_interrupt)),
+    )
+
+
+def mission_params(mission: Any) -> CargoParams:
+    p = _get(mission, "params")
+    if isinstance(p, CargoParams):
+        return p
+    v = _get(mission, "vehicle")
+    if v is not None and hasattr(v, "m_v_kg"):
+        return CargoParams(
+            m_v_kg=v.m_v_kg,
+            m_l_kg=v.m_l_kg,
+            cable_length_m=v.cable_length_m,
+            inertia_diag_kg_m2=tuple(v.inertia_diag_kg_m2),
+            g_m_s2=v.g_m_s2,
+        )
+    return CargoParams()
+
+
+def mission_vehicle(mission: Any) -> Any:
+    v = _get(mission, "vehicle")
+    if v is not None and hasattr(v, "max_thrust_per_rotor_n"):
+        return v
+    v = _get(mission, "vehicle_params")
+    return v if v is not None and hasattr(v, "max_thrust_per_rotor_n") else None
+
+
+def build_machine(mission: Any, params: CargoParams) -> Any:
+    from companion.control.factory import make_controller_set
+    from companion.modes import ModeMachine
+
+    kind = str(_get(mission, "controller.type", "dq"))
+    gains_for = getattr(getattr(mission, "controller", None), "gains_for", None)
+    gains = gains_for(kind) if callable(gains_for) else (_get(mission, "controller.gains", {}) or {})
+    controllers = make_controller_set(kind, params, gains)
+    return ModeMachine(mission, controllers, params)
+
+
+# --- the app -----------------------------------------------------------------------------------
+
+
+class OffboardApp:
+    def __init__(
+        self,
+        mission: Any,
+        backend: Backend,
+        options: FlyOptions,
+        *,
+        progress: Callable[[str], None] | None = None,
+        machine: Any = None,
+        runlog: Any = None,
+        tlog: TlogWriter | None = None,
+        params: CargoParams | None = None,
+    ) -> None:
+        self.mission = mission
+        self.backend = backend
+        self.opts = options
+        self.progress = progress or (lambda line: log.info("%s", line))
+        self.params = params or mission_params(mission)
+        self.machine = machine
+        self.runlog = runlog
+        self.tlog = tlog
+        load_compid = _get(mission, "link.load_compid")
+        self.intake = StateIntake(
+            vehicle_sysid=backend.vehicle_sysid,
+            vehicle_compid=backend.vehicle_compid,
+            load_compid=None if load_compid is None else int(load_compid),
+        )
+        self.failsafe_cfg = mission_failsafes(mission)
+        self.monitor = FailsafeMonitor(mission_limits(mission), self.failsafe_cfg)
+        vehicle = mission_vehicle(mission)
+        hover = options.thr_hover_default
+        self.hover_source = "configuration"
+        if hover is None:
+            hover = _get(mission, "link.mpc_thr_hover")
+            self.hover_source = "mission link.mpc_thr_hover"
+        if hover is None:
+            hover = vehicle.hover_thrust_norm if vehicle is not None else 0.5
+            self.hover_source = "vehicle model"
+        self.mapper = boundary.ThrustMapper(self.params.m_v_kg, float(hover), self.params.g_m_s2)
+        self.period_s = 1.0 / options.rate_hz
+        # control-loop state
+        self.phase = "idle"  # idle | prestream | mission | stopped
+        self.lockstep = False
+        self._trigger = asyncio.Event()
+        self._trigger_t_rx = 0.0
+        self._trigger_src = "attitude"  # becomes "vehicle_odometry" once the vehicle sends ODOMETRY
+        self._system_time_ms: int | None = None
+        self._last_step_t_s = -math.inf
+        self._last_sp: boundary.AttitudeTargetNedFrd | None = None
+        self._last_sp_ms = 0
+        self._t0_mission_s: float | None = None
+        self._prestream_started: float | None = None
+        self._finished = asyncio.Event()
+        self._result: FlyResult | None = None
+        self._interrupt_reason: str | None = None
+        self._trip: Trip | None = None
+        self._mode_lost: VehicleStatus | None = None
+        self._last_mode = ""
+        self._n_transitions = 0
+        self._sat_warn_t = -math.inf
+        self._tasks: dict[str, asyncio.Task[Any]] = {}
+        # stats
+        self.latencies_us: list[float] = []
+        self.setpoint_times: list[float] = []
+        self.missed_cycles = 0
+        self.steps = 0
+        self.t_trip_mono: float | None = None
+        self.t_last_rx_mono = 0.0
+        backend.on_message = self._on_message
+        backend.on_statustext = self._on_statustext
+
+    # --- callbacks from the receive loop -----------------------------------------------------
+
+    def _on_message(self, msg: Any, t_rx: float) -> None:
+        self.t_last_rx_mono = t_rx
+        src = self.intake.handle(msg, t_rx)
+        kind = msg.get_type()
+        if self.lockstep:
+            if kind == "SYSTEM_TIME" and msg.get_srcComponent() == self.backend.vehicle_compid:
+                self._system_time_ms = int(msg.time_boot_ms)
+                self._trigger_t_rx = t_rx
+                self._trigger.set()
+        elif src in ("vehicle_odometry", "attitude"):
+            if src == "vehicle_odometry":
+                self._trigger_src = src
+            if src == self._trigger_src:
+                self._trigger_t_rx = t_rx
+                self._trigger.set()
+        if kind == "HEARTBEAT" and self.phase == "mission":
+            st = self.backend.status
+            if st is not None and not st.offboard and self._mode_lost is None:
+                self._on_mode_lost(st)
+
+    def _on_statustext(self, severity: int, text: str) -> None:
+        self.progress(f"vehicle: {text}")
+
+    def _on_mode_lost(self, st: VehicleStatus) -> None:
+        # stop commanding *now*: no further setpoint leaves after this heartbeat
+        self.phase = "stopped"
+        self._mode_lost = st
+        self.t_trip_mono = time.monotonic()
+        if self.machine is not None:
+            with contextlib.suppress(Exception):
+                self.machine.request_abort(f"vehicle left OFFBOARD (now {st.mode_name})")
+        self._finish(
+            False,
+            EXIT_MODE_LOST,
+            f"vehicle switched to {st.mode_name} by another client or the pilot: stopped commanding",
+        )
+
+    # --- finishing ---------------------------------------------------------------------------
+
+    def _finish(self, completed: bool, code: int, reason: str) -> None:
+        if self._result is None:
+            self._result = FlyResult(completed, code, reason)
+            self._finished.set()
+
+    def request_interrupt(self, reason: str = "interrupted") -> None:
+        """SIGINT/SIGTERM: graceful stop (Hold, then the mission's on_interrupt choice)."""
+        if self._interrupt_reason is None:
+            self._interrupt_reason = reason
+            self.progress(f"{reason}: stopping the controller, commanding Hold")
+            self._finished.set()
+
+    # --- tasks -------------------------------------------------------------------------------
+
+    async def _heartbeat_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        t_next = loop.time()
+        while True:
+            await self.backend.send_heartbeat()
+            t_next += 1.0
+            await asyncio.sleep(max(0.0, t_next - loop.time()))  # a 1 Hz timer, not a wait
+
+    async def _health_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        t_next = loop.time() + self.opts.health_interval_s
+        last_counts = dict(self.intake.counts)
+        last_sp = self.backend.sent_setpoints
+        while True:
+            await asyncio.sleep(max(0.0, t_next - loop.time()))
+            t_next += self.opts.health_interval_s
+            dt = self.opts.health_interval_s
+            counts = dict(self.intake.counts)
+            rates = {k: (counts[k] - last_counts.get(k, 0)) / dt for k in counts}
+            sp_rate = (self.backend.sent_setpoints - last_sp) / dt
+            last_counts, last_sp = counts, self.backend.sent_setpoints
+            st = self.backend.status
+            mode = st.mode_name if st is not None else "?"
+            armed = "armed" if st is not None and st.armed else "disarmed"
+            self.progress(
+                f"link: attitude {rates['attitude']:.0f} Hz, position {rates['position']:.0f} Hz, "
+                f"load {rates['load']:.0f} Hz, setpoints {sp_rate:.0f} Hz, heartbeat age "
+                f"{self.backend.heartbeat_age_s():.1f} s, vehicle {mode} {armed}"
+            )
+
+    async def _control_loop(self) -> None:
+        miss_timeout = 3.0 * self.period_s
+        while True:
+            try:
+                async with asyncio.timeout(miss_timeout):
+                    await self._trigger.wait()
+            except TimeoutError:
+                if self.phase in ("prestream", "mission"):
+                    self.missed_cycles += 1
+                    self._check_staleness_now()
+                    if self.phase in ("prestream", "mission") and self._last_sp is not None:
+                        self._send(self._last_sp, self._last_sp_ms + int(miss_timeout * 1000))
+                continue
+            self._trigger.clear()
+            if self.phase not in ("prestream", "mission"):
+                continue
+            state = self.intake.state()
+            if state is None:
+                continue
+            if self.lockstep:
+                t_ms = self._system_time_ms if self._system_time_ms is not None else int(state.t_s * 1000)
+            else:
+                if state.t_s - self._last_step_t_s < 0.5 * self.period_s:
+                    continue
+                t_ms = round(state.t_s * 1000)
+            self._last_step_t_s = state.t_s
+            if self.phase == "prestream":
+                self._send(self._neutral_setpoint(state), t_ms)
+                continue
+            self._mission_step(state, t_ms)
+
+    def _check_staleness_now(self) -> None:
+        if self.phase != "mission":
+            return
+        trip = self.monitor.check_staleness(self.intake.staleness_s())
+        if trip is not None:
+            self._on_trip(trip)
+
+    def _neutral_setpoint(self, state: CargoState) -> boundary.AttitudeTargetNedFrd:
+        # level, current heading, zero thrust: what the vehicle sees before the mission starts
+        w, x, y, z = state.uav_quat_wxyz
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        return boundary.attitude_target_from_command(Command(quat_wxyz=q, thrust_n=0.0), self.mapper)
+
+    def _send(self, sp: boundary.AttitudeTargetNedFrd, t_ms: int) -> None:
+        if self.phase not in ("prestream", "mission"):
+            return
+        send = getattr(self.backend, "send_attitude_target_nowait", None)
+        if send is not None:
+            send(sp, t_ms)
+        else:
+            task = asyncio.ensure_future(self.backend.send_attitude_target(sp, t_ms))
+            task.add_done_callback(_log_task_error)
+        self._last_sp, self._last_sp_ms = sp, t_ms
+        self.setpoint_times.append(time.monotonic())
+
+    def _mission_step(self, state: CargoState, t_ms: int) -> None:
+        from companion.runlog import make_row
+
+        if self._t0_mission_s is None:
+            self._t0_mission_s = state.t_s
+        rel = dataclasses.replace(state, t_s=state.t_s - self._t0_mission_s)
+        stale = self.intake.staleness_s()
+        cable = self.intake.cable
+        mode_before = self._mode_name()
+        trip = self.monitor.check(rel, stale, mode_before, cable.swing_deg if cable else None)
+        if trip is not None:
+            self._on_trip(trip)
+            return
+        try:
+            step = self.machine.step(rel)
+            sp = boundary.attitude_target_from_command(step.command, self.mapper, self.opts.send_body_rates)
+        except Exception as exc:  # a controller bug must not leave the vehicle commanded blindly
+            log.exception("controller step failed")
+            self._on_trip(Trip("controller", f"controller error: {type(exc).__name__}: {exc}", "hold"))
+            return
+        self._send(sp, t_ms)
+        t_sent = time.monotonic()
+        lat_us = (t_sent - self._trigger_t_rx) * 1e6
+        self.latencies_us.append(lat_us)
+        self.steps += 1
+        if sp.saturated and t_sent - self._sat_warn_t > 1.0:
+            self._sat_warn_t = t_sent
+            msg = (
+                f"t={rel.t_s:.2f} s: thrust saturated: {step.command.thrust_n:.2f} N -> "
+                f"{sp.thrust_norm_raw:.3f} normalised, clamped to {sp.thrust_norm:.3f}"
+            )
+            log.warning("%s", msg)
+            self.progress(msg)
+        self._record_transitions()
+        if self.runlog is not None:
+            extra = {
+                "thrust_norm": sp.thrust_norm,
+                "thrust_norm_raw": sp.thrust_norm_raw,
+                "thrust_saturated": int(sp.saturated),
+                "latency_us": round(lat_us, 1),
+                "stale_attitude_s": round(stale["attitude"], 4),
+                "stale_load_s": round(stale["load"], 4),
+                "tilt_deg": tilt_deg(rel.uav_quat_wxyz),
+            }
+            if cable is not None:
+                extra.update(
+                    cable_rate_filt_x=cable.rate_enu_1_s[0],
+                    cable_rate_filt_y=cable.rate_enu_1_s[1],
+                    cable_rate_filt_z=cable.rate_enu_1_s[2],
+                )
+            self.runlog.write_row(
+                make_row(
+                    rel.t_s,
+                    step.mode,
+                    rel,
+                    step.reference,
+                    step.command,
+                    g_m_s2=self.params.g_m_s2,
+                    extra=extra,
+                )
+            )
+        if step.aborted:
+            self.phase = "stopped"
+            self._finish(False, EXIT_ABORTED, f"mission aborted in {step.mode}: {step.reason}")
+        elif step.done:
+            self.phase = "stopped"
+            self._finish(True, EXIT_COMPLETED, step.reason or "mission completed")
+        elif rel.t_s > self.opts.max_flight_s:
+            self._on_trip(Trip("timeout", f"flight exceeded {self.opts.max_flight_s:.0f} s", "hold"))
+
+    def _mode_name(self) -> str:
+        m = getattr(self.machine, "mode", "")
+        return str(getattr(m, "value", m))
+
+    def _record_transitions(self) -> None:
+        trs = getattr(self.machine, "transitions", [])
+        while self._n_transitions < len(trs):
+            tr = trs[self._n_transitions]
+            self._n_transitions += 1
+            frm = str(getattr(tr.from_mode, "value", tr.from_mode))
+            to = str(getattr(tr.to_mode, "value", tr.to_mode))
+            if self.runlog is not None:
+                self.runlog.transition(tr.t_s, frm, to, tr.reason)
+            self.progress(f"t={tr.t_s:6.2f} s  {frm} -> {to}  ({tr.reason})")
+
+    def _on_trip(self, trip: Trip) -> None:
+        if self.phase == "stopped":
+            return
+        self.phase = "stopped"  # no further setpoint
+        self._trip = trip
+        self.t_trip_mono = time.monotonic()
+        if self.machine is not None:
+            with contextlib.suppress(Exception):
+                self.machine.request_abort(f"failsafe: {trip.reason}")
+        self.progress(f"FAILSAFE {trip.kind}: {trip.reason} -> {trip.action.upper()}")
+        code = EXIT_ERROR if trip.kind == "controller" else EXIT_FAILSAFE
+        self._finish(False, code, f"failsafe {trip.kind}: {trip.reason}")
+
+    # --- the flight sequence -------------------------------------------------------------------
+
+    async def _command_mode(self, main: int, sub: int, name: str) -> bool:
+        """DO_SET_MODE with bounded retries, judged by the heartbeat."""
+
+        def reached(s: VehicleStatus) -> bool:
+            return s.main_mode == main and (main != PX4_MAIN_AUTO or s.sub_mode == sub)
+
+        for attempt in range(1, self.opts.command_retries + 1):
+            result = await self.backend.set_mode(main, sub, self.opts.command_timeout_s)
+            if await self.backend.wait_status(reached, self.opts.command_timeout_s):
+                return True
+            now = self.backend.status.mode_name if self.backend.status else "?"
+            self.progress(
+                f"{name}: attempt {attempt}/{self.opts.command_retries}: "
+                f"ACK {RESULT_NAMES.get(result, result)}, heartbeat still shows {now}"
+            )
+        return False
+
+    async def _command_arm(self) -> bool:
+        for attempt in range(1, self.opts.command_retries + 1):
+            result = await self.backend.arm(True, self.opts.command_timeout_s)
+            if await self.backend.wait_status(lambda s: s.armed, self.opts.command_timeout_s):
+                return True
+            hint = ""
+            if self.backend.statustexts:
+                hint = f" (last vehicle message: {self.backend.statustexts[-1]})"
+            self.progress(
+                f"arm: attempt {attempt}/{self.opts.command_retries}: "
+                f"ACK {RESULT_NAMES.get(result, result)}{hint}"
+            )
+            if (
+                result not in (MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS)
+                and attempt < self.opts.command_retries
+            ):
+                await self._periods(10)
+        return False
+
+    async def _periods(self, n: int) -> None:
+        """Wait for n control triggers (bounded by n·3 periods of wall time each)."""
+        for _ in range(n):
+            ev = self._trigger
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(3 * self.period_s):
+                    await ev.wait()
+
+    async def _wait_finished_or(self, coro: Any) -> Any:
+        """Run `coro` unless the flight finishes (interrupt, failsafe) first."""
+        task = asyncio.ensure_future(coro)
+        fin = asyncio.ensure_future(self._finished.wait())
+        try:
+            done, _ = await asyncio.wait({task, fin}, return_when=asyncio.FIRST_COMPLETED)
+            if task in done:
+                return task.result()
+            raise _Finished
+        finally:
+            for t in (task, fin):
+                if not t.done():
+                    t.cancel()
+            with contextlib.suppress(asyncio.CancelledError, _Finished, Exception):
+                await asyncio.gather(task, fin, return_exceptions=True)
+
+    async def _sequence(self) -> None:
+        try:
+            await self._wait_finished_or(self._preflight())
+            self.phase = "prestream"
+            self._prestream_started = time.monotonic()
+            self.progress(f"streaming setpoints for {PRESTREAM_S:.1f} s before OFFBOARD")
+            await self._wait_finished_or(self._stream_for(PRESTREAM_S))
+            ok = await self._wait_finished_or(self._command_mode(PX4_MAIN_OFFBOARD, 0, "offboard"))
+            if not ok:
+                raise FlyError("vehicle refused OFFBOARD after retries (is the setpoint stream reaching it?)")
+            self.progress("vehicle in OFFBOARD")
+            ok = await self._wait_finished_or(self._command_arm())
+            if not ok:
+                raise FlyError("vehicle refused to arm after retries")
+            self.progress("armed; mission starts")
+            self._last_mode = ""
+            self.phase = "mission"
+            await self._finished.wait()
+        except _Finished:
+            pass
+        await self._wind_down()
+
+    async def _stream_for(self, duration_s: float) -> None:
+        t_end = time.monotonic() + duration_s
+        while time.monotonic() < t_end:
+            await self._periods(1)
+
+    async def _preflight(self) -> None:
+        b = self.backend
+        self.progress("waiting for the vehicle's heartbeat")
+        if not await b.wait_status(lambda s: True, self.opts.heartbeat_timeout_s):
+            raise FlyError(f"no heartbeat from the vehicle within {self.opts.heartbeat_timeout_s:.0f} s")
+        st = b.status
+        assert st is not None
+        self.progress(
+            f"vehicle found: sysid {b.vehicle_sysid}, mode {st.mode_name}, autopilot {st.autopilot}"
+        )
+        # identity: the bundled simulator exposes SIM_LOCKSTEP; anything else is treated as real
+        lockstep = await b.read_param("SIM_LOCKSTEP", 1.0)
+        is_sim = lockstep is not None
+        if not is_sim and not self.opts.real_hardware and not self.opts.bundled:
+            raise FlyError(
+                "the vehicle does not identify as sitl-sim: pass --real-hardware "
+                "(or link.real_hardware: true) to fly a real autopilot",
+                EXIT_USAGE,
+            )
+        self.lockstep = bool(lockstep) if lockstep is not None else False
+        if self.lockstep:
+            hz = await b.read_param("SIM_LOCKSTEP_HZ", 1.0)
+            if hz is not None and abs(hz - self.opts.rate_hz) > 1e-6:
+                self.progress(f"simulator lockstep at {hz:.0f} Hz; control rate follows it")
+                self.opts.rate_hz = hz
+                self.period_s = 1.0 / hz
+            self.progress(f"simulator in lockstep at {self.opts.rate_hz:.0f} Hz")
+        hover = await b.read_param("MPC_THR_HOVER", 1.0)
+        if hover is not None and 0.0 < hover < 1.0:
+            self.mapper = self.mapper.with_hover(hover)
+            self.hover_source = "MPC_THR_HOVER from the autopilot"
+        self.progress(f"thrust: hover {self.mapper.thr_hover:.3f} normalised ({self.hover_source})")
+        await b.request_telemetry(self.opts.rate_hz)
+        # in lockstep, bursts only start once the clock runs: our heartbeat started it
+        if not await self._wait_telemetry(self.opts.telemetry_wait_s):
+            stale = self.intake.staleness_s()
+            missing = [k for k, v in stale.items() if not math.isfinite(v)]
+            raise FlyError(
+                f"no healthy telemetry within {self.opts.telemetry_wait_s:.0f} s"
+                + (f" (never received: {', '.join(missing)})" if missing else "")
+            )
+        self._checks()
+
+    async def _wait_telemetry(self, timeout_s: float) -> bool:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        cfg = self.failsafe_cfg
+        while loop.time() < deadline:
+            stale = self.intake.staleness_s()
+            if (
+                self.intake.state() is not None
+                and stale["attitude"] < cfg.telemetry_timeout_s
+                and (stale["position"] < cfg.telemetry_timeout_s and stale["load"] < cfg.load_timeout_s)
+            ):
+                return True
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(max(0.0, min(0.1, deadline - loop.time()))):
+                    await self._trigger.wait()
+            if self.lockstep and self._system_time_ms is not None and self.phase == "idle":
+                # keep the lockstep clock running while we wait: a neutral setpoint releases it
+                st = self.intake.state()
+                if st is not None:
+                    self.phase = "prestream"
+                    self._send(self._neutral_setpoint(st), self._system_time_ms)
+                    self.phase = "idle"
+        return False
+
+    def _checks(self) -> None:
+        state = self.intake.state()
+        assert state is not None
+        problems = []
+        q = state.uav_quat_wxyz
+        if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-3:
+            problems.append("attitude estimate not a unit quaternion")
+        lim = self.monitor.limits
+        for who, p in (("UAV", state.uav_pos_enu_m), ("load", state.load_pos_enu_m)):
+            if not lim.contains(p):
+                problems.append(f"{who} start {p} outside the geofence")
+        for who, p in mission_waypoints(self.mission):
+            if not lim.contains(p):
+                problems.append(f"mission {who} {p} outside the geofence")
+        need = THRUST_MARGIN * (self.params.m_v_kg + self.params.m_l_kg) * self.params.g_m_s2
+        if self.mapper.max_thrust_n < need:
+            problems.append(
+                f"thrust margin: max {self.mapper.max_thrust_n:.1f} N < "
+                f"{THRUST_MARGIN} x loaded weight {need:.1f} N"
+            )
+        if problems:
+            raise FlyError("pre-flight check failed: " + "; ".join(problems), EXIT_USAGE)
+        cable = self.intake.cable
+        self.progress(
+            "pre-flight checks passed: estimates valid, load state present"
+            + (f" (cable {cable.length_m:.2f} m)" if cable else "")
+            + f", mission inside the geofence, max thrust {self.mapper.max_thrust_n:.1f} N"
+            f" = {self.mapper.max_thrust_n / (need / THRUST_MARGIN):.2f} x loaded weight"
+        )
+
+    async def _wind_down(self) -> None:
+        """After the mission, a failsafe, a mode loss or an interrupt: leave the vehicle safe."""
+        was_streaming = self.phase in ("prestream", "mission")
+        self.phase = "stopped"
+        if self._mode_lost is not None:
+            self.progress(f"vehicle left OFFBOARD (now {self._mode_lost.mode_name}): stopped commanding")
+            return
+        if self._interrupt_reason is not None and self._result is None:
+            self._result = FlyResult(False, EXIT_INTERRUPTED, self._interrupt_reason)
+            if await self._safe_mode("hold") and self.failsafe_cfg.on_interrupt == "land":
+                await self._safe_mode("land")
+            return
+        res = self._result
+        if res is None:
+            return
+        st = self.backend.status
+        if self._trip is not None:
+            await self._safe_mode(self._trip.action)
+        elif res.completed and st is not None and st.armed:
+            state = self.intake.state()
+            on_ground = (
+                state is not None and state.uav_pos_enu_m[2] < 0.15 and abs(state.uav_vel_enu_m_s[2]) < 0.2
+            )
+            if on_ground:
+                await self.backend.arm(False, self.opts.command_timeout_s)
+                ok = await self.backend.wait_status(lambda s: not s.armed, self.opts.command_timeout_s * 2)
+                self.progress("landed: disarmed" if ok else "landed: disarm not confirmed")
+            else:
+                await self._safe_mode("hold")
+        elif was_streaming:
+            await self._safe_mode("hold")
+
+    async def _safe_mode(self, action: str) -> bool:
+        sub = PX4_SUB_AUTO_LAND if action == "land" else PX4_SUB_AUTO_LOITER
+        name = "Land" if action == "land" else "Hold"
+        if self.backend.status is None:
+            return False
+        ok = await self._command_mode(PX4_MAIN_AUTO, sub, name)
+        self.progress(f"vehicle in {name}" if ok else f"{name} not confirmed by the vehicle's heartbeat")
+        return ok
+
+    # --- entry ---------------------------------------------------------------------------------
+
+    async def run(self) -> FlyResult:
+        loop = asyncio.get_running_loop()
+        installed: list[int] = []
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, self.request_interrupt, f"{signal.Signals(sig).name} received")
+                installed.append(sig)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass
+        error: FlyError | None = None
+        try:
+            if self.machine is None:
+                self.machine = build_machine(self.mission, self.params)
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    for name, coro in (
+                        ("mavlink-rx", self.backend.run()),
+                        ("gcs-heartbeat", self._heartbeat_loop()),
+                        ("control", self._control_loop()),
+                        ("link-health", self._health_loop()),
+                    ):
+                        self._tasks[name] = tg.create_task(coro, name=name)
+                    seq = tg.create_task(self._sequence(), name="sequence")
+                    seq.add_done_callback(lambda _t: self._cancel_services())
+            except* FlyError as eg:
+                error = eg.exceptions[0]  # type: ignore[assignment]
+            except* BackendError as eg:
+                error = FlyError(str(eg.exceptions[0]))
+        finally:
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+        if error is not None:
+            self.phase = "stopped"
+            self._result = FlyResult(False, error.exit_code, str(error))
+        res = self._result or FlyResult(False, EXIT_ERROR, "flight ended without a result")
+        res.stats = self.stats()
+        return res
+
+    def _cancel_services(self) -> None:
+        for t in self._tasks.values():
+            t.cancel()
+
+    def stats(self) -> dict[str, Any]:
+        lat = sorted(self.latencies_us)
+        out: dict[str, Any] = {
+            "control_rate_hz": self.opts.rate_hz,
+            "lockstep": self.lockstep,
+            "steps": self.steps,
+            "missed_cycles": self.missed_cycles,
+            "setpoints_sent": self.backend.sent_setpoints,
+            "thrust_saturations": self.mapper.saturation_count,
+            "mpc_thr_hover": self.mapper.thr_hover,
+            "thr_hover_source": self.hover_source,
+            "intake_rejected": self.intake.rejected,
+        }
+        if lat:
+            out["latency_us_median"] = statistics.median(lat)
+            out["latency_us_p99"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+        sp = self.setpoint_times
+        if len(sp) > 10:
+            out["achieved_rate_hz"] = (len(sp) - 1) / (sp[-1] - sp[0])
+        if self._trip is not None:
+            out["failsafe"] = {
+                "kind": self._trip.kind,
+                "reason": self._trip.reason,
+                "action": self._trip.action,
+            }
+        return out
+
+
+class _Finished(Exception):
+    """Internal: the flight finished (interrupt or failsafe) while a step was waiting."""
+
+
+def _log_task_error(task: asyncio.Future[Any]) -> None:
+    if not task.cancelled() and task.exception() is not None:
+        log.error("send failed: %s", task.exception())
+
+
+def mission_waypoints(mission: Any) -> list[tuple[str, tuple[float, float, float]]]:
+    """Points of the mission to check against the geofence, when the mission exposes them."""
+    pts: list[tuple[str, tuple[float, float, float]]] = []
+    fn = getattr(mission, "reference_points", None)
+    if callable(fn):
+        with contextlib.suppress(Exception):
+            for p in fn():
+                pts.append(("reference", tuple(float(c) for c in p)))  # type: ignore[arg-type]
+    return pts
+
+
+# --- the whole `companion fly` run: bundled simulator, backend, logs -----------------------------
+
+
+async def run_fly(
+    mission: Any,
+    *,
+    connect: str | None,
+    backend: str = "pymavlink",
+    rate_hz: float = 100.0,
+    out_dir: Path,
+    real_hardware: bool = False,
+    realtime: bool = False,
+    progress: Callable[[str], None] | None = None,
+    sim_config: Any = None,
+    on_app: Callable[[OffboardApp], None] | None = None,
+) -> FlyResult:
+    """Fly `mission` at `connect` (or on the bundled simulator when None) and write the logs.
+
+    The bundled simulator runs in this process on 127.0.0.1 with an ephemeral UDP port; with the
+    pymavlink backend it runs in lockstep at the control rate (docs/fly.md), with MAVSDK (or
+    `realtime=True`) in real time. `on_app` is called with the app once it exists (tests use it
+    to interrupt or inspect a flight)."""
+    from companion.link.backend import make_backend
+    from companion.runlog import RunLog
+
+    say = progress or (lambda line: log.info("%s", line))
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tlog = TlogWriter(out_dir / "flight.tlog")
+    name = str(_get(mission, "name", "mission"))
+    params = mission_params(mission)
+    controller = str(_get(mission, "controller.type", _get(mission, "controller.kind", "dq")))
+    runlog = RunLog(
+        out_dir,
+        extra_columns=EXTRA_COLUMNS,
+        meta={"controller": controller, "mission_name": name},
+    )
+    result: FlyResult | None = None
+    sim_cm: Any = None
+    t_wall0 = time.perf_counter()
+    try:
+        opts = FlyOptions(
+            out_dir=out_dir,
+            rate_hz=rate_hz,
+            real_hardware=real_hardware,
+            bundled=connect is None,
+            max_flight_s=float(_get(mission, "sim.duration_max_s", 300.0)),
+        )
+        if connect is None:
+            from sitl_sim.server import SitlConfig, SitlServer
+
+            lockstep = backend == "pymavlink" and not realtime
+            cfg = sim_config or bundled_sim_config(mission, rate_hz=rate_hz, lockstep=lockstep)
+            sim_cm = SitlServer(cfg)
+            sim = await sim_cm.__aenter__()
+            host, port = sim.local_address
+            connect = f"udpout://127.0.0.1:{port}"
+            say(
+                f"bundled simulator on udp 127.0.0.1:{port} "
+                f"({'lockstep' if cfg.lockstep else 'real time'}, load compid {cfg.load_compid})"
+            )
+            del host, SitlConfig
+        be = make_backend(backend, connect, tlog=tlog)
+        try:
+            await be.open()
+        except BackendError as exc:
+            raise FlyError(str(exc)) from exc
+        try:
+            app = OffboardApp(mission, be, opts, progress=say, runlog=runlog, tlog=tlog, params=params)
+            if on_app is not None:
+                on_app(app)
+            result = await app.run()
+        finally:
+            await be.close()
+    except FlyError as exc:
+        result = FlyResult(False, exc.exit_code, str(exc))
+    except asyncio.CancelledError:
+        result = FlyResult(False, EXIT_INTERRUPTED, "cancelled")
+        raise
+    finally:
+        if sim_cm is not None:
+            with contextlib.suppress(Exception):
+                await sim_cm.__aexit__(None, None, None)
+        res = result or FlyResult(False, EXIT_ERROR, "fly ended by an unexpected error")
+        summary = runlog.summarize(
+            completed=res.completed,
+            reason=res.reason,
+            wall_time_s=time.perf_counter() - t_wall0,
+            extra={"exit_code": res.exit_code, "fly": res.stats, "backend": backend},
+        )
+        res.summary = runlog.close(summary)
+        res.out_dir = out_dir
+        tlog.close()
+        result = res
+    return result
+
+
+def bundled_sim_config(mission: Any, *, rate_hz: float, lockstep: bool) -> Any:
+    """The in-process simulator for `fly` without --connect: the mission's vehicle and scenario."""
+    from sitl_sim.server import SitlConfig
+
+    kwargs: dict[str, Any] = {
+        "connect": "udpin://127.0.0.1:0",
+        "lockstep": lockstep,
+        "lockstep_rate_hz": rate_hz,
+        "seed": int(_get(mission, "sim.seed", 0) or 0),
+    }
+    vehicle = mission_vehicle(mission)
+    if vehicle is not None:
+        kwargs["vehicle"] = vehicle
+    scenario = _get(mission, "scenario")
+    if scenario is not None:
+        kwargs["scenario"] = to_sim_scenario(scenario, vehicle)
+    compid = _get(mission, "link.load_compid")
+    if compid is not None:
+        kwargs["load_compid"] = int(compid)
+    if lockstep:
+        kwargs["load_rate_hz"] = rate_hz
+    fields = {f.name for f in dataclasses.fields(SitlConfig)}
+    return SitlConfig(**{k: v for k, v in kwargs.items() if k in fields})
+
+
+def to_sim_scenario(scenario: Any, vehicle: Any) -> Any:
+    """The mission's scenario section as sitl_sim's Scenario (passed through if it already is)."""
+    from sitl_sim.scenario import Scenario, default_scenario
+
+    if isinstance(scenario, Scenario):
+        return scenario
+    length = float(getattr(vehicle, "cable_length_m", 0.3))
+    base = default_scenario(length)
+    fields = {f.name for f in dataclasses.fields(Scenario)}
+    vals = {k: getattr(scenario, k) for k in fields if getattr(scenario, k, None) is not None}
+    yaw_deg = getattr(scenario, "uav_yaw_deg", None)
+    if yaw_deg is not None and "uav_yaw_rad" in fields:
+        vals["uav_yaw_rad"] = math.radians(float(yaw_deg))
+    vals = {k: (tuple(v) if isinstance(v, list) else v) for k, v in vals.items()}
+    return dataclasses.replace(base, **vals) if vals else base

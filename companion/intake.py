@@ -1,0 +1,295 @@
+"""State intake: MAVLink telemetry in, a `CargoState` (ENU/FLU) out, with staleness per source.
+
+Sources (all from the vehicle's system id):
+- vehicle attitude: ATTITUDE_QUATERNION (q1..q4 = w,x,y,z FRD→NED, body rates FRD), or the
+  vehicle's ODOMETRY (component = the autopilot's);
+- vehicle position/velocity: LOCAL_POSITION_NED, or the vehicle's ODOMETRY;
+- load position/velocity: ODOMETRY from the load's component id (a motion-capture bridge, or
+  sitl-sim's load component). When `load_compid` is None, any ODOMETRY from a component other
+  than the autopilot's is taken as the load.
+ODOMETRY velocities are honoured in the frame its `child_frame_id` names (MAV_FRAME_BODY_FRD:
+rotated into NED with the message's own quaternion; MAV_FRAME_LOCAL_NED: as is).
+
+Time: `CargoState.t_s` is the autopilot's sample time (time_boot_ms / time_usec, in seconds) of
+the newest vehicle sample, so the same code runs in real time and in lockstep. Positions of the
+vehicle and the load sampled at different instants are aligned to that time by extrapolating
+with their own velocities (at most `max_extrapolation_s`; 0 disables it).
+
+Staleness (for the failsafes) is measured on the receiving side's clock (`clock`, monotonic by
+default): seconds since the last message of each source arrived.
+
+Cable estimate: direction q_c from the load to the UAV (up when hanging; docs/conventions.md)
+from the two aligned positions, and its rate from the same positions by a backward difference
+passed through a first-order low-pass filter of time constant `cable_rate_tau_s`. For a slowly
+varying rate the estimate lags by about tau + dt/2 (dt = the update interval), e.g. 0.02 s +
+0.005 s at 100 Hz with the default tau; the phase lag at angular frequency w is atan(w·tau).
+`CableEstimate.rate_kin_1_s` is the lag-free kinematic rate (I − q_c q_cᵀ)(v_v − v_l)/|d| from
+the reported velocities, logged beside it. The controllers do not use either: they take the
+positions and velocities in CargoState; the estimate feeds the swing-angle failsafe and the logs.
+
+No sockets, no asyncio: `handle(msg)` takes a pymavlink-like message object (`get_type()`,
+`get_srcSystem()`, `get_srcComponent()` and the message's fields as attributes).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from companion.dq import Quaternion
+from companion.link import boundary
+from companion.state import CargoState, QuatWXYZ, Vec3
+
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_FRD = 12
+MAV_FRAME_BODY_NED = 8  # legacy PX4 senders use it for body velocities too
+
+SOURCES = ("attitude", "position", "load")
+
+
+class MavMessage(Protocol):
+    def get_type(self) -> str: ...
+    def get_srcSystem(self) -> int: ...
+    def get_srcComponent(self) -> int: ...
+
+
+@dataclass(frozen=True, slots=True)
+class CableEstimate:
+    dir_enu: Vec3  # unit vector from the load to the UAV
+    rate_enu_1_s: Vec3  # filtered derivative of dir_enu (lag ≈ tau + dt/2)
+    rate_kin_1_s: Vec3  # kinematic rate from the reported velocities (no lag)
+    length_m: float  # |T_v − T_l|
+    swing_deg: float  # angle between dir_enu and +z
+
+
+@dataclass(slots=True)
+class _Sample:
+    t_sample_s: float  # autopilot time of the sample
+    t_rx_s: float  # receiver clock when it arrived
+    pos_enu_m: Vec3
+    vel_enu_m_s: Vec3
+
+
+def _finite(*vals: float) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+def _sub(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _norm(a: Vec3) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def _extrap(s: _Sample, t_s: float, max_dt_s: float) -> Vec3:
+    dt = t_s - s.t_sample_s
+    if max_dt_s <= 0.0 or abs(dt) > max_dt_s:
+        return s.pos_enu_m
+    p, v = s.pos_enu_m, s.vel_enu_m_s
+    return (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)
+
+
+class StateIntake:
+    def __init__(
+        self,
+        vehicle_sysid: int = 1,
+        vehicle_compid: int = 1,
+        load_compid: int | None = None,
+        cable_rate_tau_s: float = 0.02,
+        max_extrapolation_s: float = 0.05,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.vehicle_sysid = vehicle_sysid
+        self.vehicle_compid = vehicle_compid
+        self.load_compid = load_compid
+        self.cable_rate_tau_s = cable_rate_tau_s
+        self.max_extrapolation_s = max_extrapolation_s
+        self._clock = clock
+        self._t_rx: dict[str, float] = {}
+        self._att_t_sample_s = 0.0
+        self._quat: QuatWXYZ | None = None
+        self._omega_flu: Vec3 = (0.0, 0.0, 0.0)
+        self._vehicle: _Sample | None = None
+        self._load: _Sample | None = None
+        self._cable: CableEstimate | None = None
+        self._cable_prev: tuple[float, Vec3] | None = None
+        self._cable_rate: Vec3 = (0.0, 0.0, 0.0)
+        self.counts: dict[str, int] = {s: 0 for s in SOURCES}
+        self.rejected = 0  # messages with NaN/zero quaternions etc.
+
+    # --- feeding ---------------------------------------------------------------------------
+
+    def handle(self, msg: Any, t_rx_s: float | None = None) -> str | None:
+        """Take one message; return which source it updated ("attitude", "position", "load",
+        "vehicle_odometry") or None when it is not a state message for us."""
+        if msg.get_srcSystem() != self.vehicle_sysid:
+            return None
+        kind = msg.get_type()
+        comp = msg.get_srcComponent()
+        t_rx = self._clock() if t_rx_s is None else t_rx_s
+        if kind == "ODOMETRY":
+            if comp == self.vehicle_compid:
+                return self._vehicle_odometry(msg, t_rx)
+            if self.load_compid is None or comp == self.load_compid:
+                return self._load_odometry(msg, t_rx)
+            return None
+        if comp != self.vehicle_compid:
+            return None
+        if kind == "ATTITUDE_QUATERNION":
+            q = (msg.q1, msg.q2, msg.q3, msg.q4)
+            rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+            if not self._set_attitude(q, rates, msg.time_boot_ms * 1e-3, t_rx):
+                return None
+            return "attitude"
+        if kind == "LOCAL_POSITION_NED":
+            pos = (msg.x, msg.y, msg.z)
+            vel = (msg.vx, msg.vy, msg.vz)
+            if not _finite(*pos, *vel):
+                self.rejected += 1
+                return None
+            self._vehicle = _Sample(
+                msg.time_boot_ms * 1e-3, t_rx, boundary.pos_ned_to_enu(pos), boundary.vel_ned_to_enu(vel)
+            )
+            self._mark("position", t_rx)
+            self._update_cable()
+            return "position"
+        return None
+
+    def _mark(self, source: str, t_rx: float) -> None:
+        self._t_rx[source] = t_rx
+        self.counts[source] += 1
+
+    def _set_attitude(self, q_ned_frd: QuatWXYZ, rates_frd: Vec3, t_sample_s: float, t_rx: float) -> bool:
+        if not _finite(*q_ned_frd, *rates_frd):
+            self.rejected += 1
+            return False
+        try:
+            q_ned_frd = boundary.normalize_quat(q_ned_frd)
+        except ValueError:
+            self.rejected += 1
+            return False
+        self._quat = boundary.normalize_quat(boundary.quat_ned_frd_to_enu_flu(q_ned_frd))
+        self._omega_flu = boundary.rates_frd_to_flu(rates_frd)
+        self._att_t_sample_s = t_sample_s
+        self._mark("attitude", t_rx)
+        return True
+
+    @staticmethod
+    def _odometry_pos_vel(msg: Any) -> tuple[Vec3, Vec3] | None:
+        pos_ned = (msg.x, msg.y, msg.z)
+        vel = (msg.vx, msg.vy, msg.vz)
+        q = tuple(msg.q)
+        if not _finite(*pos_ned, *vel):
+            return None
+        if msg.child_frame_id in (MAV_FRAME_BODY_FRD, MAV_FRAME_BODY_NED):
+            if not _finite(*q):
+                return None
+            try:
+                qn = boundary.normalize_quat((q[0], q[1], q[2], q[3]))
+            except ValueError:
+                return None
+            vel = Quaternion(*qn).rotate(vel)  # FRD body → NED
+        return boundary.pos_ned_to_enu(pos_ned), boundary.vel_ned_to_enu(vel)
+
+    def _vehicle_odometry(self, msg: Any, t_rx: float) -> str | None:
+        pv = self._odometry_pos_vel(msg)
+        if pv is None:
+            self.rejected += 1
+            return None
+        t_sample = msg.time_usec * 1e-6
+        q = tuple(msg.q)
+        rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+        if not self._set_attitude((q[0], q[1], q[2], q[3]), rates, t_sample, t_rx):
+            return None
+        self._vehicle = _Sample(t_sample, t_rx, pv[0], pv[1])
+        self._mark("position", t_rx)
+        self._update_cable()
+        return "vehicle_odometry"
+
+    def _load_odometry(self, msg: Any, t_rx: float) -> str | None:
+        pv = self._odometry_pos_vel(msg)
+        if pv is None:
+            self.rejected += 1
+            return None
+        self._load = _Sample(msg.time_usec * 1e-6, t_rx, pv[0], pv[1])
+        self._mark("load", t_rx)
+        self._update_cable()
+        return "load"
+
+    # --- cable -----------------------------------------------------------------------------
+
+    def _update_cable(self) -> None:
+        if self._vehicle is None or self._load is None:
+            return
+        t = max(self._vehicle.t_sample_s, self._load.t_sample_s)
+        pv = _extrap(self._vehicle, t, self.max_extrapolation_s)
+        pl = _extrap(self._load, t, self.max_extrapolation_s)
+        d = _sub(pv, pl)
+        length = _norm(d)
+        if length < 1e-6:
+            return
+        qc = (d[0] / length, d[1] / length, d[2] / length)
+        # filtered backward difference of q_c
+        if self._cable_prev is not None:
+            t_prev, qc_prev = self._cable_prev
+            dt = t - t_prev
+            if dt > 1e-6:
+                raw = ((qc[0] - qc_prev[0]) / dt, (qc[1] - qc_prev[1]) / dt, (qc[2] - qc_prev[2]) / dt)
+                a = 1.0 if self.cable_rate_tau_s <= 0.0 else 1.0 - math.exp(-dt / self.cable_rate_tau_s)
+                r = self._cable_rate
+                self._cable_rate = (
+                    r[0] + a * (raw[0] - r[0]),
+                    r[1] + a * (raw[1] - r[1]),
+                    r[2] + a * (raw[2] - r[2]),
+                )
+            elif dt < 0.0:
+                return
+        if self._cable_prev is None or t > self._cable_prev[0]:
+            self._cable_prev = (t, qc)
+        dv = _sub(self._vehicle.vel_enu_m_s, self._load.vel_enu_m_s)
+        along = dv[0] * qc[0] + dv[1] * qc[1] + dv[2] * qc[2]
+        kin = (
+            (dv[0] - along * qc[0]) / length,
+            (dv[1] - along * qc[1]) / length,
+            (dv[2] - along * qc[2]) / length,
+        )
+        swing = math.degrees(math.acos(max(-1.0, min(1.0, qc[2]))))
+        self._cable = CableEstimate(qc, self._cable_rate, kin, length, swing)
+
+    # --- reading ---------------------------------------------------------------------------
+
+    @property
+    def cable(self) -> CableEstimate | None:
+        return self._cable
+
+    @property
+    def has_vehicle(self) -> bool:
+        return self._quat is not None and self._vehicle is not None
+
+    @property
+    def has_load(self) -> bool:
+        return self._load is not None
+
+    def staleness_s(self, now_s: float | None = None) -> dict[str, float]:
+        """Seconds since each source last arrived (inf if never)."""
+        now = self._clock() if now_s is None else now_s
+        return {s: (now - self._t_rx[s]) if s in self._t_rx else math.inf for s in SOURCES}
+
+    def state(self) -> CargoState | None:
+        """The newest complete state, or None until attitude, position and load have all arrived."""
+        if self._quat is None or self._vehicle is None or self._load is None:
+            return None
+        t = max(self._vehicle.t_sample_s, self._att_t_sample_s)
+        return CargoState(
+            t_s=t,
+            uav_pos_enu_m=_extrap(self._vehicle, t, self.max_extrapolation_s),
+            uav_vel_enu_m_s=self._vehicle.vel_enu_m_s,
+            uav_quat_wxyz=self._quat,
+            uav_omega_flu_rad_s=self._omega_flu,
+            load_pos_enu_m=_extrap(self._load, t, self.max_extrapolation_s),
+            load_vel_enu_m_s=self._load.vel_enu_m_s,
+        )

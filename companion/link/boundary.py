@@ -1,0 +1,187 @@
+"""The MAVLink boundary: ENU/FLU inside, NED/FRD on the wire, newtons inside, normalised thrust out.
+
+Every conversion between the internal convention (inertial ENU, body FLU, Hamilton w-first
+quaternions rotating body → inertial) and MAVLink's (NED, FRD, quaternion rotating FRD → NED)
+goes through here, and all of them call `companion.frames` — nothing here re-derives a rotation.
+
+Thrust: PX4 takes a collective thrust normalised to 0..1. With a linear thrust curve whose hover
+point is MPC_THR_HOVER for the bare vehicle (mass m_v),
+
+    thrust_norm = thrust_n / (m_v g) · MPC_THR_HOVER
+
+(`ThrustMapper`). The mapper clamps to [min_norm, max_norm] and *reports* every clamp: the
+returned `ThrustSetpoint` carries `saturated` and the unclamped value, and the mapper counts
+them; callers log it. MPC_THR_HOVER should be read from the autopilot by PARAM when available
+(`ThrustMapper.with_hover`), else taken from the vehicle model / mission.
+
+No sockets, no asyncio here: pure functions over tuples.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+from companion import frames
+from companion.state import Command, QuatWXYZ, Vec3
+
+log = logging.getLogger(__name__)
+
+# SET_ATTITUDE_TARGET type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK)
+TYPEMASK_IGNORE_ROLL_RATE = 1
+TYPEMASK_IGNORE_PITCH_RATE = 2
+TYPEMASK_IGNORE_YAW_RATE = 4
+TYPEMASK_IGNORE_THRUST = 64
+TYPEMASK_IGNORE_ATTITUDE = 128
+TYPEMASK_ATTITUDE_AND_THRUST = (
+    TYPEMASK_IGNORE_ROLL_RATE | TYPEMASK_IGNORE_PITCH_RATE | TYPEMASK_IGNORE_YAW_RATE
+)
+
+
+# --- kinematic quantities -------------------------------------------------------------------
+
+
+def pos_ned_to_enu(pos_ned_m: Vec3) -> Vec3:
+    return frames.ned_to_enu(pos_ned_m)
+
+
+def pos_enu_to_ned(pos_enu_m: Vec3) -> Vec3:
+    return frames.enu_to_ned(pos_enu_m)
+
+
+def vel_ned_to_enu(vel_ned_m_s: Vec3) -> Vec3:
+    return frames.ned_to_enu(vel_ned_m_s)
+
+
+def vel_enu_to_ned(vel_enu_m_s: Vec3) -> Vec3:
+    return frames.enu_to_ned(vel_enu_m_s)
+
+
+def rates_frd_to_flu(omega_frd_rad_s: Vec3) -> Vec3:
+    return frames.frd_to_flu(omega_frd_rad_s)
+
+
+def rates_flu_to_frd(omega_flu_rad_s: Vec3) -> Vec3:
+    return frames.flu_to_frd(omega_flu_rad_s)
+
+
+def quat_ned_frd_to_enu_flu(q_ned_frd_wxyz: QuatWXYZ) -> QuatWXYZ:
+    return frames.quat_ned_frd_to_enu_flu(q_ned_frd_wxyz)
+
+
+def quat_enu_flu_to_ned_frd(q_enu_flu_wxyz: QuatWXYZ) -> QuatWXYZ:
+    return frames.quat_enu_flu_to_ned_frd(q_enu_flu_wxyz)
+
+
+def normalize_quat(q: QuatWXYZ) -> QuatWXYZ:
+    """Unit quaternion with w ≥ 0 (MAVLink consumers prefer the short form); raises on zero/NaN."""
+    n = math.sqrt(sum(c * c for c in q))
+    if not math.isfinite(n) or n < 1e-9:
+        raise ValueError(f"quaternion {q} cannot be normalised")
+    s = 1.0 / n if q[0] >= 0.0 else -1.0 / n
+    return (q[0] * s, q[1] * s, q[2] * s, q[3] * s)
+
+
+# --- thrust ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustSetpoint:
+    thrust_norm: float  # what goes on the wire, within [min_norm, max_norm]
+    thrust_norm_raw: float  # before clamping
+    saturated: bool  # True when the clamp changed the value (or the input was not finite)
+
+
+class ThrustMapper:
+    """Newtons → PX4 normalised thrust with a linear curve anchored at MPC_THR_HOVER for mass m_v."""
+
+    def __init__(
+        self,
+        vehicle_mass_kg: float,
+        thr_hover: float,
+        g_m_s2: float = 9.81,
+        min_norm: float = 0.0,
+        max_norm: float = 1.0,
+    ) -> None:
+        if not (vehicle_mass_kg > 0.0 and math.isfinite(vehicle_mass_kg)):
+            raise ValueError(f"vehicle mass must be > 0, got {vehicle_mass_kg}")
+        if not (0.0 < thr_hover < 1.0):
+            raise ValueError(f"MPC_THR_HOVER must be in (0, 1), got {thr_hover}")
+        if not (0.0 <= min_norm < max_norm <= 1.0):
+            raise ValueError(f"thrust limits must satisfy 0 <= min < max <= 1, got {min_norm}, {max_norm}")
+        self.vehicle_mass_kg = vehicle_mass_kg
+        self.thr_hover = thr_hover
+        self.g_m_s2 = g_m_s2
+        self.min_norm = min_norm
+        self.max_norm = max_norm
+        self.saturation_count = 0
+        self._n_per_norm = vehicle_mass_kg * g_m_s2 / thr_hover
+
+    def with_hover(self, thr_hover: float) -> ThrustMapper:
+        """The same mapper re-anchored at an MPC_THR_HOVER read from the autopilot."""
+        return ThrustMapper(self.vehicle_mass_kg, thr_hover, self.g_m_s2, self.min_norm, self.max_norm)
+
+    @property
+    def max_thrust_n(self) -> float:
+        """Thrust at max_norm: the most the mapper will ever ask for."""
+        return self.max_norm * self._n_per_norm
+
+    def newton_to_norm(self, thrust_n: float) -> ThrustSetpoint:
+        raw = thrust_n / self._n_per_norm if math.isfinite(thrust_n) else float("nan")
+        if not math.isfinite(raw):
+            self.saturation_count += 1
+            return ThrustSetpoint(self.min_norm, raw, True)
+        clamped = min(self.max_norm, max(self.min_norm, raw))
+        saturated = clamped != raw
+        if saturated:
+            self.saturation_count += 1
+        return ThrustSetpoint(clamped, raw, saturated)
+
+    def norm_to_newton(self, thrust_norm: float) -> float:
+        return thrust_norm * self._n_per_norm
+
+    def hover_norm_with_load(self, load_mass_kg: float) -> float:
+        """Normalised thrust to hover the vehicle plus a hanging load (pre-flight margin check)."""
+        return (self.vehicle_mass_kg + load_mass_kg) * self.g_m_s2 / self._n_per_norm
+
+
+# --- a whole setpoint -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeTargetNedFrd:
+    """The fields of SET_ATTITUDE_TARGET in MAVLink's frames."""
+
+    quat_ned_frd_wxyz: QuatWXYZ
+    body_rate_frd_rad_s: Vec3
+    thrust_norm: float
+    type_mask: int
+    saturated: bool
+    thrust_norm_raw: float
+
+
+def attitude_target_from_command(
+    cmd: Command, mapper: ThrustMapper, send_body_rates: bool = False
+) -> AttitudeTargetNedFrd:
+    """Convert a controller Command (ENU/FLU, newtons) to a SET_ATTITUDE_TARGET (NED/FRD, 0..1).
+
+    With `send_body_rates` the body-rate feed-forward is sent too (type_mask 0); by default only
+    attitude + thrust (type_mask 7), which is what PX4 honours when a quaternion is given.
+    """
+    q = quat_enu_flu_to_ned_frd(normalize_quat(cmd.quat_wxyz))
+    q = normalize_quat(q)
+    rates = rates_flu_to_frd(cmd.body_rate_ff_flu_rad_s) if send_body_rates else (0.0, 0.0, 0.0)
+    sp = mapper.newton_to_norm(cmd.thrust_n)
+    mask = 0 if send_body_rates else TYPEMASK_ATTITUDE_AND_THRUST
+    return AttitudeTargetNedFrd(q, rates, sp.thrust_norm, mask, sp.saturated, sp.thrust_norm_raw)
+
+
+def command_from_attitude_target(
+    quat_ned_frd_wxyz: QuatWXYZ, thrust_norm: float, mapper: ThrustMapper
+) -> Command:
+    """The inverse of `attitude_target_from_command` (for tests and log replay)."""
+    return Command(
+        quat_wxyz=normalize_quat(quat_ned_frd_to_enu_flu(quat_ned_frd_wxyz)),
+        thrust_n=mapper.norm_to_newton(thrust_norm),
+    )
