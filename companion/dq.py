@@ -628,9 +628,16 @@ class DualQuaternion(tuple):
 
     def transform_point(self, p: Sequence[float]) -> Vec3:
         """R p + t for a unit dual quaternion."""
-        rx, ry, rz = self.rotation().rotate(p)
-        tx, ty, tz = self.translation()
-        return (rx + tx, ry + ty, rz + tz)
+        w, x, y, z, d0, d1, d2, d3 = self
+        px, py, pz = p
+        ux = 2.0 * (y * pz - z * py)
+        uy = 2.0 * (z * px - x * pz)
+        uz = 2.0 * (x * py - y * px)
+        return (
+            px + w * ux + y * uz - z * uy + 2.0 * (-d0 * x + d1 * w - d2 * z + d3 * y),
+            py + w * uy + z * ux - x * uz + 2.0 * (-d0 * y + d1 * z + d2 * w - d3 * x),
+            pz + w * uz + x * uy - y * ux + 2.0 * (-d0 * z - d1 * y + d2 * x + d3 * w),
+        )
 
     def transform_vector(self, v: Sequence[float]) -> Vec3:
         """R v (a free vector: no translation)."""
@@ -654,9 +661,43 @@ class DualQuaternion(tuple):
         return cls.from_rotation_translation(Quaternion.from_rotation_matrix(R), (M[0][3], M[1][3], M[2][3]))
 
     def adjoint(self, r: DualQuaternion) -> DualQuaternion:
-        """Ad_q̂ r̂ = q̂ ⊗ r̂ ⊗ q̂*. For a unit q̂ = (R, t) and a twist r̂ = ω + ε v this is
-        Rω + ε (R v + t × R ω): the same twist expressed in the parent frame."""
-        return self * r * self.conj()
+        """Ad_q̂ r̂ = q̂ ⊗ r̂ ⊗ q̂* for a UNIT q̂ = (R, t).
+
+        For a twist r̂ = ω + ε v this is Rω + ε (R v + t × R ω): the same twist expressed in the
+        parent frame (scalar parts, if any, are unchanged). Computed in closed form (the
+        sandwich product gives the same numbers for a unit q̂; use ``q * r * q.conj()`` for a
+        non-unit one).
+        """
+        w, x, y, z, d0, d1, d2, d3 = self
+        s0, ax, ay, az, s1, bx, by, bz = r
+        # translation t = 2 d ⊗ r*
+        tx = 2.0 * (-d0 * x + d1 * w - d2 * z + d3 * y)
+        ty = 2.0 * (-d0 * y + d1 * z + d2 * w - d3 * x)
+        tz = 2.0 * (-d0 * z - d1 * y + d2 * x + d3 * w)
+        # R a
+        ux = 2.0 * (y * az - z * ay)
+        uy = 2.0 * (z * ax - x * az)
+        uz = 2.0 * (x * ay - y * ax)
+        Rax = ax + w * ux + y * uz - z * uy
+        Ray = ay + w * uy + z * ux - x * uz
+        Raz = az + w * uz + x * uy - y * ux
+        # R b
+        ux = 2.0 * (y * bz - z * by)
+        uy = 2.0 * (z * bx - x * bz)
+        uz = 2.0 * (x * by - y * bx)
+        return _new(
+            DualQuaternion,
+            (
+                s0,
+                Rax,
+                Ray,
+                Raz,
+                s1,
+                bx + w * ux + y * uz - z * uy + ty * Raz - tz * Ray,
+                by + w * uy + z * ux - x * uz + tz * Rax - tx * Raz,
+                bz + w * uz + x * uy - y * ux + tx * Ray - ty * Rax,
+            ),
+        )
 
     # -- log / exp --------------------------------------------------------------------------
     def log(self) -> DualQuaternion:

@@ -484,3 +484,10 @@ def test_twist_error_zero_for_rigid_follower():
     err = twist_error(xi, xi_d, q_e)
     close(err, DualQuaternion.zero(), 1e-7)
     close(twist_error(DualQuaternion.zero(), xi_d, q_e), -(E.conj().adjoint(xi_d)), 1e-12)
+
+
+@given(pose, st.tuples(*[coord] * 8))
+def test_adjoint_closed_form_equals_sandwich(X, r):
+    """The closed-form adjoint equals q ⊗ r ⊗ q* for a unit q and any r (scalar parts too)."""
+    R = DualQuaternion.from_seq(r)
+    close(X.adjoint(R), X * R * X.conj(), 1e-8)
