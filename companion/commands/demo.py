@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     E = pose_error(C, A)
     print(f"   pose error A* ⊗ (A⊗B) is B again: {_pose(E, d)}")
     print()
-    print("4. integrate a constant body twist (1 m/s forward, 0.5 rad/s yaw) for 4π s: a full circle of radius 2 m")
+    print("4. integrate a constant body twist (1 m/s forward, 0.5 rad/s yaw) for 4π s: a 2 m circle")
     xi = DualQuaternion.from_vectors((0, 0, 0.5), (1, 0, 0))
     X = DualQuaternion.identity()
     n = 100
