@@ -20,9 +20,11 @@ default): seconds since the last message of each source arrived.
 
 Cable estimate: direction q_c from the load to the UAV (up when hanging; docs/conventions.md)
 from the two aligned positions, and its rate from the same positions by a backward difference
-passed through a first-order low-pass filter of time constant `cable_rate_tau_s`. For a slowly
-varying rate the estimate lags by about tau + dt/2 (dt = the update interval), e.g. 0.02 s +
-0.005 s at 100 Hz with the default tau; the phase lag at angular frequency w is atan(w·tau).
+passed through a first-order low-pass filter of time constant `cable_rate_tau_s` (discretised
+exactly: y += (1 − e^(−dt/τ))(x − y)). For a slowly varying rate the estimate lags by
+dt·e^(−dt/τ)/(1 − e^(−dt/τ)) + dt/2 (filter + backward difference; dt = the update interval),
+≈ τ when dt ≪ τ: 0.0204 s at 100 Hz and 0.0200 s at 250 Hz with the default τ = 0.02 s
+(tests/test_intake.py checks it on a swinging pendulum).
 `CableEstimate.rate_kin_1_s` is the lag-free kinematic rate (I − q_c q_cᵀ)(v_v − v_l)/|d| from
 the reported velocities, logged beside it. The controllers do not use either: they take the
 positions and velocities in CargoState; the estimate feeds the swing-angle failsafe and the logs.

@@ -1,0 +1,135 @@
+"""The MAVLink boundary: ENU/FLU ⇄ NED/FRD round trips and hand-checked cases, newtons ⇄ normalised."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.dq import Quaternion
+from companion.link import boundary as b
+from companion.state import Command
+
+finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
+vec3 = st.tuples(finite, finite, finite)
+unit_quat = st.tuples(*(st.floats(-1, 1, allow_nan=False),) * 4).filter(
+    lambda q: sum(c * c for c in q) > 1e-3
+).map(lambda q: Quaternion(*q).normalized().as_tuple())
+
+
+def close(a, b_, tol=1e-9):
+    return all(abs(x - y) <= tol for x, y in zip(a, b_, strict=True))
+
+
+def same_rotation(q1, q2, tol=1e-9):
+    d = abs(sum(x * y for x, y in zip(q1, q2, strict=True)))
+    return abs(d - 1.0) < tol
+
+
+@given(vec3)
+def test_position_velocity_rate_round_trips(v):
+    assert close(b.pos_ned_to_enu(b.pos_enu_to_ned(v)), v)
+    assert close(b.vel_ned_to_enu(b.vel_enu_to_ned(v)), v)
+    assert close(b.rates_frd_to_flu(b.rates_flu_to_frd(v)), v)
+
+
+@given(unit_quat)
+def test_quaternion_round_trip(q):
+    back = b.quat_ned_frd_to_enu_flu(b.quat_enu_flu_to_ned_frd(q))
+    assert same_rotation(back, q)
+
+
+@given(unit_quat, vec3)
+@settings(max_examples=50)
+def test_quaternion_conversion_rotates_vectors_consistently(q_enu_flu, v_flu):
+    # rotating a body vector in ENU/FLU, then converting to NED, equals converting the vector
+    # to FRD and rotating it with the converted quaternion
+    q_ned_frd = b.quat_enu_flu_to_ned_frd(q_enu_flu)
+    lhs = b.pos_enu_to_ned(Quaternion(*q_enu_flu).rotate(v_flu))
+    rhs = Quaternion(*q_ned_frd).rotate(b.rates_flu_to_frd(v_flu))
+    assert close(lhs, rhs, 1e-6 * (1 + max(abs(c) for c in v_flu)))
+
+
+def test_hand_checked_examples():
+    # 1 m east, 2 m north, 3 m up  ->  NED (2, 1, -3)
+    assert b.pos_enu_to_ned((1.0, 2.0, 3.0)) == (2.0, 1.0, -3.0)
+    # body rate about FLU z (yawing left, counter-clockwise seen from above) is -z in FRD
+    assert b.rates_flu_to_frd((0.1, 0.2, 0.3)) == (0.1, -0.2, -0.3)
+    # level, facing east in ENU (identity) = yaw +90 deg in NED
+    q = b.quat_enu_flu_to_ned_frd((1.0, 0.0, 0.0, 0.0))
+    assert same_rotation(q, (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)))
+    # facing north in ENU (yaw +90 deg about up) = yaw 0 in NED = MAVLink identity
+    qn = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
+    assert same_rotation(b.quat_enu_flu_to_ned_frd(qn), (1.0, 0.0, 0.0, 0.0))
+    # pitched nose-up by 10 deg in FLU (rotation about +y left is nose *down*): check via thrust
+    # axis: body z (FLU) in ENU tilts; in NED the body z (FRD, down) must be its negation
+    q_tilt = Quaternion.from_axis_angle((1.0, 0.0, 0.0), math.radians(10)).as_tuple()
+    z_enu = Quaternion(*q_tilt).rotate((0.0, 0.0, 1.0))
+    z_ned = Quaternion(*b.quat_enu_flu_to_ned_frd(q_tilt)).rotate((0.0, 0.0, 1.0))
+    assert close(b.pos_enu_to_ned(z_enu), tuple(-c for c in z_ned), 1e-12)
+
+
+def test_normalize_quat_rejects_garbage():
+    with pytest.raises(ValueError):
+        b.normalize_quat((0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError):
+        b.normalize_quat((float("nan"), 0.0, 0.0, 1.0))
+    assert b.normalize_quat((-2.0, 0.0, 0.0, 0.0)) == (1.0, 0.0, 0.0, 0.0)
+
+
+def test_thrust_linear_curve_anchored_at_hover():
+    m = b.ThrustMapper(vehicle_mass_kg=0.7, thr_hover=0.37, g_m_s2=9.81)
+    hover = m.newton_to_norm(0.7 * 9.81)
+    assert hover.thrust_norm == pytest.approx(0.37)
+    assert not hover.saturated
+    half = m.newton_to_norm(0.35 * 9.81)
+    assert half.thrust_norm == pytest.approx(0.185)
+    assert m.norm_to_newton(0.37) == pytest.approx(0.7 * 9.81)
+    assert m.max_thrust_n == pytest.approx(0.7 * 9.81 / 0.37)
+    assert m.hover_norm_with_load(0.05) == pytest.approx(0.37 * 0.75 / 0.7)
+    # re-anchored from a PARAM read
+    assert m.with_hover(0.5).newton_to_norm(0.7 * 9.81).thrust_norm == pytest.approx(0.5)
+
+
+@given(st.floats(min_value=0.0, max_value=18.0))
+def test_thrust_round_trip_inside_range(thrust_n):
+    m = b.ThrustMapper(0.7, 0.37)
+    sp = m.newton_to_norm(thrust_n)
+    assert not sp.saturated
+    assert m.norm_to_newton(sp.thrust_norm) == pytest.approx(thrust_n, rel=1e-12, abs=1e-12)
+
+
+def test_thrust_saturation_is_reported_and_counted():
+    m = b.ThrustMapper(0.7, 0.37)
+    hi = m.newton_to_norm(100.0)
+    assert hi.saturated and hi.thrust_norm == 1.0 and hi.thrust_norm_raw > 1.0
+    lo = m.newton_to_norm(-5.0)
+    assert lo.saturated and lo.thrust_norm == 0.0 and lo.thrust_norm_raw < 0.0
+    nan = m.newton_to_norm(float("nan"))
+    assert nan.saturated and nan.thrust_norm == 0.0
+    assert m.saturation_count == 3
+
+
+@pytest.mark.parametrize("bad", [dict(vehicle_mass_kg=0.0, thr_hover=0.5), dict(vehicle_mass_kg=1.0, thr_hover=1.0),
+                                 dict(vehicle_mass_kg=1.0, thr_hover=0.0)])
+def test_thrust_mapper_rejects_bad_config(bad):
+    with pytest.raises(ValueError):
+        b.ThrustMapper(**bad)
+
+
+def test_attitude_target_from_command_round_trip():
+    m = b.ThrustMapper(0.7, 0.37)
+    q = Quaternion.from_euler_zyx(0.1, -0.2, 0.7).as_tuple()
+    cmd = Command(quat_wxyz=q, thrust_n=8.0, body_rate_ff_flu_rad_s=(0.1, 0.2, 0.3))
+    sp = b.attitude_target_from_command(cmd, m)
+    assert sp.type_mask == b.TYPEMASK_ATTITUDE_AND_THRUST == 7
+    assert sp.body_rate_frd_rad_s == (0.0, 0.0, 0.0)
+    assert sp.quat_ned_frd_wxyz[0] >= 0.0
+    back = b.command_from_attitude_target(sp.quat_ned_frd_wxyz, sp.thrust_norm, m)
+    assert same_rotation(back.quat_wxyz, q)
+    assert back.thrust_n == pytest.approx(8.0)
+    with_rates = b.attitude_target_from_command(cmd, m, send_body_rates=True)
+    assert with_rates.type_mask == 0
+    assert with_rates.body_rate_frd_rad_s == pytest.approx((0.1, -0.2, -0.3))
