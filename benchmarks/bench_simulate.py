@@ -1,0 +1,98 @@
+"""Real-time factor of the offline closed loop and wall time of the Monte Carlo study.
+
+    python benchmarks/bench_simulate.py [--mission config/missions/paper_sim1.yaml]
+                                        [--mc-runs 100] [--workers 2] [--skip-mc]
+
+Figures, all measured in the same run (these machines are shared and noisy, so each is also
+given as a ratio against a baseline measured right beside it):
+
+1. baseline: the physics alone (plant + PX4-like inner loop, or plant alone for the torque path)
+   held at a hover setpoint for the same simulated time as the mission — what the closed loop
+   can never beat;
+2. `simulate(mission)` (no files, no plots) on the inner-loop path and on the torque path:
+   real-time factor = simulated time / wall time, and its ratio to the physics-alone factor;
+3. `montecarlo(mission, runs, ("dq", "geometric"), workers)` wall time (target ≤ 10 s for
+   100 runs × 2 controllers on 2 cores), and its ratio to (runs × 2 × one simulate call) /
+   workers, the ideal parallel time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_MISSION = REPO / "config" / "missions" / "paper_sim1.yaml"
+
+
+def _physics_alone(mission, sim_time_s: float, path: str) -> float:
+    """Wall time of `sim_time_s` of plant (+ inner loop) at a fixed hover setpoint."""
+    from sitl_sim.inner_loop import InnerLoopSim, ThrustCurve
+    from sitl_sim.physics import Plant
+
+    vp = mission.vehicle
+    plant = Plant(vp, mission.sim.dt_s)
+    plant.set_state(uav_pos_enu_m=(0.0, 0.0, 1.0 + vp.cable_length_m), load_pos_enu_m=(0.0, 0.0, 1.0))
+    control_dt = 1.0 / mission.sim.control_rate_hz
+    n = round(sim_time_s / control_dt)
+    hover_n = vp.m_total_kg * vp.g_m_s2
+    steps = round(control_dt / plant.dt_s)
+    t0 = time.perf_counter()
+    if path == "torque":
+        for _ in range(n):
+            plant.step_wrench(hover_n, (0.0, 0.0, 0.0), steps)
+    else:
+        inner = InnerLoopSim(plant)
+        u = ThrustCurve(vp).newton_to_norm(hover_n)
+        for _ in range(n):
+            inner.step_attitude((1.0, 0.0, 0.0, 0.0), u, control_dt)
+    return time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mission", default=str(DEFAULT_MISSION))
+    ap.add_argument("--mc-runs", type=int, default=100)
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--skip-mc", action="store_true")
+    args = ap.parse_args(argv if argv is not None else [])
+
+    from companion.mission import load_mission
+    from companion.montecarlo import montecarlo
+    from companion.simulate import simulate
+
+    mission = load_mission(args.mission)
+    print(f"mission {mission.name}: physics dt {mission.sim.dt_s:g} s, "
+          f"control {mission.sim.control_rate_hz:g} Hz, {os.cpu_count()} cores")
+    single: dict[str, float] = {}
+    for path in ("inner_loop", "torque"):
+        t0 = time.perf_counter()
+        res = simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None)
+        wall = time.perf_counter() - t0
+        sim_t = res.summary["sim_time_s"] or 0.0
+        base = _physics_alone(mission, sim_t, path)
+        rtf, rtf_base = sim_t / wall, sim_t / base
+        single[path] = wall
+        print(f"simulate dq {path:<10}: {sim_t:5.1f} s simulated in {wall:6.3f} s = {rtf:6.1f}x "
+              f"real time (completed={res.completed}); physics alone {rtf_base:6.1f}x; "
+              f"closed loop / physics alone = {rtf / rtf_base:.2f}")
+    if not args.skip_mc:
+        path = mission.sim.attitude_path
+        t0 = time.perf_counter()
+        res = montecarlo(mission, runs=args.mc_runs, controllers=("dq", "geometric"), seed=1,
+                         workers=args.workers, out_dir=None, plots=False)
+        wall = time.perf_counter() - t0
+        ideal = args.mc_runs * 2 * single[path] / args.workers
+        done = {c: res["per_controller"][c]["completed"] for c in res["controllers"]}
+        print(f"montecarlo {args.mc_runs} runs x 2 controllers, {args.workers} workers, {path}: "
+              f"{wall:.2f} s wall (target <= 10 s for 100 runs); ideal {ideal:.2f} s from one "
+              f"simulate call; ratio {wall / ideal:.2f}; completed {done}")
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main(sys.argv[1:]))
