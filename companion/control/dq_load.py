@@ -9,8 +9,10 @@ UAV, ENU, gravity −g e3, m = m_v + m_l):
   ë = −k_p e − k_v ė, so the desired load acceleration is a_c = ä_d + ë and
   A = a_c + g e3,  q_c^d = A/|A|                                          (eq:q_cd)
   with Ȧ = j_d + e⃛, Ä = s_d + e⁗ computed analytically from the reference's jerk and snap and the
-  designed error dynamics (e⃛ = −k_p ė − k_v ë, e⁗ = −k_p ë − k_v e⃛): q̇_c^d and q̈_c^d are fed
-  forward, never differenced.
+  error dynamics (e⃛ = −k_p ė − k_v ë_r, e⁗ = −k_p ë_r − k_v e⃛), where ë_r = (q_c·A) q_c − g e3 − ä_d
+  is the error acceleration the along-cable force actually produces at the measured q_c (taut
+  model): q̇_c^d and q̈_c^d are fed forward, never differenced. (Using the designed ë instead
+  creates a false equilibrium: a large rate feed-forward that holds the UAV level.)
 * Along the cable (from the load-position loop):  (q_c·F) = m q_c·A − m_v l |q̇_c|²
   so that m(T̈_l + g e3) = (q_c·A) q_c (corrected eq:F_u dot).
 * Across the cable (from the cable-direction loop, gains k_pl.real, k_vl.real):
@@ -77,13 +79,17 @@ class DQLoadController:
         e2x = -kpd[0] * ex - kvd[0] * vx
         e2y = -kpd[1] * ey - kvd[1] * vy
         e2z = -kpd[2] * ez - kvd[2] * vz
-        e3x = -kpd[0] * vx - kvd[0] * e2x
-        e3y = -kpd[1] * vy - kvd[1] * e2y
-        e3z = -kpd[2] * vz - kvd[2] * e2z
-        e4x = -kpd[0] * e2x - kvd[0] * e3x
-        e4y = -kpd[1] * e2y - kvd[1] * e3y
-        e4z = -kpd[2] * e2z - kvd[2] * e3z
         Ax, Ay, Az = ad[0] + e2x, ad[1] + e2y, ad[2] + e2z + g
+        # error acceleration the along-cable force realises at the MEASURED cable direction
+        # (taut model: T̈_l = (q_c·A) q_c − g e3); equals the designed one when q_c = q_c^d
+        qA = qx * Ax + qy * Ay + qz * Az
+        r2x, r2y, r2z = qA * qx - ad[0], qA * qy - ad[1], qA * qz - g - ad[2]
+        e3x = -kpd[0] * vx - kvd[0] * r2x
+        e3y = -kpd[1] * vy - kvd[1] * r2y
+        e3z = -kpd[2] * vz - kvd[2] * r2z
+        e4x = -kpd[0] * r2x - kvd[0] * e3x
+        e4y = -kpd[1] * r2y - kvd[1] * e3y
+        e4z = -kpd[2] * r2z - kvd[2] * e3z
         dAx, dAy, dAz = jd[0] + e3x, jd[1] + e3y, jd[2] + e3z
         ddAx, ddAy, ddAz = sd[0] + e4x, sd[1] + e4y, sd[2] + e4z
 
@@ -116,7 +122,7 @@ class DQLoadController:
         tq = tx * qx + ty * qy + tz * qz
         # --- force split ----------------------------------------------------------------------
         w2 = dqx * dqx + dqy * dqy + dqz * dqz
-        f_par = m * (qx * Ax + qy * Ay + qz * Az) - mvl * w2
+        f_par = m * qA - mvl * w2
         Fx = f_par * qx + mvl * (tx - tq * qx)
         Fy = f_par * qy + mvl * (ty - tq * qy)
         Fz = f_par * qz + mvl * (tz - tq * qz)
@@ -133,6 +139,7 @@ class DQLoadController:
         thrust = Fx * b3x + Fy * b3y + Fz * b3z
         if thrust < 0.0:
             thrust = 0.0
+        # Ḟ ≈ m Ȧ: the along-cable part's rate; the cable loop's own rate is left to feedback
         rates = body_rates_from_force(force, (m * dAx, m * dAy, m * dAz), ref.yaw_rad, ref.yaw_rate_rad_s)
         tau, th = attitude_torque(
             self._j,
