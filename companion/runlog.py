@@ -3,7 +3,8 @@
 Used by both the offline closed loop (`companion simulate`) and the MAVLink app
 (`companion fly`), so it knows nothing about either: it takes plain rows and transitions.
 
-- `make_row(...)` builds one row with the standard columns (`COLUMNS`) from a measured
+- `make_row(...)` builds one row with the standard columns (`COLUMNS`; the command's debug
+  dict rides along as `debug` and is written as the JSON column `debug_json`) from a measured
   `CargoState`, the active `Reference`, the `Command` sent and the mode; errors, the cable
   direction and its desired value are derived here, the same way for every controller.
 - `RunLog(out_dir)` writes `run.csv` (flushed at least every `flush_interval_s` of wall time,
@@ -99,16 +100,16 @@ class TransitionRecord:
     reason: str
 
 
-def _unit(v: np.ndarray) -> tuple[np.ndarray, float]:
-    n = float(np.linalg.norm(v))
+def _unit3(v: tuple[float, float, float]) -> tuple[tuple[float, float, float], float]:
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     if n < 1e-12:
-        return np.zeros(3), 0.0
-    return v / n, n
+        return (0.0, 0.0, 0.0), 0.0
+    return (v[0] / n, v[1] / n, v[2] / n), n
 
 
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    c = float(np.clip(np.dot(a, b), -1.0, 1.0))
-    return math.degrees(math.acos(c))
+def _angle_deg3(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    c = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
 def make_row(
@@ -121,70 +122,66 @@ def make_row(
     g_m_s2: float = G_M_S2,
     extra: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """One CSV row with the standard columns (see the module docstring for the definitions)."""
-    row: dict[str, Any] = {"t_s": t_s, "mode": mode}
-    for name, vals in (
-        ("uav_pos_enu_m", state.uav_pos_enu_m),
-        ("uav_vel_enu_m_s", state.uav_vel_enu_m_s),
-        ("uav_omega_flu_rad_s", state.uav_omega_flu_rad_s),
-        ("load_pos_enu_m", state.load_pos_enu_m),
-        ("load_vel_enu_m_s", state.load_vel_enu_m_s),
-    ):
-        for c, v in zip(_XYZ, vals):
-            row[f"{name}_{c}"] = v
-    for c, v in zip(_WXYZ, state.uav_quat_wxyz):
-        row[f"uav_quat_{c}"] = v
-
-    uav_p = np.asarray(state.uav_pos_enu_m, dtype=float)
-    load_p = np.asarray(state.load_pos_enu_m, dtype=float)
-    rel_p = uav_p - load_p
-    rel_v = np.asarray(state.uav_vel_enu_m_s, dtype=float) - np.asarray(state.load_vel_enu_m_s, dtype=float)
-    qc, dist = _unit(rel_p)
-    qc_rate = (rel_v - qc * float(np.dot(qc, rel_v))) / dist if dist > 1e-9 else np.zeros(3)
+    """One CSV row with the standard columns (see the module docstring for the definitions).
+    Plain floats (no numpy): this runs at the control rate."""
+    up, uv = state.uav_pos_enu_m, state.uav_vel_enu_m_s
+    uq, uw = state.uav_quat_wxyz, state.uav_omega_flu_rad_s
+    lp, lv = state.load_pos_enu_m, state.load_vel_enu_m_s
+    row: dict[str, Any] = {
+        "t_s": t_s, "mode": mode,
+        "uav_pos_enu_m_x": up[0], "uav_pos_enu_m_y": up[1], "uav_pos_enu_m_z": up[2],
+        "uav_vel_enu_m_s_x": uv[0], "uav_vel_enu_m_s_y": uv[1], "uav_vel_enu_m_s_z": uv[2],
+        "uav_quat_w": uq[0], "uav_quat_x": uq[1], "uav_quat_y": uq[2], "uav_quat_z": uq[3],
+        "uav_omega_flu_rad_s_x": uw[0], "uav_omega_flu_rad_s_y": uw[1], "uav_omega_flu_rad_s_z": uw[2],
+        "load_pos_enu_m_x": lp[0], "load_pos_enu_m_y": lp[1], "load_pos_enu_m_z": lp[2],
+        "load_vel_enu_m_s_x": lv[0], "load_vel_enu_m_s_y": lv[1], "load_vel_enu_m_s_z": lv[2],
+    }
+    rel_p = (up[0] - lp[0], up[1] - lp[1], up[2] - lp[2])
+    rel_v = (uv[0] - lv[0], uv[1] - lv[1], uv[2] - lv[2])
+    qc, dist = _unit3(rel_p)
+    if dist > 1e-9:
+        radial = qc[0] * rel_v[0] + qc[1] * rel_v[1] + qc[2] * rel_v[2]
+        qc_rate = tuple((rel_v[i] - qc[i] * radial) / dist for i in range(3))
+        row["swing_angle_deg"] = _angle_deg3(qc, (0.0, 0.0, 1.0))
+    else:
+        qc_rate = (0.0, 0.0, 0.0)
+        row["swing_angle_deg"] = math.nan
     row["cable_len_m"] = dist
-    for i, c in enumerate(_XYZ):
-        row[f"cable_dir_{c}"] = float(qc[i])
-        row[f"cable_dir_rate_1_s_{c}"] = float(qc_rate[i])
-    row["swing_angle_deg"] = _angle_deg(qc, np.array([0.0, 0.0, 1.0])) if dist > 1e-9 else math.nan
+    row["cable_dir_x"], row["cable_dir_y"], row["cable_dir_z"] = qc
+    row["cable_dir_rate_1_s_x"], row["cable_dir_rate_1_s_y"], row["cable_dir_rate_1_s_z"] = qc_rate
 
     if ref is not None:
         row["ref_target"] = ref.target
-        ref_p = np.asarray(ref.pos_enu_m, dtype=float)
-        ref_v = np.asarray(ref.vel_enu_m_s, dtype=float)
-        ref_a = np.asarray(ref.acc_enu_m_s2, dtype=float)
-        ref_j = np.asarray(ref.jerk_enu_m_s3, dtype=float)
-        if ref.target == "uav":
-            meas_p, meas_v = uav_p, np.asarray(state.uav_vel_enu_m_s, dtype=float)
+        rp, rv, ra, rj = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3
+        mp_, mv = (up, uv) if ref.target == "uav" else (lp, lv)
+        ep = (mp_[0] - rp[0], mp_[1] - rp[1], mp_[2] - rp[2])
+        ev = (mv[0] - rv[0], mv[1] - rv[1], mv[2] - rv[2])
+        qd, fn = _unit3((ra[0], ra[1], ra[2] + g_m_s2))
+        if fn > 1e-9:
+            along = qd[0] * rj[0] + qd[1] * rj[1] + qd[2] * rj[2]
+            qd_rate = tuple((rj[i] - qd[i] * along) / fn for i in range(3))
         else:
-            meas_p, meas_v = load_p, np.asarray(state.load_vel_enu_m_s, dtype=float)
-        e_p = meas_p - ref_p
-        e_v = meas_v - ref_v
-        f = ref_a + np.array([0.0, 0.0, g_m_s2])
-        qd, fn = _unit(f)
-        qd_rate = (ref_j - qd * float(np.dot(qd, ref_j))) / fn if fn > 1e-9 else np.zeros(3)
-        for i, c in enumerate(_XYZ):
-            row[f"ref_pos_enu_m_{c}"] = float(ref_p[i])
-            row[f"ref_vel_enu_m_s_{c}"] = float(ref_v[i])
-            row[f"ref_acc_enu_m_s2_{c}"] = float(ref_a[i])
-            row[f"pos_err_enu_m_{c}"] = float(e_p[i])
-            row[f"vel_err_enu_m_s_{c}"] = float(e_v[i])
-            row[f"cable_dir_des_{c}"] = float(qd[i])
-            row[f"cable_dir_rate_des_1_s_{c}"] = float(qd_rate[i])
+            qd_rate = (0.0, 0.0, 0.0)
+        row["ref_pos_enu_m_x"], row["ref_pos_enu_m_y"], row["ref_pos_enu_m_z"] = rp
+        row["ref_vel_enu_m_s_x"], row["ref_vel_enu_m_s_y"], row["ref_vel_enu_m_s_z"] = rv
+        row["ref_acc_enu_m_s2_x"], row["ref_acc_enu_m_s2_y"], row["ref_acc_enu_m_s2_z"] = ra
         row["ref_yaw_rad"] = ref.yaw_rad
-        row["pos_err_norm_m"] = float(np.linalg.norm(e_p))
-        row["cable_dir_err_deg"] = _angle_deg(qc, qd) if dist > 1e-9 and fn > 1e-9 else math.nan
+        row["pos_err_enu_m_x"], row["pos_err_enu_m_y"], row["pos_err_enu_m_z"] = ep
+        row["vel_err_enu_m_s_x"], row["vel_err_enu_m_s_y"], row["vel_err_enu_m_s_z"] = ev
+        row["pos_err_norm_m"] = math.sqrt(ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2])
+        row["cable_dir_des_x"], row["cable_dir_des_y"], row["cable_dir_des_z"] = qd
+        (row["cable_dir_rate_des_1_s_x"], row["cable_dir_rate_des_1_s_y"],
+         row["cable_dir_rate_des_1_s_z"]) = qd_rate
+        row["cable_dir_err_deg"] = _angle_deg3(qc, qd) if dist > 1e-9 and fn > 1e-9 else math.nan
 
     if cmd is not None:
-        for c, v in zip(_WXYZ, cmd.quat_wxyz):
-            row[f"cmd_quat_{c}"] = v
+        cq, rf, tq = cmd.quat_wxyz, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm
+        row["cmd_quat_w"], row["cmd_quat_x"], row["cmd_quat_y"], row["cmd_quat_z"] = cq
         row["cmd_thrust_n"] = cmd.thrust_n
-        for c, v in zip(_XYZ, cmd.body_rate_ff_flu_rad_s):
-            row[f"cmd_rate_ff_flu_rad_s_{c}"] = v
-        for c, v in zip(_XYZ, cmd.torque_flu_nm):
-            row[f"cmd_torque_flu_nm_{c}"] = v
+        row["cmd_rate_ff_flu_rad_s_x"], row["cmd_rate_ff_flu_rad_s_y"], row["cmd_rate_ff_flu_rad_s_z"] = rf
+        row["cmd_torque_flu_nm_x"], row["cmd_torque_flu_nm_y"], row["cmd_torque_flu_nm_z"] = tq
         if cmd.debug:
-            dbg = {k: _jsonable(v) for k, v in cmd.debug.items()}
-            row["debug_json"] = json.dumps(dbg, separators=(",", ":"))
+            row["debug"] = cmd.debug
     if extra:
         row.update(extra)
     return row
@@ -453,11 +450,18 @@ class RunLog:
     def write_row(self, row: Mapping[str, Any]) -> None:
         if self.closed:
             raise ValueError("RunLog is closed")
-        unknown = [k for k in row if k not in self._colset and k not in self._warned_keys]
+        unknown = [k for k in row if k not in self._colset and k not in self._warned_keys and k != "debug"]
         if unknown:
             self._warned_keys.update(unknown)
             log.warning("run log: dropping columns not in the header: %s", ", ".join(sorted(unknown)))
-        self._writer.writerow(row)
+        dbg = row.get("debug")
+        if dbg and "debug_json" in self._colset:
+            out = dict(row)
+            enc = {str(k): _jsonable(v) for k, v in dbg.items()}
+            out["debug_json"] = json.dumps(enc, separators=(",", ":"))
+            self._writer.writerow(out)
+        else:
+            self._writer.writerow(row)
         if self.keep_rows:
             self.rows.append(dict(row))
         now = time.perf_counter()

@@ -46,14 +46,14 @@ def test_make_row_errors_and_cable_geometry() -> None:
     ref = Reference(t_s=1.0, pos_enu_m=(1.0, 0.0, 1.0), acc_enu_m_s2=(0.0, 0.0, 0.0))
     cmd = Command(quat_wxyz=(1.0, 0.0, 0.0, 0.0), thrust_n=7.4, debug={"e": 0.5})
     row = make_row(1.0, "Track", _state(1.0, load=load, uav=uav), ref, cmd)
-    assert set(row) <= set(COLUMNS)
+    assert set(row) - {"debug"} <= set(COLUMNS)
     assert row["pos_err_enu_m_x"] == pytest.approx(0.1)
     assert row["pos_err_norm_m"] == pytest.approx(0.1)
     assert row["cable_len_m"] == pytest.approx(0.3)
     assert row["swing_angle_deg"] == pytest.approx(30.0)
     # desired direction is vertical for zero reference acceleration → error = swing
     assert row["cable_dir_err_deg"] == pytest.approx(30.0)
-    assert json.loads(row["debug_json"]) == {"e": 0.5}
+    assert row["debug"] == {"e": 0.5}
 
 
 def test_make_row_desired_cable_direction_follows_acceleration() -> None:
@@ -130,12 +130,14 @@ def test_track_metrics_ignore_other_modes() -> None:
 def test_runlog_writes_csv_and_summary(tmp_path) -> None:
     with RunLog(tmp_path / "run", meta={"controller": "dq", "mission_name": "m", "seed": 1}) as rl:
         for row in _rows_for([(0.0, "Setup", 0.0), (1.0, "Track", 0.02)]):
+            row["debug"] = {"k": 1.5}
             rl.write_row(row)
         rl.transition(1.0, "Setup", "Track", "test")
         rl.close(rl.summarize(completed=True, reason="done"))
     cols = read_csv(tmp_path / "run" / CSV_NAME)
     assert list(cols["t_s"]) == [0.0, 1.0]
     assert list(cols["mode"]) == ["Setup", "Track"]
+    assert json.loads(cols["debug_json"][0]) == {"k": 1.5}
     s = json.loads((tmp_path / "run" / SUMMARY_NAME).read_text())
     assert s["completed"] is True and s["controller"] == "dq" and s["seed"] == 1
     assert s["track"]["load_pos_err_max_m"] == pytest.approx(0.02)
