@@ -368,6 +368,23 @@ class Plant:
             self._U = self._inputs_wrench(f, tx, ty, tz)
             self._step()
 
+    def wrench_accelerations(self, thrust_n: float, torque_flu_nm: Sequence[float] = ZERO3
+                             ) -> tuple[Vec3, Vec3, Vec3, float, bool]:
+        """Accelerations the current state would have under an ideal wrench input, without stepping:
+        (uav_acc_enu_m_s2, load_acc_enu_m_s2, omega_dot_flu_rad_s2, cable_tension_n, cable_taut).
+        The disturbance last sampled is included. The plant's state and modes are left unchanged."""
+        saved = (self._taut, self._lg, self._ls, self._ug, self._sd, self._U, list(self.event_log))
+        try:
+            tx, ty, tz = (float(v) for v in torque_flu_nm)
+            self._U = self._inputs_wrench(float(thrust_n), tx, ty, tz)
+            self._settle_modes()
+            dx, t, _ = _deriv(self._x, self._P, self._modes(), self._U)
+            taut = self._taut
+        finally:
+            self._taut, self._lg, self._ls, self._ug, self._sd, self._U, self.event_log = saved
+        return ((dx[3], dx[4], dx[5]), (dx[16], dx[17], dx[18]), (dx[10], dx[11], dx[12]),
+                t if taut else 0.0, taut)
+
     # ------------------------------------------------------------------ internals
     def _modes(self) -> tuple:
         return (self._taut, self._lg, self._ls, self._ug, self._sd[0], self._sd[1])
