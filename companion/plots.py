@@ -53,7 +53,8 @@ def _mark_modes(ax: Any, changes: list[tuple[float, str]], label: bool) -> None:
         if i > 0:
             ax.axvline(ti, color="k", ls="--", lw=0.8)
         if label:
-            ax.text(ti, 1.0, f" {m}", transform=ax.get_xaxis_transform(), fontsize=7, va="bottom", rotation=0)
+            y = 1.0 + 0.07 * (i % 2)  # stagger labels so close mode changes stay readable
+            ax.text(ti, y, f" {m}", transform=ax.get_xaxis_transform(), fontsize=7, va="bottom")
 
 
 def _vec(cols: Mapping[str, np.ndarray], prefix: str, comps: tuple[str, ...] = _XYZ) -> np.ndarray:

@@ -340,7 +340,7 @@ def compute_summary(
     first_mode = trs[0].from_mode if trs else (str(rows[0].get("mode", "")) if rows else "")
     cur_mode, cur_start = first_mode, t_start_s
     for tr in trs:
-        if tr.from_mode == "" and not phases and tr.t_s <= t_start_s:
+        if tr.from_mode in ("", "Idle") and not phases and tr.t_s <= t_start_s + 1e-9:
             cur_mode, cur_start = tr.to_mode, tr.t_s
             continue
         phases.append({"mode": cur_mode, "start_s": cur_start, "end_s": tr.t_s, "reason": tr.reason})
@@ -351,9 +351,14 @@ def compute_summary(
     # lift: start of the run -> end of the (last) Raise phase, if a transition ended it
     lift_time = None
     for i, p in enumerate(phases):
-        if p["mode"].lower() == "raise" and i + 1 < len(phases):
+        if p["mode"].lower() == "raise" and i + 1 < len(phases) and phases[i + 1]["mode"].lower() in (
+            "track", "hold"
+        ):
             lift_time = p["end_s"] - t_start_s
 
+    for p in phases:  # the plant clock accumulates float steps: 2.7099999999998 → 2.71
+        p["start_s"] = round(p["start_s"], 9)
+        p["end_s"] = round(p["end_s"], 9)
     sim_time = t_end_s - t_start_s
     summary: dict[str, Any] = {
         "completed": bool(completed),

@@ -182,3 +182,17 @@ def test_summary_nan_becomes_null(tmp_path) -> None:
     rl.close({"completed": False, "x": float("nan"), "track": {"a": np.float64(1.5)}})
     s = json.loads((tmp_path / SUMMARY_NAME).read_text())
     assert s["x"] is None and s["track"]["a"] == 1.5
+
+
+def test_lift_time_absent_when_raise_aborted() -> None:
+    rows = _rows_for([(0.0, "Setup", 0.0), (4.0, "Pull", 0.0), (4.2, "Raise", 0.0), (5.0, "Hover", 0.0)])
+    trs = [(4.0, "Setup", "Pull", "x"), (4.2, "Pull", "Raise", "y"), (5.0, "Raise", "Hover", "abort: tilt")]
+    s = compute_summary(rows, trs, completed=False, reason="aborted")
+    assert s["lift_time_s"] is None
+    assert s["raise_time_s"] == pytest.approx(0.8)
+
+
+def test_idle_start_transition_is_not_a_phase() -> None:
+    rows = _rows_for([(0.0, "Setup", 0.0), (1.0, "Setup", 0.0)])
+    s = compute_summary(rows, [(0.0, "Idle", "Setup", "start")], completed=False, reason="r")
+    assert s["phases"] == [{"mode": "Setup", "start_s": 0.0, "end_s": 1.0, "reason": "r"}]
