@@ -1,0 +1,1330 @@
+"""The PX4-like MAVLink server of `sitl-sim`: an asyncio shell around the physics core.
+
+`SitlServer(config)` is an async context manager. Inside, one task runs the clock (real time,
+``speed`` × real time, or lockstep — docs/lockstep.md): each tick it handles the MAVLink
+messages that arrived (commander, params, setpoints), advances the plant through the PX4-like
+inner loop, runs the failsafe logic and sends the telemetry that is due. Everything inside is
+ENU/FLU; NED/FRD appears only in the encode/decode helpers here, via `companion.frames`.
+Wire conventions (identity, the load's ODOMETRY component, frames) are in docs/sitl.md.
+Logging only; never prints.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import heapq
+import logging
+import math
+import struct
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.frames import (
+    enu_to_ned,
+    flu_to_frd,
+    frd_to_flu,
+    ned_to_enu,
+    quat_enu_flu_to_ned_frd,
+    quat_ned_frd_to_enu_flu,
+)
+from companion.link.transport import Transport, TransportClosed, open_transport
+from companion.link.url import parse_url
+from sitl_sim.faults import FaultConfig, FaultInjector, GustForce
+from sitl_sim.inner_loop import InnerLoopGains, InnerLoopSim
+from sitl_sim.params import DEFAULT_VEHICLE_PATH, VehicleParams, load_vehicle
+from sitl_sim.physics import Plant, PlantState
+from sitl_sim.px4_commander import (
+    ACCEPTED,
+    DENIED,
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    LANDED_TAKEOFF,
+    SEV_INFO,
+    SEV_WARNING,
+    UNSUPPORTED,
+    Commander,
+    Decision,
+    Mode,
+    ParamSpec,
+    PositionController,
+    commander_param_specs,
+    mode_from_px4,
+    yaw_of,
+)
+from sitl_sim.scenario import Scenario, default_scenario
+
+log = logging.getLogger(__name__)
+
+# message ids
+HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING = 0, 1, 2, 4
+ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
+HIGHRES_IMU, TIMESYNC, BATTERY_STATUS, AUTOPILOT_VERSION = 105, 111, 147, 148
+HOME_POSITION, MESSAGE_INTERVAL, EXTENDED_SYS_STATE, NAMED_VALUE_FLOAT, ODOMETRY = 242, 244, 245, 251, 331
+
+DEFAULT_RATES_HZ: dict[int, float] = {
+    HEARTBEAT: 1.0,
+    SYS_STATUS: 2.0,
+    SYSTEM_TIME: 1.0,
+    ATTITUDE: 20.0,
+    ATTITUDE_QUATERNION: 50.0,
+    LOCAL_POSITION_NED: 30.0,
+    GLOBAL_POSITION_INT: 10.0,
+    HIGHRES_IMU: 50.0,
+    BATTERY_STATUS: 1.0,
+    EXTENDED_SYS_STATE: 5.0,
+    ODOMETRY: 30.0,
+    NAMED_VALUE_FLOAT: 10.0,
+    HOME_POSITION: 0.0,
+}
+LOCKSTEP_ALWAYS = (ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY)
+MAV_TYPE_GCS = 6
+FORCE_MAGIC = 21196
+EARTH_RADIUS_M = 6378137.0
+MAG_NED_GAUSS = (0.21, 0.015, 0.43)
+PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # "1.15.0 official", as PX4 encodes it
+NAN = float("nan")
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """Everything the simulator needs; docs/sitl.md lists the fields and their defaults."""
+
+    connect: str = "udpout://127.0.0.1:14540"
+    vehicle: VehicleParams | None = None
+    scenario: Scenario | None = None
+    speed: float = 1.0
+    lockstep: bool = False
+    lockstep_rate_hz: float = 100.0
+    lockstep_timeout_s: float = 1.0
+    seed: int = 0
+    tick_hz: float = 250.0
+    physics_dt_s: float = 0.001
+    sysid: int = 1
+    compid: int = 1
+    load_compid: int = 197
+    load_rate_hz: float = 50.0
+    load_noise_m: float = 0.0
+    load_latency_s: float = 0.0
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    params: Mapping[str, float] = field(default_factory=dict)
+    battery_capacity_mah: float = 5000.0
+    statustext_gcs_only: bool = True  # PX4 sends STATUSTEXT only after a GCS-type HEARTBEAT
+
+    def __post_init__(self) -> None:
+        parse_url(self.connect)
+        if not (self.speed > 0 and math.isfinite(self.speed)):
+            raise ValueError(f"speed: must be a positive number, got {self.speed!r}")
+        if self.lockstep:
+            if not self.lockstep_rate_hz > 0:
+                raise ValueError("lockstep_rate_hz: must be > 0")
+            p_ms = 1000.0 / self.lockstep_rate_hz
+            if abs(p_ms - round(p_ms)) > 1e-9 or round(p_ms) < 1:
+                raise ValueError(
+                    f"lockstep_rate_hz: {self.lockstep_rate_hz:g} Hz is not a whole number of "
+                    "milliseconds per period (use 1000, 500, 250, 200, 125, 100, 50, ...)"
+                )
+            if not self.lockstep_timeout_s > 0:
+                raise ValueError("lockstep_timeout_s: must be > 0")
+        if not 1 <= self.tick_hz <= 2000:
+            raise ValueError("tick_hz: must be in 1..2000")
+        if not 1 <= self.load_compid <= 255 or self.load_compid == self.compid:
+            raise ValueError(
+                f"load_compid: {self.load_compid} must be 1..255 and differ from the autopilot's"
+            )
+        if self.load_rate_hz < 0 or self.load_noise_m < 0 or self.load_latency_s < 0:
+            raise ValueError("load_rate_hz, load_noise_m, load_latency_s: must be >= 0")
+
+
+@dataclass(slots=True)
+class _Setpoint:
+    kind: str  # "att", "rates" or "pos"
+    quat_enu_flu: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    thrust_norm: float = 0.0
+    rates_flu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    use_att: bool = True
+    pos_enu: tuple[float, float, float] | None = None
+    vel_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    acc_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_enu: float | None = None
+    yaw_rate: float | None = None
+
+
+class _Writer:
+    """File-like sink for pymavlink: each packed message goes to the server's output path."""
+
+    def __init__(self, out: Callable[[bytes], None]) -> None:
+        self.write = out
+
+
+def _rot(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Rotate v by unit quaternion q (w-first): q v q*."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+def _rot_inv(
+    q: tuple[float, float, float, float], v: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    return _rot((q[0], -q[1], -q[2], -q[3]), v)
+
+
+def _finite(*vals: float) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+class SitlServer:
+    """The bundled PX4 stand-in. ``async with SitlServer(cfg) as sim:`` (see docs/sitl.md)."""
+
+    def __init__(self, config: SitlConfig | None = None, transport: Transport | None = None) -> None:
+        self.config = cfg = config or SitlConfig()
+        self.vehicle = cfg.vehicle or load_vehicle(DEFAULT_VEHICLE_PATH)
+        self.scenario = cfg.scenario or default_scenario(self.vehicle.cable_length_m)
+        self._given_transport = transport
+        self.transport: Transport | None = transport
+        self.plant = Plant(self.vehicle, dt_s=cfg.physics_dt_s, rng=np.random.default_rng(cfg.seed))
+        sc = self.scenario
+        self.plant.set_state(
+            uav_pos_enu_m=sc.uav_pos_enu_m, load_pos_enu_m=sc.load_pos_enu_m, uav_quat_wxyz=sc.uav_quat_wxyz
+        )
+        self.faults = FaultInjector(cfg.faults)
+        self.plant.set_disturbance(GustForce(self.faults))
+        self._link_rng = np.random.default_rng([cfg.seed, 1])
+        self._noise_rng = np.random.default_rng([cfg.seed, 2])
+        # parameters
+        gains = InnerLoopGains()
+        self._gain_names = set(gains.as_params())
+        self.param_specs: dict[str, ParamSpec] = commander_param_specs(self.vehicle.hover_thrust_norm)
+        for k, v in gains.as_params().items():
+            self.param_specs[k] = ParamSpec(v, 0.0, 10000.0)
+        self.param_specs["SIM_LOCKSTEP"] = ParamSpec(
+            1 if cfg.lockstep else 0, 0, 1, is_int=True, read_only=True
+        )
+        self.param_specs["SIM_LOCKSTEP_HZ"] = ParamSpec(
+            cfg.lockstep_rate_hz if cfg.lockstep else 0.0, 0, 1e4, read_only=True
+        )
+        self.param_specs["SIM_LOAD_COMPID"] = ParamSpec(cfg.load_compid, 1, 255, is_int=True, read_only=True)
+        self.params: dict[str, float] = {k: float(s.default) for k, s in self.param_specs.items()}
+        for k, v in cfg.params.items():
+            if k not in self.param_specs:
+                raise ValueError(f"params: unknown parameter {k!r}")
+            self.params[k] = float(v)
+        self._param_names = sorted(self.params)
+        self.inner = InnerLoopSim(self.plant, self._gains_from_params())
+        self.commander = Commander(self.params)
+        self.posctl = PositionController(self.vehicle.g_m_s2, self.params)
+        # clock
+        self.tick_s = 1.0 / cfg.lockstep_rate_hz if cfg.lockstep else 1.0 / cfg.tick_hz
+        self._k = 0  # ticks done
+        self.lockstep_timeouts = 0
+        self.free_running = False
+        self.overruns = 0
+        self._epoch_us = 1_800_000_000_000_000 if cfg.lockstep else int(time.time() * 1e6)
+        # MAVLink
+        self._mav = mavlink.MAVLink(_Writer(self._out), srcSystem=cfg.sysid, srcComponent=cfg.compid)
+        self._mav_load = mavlink.MAVLink(
+            _Writer(self._out), srcSystem=cfg.sysid, srcComponent=cfg.load_compid
+        )
+        self._parser = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
+        self._parser.robust_parsing = True
+        self._pending: deque[Any] = deque()
+        self._delayed: list[tuple[float, int, bytes]] = []
+        self._delay_seq = 0
+        self.intervals_s: dict[int, float] = {
+            m: (1.0 / r if r > 0 else 0.0) for m, r in DEFAULT_RATES_HZ.items()
+        }
+        self.load_interval_s = 1.0 / cfg.load_rate_hz if cfg.load_rate_hz > 0 else 0.0
+        self._next_due: dict[int, float] = {}
+        self._next_load_due = 0.0
+        self._gcs_seen = False
+        self._text_id = 0
+        self._last_text_t: dict[str, float] = {}
+        self.statustexts: list[tuple[float, int, str]] = []
+        self.rx_messages = 0
+        self.rx_bad = 0
+        self.tx_messages = 0
+        # vehicle shell state
+        self._sp: _Setpoint | None = None
+        self._last_thrust_norm = 0.0
+        self._mode_seen = self.commander.mode
+        self._hold_pos: tuple[float, float, float] | None = None
+        self._hold_yaw = 0.0
+        self._takeoff_z = 0.0
+        self._consumed_mah = 0.0
+        self._current_a = 0.0
+        self._load_hist: deque[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = deque()
+        self._state: PlantState = self.plant.state
+        self._waiters: list[tuple[Callable[[SitlServer], bool], asyncio.Future[None]]] = []
+        self._task: asyncio.Task[None] | None = None
+        self._stopping = False
+        self._started_clock = not cfg.lockstep
+        self._release_stamp: int | None = None
+        self._datagram = True
+        self._enc: dict[int, Callable[[], None]] = self._encoders()
+
+    # ======================================================================================
+    # public API
+    # ======================================================================================
+    @property
+    def t_s(self) -> float:
+        return self._k * self.tick_s
+
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+    @property
+    def flight_mode(self) -> str:
+        return self.commander.mode.name
+
+    @property
+    def landed_state(self) -> int:
+        return self._landed_state(self._state)
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        t = self.transport
+        addr = getattr(t, "local_address", None)
+        if addr is None:
+            raise AttributeError("this transport has no local address")
+        return addr
+
+    async def __aenter__(self) -> SitlServer:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    async def start(self) -> None:
+        if self.transport is None:
+            self.transport = await open_transport(self.config.connect)
+        self._datagram = self.transport.kind in ("udpin", "udpout", "memory")
+        self._enc = self._encoders()
+        self._task = asyncio.create_task(self._run(), name="sitl-sim clock")
+
+    async def stop(self) -> None:
+        self._stopping = True
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            try:
+                await task
+            except asyncio.CancelledError:
+                pass
+            except Exception:  # pragma: no cover - reported by run_forever
+                log.exception("sitl-sim loop failed")
+        for _, fut in self._waiters:
+            if not fut.done():
+                fut.cancel()
+        self._waiters.clear()
+        if self.transport is not None and self._given_transport is None:
+            self.transport.close()
+
+    async def run_forever(self) -> None:
+        """Wait for the clock task (for the CLI); re-raises if it failed."""
+        assert self._task is not None
+        await self._task
+
+    async def wait_for(self, predicate: Callable[[SitlServer], bool], timeout_s: float) -> None:
+        """Wait (wall time ≤ timeout_s) until predicate(sim) is true; checked after every tick."""
+        if predicate(self):
+            return
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._waiters.append((predicate, fut))
+        try:
+            async with asyncio.timeout(timeout_s):
+                await fut
+        finally:
+            self._waiters = [(p, f) for p, f in self._waiters if f is not fut]
+
+    async def run_until(self, t_s: float, timeout_s: float) -> None:
+        await self.wait_for(lambda s: s.t_s >= t_s - 1e-9, timeout_s)
+
+    # ======================================================================================
+    # clock
+    # ======================================================================================
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            self._send_heartbeat()
+            self._send_home()
+            if self.config.lockstep:
+                await self._run_lockstep(loop)
+            else:
+                await self._run_realtime(loop)
+        except TransportClosed:
+            log.info("sitl-sim: transport closed, stopping")
+
+    async def _run_realtime(self, loop: asyncio.AbstractEventLoop) -> None:
+        wall_per_tick = self.tick_s / self.config.speed
+        t0 = loop.time()
+        k0 = self._k
+        while not self._stopping:
+            self._drain_transport()
+            self._process_pending(limit=5000)
+            self._tick()
+            target = t0 + (self._k - k0) * wall_per_tick
+            delay = target - loop.time()
+            if delay < -0.25:  # far behind: do not try to catch up, restart the schedule
+                self.overruns += 1
+                t0, k0 = loop.time(), self._k
+                delay = 0.0
+            await asyncio.sleep(max(0.0, delay))
+
+    async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
+        # the clock starts with the first message from a client
+        while not self._stopping and not self._pending:
+            data = await self.transport.recv()  # type: ignore[union-attr]
+            self._parse(data)
+        wall_per_tick = self.tick_s
+        while not self._stopping:
+            stamp = self._ms(self.t_s)
+            self._emit_telemetry(lockstep=True)
+            deadline = loop.time() + (wall_per_tick if self.free_running else self.config.lockstep_timeout_s)
+            released = await self._wait_release(stamp, deadline)
+            if released and self.free_running:
+                self.free_running = False
+                log.info("sitl-sim: lockstep resumed at t=%.3f s", self.t_s)
+            elif not released and not self.free_running:
+                self.free_running = True
+                self.lockstep_timeouts += 1
+                log.warning(
+                    "sitl-sim: no setpoint for t=%.3f s within %.2f s: running in real time",
+                    self.t_s,
+                    self.config.lockstep_timeout_s,
+                )
+            if not released:
+                # real-time pacing while free-running
+                delay = deadline - loop.time()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+            self._step_physics_and_logic()
+
+    async def _wait_release(self, stamp: int, deadline: float) -> bool:
+        loop = asyncio.get_running_loop()
+        self._release_stamp = stamp
+        try:
+            while not self._stopping:
+                while self._pending:
+                    msg = self._pending.popleft()
+                    if self._handle(msg):
+                        return True
+                data = self.transport.recv_nowait()  # type: ignore[union-attr]
+                if data is None:
+                    remaining = deadline - loop.time()
+                    if remaining <= 0:
+                        return False
+                    try:
+                        async with asyncio.timeout(remaining):
+                            data = await self.transport.recv()  # type: ignore[union-attr]
+                    except TimeoutError:
+                        return False
+                self._parse(data)
+            return False
+        finally:
+            self._release_stamp = None
+
+    def _tick(self) -> None:
+        self._step_physics_and_logic()
+        self._emit_telemetry(lockstep=False)
+
+    def _step_physics_and_logic(self) -> None:
+        h = self.tick_s
+        t = self.t_s
+        for text in self.faults.apply_vehicle_faults(t, self.plant):
+            self._statustext(2, text)
+        self._control(h)
+        self._k += 1
+        self._state = s = self.plant.state
+        self._battery(h, s)
+        t = self.t_s
+        landed = s.uav_on_ground
+        in_air = (not s.uav_on_ground) and s.uav_pos_enu_m[2] > 0.05
+        self._apply(self.commander.update(t, landed=landed, in_air=in_air, battery_ok=self._battery_ok()))
+        self._check_mode_entry()
+        if (
+            self.commander.mode is Mode.TAKEOFF
+            and self.armed
+            and self._hold_pos is not None
+            and s.uav_pos_enu_m[2] >= self._takeoff_z - 0.1
+        ):
+            self._apply(self.commander.request_mode(t, Mode.HOLD))
+            self._statustext(SEV_INFO, "Takeoff complete")
+        if self.load_interval_s > 0 or self.config.lockstep:
+            self._load_hist.append((t, s.load_pos_enu_m, s.load_vel_enu_m_s))
+            horizon = self.config.load_latency_s + 2 * self.tick_s
+            while len(self._load_hist) > 2 and self._load_hist[1][0] <= t - horizon:
+                self._load_hist.popleft()
+        self._flush_delayed()
+        if self._waiters:
+            for pred, fut in self._waiters:
+                if not fut.done():
+                    try:
+                        if pred(self):
+                            fut.set_result(None)
+                    except Exception as exc:  # a broken predicate fails its waiter, not the sim
+                        fut.set_exception(exc)
+
+    # ======================================================================================
+    # vehicle control
+    # ======================================================================================
+    def _check_mode_entry(self) -> None:
+        mode = self.commander.mode
+        if mode is self._mode_seen:
+            return
+        self._mode_seen = mode
+        s = self._state
+        self._hold_pos = s.uav_pos_enu_m
+        self._hold_yaw = yaw_of(s.uav_quat_wxyz)
+        self.posctl.reset()
+        hover = self.params["MPC_THR_HOVER"]
+        if self._last_thrust_norm > 0:
+            # bumpless: start the vertical integrator at the thrust being flown now
+            self.posctl._int[2] = max(
+                -5.0, min(5.0, self._last_thrust_norm / hover * self.vehicle.g_m_s2 - self.vehicle.g_m_s2)
+            )
+        if mode is Mode.TAKEOFF:
+            self._takeoff_z = s.uav_pos_enu_m[2] + self.params["MIS_TAKEOFF_ALT"]
+
+    def _control(self, h: float) -> None:
+        s = self._state
+        n = round(h / self.plant.dt_s)
+        if not self.commander.armed:
+            self.inner.reset()
+            self._last_thrust_norm = 0.0
+            self.plant.step_rotors((0.0, 0.0, 0.0, 0.0), n)
+            return
+        mode = self.commander.mode
+        sp = self._sp
+        if mode is Mode.OFFBOARD and sp is not None:
+            if sp.kind == "pos":
+                pos_sp = sp.pos_enu
+                yaw = sp.yaw_enu if sp.yaw_enu is not None else yaw_of(s.uav_quat_wxyz)
+                q, thr = self.posctl.update(
+                    s.uav_pos_enu_m, s.uav_vel_enu_m_s, pos_sp, sp.vel_enu, sp.acc_enu, yaw, h
+                )
+                ff = (0.0, 0.0, sp.yaw_rate or 0.0)
+                self._fly_attitude(q, thr, h, ff)
+            elif sp.kind == "rates" or not sp.use_att:
+                self._last_thrust_norm = sp.thrust_norm
+                self.inner.step_rates(sp.rates_flu, sp.thrust_norm, h)
+            else:
+                self._fly_attitude(sp.quat_enu_flu, sp.thrust_norm, h, sp.rates_flu)
+            return
+        # the autopilot's own modes: Hold / Position / Land / Takeoff (and OFFBOARD without any setpoint)
+        hold = self._hold_pos or s.uav_pos_enu_m
+        if mode is Mode.LAND:
+            if s.uav_on_ground:
+                self._idle(n)
+                return
+            q, thr = self.posctl.update(
+                s.uav_pos_enu_m,
+                s.uav_vel_enu_m_s,
+                (hold[0], hold[1], s.uav_pos_enu_m[2]),
+                (0.0, 0.0, -self.params["MPC_LAND_SPEED"]),
+                (0.0, 0.0, 0.0),
+                self._hold_yaw,
+                h,
+            )
+            self._fly_attitude(q, thr, h, (0.0, 0.0, 0.0))
+            return
+        if mode is Mode.TAKEOFF:
+            target = (hold[0], hold[1], self._takeoff_z)
+        else:
+            if s.uav_on_ground and not self.commander.took_off:
+                self._idle(n)  # armed on the ground in Hold/Position: motors at idle, stays put
+                return
+            target = hold
+        q, thr = self.posctl.update(
+            s.uav_pos_enu_m, s.uav_vel_enu_m_s, target, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), self._hold_yaw, h
+        )
+        self._fly_attitude(q, thr, h, (0.0, 0.0, 0.0))
+
+    def _idle(self, n: int) -> None:
+        self.inner.reset()
+        self._last_thrust_norm = 0.0
+        self.plant.step_rotors((0.0, 0.0, 0.0, 0.0), n)
+
+    def _fly_attitude(
+        self, q: tuple[float, float, float, float], thr: float, h: float, ff: tuple[float, float, float]
+    ) -> None:
+        self._last_thrust_norm = thr
+        self.inner.step_attitude(q, thr, h, ff)
+
+    def _gains_from_params(self) -> InnerLoopGains:
+        return InnerLoopGains.from_params({k: v for k, v in self.params.items() if k in self._gain_names})
+
+    def _battery(self, h: float, s: PlantState) -> None:
+        self._current_a = 0.3 + 1.2 * sum(s.rotor_thrust_n)
+        self._consumed_mah += self._current_a * h / 3.6
+
+    def _battery_remaining(self) -> float:
+        return max(0.0, 1.0 - self._consumed_mah / self.config.battery_capacity_mah)
+
+    def _battery_ok(self) -> bool:
+        return self._battery_remaining() > 0.15
+
+    def _battery_voltage(self) -> float:
+        return 3.0 * (3.5 + 0.7 * self._battery_remaining()) - 0.01 * self._current_a
+
+    def _landed_state(self, s: PlantState) -> int:
+        if s.uav_on_ground:
+            return LANDED_ON_GROUND
+        mode = self.commander.mode
+        if not self.armed and s.uav_pos_enu_m[2] < 0.05:
+            return LANDED_ON_GROUND
+        if mode is Mode.TAKEOFF:
+            return LANDED_TAKEOFF
+        if mode is Mode.LAND:
+            return LANDED_LANDING
+        return LANDED_IN_AIR
+
+    # ======================================================================================
+    # input
+    # ======================================================================================
+    def _drain_transport(self) -> None:
+        tr = self.transport
+        for _ in range(20000):
+            data = tr.recv_nowait()  # type: ignore[union-attr]
+            if data is None:
+                return
+            self._parse(data)
+
+    def _parse(self, data: bytes) -> None:
+        if self.faults.drop(self.t_s, self._link_rng, incoming=True):
+            return
+        p = self._parser
+        try:
+            msgs = p.parse_buffer(data)
+        except Exception:  # pymavlink may raise on pathological input even in robust mode
+            msgs = None
+            self.rx_bad += 1
+            p.buf = bytearray()
+            p.buf_index = 0
+            p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        if self._datagram:
+            # one datagram holds whole packets: never let garbage carry into the next one
+            p.buf = bytearray()
+            p.buf_index = 0
+            p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        if not msgs:
+            return
+        for m in msgs:
+            if isinstance(m, mavlink.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
+                self.rx_bad += 1
+                continue
+            self._pending.append(m)
+        if not self._started_clock and self._pending:
+            self._started_clock = True
+
+    def _process_pending(self, limit: int) -> None:
+        for _ in range(limit):
+            if not self._pending:
+                return
+            self._handle(self._pending.popleft())
+        if self._pending:
+            log.debug("sitl-sim: %d messages left for the next tick (flood)", len(self._pending))
+
+    def _targets_us(self, m: Any, allow_load: bool = False) -> bool:
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        if ts not in (0, self.config.sysid):
+            return False
+        comps = (0, self.config.compid, self.config.load_compid) if allow_load else (0, self.config.compid)
+        return tc in comps
+
+    def _handle(self, m: Any) -> bool:
+        """Handle one message; True if it releases the current lockstep period."""
+        self.rx_messages += 1
+        try:
+            return self._dispatch(m)
+        except Exception:  # a bad message must never stop the simulator
+            log.exception("sitl-sim: error handling %s", m.get_type())
+            self.rx_bad += 1
+            return False
+
+    def _dispatch(self, m: Any) -> bool:
+        if m.get_srcSystem() == self.config.sysid and m.get_srcComponent() in (
+            self.config.compid,
+            self.config.load_compid,
+        ):
+            return False  # our own messages echoed back
+        mid = m.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            return self._on_set_attitude_target(m)
+        if mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            return self._on_set_position_target(m)
+        if mid == HEARTBEAT:
+            if m.type == MAV_TYPE_GCS:
+                self._gcs_seen = True
+        elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
+            if self._targets_us(m, allow_load=True):
+                self._on_command(
+                    m, m.command, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
+                )
+        elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_INT:
+            if self._targets_us(m, allow_load=True):
+                self._on_command(
+                    m, m.command, [m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z]
+                )
+        elif mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            if self._targets_us(m):
+                for i in range(len(self._param_names)):
+                    self._send_param(i)
+        elif mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if self._targets_us(m):
+                self._on_param_read(m)
+        elif mid == mavlink.MAVLINK_MSG_ID_PARAM_SET:
+            if self._targets_us(m):
+                self._on_param_set(m)
+        elif mid == TIMESYNC:
+            if m.tc1 == 0:
+                self._mav.send(self._mav.timesync_encode(int(self.t_s * 1e9), m.ts1))
+        elif mid == PING and m.target_system == 0 and m.target_component == 0:
+            self._mav.send(self._mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()))
+        return False
+
+    # -- setpoints ------------------------------------------------------------------------
+    def _reject(self, key: str, text: str) -> None:
+        last = self._last_text_t.get(key)
+        if last is None or self.t_s - last >= 1.0:
+            self._last_text_t[key] = self.t_s
+            self._statustext(SEV_WARNING, text)
+
+    def _releases(self, m: Any) -> bool:
+        return self._release_stamp is not None and m.time_boot_ms == self._release_stamp
+
+    def _on_set_attitude_target(self, m: Any) -> bool:
+        if not self._targets_us(m):
+            return False
+        release = self._releases(m)
+        tm = m.type_mask
+        use_rates = (tm & 0b111) == 0
+        use_thrust = not tm & 64
+        use_att = not tm & 128
+        vals: list[float] = []
+        if use_att:
+            vals += list(m.q)
+        if use_rates:
+            vals += [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate]
+        if use_thrust:
+            vals.append(m.thrust)
+        if not _finite(*vals):
+            self._reject("nan", "Offboard: setpoint with NaN/Inf rejected")
+            return release
+        if not use_att and not use_rates:
+            self._reject("mask", "Offboard: attitude target ignores both attitude and rates")
+            return release
+        prev = self._sp
+        sp = _Setpoint(kind="att" if use_att else "rates", use_att=use_att)
+        if use_att:
+            qn = math.sqrt(sum(v * v for v in m.q))
+            if not 0.5 < qn < 1.5:
+                self._reject("quat", f"Offboard: invalid attitude quaternion (norm {qn:.3g})")
+                return release
+            sp.quat_enu_flu = quat_ned_frd_to_enu_flu(tuple(v / qn for v in m.q))
+        if use_rates:
+            sp.rates_flu = frd_to_flu((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate))
+        if use_thrust:
+            thr = float(m.thrust)
+            if thr < 0.0 or thr > 1.0:
+                self._reject("thrust", f"Offboard: thrust {thr:.3g} clamped to [0, 1]")
+                thr = min(1.0, max(0.0, thr))
+            sp.thrust_norm = thr
+        else:
+            sp.thrust_norm = (
+                prev.thrust_norm if prev is not None and prev.kind != "pos" else self._last_thrust_norm
+            )
+        self._sp = sp
+        self.commander.on_setpoint(self.t_s)
+        return release
+
+    def _on_set_position_target(self, m: Any) -> bool:
+        if not self._targets_us(m):
+            return False
+        release = self._releases(m)
+        if m.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            self._reject("frame", f"Offboard: frame {m.coordinate_frame} not supported (use LOCAL_NED)")
+            return release
+        tm = m.type_mask
+        use_pos = (tm & 0b111) == 0
+        use_vel = (tm & 0b111000) == 0
+        use_acc = (tm & 0b111000000) == 0
+        use_yaw = not tm & 1024
+        use_yaw_rate = not tm & 2048
+        vals: list[float] = []
+        if use_pos:
+            vals += [m.x, m.y, m.z]
+        if use_vel:
+            vals += [m.vx, m.vy, m.vz]
+        if use_acc:
+            vals += [m.afx, m.afy, m.afz]
+        if use_yaw:
+            vals.append(m.yaw)
+        if use_yaw_rate:
+            vals.append(m.yaw_rate)
+        if not _finite(*vals):
+            self._reject("nan", "Offboard: setpoint with NaN/Inf rejected")
+            return release
+        if not (use_pos or use_vel):
+            self._reject("mask", "Offboard: position target without position or velocity")
+            return release
+        sp = _Setpoint(kind="pos")
+        if use_pos:
+            sp.pos_enu = ned_to_enu((m.x, m.y, m.z))
+        if use_vel:
+            sp.vel_enu = ned_to_enu((m.vx, m.vy, m.vz))
+        if use_acc:
+            sp.acc_enu = ned_to_enu((m.afx, m.afy, m.afz))
+        if use_yaw:
+            sp.yaw_enu = math.remainder(0.5 * math.pi - m.yaw, 2.0 * math.pi)
+        if use_yaw_rate:
+            sp.yaw_rate = -float(m.yaw_rate)
+        if self._sp is None or self._sp.kind != "pos":
+            self.posctl.reset()
+        self._sp = sp
+        self.commander.on_setpoint(self.t_s)
+        return release
+
+    # -- commands -------------------------------------------------------------------------
+    def _ack(self, m: Any, command: int, result: int, comp: int | None = None) -> None:
+        mav = self._mav_load if comp == self.config.load_compid else self._mav
+        mav.send(mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+
+    def _apply(self, d: Decision, m: Any = None, command: int = 0) -> None:
+        for sev, text in d.texts:
+            self._statustext(sev, text)
+        if d.heartbeat:
+            self._check_mode_entry()
+            self._send_heartbeat()
+        if m is not None:
+            for r in d.acks:
+                self._ack(m, command, r)
+
+    def _on_command(self, m: Any, cmd: int, p: list[float]) -> None:
+        t = self.t_s
+        to_load = m.target_component == self.config.load_compid
+        if to_load:
+            if (
+                cmd in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE)
+                and p[0] == ODOMETRY
+            ):
+                if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                    ok = self._set_interval(p[1], load=True)
+                    self._ack(m, cmd, ACCEPTED if ok else DENIED, self.config.load_compid)
+                else:
+                    self._send_load_odometry()
+                    self._ack(m, cmd, ACCEPTED, self.config.load_compid)
+            else:
+                self._ack(m, cmd, UNSUPPORTED, self.config.load_compid)
+            return
+        s = self._state
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
+                self._ack(m, cmd, DENIED)
+                return
+            force = math.isfinite(p[1]) and int(p[1]) == FORCE_MAGIC
+            d = self.commander.request_arm(
+                t,
+                p[0] == 1.0,
+                force,
+                landed=s.uav_on_ground or s.uav_pos_enu_m[2] < 0.05,
+                battery_ok=self._battery_ok(),
+            )
+            self._apply(d, m, cmd)
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if not _finite(p[0], p[1]) or not int(p[0]) & 1:
+                self._ack(m, cmd, DENIED)
+                return
+            sub = int(p[2]) if math.isfinite(p[2]) else 0
+            self._apply(self.commander.request_mode(t, mode_from_px4(int(p[1]), sub)), m, cmd)
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            self._apply(self.commander.request_mode(t, Mode.LAND), m, cmd)
+        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            self._apply(self.commander.request_mode(t, Mode.TAKEOFF), m, cmd)
+        elif cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+            self._apply(self.commander.request_mode(t, Mode.HOLD), m, cmd)
+        elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._apply(self.commander.request_mode(t, Mode.RTL), m, cmd)
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = _finite(p[0], p[1]) and self._set_interval(p[1], msg_id=int(p[0]))
+            self._ack(m, cmd, ACCEPTED if ok else DENIED)
+        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            if mid in self.intervals_s:
+                iv = self.intervals_s[mid]
+                self._mav.send(self._mav.message_interval_encode(mid, int(iv * 1e6) if iv > 0 else -1))
+                self._ack(m, cmd, ACCEPTED)
+            else:
+                self._ack(m, cmd, DENIED)
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            if self._send_one(mid):
+                self._ack(m, cmd, ACCEPTED)
+            else:
+                self._ack(m, cmd, DENIED)
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(m, cmd, ACCEPTED)
+            self._send_autopilot_version()
+        else:
+            self._ack(m, cmd, UNSUPPORTED)
+
+    def _set_interval(self, interval_us: float, msg_id: int = ODOMETRY, load: bool = False) -> bool:
+        if not math.isfinite(interval_us):
+            return False
+        if load:
+            if interval_us < 0:
+                self.load_interval_s = 0.0
+            elif interval_us == 0:
+                r = self.config.load_rate_hz
+                self.load_interval_s = 1.0 / r if r > 0 else 0.0
+            else:
+                self.load_interval_s = interval_us / 1e6
+            self._next_load_due = self.t_s
+            return True
+        if msg_id not in DEFAULT_RATES_HZ:
+            return False
+        if interval_us < 0:
+            self.intervals_s[msg_id] = 0.0
+        elif interval_us == 0:
+            r = DEFAULT_RATES_HZ[msg_id]
+            self.intervals_s[msg_id] = 1.0 / r if r > 0 else 0.0
+        else:
+            self.intervals_s[msg_id] = interval_us / 1e6
+        self._next_due[msg_id] = self.t_s
+        return True
+
+    # -- params ---------------------------------------------------------------------------
+    def _param_wire(self, name: str) -> tuple[float, int]:
+        v = self.params[name]
+        if self.param_specs[name].is_int:
+            return struct.unpack("<f", struct.pack("<i", int(v)))[0], mavlink.MAV_PARAM_TYPE_INT32
+        return float(v), mavlink.MAV_PARAM_TYPE_REAL32
+
+    def _send_param(self, index: int) -> None:
+        name = self._param_names[index]
+        value, ptype = self._param_wire(name)
+        self._mav.send(
+            self._mav.param_value_encode(name.encode(), value, ptype, len(self._param_names), index)
+        )
+
+    @staticmethod
+    def _pid(m: Any) -> str:
+        pid = m.param_id
+        if isinstance(pid, bytes):
+            pid = pid.decode("ascii", "replace")
+        return str(pid).split("\x00", 1)[0]
+
+    def _on_param_read(self, m: Any) -> None:
+        if m.param_index >= 0:
+            if m.param_index < len(self._param_names):
+                self._send_param(m.param_index)
+            return
+        name = self._pid(m)
+        if name in self.params:
+            self._send_param(self._param_names.index(name))
+
+    def _on_param_set(self, m: Any) -> None:
+        name = self._pid(m)
+        spec = self.param_specs.get(name)
+        if spec is None:
+            self._reject(f"param:{name}", f"Parameter {name[:16]} not found")
+            return
+        idx = self._param_names.index(name)
+        if spec.is_int and m.param_type in (
+            mavlink.MAV_PARAM_TYPE_INT32,
+            mavlink.MAV_PARAM_TYPE_UINT32,
+            mavlink.MAV_PARAM_TYPE_INT8,
+            mavlink.MAV_PARAM_TYPE_INT16,
+            mavlink.MAV_PARAM_TYPE_UINT8,
+            mavlink.MAV_PARAM_TYPE_UINT16,
+        ):
+            value = float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
+        else:
+            value = float(m.param_value)
+            if spec.is_int and math.isfinite(value):
+                value = float(round(value))
+        if spec.read_only or not math.isfinite(value) or not spec.lo <= value <= spec.hi:
+            why = "read-only" if spec.read_only else f"{value:g} out of range {spec.lo:g}..{spec.hi:g}"
+            self._reject(f"param:{name}", f"Parameter {name}: {why}")
+            self._send_param(idx)
+            return
+        self.params[name] = value
+        if name in self._gain_names:
+            self.inner.gains = self._gains_from_params()
+        self._send_param(idx)
+
+    # ======================================================================================
+    # output
+    # ======================================================================================
+    def _out(self, buf: bytes) -> None:
+        t = self.t_s
+        if self.faults.drop(t, self._link_rng, incoming=False):
+            return
+        delay = self.faults.tx_delay_s(self._link_rng)
+        if delay > 0.0:
+            self._delay_seq += 1
+            heapq.heappush(self._delayed, (t + delay, self._delay_seq, bytes(buf)))
+            return
+        self._send_raw(buf)
+
+    def _send_raw(self, buf: bytes) -> None:
+        tr = self.transport
+        if tr is None:
+            return
+        try:
+            tr.send_nowait(bytes(buf))
+            self.tx_messages += 1
+        except TransportClosed:
+            raise
+        except OSError as exc:
+            log.debug("sitl-sim: send failed: %s", exc)
+
+    def _flush_delayed(self) -> None:
+        t = self.t_s
+        while self._delayed and self._delayed[0][0] <= t + 1e-12:
+            self._send_raw(heapq.heappop(self._delayed)[2])
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self.statustexts.append((self.t_s, severity, text))
+        log.info("sitl-sim t=%.3f: %s", self.t_s, text)
+        if self.config.statustext_gcs_only and not self._gcs_seen:
+            return
+        raw = text.encode("utf-8", "replace")
+        if len(raw) <= 50:
+            self._mav.send(self._mav.statustext_encode(severity, raw, 0, 0))
+            return
+        self._text_id = self._text_id % 65535 + 1
+        chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")
+        for seq, chunk in enumerate(chunks):
+            self._mav.send(self._mav.statustext_encode(severity, chunk, self._text_id, seq))
+
+    @staticmethod
+    def _ms(t: float) -> int:
+        return round(t * 1000.0)
+
+    def _emit_telemetry(self, lockstep: bool) -> None:
+        t = self.t_s
+        eps = 1e-9
+        if lockstep:
+            for mid in LOCKSTEP_ALWAYS:
+                self._send_one(mid)
+                iv = self.intervals_s.get(mid, 0.0)
+                if iv > 0:
+                    self._next_due[mid] = t + iv
+            self._send_load_odometry()
+            if self.load_interval_s > 0:
+                self._next_load_due = t + self.load_interval_s
+        for mid, iv in self.intervals_s.items():
+            if iv <= 0 or (lockstep and mid == SYSTEM_TIME):
+                continue
+            due = self._next_due.get(mid, 0.0)
+            if t + eps >= due:
+                self._send_one(mid)
+                nxt = due + iv
+                self._next_due[mid] = nxt if nxt > t else t + iv
+        if not lockstep and self.load_interval_s > 0 and t + eps >= self._next_load_due:
+            self._send_load_odometry()
+            nxt = self._next_load_due + self.load_interval_s
+            self._next_load_due = nxt if nxt > t else t + self.load_interval_s
+        if lockstep:
+            self._send_one(SYSTEM_TIME)
+
+    def _send_one(self, mid: int) -> bool:
+        fn = self._enc.get(mid)
+        if fn is None:
+            return False
+        fn()
+        return True
+
+    def _encoders(self) -> dict[int, Callable[[], None]]:
+        return {
+            HEARTBEAT: self._send_heartbeat,
+            SYS_STATUS: self._send_sys_status,
+            SYSTEM_TIME: self._send_system_time,
+            ATTITUDE: self._send_attitude,
+            ATTITUDE_QUATERNION: self._send_attitude_quaternion,
+            LOCAL_POSITION_NED: self._send_local_position,
+            GLOBAL_POSITION_INT: self._send_global_position,
+            HIGHRES_IMU: self._send_highres_imu,
+            BATTERY_STATUS: self._send_battery,
+            EXTENDED_SYS_STATE: self._send_extended_sys_state,
+            ODOMETRY: self._send_odometry,
+            NAMED_VALUE_FLOAT: self._send_cable,
+            HOME_POSITION: self._send_home,
+            AUTOPILOT_VERSION: self._send_autopilot_version,
+        }
+
+    # -- encoders (ENU/FLU → NED/FRD here and only here) ---------------------------------
+    def _send_heartbeat(self) -> None:
+        c = self.commander
+        base = 29 | (128 if c.armed else 0)
+        if c.armed:
+            status = mavlink.MAV_STATE_CRITICAL if c.failsafe_t is not None else mavlink.MAV_STATE_ACTIVE
+        else:
+            status = mavlink.MAV_STATE_STANDBY
+        self._mav.send(
+            self._mav.heartbeat_encode(
+                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, c.mode.custom_mode, status, 3
+            )
+        )
+
+    def _sensor_bits(self) -> tuple[int, int]:
+        present = (
+            1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | (1 << 21) | (1 << 25) | (1 << 28)
+        )
+        health = present
+        if not self._battery_ok():
+            health &= ~((1 << 25) | (1 << 28))
+        return present, health
+
+    def _send_sys_status(self) -> None:
+        present, health = self._sensor_bits()
+        self._mav.send(
+            self._mav.sys_status_encode(
+                present,
+                present,
+                health,
+                250,
+                int(self._battery_voltage() * 1000),
+                int(self._current_a * 100),
+                int(self._battery_remaining() * 100),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
+
+    def _send_system_time(self) -> None:
+        t = self.t_s
+        self._mav.send(self._mav.system_time_encode(self._epoch_us + round(t * 1e6), self._ms(t)))
+
+    def _ned_attitude(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
+        s = self._state
+        return quat_enu_flu_to_ned_frd(s.uav_quat_wxyz), flu_to_frd(s.uav_omega_flu_rad_s)
+
+    def _send_attitude_quaternion(self) -> None:
+        q, w = self._ned_attitude()
+        self._mav.send(
+            self._mav.attitude_quaternion_encode(
+                self._ms(self.t_s), q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0)
+            )
+        )
+
+    def _send_attitude(self) -> None:
+        (qw, qx, qy, qz), w = self._ned_attitude()
+        roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        self._mav.send(self._mav.attitude_encode(self._ms(self.t_s), roll, pitch, yaw, w[0], w[1], w[2]))
+
+    def _send_local_position(self) -> None:
+        s = self._state
+        p, v = enu_to_ned(s.uav_pos_enu_m), enu_to_ned(s.uav_vel_enu_m_s)
+        self._mav.send(
+            self._mav.local_position_ned_encode(self._ms(self.t_s), p[0], p[1], p[2], v[0], v[1], v[2])
+        )
+
+    def _latlon(self, pos_enu: tuple[float, float, float]) -> tuple[int, int, int]:
+        sc = self.scenario
+        lat = sc.home_lat_deg + math.degrees(pos_enu[1] / EARTH_RADIUS_M)
+        lon = sc.home_lon_deg + math.degrees(
+            pos_enu[0] / (EARTH_RADIUS_M * math.cos(math.radians(sc.home_lat_deg)))
+        )
+        return round(lat * 1e7), round(lon * 1e7), round((sc.home_alt_m + pos_enu[2]) * 1000)
+
+    def _send_global_position(self) -> None:
+        s = self._state
+        lat, lon, alt = self._latlon(s.uav_pos_enu_m)
+        v = enu_to_ned(s.uav_vel_enu_m_s)
+        yaw_ned = math.pi / 2 - yaw_of(s.uav_quat_wxyz)
+        hdg = round(math.degrees(yaw_ned) * 100) % 36000
+        self._mav.send(
+            self._mav.global_position_int_encode(
+                self._ms(self.t_s),
+                lat,
+                lon,
+                alt,
+                round(s.uav_pos_enu_m[2] * 1000),
+                round(v[0] * 100),
+                round(v[1] * 100),
+                round(v[2] * 100),
+                hdg,
+            )
+        )
+
+    def _send_home(self) -> None:
+        lat, lon, alt = self._latlon((0.0, 0.0, 0.0))
+        self._mav.send(
+            self._mav.home_position_encode(
+                lat, lon, alt, 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, round(self.t_s * 1e6)
+            )
+        )
+
+    def _send_highres_imu(self) -> None:
+        s = self._state
+        q = s.uav_quat_wxyz
+        a = s.uav_acc_enu_m_s2
+        g = self.vehicle.g_m_s2
+        f_flu = _rot_inv(q, (a[0], a[1], a[2] + g)) if not s.uav_on_ground else _rot_inv(q, (0.0, 0.0, g))
+        acc = flu_to_frd(f_flu)
+        gyro = flu_to_frd(s.uav_omega_flu_rad_s)
+        mag = flu_to_frd(_rot_inv(q, ned_to_enu(MAG_NED_GAUSS)))
+        alt = self.scenario.home_alt_m + s.uav_pos_enu_m[2]
+        press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        self._mav.send(
+            self._mav.highres_imu_encode(
+                round(self.t_s * 1e6),
+                acc[0],
+                acc[1],
+                acc[2],
+                gyro[0],
+                gyro[1],
+                gyro[2],
+                mag[0],
+                mag[1],
+                mag[2],
+                press,
+                0.0,
+                alt,
+                25.0,
+                0x1FFF,
+                0,
+            )
+        )
+
+    def _send_battery(self) -> None:
+        v_cell = int(self._battery_voltage() / 3.0 * 1000)
+        volts = [v_cell] * 3 + [65535] * 7
+        self._mav.send(
+            self._mav.battery_status_encode(
+                0,
+                mavlink.MAV_BATTERY_FUNCTION_ALL,
+                mavlink.MAV_BATTERY_TYPE_LIPO,
+                32767,
+                volts,
+                int(self._current_a * 100),
+                int(self._consumed_mah),
+                -1,
+                int(self._battery_remaining() * 100),
+                0,
+                mavlink.MAV_BATTERY_CHARGE_STATE_OK
+                if self._battery_ok()
+                else mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
+            )
+        )
+
+    def _send_extended_sys_state(self) -> None:
+        self._mav.send(
+            self._mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
+        )
+
+    def _send_odometry(self) -> None:
+        s = self._state
+        q, w = self._ned_attitude()
+        p = enu_to_ned(s.uav_pos_enu_m)
+        v_body = flu_to_frd(_rot_inv(s.uav_quat_wxyz, s.uav_vel_enu_m_s))
+        cov = [NAN] + [0.0] * 20
+        self._mav.send(
+            self._mav.odometry_encode(
+                round(self.t_s * 1e6),
+                mavlink.MAV_FRAME_LOCAL_NED,
+                mavlink.MAV_FRAME_BODY_FRD,
+                p[0],
+                p[1],
+                p[2],
+                q,
+                v_body[0],
+                v_body[1],
+                v_body[2],
+                w[0],
+                w[1],
+                w[2],
+                cov,
+                cov,
+                0,
+                mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+                100,
+            )
+        )
+
+    def _send_load_odometry(self) -> None:
+        t = self.t_s
+        lat = self.config.load_latency_s
+        hist = self._load_hist
+        if hist:
+            t_meas, pos, vel = hist[0]
+            for item in hist:
+                if item[0] <= t - lat + 1e-9:
+                    t_meas, pos, vel = item
+                else:
+                    break
+        else:
+            t_meas, pos, vel = t, self._state.load_pos_enu_m, self._state.load_vel_enu_m_s
+        sigma = self.config.load_noise_m
+        if sigma > 0:
+            n = self._noise_rng.standard_normal(3)
+            pos = (pos[0] + sigma * float(n[0]), pos[1] + sigma * float(n[1]), pos[2] + sigma * float(n[2]))
+        p, v = enu_to_ned(pos), enu_to_ned(vel)
+        cov = [NAN] + [0.0] * 20
+        self._mav_load.send(
+            self._mav_load.odometry_encode(
+                round(t_meas * 1e6),
+                mavlink.MAV_FRAME_LOCAL_NED,
+                mavlink.MAV_FRAME_LOCAL_NED,
+                p[0],
+                p[1],
+                p[2],
+                (1.0, 0.0, 0.0, 0.0),
+                v[0],
+                v[1],
+                v[2],
+                0.0,
+                0.0,
+                0.0,
+                cov,
+                cov,
+                0,
+                mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
+                100,
+            )
+        )
+
+    def _send_cable(self) -> None:
+        s = self._state
+        ms = self._ms(self.t_s)
+        self._mav.send(self._mav.named_value_float_encode(ms, b"CBL_TEN_N", float(s.cable_tension_n)))
+        self._mav.send(self._mav.named_value_float_encode(ms, b"CBL_TAUT", 1.0 if s.cable_taut else 0.0))
+
+    def _send_autopilot_version(self) -> None:
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        )
+        self._mav.send(
+            self._mav.autopilot_version_encode(
+                caps, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x53494D43_4152474F, [0] * 18
+            )
+        )
