@@ -149,3 +149,96 @@ def test_bad_attitude_path_is_rejected() -> None:
 
     with pytest.raises(SimulationError, match="attitude_path"):
         simulate(None, "dq", attitude_path="wrench")
+
+
+# ------------------------------------------------------------------ simulate on the shipped missions
+CONTRACT_KEYS = {"completed", "controller", "phases", "lift_time_s", "track", "setup_time_s", "pull_time_s",
+                 "seed", "mission", "wall_time_s", "real_time_factor"}
+TRACK_KEYS = {"load_pos_err_max_m", "load_pos_err_rms_m", "cable_dir_err_max_deg", "swing_angle_max_deg"}
+
+
+@pytest.fixture(scope="module")
+def sim1():
+    from companion.mission import load_mission
+
+    return load_mission(MISSIONS / "paper_sim1.yaml")
+
+
+class _InterruptAt:
+    """A plant disturbance (zero force) that raises `exc` once the plant clock passes t_s — a
+    Ctrl-C or a crash in the middle of a run, on the simulator's own clock."""
+
+    def __init__(self, t_s: float, exc: BaseException) -> None:
+        self.t_s, self.exc = t_s, exc
+
+    def sample(self, t_s: float, dt_s: float, rng: np.random.Generator):
+        from sitl_sim.disturbance import ZERO_SAMPLE
+
+        if t_s >= self.t_s:
+            raise self.exc
+        return ZERO_SAMPLE
+
+
+def test_simulate_is_deterministic_and_writes_the_contract(sim1, tmp_path: Path) -> None:
+    from companion.simulate import simulate
+
+    a = simulate(sim1, "dq", seed=3, out_dir=tmp_path / "a", plots=False, max_time_s=6.0,
+                 measurement_noise=MeasurementNoise(pos_m=0.002, vel_m_s=0.01))
+    b = simulate(sim1, "dq", seed=3, out_dir=tmp_path / "b", plots=False, max_time_s=6.0,
+                 measurement_noise=MeasurementNoise(pos_m=0.002, vel_m_s=0.01))
+    c = simulate(sim1, "dq", seed=4, out_dir=None, max_time_s=6.0,
+                 measurement_noise=MeasurementNoise(pos_m=0.002, vel_m_s=0.01))
+    strip = {"wall_time_s", "real_time_factor"}
+    sa = {k: v for k, v in a.summary.items() if k not in strip}
+    sb = {k: v for k, v in b.summary.items() if k not in strip}
+    assert sa == sb
+    assert (tmp_path / "a" / CSV_NAME).read_bytes() == (tmp_path / "b" / CSV_NAME).read_bytes()
+    assert [r["load_pos_enu_m_x"] for r in a.rows] != [r["load_pos_enu_m_x"] for r in c.rows]
+    on_disk = json.loads((tmp_path / "a" / SUMMARY_NAME).read_text())
+    assert set(on_disk) >= CONTRACT_KEYS
+    assert set(on_disk["track"]) >= TRACK_KEYS
+    assert on_disk["controller"] == "dq" and on_disk["mission"] == "paper_sim1" and on_disk["seed"] == 3
+    assert on_disk["phases"][0]["mode"] == "Setup" and on_disk["phases"][0]["start_s"] == 0.0
+    assert all({"mode", "start_s", "end_s", "reason"} == set(p) for p in on_disk["phases"])
+    # rows at the control rate
+    ts = np.array([r["t_s"] for r in a.rows])
+    assert np.allclose(np.diff(ts), 1.0 / sim1.sim.control_rate_hz, atol=1e-9)
+
+
+@pytest.mark.parametrize("exc,reason", [(KeyboardInterrupt(), "interrupted"),
+                                        (RuntimeError("plant exploded"), "plant exploded")])
+def test_interrupt_or_crash_leaves_closed_csv_and_incomplete_summary(sim1, tmp_path: Path, exc,
+                                                                     reason) -> None:
+    from companion.simulate import simulate
+
+    with pytest.raises(type(exc)):
+        simulate(sim1, "dq", seed=0, out_dir=tmp_path, disturbance=_InterruptAt(1.0005, exc), plots=False)
+    with open(tmp_path / CSV_NAME, newline="") as fh:
+        lines = list(csv.reader(fh))
+    assert lines[0] == COLUMNS
+    assert len(lines) == 1 + 101  # t = 0.00 .. 1.00 logged; the step after 1.00 raised
+    assert all(len(r) == len(COLUMNS) for r in lines)
+    s = json.loads((tmp_path / SUMMARY_NAME).read_text())
+    assert s["completed"] is False and reason in s["reason"]
+    assert s["phases"] and s["phases"][-1]["mode"] == "Setup"
+
+
+def test_torque_path_runs_the_same_mode_code(sim1) -> None:
+    from companion.simulate import simulate
+
+    r = simulate(sim1, "dq", seed=0, attitude_path="torque", out_dir=None, max_time_s=3.0)
+    assert r.summary["attitude_path"] == "torque"
+    assert r.rows[-1]["t_s"] == pytest.approx(3.0)
+    # the UAV took off and climbed towards the Setup target
+    assert r.rows[-1]["uav_pos_enu_m_z"] > 0.1
+
+
+@pytest.mark.parametrize("controller", ["dq", "geometric"])
+def test_paper_sim1_passes_setup_pull_raise_track_in_order(sim1, controller: str) -> None:
+    from companion.simulate import simulate
+
+    r = simulate(sim1, controller, seed=0, out_dir=None)
+    modes = [p["mode"] for p in r.summary["phases"]]
+    assert modes[:4] == ["Setup", "Pull", "Raise", "Track"], r.summary["phases"]
+    assert r.completed, r.summary["reason"]
+    assert r.summary["lift_time_s"] is not None
