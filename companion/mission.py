@@ -200,7 +200,7 @@ class LandPhase:
     touchdown_z_m (None: the scenario's UAV start height). Guard → Done: height ≤ touchdown_z_m +
     touchdown_tol_m and speed ≤ vel_tol_m_s for dwell_s."""
 
-    offset_enu_m: Vec3 | None = None  # None: (l, 0, 0)
+    offset_enu_m: Vec3 | None = None  # None: (l/2, 0, 0), inside the cable's reach
     speed_m_s: float = 0.3
     touchdown_z_m: float | None = None
     touchdown_tol_m: float = 0.03

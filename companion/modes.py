@@ -1,0 +1,582 @@
+"""The lift-and-carry mode machine: Setup → Pull → Raise → Track → Hold, then (delivery missions)
+Lower → SetDown → Release → Land → Done.
+
+Each control step, `ModeMachine.step(state)` checks the current mode's guards on the *measured*
+state, switches mode if one fires, samples the mode's reference and asks the mode's controller
+for a command. Pure core: no I/O, no clock of its own (time is `CargoState.t_s`), no printing;
+transitions are kept as data in `ModeMachine.transitions`.
+
+Controllers: Setup, SetDown, Release, Land and Hover fly the UAV alone (`controllers.pose`,
+reference target "uav"); Pull, Raise, Track, Hold and Lower fly the load through the taut cable
+(`controllers.load`, target "load").
+
+Guards (NOTES.md point 5) use tolerances with hysteresis and a dwell: a guard starts its timer
+when its condition holds at the tolerance, keeps it while the condition holds at HYSTERESIS ×
+the tolerance, and fires after the dwell — so measurement noise near a threshold neither fires a
+guard early nor resets it every other sample. Every mode has a timeout that counts from the end
+of its reference (its move), and a defined abort:
+- Setup does not converge → Land.
+- Pull: cable not straight or thrust not reaching thrust_ratio·m_v g → SetDown (report).
+- Raise: the load has not left the ground liftoff_timeout_s into the phase (not enough thrust)
+  → SetDown, Release, Land (report).
+- Tension lost in Raise/Track/Hold/Lower (|T_v − T_l| < l − cable_slack_tol_m for
+  cable_slack_dwell_s), a limit exceeded (tilt, swing, speed, geofence), a settle timeout, or
+  `request_abort(reason)` from the app's failsafes → Hover (UAV holds where it is) → Land.
+- SetDown never sees a slack cable → Land. Land not confirmed → Done, aborted.
+
+References are continuous across transitions: each phase's trajectory starts where the previous
+one ended (a load reference converts to a UAV one by + l e3, the cable hanging straight); only
+Pull starts from the measured load (the reference switches from UAV to load there) and Hover
+from the measured UAV position.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from companion.control.base import Controller, ControllerSet
+from companion.state import CargoParams, CargoState, Command, Reference, Vec3
+from companion.trajectories import Hold, PaperRaise, Trajectory, Waypoints, make_trajectory
+
+__all__ = [
+    "DONE",
+    "HOLD",
+    "HOVER",
+    "HYSTERESIS",
+    "LAND",
+    "LOWER",
+    "MODES",
+    "PULL",
+    "RAISE",
+    "RELEASE",
+    "SETDOWN",
+    "SETUP",
+    "TRACK",
+    "DwellGuard",
+    "ModeMachine",
+    "ModeStep",
+    "Transition",
+]
+
+IDLE = "Idle"
+SETUP = "Setup"
+PULL = "Pull"
+RAISE = "Raise"
+TRACK = "Track"
+HOLD = "Hold"
+LOWER = "Lower"
+SETDOWN = "SetDown"
+RELEASE = "Release"
+LAND = "Land"
+HOVER = "Hover"
+DONE = "Done"
+MODES = (SETUP, PULL, RAISE, TRACK, HOLD, LOWER, SETDOWN, RELEASE, LAND, HOVER, DONE)
+TAUT_MODES = frozenset({PULL, RAISE, TRACK, HOLD, LOWER})
+HYSTERESIS = 1.5  # a started guard survives tolerances × this
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    t_s: float
+    from_mode: str
+    to_mode: str
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class ModeStep:
+    t_s: float
+    mode: str
+    reference: Reference
+    command: Command
+    done: bool
+    aborted: bool
+    reason: str
+
+
+class DwellGuard:
+    """Fires once `enter` has held and `stay` (the looser condition) has not failed since, for
+    `dwell_s`. `stay` should be implied by `enter`."""
+
+    def __init__(self, dwell_s: float) -> None:
+        self.dwell_s = dwell_s
+        self.since: float | None = None
+
+    def reset(self) -> None:
+        self.since = None
+
+    def update(self, t_s: float, enter: bool, stay: bool) -> bool:
+        if self.since is None:
+            if enter:
+                self.since = t_s
+        elif not (stay or enter):
+            self.since = None
+        return self.since is not None and t_s - self.since >= self.dwell_s - 1e-9
+
+
+def _sub(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _norm(a: Vec3) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def _up(p: Vec3, h: float) -> Vec3:
+    return (p[0], p[1], p[2] + h)
+
+
+def _yaw_of(q: tuple[float, float, float, float]) -> float:
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _tilt_deg(q: tuple[float, float, float, float]) -> float:
+    _, x, y, _ = q
+    c = 1.0 - 2.0 * (x * x + y * y)  # body z · inertial z
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def _level_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+class ModeMachine:
+    """See the module docstring. `mission` is a companion.mission.Mission."""
+
+    def __init__(self, mission: object, controllers: ControllerSet, params: CargoParams) -> None:
+        self.mission = mission
+        self.controllers = controllers
+        self.params = params
+        self.transitions: list[Transition] = []
+        self._mode = IDLE
+        self._aborted = False
+        self._reason = ""
+        self._pending_abort: str | None = None
+        self._t_enter = 0.0
+        self._traj: Trajectory = Hold((0.0, 0.0, 0.0))
+        self._controller: Controller = controllers.pose
+        self._guard = DwellGuard(0.0)
+        self._slack = DwellGuard(mission.failsafes.cable_slack_dwell_s)  # type: ignore[attr-defined]
+        self._last_thrust_n = 0.0
+        self._yaw = 0.0
+        self._load_ground_z = 0.0
+        self._uav_ground_z = 0.0
+        self._load_max_z = -math.inf
+        self._setup_target: Vec3 = (0.0, 0.0, 0.0)
+        self._landed = False
+        self._last_ref: Reference | None = None
+
+    # ----------------------------------------------------------------------------------------
+    # public API
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @property
+    def aborted(self) -> bool:
+        return self._aborted
+
+    @property
+    def done(self) -> bool:
+        return self._mode == DONE
+
+    def request_abort(self, reason: str) -> None:
+        """Ask for the abort path (Hover, then Land) at the next step; a failsafe's entry point.
+        Ignored (beyond being recorded) when already hovering, landing or done."""
+        if self._mode in (HOVER, LAND, DONE):
+            self._aborted = True
+            self._reason = f"abort requested while in {self._mode}: {reason}"
+            return
+        self._pending_abort = reason
+
+    def step(self, state: CargoState) -> ModeStep:
+        t = state.t_s
+        if self._mode == IDLE:
+            self._start(state)
+        else:
+            self._update(state)
+        ref = dataclasses.replace(self._traj.sample(t - self._t_enter), t_s=t)
+        if self._mode == DONE and self._landed:
+            cmd = Command(quat_wxyz=_level_quat(self._yaw), thrust_n=0.0)
+        else:
+            cmd = self._controller.update(state, ref)
+        self._last_thrust_n = cmd.thrust_n
+        self._last_ref = ref
+        return ModeStep(t, self._mode, ref, cmd, self._mode == DONE, self._aborted, self._reason)
+
+    # ----------------------------------------------------------------------------------------
+    # helpers
+
+    @property
+    def _l(self) -> float:
+        return self.params.cable_length_m
+
+    def _local(self, t: float) -> float:
+        return t - self._t_enter
+
+    def _ref_end(self) -> Reference:
+        return self._traj.sample(self._traj.duration_s)
+
+    def _ref_now(self, t: float) -> Reference:
+        return self._traj.sample(self._local(t))
+
+    def _uav_ref_pos(self, t: float) -> Vec3:
+        """The current reference as a UAV position (a load reference + l e3)."""
+        r = self._ref_now(t)
+        return r.pos_enu_m if r.target == "uav" else _up(r.pos_enu_m, self._l)
+
+    def _past_move(self, t: float) -> float:
+        """Time since the mode's reference ended (negative while it is still moving)."""
+        return self._local(t) - self._traj.duration_s
+
+    def _enter(self, t: float, mode: str, traj: Trajectory, reason: str, *, abort: bool = False) -> None:
+        self.transitions.append(Transition(t, self._mode, mode, reason))
+        controller = self.controllers.load if mode in TAUT_MODES else self.controllers.pose
+        if controller is not self._controller:
+            controller.reset()
+        self._controller = controller
+        self._mode = mode
+        self._t_enter = t
+        self._traj = traj
+        self._guard = DwellGuard(self._dwell_for(mode))
+        self._slack.reset()
+        self._reason = reason
+        if abort:
+            self._aborted = True
+
+    def _dwell_for(self, mode: str) -> float:
+        ph = self.mission.phases  # type: ignore[attr-defined]
+        return {
+            SETUP: ph.setup.dwell_s,
+            PULL: ph.pull.dwell_s,
+            RAISE: ph.raise_.dwell_s,
+            TRACK: ph.track.dwell_s,
+            LOWER: ph.lower.dwell_s if ph.lower is not None else 0.0,
+            SETDOWN: ph.set_down.dwell_s,
+            LAND: ph.land.dwell_s,
+        }.get(mode, 0.0)
+
+    # ----------------------------------------------------------------------------------------
+    # entering modes (each builds the mode's reference from where the previous one ended)
+
+    def _start(self, s: CargoState) -> None:
+        m = self.mission
+        ph = m.phases  # type: ignore[attr-defined]
+        self._load_ground_z = s.load_pos_enu_m[2]
+        self._uav_ground_z = (
+            ph.land.touchdown_z_m if ph.land.touchdown_z_m is not None else s.uav_pos_enu_m[2]
+        )
+        self._yaw = (
+            math.radians(ph.setup.yaw_deg) if ph.setup.yaw_deg is not None else _yaw_of(s.uav_quat_wxyz)
+        )
+        target = (
+            ph.setup.target_enu_m if ph.setup.target_enu_m is not None else _up(s.load_pos_enu_m, self._l)
+        )
+        self._setup_target = target
+        if ph.setup.profile == "step":
+            traj: Trajectory = Hold(target, 0.0, self._yaw, "uav")
+        else:
+            traj = Waypoints(
+                s.uav_pos_enu_m, (target,), (ph.setup.duration_s,), "min_snap", 0.0, self._yaw, "fixed", "uav"
+            )
+        self._enter(s.t_s, SETUP, traj, f"start: fly to {_fmt(target)} above the load, cable slack")
+
+    def _to_pull(self, s: CargoState, reason: str) -> None:
+        self._enter(s.t_s, PULL, Hold(s.load_pos_enu_m, 0.0, self._yaw, "load"), reason)
+
+    def _to_raise(self, s: CargoState, reason: str) -> None:
+        rp = self.mission.phases.raise_  # type: ignore[attr-defined]
+        start = self._ref_now(s.t_s).pos_enu_m
+        if rp.profile == "literal":
+            traj = PaperRaise.literal(start, rp.v_peak_m_s, rp.duration_s, self._yaw)
+        else:
+            traj = PaperRaise.cosine(start, rp.height_m, rp.duration_s, self._yaw)
+        self._load_max_z = s.load_pos_enu_m[2]
+        self._enter(s.t_s, RAISE, traj, reason)
+
+    def _to_track(self, s: CargoState, reason: str) -> None:
+        tp = self.mission.phases.track  # type: ignore[attr-defined]
+        start = self._ref_end().pos_enu_m
+        traj = make_trajectory(tp.trajectory, tp.params, start, self._yaw, "load")
+        self._enter(s.t_s, TRACK, traj, reason)
+
+    def _to_hold(self, s: CargoState, reason: str) -> None:
+        end = self._ref_end()
+        self._yaw = end.yaw_rad
+        hp = self.mission.phases.hold  # type: ignore[attr-defined]
+        self._enter(s.t_s, HOLD, Hold(end.pos_enu_m, hp.duration_s, self._yaw, "load"), reason)
+
+    def _to_lower(self, s: CargoState, reason: str) -> None:
+        lp = self.mission.phases.lower  # type: ignore[attr-defined]
+        p = self._ref_end().pos_enu_m
+        goal = (p[0], p[1], self._load_ground_z + lp.height_m)
+        traj = Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="load")
+        self._enter(s.t_s, LOWER, traj, reason)
+
+    def _to_set_down(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
+        sp = self.mission.phases.set_down  # type: ignore[attr-defined]
+        # normally from the (load) reference + l e3; after an abort from where the UAV is
+        start = s.uav_pos_enu_m if abort else self._uav_ref_pos(s.t_s)
+        goal = (start[0], start[1], self._load_ground_z + self._l - sp.slack_m)
+        if goal[2] >= start[2]:
+            goal = (start[0], start[1], start[2] - sp.slack_m)
+        traj = Waypoints.from_speed(start, [goal], sp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="uav")
+        self._enter(s.t_s, SETDOWN, traj, reason, abort=abort)
+
+    def _to_release(self, s: CargoState, reason: str) -> None:
+        rp = self.mission.phases.release  # type: ignore[attr-defined]
+        self._enter(s.t_s, RELEASE, Hold(self._uav_ref_pos(s.t_s), rp.duration_s, self._yaw, "uav"), reason)
+
+    def _to_land(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
+        lp = self.mission.phases.land  # type: ignore[attr-defined]
+        start = self._uav_ref_pos(s.t_s)
+        off = lp.offset_enu_m if lp.offset_enu_m is not None else (0.5 * self._l, 0.0, 0.0)
+        load = s.load_pos_enu_m
+        goal = (load[0] + off[0], load[1] + off[1], self._uav_ground_z + off[2])
+        traj = Waypoints.from_speed(start, [goal], lp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="uav")
+        self._enter(s.t_s, LAND, traj, reason, abort=abort)
+
+    def _to_hover(self, s: CargoState, reason: str) -> None:
+        hover_s = self.mission.failsafes.hover_s  # type: ignore[attr-defined]
+        self._enter(s.t_s, HOVER, Hold(s.uav_pos_enu_m, hover_s, self._yaw, "uav"), reason, abort=True)
+
+    def _to_done(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
+        self._landed = self._mode == LAND
+        end = self._ref_now(s.t_s)
+        self._enter(s.t_s, DONE, Hold(end.pos_enu_m, math.inf, self._yaw, end.target), reason, abort=abort)
+        # Done keeps the last controller (holding the load, or idle on the ground)
+        if end.target == "load":
+            self._controller = self.controllers.load
+
+    # ----------------------------------------------------------------------------------------
+    # guards
+
+    def _update(self, s: CargoState) -> None:
+        t = s.t_s
+        mode = self._mode
+        if mode == DONE:
+            return
+        if self._pending_abort is not None:
+            reason, self._pending_abort = self._pending_abort, None
+            self._to_hover(s, f"abort: {reason}")
+            return
+        if self._check_limits(s):
+            return
+        handler = {
+            SETUP: self._guard_setup,
+            PULL: self._guard_pull,
+            RAISE: self._guard_raise,
+            TRACK: self._guard_track,
+            HOLD: self._guard_hold,
+            LOWER: self._guard_lower,
+            SETDOWN: self._guard_set_down,
+            RELEASE: self._guard_release,
+            LAND: self._guard_land,
+            HOVER: self._guard_hover,
+        }[mode]
+        handler(s, t)
+
+    def _check_limits(self, s: CargoState) -> bool:
+        if self._mode in (HOVER, LAND, DONE):
+            return False
+        lim = self.mission.limits  # type: ignore[attr-defined]
+        tilt = _tilt_deg(s.uav_quat_wxyz)
+        speed = _norm(s.uav_vel_enu_m_s)
+        why = None
+        if tilt > lim.tilt_max_deg:
+            why = f"tilt {tilt:.1f}° > limit {lim.tilt_max_deg:g}°"
+        elif speed > lim.speed_max_m_s:
+            why = f"speed {speed:.2f} m/s > limit {lim.speed_max_m_s:g} m/s"
+        elif not lim.geofence.contains(s.uav_pos_enu_m):
+            why = f"UAV at {_fmt(s.uav_pos_enu_m)} left the geofence"
+        elif self._mode in (RAISE, TRACK, HOLD, LOWER):
+            d = _sub(s.uav_pos_enu_m, s.load_pos_enu_m)
+            n = _norm(d)
+            if n > 1e-9:
+                swing = math.degrees(math.acos(max(-1.0, min(1.0, d[2] / n))))
+                if swing > lim.swing_max_deg:
+                    why = f"swing {swing:.1f}° > limit {lim.swing_max_deg:g}°"
+        if why is None:
+            return False
+        self._to_hover(s, f"abort: {why}")
+        return True
+
+    def _slack_lost(self, s: CargoState, t: float) -> bool:
+        """Tension lost (cable shorter than l − tol for the dwell) → hover and land."""
+        fs = self.mission.failsafes  # type: ignore[attr-defined]
+        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        tol = fs.cable_slack_tol_m
+        if self._slack.update(t, d < self._l - tol, d < self._l - tol / HYSTERESIS):
+            self._to_hover(
+                s,
+                f"abort: tension lost in {self._mode} (|Tv−Tl| = {d:.3f} m < l − {tol:g} m "
+                f"for {fs.cable_slack_dwell_s:g} s)",
+            )
+            return True
+        return False
+
+    def _timeout(self, s: CargoState, t: float, timeout_s: float) -> bool:
+        return self._past_move(t) > timeout_s
+
+    def _guard_setup(self, s: CargoState, t: float) -> None:
+        sp = self.mission.phases.setup  # type: ignore[attr-defined]
+        err = _norm(_sub(s.uav_pos_enu_m, self._setup_target))
+        speed = _norm(s.uav_vel_enu_m_s)
+        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        moved = self._past_move(t) >= 0.0
+        enter = moved and err <= sp.pos_tol_m and speed <= sp.vel_tol_m_s and d >= self._l - sp.cable_tol_m
+        stay = (
+            moved
+            and err <= HYSTERESIS * sp.pos_tol_m
+            and speed <= HYSTERESIS * sp.vel_tol_m_s
+            and d >= self._l - HYSTERESIS * sp.cable_tol_m
+        )
+        if self._guard.update(t, enter, stay):
+            self._to_pull(
+                s,
+                f"cable straight (|Tv−Tl| = {d:.3f} m, l = {self._l:g} m) and UAV converged "
+                f"(error {err:.3f} m, speed {speed:.3f} m/s) for {sp.dwell_s:g} s",
+            )
+        elif self._timeout(s, t, sp.timeout_s):
+            self._to_land(
+                s,
+                f"abort: Setup timed out ({sp.timeout_s:g} s after the move; error {err:.3f} m, "
+                f"|Tv−Tl| = {d:.3f} m)",
+                abort=True,
+            )
+
+    def _guard_pull(self, s: CargoState, t: float) -> None:
+        pp = self.mission.phases.pull  # type: ignore[attr-defined]
+        p = self.params
+        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        need = pp.thrust_ratio * p.m_v_kg * p.g_m_s2
+        f = self._last_thrust_n
+        lifted = s.load_pos_enu_m[2] - self._load_ground_z
+        enter = d >= self._l - pp.cable_tol_m and f >= need
+        stay = d >= self._l - HYSTERESIS * pp.cable_tol_m and f >= need * 0.95
+        if self._guard.update(t, enter, stay):
+            self._to_raise(
+                s,
+                f"cable straight (|Tv−Tl| = {d:.3f} m) and thrust {f:.2f} N ≥ {need:.2f} N "
+                f"for {pp.dwell_s:g} s",
+            )
+        elif lifted > pp.liftoff_m:
+            self._to_raise(
+                s,
+                f"load already {lifted:.3f} m off the ground (physics ahead of the guard; thrust {f:.2f} N)",
+            )
+        elif self._timeout(s, t, pp.timeout_s):
+            self._to_set_down(
+                s,
+                f"abort: Pull timed out after {pp.timeout_s:g} s (|Tv−Tl| = {d:.3f} m, thrust "
+                f"{f:.2f} N < {need:.2f} N?)",
+                abort=True,
+            )
+
+    def _guard_raise(self, s: CargoState, t: float) -> None:
+        rp = self.mission.phases.raise_  # type: ignore[attr-defined]
+        self._load_max_z = max(self._load_max_z, s.load_pos_enu_m[2])
+        lifted = self._load_max_z - self._load_ground_z
+        if lifted < rp.liftoff_m and (self._local(t) >= rp.liftoff_timeout_s or self._past_move(t) >= 0.0):
+            self._to_set_down(
+                s,
+                f"abort: the load did not leave the ground within {rp.liftoff_timeout_s:g} s "
+                f"of Raise (rose {lifted:.3f} m, thrust {self._last_thrust_n:.2f} N): set down",
+                abort=True,
+            )
+            return
+        if lifted >= rp.liftoff_m and self._slack_lost(s, t):
+            return
+        self._end_of_reference(s, t, rp.settle_tol_m, rp.timeout_s, self._to_track, "raised")
+
+    def _end_of_reference(
+        self,
+        s: CargoState,
+        t: float,
+        settle_tol: float | None,
+        timeout_s: float,
+        nxt: Callable[[CargoState, str], None],
+        what: str,
+    ) -> None:
+        if self._past_move(t) < 0.0:
+            return
+        if settle_tol is None:
+            nxt(s, f"{what}: reference finished")
+            return
+        err = _norm(_sub(s.load_pos_enu_m, self._ref_end().pos_enu_m))
+        if self._guard.update(t, err <= settle_tol, err <= HYSTERESIS * settle_tol):
+            nxt(s, f"{what}: load within {settle_tol:g} m of the reference (error {err:.3f} m)")
+        elif self._timeout(s, t, timeout_s):
+            self._to_hover(
+                s, f"abort: {self._mode} did not settle within {timeout_s:g} s (error {err:.3f} m)"
+            )
+
+    def _guard_track(self, s: CargoState, t: float) -> None:
+        tp = self.mission.phases.track  # type: ignore[attr-defined]
+        if self._slack_lost(s, t):
+            return
+        self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
+
+    def _guard_hold(self, s: CargoState, t: float) -> None:
+        if self._slack_lost(s, t):
+            return
+        if self._past_move(t) >= 0.0:
+            if self.mission.phases.delivery:  # type: ignore[attr-defined]
+                self._to_lower(s, "hold done: lowering")
+            else:
+                self._to_done(s, "hold done: mission complete (load held in hover)")
+
+    def _guard_lower(self, s: CargoState, t: float) -> None:
+        lp = self.mission.phases.lower  # type: ignore[attr-defined]
+        if self._slack_lost(s, t):
+            return
+        self._end_of_reference(s, t, lp.settle_tol_m, lp.timeout_s, self._to_set_down, "lowered")
+
+    def _guard_set_down(self, s: CargoState, t: float) -> None:
+        sp = self.mission.phases.set_down  # type: ignore[attr-defined]
+        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        vload = _norm(s.load_vel_enu_m_s)
+        enter = d < self._l - sp.cable_tol_m and vload <= sp.vel_tol_m_s
+        stay = d < self._l - sp.cable_tol_m / HYSTERESIS and vload <= HYSTERESIS * sp.vel_tol_m_s
+        if self._guard.update(t, enter, stay):
+            self._to_release(
+                s,
+                f"load on the ground, cable slack (|Tv−Tl| = {d:.3f} m, load speed "
+                f"{vload:.3f} m/s) for {sp.dwell_s:g} s",
+            )
+        elif self._timeout(s, t, sp.timeout_s):
+            self._to_land(
+                s,
+                f"abort: SetDown saw no slack cable within {sp.timeout_s:g} s (|Tv−Tl| = {d:.3f} m)",
+                abort=True,
+            )
+
+    def _guard_release(self, s: CargoState, t: float) -> None:
+        if self._past_move(t) >= 0.0:
+            self._to_land(s, "released: landing beside the load")
+
+    def _guard_land(self, s: CargoState, t: float) -> None:
+        lp = self.mission.phases.land  # type: ignore[attr-defined]
+        h = s.uav_pos_enu_m[2] - self._uav_ground_z
+        speed = _norm(s.uav_vel_enu_m_s)
+        enter = h <= lp.touchdown_tol_m and speed <= lp.vel_tol_m_s
+        stay = h <= HYSTERESIS * lp.touchdown_tol_m and speed <= HYSTERESIS * lp.vel_tol_m_s
+        if self._guard.update(t, enter, stay):
+            self._to_done(s, f"landed (height {h:.3f} m, speed {speed:.3f} m/s for {lp.dwell_s:g} s)")
+        elif self._timeout(s, t, lp.timeout_s):
+            self._to_done(
+                s, f"abort: touchdown not confirmed within {lp.timeout_s:g} s (height {h:.3f} m)", abort=True
+            )
+
+    def _guard_hover(self, s: CargoState, t: float) -> None:
+        if self._past_move(t) >= 0.0:
+            self._to_land(s, "hovered after abort: landing")
+
+
+def _fmt(p: Vec3) -> str:
+    return f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f})"

@@ -1,0 +1,359 @@
+"""Mode machine: order of modes, no chatter under noise, timeouts and aborts, continuity.
+
+The machine is driven by a small kinematic world written here (no real controller, no
+physics): the UAV follows the reference (UAV target, or load target + l e3) through a
+first-order lag; the load hangs l below the UAV when that is above the ground and otherwise
+rests where it is. A trivial controller conforming to companion.control.base.Controller
+returns a fixed thrust, so the machine is tested on its own.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from companion.control.base import Controller, ControllerSet
+from companion.mission import mission_from_text
+from companion.modes import (
+    DONE,
+    HOLD,
+    HOVER,
+    LAND,
+    LOWER,
+    PULL,
+    RAISE,
+    RELEASE,
+    SETDOWN,
+    SETUP,
+    TRACK,
+    DwellGuard,
+    ModeMachine,
+)
+from companion.state import CargoState, Command, Reference
+
+DT = 0.01
+L = 0.3
+
+
+class FixedThrust:
+    """Trivial controller: level attitude, a fixed thrust; remembers what it was asked."""
+
+    def __init__(self, name: str, thrust_n: float) -> None:
+        self.name = name
+        self.thrust_n = thrust_n
+        self.calls = 0
+        self.resets = 0
+        self.targets: set[str] = set()
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def update(self, state: CargoState, ref: Reference) -> Command:
+        self.calls += 1
+        self.targets.add(ref.target)
+        return Command(quat_wxyz=(1.0, 0.0, 0.0, 0.0), thrust_n=self.thrust_n)
+
+
+def controllers(load_thrust_n: float = 0.75 * 9.81) -> tuple[ControllerSet, FixedThrust, FixedThrust]:
+    pose, load = FixedThrust("pose", 0.7 * 9.81), FixedThrust("load", load_thrust_n)
+    assert isinstance(pose, Controller)
+    return ControllerSet("trivial", pose, load), pose, load
+
+
+class World:
+    """Kinematic stand-in for the plant (see the module docstring)."""
+
+    def __init__(self, tau_s: float = 0.05, glued_load: bool = False, frozen_uav: bool = False) -> None:
+        self.uav = np.array([L / 2, 0.0, 0.0])
+        self.load = np.zeros(3)
+        self.uav_v = np.zeros(3)
+        self.load_v = np.zeros(3)
+        self.tau = tau_s
+        self.glued = glued_load
+        self.frozen = frozen_uav
+        self.t = 0.0
+        self.cable_cut_at: float | None = None
+        self.spike_next_m = 0.0  # added once to the next measured load height
+
+    def state(
+        self, rng: np.random.Generator | None = None, sigma_p: float = 0.0, sigma_v: float = 0.0
+    ) -> CargoState:
+        def n(v, s):
+            return tuple(float(x) for x in (v + (rng.normal(0, s, 3) if rng is not None and s > 0 else 0)))
+
+        load = n(self.load, sigma_p)
+        if self.spike_next_m:
+            load = (load[0], load[1], load[2] + self.spike_next_m)
+            self.spike_next_m = 0.0
+        return CargoState(
+            self.t,
+            n(self.uav, sigma_p),
+            n(self.uav_v, sigma_v),
+            (1.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0),
+            load,
+            n(self.load_v, sigma_v),
+        )
+
+    def advance(self, ref: Reference) -> None:
+        goal = np.array(ref.pos_enu_m) + (np.array([0, 0, L]) if ref.target == "load" else 0.0)
+        old_u, old_l = self.uav.copy(), self.load.copy()
+        if not self.frozen:
+            self.uav = self.uav + (goal - self.uav) * min(1.0, DT / self.tau)
+        self.uav[2] = max(self.uav[2], 0.0)
+        if self.glued:  # the load cannot leave the ground: the cable holds the UAV down
+            d = self.uav - self.load
+            if np.linalg.norm(d) > L:
+                self.uav = self.load + d / np.linalg.norm(d) * L
+        elif self.cable_cut_at is not None and self.t >= self.cable_cut_at:
+            self.load = self.uav - np.array([0, 0, L - 0.1])  # cable 10 cm short of straight: slack
+        elif self.uav[2] - L > 0.0:
+            self.load = self.uav - np.array([0, 0, L])
+        else:
+            # on the ground: dragged only if the cable is stretched
+            d = self.uav - self.load
+            if np.linalg.norm(d) > L:
+                self.load = self.uav - d / np.linalg.norm(d) * L
+                self.load[2] = 0.0
+        self.uav_v = (self.uav - old_u) / DT
+        self.load_v = (self.load - old_l) / DT
+        self.t = round(self.t + DT, 9)
+
+
+def run(
+    machine: ModeMachine,
+    world: World,
+    t_max: float,
+    rng=None,
+    sigma_p=0.0,
+    sigma_v=0.0,
+    hook=None,
+    measured=None,
+):
+    steps = []
+    while world.t < t_max:
+        state = world.state(rng, sigma_p, sigma_v)
+        if measured is not None:
+            measured.append(state)
+        st = machine.step(state)
+        steps.append(st)
+        if hook is not None:
+            hook(world, machine)
+        if st.done:
+            break
+        world.advance(st.reference)
+    return steps
+
+
+PAPER = """
+name: t
+phases:
+  setup: {target_enu_m: [0, 0, 0.3], duration_s: 2.0}
+  raise: {height_m: 0.9, duration_s: 3.0}
+  track: {trajectory: {type: paper_table1}}
+  hold: {duration_s: 1.0}
+"""
+
+DELIVERY = (
+    PAPER
+    + """
+  lower: {height_m: 0.05, speed_m_s: 0.3}
+  set_down: {speed_m_s: 0.1, slack_m: 0.1}
+  release: {duration_s: 0.5}
+  land: {speed_m_s: 0.3}
+"""
+)
+
+
+def machine(text: str = PAPER, load_thrust_n: float = 0.75 * 9.81):
+    m = mission_from_text(text)
+    cs, pose, load = controllers(load_thrust_n)
+    return ModeMachine(m, cs, m.params), pose, load
+
+
+def modes_of(mm: ModeMachine) -> list[str]:
+    return [tr.to_mode for tr in mm.transitions]
+
+
+def test_paper_order_and_controllers():
+    mm, pose, load = machine()
+    steps = run(mm, World(), 40.0)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOLD, DONE]
+    assert steps[-1].done and not steps[-1].aborted
+    assert pose.targets == {"uav"} and load.targets == {"load"}
+    # the taut phases use the load controller, Setup the pose controller
+    by_mode = {st.mode: st.reference.target for st in steps}
+    assert by_mode[SETUP] == "uav" and by_mode[RAISE] == "load" and by_mode[TRACK] == "load"
+    tr = {t.to_mode: t.t_s for t in mm.transitions}
+    # the kinematic world converges just after the 2 s move, dwell 0.2 s; Pull is one dwell long
+    assert 2.0 < tr[PULL] < 3.0
+    assert tr[RAISE] - tr[PULL] == pytest.approx(0.05, abs=0.011)
+    assert tr[TRACK] - tr[RAISE] == pytest.approx(3.0, abs=0.011)
+    assert tr[HOLD] - tr[TRACK] == pytest.approx(6.0, abs=0.011)
+    # Track starts where Raise ended (load at 0.9 m) and ends 12/π, 6/π, 3/π further
+    end = steps[-1].reference.pos_enu_m
+    np.testing.assert_allclose(end, [12 / math.pi, 6 / math.pi, 0.9 + 3 / math.pi], atol=1e-9)
+
+
+def implied_uav(ref: Reference) -> np.ndarray:
+    return np.array(ref.pos_enu_m) + (np.array([0, 0, L]) if ref.target == "load" else 0.0)
+
+
+def test_delivery_order_and_continuity():
+    mm, _pose, _load = machine(DELIVERY)
+    world = World()
+    steps = run(mm, world, 80.0)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOLD, LOWER, SETDOWN, RELEASE, LAND, DONE]
+    assert steps[-1].done and not steps[-1].aborted
+    assert steps[-1].command.thrust_n == 0.0  # idle on the ground once landed
+    # references continuous: the implied UAV reference never jumps more than max speed × dt
+    jumps = [
+        np.linalg.norm(implied_uav(b.reference) - implied_uav(a.reference))
+        for a, b in itertools.pairwise(steps)
+    ]
+    assert max(jumps) < 1.2 * DT
+    # landed beside the load, within the cable's reach, on the ground
+    assert world.uav[2] < 0.03 and world.load[2] < 1e-3
+    np.testing.assert_allclose(world.uav[:2] - world.load[:2], [L / 2, 0.0], atol=0.02)
+    assert np.linalg.norm(world.uav - world.load) < L
+    # the load was set down where the carry ended
+    np.testing.assert_allclose(world.load[:2], [12 / math.pi, 6 / math.pi], atol=1e-6)
+
+
+def test_guards_do_not_chatter_under_noise():
+    """Seeded noise on every measured position (5 mm) and velocity (2 cm/s): same order, no abort,
+    no repeated mode, although the raw guard conditions flip many times."""
+    sigma_p = 0.005
+    rng = np.random.default_rng(12345)
+    mm, _, _ = machine(DELIVERY)
+    measured: list[CargoState] = []
+    steps = run(mm, World(), 80.0, rng, sigma_p, 0.02, measured=measured)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOLD, LOWER, SETDOWN, RELEASE, LAND, DONE]
+    assert not steps[-1].aborted
+    # the measured cable length does cross 1 cm short of straight many times in the taut modes
+    short = [
+        np.linalg.norm(np.subtract(s.uav_pos_enu_m, s.load_pos_enu_m)) < L - 0.01
+        for s, st in zip(measured, steps)
+        if st.mode in (TRACK, HOLD)
+    ]
+    flips = sum(a != b for a, b in itertools.pairwise(short))
+    assert flips > 10
+    # and the Setup guard's raw condition (error ≤ 3 cm, speed ≤ 5 cm/s) flickers while it converges
+    setup_ok = [
+        np.linalg.norm(s.uav_vel_enu_m_s) <= 0.05 for s, st in zip(measured, steps) if st.mode == SETUP
+    ]
+    assert sum(a != b for a, b in itertools.pairwise(setup_ok)) > 4
+
+
+def test_dwell_guard_hysteresis():
+    rng = np.random.default_rng(7)
+    tol = 0.02
+    g = DwellGuard(0.2)
+    fired_at = None
+    resets = 0
+    prev = None
+    for k in range(200):
+        t = k * 0.01
+        err = 0.015 + rng.normal(0, 0.006)  # straddles tol, stays within 1.5 tol almost always
+        fired = g.update(t, err <= tol, err <= 1.5 * tol)
+        if prev is not None and g.since is None:
+            resets += 1
+        prev = g.since
+        if fired and fired_at is None:
+            fired_at = t
+    assert fired_at is not None and fired_at < 0.5
+    # without hysteresis the same signal resets the timer over and over
+    g2, rng2, started = DwellGuard(0.2), np.random.default_rng(7), 0
+    for k in range(200):
+        err = 0.015 + rng2.normal(0, 0.006)
+        was = g2.since
+        g2.update(k * 0.01, err <= tol, err <= tol)
+        if was is None and g2.since is not None:
+            started += 1
+    assert started > 5
+
+
+def test_setup_timeout_lands():
+    text = PAPER.replace("duration_s: 2.0}", "duration_s: 2.0, timeout_s: 1.0}")
+    mm, _, _ = machine(text)
+    steps = run(mm, World(frozen_uav=True), 20.0)
+    assert modes_of(mm)[:2] == [SETUP, LAND]
+    land = mm.transitions[1]
+    assert land.t_s == pytest.approx(3.0, abs=0.011) and "Setup timed out" in land.reason
+    assert steps[-1].aborted
+
+
+def test_pull_thrust_insufficient_sets_down():
+    mm, _, _ = machine(DELIVERY, load_thrust_n=0.5 * 0.7 * 9.81)  # never reaches m_v g
+    steps = run(mm, World(), 40.0)
+    assert modes_of(mm)[:3] == [SETUP, PULL, SETDOWN]
+    assert "Pull timed out" in mm.transitions[2].reason
+    assert mm.transitions[2].t_s - mm.transitions[1].t_s == pytest.approx(3.0, abs=0.011)
+    assert modes_of(mm)[-3:] == [RELEASE, LAND, DONE] and steps[-1].aborted
+
+
+def test_load_stuck_on_ground_aborts_raise():
+    mm, _, _ = machine(PAPER)
+    steps = run(mm, World(glued_load=True), 40.0)
+    assert modes_of(mm)[:4] == [SETUP, PULL, RAISE, SETDOWN]
+    tr = mm.transitions[3]
+    assert "did not leave the ground" in tr.reason
+    assert tr.t_s - mm.transitions[2].t_s == pytest.approx(2.0, abs=0.011)
+    assert steps[-1].done and steps[-1].aborted and modes_of(mm)[-1] == DONE
+
+
+def test_tension_lost_in_track_hovers_and_lands():
+    mm, _, _ = machine(PAPER)
+    world = World()
+
+    def hook(w, m):
+        if m.mode == TRACK and w.cable_cut_at is None:
+            w.cable_cut_at = w.t + 1.0
+
+    steps = run(mm, world, 40.0, hook=hook)
+    assert modes_of(mm)[:6] == [SETUP, PULL, RAISE, TRACK, HOVER, LAND]
+    hover = mm.transitions[4]
+    assert "tension lost" in hover.reason
+    # fires one dwell (0.15 s) after the cable is short by more than 3 cm, not at the first sample
+    assert hover.t_s - world.cable_cut_at < 0.6
+    assert steps[-1].aborted
+
+
+def test_single_noisy_slack_sample_does_not_abort():
+    mm, _, _ = machine(PAPER)
+    world = World()
+    hits = []
+
+    def hook(w, m):
+        # one sample in ten during Track reads the load 5 cm closer than it is
+        if m.mode == TRACK and round(w.t / DT) % 10 == 0:
+            w.spike_next_m = 0.05
+            hits.append(w.t)
+
+    steps = run(mm, world, 40.0, hook=hook)
+    assert hits and modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOLD, DONE] and not steps[-1].aborted
+
+
+def test_request_abort_and_limits():
+    mm, _, _ = machine(PAPER)
+    world = World()
+
+    def hook(w, m):
+        if m.mode == TRACK and w.t > 9.0 and m.mode not in (HOVER, LAND):
+            m.request_abort("telemetry timeout")
+
+    steps = run(mm, world, 40.0, hook=hook)
+    assert modes_of(mm)[:6] == [SETUP, PULL, RAISE, TRACK, HOVER, LAND]
+    assert mm.transitions[4].reason == "abort: telemetry timeout" and steps[-1].aborted
+    # the hover reference is where the UAV was measured
+    hover_steps = [s for s in steps if s.mode == HOVER]
+    assert hover_steps[0].reference.target == "uav"
+
+    fence = PAPER + "limits: {geofence: {min_enu_m: [-1, -1, -0.5], max_enu_m: [2, 5, 5]}}\n"
+    mm2, _, _ = machine(fence)
+    run(mm2, World(), 40.0)
+    assert modes_of(mm2)[:5] == [SETUP, PULL, RAISE, TRACK, HOVER]
+    assert "geofence" in mm2.transitions[4].reason
