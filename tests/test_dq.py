@@ -491,3 +491,63 @@ def test_adjoint_closed_form_equals_sandwich(X, r):
     """The closed-form adjoint equals q ⊗ r ⊗ q* for a unit q and any r (scalar parts too)."""
     R = DualQuaternion.from_seq(r)
     close(X.adjoint(R), X * R * X.conj(), 1e-8)
+
+
+# -- docs/conventions.md §5.1: the taut-cable equations with q_c from the load to the UAV ------
+@given(
+    st.tuples(finite, finite, finite).filter(lambda v: math.hypot(*v) > 0.1),
+    st.tuples(finite, finite, finite),
+    st.tuples(coord, coord, coord),
+    st.tuples(finite, finite, finite),
+)
+def test_taut_cable_equations_match_newton_with_constraint(qc_raw, qdot_raw, F, vl):
+    """Solve Newton for the two point masses plus the cable's second-derivative constraint as one
+    linear system (unknowns T̈_v, T̈_l, tension) and compare with the closed forms (T), (L), (C)."""
+    m_v, m_l, l, g = 0.7, 0.05, 0.3, 9.81
+    m = m_v + m_l
+    qc = np.array(qc_raw) / np.linalg.norm(qc_raw)
+    qdot = np.array(qdot_raw) - (np.array(qdot_raw) @ qc) * qc  # tangent: q_c · q̇_c = 0
+    F = np.array(F)
+    e3 = np.array([0.0, 0.0, 1.0])
+    d, ddot = l * qc, l * qdot  # T_v − T_l and its rate
+    # rows: m_v T̈_v + t q_c = F − m_v g e3 ; m_l T̈_l − t q_c = −m_l g e3 ;
+    #       d · (T̈_v − T̈_l) = −|ḋ|²   (from d/dt² |d|² = 0)
+    A = np.zeros((7, 7))
+    b = np.zeros(7)
+    A[0:3, 0:3] = m_v * np.eye(3)
+    A[0:3, 6] = qc
+    b[0:3] = F - m_v * g * e3
+    A[3:6, 3:6] = m_l * np.eye(3)
+    A[3:6, 6] = -qc
+    b[3:6] = -m_l * g * e3
+    A[6, 0:3] = d
+    A[6, 3:6] = -d
+    b[6] = -ddot @ ddot
+    x = np.linalg.solve(A, b)
+    acc_v, acc_l, tension = x[0:3], x[3:6], x[6]
+    qdd = (acc_v - acc_l) / l
+    q2 = qdot @ qdot
+    close(tension, m_l / m * (qc @ F + m_v * l * q2), 1e-9)  # (T)
+    close(m * (acc_l + g * e3), (qc @ F + m_v * l * q2) * qc, 1e-8)  # (L)
+    close(m_v * l * (qdd + q2 * qc), F - (qc @ F) * qc, 1e-8)  # (C)
+    close(m_v * l * (qdd + q2 * qc), -np.cross(qc, np.cross(qc, F)), 1e-8)
+
+
+def test_demo_prints_and_returns_zero(capsys):
+    """`companion demo` (called through its own parser so other subcommands cannot break it)."""
+    import argparse
+
+    from companion.commands import demo
+
+    parser = argparse.ArgumentParser(prog="companion demo")
+    demo.configure(parser)
+    assert demo.run(parser.parse_args(["--digits", "3"])) == 0
+    out = capsys.readouterr().out
+    assert "max |(A⊗B) - (M_A·M_B)| over the 4x4 matrices = " in out
+    assert "R p + t = (-1.000, +1.000, +3.000)" in out
+    assert "roll 5.00, pitch 10.00 (nose up, FRD), yaw 90.00 deg" in out
+    assert "position 1 m east, 2 m north, 3 m up = NED (+2.0, +1.0, -3.0)" in out
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args(["--digits", "0"])
+    assert exc.value.code == 2
+    assert "--digits: expected an integer 1..15, got 0" in capsys.readouterr().err
