@@ -587,9 +587,16 @@ class OffboardApp:
         await self._wind_down()
 
     async def _stream_for(self, duration_s: float) -> None:
-        t_end = time.monotonic() + duration_s
-        while time.monotonic() < t_end:
+        """Stream for `duration_s` of the autopilot's clock (sim time in lockstep), wall-bounded."""
+        st = self.intake.state()
+        t_start = st.t_s if st is not None else 0.0
+        wall_end = time.monotonic() + 3.0 * duration_s + 2.0
+        while time.monotonic() < wall_end:
+            st = self.intake.state()
+            if st is not None and st.t_s - t_start >= duration_s:
+                return
             await self._periods(1)
+        raise FlyError(f"telemetry stalled while streaming setpoints for {duration_s:.1f} s")
 
     async def _preflight(self) -> None:
         b = self.backend

@@ -11,7 +11,9 @@ from companion.failsafe import FailsafeConfig, FailsafeMonitor, Limits, tilt_deg
 from companion.state import CargoState
 
 
-def state(uav=(0.0, 0.0, 1.0), load=(0.0, 0.0, 0.7), q=(1.0, 0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), vl=(0.0, 0.0, 0.0)):
+def state(
+    uav=(0.0, 0.0, 1.0), load=(0.0, 0.0, 0.7), q=(1.0, 0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), vl=(0.0, 0.0, 0.0)
+):
     return CargoState(0.0, uav, v, q, (0.0, 0.0, 0.0), load, vl)
 
 
@@ -35,12 +37,22 @@ def test_timeouts_per_source():
     assert t.kind == "load_timeout"
     assert m.check(state(), {**FRESH, "load": 0.19}, "track") is None
     # never received counts as stale
-    assert m.check(None, {"attitude": math.inf, "position": 0.0, "load": 0.0}, "setup").kind == "telemetry_timeout"
+    assert (
+        m.check(None, {"attitude": math.inf, "position": 0.0, "load": 0.0}, "setup").kind
+        == "telemetry_timeout"
+    )
 
 
 def test_limits():
-    m = FailsafeMonitor(Limits(tilt_max_deg=30, swing_max_deg=20, speed_max_m_s=2.0,
-                               geofence_min_enu_m=(-1, -1, -0.5), geofence_max_enu_m=(1, 1, 2)))
+    m = FailsafeMonitor(
+        Limits(
+            tilt_max_deg=30,
+            swing_max_deg=20,
+            speed_max_m_s=2.0,
+            geofence_min_enu_m=(-1, -1, -0.5),
+            geofence_max_enu_m=(1, 1, 2),
+        )
+    )
     q40 = Quaternion.from_axis_angle((1.0, 0.0, 0.0), math.radians(40)).as_tuple()
     assert m.check(state(q=q40), FRESH, "track").kind == "tilt"
     assert m.check(state(v=(0.0, 2.5, 0.0)), FRESH, "track").kind == "speed"

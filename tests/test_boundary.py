@@ -14,9 +14,11 @@ from companion.state import Command
 
 finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
 vec3 = st.tuples(finite, finite, finite)
-unit_quat = st.tuples(*(st.floats(-1, 1, allow_nan=False),) * 4).filter(
-    lambda q: sum(c * c for c in q) > 1e-3
-).map(lambda q: Quaternion(*q).normalized().as_tuple())
+unit_quat = (
+    st.tuples(*(st.floats(-1, 1, allow_nan=False),) * 4)
+    .filter(lambda q: sum(c * c for c in q) > 1e-3)
+    .map(lambda q: Quaternion(*q).normalized().as_tuple())
+)
 
 
 def close(a, b_, tol=1e-9):
@@ -112,8 +114,14 @@ def test_thrust_saturation_is_reported_and_counted():
     assert m.saturation_count == 3
 
 
-@pytest.mark.parametrize("bad", [dict(vehicle_mass_kg=0.0, thr_hover=0.5), dict(vehicle_mass_kg=1.0, thr_hover=1.0),
-                                 dict(vehicle_mass_kg=1.0, thr_hover=0.0)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(vehicle_mass_kg=0.0, thr_hover=0.5),
+        dict(vehicle_mass_kg=1.0, thr_hover=1.0),
+        dict(vehicle_mass_kg=1.0, thr_hover=0.0),
+    ],
+)
 def test_thrust_mapper_rejects_bad_config(bad):
     with pytest.raises(ValueError):
         b.ThrustMapper(**bad)

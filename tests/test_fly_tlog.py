@@ -71,6 +71,9 @@ def test_mavlogdump_script_reads_it(tmp_path):
             tl.write(mav.heartbeat_encode(2, 12, 1, i, 3).pack(mav), t_unix_s=1_700_000_000.0 + i)
     out = subprocess.run(
         [sys.executable, str(tool), "--dialect", "common", str(path)],
-        capture_output=True, text=True, timeout=60, check=True,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
     ).stdout
     assert out.count("HEARTBEAT") == 3

@@ -38,9 +38,22 @@ def lpos(p_ned, v_ned, t_ms=0):
     return wire(mavlink.MAVLink_local_position_ned_message(t_ms, *p_ned, *v_ned))
 
 
-def odom(p_ned, v, q=(1.0, 0.0, 0.0, 0.0), child=MAV_FRAME_LOCAL_NED, t_us=0, compid=197, rates=(0.0, 0.0, 0.0)):
+def odom(
+    p_ned, v, q=(1.0, 0.0, 0.0, 0.0), child=MAV_FRAME_LOCAL_NED, t_us=0, compid=197, rates=(0.0, 0.0, 0.0)
+):
     m = mavlink.MAVLink_odometry_message(
-        t_us, MAV_FRAME_LOCAL_NED, child, *p_ned, list(q), *v, *rates, [NAN] + [0.0] * 20, [NAN] + [0.0] * 20, 0, 6, 100
+        t_us,
+        MAV_FRAME_LOCAL_NED,
+        child,
+        *p_ned,
+        list(q),
+        *v,
+        *rates,
+        [NAN] + [0.0] * 20,
+        [NAN] + [0.0] * 20,
+        0,
+        6,
+        100,
     )
     return wire(m, compid=compid)
 
@@ -73,9 +86,9 @@ def test_vehicle_odometry_body_velocity_is_rotated_into_ned():
     it = StateIntake(load_compid=197, clock=Clock())
     # yaw 90 deg in NED: facing east; moving forward at 1 m/s = east 1 m/s = ENU (1, 0, 0)
     q_ned = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
-    assert it.handle(odom((0.0, 0.0, -1.0), (1.0, 0.0, 0.0), q=q_ned, child=MAV_FRAME_BODY_FRD, compid=1)) == (
-        "vehicle_odometry"
-    )
+    assert it.handle(
+        odom((0.0, 0.0, -1.0), (1.0, 0.0, 0.0), q=q_ned, child=MAV_FRAME_BODY_FRD, compid=1)
+    ) == ("vehicle_odometry")
     it.handle(odom((0.0, 0.0, -0.7), (0.0, 0.0, 0.0)))
     s = it.state()
     assert s is not None
@@ -147,7 +160,9 @@ def test_cable_rate_filter_lag_is_as_documented():
         load_vel = (-length * math.cos(th) * thd, 0.0, length * math.sin(th) * thd)
         it.handle(att((1.0, 0.0, 0.0, 0.0), t_ms=round(t * 1000)))
         it.handle(lpos((0.0, 0.0, -1.0), (0.0, 0.0, 0.0), t_ms=round(t * 1000)))
-        it.handle(odom(boundary.pos_enu_to_ned(load_enu), boundary.vel_enu_to_ned(load_vel), t_us=round(t * 1e6)))
+        it.handle(
+            odom(boundary.pos_enu_to_ned(load_enu), boundary.vel_enu_to_ned(load_vel), t_us=round(t * 1e6))
+        )
         if k < 100:
             continue
         # q_c = (sin th, 0, cos th): its x rate is cos(th) th_dot

@@ -1,0 +1,315 @@
+"""The offboard app's sequence and failsafes against a small scripted stand-in autopilot.
+
+The stand-in speaks the lockstep contract of docs/lockstep.md over the in-memory transport
+pair: per period it sends the state burst ending with SYSTEM_TIME and waits for the setpoint
+stamped with that period (bounded by a wall-clock timeout), so the tests are driven by the
+stand-in's own clock, never by sleeps. It answers PARAM, arm and DO_SET_MODE like PX4 (arming
+refused until ~1 s of setpoints), and can be scripted to switch mode (another client) or to
+black out the link. The mode machine is a stand-in too (the app must not need the real one).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion import app as appmod
+from companion.link.pymavlink_backend import PymavlinkBackend
+from companion.link.transport import memory_pair
+from companion.mission import load_mission
+from companion.runlog import RunLog, read_csv
+from companion.state import Command, Reference
+from companion.tlog import TlogWriter, read_tlog
+
+MISSION = Path(__file__).parent.parent / "config" / "missions" / "paper_sim1.yaml"
+P_MS = 10
+
+
+@dataclass
+class FakePx4:
+    transport: object
+    switch_mode_at: int | None = None  # period at which "another client" selects Hold
+    blackout_at: int | None = None  # period from which nothing is sent any more
+    main_mode: int = 4
+    sub_mode: int = 3
+    armed: bool = False
+    k: int = 0
+    setpoints: int = 0
+    rx: list = field(default_factory=list)  # (period, wall time, message)
+    acks: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.load = mavlink.MAVLink(None, srcSystem=1, srcComponent=197)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.loop = asyncio.get_running_loop()
+
+    def send(self, msg, mav=None) -> None:
+        self.transport.send_nowait(msg.pack(mav or self.mav))
+
+    def heartbeat(self) -> None:
+        cm = (self.main_mode << 16) | (self.sub_mode << 24)
+        self.send(self.mav.heartbeat_encode(2, 12, 1 + (128 if self.armed else 0), cm, 3))
+
+    def burst(self) -> None:
+        t_ms = self.k * P_MS
+        if self.k % 50 == 0:
+            self.heartbeat()
+        z = -1.0 if self.armed else 0.0  # "flying" at 1 m once armed
+        self.send(self.mav.attitude_quaternion_encode(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0, 0, 0, 0]))
+        self.send(self.mav.local_position_ned_encode(t_ms, 0.0, 0.0, z, 0.0, 0.0, 0.0))
+        nan21 = [math.nan] + [0.0] * 20
+        self.send(
+            self.load.odometry_encode(
+                t_ms * 1000,
+                1,
+                1,
+                0.0,
+                0.0,
+                min(0.0, z + 0.3),
+                [1, 0, 0, 0],
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                nan21,
+                nan21,
+                0,
+                6,
+                100,
+            ),
+            self.load,
+        )
+        self.send(self.mav.system_time_encode(0, t_ms))
+
+    def handle(self, m) -> bool:
+        """Process one client message; True when it releases the period."""
+        self.rx.append((self.k, self.loop.time(), m))
+        kind = m.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            self.setpoints += 1
+            return m.time_boot_ms == self.k * P_MS
+        if kind == "PARAM_REQUEST_READ":
+            name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode()
+            vals = {"SIM_LOCKSTEP": 1.0, "SIM_LOCKSTEP_HZ": 100.0, "MPC_THR_HOVER": 0.37}
+            if name in vals:
+                self.send(self.mav.param_value_encode(name.encode(), vals[name], 9, len(vals), 0))
+        elif kind == "COMMAND_LONG":
+            if m.command == 400:
+                ok = self.main_mode == 6 and self.setpoints >= 100
+                result = 0 if ok else 1
+                if ok:
+                    self.armed = m.param1 == 1.0
+            elif m.command == 176:
+                result = 0
+                self.main_mode, self.sub_mode = int(m.param2), int(m.param3)
+            else:
+                result = 0
+            self.acks.append((m.command, result))
+            self.send(self.mav.command_ack_encode(m.command, result, 0, 0, 0, 0))
+            self.heartbeat()
+        return False
+
+    async def run(self) -> None:
+        # the clock starts with the first message from the client
+        await self._recv_until(lambda m: True, 5.0)
+        while True:
+            if self.blackout_at is not None and self.k >= self.blackout_at:
+                # record and swallow everything, say nothing, until the client gives up
+                await self._recv_until(lambda m: self.rx.append((self.k, self.loop.time(), m)) and False, 5.0)
+                return
+            if self.switch_mode_at is not None and self.k == self.switch_mode_at:
+                self.main_mode, self.sub_mode = 4, 3
+                self.heartbeat()
+            self.burst()
+            await self._recv_until(self.handle, 1.0)
+            self.k += 1
+
+    async def _recv_until(self, pred, timeout_s: float) -> bool:
+        try:
+            async with asyncio.timeout(timeout_s):
+                while True:
+                    data = await self.transport.recv()
+                    for m in self.parser.parse_buffer(data) or []:
+                        if pred(m):
+                            return True
+        except TimeoutError:
+            return False
+
+
+@dataclass(frozen=True)
+class Tr:
+    t_s: float
+    from_mode: str
+    to_mode: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class Step:
+    t_s: float
+    mode: str
+    reference: Reference
+    command: Command
+    done: bool
+    aborted: bool
+    reason: str
+
+
+class StandInMachine:
+    """Setup for 0.5 s, Track for 0.5 s, then done; hover thrust throughout."""
+
+    def __init__(self, weight_n: float) -> None:
+        self.mode = "setup"
+        self.transitions: list[Tr] = [Tr(0.0, "", "setup", "start")]
+        self.weight_n = weight_n
+        self.abort_reason: str | None = None
+        self.times: list[float] = []
+
+    def request_abort(self, reason: str) -> None:
+        self.abort_reason = reason
+
+    def step(self, state):
+        t = state.t_s
+        self.times.append(t)
+        if self.mode == "setup" and t >= 0.5:
+            self.transitions.append(Tr(t, "setup", "track", "converged"))
+            self.mode = "track"
+        done = self.mode == "track" and t >= 1.0
+        ref = Reference(t, (0.0, 0.0, 0.7), target="load")
+        cmd = Command((1.0, 0.0, 0.0, 0.0), self.weight_n)
+        return Step(t, self.mode, ref, cmd, done, False, "track finished" if done else "")
+
+
+async def fly(tmp_path, **fake_kw):
+    mission = load_mission(MISSION)
+    mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
+    a, b = memory_pair()
+    fake = FakePx4(b, **fake_kw)
+    tlog = TlogWriter(tmp_path / "flight.tlog")
+    runlog = RunLog(tmp_path, extra_columns=appmod.EXTRA_COLUMNS)
+    backend = PymavlinkBackend(transport=a, tlog=tlog)
+    opts = appmod.FlyOptions(
+        out_dir=tmp_path, rate_hz=100.0, bundled=True, heartbeat_timeout_s=5.0, health_interval_s=60.0
+    )
+    machine = StandInMachine(mission.params.m_total_kg * mission.params.g_m_s2)
+    lines: list[str] = []
+    app = appmod.OffboardApp(
+        mission, backend, opts, progress=lines.append, machine=machine, runlog=runlog, tlog=tlog
+    )
+    fake_task = asyncio.create_task(fake.run(), name="fake-px4")
+    try:
+        result = await app.run()
+    finally:
+        fake_task.cancel()
+        await asyncio.gather(fake_task, return_exceptions=True)
+        runlog.close(runlog.summarize(completed=result.completed, reason=result.reason))
+        tlog.close()
+    return result, fake, app, machine, lines
+
+
+def sent_by_client(fake, kind):
+    return [(k, t, m) for k, t, m in fake.rx if m.get_type() == kind]
+
+
+def test_full_sequence_completes(tmp_path, run_async):
+    result, fake, app, machine, lines = run_async(fly(tmp_path), timeout_s=30)
+    assert result.exit_code == appmod.EXIT_COMPLETED, (result.reason, lines)
+    assert result.completed
+    # ≥ 1 s of setpoints before the OFFBOARD request (100 periods of 10 ms in the fake's clock)
+    cmds = sent_by_client(fake, "COMMAND_LONG")
+    k_offboard = next(k for k, _, m in cmds if m.command == 176 and m.param2 == 6)
+    first_sp = sent_by_client(fake, "SET_ATTITUDE_TARGET")[0][0]
+    assert k_offboard - first_sp >= 100
+    # arm came after OFFBOARD and was accepted
+    k_arm = next(k for k, _, m in cmds if m.command == 400 and m.param1 == 1)
+    assert k_arm >= k_offboard and fake.armed is True
+    # the mission was stepped once per period, from t = 0, with the hover thrust from PARAM
+    dts = [b_ - a_ for a_, b_ in zip(machine.times, machine.times[1:])]
+    assert machine.times[0] == 0.0 and all(abs(d - 0.01) < 1e-9 for d in dts)
+    assert app.mapper.thr_hover == pytest.approx(0.37)
+    # after completion in the air: Hold requested and seen in the heartbeat
+    assert (fake.main_mode, fake.sub_mode) == (4, 3)
+    assert any("setup -> track" in ln for ln in lines)
+    # GCS-type heartbeat sent
+    hbs = sent_by_client(fake, "HEARTBEAT")
+    assert hbs and all(m.type == 6 for _, _, m in hbs)
+    # logs: CSV rows at the control rate with the thrust columns; tlog holds both directions
+    cols = read_csv(tmp_path / "run.csv")
+    assert len(cols["t_s"]) == len(machine.times)
+    assert set(cols["mode"]) == {"setup", "track"}
+    assert cols["thrust_norm"][0] == pytest.approx(0.37 * 0.75 / 0.7, rel=1e-6)
+    srcs = {(p[5], p[6]) for _, p in read_tlog(tmp_path / "flight.tlog")}
+    assert (1, 1) in srcs and (1, 197) in srcs and (246, 191) in srcs
+    assert result.stats["latency_us_p99"] < 20_000
+
+
+def test_another_client_switching_mode_stops_commanding(tmp_path, run_async):
+    # the mission starts around period ~130; switch to Hold at period 170, mid-mission
+    result, fake, _app, machine, lines = run_async(fly(tmp_path, switch_mode_at=170), timeout_s=30)
+    assert result.exit_code == appmod.EXIT_MODE_LOST, (result.reason, lines)
+    assert "another client" in result.reason
+    sps = sent_by_client(fake, "SET_ATTITUDE_TARGET")
+    # nothing commanded after the heartbeat that showed Hold (sent in period 170)
+    assert max(k for k, _, _ in sps) <= 170
+    # and the companion did not fight back with a mode command
+    assert not [m for k, _, m in sent_by_client(fake, "COMMAND_LONG") if k >= 170]
+    assert machine.abort_reason is not None
+
+
+def test_blackout_mid_mission_trips_within_timeout_and_commands_hold(tmp_path, run_async):
+    result, fake, _app, _machine, lines = run_async(fly(tmp_path, blackout_at=170), timeout_s=30)
+    assert result.exit_code == appmod.EXIT_FAILSAFE, (result.reason, lines)
+    assert "telemetry_timeout" in result.reason or "load_timeout" in result.reason
+    rx = fake.rx
+    t_last_burst = max(t for k, t, _ in rx if k == 169)  # last period the client saw
+    # first mode command after the blackout: Hold (AUTO / LOITER), within 0.3 s + slack
+    hold = [(t, m) for k, t, m in rx if m.get_type() == "COMMAND_LONG" and m.command == 176 and k >= 170]
+    assert hold and (hold[0][1].param2, hold[0][1].param3) == (4, 3)
+    assert hold[0][0] - t_last_burst < 0.3 + 0.1
+    # streaming stopped at the trip
+    t_trip = hold[0][0]
+    assert not [t for k, t, m in rx if m.get_type() == "SET_ATTITUDE_TARGET" and t > t_trip]
+    # the log is intact and closed
+    cols = read_csv(tmp_path / "run.csv")
+    assert len(cols["t_s"]) > 10
+
+
+def test_interrupt_mid_flight_holds(tmp_path, run_async):
+    async def go():
+        mission = load_mission(MISSION)
+        mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
+        a, b = memory_pair()
+        fake = FakePx4(b)
+        backend = PymavlinkBackend(transport=a)
+        opts = appmod.FlyOptions(out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0)
+        machine = StandInMachine(mission.params.m_total_kg * 9.81)
+        machine_step = machine.step
+
+        def step(state):
+            if state.t_s >= 0.3:
+                app.request_interrupt("SIGINT received")
+            return machine_step(state)
+
+        machine.step = step
+        app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
+        task = asyncio.create_task(fake.run())
+        try:
+            res = await app.run()
+        finally:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+        return res, fake
+
+    result, fake = run_async(go(), timeout_s=30)
+    assert result.exit_code == appmod.EXIT_INTERRUPTED
+    assert (fake.main_mode, fake.sub_mode) == (4, 3)
