@@ -33,27 +33,29 @@ _SQRT1_2 = 1.0 / math.sqrt(2.0)
 class InnerLoopGains:
     """PX4 multicopter attitude/rate parameters (rates in rad/s here; PX4's *_MAX are deg/s).
 
-    Defaults are tuned for the 0.7 kg paper vehicle (docs/physics.md gives the measured step
-    response); PX4's stock values are for heavier airframes with more inertia per unit of
-    torque authority and would put the rate-loop crossover on top of the motor lag here.
+    The defaults are PX4's stock multicopter values. On the paper vehicle (J = diag(0.005, 0.007,
+    0.006) kg·m², 4.6 N rotors on 0.17 m arms, 25 ms motor lag) they give a PX4-like response:
+    10 % → 90 % rise of a 10° roll/pitch step ≈ 0.21–0.23 s without overshoot, a 1 rad/s roll/pitch-rate
+    step rises in 0.06–0.07 s with ≈ 5 % overshoot, and they stay stable with the rate gains tripled
+    (MC_ROLLRATE_K = 3). docs/physics.md has the table and the command that measures it.
     """
 
     MC_ROLL_P: float = 6.5
     MC_PITCH_P: float = 6.5
     MC_YAW_P: float = 2.8
     MC_YAW_WEIGHT: float = 0.4
-    MC_ROLLRATE_P: float = 0.06
-    MC_ROLLRATE_I: float = 0.1
-    MC_ROLLRATE_D: float = 0.0012
+    MC_ROLLRATE_P: float = 0.15
+    MC_ROLLRATE_I: float = 0.2
+    MC_ROLLRATE_D: float = 0.003
     MC_ROLLRATE_FF: float = 0.0
     MC_ROLLRATE_K: float = 1.0
-    MC_PITCHRATE_P: float = 0.08
-    MC_PITCHRATE_I: float = 0.13
-    MC_PITCHRATE_D: float = 0.0016
+    MC_PITCHRATE_P: float = 0.15
+    MC_PITCHRATE_I: float = 0.2
+    MC_PITCHRATE_D: float = 0.003
     MC_PITCHRATE_FF: float = 0.0
     MC_PITCHRATE_K: float = 1.0
-    MC_YAWRATE_P: float = 0.3
-    MC_YAWRATE_I: float = 0.2
+    MC_YAWRATE_P: float = 0.2
+    MC_YAWRATE_I: float = 0.1
     MC_YAWRATE_D: float = 0.0
     MC_YAWRATE_FF: float = 0.0
     MC_YAWRATE_K: float = 1.0

@@ -1,0 +1,148 @@
+"""The PX4-like inner loop: thrust curve, mixer, gains, step responses within documented bounds."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from numpy.testing import assert_allclose
+
+from sitl_sim.inner_loop import (
+    InnerLoopGains,
+    InnerLoopSim,
+    ThrustCurve,
+    attitude_rate_setpoint,
+    mix_normalised,
+)
+from sitl_sim.params import load_vehicle
+from sitl_sim.physics import Plant
+from sitl_sim.step_response import attitude_step_response, rate_step_response
+
+P = load_vehicle()
+G = P.g_m_s2
+
+
+def test_thrust_curve_is_linear_and_publishes_mpc_thr_hover() -> None:
+    tc = ThrustCurve(P)
+    assert tc.hover_thrust_norm == pytest.approx(P.m_v_kg * G / (4 * P.max_thrust_per_rotor_n))
+    assert tc.norm_to_newton(tc.hover_thrust_norm) == pytest.approx(P.m_v_kg * G)
+    assert tc.norm_to_newton(0.5) == pytest.approx(0.5 * P.max_total_thrust_n)
+    assert tc.newton_to_norm(tc.norm_to_newton(0.3)) == pytest.approx(0.3)
+    assert tc.newton_to_norm(1e6) == 1.0 and tc.norm_to_newton(-1.0) == 0.0
+    assert tc.hover_thrust_norm_with_load(P.m_l_kg) == pytest.approx(P.m_total_kg * G / P.max_total_thrust_n)
+    # the companion can rebuild the curve from MPC_THR_HOVER and the vehicle mass alone
+    assert P.m_v_kg * G / tc.hover_thrust_norm == pytest.approx(tc.max_total_thrust_n)
+
+
+def test_gains_round_trip_through_px4_parameter_names() -> None:
+    g = InnerLoopGains(MC_ROLLRATE_P=0.2, MC_YAW_P=3.0)
+    d = g.as_params()
+    assert d["MC_ROLLRATE_P"] == 0.2 and d["MC_PITCH_P"] == 6.5 and "MC_RR_INT_LIM" in d
+    assert InnerLoopGains.from_params(d) == g
+    with pytest.raises(KeyError, match="MC_FOO"):
+        InnerLoopGains.from_params({"MC_FOO": 1.0})
+
+
+def test_mixer_allocates_thrust_and_torque_and_stays_in_range() -> None:
+    assert mix_normalised(0.4, (0.0, 0.0, 0.0)) == (0.4, 0.4, 0.4, 0.4)
+    u = mix_normalised(0.5, (0.1, 0.0, 0.0))
+    k = 0.1 / math.sqrt(2)
+    assert_allclose(u, (0.5 - k, 0.5 + k, 0.5 + k, 0.5 - k))
+    # positive roll torque on the plant from this allocation (FLU: +x)
+    plant = Plant(P)
+    plant.set_state(uav_pos_enu_m=(0, 0, 5), load_pos_enu_m=(0, 0, 4.8), rotor_thrust_n=[c * 4.6 for c in u])
+    plant.step_rotors(u, 1)
+    w = plant.state.uav_omega_flu_rad_s
+    assert w[0] > 0 and abs(w[1]) < 1e-9 and abs(w[2]) < 1e-9
+    # near full thrust the thrust is lowered so the roll/pitch torque is kept exactly
+    u = mix_normalised(0.95, (0.2, -0.1, 0.0))
+    assert max(u) == pytest.approx(1.0) and min(u) >= 0.0
+    diff_roll = (-u[0] + u[1] + u[2] - u[3]) / 4
+    assert diff_roll == pytest.approx(0.2 / math.sqrt(2))
+    # yaw is what gives way when there is no room
+    u = mix_normalised(0.99, (0.0, 0.0, 1.0))
+    assert all(0.0 <= c <= 1.0 for c in u)
+    for thr in (0.0, 0.2, 1.0):
+        for tq in ((2.0, 2.0, 2.0), (-1.0, 0.3, -5.0)):
+            assert all(0.0 <= c <= 1.0 for c in mix_normalised(thr, tq))
+
+
+def test_attitude_law_is_the_quaternion_error_with_roll_pitch_priority() -> None:
+    g = InnerLoopGains()
+    q = (1.0, 0.0, 0.0, 0.0)
+    a = math.radians(10)
+    sp = attitude_rate_setpoint(q, (math.cos(a / 2), math.sin(a / 2), 0.0, 0.0), g)
+    assert_allclose(sp, (2 * math.sin(a / 2) * g.MC_ROLL_P, 0.0, 0.0), atol=1e-12)
+    # pure yaw error: rate = MC_YAW_P · (its share of the error), i.e. the yaw weight is compensated
+    sp = attitude_rate_setpoint(q, (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)), g)
+    w = g.MC_YAW_WEIGHT
+    expected = 2 * math.sin(w * a / 2) * g.MC_YAW_P / w
+    assert_allclose(sp, (0.0, 0.0, expected), atol=1e-12)
+
+
+def test_hover_through_the_inner_loop_at_the_published_thrust() -> None:
+    plant = Plant(P)
+    per = P.m_total_kg * G / 4
+    plant.set_state(uav_pos_enu_m=(0, 0, 2.3), load_pos_enu_m=(0, 0, 2.0), rotor_thrust_n=(per,) * 4)
+    loop = InnerLoopSim(plant)
+    assert loop.plant is plant
+    loop.step_attitude((1, 0, 0, 0), loop.thrust_curve.hover_thrust_norm_with_load(P.m_l_kg), 3.0)
+    s = plant.state
+    assert s.t_s == pytest.approx(3.0)
+    assert_allclose(s.uav_pos_enu_m, (0, 0, 2.3), atol=1e-9)
+    assert_allclose(s.uav_quat_wxyz, (1, 0, 0, 0), atol=1e-12)
+    assert s.cable_tension_n == pytest.approx(P.m_l_kg * G, rel=1e-9)
+
+
+# Documented bounds (docs/physics.md "Inner loop"): measured values in the comments.
+@pytest.mark.parametrize("axis", ["roll", "pitch"])
+def test_roll_pitch_attitude_step_response(axis: str) -> None:
+    r = attitude_step_response(P, axis, math.radians(10.0))
+    assert 0.15 <= r.rise_time_s <= 0.30  # measured 0.21–0.23 s
+    assert r.overshoot_frac <= 0.05  # measured 0 %
+    assert r.settling_time_s <= 0.45  # measured 0.30–0.34 s (±5 %)
+    assert r.final_error_frac <= 0.01
+    assert r.cross_axis_peak_rad <= math.radians(0.1)
+
+
+def test_yaw_attitude_step_response() -> None:
+    r = attitude_step_response(P, "yaw", math.radians(30.0))
+    assert 0.35 <= r.rise_time_s <= 0.60  # measured 0.47 s
+    assert r.overshoot_frac <= 0.08  # measured 3 %
+    assert r.final_error_frac <= 0.02
+
+
+@pytest.mark.parametrize("axis", ["roll", "pitch", "yaw"])
+def test_rate_step_response(axis: str) -> None:
+    r = rate_step_response(P, axis, 1.0)
+    hi = 0.30 if axis == "yaw" else 0.09  # measured 0.06–0.07 s roll/pitch, 0.24 s yaw
+    assert r.rise_time_s <= hi
+    assert r.overshoot_frac <= 0.10  # measured 4–6 %
+    assert r.final_error_frac <= 0.06  # the PI tail: measured 3–4 % at 0.5 s
+
+
+def test_body_rate_feed_forward_and_integrator_freeze_on_the_ground() -> None:
+    plant = Plant(P)
+    plant.set_state(uav_pos_enu_m=(0.15, 0, 0), load_pos_enu_m=(0, 0, 0))
+    loop = InnerLoopSim(plant)
+    loop.step_attitude((math.cos(0.2), math.sin(0.2), 0, 0), 0.1, 1.0)  # on the ground: cannot tilt
+    assert plant.state.uav_on_ground
+    assert loop._int == [0.0, 0.0, 0.0]
+    # in the air a feed-forward body rate adds to the attitude law's setpoint
+    plant.set_state(uav_pos_enu_m=(0, 0, 5.3), load_pos_enu_m=(0, 0, 5.0),
+                    rotor_thrust_n=(P.m_total_kg * G / 4,) * 4)
+    loop.reset()
+    loop.step_attitude((1, 0, 0, 0), loop.thrust_curve.hover_thrust_norm_with_load(P.m_l_kg), 0.001,
+                       body_rate_ff_flu_rad_s=(0.0, 0.5, 0.0))
+    assert loop.last_rate_sp_flu_rad_s == pytest.approx((0.0, 0.5, 0.0), abs=1e-9)
+
+
+def test_duration_is_rounded_to_physics_steps_and_validated() -> None:
+    plant = Plant(P)
+    loop = InnerLoopSim(plant)
+    loop.step_rates((0, 0, 0), 0.0, 0.0104)
+    assert plant.state.t_s == pytest.approx(0.010)
+    with pytest.raises(ValueError):
+        loop.step_rates((0, 0, 0), 0.0, -1.0)
+    with pytest.raises(ValueError):
+        loop.step_attitude((0, 0, 0, 0), 0.5, 0.01)
