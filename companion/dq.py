@@ -20,6 +20,7 @@ tuple's. Vectors are plain 3-tuples of floats. Only stdlib here: no numpy, no I/
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -32,6 +33,8 @@ _sqrt = math.sqrt
 _sin = math.sin
 _cos = math.cos
 _atan2 = math.atan2
+# scalars for `*`: int/float first (fast), then any real incl. numpy scalars
+_SCALAR = (int, float, numbers.Real)
 
 
 def _sinc(x: float) -> float:
@@ -43,9 +46,9 @@ def _sinc(x: float) -> float:
 
 def _dsinc_over_x(x: float) -> float:
     """(cos x − sin(x)/x)/x², i.e. sinc'(x)/x, smooth at 0 (→ −1/3)."""
-    if abs(x) < 1e-2:
+    if abs(x) < 0.1:
         x2 = x * x
-        return -1.0 / 3.0 + x2 / 30.0 - x2 * x2 / 840.0
+        return -1.0 / 3.0 + x2 * (1.0 / 30.0 - x2 * (1.0 / 840.0 - x2 * (1.0 / 45360.0 - x2 / 3991680.0)))
     return (_cos(x) - _sin(x) / x) / (x * x)
 
 
@@ -53,6 +56,12 @@ class Quaternion(tuple):
     """A quaternion (w, x, y, z), Hamilton product. Immutable."""
 
     __slots__ = ()
+    # numpy scalars and arrays defer to our operators (np.float64(2) * q is a Quaternion, and
+    # ndarray * q raises instead of silently broadcasting over the 4 components)
+    __array_ufunc__ = None
+
+    def __getnewargs__(self) -> tuple[float, float, float, float]:  # pickle / copy
+        return (self[0], self[1], self[2], self[3])
 
     def __new__(cls, w: float = 1.0, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Quaternion:
         return _new(cls, (float(w), float(x), float(y), float(z)))
@@ -226,19 +235,19 @@ class Quaternion(tuple):
                     a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
                 ),
             )
-        if isinstance(other, (int, float)):
+        if isinstance(other, _SCALAR):
             s = float(other)
             return _new(Quaternion, (self[0] * s, self[1] * s, self[2] * s, self[3] * s))
         return NotImplemented
 
     def __rmul__(self, other: Any) -> Quaternion:  # type: ignore[override]
-        if isinstance(other, (int, float)):
+        if isinstance(other, _SCALAR):
             s = float(other)
             return _new(Quaternion, (self[0] * s, self[1] * s, self[2] * s, self[3] * s))
         return NotImplemented
 
     def __truediv__(self, other: Any) -> Quaternion:
-        if isinstance(other, (int, float)):
+        if isinstance(other, _SCALAR):
             s = 1.0 / float(other)
             return _new(Quaternion, (self[0] * s, self[1] * s, self[2] * s, self[3] * s))
         return NotImplemented
@@ -396,6 +405,10 @@ class DualQuaternion(tuple):
     """
 
     __slots__ = ()
+    __array_ufunc__ = None
+
+    def __getnewargs__(self) -> tuple[tuple[float, ...], tuple[float, ...]]:  # pickle / copy
+        return (self[0:4], self[4:8])
 
     def __new__(
         cls, real: Sequence[float] = (1.0, 0.0, 0.0, 0.0), dual: Sequence[float] = _QZERO
@@ -508,13 +521,13 @@ class DualQuaternion(tuple):
                     a0 * b7 + a1 * b6 - a2 * b5 + a3 * b4 + a4 * b3 + a5 * b2 - a6 * b1 + a7 * b0,
                 ),
             )
-        if isinstance(other, (int, float)):
+        if isinstance(other, _SCALAR):
             s = float(other)
             return _new(DualQuaternion, tuple(a * s for a in self))
         return NotImplemented
 
     def __rmul__(self, other: Any) -> DualQuaternion:  # type: ignore[override]
-        if isinstance(other, (int, float)):
+        if isinstance(other, _SCALAR):
             s = float(other)
             return _new(DualQuaternion, tuple(a * s for a in self))
         return NotImplemented

@@ -551,3 +551,24 @@ def test_demo_prints_and_returns_zero(capsys):
         parser.parse_args(["--digits", "0"])
     assert exc.value.code == 2
     assert "--digits: expected an integer 1..15, got 0" in capsys.readouterr().err
+
+
+def test_pickle_copy_and_numpy_scalars():
+    import copy
+    import pickle
+
+    q = Quaternion(0.5, -0.5, 0.5, 0.5)
+    X = DualQuaternion.from_rotation_translation(q, (1, 2, 3))
+    for obj in (q, X):
+        for clone in (pickle.loads(pickle.dumps(obj)), copy.copy(obj), copy.deepcopy(obj)):
+            assert clone == obj and type(clone) is type(obj)
+    # numpy scalars scale (either side) and give our types back, never a 4- or 8-array
+    for s in (np.float64(2.0), np.int64(2), np.float32(2.0)):
+        assert type(s * q) is Quaternion and s * q == q * s == Quaternion(1, -1, 1, 1)
+        assert type(s * X) is DualQuaternion and s * X == X * s == X * 2.0
+    with pytest.raises(TypeError):
+        _ = np.ones(4) * q
+    # numpy inputs are accepted where sequences are
+    Y = DualQuaternion.from_rotation_translation(np.array(q), np.array([1.0, 2.0, 3.0]))
+    assert Y == X and all(type(a) is float for a in Y)
+    assert np.asarray(X).shape == (8,)
