@@ -268,9 +268,9 @@ class OffboardApp:
         self.t_last_rx_mono = t_rx
         src = self.intake.handle(msg, t_rx)
         kind = msg.get_type()
-        if self.lockstep:
-            if kind == "SYSTEM_TIME" and msg.get_srcComponent() == self.backend.vehicle_compid:
-                self._system_time_ms = int(msg.time_boot_ms)
+        if kind == "SYSTEM_TIME" and msg.get_srcComponent() == self.backend.vehicle_compid:
+            self._system_time_ms = int(msg.time_boot_ms)
+            if self.lockstep:
                 self._trigger_t_rx = t_rx
                 self._trigger.set()
         elif src in ("vehicle_odometry", "attitude"):
@@ -361,10 +361,16 @@ class OffboardApp:
                         self._send(self._last_sp, self._last_sp_ms + int(miss_timeout * 1000))
                 continue
             self._trigger.clear()
-            if self.phase not in ("prestream", "mission"):
+            keepalive = self.lockstep and self.phase == "idle"  # keep the lockstep clock running
+            if self.phase not in ("prestream", "mission") and not keepalive:
                 continue
             state = self.intake.state()
             if state is None:
+                if keepalive and self._system_time_ms is not None:
+                    self._send(self._neutral_setpoint(None), self._system_time_ms, force=True)
+                continue
+            if keepalive:
+                self._send(self._neutral_setpoint(state), self._system_time_ms or 0, force=True)
                 continue
             if self.lockstep:
                 t_ms = self._system_time_ms if self._system_time_ms is not None else int(state.t_s * 1000)
@@ -385,15 +391,15 @@ class OffboardApp:
         if trip is not None:
             self._on_trip(trip)
 
-    def _neutral_setpoint(self, state: CargoState) -> boundary.AttitudeTargetNedFrd:
+    def _neutral_setpoint(self, state: CargoState | None) -> boundary.AttitudeTargetNedFrd:
         # level, current heading, zero thrust: what the vehicle sees before the mission starts
-        w, x, y, z = state.uav_quat_wxyz
+        w, x, y, z = state.uav_quat_wxyz if state is not None else (1.0, 0.0, 0.0, 0.0)
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
         q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         return boundary.attitude_target_from_command(Command(quat_wxyz=q, thrust_n=0.0), self.mapper)
 
-    def _send(self, sp: boundary.AttitudeTargetNedFrd, t_ms: int) -> None:
-        if self.phase not in ("prestream", "mission"):
+    def _send(self, sp: boundary.AttitudeTargetNedFrd, t_ms: int, force: bool = False) -> None:
+        if self.phase not in ("prestream", "mission") and not force:
             return
         send = getattr(self.backend, "send_attitude_target_nowait", None)
         if send is not None:
@@ -625,6 +631,8 @@ class OffboardApp:
                 self.opts.rate_hz = hz
                 self.period_s = 1.0 / hz
             self.progress(f"simulator in lockstep at {self.opts.rate_hz:.0f} Hz")
+            if self._system_time_ms is not None:
+                self._trigger.set()  # release the period that is waiting for us
         hover = await b.read_param("MPC_THR_HOVER", 1.0)
         if hover is not None and 0.0 < hover < 1.0:
             self.mapper = self.mapper.with_hover(hover)
@@ -656,13 +664,6 @@ class OffboardApp:
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(max(0.0, min(0.1, deadline - loop.time()))):
                     await self._trigger.wait()
-            if self.lockstep and self._system_time_ms is not None and self.phase == "idle":
-                # keep the lockstep clock running while we wait: a neutral setpoint releases it
-                st = self.intake.state()
-                if st is not None:
-                    self.phase = "prestream"
-                    self._send(self._neutral_setpoint(st), self._system_time_ms)
-                    self.phase = "idle"
         return False
 
     def _checks(self) -> None:
