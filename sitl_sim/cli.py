@@ -1,22 +1,288 @@
-"""The `sitl-sim` command (placeholder until the MAVLink shell lands)."""
+"""The `sitl-sim` command: the bundled PX4 stand-in on a MAVLink link (docs/sitl.md).
+
+    sitl-sim [--vehicle YAML] [--scenario YAML] [--connect URL] [--speed X | --lockstep]
+             [--seed N] [fault flags] ...
+
+Argument parsing is in `build_parser()` / `config_from_args()` so tests can call them. Bad input
+gives one line on stderr (``file:line: field: what is wrong`` for YAML) and exit code 2; a link
+that cannot be opened gives exit code 1. SIGINT and SIGTERM stop the simulator cleanly (exit 0).
+"""
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
+import dataclasses
+import logging
+import math
+import signal
 import sys
+from typing import NoReturn
 
 from sitl_sim import __version__
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, no usage dump
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _positive(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (x > 0 and math.isfinite(x)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return x
+
+
+def _non_negative(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (x >= 0 and math.isfinite(x)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return x
+
+
+def _wrap(fn):  # type: ignore[no-untyped-def]
+    def parse(text: str):  # type: ignore[no-untyped-def]
+        try:
+            return fn(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = fn.__name__
+    return parse
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise ValueError(f"--param: expected NAME=VALUE, got {text!r}")
+    try:
+        return name.strip(), float(value)
+    except ValueError:
+        raise ValueError(f"--param {name}: {value!r} is not a number") from None
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--home: expected LAT,LON,ALT, got {text!r}") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        raise ValueError(f"--home: {text!r} out of range")
+    return lat, lon, alt
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sitl-sim", description="PX4-like simulator of a quadrotor with a slung load")
-    parser.add_argument("--version", action="version", version=f"cargo-dq sitl-sim {__version__}")
-    return parser
+    from sitl_sim.faults import parse_blackout, parse_gust, parse_motor
+
+    p = _Parser(prog="sitl-sim", description="PX4-like MAVLink simulator of a quadrotor with a slung load")
+    p.add_argument("--version", action="version", version=f"cargo-dq sitl-sim {__version__}")
+    p.add_argument(
+        "--vehicle", metavar="YAML", help="vehicle parameters (default: config/vehicles/paper_table1.yaml)"
+    )
+    p.add_argument("--scenario", metavar="YAML", help="initial placement (default: Table I start)")
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        default="udpout://127.0.0.1:14540",
+        help="udpout://HOST:PORT (default udpout://127.0.0.1:14540), udpin://HOST:PORT, "
+        "serial:///dev/PATH:BAUD or tcpin://HOST:PORT",
+    )
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument(
+        "--speed", type=_positive, default=1.0, metavar="X", help="X times real time (default 1)"
+    )
+    clock.add_argument(
+        "--lockstep", action="store_true", help="advance one period per client setpoint (docs/lockstep.md)"
+    )
+    p.add_argument(
+        "--lockstep-rate", type=_positive, default=100.0, metavar="HZ", help="lockstep period rate (100)"
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=_positive,
+        default=1.0,
+        metavar="S",
+        help="wall seconds without a setpoint before falling back to real time (1.0)",
+    )
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
+    p.add_argument(
+        "--tick-rate", type=_positive, default=250.0, metavar="HZ", help="real-time control tick (250)"
+    )
+    p.add_argument(
+        "--load-compid", type=int, default=197, metavar="ID", help="component id of the load's ODOMETRY"
+    )
+    p.add_argument(
+        "--load-rate", type=_non_negative, default=50.0, metavar="HZ", help="load ODOMETRY rate (50)"
+    )
+    p.add_argument(
+        "--load-noise", type=_non_negative, default=0.0, metavar="M", help="load position noise sigma"
+    )
+    p.add_argument(
+        "--load-latency", type=_non_negative, default=0.0, metavar="S", help="load measurement latency"
+    )
+    p.add_argument(
+        "--home", type=_wrap(_home), metavar="LAT,LON,ALT", help="home position (deg, deg, m AMSL)"
+    )
+    p.add_argument(
+        "--param",
+        type=_wrap(_param),
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="initial PX4 parameter (repeatable), e.g. COM_OF_LOSS_T=0.5",
+    )
+    f = p.add_argument_group("faults")
+    f.add_argument(
+        "--loss", type=_non_negative, default=0.0, metavar="PCT", help="packet loss, both ways (%%)"
+    )
+    f.add_argument(
+        "--latency", type=_non_negative, default=0.0, metavar="MS", help="outgoing latency (ms, sim time)"
+    )
+    f.add_argument(
+        "--jitter", type=_non_negative, default=0.0, metavar="MS", help="uniform ± jitter on the latency"
+    )
+    f.add_argument(
+        "--blackout", type=_wrap(parse_blackout), metavar="T0:T1", help="link blackout in sim seconds"
+    )
+    f.add_argument(
+        "--gust",
+        type=_wrap(parse_gust),
+        action="append",
+        default=[],
+        metavar="T0:DUR:FX,FY,FZ",
+        help="1-cos force pulse on the UAV (ENU N at the peak), repeatable",
+    )
+    f.add_argument("--cable-snap", type=_non_negative, metavar="T", help="the cable snaps at sim time T")
+    f.add_argument(
+        "--motor-efficiency",
+        type=_wrap(parse_motor),
+        action="append",
+        default=[],
+        metavar="I:ETA[@T]",
+        help="motor I (0..3) at efficiency ETA from sim time T",
+    )
+    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of sim time")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """Build a SitlConfig; raises ValueError subclasses with one-line messages on bad input."""
+    from sitl_sim.faults import FaultConfig
+    from sitl_sim.params import DEFAULT_VEHICLE_PATH, load_vehicle
+    from sitl_sim.scenario import default_scenario, load_scenario
+    from sitl_sim.server import SitlConfig
+
+    vehicle = load_vehicle(args.vehicle or DEFAULT_VEHICLE_PATH)
+    scenario = (
+        load_scenario(args.scenario, vehicle.cable_length_m)
+        if args.scenario
+        else default_scenario(vehicle.cable_length_m)
+    )
+    if args.home is not None:
+        scenario = dataclasses.replace(
+            scenario, home_lat_deg=args.home[0], home_lon_deg=args.home[1], home_alt_m=args.home[2]
+        )
+    faults = FaultConfig(
+        loss_pct=args.loss,
+        latency_ms=args.latency,
+        jitter_ms=args.jitter,
+        blackout_s=args.blackout,
+        gusts=tuple(args.gust),
+        cable_snap_t_s=args.cable_snap,
+        motor_faults=tuple(args.motor_efficiency),
+    )
+    return SitlConfig(
+        connect=args.connect,
+        vehicle=vehicle,
+        scenario=scenario,
+        speed=args.speed,
+        lockstep=args.lockstep,
+        lockstep_rate_hz=args.lockstep_rate,
+        lockstep_timeout_s=args.lockstep_timeout,
+        seed=args.seed,
+        tick_hz=args.tick_rate,
+        load_compid=args.load_compid,
+        load_rate_hz=args.load_rate,
+        load_noise_m=args.load_noise,
+        load_latency_s=args.load_latency,
+        faults=faults,
+        params=dict(args.param),
+    )
+
+
+async def _serve(sim, duration_s: float | None) -> int:  # type: ignore[no-untyped-def]
+    from companion.link.transport import TransportError
+
+    cfg = sim.config
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+    try:
+        await sim.start()
+    except TransportError as exc:
+        print(f"sitl-sim: {exc}", file=sys.stderr)
+        return 1
+    try:
+        where = cfg.connect
+        with contextlib.suppress(AttributeError):
+            host, port = sim.local_address
+            where += f" (bound {host}:{port})"
+        clock = f"lockstep {cfg.lockstep_rate_hz:g} Hz" if cfg.lockstep else f"speed x{cfg.speed:g}"
+        print(
+            f"sitl-sim: {sim.vehicle.name} / {sim.scenario.name} on {where}, {clock}, seed {cfg.seed}",
+            flush=True,
+        )
+        waits = [
+            asyncio.create_task(stop.wait(), name="signal"),
+            asyncio.create_task(sim.run_forever(), name="sim"),
+        ]
+        if duration_s is not None:
+            waits.append(asyncio.create_task(sim.run_until(duration_s, timeout_s=1e9), name="duration"))
+        done, pending = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+        for t in pending:
+            t.cancel()
+        for t in done:
+            if t.get_name() == "sim" and t.exception() is not None:
+                print(f"sitl-sim: simulator failed: {t.exception()}", file=sys.stderr)
+                return 1
+        print(
+            f"sitl-sim: stopped at t={sim.t_s:.3f} s ({sim.rx_messages} messages in, {sim.tx_messages} out)",
+            flush=True,
+        )
+        return 0
+    finally:
+        await sim.stop()
 
 
 def main(argv: list[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    return 0
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    from sitl_sim.server import SitlServer
+
+    try:
+        sim = SitlServer(config_from_args(args))
+    except ValueError as exc:  # ParamsError, ScenarioError, UrlError and config checks: one line each
+        print(f"sitl-sim: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return asyncio.run(_serve(sim, args.duration))
+    except KeyboardInterrupt:  # a second Ctrl-C before the handlers are installed
+        return 0
 
 
 if __name__ == "__main__":

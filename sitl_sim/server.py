@@ -218,6 +218,9 @@ class SitlServer:
         for k, v in cfg.params.items():
             if k not in self.param_specs:
                 raise ValueError(f"params: unknown parameter {k!r}")
+            spec = self.param_specs[k]
+            if spec.read_only or not (math.isfinite(float(v)) and spec.lo <= float(v) <= spec.hi):
+                raise ValueError(f"params: {k} = {v!r} is read-only or out of range {spec.lo:g}..{spec.hi:g}")
             self.params[k] = float(v)
         self._param_names = sorted(self.params)
         self.inner = InnerLoopSim(self.plant, self._gains_from_params())
