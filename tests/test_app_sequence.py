@@ -121,7 +121,7 @@ class FakePx4:
 
     async def run(self) -> None:
         # the clock starts with the first message from the client
-        await self._recv_until(lambda m: True, 5.0)
+        await self._recv_until(lambda m: self.handle(m) or True, 5.0)
         while True:
             if self.blackout_at is not None and self.k >= self.blackout_at:
                 # record and swallow everything, say nothing, until the client gives up
