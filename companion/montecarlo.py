@@ -13,8 +13,10 @@ whatever the number of workers and whichever controller flies it):
   `model` none | constant (one draw per run) | white (a new draw every control period, held) |
   ou (Ornstein-Uhlenbeck with time constant tau_s; the default), drawn from the run's own
   Generator so every controller meets the same disturbance signal.
-- every controller in `controllers` flies the full mission on that plant with those
-  disturbances; metrics are taken over the Track phase, on time since Track began.
+- every controller in `controllers` flies the mission (Setup → Pull → Raise → Track, stopped when
+  Track ends) on that plant with those disturbances; metrics are taken over the Track phase, on
+  time since Track began. Default setup (for speed; `attitude_path` / `physics_dt_s` change it):
+  the paper's torque-level attitude law and one physics step per control period.
 
 Per run and controller: completed, L2 norm of the load position error over Track
 (sqrt(∫|e|² dt), m·s^0.5), max and RMS error, velocity smoothness (RMS jerk of the load and of
@@ -42,6 +44,11 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 MONTECARLO_JSON = "montecarlo.json"
+# The Monte Carlo setup (chosen for the ≤ 10 s target, measured in docs/results.md): the paper's
+# torque-level attitude law, one RK4 physics step per control period (0.01 s, the paper's time
+# step), each run stopped when Track ends (Hold adds nothing to the metrics).
+MC_ATTITUDE_PATH = "torque"
+MC_STOP_AFTER = "Track"
 DEFAULT_SNR_DB = 35.0
 BOOTSTRAP_RESAMPLES = 10_000
 
@@ -357,7 +364,8 @@ def montecarlo(
     out_dir: Path | str | None = None,
     *,
     snr_db: float | None = None,
-    attitude_path: str | None = None,
+    attitude_path: str = MC_ATTITUDE_PATH,
+    physics_dt_s: float | None = None,
     plots: bool = True,
     progress: Callable[[int], None] | None = None,
     sim_kwargs: dict[str, Any] | None = None,
@@ -375,8 +383,14 @@ def montecarlo(
     sim_kwargs = dict(sim_kwargs or {})
     if snr_db is None:
         snr_db = float(mission.montecarlo.snr_db)
-    if attitude_path is None:
-        attitude_path = str(mission.sim.attitude_path)
+    if physics_dt_s is None:  # default: one physics step per control period (the paper's 0.01 s)
+        physics_dt_s = 1.0 / float(mission.sim.control_rate_hz)
+    control_dt = 1.0 / float(mission.sim.control_rate_hz)
+    if not (physics_dt_s > 0.0 and abs(round(control_dt / physics_dt_s) * physics_dt_s - control_dt) < 1e-9):
+        raise ValueError(f"physics step {physics_dt_s:g} s must be positive and divide the control period "
+                         f"{control_dt:g} s")
+    sim_kwargs.setdefault("physics_dt_s", physics_dt_s)
+    sim_kwargs.setdefault("stop_after_mode", MC_STOP_AFTER)
     dm = mission.montecarlo.disturbance
     wall0 = time.perf_counter()
     initargs = (mission, controllers, seed, runs, snr_db, attitude_path, sim_kwargs)

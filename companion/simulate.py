@@ -160,13 +160,15 @@ def add_noise(s: CargoState, noise: MeasurementNoise, rng: np.random.Generator) 
 
 
 def _diverged(s: CargoState) -> str | None:
-    vals = (*s.uav_pos_enu_m, *s.uav_vel_enu_m_s, *s.uav_quat_wxyz, *s.uav_omega_flu_rad_s,
-            *s.load_pos_enu_m, *s.load_vel_enu_m_s)
-    if not all(math.isfinite(v) for v in vals):
+    up, uv = s.uav_pos_enu_m, s.uav_vel_enu_m_s
+    total = (abs(up[0]) + abs(up[1]) + abs(up[2]) + abs(uv[0]) + abs(uv[1]) + abs(uv[2])
+             + sum(map(abs, s.uav_quat_wxyz)) + sum(map(abs, s.uav_omega_flu_rad_s))
+             + sum(map(abs, s.load_pos_enu_m)) + sum(map(abs, s.load_vel_enu_m_s)))
+    if not math.isfinite(total):
         return "diverged: non-finite state"
-    if max(abs(v) for v in s.uav_pos_enu_m) > DIVERGED_DIST_M:
+    if max(abs(up[0]), abs(up[1]), abs(up[2])) > DIVERGED_DIST_M:
         return f"diverged: UAV more than {DIVERGED_DIST_M:g} m away"
-    if max(abs(v) for v in s.uav_vel_enu_m_s) > DIVERGED_SPEED_M_S:
+    if max(abs(uv[0]), abs(uv[1]), abs(uv[2])) > DIVERGED_SPEED_M_S:
         return f"diverged: UAV faster than {DIVERGED_SPEED_M_S:g} m/s"
     return None
 
@@ -230,15 +232,19 @@ def run_loop(
     runlog: RunLog | None = None,
     g_m_s2: float = 9.81,
     row_extra: Callable[[], dict[str, Any]] | None = None,
+    stop_after_mode: str | None = None,
 ) -> LoopOutcome:
     """Measure → mode machine → actuate, every `control_dt_s`, until the machine says done,
-    the state diverges or `max_time_s` of simulated time pass. Rows go to `runlog` when given
-    (and are returned). Exceptions propagate; the caller closes the log."""
+    the state diverges or `max_time_s` of simulated time pass. With `stop_after_mode`, the run
+    also ends (completed unless the machine has aborted) at the first step after that mode is
+    left. Rows go to `runlog` when given (and are returned). Exceptions propagate; the caller
+    closes the log."""
     from companion.runlog import _as_transition
 
     rows: list[dict[str, Any]] = runlog.rows if runlog is not None and runlog.keep_rows else []
     transitions: list[TransitionRecord] = []
     n_seen = 0
+    seen_stop_mode = False
     n_max = math.ceil(max_time_s / control_dt_s) + 1
     t_s = 0.0
     for _ in range(n_max):
@@ -255,7 +261,15 @@ def run_loop(
             transitions.append(tr)
             if runlog is not None:
                 runlog.transition(tr.t_s, tr.from_mode, tr.to_mode, tr.reason)
-        row = make_row(t_s, _mode_str(step.mode), state, step.reference, step.command, g_m_s2=g_m_s2,
+        mode = _mode_str(step.mode)
+        if stop_after_mode is not None:
+            if mode == stop_after_mode:
+                seen_stop_mode = True
+            elif seen_stop_mode:
+                aborted = bool(getattr(step, "aborted", False))
+                reason = f"left {stop_after_mode} for {mode}" + (f" ({step.reason})" if aborted else "")
+                return LoopOutcome(not aborted, reason, rows, transitions, t_s)
+        row = make_row(t_s, mode, state, step.reference, step.command, g_m_s2=g_m_s2,
                        extra=row_extra() if row_extra is not None else None)
         if runlog is not None:
             runlog.write_row(row)
@@ -387,10 +401,15 @@ def simulate(
     measurement_noise: MeasurementNoise | None = None,
     max_time_s: float | None = None,
     physics_dt_s: float | None = None,
+    stop_after_mode: str | None = None,
 ) -> SimResult:
     """Fly `mission` offline; see the module docstring. `controller` overrides the mission's
     ("dq" or "geometric"); `plant_params` replaces the plant's `VehicleParams` (the controller
-    keeps the mission's nominal values); `disturbance` is handed to the plant."""
+    keeps the mission's nominal values); `disturbance` is handed to the plant; `attitude_path`
+    None takes the mission's (`sim.attitude_path`); `physics_dt_s` overrides the mission's
+    physics step (`sim.dt_s`; it must divide the control period); `max_time_s` overrides
+    `sim.duration_max_s`; `stop_after_mode` ends the run once that mode is left (Monte Carlo
+    stops after Track)."""
     if attitude_path is None:
         attitude_path = getattr(getattr(mission, "sim", None), "attitude_path", "inner_loop")
     if attitude_path not in ATTITUDE_PATHS:
@@ -427,7 +446,8 @@ def simulate(
     completed, reason = False, "not started"
     try:
         outcome = run_loop(built.machine, built.actuator, measure, control_dt_s=built.control_dt_s,
-                           max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2)
+                           max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2,
+                           stop_after_mode=stop_after_mode)
         completed, reason = outcome.completed, outcome.reason
     except KeyboardInterrupt:
         reason = "interrupted"
@@ -439,8 +459,9 @@ def simulate(
         rows = runlog.rows if runlog is not None else (outcome.rows if outcome else [])
         trs = runlog.transitions if runlog is not None else (outcome.transitions if outcome else [])
         wall = time.perf_counter() - wall0
+        t_end = outcome.t_end_s if outcome is not None else None
         summary = compute_summary(rows, trs, completed=completed, reason=reason, wall_time_s=wall,
-                                  t_start_s=0.0 if rows else None, extra=extra, **meta)
+                                  t_start_s=0.0 if rows else None, t_end_s=t_end, extra=extra, **meta)
         if runlog is not None:
             runlog.close(summary)
             if plots and rows:

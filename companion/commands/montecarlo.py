@@ -1,8 +1,8 @@
 """`companion montecarlo MISSION.yaml`: the paper's Sim 2 robustness study.
 
     companion montecarlo MISSION.yaml [--runs 100] [--controllers dq,geometric] [--seed N]
-                         [--workers K] [--out DIR] [--snr-db 35] [--attitude-path inner_loop|torque]
-                         [--no-plots] [--no-progress]
+                         [--workers K] [--out DIR] [--snr-db 35] [--attitude-path torque|inner_loop]
+                         [--physics-dt S] [--no-plots] [--no-progress]
 
 Each run perturbs the plant's m_v, m_l, l, J_v at the given SNR and disturbs the UAV's force and
 torque; every controller flies the same draws (see companion.montecarlo). Writes
@@ -56,8 +56,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="output directory (default runs/montecarlo-<mission>/)")
     parser.add_argument("--snr-db", type=float, default=35.0,
                         help="SNR of the parameter and input noise (default 35)")
-    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="inner_loop",
-                        help="as for simulate (default inner_loop)")
+    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="torque",
+                        help="as for simulate (default torque: the paper's torque-level law, fast)")
+    parser.add_argument("--physics-dt", type=float, default=None, metavar="S",
+                        help="physics step in s (default: the control period, 0.01 s at 100 Hz)")
     parser.add_argument("--no-plots", action="store_true", help="do not draw the figures")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -112,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         res = montecarlo(mission, runs=args.runs, controllers=args.controllers, seed=args.seed,
                          workers=args.workers, out_dir=out_dir, snr_db=args.snr_db,
-                         attitude_path=args.attitude_path, plots=not args.no_plots,
+                         attitude_path=args.attitude_path, physics_dt_s=args.physics_dt,
+                         plots=not args.no_plots,
                          progress=bar.update if bar is not None else None)
     except (SimulationError, ValueError) as exc:
         print(f"companion montecarlo: {exc}", file=sys.stderr)
