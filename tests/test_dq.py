@@ -22,6 +22,7 @@ from companion.dq import (
     integrate_spatial_twist,
     pose_error,
     twist_error,
+    twist_velocity_parent,
 )
 
 settings.register_profile("dq", max_examples=150, deadline=None)
@@ -572,3 +573,15 @@ def test_pickle_copy_and_numpy_scalars():
     Y = DualQuaternion.from_rotation_translation(np.array(q), np.array([1.0, 2.0, 3.0]))
     assert Y == X and all(type(a) is float for a in Y)
     assert np.asarray(X).shape == (8,)
+
+
+def test_small_helpers():
+    q = Quaternion.from_axis_angle((0, 0, 1), 0.5)
+    p = Quaternion.from_axis_angle((0, 0, 1), -0.25)
+    assert abs(q.angle_to(p) - 0.75) < 1e-12 and abs(q.angle_to(-p) - 0.75) < 1e-12
+    assert q / 2.0 == q * 0.5
+    X = DualQuaternion.from_rotation_translation(q, (1, 2, 3))
+    close(X.transform_vector((1, 0, 0)), (math.cos(0.5), math.sin(0.5), 0), 1e-15)
+    xi = body_twist(q, (0, 0, 0.1), (0.3, -0.2, 0.5))
+    close(twist_velocity_parent(X, xi), (0.3, -0.2, 0.5), 1e-15)
+    close(Quaternion.from_rotation_vector((0, 0, 0.5)), q, 1e-15)
