@@ -30,11 +30,30 @@ import math
 from companion.control.attitude import attitude_torque, body_rates_from_force, force_to_attitude
 from companion.control.gains import DQGains
 from companion.model import cable_state
-from companion.state import CargoParams, CargoState, Command, Reference
+from companion.state import CargoParams, CargoState, Command, Reference, Vec3
 
-__all__ = ["DQLoadController"]
+__all__ = ["DQLoadController", "unit_vector_derivatives"]
 
 _RAD2DEG = 180.0 / math.pi
+
+
+def unit_vector_derivatives(a: Vec3, da: Vec3, dda: Vec3) -> tuple[Vec3, Vec3, Vec3]:
+    """(u, u̇, ü) of u = a/|a| given ȧ and ä (analytic): with n = |a|, ṅ = u·ȧ,
+    u̇ = (ȧ − ṅ u)/n, ü = (ä − n̈ u − 2 ṅ u̇)/n, n̈ = u̇·ȧ + u·ä. |a| is floored at 1e-9."""
+    Ax, Ay, Az = a
+    dAx, dAy, dAz = da
+    ddAx, ddAy, ddAz = dda
+    n = math.sqrt(Ax * Ax + Ay * Ay + Az * Az)
+    if n < 1e-9:
+        n = 1e-9
+    ux, uy, uz = Ax / n, Ay / n, Az / n
+    dn = ux * dAx + uy * dAy + uz * dAz
+    dux, duy, duz = (dAx - dn * ux) / n, (dAy - dn * uy) / n, (dAz - dn * uz) / n
+    ddn = dux * dAx + duy * dAy + duz * dAz + ux * ddAx + uy * ddAy + uz * ddAz
+    ddux = (ddAx - ddn * ux - 2.0 * dn * dux) / n
+    dduy = (ddAy - ddn * uy - 2.0 * dn * duy) / n
+    dduz = (ddAz - ddn * uz - 2.0 * dn * duz) / n
+    return (ux, uy, uz), (dux, duy, duz), (ddux, dduy, dduz)
 
 
 class DQLoadController:
@@ -94,16 +113,9 @@ class DQLoadController:
         ddAx, ddAy, ddAz = sd[0] + e4x, sd[1] + e4y, sd[2] + e4z
 
         # --- desired cable direction and its analytic derivatives --------------------------
-        n = math.sqrt(Ax * Ax + Ay * Ay + Az * Az)
-        if n < 1e-9:
-            n = 1e-9
-        ux, uy, uz = Ax / n, Ay / n, Az / n
-        dn = ux * dAx + uy * dAy + uz * dAz
-        dux, duy, duz = (dAx - dn * ux) / n, (dAy - dn * uy) / n, (dAz - dn * uz) / n
-        ddn = dux * dAx + duy * dAy + duz * dAz + ux * ddAx + uy * ddAy + uz * ddAz
-        ddux = (ddAx - ddn * ux - 2.0 * dn * dux) / n
-        dduy = (ddAy - ddn * uy - 2.0 * dn * duy) / n
-        dduz = (ddAz - ddn * uz - 2.0 * dn * duz) / n
+        (ux, uy, uz), (dux, duy, duz), (ddux, dduy, dduz) = unit_vector_derivatives(
+            (Ax, Ay, Az), (dAx, dAy, dAz), (ddAx, ddAy, ddAz)
+        )
         # ω_d = q_cd × q̇_cd, ω̇_d = q_cd × q̈_cd
         wdx, wdy, wdz = uy * duz - uz * duy, uz * dux - ux * duz, ux * duy - uy * dux
         awx, awy, awz = uy * dduz - uz * dduy, uz * ddux - ux * dduz, ux * dduy - uy * ddux

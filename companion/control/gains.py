@@ -89,19 +89,24 @@ class GeometricGains:
 
 @dataclass(frozen=True, slots=True)
 class GainRule:
-    """Pole placement with time-scale separation: natural frequency (rad/s) and damping per loop.
+    """Pole placement per loop: natural frequency ωn (rad/s) and damping ζ; k_p = ωn², k_v = 2ζωn.
 
-    Inner loops are faster than outer ones by a factor ≥ 3 (load position 3 → cable 10 → attitude
-    25 rad/s); the attitude loop stays inside the PX4 rate loop's bandwidth (≈ 40–60 rad/s for a
-    small quad), and the UAV position loop of the slack phase matches the load position loop."""
+    The defaults are bounded by the autopilot: the cable loop acts through the UAV attitude, which
+    on the autopilot path is PX4's attitude P + rate PID (sitl_sim.inner_loop with PX4's default
+    MC_* gains: measured attitude step rise ≈ 0.2 s, i.e. ≈ 6–7 rad/s). So the cable loop sits at
+    ≈ half that (3 rad/s) with ζ = 0.6 (the inner loop's lag adds phase; ζ ≥ 0.9 there oscillates),
+    the load position loop below it (2 rad/s, ζ = 1), the torque-level attitude law well above
+    (25 rad/s, ζ = 0.9) and the slack UAV position loop like the load's (2 rad/s, ζ = 1).
+    docs/control.md gives the scan behind these numbers and why the 10 rad/s cable loop suggested by
+    NOTES.md only works at torque level."""
 
-    pos_wn: float = 3.0
+    pos_wn: float = 2.0
     pos_zeta: float = 1.0
-    cable_wn: float = 10.0
-    cable_zeta: float = 1.0
+    cable_wn: float = 3.0
+    cable_zeta: float = 0.6
     att_wn: float = 25.0
     att_zeta: float = 0.9
-    uav_pos_wn: float = 3.0
+    uav_pos_wn: float = 2.0
     uav_pos_zeta: float = 1.0
 
 
