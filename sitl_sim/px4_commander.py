@@ -97,7 +97,7 @@ def commander_param_specs(hover_thrust_norm: float) -> dict[str, ParamSpec]:
         "COM_DISARM_LAND": ParamSpec(2.0, -1.0, 20.0),
         "COM_DISARM_PRFLT": ParamSpec(10.0, -1.0, 20.0),
         "SIM_OF_STRM_T": ParamSpec(1.0, 0.0, 10.0),
-        "MPC_THR_HOVER": ParamSpec(round(hover_thrust_norm, 6), 0.1, 0.8),
+        "MPC_THR_HOVER": ParamSpec(hover_thrust_norm, 0.1, 0.8),
         "MPC_XY_P": ParamSpec(0.95, 0.0, 2.0),
         "MPC_Z_P": ParamSpec(1.0, 0.1, 1.5),
         "MPC_XY_VEL_P_ACC": ParamSpec(1.8, 1.2, 5.0),
