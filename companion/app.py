@@ -273,7 +273,7 @@ class OffboardApp:
             if self.lockstep:
                 self._trigger_t_rx = t_rx
                 self._trigger.set()
-        elif src in ("vehicle_odometry", "attitude"):
+        elif not self.lockstep and src in ("vehicle_odometry", "attitude"):
             if src == "vehicle_odometry":
                 self._trigger_src = src
             if src == self._trigger_src:
@@ -624,6 +624,12 @@ class OffboardApp:
                 EXIT_USAGE,
             )
         self.lockstep = bool(lockstep) if lockstep is not None else False
+        if self.lockstep and not getattr(b, "supports_lockstep", True):
+            raise FlyError(
+                f"the simulator runs in lockstep, which the {b.name} backend cannot drive "
+                "(use --backend pymavlink, or run sitl-sim without --lockstep)",
+                EXIT_USAGE,
+            )
         if self.lockstep:
             hz = await b.read_param("SIM_LOCKSTEP_HZ", 1.0)
             if hz is not None and abs(hz - self.opts.rate_hz) > 1e-6:
