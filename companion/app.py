@@ -644,7 +644,14 @@ class OffboardApp:
             self.mapper = self.mapper.with_hover(hover)
             self.hover_source = "MPC_THR_HOVER from the autopilot"
         self.progress(f"thrust: hover {self.mapper.thr_hover:.3f} normalised ({self.hover_source})")
-        await b.request_telemetry(self.opts.rate_hz)
+        sim_load = await b.read_param("SIM_LOAD_COMPID", 1.0) if is_sim else None
+        if sim_load is not None and int(sim_load) != self.intake.load_compid:
+            self.progress(
+                f"load ODOMETRY: the simulator sends it from compid {int(sim_load)} "
+                f"(mission link.load_compid {self.intake.load_compid}): using {int(sim_load)}"
+            )
+            self.intake.load_compid = int(sim_load)
+        await b.request_telemetry(self.opts.rate_hz, self.intake.load_compid)
         # in lockstep, bursts only start once the clock runs: our heartbeat started it
         if not await self._wait_telemetry(self.opts.telemetry_wait_s):
             stale = self.intake.staleness_s()

@@ -34,8 +34,11 @@ P_MS = 10
 @dataclass
 class FakePx4:
     transport: object
-    switch_mode_at: int | None = None  # period at which "another client" selects Hold
-    blackout_at: int | None = None  # period from which nothing is sent any more
+    switch_mode_after: int | None = None  # periods after arming at which "another client" selects Hold
+    blackout_after: int | None = None  # periods after arming from which nothing is sent any more
+    k_armed: int | None = None
+    switch_k: int | None = None
+    blackout_at: int | None = None
     main_mode: int = 4
     sub_mode: int = 3
     armed: bool = False
@@ -100,7 +103,12 @@ class FakePx4:
             return m.time_boot_ms == self.k * P_MS
         if kind == "PARAM_REQUEST_READ":
             name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode()
-            vals = {"SIM_LOCKSTEP": 1.0, "SIM_LOCKSTEP_HZ": 100.0, "MPC_THR_HOVER": 0.37}
+            vals = {
+                "SIM_LOCKSTEP": 1.0,
+                "SIM_LOCKSTEP_HZ": 100.0,
+                "MPC_THR_HOVER": 0.37,
+                "SIM_LOAD_COMPID": 197,
+            }
             if name in vals:
                 self.send(self.mav.param_value_encode(name.encode(), vals[name], 9, len(vals), 0))
         elif kind == "COMMAND_LONG":
@@ -109,6 +117,7 @@ class FakePx4:
                 result = 0 if ok else 1
                 if ok:
                     self.armed = m.param1 == 1.0
+                    self.k_armed = self.k
             elif m.command == 176:
                 result = 0
                 self.main_mode, self.sub_mode = int(m.param2), int(m.param3)
@@ -123,11 +132,14 @@ class FakePx4:
         # the clock starts with the first message from the client
         await self._recv_until(lambda m: self.handle(m) or True, 5.0)
         while True:
-            if self.blackout_at is not None and self.k >= self.blackout_at:
+            since_arm = None if self.k_armed is None else self.k - self.k_armed
+            if self.blackout_after is not None and since_arm is not None and since_arm >= self.blackout_after:
+                self.blackout_at = self.k
                 # record and swallow everything, say nothing, until the client gives up
                 await self._recv_until(lambda m: self.rx.append((self.k, self.loop.time(), m)) and False, 5.0)
                 return
-            if self.switch_mode_at is not None and self.k == self.switch_mode_at:
+            if self.switch_mode_after is not None and since_arm == self.switch_mode_after:
+                self.switch_k = self.k
                 self.main_mode, self.sub_mode = 4, 3
                 self.heartbeat()
             self.burst()
@@ -254,26 +266,29 @@ def test_full_sequence_completes(tmp_path, run_async):
 
 
 def test_another_client_switching_mode_stops_commanding(tmp_path, run_async):
-    # the mission starts around period ~130; switch to Hold at period 170, mid-mission
-    result, fake, _app, machine, lines = run_async(fly(tmp_path, switch_mode_at=170), timeout_s=30)
+    # the mission lasts 100 periods from arming: switch to Hold 40 periods in
+    result, fake, _app, machine, lines = run_async(fly(tmp_path, switch_mode_after=40), timeout_s=30)
     assert result.exit_code == appmod.EXIT_MODE_LOST, (result.reason, lines)
     assert "another client" in result.reason
     sps = sent_by_client(fake, "SET_ATTITUDE_TARGET")
-    # nothing commanded after the heartbeat that showed Hold (sent in period 170)
-    assert max(k for k, _, _ in sps) <= 170
+    k = fake.switch_k
+    assert k is not None
+    # nothing commanded after the heartbeat that showed Hold (sent at the start of period k)
+    assert max(kk for kk, _, _ in sps) < k
     # and the companion did not fight back with a mode command
-    assert not [m for k, _, m in sent_by_client(fake, "COMMAND_LONG") if k >= 170]
+    assert not [m for kk, _, m in sent_by_client(fake, "COMMAND_LONG") if kk >= k]
     assert machine.abort_reason is not None
 
 
 def test_blackout_mid_mission_trips_within_timeout_and_commands_hold(tmp_path, run_async):
-    result, fake, _app, _machine, lines = run_async(fly(tmp_path, blackout_at=170), timeout_s=30)
+    result, fake, _app, _machine, lines = run_async(fly(tmp_path, blackout_after=40), timeout_s=30)
     assert result.exit_code == appmod.EXIT_FAILSAFE, (result.reason, lines)
     assert "telemetry_timeout" in result.reason or "load_timeout" in result.reason
     rx = fake.rx
-    t_last_burst = max(t for k, t, _ in rx if k == 169)  # last period the client saw
+    kb = fake.blackout_at
+    t_last_burst = max(t for k, t, _ in rx if k == kb - 1)  # last period the client saw
     # first mode command after the blackout: Hold (AUTO / LOITER), within 0.3 s + slack
-    hold = [(t, m) for k, t, m in rx if m.get_type() == "COMMAND_LONG" and m.command == 176 and k >= 170]
+    hold = [(t, m) for k, t, m in rx if m.get_type() == "COMMAND_LONG" and m.command == 176 and k >= kb]
     assert hold and (hold[0][1].param2, hold[0][1].param3) == (4, 3)
     assert hold[0][0] - t_last_burst < 0.3 + 0.1
     # streaming stopped at the trip

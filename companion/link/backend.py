@@ -225,8 +225,9 @@ class Backend(ABC):
         """Read one parameter; None when the autopilot does not answer in time."""
         return self.params.get(name)
 
-    async def request_telemetry(self, rate_hz: float) -> None:  # noqa: B027 - optional
-        """Ask for the state messages at the control rate (SET_MESSAGE_INTERVAL); optional."""
+    async def request_telemetry(self, rate_hz: float, load_compid: int | None = None) -> None:  # noqa: B027
+        """Ask for the state messages (and the load's ODOMETRY from `load_compid`) at the control
+        rate with SET_MESSAGE_INTERVAL; optional (fire and forget)."""
 
     async def __aenter__(self) -> Backend:
         await self.open()

@@ -246,6 +246,40 @@ class MavsdkBackend(Backend):
             return MAV_RESULT_UNSUPPORTED
         return await self._call(coro, max(timeout_s, 2.5))
 
+    async def request_telemetry(self, rate_hz: float, load_compid: int | None = None) -> None:
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
+
+        targets = [(self.vehicle_compid, i) for i in (31, 32, 331)]  # ATTITUDE_QUATERNION, LPOS, ODOMETRY
+        if load_compid is not None:
+            targets.append((load_compid, 331))
+        for compid, msg_id in targets:
+            fields = {
+                "target_system": self.vehicle_sysid,
+                "target_component": compid,
+                "command": 511,
+                "confirmation": 0,
+                "param1": float(msg_id),
+                "param2": 1e6 / rate_hz,
+                "param3": 0.0,
+                "param4": 0.0,
+                "param5": 0.0,
+                "param6": 0.0,
+                "param7": 0.0,
+            }
+            msg = MavlinkMessage(
+                message_name="COMMAND_LONG",
+                system_id=0,
+                component_id=0,
+                target_system_id=self.vehicle_sysid,
+                target_component_id=compid,
+                fields_json=json.dumps(fields),
+            )
+            try:
+                async with asyncio.timeout(1.0):
+                    await self._direct.send_message(msg)
+            except Exception as exc:
+                log.info("mavsdk: SET_MESSAGE_INTERVAL %d to %d failed: %s", msg_id, compid, exc)
+
     async def read_param(self, name: str, timeout_s: float = 1.0) -> float | None:
         for getter in (self._param.get_param_float, self._param.get_param_int):
             try:

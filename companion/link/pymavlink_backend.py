@@ -139,22 +139,7 @@ class PymavlinkBackend(Backend):
         self._send(self._mav.heartbeat_encode(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 4))
 
     async def send_attitude_target(self, sp: AttitudeTargetNedFrd, time_boot_ms: int) -> None:
-        q = sp.quat_ned_frd_wxyz
-        r = sp.body_rate_frd_rad_s
-        self._send(
-            self._mav.set_attitude_target_encode(
-                time_boot_ms & 0xFFFFFFFF,
-                self.vehicle_sysid,
-                self.vehicle_compid,
-                sp.type_mask,
-                [q[0], q[1], q[2], q[3]],
-                r[0],
-                r[1],
-                r[2],
-                sp.thrust_norm,
-            )
-        )
-        self.sent_setpoints += 1
+        self.send_attitude_target_nowait(sp, time_boot_ms)
 
     def send_attitude_target_nowait(self, sp: AttitudeTargetNedFrd, time_boot_ms: int) -> None:
         """Same as send_attitude_target without a coroutine hop (the control loop's hot path)."""
@@ -231,13 +216,16 @@ class PymavlinkBackend(Backend):
         finally:
             self._param_waiters.pop(name, None)
 
-    async def request_telemetry(self, rate_hz: float) -> None:
+    async def request_telemetry(self, rate_hz: float, load_compid: int | None = None) -> None:
         interval_us = 1e6 / rate_hz
-        for msg_id in STATE_MESSAGE_IDS:
+        targets = [(self.vehicle_compid, msg_id) for msg_id in STATE_MESSAGE_IDS]
+        if load_compid is not None:
+            targets.append((load_compid, mavlink.MAVLINK_MSG_ID_ODOMETRY))
+        for compid, msg_id in targets:
             self._send(
                 self._mav.command_long_encode(
                     self.vehicle_sysid,
-                    self.vehicle_compid,
+                    compid,
                     MAV_CMD_SET_MESSAGE_INTERVAL,
                     0,
                     float(msg_id),
