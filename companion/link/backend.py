@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import struct
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -166,10 +167,11 @@ class Backend(ABC):
                 self.on_statustext(msg.severity, line)
         elif kind == "PARAM_VALUE":
             name = _text(msg.param_id).rstrip("\x00")
-            self.params[name] = float(msg.param_value)
+            value = param_value(msg.param_value, int(msg.param_type))
+            self.params[name] = value
             fut = self._param_waiters.pop(name, None)
             if fut is not None and not fut.done():
-                fut.set_result(float(msg.param_value))
+                fut.set_result(value)
         elif kind == "AUTOPILOT_VERSION":
             self.autopilot_version = msg
         self.on_message(msg, t_rx_s)
@@ -235,6 +237,18 @@ class Backend(ABC):
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
+
+
+_INT_PARAM_TYPES = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}  # MAV_PARAM_TYPE_*
+
+
+def param_value(raw: float, param_type: int) -> float:
+    """PX4 sends integer parameters byte-wise in the float field (PARAM_VALUE.param_value)."""
+    fmt = _INT_PARAM_TYPES.get(param_type)
+    if fmt is None:
+        return float(raw)
+    b = struct.pack("<f", raw)
+    return float(struct.unpack(fmt, b[: struct.calcsize(fmt)])[0])
 
 
 def _text(v: Any) -> str:
