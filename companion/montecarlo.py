@@ -59,9 +59,11 @@ def snr_sigma(x: float, snr_db: float) -> float:
 
 
 def run_generator(seed: int, run_index: int, runs: int) -> np.random.Generator:
-    """The Generator of run `run_index` (of `runs`), independent of the worker layout."""
-    seqs = np.random.SeedSequence(seed).spawn(runs)
-    return np.random.Generator(np.random.PCG64(seqs[run_index]))
+    """The Generator of run `run_index` (of `runs`), independent of the worker layout: the
+    child `SeedSequence(seed).spawn(runs)[run_index]`, built directly (spawn_key = (index,))."""
+    if not 0 <= run_index < runs:
+        raise ValueError(f"run index {run_index} outside 0..{runs - 1}")
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run_index,))))
 
 
 PERTURBABLE = ("m_v", "m_l", "cable_length", "inertia")
