@@ -28,6 +28,16 @@ __all__ = ["attitude_error", "attitude_torque", "body_rates_from_force", "force_
 _new = tuple.__new__
 
 
+def _rotate(q: tuple[float, float, float, float], v: Vec3, inv_norm2: float) -> Vec3:
+    """R(q/|q|) v for a quaternion given unnormalised, with 1/|q|² supplied."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy) * inv_norm2
+    ty = 2.0 * (z * vx - x * vz) * inv_norm2
+    tz = 2.0 * (x * vy - y * vx) * inv_norm2
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
 def _yaw_quat(yaw_rad: float) -> Quaternion:
     h = 0.5 * yaw_rad
     return _new(Quaternion, (math.cos(h), 0.0, 0.0, math.sin(h)))
@@ -90,8 +100,10 @@ def body_rates_from_force(
     wx = uy * duz - uz * duy + twist * ux
     wy = uz * dux - ux * duz + twist * uy
     wz = ux * duy - uy * dux + twist * uz + yaw_rate_rad_s
-    _, q_t, _ = force_to_attitude(force_enu_n, yaw_rad)
-    return q_t.rotate_inverse((wx, wy, wz))
+    # R_tᵀ (ψ̇ e3 + ω_t) with q_t = (1 + u_z, −u_y, u_x, 0)/√(2(1 + u_z)) (see force_to_attitude)
+    if uz < -1.0 + 1e-9:
+        return (wx, -wy, -wz)  # half turn about x
+    return _rotate((1.0 + uz, uy, -ux, 0.0), (wx, wy, wz), 1.0 / (2.0 * (1.0 + uz)))
 
 
 def attitude_error(quat_wxyz: QuatWXYZ, quat_d: QuatWXYZ) -> tuple[Vec3, Quaternion]:
@@ -118,8 +130,12 @@ def attitude_torque(
 ) -> tuple[Vec3, Vec3]:
     """(τ [N m, FLU], θ_e [rad]) of the attitude law in the module docstring."""
     th, q_e = attitude_error(quat_wxyz, quat_d)
-    wdx, wdy, wdz = q_e.rotate_inverse(omega_d_flu_rad_s)  # ω_d' = R_eᵀ ω_d
-    ax, ay, az = q_e.rotate_inverse(domega_d_flu_rad_s2)
+    conj_e = (q_e[0], -q_e[1], -q_e[2], -q_e[3])
+    wdx, wdy, wdz = _rotate(conj_e, omega_d_flu_rad_s, 1.0)  # ω_d' = R_eᵀ ω_d
+    if domega_d_flu_rad_s2[0] or domega_d_flu_rad_s2[1] or domega_d_flu_rad_s2[2]:
+        ax, ay, az = _rotate(conj_e, domega_d_flu_rad_s2, 1.0)
+    else:
+        ax = ay = az = 0.0
     wx, wy, wz = omega_flu_rad_s
     jx, jy, jz = inertia_diag_kg_m2
     # ω × ω_d'
