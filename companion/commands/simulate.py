@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"companion simulate: {args.mission}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    controller = args.controller or getattr(mission, "controller", None) or "dq"
+    controller = args.controller or mission.controller.type
     name = getattr(mission, "name", None) or Path(args.mission).stem
     out_dir = Path(args.out) if args.out else Path("runs") / f"simulate-{name}-{controller}"
     try:
