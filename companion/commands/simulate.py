@@ -23,9 +23,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="output directory (default runs/simulate-<mission>-<controller>/)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
-    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="inner_loop",
+    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default=None,
                         help="inner_loop: attitude+thrust into the PX4-like inner loop (as in flight); "
-                             "torque: the paper's torque-level law")
+                             "torque: the paper's torque-level law (default: the mission's "
+                             "sim.attitude_path)")
     parser.add_argument("--no-plots", action="store_true", help="do not draw the PNG figures")
 
 
@@ -82,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"companion simulate: simulation failed: {type(exc).__name__}: {exc} "
               f"(partial log in {out_dir})", file=sys.stderr)
         return 1
-    print(f"mission {name}, controller {controller}, attitude path {args.attitude_path}, seed {args.seed}")
+    path = result.summary.get("attitude_path")
+    print(f"mission {name}, controller {controller}, attitude path {path}, seed {args.seed}")
     print_summary(result.summary, out_dir)
     return 0 if result.completed else 1
