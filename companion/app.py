@@ -107,7 +107,7 @@ class FlyOptions:
     health_interval_s: float = 2.0
     max_flight_s: float = 300.0
     thr_hover_default: float | None = None  # else the vehicle model's
-    send_body_rates: bool = False
+    send_body_rates: bool = True  # feed-forward; PX4 ignores rates when a quaternion is given
 
 
 @dataclass
