@@ -20,7 +20,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 
+import numpy as np
+
 from companion.state import ZERO3, QuatWXYZ, Vec3
+from sitl_sim import _kernels as K
 from sitl_sim.params import VehicleParams
 from sitl_sim.physics import Plant
 
@@ -100,92 +103,40 @@ class ThrustCurve:
         return (self._m_v_kg + m_l_kg) * self._g_m_s2 / self.max_total_thrust_n
 
 
-def _qmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-def _body_z(q: Sequence[float]) -> Vec3:
-    w, x, y, z = q
-    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-
-
-def _shortest_arc(a: Vec3, b: Vec3) -> QuatWXYZ:
-    """Unit quaternion of the shortest rotation taking unit vector a to unit vector b."""
-    cx = a[1] * b[2] - a[2] * b[1]
-    cy = a[2] * b[0] - a[0] * b[2]
-    cz = a[0] * b[1] - a[1] * b[0]
-    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-    w = 1.0 + dot
-    if w < 1e-9:
-        # antiparallel: rotate pi about any axis orthogonal to a
-        if abs(a[0]) < 0.9:
-            cx, cy, cz = 0.0, -a[2], a[1]
-        else:
-            cx, cy, cz = a[2], 0.0, -a[0]
-        w = 0.0
-    n = math.sqrt(w * w + cx * cx + cy * cy + cz * cz)
-    return (w / n, cx / n, cy / n, cz / n)
-
-
 def attitude_rate_setpoint(q: QuatWXYZ, qd: QuatWXYZ, gains: InnerLoopGains) -> Vec3:
     """PX4's quaternion attitude law: roll/pitch first (reduced attitude), yaw weighted by MC_YAW_WEIGHT."""
-    yaw_w = min(1.0, max(0.0, gains.MC_YAW_WEIGHT))
-    kp = (gains.MC_ROLL_P, gains.MC_PITCH_P, gains.MC_YAW_P / yaw_w if yaw_w > 1e-4 else gains.MC_YAW_P)
-    ez = _body_z(q)
-    ezd = _body_z(qd)
-    red = _shortest_arc(ez, ezd)
-    if abs(red[1]) > 1.0 - 1e-5 or abs(red[2]) > 1.0 - 1e-5:
-        qd_red = qd
-    else:
-        qd_red = _qmul(red, q)
-    qi = (qd_red[0], -qd_red[1], -qd_red[2], -qd_red[3])
-    mix = _qmul(qi, qd)
-    if mix[0] < 0.0:
-        mix = (-mix[0], -mix[1], -mix[2], -mix[3])
-    mw = min(1.0, max(-1.0, mix[0]))
-    mz = min(1.0, max(-1.0, mix[3]))
-    qd_full = _qmul(qd_red, (math.cos(yaw_w * math.acos(mw)), 0.0, 0.0, math.sin(yaw_w * math.asin(mz))))
-    qe = _qmul((q[0], -q[1], -q[2], -q[3]), qd_full)
-    sgn = 2.0 if qe[0] >= 0.0 else -2.0
-    return (sgn * qe[1] * kp[0], sgn * qe[2] * kp[1], sgn * qe[3] * kp[2])
+    g = _gain_array(gains)
+    r = K.attitude_rate_sp(*(float(v) for v in q), *(float(v) for v in qd), g[0], g[1], g[2], g[3])
+    return (float(r[0]), float(r[1]), float(r[2]))
 
 
-def mix_normalised(thrust_norm: float, torque_norm: Vec3) -> tuple[float, float, float, float]:
+def mix_normalised(thrust_norm: float, torque_norm: Sequence[float]) -> tuple[float, float, float, float]:
     """PX4-like quad-X allocation of normalised thrust and torque to rotor commands 0..1.
 
     A unit normalised roll/pitch/yaw torque moves each motor by ±1/√2 (PX4 normalises its
     pseudo-inverse that way). Airmode off: lower (never raise) the thrust to fit, then scale
     roll/pitch, then add yaw scaled to what is left.
     """
-    r, p, y = torque_norm
-    k = _SQRT1_2
-    # rotor signs: roll (-,+,+,-), pitch (-,+,-,+), yaw (-,-,+,+) — see sitl_sim.physics
-    rp = (k * (-r - p), k * (r + p), k * (r - p), k * (-r + p))
-    yw = (-k * y, -k * y, k * y, k * y)
-    c = min(1.0, max(0.0, float(thrust_norm)))
-    hi = max(rp)
-    lo = min(rp)
-    if c + hi > 1.0:
-        c = max(0.0, 1.0 - hi)
-    alpha = 1.0
-    if c + lo < 0.0 and lo < 0.0:
-        alpha = min(alpha, c / -lo)
-    if c + alpha * hi > 1.0 and hi > 0.0:
-        alpha = min(alpha, (1.0 - c) / hi)
-    u = [c + alpha * v for v in rp]
-    beta = 1.0
-    for ui, yi in zip(u, yw):
-        if ui + beta * yi > 1.0 and yi > 0.0:
-            beta = min(beta, (1.0 - ui) / yi)
-        elif ui + beta * yi < 0.0 and yi < 0.0:
-            beta = min(beta, ui / -yi)
-    beta = max(0.0, beta)
-    return tuple(min(1.0, max(0.0, ui + beta * yi)) for ui, yi in zip(u, yw))  # type: ignore[return-value]
+    out = np.zeros(4)
+    K.mix(float(thrust_norm), float(torque_norm[0]), float(torque_norm[1]), float(torque_norm[2]), out)
+    u = out.tolist()
+    return (u[0], u[1], u[2], u[3])
+
+
+def _gain_array(g: InnerLoopGains) -> np.ndarray:
+    """Layout of _kernels' G array."""
+    yaw_w = min(1.0, max(0.0, g.MC_YAW_WEIGHT))
+    kr, kq, ky = g.MC_ROLLRATE_K, g.MC_PITCHRATE_K, g.MC_YAWRATE_K
+    return np.array([
+        g.MC_ROLL_P, g.MC_PITCH_P, g.MC_YAW_P / yaw_w if yaw_w > 1e-4 else g.MC_YAW_P, yaw_w,
+        g.MC_ROLLRATE_P * kr, g.MC_PITCHRATE_P * kq, g.MC_YAWRATE_P * ky,
+        g.MC_ROLLRATE_I * kr, g.MC_PITCHRATE_I * kq, g.MC_YAWRATE_I * ky,
+        g.MC_ROLLRATE_D * kr, g.MC_PITCHRATE_D * kq, g.MC_YAWRATE_D * ky,
+        g.MC_ROLLRATE_FF, g.MC_PITCHRATE_FF, g.MC_YAWRATE_FF,
+        g.MC_RR_INT_LIM, g.MC_PR_INT_LIM, g.MC_YR_INT_LIM,
+        math.radians(g.MC_ROLLRATE_MAX), math.radians(g.MC_PITCHRATE_MAX), math.radians(g.MC_YAWRATE_MAX),
+        g.IMU_DGYRO_CUTOFF,
+    ])
 
 
 class InnerLoopSim:
@@ -201,76 +152,80 @@ class InnerLoopSim:
     def plant(self) -> Plant:
         return self._plant
 
+    @property
+    def gains(self) -> InnerLoopGains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, g: InnerLoopGains) -> None:
+        self._gains = g
+        self._G = _gain_array(g)
+
     def reset(self) -> None:
-        self._int = [0.0, 0.0, 0.0]
-        self._prev_omega: list[float] | None = None
-        self._acc = [0.0, 0.0, 0.0]
-        self.last_rate_sp_flu_rad_s: Vec3 = ZERO3
-        self.last_torque_norm: Vec3 = ZERO3
-        self.last_rotor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        """Clear the rate integrators and the D-term filter."""
+        self._S = np.zeros(10)
+        self._last = np.zeros(10)
+        self._qd = np.array([1.0, 0.0, 0.0, 0.0])
+        self._sp = np.zeros(3)
+
+    @property
+    def _int(self) -> list[float]:
+        return self._S[0:3].tolist()
+
+    @property
+    def last_rate_sp_flu_rad_s(self) -> Vec3:
+        v = self._last.tolist()
+        return (v[0], v[1], v[2])
+
+    @property
+    def last_torque_norm(self) -> Vec3:
+        v = self._last.tolist()
+        return (v[3], v[4], v[5])
+
+    @property
+    def last_rotor_cmd(self) -> tuple[float, float, float, float]:
+        v = self._last.tolist()
+        return (v[6], v[7], v[8], v[9])
 
     def _n_steps(self, duration_s: float) -> int:
-        n = round(duration_s / self._plant.dt_s)
-        if n < 0 or not math.isfinite(duration_s):
+        if not math.isfinite(duration_s) or duration_s < 0.0:
             raise ValueError(f"duration_s must be >= 0, got {duration_s!r}")
-        return n
+        return round(duration_s / self._plant.dt_s)
 
     def step_attitude(self, quat_wxyz: Sequence[float], thrust_norm: float, duration_s: float,
                       body_rate_ff_flu_rad_s: Sequence[float] = ZERO3) -> None:
         """Hold an attitude setpoint (FLU→ENU) and normalised thrust for duration_s (rounded to steps)."""
-        qd = tuple(float(v) for v in quat_wxyz)
-        n = math.sqrt(sum(v * v for v in qd))
-        if len(qd) != 4 or not n > 0.0:
-            raise ValueError("quat_wxyz must be a non-zero 4-vector")
-        qd = (qd[0] / n, qd[1] / n, qd[2] / n, qd[3] / n)
-        ff = tuple(float(v) for v in body_rate_ff_flu_rad_s)
-        g = self.gains
-        for _ in range(self._n_steps(duration_s)):
-            x = self._plant._x
-            sp = attitude_rate_setpoint((x[6], x[7], x[8], x[9]), qd, g)  # type: ignore[arg-type]
-            self._rate_step((sp[0] + ff[0], sp[1] + ff[1], sp[2] + ff[2]), thrust_norm)
+        w, x, y, z = quat_wxyz
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        if not n > 0.0 or not math.isfinite(n):
+            raise ValueError("quat_wxyz must be a finite non-zero 4-vector")
+        self._qd[:] = (w / n, x / n, y / n, z / n)
+        self._sp[:] = body_rate_ff_flu_rad_s
+        self._run(True, self._qd, self._sp, float(thrust_norm), self._n_steps(duration_s))
 
     def step_rates(self, omega_flu_rad_s: Sequence[float], thrust_norm: float, duration_s: float) -> None:
         """Hold a body-rate setpoint (FLU, rad/s) and normalised thrust for duration_s."""
-        sp = tuple(float(v) for v in omega_flu_rad_s)
-        for _ in range(self._n_steps(duration_s)):
-            self._rate_step(sp, thrust_norm)  # type: ignore[arg-type]
+        self._sp[:] = omega_flu_rad_s
+        self._run(False, self._qd, self._sp, float(thrust_norm), self._n_steps(duration_s))
 
-    def _rate_step(self, rate_sp: Vec3, thrust_norm: float) -> None:
-        g = self.gains
+    def _run(self, use_att: bool, qd: np.ndarray, sp: np.ndarray, thr: float, n: int) -> None:
         plant = self._plant
-        dt = plant.dt_s
-        lim = (math.radians(g.MC_ROLLRATE_MAX), math.radians(g.MC_PITCHRATE_MAX),
-               math.radians(g.MC_YAWRATE_MAX))
-        sp = [min(lim[i], max(-lim[i], rate_sp[i])) for i in range(3)]
-        x = plant._x
-        om = (x[10], x[11], x[12])
-        if self._prev_omega is None:
-            self._prev_omega = list(om)
-        a = dt / (dt + 1.0 / (2.0 * math.pi * g.IMU_DGYRO_CUTOFF))
-        for i in range(3):
-            raw = (om[i] - self._prev_omega[i]) / dt
-            self._acc[i] += a * (raw - self._acc[i])
-        self._prev_omega = list(om)
-        kr, kq, ky = g.MC_ROLLRATE_K, g.MC_PITCHRATE_K, g.MC_YAWRATE_K
-        kp = (g.MC_ROLLRATE_P * kr, g.MC_PITCHRATE_P * kq, g.MC_YAWRATE_P * ky)
-        ki = (g.MC_ROLLRATE_I * kr, g.MC_PITCHRATE_I * kq, g.MC_YAWRATE_I * ky)
-        kd = (g.MC_ROLLRATE_D * kr, g.MC_PITCHRATE_D * kq, g.MC_YAWRATE_D * ky)
-        kff = (g.MC_ROLLRATE_FF, g.MC_PITCHRATE_FF, g.MC_YAWRATE_FF)
-        ilim = (g.MC_RR_INT_LIM, g.MC_PR_INT_LIM, g.MC_YR_INT_LIM)
-        torque = []
-        for i in range(3):
-            err = sp[i] - om[i]
-            torque.append(kp[i] * err + self._int[i] - kd[i] * self._acc[i] + kff[i] * sp[i])
-        if not plant._ug:
-            i400 = math.radians(400.0)
-            for i in range(3):
-                err = sp[i] - om[i]
-                fac = max(0.0, 1.0 - (err / i400) ** 2)
-                self._int[i] = min(ilim[i], max(-ilim[i], self._int[i] + fac * ki[i] * err * dt))
-        tq = (torque[0], torque[1], torque[2])
-        cmd = mix_normalised(thrust_norm, tq)
-        self.last_rate_sp_flu_rad_s = (sp[0], sp[1], sp[2])
-        self.last_torque_norm = tq
-        self.last_rotor_cmd = cmd
-        plant.step_rotors(cmd, 1)
+        h = plant.dt_s
+        tmax = plant.params.max_thrust_per_rotor_n
+        left = n
+        while left > 0:
+            if plant.disturbance is not None:
+                plant._sample_disturbance()
+                batch = 1
+            else:
+                batch = left
+            done, status, drift = K.inner_steps(plant._x, h, plant._P, plant._M, plant._U, batch, use_att,
+                                                qd, sp, thr, self._G, self._S, tmax, plant._eta, self._last)
+            plant._t += done * h
+            left -= done
+            if drift > plant.max_constraint_drift_m:
+                plant.max_constraint_drift_m = float(drift)
+            if status != 0:
+                plant._slow_step()  # the controller already ran for this step; U holds its commands
+                left -= 1
+
