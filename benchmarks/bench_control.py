@@ -1,6 +1,11 @@
 """Controller step time: median µs per `update` (control law + attitude extraction + rate
 feed-forward + attitude law), DQ and geometric side by side, on a set of realistic taut/slack
-states. Run: `python benchmarks/bench_control.py` (target: DQ ≤ 20 µs median)."""
+states. Run: `python benchmarks/bench_control.py` (target: DQ ≤ 20 µs median).
+
+`python benchmarks/bench_control.py --closed-loop` also flies each controller family (default and
+Table I gains) on sitl_sim through both output paths and prints: the time after which the swing
+stays below 1° from a swinging start (15°, 0.3 m/s, load 14 cm off), the final hover error, and the
+max / RMS load error on a 1 m, 8 s circle after the first 4 s."""
 
 from __future__ import annotations
 
@@ -66,7 +71,83 @@ def bench(kind: str, role: str, cases) -> tuple[float, float]:  # type: ignore[n
     return statistics.median(per_call), min(per_call)
 
 
+CONTROL_DT = 0.01
+
+
+def _fly(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
+    from sitl_sim.inner_loop import InnerLoopSim
+
+    il = InnerLoopSim(plant) if path == "autopilot" else None
+    out = []
+    for _ in range(round(duration_s / CONTROL_DT)):
+        s = plant.state
+        cmd = ctl.update(s.as_cargo_state(), ref_fn(s.t_s))
+        if il is None:
+            plant.step_wrench(cmd.thrust_n, cmd.torque_flu_nm, round(CONTROL_DT / plant.dt_s))
+        else:
+            il.step_attitude(cmd.quat_wxyz, il.thrust_curve.newton_to_norm(cmd.thrust_n), CONTROL_DT,
+                             cmd.body_rate_ff_flu_rad_s)
+        out.append((s.t_s, s))
+    return out
+
+
+def _circle_ref(t: float) -> Reference:
+    r, w = 1.0, 2 * math.pi / 8.0
+    c, s = math.cos(w * t), math.sin(w * t)
+    return Reference(
+        t, (r * c - 1.0, r * s, 1.0), (-r * w * s, r * w * c, 0.0), (-r * w * w * c, -r * w * w * s, 0.0),
+        (r * w**3 * s, -r * w**3 * c, 0.0), (r * w**4 * c, r * w**4 * s, 0.0),
+    )
+
+
+def closed_loop_figures() -> None:
+    from companion.control.gains import dq_gains_to_mapping, paper_gains
+    from companion.model import cable_state, swing_angle_rad
+    from sitl_sim.params import DEFAULT_VEHICLE_PATH, load_vehicle
+    from sitl_sim.physics import Plant
+
+    vp = load_vehicle(DEFAULT_VEHICLE_PATH)
+    params = CargoParams(vp.m_v_kg, vp.m_l_kg, vp.cable_length_m, vp.inertia_diag_kg_m2, vp.g_m_s2)
+    l = vp.cable_length_m
+    paper = dq_gains_to_mapping(paper_gains())
+    print("closed loop on sitl_sim (load controller, 100 Hz control, 1 kHz physics)")
+    print(f"{'family':<10} {'gains':<8} {'path':<10} {'swing<1° after s':>17} {'hover err m':>12} "
+          f"{'circle max m':>13} {'circle rms m':>13}")
+    for kind in ("dq", "geometric"):
+        for label, gains in (("default", None), ("table1", paper)):
+            g = gains if kind == "dq" or gains is None else {"match_dq": gains}
+            for path in ("torque", "autopilot"):
+                ctl = make_controller_set(kind, params, g).load
+                plant = Plant(vp, dt_s=0.001)
+                a = math.radians(15.0)
+                lp = (0.1, -0.1, 1.0)
+                plant.set_state(uav_pos_enu_m=(lp[0] + l * math.sin(a), lp[1], lp[2] + l * math.cos(a)),
+                                load_pos_enu_m=lp, load_vel_enu_m_s=(0.3, 0, 0), uav_vel_enu_m_s=(0.3, 0, 0))
+                log = _fly(ctl, plant, lambda t: Reference(t, (0.0, 0.0, 1.0)), 8.0, path)
+                swing = []
+                for t, s in log:
+                    q, _, _ = cable_state(
+                        s.uav_pos_enu_m, s.uav_vel_enu_m_s, s.load_pos_enu_m, s.load_vel_enu_m_s
+                    )
+                    swing.append((t, math.degrees(swing_angle_rad(q))))
+                late = [t for t, sw in swing if sw > 1.0]
+                settle = f"{late[-1] + CONTROL_DT:.2f}" if late else "0.00"
+                if late and late[-1] > 8.0 - 2 * CONTROL_DT:
+                    settle = "never (8 s)"
+                hover_err = math.dist(log[-1][1].load_pos_enu_m, (0.0, 0.0, 1.0))
+                ctl.reset()
+                plant = Plant(vp, dt_s=0.001)
+                p0 = _circle_ref(0.0).pos_enu_m
+                plant.set_state(uav_pos_enu_m=(p0[0], p0[1], p0[2] + l), load_pos_enu_m=p0)
+                log = _fly(ctl, plant, _circle_ref, 12.0, path)
+                errs = [math.dist(s.load_pos_enu_m, _circle_ref(t).pos_enu_m) for t, s in log if t >= 4.0]
+                rms = math.sqrt(sum(e * e for e in errs) / len(errs))
+                print(f"{kind:<10} {label:<8} {path:<10} {settle:>17} {hover_err:12.4f} "
+                      f"{max(errs):13.4f} {rms:13.4f}")
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     cases = _cases()
     print(f"controller step: {REPEAT} repeats x {NUMBER} passes x {N_STATES} states, µs per update")
     print(f"{'role':<6} {'dq median':>10} {'dq min':>8} {'geo median':>11} {'geo min':>8} {'geo/dq':>7}")
@@ -81,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{role:<6} {dq[0]:10.2f} {dq[1]:8.2f} {geo[0]:11.2f} {geo[1]:8.2f} {geo[0] / dq[0]:7.2f}")
     ok = all(v[0][0] <= 20.0 for v in results.values())
     print(f"target DQ <= 20 µs median: {'met' if ok else 'NOT met'}")
+    if "--closed-loop" in argv:
+        closed_loop_figures()
     return 0
 
 
