@@ -621,13 +621,14 @@ class SitlServer:
             p.buf = bytearray()
             p.buf_index = 0
             p.expected_length = mavlink.HEADER_LEN_V1 + 2
-        if not msgs:
-            return
-        for m in msgs:
+        bad = 0 if msgs else int(self._datagram and bool(data))
+        for m in msgs or ():
             if isinstance(m, mavlink.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
-                self.rx_bad += 1
+                bad += 1
                 continue
             self._pending.append(m)
+        # a datagram counts once however much garbage it held; a byte stream counts bad frames
+        self.rx_bad += min(bad, 1) if self._datagram else bad
         if not self._started_clock and self._pending:
             self._started_clock = True
 

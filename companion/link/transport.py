@@ -179,6 +179,7 @@ class UdpTransport(Transport):
         self.url = url
         self.kind = url.scheme
         self._udp: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self.remote: tuple[str, int] | None = None if url.scheme == "udpin" else (url.host, url.port)
 
     async def _open(self) -> None:
@@ -198,6 +199,7 @@ class UdpTransport(Transport):
         except OSError as exc:
             sock.close()
             raise TransportError(f"{self.url}: {exc.strerror or exc}") from exc
+        self._sock = sock
         self._udp, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), sock=sock)
 
     @property
@@ -205,6 +207,22 @@ class UdpTransport(Transport):
         assert self._udp is not None
         host, port = self._udp.get_extra_info("sockname")[:2]
         return host, port
+
+    def recv_nowait(self) -> bytes | None:
+        """Like `Transport.recv_nowait`, but first pulls what waits in the kernel: asyncio reads
+        one datagram per loop iteration, too slow for a flood or a busy loop."""
+        if not self._rx and not self._closed and self._sock is not None:
+            sock = self._sock
+            for _ in range(1024):
+                try:
+                    data, addr = sock.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError as exc:  # e.g. ICMP port unreachable reported on the next read
+                    log.debug("udp recv error ignored: %s", exc)
+                    continue
+                self._on_datagram(data, addr)
+        return super().recv_nowait()
 
     def _on_datagram(self, data: bytes, addr: Any) -> None:
         if self.url.scheme == "udpin":
