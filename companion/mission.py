@@ -889,7 +889,7 @@ def _track(ctx: _Ctx, phases: _Map, params: CargoParams) -> TrackPhase:
     if tr is not None:
         if "type" not in tr:
             raise ctx.error(
-                tr.node,
+                t.key_node("trajectory"),
                 "phases.track.trajectory.type",
                 f"missing (one of {', '.join(sorted(TRAJECTORY_TYPES))})",
             )

@@ -1,0 +1,3 @@
+# expect: 3 controler
+name: x
+controler: {type: dq}

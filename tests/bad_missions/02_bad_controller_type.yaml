@@ -1,0 +1,3 @@
+# expect: 3 controller.type
+controller:
+  type: pid

@@ -1,0 +1,3 @@
+# expect: 3 controller.gains
+controller:
+  gains: [1, 2, 3]

@@ -1,0 +1,5 @@
+# expect: 4 controller.gains
+controller:
+  type: dq
+  gains: {}
+  dq: {}

@@ -1,0 +1,4 @@
+# expect: 4 phases.raise.profile
+phases:
+  raise:
+    profile: sine

@@ -1,0 +1,3 @@
+# expect: 3 phases.lift
+phases:
+  lift: {height_m: 1}

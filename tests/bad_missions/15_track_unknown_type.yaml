@@ -1,0 +1,5 @@
+# expect: 5 phases.track.trajectory.type
+phases:
+  track:
+    trajectory:
+      type: spiral

@@ -1,0 +1,3 @@
+# expect: 3 failsafes.action
+failsafes:
+  action: panic

@@ -1,0 +1,3 @@
+# expect: 3 link.rate_hz
+link:
+  rate_hz: 400

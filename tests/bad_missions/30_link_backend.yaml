@@ -1,0 +1,3 @@
+# expect: 3 link.backend
+link:
+  backend: mavros

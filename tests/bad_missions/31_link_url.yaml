@@ -1,0 +1,3 @@
+# expect: 3 link.connect
+link:
+  connect: localhost:14540

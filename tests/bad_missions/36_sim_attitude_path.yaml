@@ -1,0 +1,3 @@
+# expect: 3 sim.attitude_path
+sim:
+  attitude_path: magic

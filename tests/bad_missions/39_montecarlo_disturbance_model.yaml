@@ -1,0 +1,4 @@
+# expect: 4 montecarlo.disturbance.model
+montecarlo:
+  disturbance:
+    model: gusty

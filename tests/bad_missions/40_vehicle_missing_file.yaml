@@ -1,0 +1,2 @@
+# expect: 2 vehicle
+vehicle: ../vehicles/nope.yaml

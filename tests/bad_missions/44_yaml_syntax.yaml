@@ -1,0 +1,4 @@
+# expect: 4 <yaml>
+phases:
+  raise: {height_m: 0.9
+  hold: {duration_s: 1}

@@ -1,0 +1,3 @@
+# expect: 2 <top>
+- name: x
+- controller: dq

@@ -1,0 +1,161 @@
+"""Mission loader: shipped missions load, defaults and precedence, and a corpus of malformed
+missions (tests/bad_missions/*.yaml) each rejected with one line `file:line: field: message`.
+
+Each bad mission's first line is `# expect: LINE FIELD` (LINE `-` when no line applies).
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from companion import cli
+from companion.mission import MissionError, apply_overrides, load_mission, mission_from_text
+from companion.modes import ModeMachine
+from companion.state import CargoParams
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSIONS = ROOT / "config" / "missions"
+BAD = sorted((Path(__file__).resolve().parent / "bad_missions").glob("*.yaml"))
+
+
+def expectation(path: Path) -> tuple[int | None, str]:
+    first = path.read_text(encoding="utf-8").splitlines()[0]
+    m = re.match(r"# expect: (\S+) (\S+)$", first)
+    assert m, f"{path.name}: first line must be '# expect: LINE FIELD'"
+    return (None if m.group(1) == "-" else int(m.group(1))), m.group(2)
+
+
+def test_corpus_is_big_enough():
+    assert len(BAD) >= 30
+
+
+@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+def test_bad_mission_one_line_error(path: Path):
+    line, field = expectation(path)
+    with pytest.raises(MissionError) as ei:
+        load_mission(path)
+    err = ei.value
+    text = str(err)
+    assert "\n" not in text and "Traceback" not in text
+    assert err.file == str(path) and err.field == field and err.line == line, text
+    where = f"{path}:{line}" if line is not None else str(path)
+    assert text.startswith(f"{where}: {field}: ") and len(text) > len(where) + len(field) + 6
+
+
+@pytest.mark.parametrize("path", BAD[::3], ids=[p.stem for p in BAD[::3]])
+def test_bad_mission_through_the_cli(path: Path, capsys):
+    """`companion simulate` and `companion fly` print the same one line and exit 2."""
+    line, field = expectation(path)
+    for command in ("simulate", "fly"):
+        rc = cli.main([command, str(path)])
+        out = capsys.readouterr()
+        assert rc != 0
+        lines = [x for x in out.err.splitlines() if x.strip()]
+        assert len(lines) == 1 and "Traceback" not in out.err, out.err
+        where = f"{path}:{line}" if line is not None else str(path)
+        assert f"{where}: {field}: " in lines[0]
+
+
+def test_bad_mission_subprocess_has_no_traceback():
+    path = next(p for p in BAD if "gain_negative" in p.name)
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "simulate", str(path)],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+    assert f"{path}:5: controller.gains.k_pv.dual[2]:" in proc.stderr
+
+
+def test_missing_file():
+    with pytest.raises(MissionError) as ei:
+        load_mission(ROOT / "nope.yaml")
+    assert str(ei.value).endswith("nope.yaml: <file>: no such mission file")
+
+
+@pytest.mark.parametrize("name", ["paper_sim1", "paper_sim1_literal", "delivery", "lemniscate", "circle"])
+def test_shipped_missions_load(name: str):
+    m = load_mission(MISSIONS / f"{name}.yaml")
+    assert m.name == name
+    assert m.params == CargoParams(0.7, 0.05, 0.3, (0.005, 0.007, 0.006), 9.81)
+    assert m.scenario.uav_pos_enu_m == (0.15, 0.0, 0.0) and m.scenario.load_pos_enu_m == (0.0, 0.0, 0.0)
+    assert set(m.controller.dq_gains) == {"k_pv", "k_vv", "k_pl", "k_vl"}
+    assert set(m.controller.geometric_gains) >= {"k_x", "k_v", "k_q", "k_w", "k_R", "k_Omega"}
+    assert m.phases.delivery == (name == "delivery")
+    # the controllers it names can be built from it
+    from companion.control.factory import make_controller_set
+
+    for kind in ("dq", "geometric"):
+        cs = make_controller_set(kind, m.params, m.controller.gains_for(kind))
+        ModeMachine(m, cs, m.params)
+
+
+def test_paper_literal_is_table1():
+    m = load_mission(MISSIONS / "paper_sim1_literal.yaml")
+    g = m.controller.dq_gains
+    assert g["k_pv"] == {"real": [10, 10, 10], "dual": [1, 1, 4]}
+    assert g["k_vv"] == {"real": [1, 1, 1], "dual": [1, 1, 4]}
+    assert g["k_pl"] == {"real": [2, 2, 2], "dual": [1, 1, 4]}
+    assert g["k_vl"] == {"real": [0.5, 0.5, 0.5], "dual": [1, 1, 4]}
+    assert m.phases.raise_.profile == "literal" and m.phases.raise_.v_peak_m_s == 0.5
+    assert m.phases.setup.target_enu_m == (0.0, 0.0, 0.3) and m.phases.setup.profile == "step"
+    assert 1.0 / m.sim.control_rate_hz == pytest.approx(0.01)
+    assert m.phases.track.trajectory == "paper_table1"
+    # geometric gains matched to these DQ gains: k_x = m · dual part of k_pl, k_q = m_v l · real part
+    geo = m.controller.geometric_gains
+    assert geo["k_x"] == pytest.approx([0.75, 0.75, 3.0])
+    assert geo["k_q"] == pytest.approx([0.42, 0.42, 0.42])
+
+
+def test_defaults_and_partial_gains():
+    m = mission_from_text("name: minimal\n")
+    assert m.controller.type == "dq" and m.link.rate_hz == 100.0 and m.link.connect is None
+    assert m.failsafes.telemetry_timeout_s == 0.3 and m.failsafes.load_timeout_s == 0.3
+    assert m.phases.raise_.height_m == pytest.approx(0.9)  # H = 3 l
+    assert m.sim.dt_s == 0.001 and m.sim.attitude_path == "inner_loop"
+    assert m.montecarlo.snr_db == 35.0
+    # a partial gains mapping overrides only what it names (defaults → file)
+    p = mission_from_text("controller:\n  gains:\n    k_pl: {real: [16, 16, 16], dual: [4, 4, 4]}\n")
+    assert p.controller.dq_gains["k_pl"] == {"real": [16, 16, 16], "dual": [4, 4, 4]}
+    assert p.controller.dq_gains["k_pv"] == m.controller.dq_gains["k_pv"]
+    assert p.controller.geometric_gains["k_x"] == pytest.approx([0.75 * 4] * 3)
+
+
+def test_inline_vehicle_overrides(tmp_path: Path):
+    text = "vehicle:\n  file: " + str(ROOT / "config/vehicles/paper_table1.yaml") + "\n  m_l_kg: 0.1\n"
+    m = mission_from_text(text, str(tmp_path / "m.yaml"), tmp_path)
+    assert m.params.m_l_kg == 0.1 and m.vehicle.m_l_kg == 0.1 and m.params.m_v_kg == 0.7
+
+
+def test_overrides_precedence():
+    m = load_mission(MISSIONS / "paper_sim1.yaml")
+    o = apply_overrides(m, controller="geometric", connect="udpin://127.0.0.1:14540", backend="mavsdk",
+                        rate_hz=250, attitude_path="torque")
+    assert o.controller.type == "geometric" and o.link.connect == "udpin://127.0.0.1:14540"
+    assert o.link.backend == "mavsdk" and o.link.rate_hz == 250.0 and o.sim.attitude_path == "torque"
+    assert m.controller.type == "dq"  # the original is untouched (frozen)
+    for kw, field in ((dict(rate_hz=0), "--rate"), (dict(rate_hz=251), "--rate"),
+                      (dict(controller="pid"), "--controller"), (dict(connect="tcp:1"), "--connect"),
+                      (dict(backend="ros"), "--backend")):
+        with pytest.raises(MissionError) as ei:
+            apply_overrides(m, **kw)
+        assert str(ei.value).startswith(f"<command line>: {field}: ")
+
+
+def test_error_is_picklable_and_one_line():
+    e = MissionError("a.yaml", 3, "x.y", "bad")
+    e2 = pickle.loads(pickle.dumps(e))
+    assert str(e2) == "a.yaml:3: x.y: bad" and e2.line == 3
+    assert str(MissionError("a.yaml", None, "f", "m")) == "a.yaml: f: m"
+
+
+def test_mission_is_frozen():
+    m = mission_from_text("name: x\n")
+    with pytest.raises(AttributeError):
+        m.name = "y"  # type: ignore[misc]
+    assert math.isfinite(m.limits.tilt_max_deg)
