@@ -132,7 +132,39 @@ def main(argv: list[str] | None = None) -> int:
         r = rate_step_response(p, axis, 1.0)
         print(f"  rate     {axis:5s} 1 rad/s: rise(10-90%) {r.rise_time_s * 1e3:5.0f} ms, overshoot "
               f"{r.overshoot_frac * 100:4.1f} %, error at 0.5 s {r.final_error_frac * 100:4.1f} %")
+    print()
+    print("integration error, taut swinging 10 s (theta0 = 0.8 rad, f = 1.1 m g, no drag), vs dt = 0.125 ms:")
+    ref = _swing_final(p, 0.000125)
+    for h in (0.004, 0.002, 0.001, 0.0005):
+        fin, resid = _swing_final(p, h)
+        err = max(math.dist(fin[0], ref[0][0]), math.dist(fin[1], ref[0][1]))
+        print(f"  dt {h * 1e3:5.3f} ms: position error {err:.2e} m, "
+              f"|E(T) - E(0) - thrust work| {resid:.2e} J")
     return 0
+
+
+def _swing_final(p, h: float) -> tuple[tuple, float]:  # type: ignore[no-untyped-def]
+    plant = Plant(p, h)
+    th = 0.8
+    m = p.m_total_kg
+    n = (math.sin(th), 0.0, math.cos(th))
+    c = (0.0, 0.0, 5.0)
+    lv, ll = p.m_l_kg / m * p.cable_length_m, p.m_v_kg / m * p.cable_length_m
+    plant.set_state(uav_pos_enu_m=tuple(ci + lv * ni for ci, ni in zip(c, n)),
+                    load_pos_enu_m=tuple(ci - ll * ni for ci, ni in zip(c, n)),
+                    uav_vel_enu_m_s=(0.3, 0.4, 0.0), load_vel_enu_m_s=(0.3, -1.0, 0.2))
+
+    def energy() -> float:
+        s = plant.state
+        return (0.5 * p.m_v_kg * sum(v * v for v in s.uav_vel_enu_m_s)
+                + 0.5 * p.m_l_kg * sum(v * v for v in s.load_vel_enu_m_s)
+                + p.g_m_s2 * (p.m_v_kg * s.uav_pos_enu_m[2] + p.m_l_kg * s.load_pos_enu_m[2]))
+
+    e0, z0 = energy(), plant.state.uav_pos_enu_m[2]
+    f = 1.1 * m * p.g_m_s2
+    plant.step_wrench(f, (0.0, 0.0, 0.0), round(10.0 / h))
+    s = plant.state
+    return (s.uav_pos_enu_m, s.load_pos_enu_m), abs(energy() - e0 - f * (s.uav_pos_enu_m[2] - z0))
 
 
 if __name__ == "__main__":

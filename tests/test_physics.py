@@ -250,7 +250,7 @@ def test_two_body_pendulum_small_oscillation_frequency() -> None:
 
 def test_energy_change_equals_thrust_work_in_taut_swinging() -> None:
     """No drag, constant vertical thrust 1.1 m g, large swing plus a torque-free tumble-free body:
-    E(t) − E(0) = f e3·(T_v(t) − T_v(0)) over 10 s within 1e-7 J (E ≈ 50 J)."""
+    E(t) − E(0) = f e3·(T_v(t) − T_v(0)) over 10 s within 1e-9 J (E ≈ 40 J; measured ~1e-12 J)."""
     plant = _pendulum_plant(0.8)
     s0 = plant.state
     plant.set_state(uav_pos_enu_m=s0.uav_pos_enu_m, load_pos_enu_m=s0.load_pos_enu_m,
@@ -267,7 +267,7 @@ def test_energy_change_equals_thrust_work_in_taut_swinging() -> None:
         work = f * (s.uav_pos_enu_m[2] - s0.uav_pos_enu_m[2])
         worst = max(worst, abs(_energy(s) - e0 - work))
     assert s.t_s == pytest.approx(10.0)
-    assert worst < 1e-7
+    assert worst < 1e-9
 
 
 def test_torque_free_rotation_keeps_rotational_energy_and_unit_quaternion() -> None:
