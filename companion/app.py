@@ -32,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import itertools
 import logging
 import math
 import signal
@@ -255,6 +256,7 @@ class OffboardApp:
         # stats
         self.latencies_us: list[float] = []
         self.setpoint_times: list[float] = []
+        self.mission_sp_times: list[float] = []
         self.missed_cycles = 0
         self.steps = 0
         self.t_trip_mono: float | None = None
@@ -434,6 +436,7 @@ class OffboardApp:
         t_sent = time.monotonic()
         lat_us = (t_sent - self._trigger_t_rx) * 1e6
         self.latencies_us.append(lat_us)
+        self.mission_sp_times.append(t_sent)
         self.steps += 1
         if sp.saturated and t_sent - self._sat_warn_t > 1.0:
             self._sat_warn_t = t_sent
@@ -810,9 +813,11 @@ class OffboardApp:
         if lat:
             out["latency_us_median"] = statistics.median(lat)
             out["latency_us_p99"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
-        sp = self.setpoint_times
-        if len(sp) > 10:
-            out["achieved_rate_hz"] = (len(sp) - 1) / (sp[-1] - sp[0])
+        sp = self.mission_sp_times
+        if len(sp) > 10 and sp[-1] > sp[0]:
+            out["achieved_rate_hz"] = (len(sp) - 1) / (sp[-1] - sp[0])  # wall clock, mission only
+            gaps = [b - a for a, b in itertools.pairwise(sp)]
+            out["max_gap_ms"] = max(gaps) * 1000
         if self._trip is not None:
             out["failsafe"] = {
                 "kind": self._trip.kind,
