@@ -493,6 +493,9 @@ class Plant:
         x[_VL + 2] += jg * inv_l
         if self._lg and x[_VL + 2] > 0.0:
             self._lg = False
+            self._ls = True
+            self._sd = (0.0, 0.0)
+            self.event_log.append((self._t, "load_liftoff"))
         if self._lg:
             x[_VL + 2] = 0.0
             self._set_slip_from_velocity()

@@ -339,6 +339,28 @@ def test_constraint_drift_stays_below_1e_6_l() -> None:
     assert plant.max_constraint_drift_m < 1e-6 * L
 
 
+def test_lift_from_the_ground_through_the_inner_loop() -> None:
+    """The paper's start (UAV on the ground at (l/2, 0, 0), load at the origin, cable slack), then a
+    level climb at 1.15 × MPC_THR_HOVER: take-off, the cable snaps taut (the jerk lifts the load),
+    and the pair climbs together with the constraint held."""
+    from sitl_sim.inner_loop import InnerLoopSim
+
+    plant = Plant(P)
+    plant.set_state(uav_pos_enu_m=(L / 2, 0.0, 0.0), load_pos_enu_m=(0.0, 0.0, 0.0))
+    loop = InnerLoopSim(plant)
+    loop.step_attitude((1, 0, 0, 0), 1.15 * loop.thrust_curve.hover_thrust_norm, 3.0)
+    kinds = [k for _, k in plant.event_log if k != "slack"]
+    assert kinds[:3] == ["uav_takeoff", "taut", "load_liftoff"]
+    t_off = next(t for t, k in plant.event_log if k == "uav_takeoff")
+    # rotors start at rest: take-off once the lagged thrust passes m_v g (u_hover/u = 1/1.15)
+    t_pred = -P.motor_time_constant_s * math.log(1.0 - 1.0 / 1.15)
+    assert t_off == pytest.approx(t_pred, abs=2e-3)
+    s = plant.state
+    assert s.cable_taut and not s.load_on_ground and not s.uav_on_ground
+    assert s.load_pos_enu_m[2] > 1.0 and s.uav_pos_enu_m[2] > s.load_pos_enu_m[2]
+    assert plant.max_constraint_drift_m < 1e-6 * L
+
+
 def test_cable_cut_frees_the_load() -> None:
     plant = Plant(P)
     per = M * G / 4
