@@ -232,7 +232,7 @@ class ModeMachine:
 
     def _past_move(self, t: float) -> float:
         """Time since the mode's reference ended (negative while it is still moving)."""
-        return self._local(t) - self._traj.duration_s
+        return self._local(t) - self._traj.duration_s + 1e-9  # a step that lands on the end counts
 
     def _enter(self, t: float, mode: str, traj: Trajectory, reason: str, *, abort: bool = False) -> None:
         self.transitions.append(Transition(t, self._mode, mode, reason))

@@ -357,3 +357,25 @@ def test_request_abort_and_limits():
     run(mm2, World(), 40.0)
     assert modes_of(mm2)[:5] == [SETUP, PULL, RAISE, TRACK, HOVER]
     assert "geofence" in mm2.transitions[4].reason
+
+
+@pytest.mark.parametrize(
+    "name,expected",
+    [
+        ("paper_sim1", [SETUP, PULL, RAISE, TRACK, HOLD, DONE]),
+        ("paper_sim1_literal", [SETUP, PULL, RAISE, TRACK, HOLD, DONE]),
+        ("delivery", [SETUP, PULL, RAISE, TRACK, HOLD, LOWER, SETDOWN, RELEASE, LAND, DONE]),
+        ("circle", [SETUP, PULL, RAISE, TRACK, HOLD, DONE]),
+        ("lemniscate", [SETUP, PULL, RAISE, TRACK, HOLD, DONE]),
+    ],
+)
+def test_shipped_missions_mode_order(name, expected):
+    from pathlib import Path
+
+    from companion.mission import load_mission
+
+    m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / f"{name}.yaml")
+    cs, _, _ = controllers()
+    mm = ModeMachine(m, cs, m.params)
+    steps = run(mm, World(tau_s=0.2), m.sim.duration_max_s)  # slow enough for the step Setup of literal
+    assert modes_of(mm) == expected and steps[-1].done and not steps[-1].aborted
