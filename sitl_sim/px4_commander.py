@@ -249,7 +249,8 @@ class Commander:
         return t - self.last_sp_t <= 0.5 and t - self.stream_start_t >= self.params["SIM_OF_STRM_T"] - 1e-9
 
     def stream_alive(self, t: float) -> bool:
-        return self.last_sp_t is not None and t - self.last_sp_t <= self.params["COM_OF_LOSS_T"]
+        # lost once COM_OF_LOSS_T has elapsed since the last setpoint (1e-9 s for float sums)
+        return self.last_sp_t is not None and t - self.last_sp_t < self.params["COM_OF_LOSS_T"] - 1e-9
 
     # -- commands -------------------------------------------------------------------------
     def _set_mode(self, t: float, mode: Mode, d: Decision, why: str = "") -> None:
@@ -350,7 +351,7 @@ class Commander:
                 d.texts.append((SEV_INFO, "Failsafe: offboard signal regained"))
                 self._set_mode(t, Mode.OFFBOARD, d, "offboard regained")
                 self.failsafe_t = None
-            elif t - self.failsafe_t >= p["COM_FAIL_ACT_T"]:
+            elif t - self.failsafe_t >= p["COM_FAIL_ACT_T"] - 1e-9:
                 self.failsafe_done = True
                 action = int(p["COM_OBL_RC_ACT"])
                 if action in (3, 4):
@@ -374,10 +375,10 @@ class Commander:
             and landed
             and dl >= 0
             and self.landed_since is not None
-            and t - self.landed_since >= dl
+            and t - self.landed_since >= dl - 1e-9
         ):
             self._disarm(t, d, "Disarmed by landing")
         dp = p["COM_DISARM_PRFLT"]
-        if self.armed and not self.took_off and dp > 0 and t - self.armed_t >= dp and landed:
+        if self.armed and not self.took_off and dp > 0 and t - self.armed_t >= dp - 1e-9 and landed:
             self._disarm(t, d, "Disarmed by auto preflight disarming")
         return d
