@@ -15,8 +15,9 @@ whatever the number of workers and whichever controller flies it):
   Generator so every controller meets the same disturbance signal.
 - every controller in `controllers` flies the mission (Setup → Pull → Raise → Track, stopped when
   Track ends) on that plant with those disturbances; metrics are taken over the Track phase, on
-  time since Track began. Default setup (for speed; `attitude_path` / `physics_dt_s` change it):
-  the paper's torque-level attitude law and one physics step per control period.
+  time since Track began. A run that aborts stops there (failed, with the abort's reason).
+  Default setup (for speed; `attitude_path` / `physics_dt_s` change it): the paper's
+  torque-level attitude law and one physics step per control period.
 
 Per run and controller: completed, L2 norm of the load position error over Track
 (sqrt(∫|e|² dt), m·s^0.5), max and RMS error, velocity smoothness (RMS jerk of the load and of
@@ -180,6 +181,23 @@ def _rms_jerk(v: np.ndarray, dt: float) -> float | None:
         return None
     j = (v[2:] - 2.0 * v[1:-1] + v[:-2]) / (dt * dt)
     return float(np.sqrt(np.mean(np.sum(j * j, axis=1))))
+
+
+def mc_row(t_s: float, mode: str, state: Any, step: Any) -> dict[str, Any] | None:
+    """The slim row Monte Carlo keeps: Track only, the columns its metrics read (same names and
+    definitions as companion.runlog.make_row)."""
+    if mode != "Track":
+        return None
+    ref = step.reference
+    lp, lv, uv = state.load_pos_enu_m, state.load_vel_enu_m_s, state.uav_vel_enu_m_s
+    rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
+    return {
+        "t_s": t_s, "mode": mode,
+        "pos_err_enu_m_x": lp[0] - rp[0], "pos_err_enu_m_y": lp[1] - rp[1], "pos_err_enu_m_z": lp[2] - rp[2],
+        "load_vel_enu_m_s_x": lv[0], "load_vel_enu_m_s_y": lv[1], "load_vel_enu_m_s_z": lv[2],
+        "uav_vel_enu_m_s_x": uv[0], "uav_vel_enu_m_s_y": uv[1], "uav_vel_enu_m_s_z": uv[2],
+        "ref_vel_enu_m_s_x": rv[0], "ref_vel_enu_m_s_y": rv[1], "ref_vel_enu_m_s_z": rv[2],
+    }
 
 
 def run_metrics(rows: Sequence[dict[str, Any]], summary: dict[str, Any]) -> dict[str, Any]:
@@ -393,6 +411,8 @@ def montecarlo(
                          f"{control_dt:g} s")
     sim_kwargs.setdefault("physics_dt_s", physics_dt_s)
     sim_kwargs.setdefault("stop_after_mode", MC_STOP_AFTER)
+    sim_kwargs.setdefault("stop_on_abort", True)
+    sim_kwargs.setdefault("row_fn", mc_row)
     dm = mission.montecarlo.disturbance
     wall0 = time.perf_counter()
     initargs = (mission, controllers, seed, runs, snr_db, attitude_path, sim_kwargs)
@@ -424,7 +444,8 @@ def montecarlo(
         "workers": workers,
         "snr_db": snr_db,
         "attitude_path": attitude_path,
-        "sim_kwargs": {k: v for k, v in sim_kwargs.items()},
+        "sim_kwargs": {k: (v if isinstance(v, int | float | str | bool) else getattr(v, "__name__", str(v)))
+                       for k, v in sim_kwargs.items()},
         "disturbance": {"model": dm.model, "force_sigma_n": dm.force_sigma_n,
                         "torque_sigma_nm": dm.torque_sigma_nm, "tau_s": dm.tau_s,
                         "on": "UAV force (ENU) and torque (FLU), same draws for every controller"},

@@ -233,12 +233,17 @@ def run_loop(
     g_m_s2: float = 9.81,
     row_extra: Callable[[], dict[str, Any]] | None = None,
     stop_after_mode: str | None = None,
+    stop_on_abort: bool = False,
+    row_fn: Callable[[float, str, CargoState, Any], dict[str, Any] | None] | None = None,
 ) -> LoopOutcome:
     """Measure → mode machine → actuate, every `control_dt_s`, until the machine says done,
     the state diverges or `max_time_s` of simulated time pass. With `stop_after_mode`, the run
     also ends (completed unless the machine has aborted) at the first step after that mode is
-    left. Rows go to `runlog` when given (and are returned). Exceptions propagate; the caller
-    closes the log."""
+    left; with `stop_on_abort`, at the first step where the machine reports an abort (not
+    completed, the abort's reason). `row_fn(t_s, mode, state, step)` replaces `make_row`
+    (returning None skips the row; Monte Carlo keeps only what its metrics need). Rows go to
+    `runlog` when given (and are returned).
+    Exceptions propagate; the caller closes the log."""
     from companion.runlog import _as_transition
 
     rows: list[dict[str, Any]] = runlog.rows if runlog is not None and runlog.keep_rows else []
@@ -262,6 +267,10 @@ def run_loop(
             if runlog is not None:
                 runlog.transition(tr.t_s, tr.from_mode, tr.to_mode, tr.reason)
         mode = _mode_str(step.mode)
+        if stop_on_abort and getattr(step, "aborted", False):
+            why = next((tr.reason for tr in reversed(transitions) if "abort" in tr.reason), "")
+            why = why or str(step.reason)
+            return LoopOutcome(False, f"aborted: {why}", rows, transitions, t_s)
         if stop_after_mode is not None:
             if mode == stop_after_mode:
                 seen_stop_mode = True
@@ -269,9 +278,14 @@ def run_loop(
                 aborted = bool(getattr(step, "aborted", False))
                 reason = f"left {stop_after_mode} for {mode}" + (f" ({step.reason})" if aborted else "")
                 return LoopOutcome(not aborted, reason, rows, transitions, t_s)
-        row = make_row(t_s, mode, state, step.reference, step.command, g_m_s2=g_m_s2,
-                       extra=row_extra() if row_extra is not None else None)
-        if runlog is not None:
+        if row_fn is not None:
+            row = row_fn(t_s, mode, state, step)
+        else:
+            row = make_row(t_s, mode, state, step.reference, step.command, g_m_s2=g_m_s2,
+                           extra=row_extra() if row_extra is not None else None)
+        if row is None:
+            pass
+        elif runlog is not None:
             runlog.write_row(row)
         else:
             rows.append(row)
@@ -402,6 +416,8 @@ def simulate(
     max_time_s: float | None = None,
     physics_dt_s: float | None = None,
     stop_after_mode: str | None = None,
+    stop_on_abort: bool = False,
+    row_fn: Callable[[float, str, CargoState, Any], dict[str, Any] | None] | None = None,
 ) -> SimResult:
     """Fly `mission` offline; see the module docstring. `controller` overrides the mission's
     ("dq" or "geometric"); `plant_params` replaces the plant's `VehicleParams` (the controller
@@ -409,7 +425,8 @@ def simulate(
     None takes the mission's (`sim.attitude_path`); `physics_dt_s` overrides the mission's
     physics step (`sim.dt_s`; it must divide the control period); `max_time_s` overrides
     `sim.duration_max_s`; `stop_after_mode` ends the run once that mode is left (Monte Carlo
-    stops after Track)."""
+    stops after Track); `stop_on_abort` ends it at the first abort (Monte Carlo: a failed run
+    need not fly its hover-and-land); `row_fn` replaces the standard row (see `run_loop`)."""
     if attitude_path is None:
         attitude_path = getattr(getattr(mission, "sim", None), "attitude_path", "inner_loop")
     if attitude_path not in ATTITUDE_PATHS:
@@ -447,7 +464,8 @@ def simulate(
     try:
         outcome = run_loop(built.machine, built.actuator, measure, control_dt_s=built.control_dt_s,
                            max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2,
-                           stop_after_mode=stop_after_mode)
+                           stop_after_mode=stop_after_mode, stop_on_abort=stop_on_abort,
+                           row_fn=row_fn)
         completed, reason = outcome.completed, outcome.reason
     except KeyboardInterrupt:
         reason = "interrupted"
