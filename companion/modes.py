@@ -169,6 +169,18 @@ class ModeMachine:
         self._setup_target: Vec3 = (0.0, 0.0, 0.0)
         self._landed = False
         self._last_ref: Reference | None = None
+        self._handlers: dict[str, Callable[[CargoState, float], None]] = {
+            SETUP: self._guard_setup,
+            PULL: self._guard_pull,
+            RAISE: self._guard_raise,
+            TRACK: self._guard_track,
+            HOLD: self._guard_hold,
+            LOWER: self._guard_lower,
+            SETDOWN: self._guard_set_down,
+            RELEASE: self._guard_release,
+            LAND: self._guard_land,
+            HOVER: self._guard_hover,
+        }
 
     # ----------------------------------------------------------------------------------------
     # public API
@@ -367,19 +379,7 @@ class ModeMachine:
             return
         if self._check_limits(s):
             return
-        handler = {
-            SETUP: self._guard_setup,
-            PULL: self._guard_pull,
-            RAISE: self._guard_raise,
-            TRACK: self._guard_track,
-            HOLD: self._guard_hold,
-            LOWER: self._guard_lower,
-            SETDOWN: self._guard_set_down,
-            RELEASE: self._guard_release,
-            LAND: self._guard_land,
-            HOVER: self._guard_hover,
-        }[mode]
-        handler(s, t)
+        self._handlers[mode](s, t)
 
     def _check_limits(self, s: CargoState) -> bool:
         if self._mode in (HOVER, LAND, DONE):

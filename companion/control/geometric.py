@@ -79,8 +79,21 @@ def _norm(a: Vec3) -> float:
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
-def _add(*vs: Vec3) -> Vec3:
-    return (sum(v[0] for v in vs), sum(v[1] for v in vs), sum(v[2] for v in vs))
+def _add(a: Vec3, b: Vec3, c: Vec3 | None = None, d: Vec3 | None = None) -> Vec3:
+    if c is None:
+        return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+    if d is None:
+        return (a[0] + b[0] + c[0], a[1] + b[1] + c[1], a[2] + b[2] + c[2])
+    return (a[0] + b[0] + c[0] + d[0], a[1] + b[1] + c[1] + d[1], a[2] + b[2] + c[2] + d[2])
+
+
+def _pd(k1: Vec3, e1: Vec3, k2: Vec3, e2: Vec3) -> Vec3:
+    """−k1 e1 − k2 e2 (per axis)."""
+    return (-k1[0] * e1[0] - k2[0] * e2[0], -k1[1] * e1[1] - k2[1] * e2[1], -k1[2] * e1[2] - k2[2] * e2[2])
+
+
+def _sub(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
 def _sc(k: float, a: Vec3) -> Vec3:
@@ -153,10 +166,12 @@ def lee_attitude(F: Vec3, dF: Vec3, ref: Reference, state: CargoState, J: Vec3, 
     R = _columns(state.uav_quat_wxyz)  # columns r1, r2, r3 of R (body axes in ENU)
     Rc, Om_c = _rotation_from_force(F, dF, ref.yaw_rad, ref.yaw_rate_rad_s, R)
     # RᵀR_c[i][j] = r_i · c_j
-    RtRc = [[_dot(R[i], Rc[j]) for j in range(3)] for i in range(3)]
+    RtRc = [[_dot(R[0], Rc[0]), _dot(R[0], Rc[1]), _dot(R[0], Rc[2])],
+            [_dot(R[1], Rc[0]), _dot(R[1], Rc[1]), _dot(R[1], Rc[2])],
+            [_dot(R[2], Rc[0]), _dot(R[2], Rc[1]), _dot(R[2], Rc[2])]]
     # e_R = ½ (R_cᵀR − RᵀR_c)^∨ with (R_cᵀR) = (RᵀR_c)ᵀ: vee of the antisymmetric part of −RᵀR_c
     e_R = (0.5 * (RtRc[1][2] - RtRc[2][1]), 0.5 * (RtRc[2][0] - RtRc[0][2]), 0.5 * (RtRc[0][1] - RtRc[1][0]))
-    Om_d_body = tuple(sum(RtRc[i][j] * Om_c[j] for j in range(3)) for i in range(3))  # RᵀR_c Ω_c
+    Om_d_body = (_dot(RtRc[0], Om_c), _dot(RtRc[1], Om_c), _dot(RtRc[2], Om_c))  # RᵀR_c Ω_c
     Om = state.uav_omega_flu_rad_s
     e_Om = (Om[0] - Om_d_body[0], Om[1] - Om_d_body[1], Om[2] - Om_d_body[2])
     JOm = (J[0] * Om[0], J[1] * Om[1], J[2] * Om[2])
@@ -190,10 +205,10 @@ class GeometricPoseController:
     def update(self, state: CargoState, ref: Reference) -> Command:
         p = self.params
         mv, grav = p.m_v_kg, p.g_m_s2
-        e_x = _add(state.uav_pos_enu_m, _sc(-1.0, ref.pos_enu_m))
-        e_v = _add(state.uav_vel_enu_m_s, _sc(-1.0, ref.vel_enu_m_s))
+        e_x = _sub(state.uav_pos_enu_m, ref.pos_enu_m)
+        e_v = _sub(state.uav_vel_enu_m_s, ref.vel_enu_m_s)
         a = ref.acc_enu_m_s2
-        F = _add(_sc(-1.0, _mul(self.k_x, e_x)), _sc(-1.0, _mul(self.k_v, e_v)),
+        F = _add(_pd(self.k_x, e_x, self.k_v, e_v),
                  (mv * a[0], mv * a[1], mv * (a[2] + grav)))
         dF = _sc(mv, ref.jerk_enu_m_s3)
         q, thrust, Om_c, M, eR = lee_attitude(F, dF, ref, state, p.inertia_diag_kg_m2, self.k_R, self.k_Om)
@@ -228,17 +243,17 @@ class GeometricLoadController:
         P = self.params
         mv, m, l, grav = P.m_v_kg, P.m_total_kg, P.cable_length_m, P.g_m_s2
         xq, xl = state.uav_pos_enu_m, state.load_pos_enu_m
-        d = _add(xq, _sc(-1.0, xl))
+        d = _sub(xq, xl)
         nd = _norm(d)
         p = _sc(1.0 / nd, d) if nd > 1e-9 else (0.0, 0.0, 1.0)
         # ṗ from the velocities, projected on the tangent plane (exact for a taut cable)
-        dv = _add(state.uav_vel_enu_m_s, _sc(-1.0, state.load_vel_enu_m_s))
+        dv = _sub(state.uav_vel_enu_m_s, state.load_vel_enu_m_s)
         pdot = _sc(1.0 / l, _add(dv, _sc(-_dot(dv, p), p)))
-        e_x = _add(xl, _sc(-1.0, ref.pos_enu_m))
-        e_v = _add(state.load_vel_enu_m_s, _sc(-1.0, ref.vel_enu_m_s))
+        e_x = _sub(xl, ref.pos_enu_m)
+        e_v = _sub(state.load_vel_enu_m_s, ref.vel_enu_m_s)
         a = ref.acc_enu_m_s2
         kx, kv = self.k_x, self.k_v
-        A = _add(_sc(-1.0, _mul(kx, e_x)), _sc(-1.0, _mul(kv, e_v)),
+        A = _add(_pd(kx, e_x, kv, e_v),
                  (m * a[0], m * a[1], m * (a[2] + grav)), _sc(-mv * l * _dot(pdot, pdot), p))
         nA = _norm(A)
         p_cmd = _sc(1.0 / nA, A) if nA > 1e-9 else p
@@ -252,16 +267,16 @@ class GeometricLoadController:
             # load acceleration this law realises at the measured cable direction,
             # ẍ_L = (A·p) p/m − g e3, and its rate (the |ṗ|² term of A is not differentiated)
             acc_l = _add(_sc(_dot(A, p) / m, p), (0.0, 0.0, -grav))
-            e_a = _add(acc_l, _sc(-1.0, a))
-            dA = _add(_sc(-1.0, _mul(kx, e_v)), _sc(-1.0, _mul(kv, e_a)), _sc(m, ref.jerk_enu_m_s3))
+            e_a = _sub(acc_l, a)
+            dA = _add(_pd(kx, e_v, kv, e_a), _sc(m, ref.jerk_enu_m_s3))
             jerk_l = _sc(1.0 / m, _add(_sc(_dot(dA, p) + _dot(A, pdot), p), _sc(_dot(A, p), pdot)))
-            e_j = _add(jerk_l, _sc(-1.0, ref.jerk_enu_m_s3))
-            d2A = _add(_sc(-1.0, _mul(kx, e_a)), _sc(-1.0, _mul(kv, e_j)), _sc(m, ref.snap_enu_m_s4))
+            e_j = _sub(jerk_l, ref.jerk_enu_m_s3)
+            d2A = _add(_pd(kx, e_a, kv, e_j), _sc(m, ref.snap_enu_m_s4))
             p_d, dp_d, d2p_d, _ = unit_vector_derivatives(A, dA, d2A)
         w_d = _cross(p_d, dp_d)
         e_p = _cross(p, _cross(p, p_cmd))
-        e_pd = _add(pdot, _sc(-1.0, _cross(w_d, p)))
-        F_pd = _add(_sc(-1.0, _mul(self.k_q, e_p)), _sc(-1.0, _mul(self.k_w, e_pd)))
+        e_pd = _sub(pdot, _cross(w_d, p))
+        F_pd = _pd(self.k_q, e_p, self.k_w, e_pd)
         F_ff = _add(_sc(mv * l * _dot(p, w_d), _cross(p, pdot)),
                     _sc(mv * l, _cross(_cross(p_d, d2p_d), p)))
         F = _add(F_n, F_pd, F_ff)
