@@ -236,6 +236,7 @@ class OffboardApp:
         self.phase = "idle"  # idle | prestream | mission | stopped
         self.lockstep = False
         self._trigger = asyncio.Event()
+        self._tick = asyncio.Event()  # set (and replaced) on every control trigger
         self._trigger_t_rx = 0.0
         self._trigger_src = "attitude"  # becomes "vehicle_odometry" once the vehicle sends ODOMETRY
         self._system_time_ms: int | None = None
@@ -363,6 +364,8 @@ class OffboardApp:
                         self._send(self._last_sp, self._last_sp_ms + int(miss_timeout * 1000))
                 continue
             self._trigger.clear()
+            self._tick.set()
+            self._tick = asyncio.Event()
             keepalive = self.lockstep and self.phase == "idle"  # keep the lockstep clock running
             if self.phase not in ("prestream", "mission") and not keepalive:
                 continue
@@ -552,7 +555,7 @@ class OffboardApp:
     async def _periods(self, n: int) -> None:
         """Wait for n control triggers (bounded by n·3 periods of wall time each)."""
         for _ in range(n):
-            ev = self._trigger
+            ev = self._tick  # a fresh event per control iteration: never already set
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(3 * self.period_s):
                     await ev.wait()
@@ -677,9 +680,10 @@ class OffboardApp:
                 and (stale["position"] < cfg.telemetry_timeout_s and stale["load"] < cfg.load_timeout_s)
             ):
                 return True
+            ev = self._tick
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(max(0.0, min(0.1, deadline - loop.time()))):
-                    await self._trigger.wait()
+                    await ev.wait()
         return False
 
     def _checks(self) -> None:
