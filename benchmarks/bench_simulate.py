@@ -12,8 +12,11 @@ given as a ratio against a baseline measured right beside it):
 2. `simulate(mission)` (no files, no plots) on the inner-loop path and on the torque path:
    real-time factor = simulated time / wall time, and its ratio to the physics-alone factor;
 3. `montecarlo(mission, runs, ("dq", "geometric"), workers)` wall time (target ≤ 10 s for
-   100 runs × 2 controllers on 2 cores), and its ratio to (runs × 2 × one simulate call) /
-   workers, the ideal parallel time.
+   100 runs × 2 controllers on 2 cores) in its default setup (torque path, the mission's
+   physics step, stopped after Track, Track rows only), and its ratio to runs × (one nominal
+   run of each controller in that setup) / workers, the ideal parallel time.
+
+Everything is warmed up first (the plant's numba kernels compile on first use).
 """
 
 from __future__ import annotations
@@ -68,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
           f"control {mission.sim.control_rate_hz:g} Hz, {os.cpu_count()} cores")
     single: dict[str, float] = {}
     for path in ("inner_loop", "torque"):
+        # warm-up (numba kernels of the plant compile on first use; imports)
+        simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None, max_time_s=0.5)
+        _physics_alone(mission, 0.5, path)
         t0 = time.perf_counter()
         res = simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None)
         wall = time.perf_counter() - t0
@@ -79,16 +85,28 @@ def main(argv: list[str] | None = None) -> int:
               f"real time (completed={res.completed}); physics alone {rtf_base:6.1f}x; "
               f"closed loop / physics alone = {rtf / rtf_base:.2f}")
     if not args.skip_mc:
-        path = mission.sim.attitude_path
+        from companion.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
+
+        path = MC_ATTITUDE_PATH
+        dt_mc = mission.sim.dt_s
+        one = []
+        for ctrl in ("dq", "geometric"):
+            simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc, max_time_s=0.5)
+            t0 = time.perf_counter()
+            simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc,
+                     stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, row_fn=mc_row)
+            one.append(time.perf_counter() - t0)
+        print(f"one Monte Carlo run (torque path, dt {dt_mc:g} s, stop after {MC_STOP_AFTER}): "
+              f"dq {one[0]:.3f} s, geometric {one[1]:.3f} s")
         t0 = time.perf_counter()
         res = montecarlo(mission, runs=args.mc_runs, controllers=("dq", "geometric"), seed=1,
                          workers=args.workers, out_dir=None, plots=False)
         wall = time.perf_counter() - t0
-        ideal = args.mc_runs * 2 * single[path] / args.workers
+        ideal = args.mc_runs * sum(one) / args.workers
         done = {c: res["per_controller"][c]["completed"] for c in res["controllers"]}
         print(f"montecarlo {args.mc_runs} runs x 2 controllers, {args.workers} workers, {path}: "
               f"{wall:.2f} s wall (target <= 10 s for 100 runs); ideal {ideal:.2f} s from one "
-              f"simulate call; ratio {wall / ideal:.2f}; completed {done}")
+              f"nominal run per controller; ratio {wall / ideal:.2f}; completed {done}")
     return 0
 
 

@@ -16,8 +16,8 @@ whatever the number of workers and whichever controller flies it):
 - every controller in `controllers` flies the mission (Setup → Pull → Raise → Track, stopped when
   Track ends) on that plant with those disturbances; metrics are taken over the Track phase, on
   time since Track began. A run that aborts stops there (failed, with the abort's reason).
-  Default setup (for speed; `attitude_path` / `physics_dt_s` change it): the paper's
-  torque-level attitude law and one physics step per control period.
+  Default setup (`attitude_path` / `physics_dt_s` change it): the paper's torque-level attitude
+  law and the mission's physics step.
 
 Per run and controller: completed, L2 norm of the load position error over Track
 (sqrt(∫|e|² dt), m·s^0.5), max and RMS error, velocity smoothness (RMS jerk of the load and of
@@ -46,8 +46,9 @@ log = logging.getLogger(__name__)
 
 MONTECARLO_JSON = "montecarlo.json"
 # The Monte Carlo setup (chosen for the ≤ 10 s target, measured in docs/results.md): the paper's
-# torque-level attitude law, one RK4 physics step per control period (0.01 s, the paper's time
-# step), each run stopped when Track ends (Hold adds nothing to the metrics).
+# torque-level attitude law (Sim 2 is torque-level; ~20 % cheaper than the inner loop), the
+# mission's physics step, each run stopped when Track ends (Hold adds nothing to the metrics)
+# or at its first abort, and only Track rows kept.
 MC_ATTITUDE_PATH = "torque"
 MC_STOP_AFTER = "Track"
 DEFAULT_SNR_DB = 35.0
@@ -403,8 +404,8 @@ def montecarlo(
     sim_kwargs = dict(sim_kwargs or {})
     if snr_db is None:
         snr_db = float(mission.montecarlo.snr_db)
-    if physics_dt_s is None:  # default: one physics step per control period (the paper's 0.01 s)
-        physics_dt_s = 1.0 / float(mission.sim.control_rate_hz)
+    if physics_dt_s is None:  # default: the mission's physics step
+        physics_dt_s = float(mission.sim.dt_s)
     control_dt = 1.0 / float(mission.sim.control_rate_hz)
     if not (physics_dt_s > 0.0 and abs(round(control_dt / physics_dt_s) * physics_dt_s - control_dt) < 1e-9):
         raise ValueError(f"physics step {physics_dt_s:g} s must be positive and divide the control period "

@@ -110,6 +110,8 @@ def _quat(v: Any) -> tuple[float, float, float, float]:
 def cargo_state_from_plant(ps: Any, t_s: float | None = None) -> CargoState:
     """Exact `CargoState` from a plant state (fields uav_pos_enu_m, uav_vel_enu_m_s,
     uav_quat_wxyz, uav_omega_flu_rad_s, load_pos_enu_m, load_vel_enu_m_s, t_s)."""
+    if t_s is None and hasattr(ps, "as_cargo_state"):
+        return ps.as_cargo_state()
     return CargoState(
         t_s=float(ps.t_s if t_s is None else t_s),
         uav_pos_enu_m=_vec3(ps.uav_pos_enu_m),
@@ -160,11 +162,11 @@ def add_noise(s: CargoState, noise: MeasurementNoise, rng: np.random.Generator) 
 
 
 def _diverged(s: CargoState) -> str | None:
-    up, uv = s.uav_pos_enu_m, s.uav_vel_enu_m_s
-    total = (abs(up[0]) + abs(up[1]) + abs(up[2]) + abs(uv[0]) + abs(uv[1]) + abs(uv[2])
-             + sum(map(abs, s.uav_quat_wxyz)) + sum(map(abs, s.uav_omega_flu_rad_s))
-             + sum(map(abs, s.load_pos_enu_m)) + sum(map(abs, s.load_vel_enu_m_s)))
-    if not math.isfinite(total):
+    """A reason when the state is non-finite or absurd (NaN spreads through the coupled dynamics
+    within a step, so the UAV position/velocity, its attitude and the load position suffice)."""
+    up, uv, q, lp = s.uav_pos_enu_m, s.uav_vel_enu_m_s, s.uav_quat_wxyz, s.load_pos_enu_m
+    if not math.isfinite(up[0] + up[1] + up[2] + uv[0] + uv[1] + uv[2] + q[0] + q[1] + q[2] + q[3]
+                         + lp[0] + lp[1] + lp[2]):
         return "diverged: non-finite state"
     if max(abs(up[0]), abs(up[1]), abs(up[2])) > DIVERGED_DIST_M:
         return f"diverged: UAV more than {DIVERGED_DIST_M:g} m away"

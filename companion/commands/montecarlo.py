@@ -59,7 +59,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="torque",
                         help="as for simulate (default torque: the paper's torque-level law, fast)")
     parser.add_argument("--physics-dt", type=float, default=None, metavar="S",
-                        help="physics step in s (default: the control period, 0.01 s at 100 Hz)")
+                        help="physics step in s (default: the mission's sim.dt_s)")
     parser.add_argument("--no-plots", action="store_true", help="do not draw the figures")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
