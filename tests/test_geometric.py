@@ -12,6 +12,7 @@ constraint |T_v − T_l| = l (so p·p̈ = −|ṗ|²) gives the two lines above 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -268,3 +269,55 @@ def test_pose_controller_hover_and_step():
         q = np.array((Quaternion(*q) * Quaternion.from_rotation_vector(tuple(w * dt))).normalized())
     np.testing.assert_allclose(pos, ref.pos_enu_m, atol=2e-3)
     assert np.linalg.norm(w) < 1e-3
+
+
+class OnPlant:
+    """The same closed loops on the project's simulator (sitl_sim.physics.Plant.step_wrench:
+    rigid body, unilateral cable with slack/taut events, ground), derived independently."""
+
+    def __init__(self, load_pos, p, q=(1.0, 0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)):
+        from sitl_sim.params import load_vehicle
+        from sitl_sim.physics import Plant
+
+        vehicle = load_vehicle(
+            Path(__file__).resolve().parent.parent / "config" / "vehicles" / "paper_table1.yaml"
+        )
+        self.plant = Plant(vehicle, dt_s=0.001)
+        l = P.cable_length_m
+        uav = tuple(np.add(load_pos, np.multiply(l, p)))
+        self.plant.set_state(
+            uav_pos_enu_m=uav, load_pos_enu_m=load_pos, uav_quat_wxyz=q, uav_omega_flu_rad_s=omega
+        )
+        self.always_taut = True
+
+    @property
+    def t(self) -> float:
+        return self.plant.t_s
+
+    def step(self, f, M, n):
+        for _ in range(n * round(DT / 0.001)):  # n integrator steps of DT = n·DT/1 ms plant steps
+            self.plant.step_wrench(f, M, 1)
+            self.always_taut &= self.plant.state.cable_taut
+
+    def state(self) -> CargoState:
+        return self.plant.state.as_cargo_state()
+
+
+def test_on_plant_hover_and_circle():
+    sw = math.radians(10.0)
+    world = OnPlant(
+        (0.05, -0.03, 1.0),
+        (math.sin(sw), 0.0, math.cos(sw)),
+        tuple(Quaternion.from_axis_angle((1, 1, 0), 0.2)),
+        (0.5, -0.3, 0.2),
+    )
+    log = fly(GeometricLoadController(P, GAINS), world, Hold((0.0, 0.0, 1.0), 10.0), 6.0)
+    assert max(swing_deg(s) for s, _, _ in log if s.t_s >= 4.0) < 1.0
+    assert world.always_taut
+    world = OnPlant((0.0, 0.0, 1.0), (0.0, 0.0, 1.0))
+    traj = make_trajectory(
+        "circle", {"radius_m": 1.0, "period_s": 8.0, "turns": 1, "ramp_s": 2.0}, (0, 0, 1.0)
+    )
+    log = fly(GeometricLoadController(P, GAINS), world, traj, traj.duration_s + 1.0)
+    errs = np.array([np.linalg.norm(np.subtract(s.load_pos_enu_m, r.pos_enu_m)) for s, r, _ in log])
+    assert errs.max() < 0.015 and world.always_taut
