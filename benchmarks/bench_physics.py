@@ -152,7 +152,7 @@ def _swing_final(p, h: float) -> tuple[tuple, float]:  # type: ignore[no-untyped
     lv, ll = p.m_l_kg / m * p.cable_length_m, p.m_v_kg / m * p.cable_length_m
     plant.set_state(uav_pos_enu_m=tuple(ci + lv * ni for ci, ni in zip(c, n)),
                     load_pos_enu_m=tuple(ci - ll * ni for ci, ni in zip(c, n)),
-                    uav_vel_enu_m_s=(0.3, 0.4, 0.0), load_vel_enu_m_s=(0.3, -1.0, 0.2))
+                    uav_vel_enu_m_s=(0.3, 0.4, 0.0), load_vel_enu_m_s=(0.3, -1.0, 0.0))
 
     def energy() -> float:
         s = plant.state

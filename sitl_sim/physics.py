@@ -175,8 +175,9 @@ class Plant:
         A body at z <= 1e-9 m is on the ground (a UAV there is held: its velocity and rates are
         zeroed). The cable is taut when the distance equals l (within 1e-9·l) and the tension the
         current inputs would need is positive; a separating relative velocity at full length is
-        removed by the inelastic jerk. Rotor thrusts default to zero. The held inputs are reset
-        (zero rotor commands, no wrench); the cable-cut flag and motor efficiencies are kept.
+        removed by the inelastic jerk, an approaching one leaves the cable slack. Rotor thrusts
+        default to zero. The held inputs are reset (zero rotor commands, no wrench); the cable-cut
+        flag and motor efficiencies are kept.
         Raises ValueError for a body below ground or a distance beyond the cable length.
         """
         vals = [*map(float, uav_pos_enu_m), *map(float, uav_vel_enu_m_s), *map(float, uav_quat_wxyz),
@@ -219,9 +220,13 @@ class Plant:
             x[_VL + 2] = 0.0
             self._set_slip_from_velocity()
         if self._taut:
-            if self._rel_normal_speed() > 0.0:
+            e = self._rel_normal_speed()
+            if e > 0.0:
                 self._cable_jerk()
-            K.project_taut(self._x, self._P, self._M)
+            elif e < -1e-12:
+                self._taut = False  # straight but the bodies approach: the cable goes slack at once
+            if self._taut:
+                K.project_taut(self._x, self._P, self._M)
         self._U[:] = 0.0
         self._settle_modes()
 

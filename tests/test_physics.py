@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from sitl_sim.disturbance import ConstantDisturbance, GustDisturbance, SumDisturbance, WhiteNoiseDisturbance
@@ -254,7 +256,7 @@ def test_energy_change_equals_thrust_work_in_taut_swinging() -> None:
     plant = _pendulum_plant(0.8)
     s0 = plant.state
     plant.set_state(uav_pos_enu_m=s0.uav_pos_enu_m, load_pos_enu_m=s0.load_pos_enu_m,
-                    uav_vel_enu_m_s=(0.3, 0.4, 0.0), load_vel_enu_m_s=(0.3, -1.0, 0.2))
+                    uav_vel_enu_m_s=(0.3, 0.4, 0.0), load_vel_enu_m_s=(0.3, -1.0, 0.0))
     s0 = plant.state
     assert s0.cable_taut
     e0 = _energy(s0)
@@ -319,6 +321,40 @@ def test_slack_to_taut_jerk_conserves_momentum_and_loses_the_predicted_energy() 
     # energy: E − W is constant except for the jump at the impact
     work = f * (s.uav_pos_enu_m[2] - p0[2])
     assert _energy(s) - work - e0 == pytest.approx(-predicted_loss, abs=1e-8)
+
+
+_vec = st.tuples(*[st.floats(-3.0, 3.0, allow_nan=False)] * 3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(v=_vec, vl=_vec, n=_vec)
+def test_jerk_impulse_conserves_momentum_and_removes_the_separating_speed(v, vl, n) -> None:
+    """Any straight-cable state: with a separating relative velocity the impulse keeps the total
+    momentum, zeroes (v − v_l)·n and costs exactly ½ μ ((v − v_l)·n)² of kinetic energy; with an
+    approaching one nothing happens and the cable is slack."""
+    nv = np.array(n)
+    if np.linalg.norm(nv) < 1e-3:
+        return
+    nv /= np.linalg.norm(nv)
+    v0, vl0 = np.array(v), np.array(vl)
+    e = float(np.dot(v0 - vl0, nv))
+    load = np.array([0.0, 0.0, 10.0])
+    plant = Plant(P)
+    plant.set_state(uav_pos_enu_m=load + L * nv, load_pos_enu_m=load, uav_vel_enu_m_s=v0,
+                    load_vel_enu_m_s=vl0)
+    s = plant.state
+    v1, vl1 = np.array(s.uav_vel_enu_m_s), np.array(s.load_vel_enu_m_s)
+    assert_allclose(M_V * v1 + M_L * vl1, M_V * v0 + M_L * vl0, atol=1e-12)
+    if e > 0:
+        assert abs(float(np.dot(v1 - vl1, nv))) < 1e-12
+    elif e < -1e-12:  # approaching: no impulse, the cable is slack
+        assert not s.cable_taut
+        assert_allclose(v1, v0, atol=0)
+        assert_allclose(vl1, vl0, atol=0)
+    ke0 = 0.5 * (M_V * v0 @ v0 + M_L * vl0 @ vl0)
+    ke1 = 0.5 * (M_V * v1 @ v1 + M_L * vl1 @ vl1)
+    loss = 0.5 * MU * e * e if e > 0 else 0.0
+    assert ke0 - ke1 == pytest.approx(loss, abs=1e-12)
 
 
 def test_constraint_drift_stays_below_1e_6_l() -> None:
