@@ -425,6 +425,11 @@ def montecarlo(
             if progress:
                 progress(1)
     else:
+        # load/compile the plant's numba kernels once here, so forked workers inherit them
+        from companion.simulate import simulate
+
+        simulate(mission, controllers[0], seed=0, attitude_path=attitude_path,
+                 physics_dt_s=sim_kwargs["physics_dt_s"], max_time_s=0.02)
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         with ctx.Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
