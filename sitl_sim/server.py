@@ -230,6 +230,7 @@ class SitlServer:
         self.tick_s = 1.0 / cfg.lockstep_rate_hz if cfg.lockstep else 1.0 / cfg.tick_hz
         self._k = 0  # ticks done
         self.lockstep_timeouts = 0
+        self.lockstep_timeout_s = cfg.lockstep_timeout_s  # may be changed while running
         self.free_running = False
         self.overruns = 0
         self._epoch_us = 1_800_000_000_000_000 if cfg.lockstep else int(time.time() * 1e6)
@@ -273,6 +274,7 @@ class SitlServer:
         self._started_clock = not cfg.lockstep
         self._release_stamp: int | None = None
         self._datagram = True
+        self._marker = False
         self._enc: dict[int, Callable[[], None]] = self._encoders()
 
     # ======================================================================================
@@ -394,7 +396,7 @@ class SitlServer:
         while not self._stopping:
             stamp = self._ms(self.t_s)
             self._emit_telemetry(lockstep=True)
-            deadline = loop.time() + (wall_per_tick if self.free_running else self.config.lockstep_timeout_s)
+            deadline = loop.time() + (wall_per_tick if self.free_running else self.lockstep_timeout_s)
             released = await self._wait_release(stamp, deadline)
             if released and self.free_running:
                 self.free_running = False
@@ -405,7 +407,7 @@ class SitlServer:
                 log.warning(
                     "sitl-sim: no setpoint for t=%.3f s within %.2f s: running in real time",
                     self.t_s,
-                    self.config.lockstep_timeout_s,
+                    self.lockstep_timeout_s,
                 )
             if not released:
                 # real-time pacing while free-running
@@ -976,7 +978,7 @@ class SitlServer:
         t = self.t_s
         if self.faults.drop(t, self._link_rng, incoming=False):
             return
-        delay = self.faults.tx_delay_s(self._link_rng)
+        delay = 0.0 if self._marker else self.faults.tx_delay_s(self._link_rng)
         if delay > 0.0:
             self._delay_seq += 1
             heapq.heappush(self._delayed, (t + delay, self._delay_seq, bytes(buf)))
@@ -1045,7 +1047,13 @@ class SitlServer:
             nxt = self._next_load_due + self.load_interval_s
             self._next_load_due = nxt if nxt > t else t + self.load_interval_s
         if lockstep:
-            self._send_one(SYSTEM_TIME)
+            # the end-of-burst marker is part of the lockstep protocol: latency faults do not
+            # delay it (the state messages before it are), loss and blackout may drop it
+            self._marker = True
+            try:
+                self._send_one(SYSTEM_TIME)
+            finally:
+                self._marker = False
 
     def _send_one(self, mid: int) -> bool:
         fn = self._enc.get(mid)
