@@ -464,6 +464,7 @@ def montecarlo(
     }
     # keep "runs" the count; plots want the per-run list under "runs"
     out = _clean_json(out)
+    out["figures"] = []
     if out_dir is not None:
         od = Path(out_dir)
         od.mkdir(parents=True, exist_ok=True)

@@ -193,13 +193,15 @@ def plot_montecarlo(result: Mapping[str, Any], out_dir: Path | str) -> list[Path
     for i, c in enumerate(ctrls):
         m = np.asarray(series[c]["err_norm_mean_m"])
         s = np.asarray(series[c]["err_norm_std_m"])
+        if len(m) != len(t) or len(t) == 0:  # no run of this controller reached Track
+            continue
         axs[0].plot(t, m, color=_COLORS[i], label=c)
         axs[0].fill_between(t, np.maximum(m - s, 0), m + s, color=_COLORS[i], alpha=0.2)
         vm = np.asarray(series[c]["load_speed_mean_m_s"])
         vs = np.asarray(series[c]["load_speed_std_m_s"])
         axs[1].plot(t, vm, color=_COLORS[i], label=c)
         axs[1].fill_between(t, vm - vs, vm + vs, color=_COLORS[i], alpha=0.2)
-    if "ref_speed_m_s" in series:
+    if "ref_speed_m_s" in series and len(series["ref_speed_m_s"]) == len(t):
         axs[1].plot(t, np.asarray(series["ref_speed_m_s"]), "k:", lw=1, label="reference")
     axs[0].set_title("Load tracking error |e_p|, mean ± std over runs", fontsize=9)
     axs[0].set_ylabel("m", fontsize=8)

@@ -153,6 +153,8 @@ def test_both_controllers_see_the_same_plant(sim1) -> None:
     res = montecarlo(sim1, runs=2, controllers=("dq", "geometric"), seed=2, workers=1, plots=False)
     for r in res["runs_detail"]:
         assert set(r) >= {"plant", "dq", "geometric"}
+        for c in ("dq", "geometric"):  # flown (completed or not), never crashed
+            assert not str(r[c]["reason"]).startswith("error"), r[c]["reason"]
     assert {c["metric"] for c in res["paired"]} >= {"l2_err_m_s05", "load_rms_jerk_m_s3"}
 
 
@@ -161,3 +163,10 @@ def test_bad_arguments(sim1) -> None:
         montecarlo(sim1, runs=0)
     with pytest.raises(ValueError, match="physics step"):
         montecarlo(sim1, runs=1, physics_dt_s=0.003)
+
+
+def test_montecarlo_figures(sim1, tmp_path: Path) -> None:
+    res = montecarlo(sim1, runs=2, controllers=("dq", "geometric"), seed=0, workers=1, out_dir=tmp_path)
+    assert sorted(Path(p).name for p in res["figures"]) == ["mc_comparison.png", "mc_l2_norm.png"]
+    for p in res["figures"]:
+        assert Path(p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -242,3 +242,15 @@ def test_paper_sim1_passes_setup_pull_raise_track_in_order(sim1, controller: str
     assert modes[:4] == ["Setup", "Pull", "Raise", "Track"], r.summary["phases"]
     assert r.completed, r.summary["reason"]
     assert r.summary["lift_time_s"] is not None
+
+
+def test_simulate_draws_the_three_figures(sim1, tmp_path: Path) -> None:
+    from companion.plots import PlotError, plot_run
+    from companion.simulate import simulate
+
+    r = simulate(sim1, "dq", seed=0, out_dir=tmp_path, max_time_s=4.0)
+    assert sorted(p.name for p in r.figures) == ["drone_state.png", "errors.png", "load_state.png"]
+    for p in r.figures:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(PlotError, match=r"no run\.csv"):
+        plot_run(tmp_path / "nothing-here")
