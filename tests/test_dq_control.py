@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.control.attitude import (
     attitude_error,
@@ -59,6 +61,22 @@ def test_force_to_attitude_points_thrust_along_force_for_any_yaw(seed: int) -> N
     # level force: the attitude is the pure yaw
     q_lvl, _, _ = force_to_attitude((0.0, 0.0, 7.0), yaw)
     assert q_lvl.to_euler_zyx()[2] == pytest.approx(math.remainder(yaw, 2 * math.pi), abs=1e-12)
+
+
+finite = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(fx=finite, fy=finite, fz=st.floats(min_value=-20.0, max_value=20.0), yaw=st.floats(-10.0, 10.0))
+def test_force_to_attitude_property(fx: float, fy: float, fz: float, yaw: float) -> None:
+    """Unit attitude whose body z is F/|F| for every force (bar ~0) and yaw; twist angle = yaw."""
+    F = np.array([fx, fy, fz])
+    if np.linalg.norm(F) < 1e-6:
+        return
+    q_d, q_t, _ = force_to_attitude((fx, fy, fz), yaw)
+    assert q_d.norm() == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(q_d.rotate((0, 0, 1)), F / np.linalg.norm(F), atol=1e-9)
+    assert q_t[3] == 0.0
 
 
 def test_force_to_attitude_down_and_zero() -> None:

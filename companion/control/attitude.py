@@ -57,14 +57,16 @@ def force_to_attitude(force_enu_n: Vec3, yaw_rad: float) -> tuple[Quaternion, Qu
     if n < 1e-12:
         return q_z, Quaternion.identity(), (0.0, 0.0, 1.0)
     ux, uy, uz = px / n, py / n, fz / n
-    w = 1.0 + uz
-    if w < 1e-9:
+    # shortest arc e3 → u: (1 + e3·u, e3 × u) normalised, e3 × u = (−u_y, u_x, 0); 1 + u_z is
+    # formed without cancellation when u points down (1 + u_z = (u_x² + u_y²)/(1 − u_z))
+    h2 = ux * ux + uy * uy
+    w = 1.0 + uz if uz >= 0.0 else h2 / (1.0 - uz)
+    k = math.sqrt(w * w + h2)
+    if k < 1e-150:
         # thrust straight down: half turn about the yawed x axis
         q_t = _new(Quaternion, (0.0, 1.0, 0.0, 0.0))
     else:
-        # shortest arc e3 → u: (1 + e3·u, e3 × u) normalised; e3 × u = (−u_y, u_x, 0)
-        k = 1.0 / math.sqrt(2.0 * w)
-        q_t = _new(Quaternion, (w * k, -uy * k, ux * k, 0.0))
+        q_t = _new(Quaternion, (w / k, -uy / k, ux / k, 0.0))
     return q_z * q_t, q_t, (ux, uy, uz)
 
 
@@ -92,18 +94,21 @@ def body_rates_from_force(
     ux, uy, uz = px / n, py / n, fz / n
     r = (ux * dpx + uy * dpy + uz * dpz) / n
     dux, duy, duz = dpx / n - r * ux, dpy / n - r * uy, dpz / n - r * uz
-    if uz < -1.0 + 1e-9:
+    h2 = ux * ux + uy * uy
+    w = 1.0 + uz if uz >= 0.0 else h2 / (1.0 - uz)
+    if w < 1e-12:
         twist = 0.0
     else:
-        twist = -(ux * duy - uy * dux) / (1.0 + uz)
+        twist = -(ux * duy - uy * dux) / w
     # ω_t = u × u̇ + twist u, plus ψ̇ e3
     wx = uy * duz - uz * duy + twist * ux
     wy = uz * dux - ux * duz + twist * uy
     wz = ux * duy - uy * dux + twist * uz + yaw_rate_rad_s
     # R_tᵀ (ψ̇ e3 + ω_t) with q_t = (1 + u_z, −u_y, u_x, 0)/√(2(1 + u_z)) (see force_to_attitude)
-    if uz < -1.0 + 1e-9:
+    k2 = w * w + h2
+    if k2 < 1e-300:
         return (wx, -wy, -wz)  # half turn about x
-    return _rotate((1.0 + uz, uy, -ux, 0.0), (wx, wy, wz), 1.0 / (2.0 * (1.0 + uz)))
+    return _rotate((w, uy, -ux, 0.0), (wx, wy, wz), 1.0 / k2)
 
 
 def attitude_error(quat_wxyz: QuatWXYZ, quat_d: QuatWXYZ) -> tuple[Vec3, Quaternion]:
