@@ -183,12 +183,14 @@ class LowerPhase:
 @dataclass(frozen=True, slots=True)
 class SetDownPhase:
     """UAV alone (pose controller) descends at speed_m_s to l − slack_m above the load's ground
-    height. Guard → Release: |T_v − T_l| < l − cable_tol_m (cable slack, load on the ground) and
-    load speed ≤ vel_tol_m_s for dwell_s."""
+    height. Guard → Release: |T_v − T_l| < l − cable_tol_m (cable slack), the load within
+    ground_tol_m of its start height and its speed ≤ vel_tol_m_s, for dwell_s. From high up (an
+    abort) the descent runs at the landing speed until the load is near the ground."""
 
     speed_m_s: float = 0.1
     slack_m: float = 0.1
     cable_tol_m: float = 0.03
+    ground_tol_m: float = 0.05  # the load is on the ground: within this of its start height
     vel_tol_m_s: float = 0.1
     dwell_s: float = 0.2
     timeout_s: float = 15.0
@@ -816,7 +818,10 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             )
         )
     ds = SetDownPhase()
-    sd = m.sub("set_down", ("speed_m_s", "slack_m", "cable_tol_m", "vel_tol_m_s", "dwell_s", "timeout_s"))
+    sd = m.sub(
+        "set_down",
+        ("speed_m_s", "slack_m", "cable_tol_m", "ground_tol_m", "vel_tol_m_s", "dwell_s", "timeout_s"),
+    )
     set_down = (
         ds
         if sd is None
@@ -824,6 +829,7 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             speed_m_s=_positive(sd, "speed_m_s", ds.speed_m_s, hi=5.0),
             slack_m=_positive(sd, "slack_m", ds.slack_m, hi=l),
             cable_tol_m=_positive(sd, "cable_tol_m", ds.cable_tol_m, hi=l),
+            ground_tol_m=_positive(sd, "ground_tol_m", ds.ground_tol_m, hi=10.0),
             vel_tol_m_s=_positive(sd, "vel_tol_m_s", ds.vel_tol_m_s, hi=10.0),
             dwell_s=_nonneg(sd, "dwell_s", ds.dwell_s, hi=60.0),
             timeout_s=_positive(sd, "timeout_s", ds.timeout_s, hi=3600.0),

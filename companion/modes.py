@@ -21,7 +21,9 @@ of its reference (its move), and a defined abort:
   → SetDown, Release, Land (report).
 - Tension lost in Raise/Track/Hold/Lower (|T_v − T_l| < l − cable_slack_tol_m for
   cable_slack_dwell_s), a limit exceeded (tilt, swing, speed, geofence), a settle timeout, or
-  `request_abort(reason)` from the app's failsafes → Hover (UAV holds where it is) → Land.
+  `request_abort(reason)` from the app's failsafes → Hover (UAV holds where it is) → SetDown
+  (if the load still hangs) → Release → Land beside the load. On that path further aborts and
+  limit checks are ignored.
 - SetDown never sees a slack cable → Land. Land not confirmed → Done, aborted.
 
 References are continuous across transitions: each phase's trajectory starts where the previous
@@ -39,7 +41,7 @@ from dataclasses import dataclass
 
 from companion.control.base import Controller, ControllerSet
 from companion.state import CargoParams, CargoState, Command, Reference, Vec3
-from companion.trajectories import Hold, PaperRaise, Trajectory, Waypoints, make_trajectory
+from companion.trajectories import MIN_SNAP_PEAK, Hold, PaperRaise, Trajectory, Waypoints, make_trajectory
 
 __all__ = [
     "DONE",
@@ -156,6 +158,7 @@ class ModeMachine:
         self._aborted = False
         self._reason = ""
         self._pending_abort: str | None = None
+        self._abort_path = False  # Hover and what follows it: no further aborts or limit checks
         self._t_enter = 0.0
         self._traj: Trajectory = Hold((0.0, 0.0, 0.0))
         self._controller: Controller = controllers.pose
@@ -198,9 +201,10 @@ class ModeMachine:
         return self._mode == DONE
 
     def request_abort(self, reason: str) -> None:
-        """Ask for the abort path (Hover, then Land) at the next step; a failsafe's entry point.
-        Ignored (beyond being recorded) when already hovering, landing or done."""
-        if self._mode in (HOVER, LAND, DONE):
+        """Ask for the abort path (Hover, then set the load down if it hangs, then Land) at the
+        next step; a failsafe's entry point. Ignored (beyond being recorded) once on the abort
+        path, landing or done, so a failsafe may call it every cycle."""
+        if self._abort_path or self._mode in (LAND, DONE):
             self._aborted = True
             self._reason = f"abort requested while in {self._mode}: {reason}"
             return
@@ -331,13 +335,29 @@ class ModeMachine:
         self._enter(s.t_s, LOWER, traj, reason)
 
     def _to_set_down(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
-        sp = self.mission.phases.set_down  # type: ignore[attr-defined]
+        ph = self.mission.phases  # type: ignore[attr-defined]
+        sp = ph.set_down
         # normally from the (load) reference + l e3; after an abort from where the UAV is
         start = s.uav_pos_enu_m if abort else self._uav_ref_pos(s.t_s)
         goal = (start[0], start[1], self._load_ground_z + self._l - sp.slack_m)
         if goal[2] >= start[2]:
             goal = (start[0], start[1], start[2] - sp.slack_m)
-        traj = Waypoints.from_speed(start, [goal], sp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="uav")
+        # from high up (an abort), first descend at the landing speed until the load is a
+        # little above the ground, then at the set-down speed
+        near_z = self._load_ground_z + self._l + (ph.lower.height_m if ph.lower is not None else 0.05)
+        if start[2] > near_z + 0.05:
+            near = (start[0], start[1], near_z)
+            durs = (
+                max(0.5, MIN_SNAP_PEAK * (start[2] - near_z) / ph.land.speed_m_s),
+                max(0.5, MIN_SNAP_PEAK * (near_z - goal[2]) / sp.speed_m_s),
+            )
+            traj: Trajectory = Waypoints(
+                start, (near, goal), durs, "min_snap", 0.0, self._yaw, "fixed", "uav"
+            )
+        else:
+            traj = Waypoints.from_speed(
+                start, [goal], sp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="uav"
+            )
         self._enter(s.t_s, SETDOWN, traj, reason, abort=abort)
 
     def _to_release(self, s: CargoState, reason: str) -> None:
@@ -356,6 +376,7 @@ class ModeMachine:
     def _to_hover(self, s: CargoState, reason: str) -> None:
         hover_s = self.mission.failsafes.hover_s  # type: ignore[attr-defined]
         self._enter(s.t_s, HOVER, Hold(s.uav_pos_enu_m, hover_s, self._yaw, "uav"), reason, abort=True)
+        self._abort_path = True
 
     def _to_done(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
         self._landed = self._mode == LAND
@@ -382,7 +403,7 @@ class ModeMachine:
         self._handlers[mode](s, t)
 
     def _check_limits(self, s: CargoState) -> bool:
-        if self._mode in (HOVER, LAND, DONE):
+        if self._abort_path or self._mode in (LAND, DONE):
             return False
         lim = self.mission.limits  # type: ignore[attr-defined]
         tilt = _tilt_deg(s.uav_quat_wxyz)
@@ -541,8 +562,13 @@ class ModeMachine:
         sp = self.mission.phases.set_down  # type: ignore[attr-defined]
         d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
         vload = _norm(s.load_vel_enu_m_s)
-        enter = d < self._l - sp.cable_tol_m and vload <= sp.vel_tol_m_s
-        stay = d < self._l - sp.cable_tol_m / HYSTERESIS and vload <= HYSTERESIS * sp.vel_tol_m_s
+        h = s.load_pos_enu_m[2] - self._load_ground_z
+        enter = d < self._l - sp.cable_tol_m and vload <= sp.vel_tol_m_s and h <= sp.ground_tol_m
+        stay = (
+            d < self._l - sp.cable_tol_m / HYSTERESIS
+            and vload <= HYSTERESIS * sp.vel_tol_m_s
+            and h <= HYSTERESIS * sp.ground_tol_m
+        )
         if self._guard.update(t, enter, stay):
             self._to_release(
                 s,
@@ -574,7 +600,15 @@ class ModeMachine:
             )
 
     def _guard_hover(self, s: CargoState, t: float) -> None:
-        if self._past_move(t) >= 0.0:
+        if self._past_move(t) < 0.0:
+            return
+        lifted = s.load_pos_enu_m[2] - self._load_ground_z
+        if lifted > self.mission.phases.pull.liftoff_m:  # type: ignore[attr-defined]
+            # the load still hangs: set it down first, so the landing point is beside where it lies
+            self._to_set_down(
+                s, f"hovered after abort: setting the load down (it is {lifted:.2f} m up)", abort=True
+            )
+        else:
             self._to_land(s, "hovered after abort: landing")
 
 

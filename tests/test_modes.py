@@ -314,7 +314,8 @@ def test_tension_lost_in_track_hovers_and_lands():
             w.cable_cut_at = w.t + 1.0
 
     steps = run(mm, world, 40.0, hook=hook)
-    assert modes_of(mm)[:6] == [SETUP, PULL, RAISE, TRACK, HOVER, LAND]
+    # the load still hangs after the hover: set it down, then land beside it
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOVER, SETDOWN, RELEASE, LAND, DONE]
     hover = mm.transitions[4]
     assert "tension lost" in hover.reason
     # fires one dwell (0.15 s) after the cable is short by more than 3 cm, not at the first sample
@@ -342,12 +343,14 @@ def test_request_abort_and_limits():
     world = World()
 
     def hook(w, m):
-        if m.mode == TRACK and w.t > 9.0 and m.mode not in (HOVER, LAND):
+        if w.t > 9.0:
             m.request_abort("telemetry timeout")
 
     steps = run(mm, world, 40.0, hook=hook)
-    assert modes_of(mm)[:6] == [SETUP, PULL, RAISE, TRACK, HOVER, LAND]
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOVER, SETDOWN, RELEASE, LAND, DONE]
     assert mm.transitions[4].reason == "abort: telemetry timeout" and steps[-1].aborted
+    # requests repeated every cycle (as a failsafe does) do not restart the abort path
+    assert [t.to_mode for t in mm.transitions].count(HOVER) == 1
     # the hover reference is where the UAV was measured
     hover_steps = [s for s in steps if s.mode == HOVER]
     assert hover_steps[0].reference.target == "uav"
