@@ -261,6 +261,7 @@ class OffboardApp:
         self.missed_cycles = 0
         self.steps = 0
         self.t_trip_mono: float | None = None
+        self.trip_silence_s: float | None = None
         self.t_last_rx_mono = 0.0
         backend.on_message = self._on_message
         backend.on_statustext = self._on_statustext
@@ -351,7 +352,7 @@ class OffboardApp:
             )
 
     async def _control_loop(self) -> None:
-        miss_timeout = 3.0 * self.period_s
+        miss_timeout = min(3.0 * self.period_s, 0.03)  # also the staleness check interval
         while True:
             try:
                 async with asyncio.timeout(miss_timeout):
@@ -507,6 +508,7 @@ class OffboardApp:
         self.phase = "stopped"  # no further setpoint
         self._trip = trip
         self.t_trip_mono = time.monotonic()
+        self.trip_silence_s = self.t_trip_mono - self.t_last_rx_mono  # since the last message in
         if self.machine is not None:
             with contextlib.suppress(Exception):
                 self.machine.request_abort(f"failsafe: {trip.reason}")
@@ -939,7 +941,13 @@ async def run_fly(
             completed=res.completed,
             reason=res.reason,
             wall_time_s=time.perf_counter() - t_wall0,
-            extra={"exit_code": res.exit_code, "fly": res.stats, "backend": backend},
+            extra={
+                "exit_code": res.exit_code,
+                "fly": res.stats,
+                "backend": backend,
+                "control_rate_hz": res.stats.get("control_rate_hz", rate_hz),
+                "connect": connect,
+            },
         )
         res.summary = runlog.close(summary)
         res.out_dir = out_dir

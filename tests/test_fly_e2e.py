@@ -1,0 +1,271 @@
+"""End to end: `companion fly` against sitl-sim over UDP, serial (pty) and with both backends.
+
+Lockstep runs are driven by the simulator's clock (no sleeps); real-time ones are bounded by
+wall-clock timeouts. Each flight writes the real logs; assertions read them back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from companion import app as appmod
+from companion.link.transport import open_fd_transport
+from companion.mission import load_mission
+from companion.runlog import read_csv
+from sitl_sim.faults import FaultConfig
+from sitl_sim.server import SitlConfig, SitlServer
+
+ROOT = Path(__file__).resolve().parent.parent
+SIM1 = ROOT / "config" / "missions" / "paper_sim1.yaml"
+DELIVERY = ROOT / "config" / "missions" / "delivery.yaml"
+
+
+@pytest.fixture(scope="module")
+def simulate_sim1() -> dict:
+    from companion.simulate import simulate
+
+    return simulate(load_mission(SIM1), plots=False).summary
+
+
+def tlog_messages(path: Path) -> list:
+    m = mavutil.mavlink_connection(str(path), dialect="common")
+    out = []
+    while True:
+        x = m.recv_match()
+        if x is None:
+            return out
+        out.append(x)
+
+
+def check_completed(res, out: Path, simulate_summary: dict) -> None:
+    assert res.exit_code == 0, res.reason
+    assert res.completed
+    summary = json.loads((out / "summary.json").read_text())
+    # the same summary as simulate (runlog's keys, and the same phases in the same order)
+    core = {
+        "completed",
+        "reason",
+        "controller",
+        "mission",
+        "seed",
+        "phases",
+        "setup_time_s",
+        "pull_time_s",
+        "raise_time_s",
+        "lift_time_s",
+        "track",
+        "sim_time_s",
+        "wall_time_s",
+        "real_time_factor",
+        "rows",
+        "control_rate_hz",
+    }
+    assert core <= set(simulate_summary) and core <= set(summary)
+    assert set(summary["track"]) == set(simulate_summary["track"])
+    assert [p["mode"] for p in summary["phases"]] == [p["mode"] for p in simulate_summary["phases"]]
+    err_fly = summary["track"]["load_pos_err_max_m"]
+    err_sim = simulate_summary["track"]["load_pos_err_max_m"]
+    assert err_fly <= 2.0 * err_sim, (err_fly, err_sim)
+    cols = read_csv(out / "run.csv")
+    assert len(cols["t_s"]) == summary["rows"] > 100
+    msgs = tlog_messages(out / "flight.tlog")
+    kinds = {x.get_type() for x in msgs}
+    assert {"HEARTBEAT", "SET_ATTITUDE_TARGET", "ODOMETRY", "COMMAND_ACK"} <= kinds
+
+
+def test_bundled_simulator_udp_pymavlink(tmp_path, run_async, simulate_sim1):
+    mission = load_mission(SIM1)
+    res = run_async(appmod.run_fly(mission, connect=None, out_dir=tmp_path), timeout_s=90)
+    check_completed(res, tmp_path, simulate_sim1)
+    assert res.stats["lockstep"] is True
+    assert res.summary["backend"] == "pymavlink"
+
+
+def test_serial_pty_pymavlink(tmp_path, run_async, pty_pair, simulate_sim1):
+    master, slave = pty_pair
+
+    async def go():
+        cfg = SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_rate_hz=100.0, seed=0)
+        transport = await open_fd_transport(master)
+        async with SitlServer(cfg, transport=transport) as sim:
+            res = await appmod.run_fly(
+                load_mission(SIM1), connect=f"serial://{slave}:921600", out_dir=tmp_path
+            )
+            return res, sim.lockstep_timeouts
+
+    res, timeouts = run_async(go(), timeout_s=90)
+    check_completed(res, tmp_path, simulate_sim1)
+    assert timeouts == 0
+
+
+@pytest.mark.mavsdk
+def test_udp_mavsdk_backend_real_time(tmp_path, run_async, simulate_sim1):
+    mission = load_mission(SIM1)
+    res = run_async(appmod.run_fly(mission, connect=None, backend="mavsdk", out_dir=tmp_path), timeout_s=120)
+    try:
+        check_completed(res, tmp_path, simulate_sim1)
+    except AssertionError as exc:
+        if "<= (2.0 *" in str(exc):
+            pytest.xfail(
+                "known: MAVSDK's set_attitude sends type_mask 7 (no body-rate feed-forward, as real PX4 "
+                f"would ignore it anyway) while simulate's inner loop gets it: {exc}"
+            )
+        raise
+    assert res.stats["lockstep"] is False
+    assert res.summary["backend"] == "mavsdk"
+
+
+def test_delivery_mission_completes_and_disarms(tmp_path, run_async):
+    res = run_async(appmod.run_fly(load_mission(DELIVERY), connect=None, out_dir=tmp_path), timeout_s=90)
+    assert res.exit_code == 0, res.reason
+    modes = [p["mode"] for p in res.summary["phases"]]
+    for m in ("Setup", "Raise", "Track", "Lower", "SetDown", "Release", "Land"):
+        assert m in modes
+    assert any(
+        x.get_type() == "COMMAND_LONG" and x.command == 400 and x.param1 == 0
+        for x in tlog_messages(tmp_path / "flight.tlog")
+    )
+
+
+def _sim_with(**kw) -> SitlConfig:
+    return SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_rate_hz=100.0, seed=0, **kw)
+
+
+def test_blackout_mid_track_trips_within_timeout_logs_intact(tmp_path, run_async):
+    mission = load_mission(SIM1)
+    seen: dict = {}
+
+    async def go():
+        # Track runs from about 7 s to 13 s of sim time: black out 9.0 .. 11.0 s
+        cfg = _sim_with(faults=FaultConfig(blackout_s=(9.0, 11.0)))
+        async with SitlServer(cfg) as sim:
+            port = sim.local_address[1]
+            res = await appmod.run_fly(
+                mission,
+                connect=f"udpout://127.0.0.1:{port}",
+                out_dir=tmp_path,
+                on_app=lambda a: seen.setdefault("app", a),
+            )
+            # PX4's side: Hold (ours after the blackout, or its own offboard-loss failsafe)
+            await sim.wait_for(lambda s: s.flight_mode in ("HOLD", "LAND"), timeout_s=20)
+            return res, sim.flight_mode
+
+    res, mode = run_async(go(), timeout_s=90)
+    app = seen["app"]
+    assert res.exit_code == appmod.EXIT_FAILSAFE, res.reason
+    assert res.stats["failsafe"]["kind"] in ("telemetry_timeout", "load_timeout")
+    assert res.stats["failsafe"]["action"] == "hold"
+    # tripped within the 0.3 s timeout (+ one 30 ms staleness check) of the last message
+    assert 0.3 <= app.trip_silence_s <= 0.35
+    assert mode in ("HOLD", "LAND")
+    # the log is intact: rows up to the trip, closed CSV, summary says why
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["completed"] is False and "failsafe" in summary["reason"]
+    cols = read_csv(tmp_path / "run.csv")
+    assert cols["mode"][-1] == "Track" and len(cols["t_s"]) == summary["rows"]
+    msgs = tlog_messages(tmp_path / "flight.tlog")
+    # after the trip: a Hold request and no more setpoints
+    idx = [
+        i
+        for i, x in enumerate(msgs)
+        if x.get_type() == "COMMAND_LONG" and x.command == 176 and x.param2 == 4 and x.param3 == 3
+    ]
+    assert idx
+    assert not [x for x in msgs[idx[0] :] if x.get_type() == "SET_ATTITUDE_TARGET"]
+
+
+def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
+    from sitl_sim.px4_commander import Mode
+
+    mission = load_mission(SIM1)
+
+    async def go():
+        async with SitlServer(_sim_with()) as sim:
+            port = sim.local_address[1]
+            box: dict = {}
+
+            async def take_over():
+                await sim.wait_for(
+                    lambda s: (
+                        "app" in box and box["app"].machine is not None and box["app"]._mode_name() == "Track"
+                    ),
+                    timeout_s=60,
+                )
+                # what a GCS or the pilot's RC switch does: the commander selects Hold
+                sim._apply(sim.commander.request_mode(sim.t_s, Mode.HOLD))
+
+            task = asyncio.create_task(take_over())
+            res = await appmod.run_fly(
+                mission,
+                connect=f"udpout://127.0.0.1:{port}",
+                out_dir=tmp_path,
+                on_app=lambda a: box.setdefault("app", a),
+            )
+            await task
+            return res
+
+    res = run_async(go(), timeout_s=90)
+    assert res.exit_code == appmod.EXIT_MODE_LOST, res.reason
+    assert "HOLD" in res.reason
+    msgs = tlog_messages(tmp_path / "flight.tlog")
+    in_offboard = False
+    cut = None
+    for i, x in enumerate(msgs):
+        if x.get_type() == "HEARTBEAT" and x.get_srcSystem() == 1 and x.get_srcComponent() == 1:
+            main = (x.custom_mode >> 16) & 0xFF
+            if main == 6:
+                in_offboard = True
+            elif in_offboard:
+                cut = i
+                break
+    assert cut is not None
+    after = msgs[cut + 1 :]
+    assert not [x for x in after if x.get_type() == "SET_ATTITUDE_TARGET"]
+    assert not [x for x in after if x.get_type() == "COMMAND_LONG" and x.command == 176]
+
+
+def test_sigint_mid_flight_is_graceful(tmp_path):
+    out = tmp_path / "run"
+    exe = Path(sys.executable).parent / "companion"
+    proc = subprocess.Popen(
+        [str(exe), "fly", str(SIM1), "--realtime", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    lines = []
+    try:
+        deadline = time.monotonic() + 60
+        assert proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "Setup -> Pull" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        rest, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = "".join(lines) + rest
+    assert proc.returncode == 130, (text, err)
+    assert "SIGINT received" in text and "vehicle in Hold" in text
+    assert "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is False and summary["exit_code"] == 130
+    assert len(read_csv(out / "run.csv")["t_s"]) > 10
+    assert os.path.getsize(out / "flight.tlog") > 1000
