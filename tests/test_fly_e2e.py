@@ -7,7 +7,6 @@ wall-clock timeouts. Each flight writes the real logs; assertions read them back
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import json
 import os
 import signal
