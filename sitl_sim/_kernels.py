@@ -326,11 +326,16 @@ def fast_step(x, h, P, M, U, scratch):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def fast_steps(x, h, P, M, U, n):  # type: ignore[no-untyped-def]
-    """Up to n fast steps; returns (steps done, status of the step that stopped, max drift)."""
+def fast_steps(x, h, P, M, U, n, D, use_d):  # type: ignore[no-untyped-def]
+    """Up to n fast steps; returns (steps done, status of the step that stopped, max drift).
+    With use_d, step k first loads the disturbance row D[k] (force ENU, torque FLU, load force)
+    into U[9:18]."""
     scratch = np.empty(x.shape[0])
     worst = 0.0
     for k in range(n):
+        if use_d:
+            for i in range(9):
+                U[9 + i] = D[k, i]
         status, drift = fast_step(x, h, P, M, U, scratch)
         if status != 0:
             return k, status, worst
@@ -481,12 +486,16 @@ def controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta
 
 @njit(cache=True)
 def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,  # type: ignore[no-untyped-def]
-                last):
+                last, D, use_d):
     """Up to n steps of inner loop + fast physics step. Returns (steps done, status, max drift);
-    when status != 0 the controller has run for the failing step and U holds its rotor commands."""
+    when status != 0 the controller has run for the failing step and U holds its rotor commands
+    and disturbance. D, use_d as in fast_steps."""
     scratch = np.empty(x.shape[0])
     worst = 0.0
     for k in range(n):
+        if use_d:
+            for i in range(9):
+                U[9 + i] = D[k, i]
         controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta, last)
         status, drift = fast_step(x, h, P, M, U, scratch)
         if status != 0:

@@ -4,6 +4,11 @@ and optionally a force on the load (ENU, N).
 A disturbance is any object with `sample(t_s, dt_s, rng) -> DisturbanceSample`. The plant calls
 it once per physics step (zero-order hold over the step, so RK4 stays deterministic) with its own
 seeded `numpy.random.Generator`; a disturbance built with its own `rng` uses that one instead.
+Within one stepping call the plant draws the samples of the call's steps (up to 1024 at a time)
+before integrating them, in step order, at t_k = t + k·dt; a disturbance must therefore depend
+only on (t, dt, rng), not on the plant's state. An optional `sample_block(t0_s, dt_s, n, rng) ->
+array (n, 9)` returning exactly the draws of n `sample` calls lets the plant skip the per-step
+Python call (Constant and WhiteNoise have one).
 Pure: no I/O.
 """
 
@@ -55,6 +60,10 @@ class ConstantDisturbance:
     torque_flu_nm: Vec3 = ZERO3
     load_force_enu_n: Vec3 = ZERO3
 
+    def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
+        row = [*self.force_enu_n, *self.torque_flu_nm, *self.load_force_enu_n]
+        return np.tile(np.array(row, dtype=float), (n, 1))
+
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
         return DisturbanceSample(_vec3(self.force_enu_n, "force_enu_n"),
                                  _vec3(self.torque_flu_nm, "torque_flu_nm"),
@@ -78,6 +87,11 @@ class WhiteNoiseDisturbance:
             if not v >= 0.0:
                 raise ValueError("white-noise standard deviations must be >= 0")
         self._rng = rng
+
+    def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n steps at once: the same draws as n calls of `sample` (the Generator fills in order)."""
+        z = (self._rng or rng).standard_normal((n, 9))
+        return z * np.array([*self.force_std_n, *self.torque_std_nm, *self.load_force_std_n])
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
         z = (self._rng or rng).standard_normal(9).tolist()

@@ -212,20 +212,17 @@ class InnerLoopSim:
         plant = self._plant
         h = plant.dt_s
         tmax = plant.params.max_thrust_per_rotor_n
-        left = n
-        while left > 0:
-            if plant.disturbance is not None:
-                plant._sample_disturbance()
-                batch = 1
-            else:
-                batch = left
-            done, status, drift = K.inner_steps(plant._x, h, plant._P, plant._M, plant._U, batch, use_att,
-                                                qd, sp, thr, self._G, self._S, tmax, plant._eta, self._last)
-            plant._t += done * h
-            left -= done
-            if drift > plant.max_constraint_drift_m:
-                plant.max_constraint_drift_m = float(drift)
-            if status != 0:
-                plant._slow_step()  # the controller already ran for this step; U holds its commands
-                left -= 1
-
+        for m, D, use_d in plant._chunks(n):
+            j = 0
+            while j < m:
+                done, status, drift = K.inner_steps(plant._x, h, plant._P, plant._M, plant._U, m - j,
+                                                    use_att, qd, sp, thr, self._G, self._S, tmax, plant._eta,
+                                                    self._last, D[j:], use_d)
+                plant._t += done * h
+                j += done
+                if drift > plant.max_constraint_drift_m:
+                    plant.max_constraint_drift_m = float(drift)
+                if status != 0:
+                    # the controller already ran for this step; U holds its commands and disturbance
+                    plant._slow_step()
+                    j += 1

@@ -47,6 +47,8 @@ _P, _V, _Q, _W, _PL, _VL, _T = 0, 3, 6, 10, 13, 16, 19
 
 _GROUND_TOL_M = 1e-9
 _MAX_EVENTS_PER_STEP = 8
+_D_CHUNK = 1024
+_NO_D = np.zeros((1, 9))
 
 
 def rotor_positions_flu_m(params: VehicleParams) -> tuple[Vec3, Vec3, Vec3, Vec3]:
@@ -326,28 +328,51 @@ class Plant:
                 float(t) if taut else 0.0, taut)
 
     # ------------------------------------------------------------------ internals
-    def _sample_disturbance(self) -> None:
-        if self.disturbance is not None:
-            d: DisturbanceSample = self.disturbance.sample(self._t, self.dt_s, self.rng)
-            self._U[9:18] = (*d.force_enu_n, *d.torque_flu_nm, *d.load_force_enu_n)
+    def _disturbance_block(self, n: int) -> np.ndarray:
+        """Disturbance samples for the next n steps (rows: force ENU, torque FLU, load force ENU),
+        drawn in step order at t_k = t + k·dt — the same draws as one `sample` call per step."""
+        d = self.disturbance
+        h = self.dt_s
+        block = getattr(d, "sample_block", None)
+        if block is not None:
+            return np.asarray(block(self._t, h, n, self.rng), dtype=float).reshape(n, 9)
+        out = np.empty((n, 9))
+        t0 = self._t
+        for k in range(n):
+            smp: DisturbanceSample = d.sample(t0 + k * h, h, self.rng)  # type: ignore[union-attr]
+            out[k] = (*smp.force_enu_n, *smp.torque_flu_nm, *smp.load_force_enu_n)
+        return out
+
+    def _chunks(self, n_steps: int):  # type: ignore[no-untyped-def]
+        """Split n_steps into (length, disturbance block, use_block) chunks of at most 1024 steps
+        when a disturbance is set (one chunk and no block otherwise)."""
+        left = int(n_steps)
+        if self.disturbance is None:
+            self._U[9:18] = 0.0
+            if left > 0:
+                yield left, _NO_D, False
+            return
+        while left > 0:
+            m = min(left, _D_CHUNK)
+            yield m, self._disturbance_block(m), True
+            left -= m
 
     def _advance(self, n_steps: int) -> None:
         """n_steps physics steps with the held inputs: fast kernel while nothing happens."""
         h = self.dt_s
-        left = int(n_steps)
-        while left > 0:
-            if self.disturbance is not None:
-                self._sample_disturbance()
-                done, status, drift = K.fast_steps(self._x, h, self._P, self._M, self._U, 1)
-            else:
-                done, status, drift = K.fast_steps(self._x, h, self._P, self._M, self._U, left)
-            self._t += done * h
-            left -= done
-            if drift > self.max_constraint_drift_m:
-                self.max_constraint_drift_m = float(drift)
-            if status != 0:
-                self._slow_step()
-                left -= 1
+        for m, D, use_d in self._chunks(n_steps):
+            j = 0
+            while j < m:
+                done, status, drift = K.fast_steps(self._x, h, self._P, self._M, self._U, m - j, D[j:], use_d)
+                self._t += done * h
+                j += done
+                if drift > self.max_constraint_drift_m:
+                    self.max_constraint_drift_m = float(drift)
+                if status != 0:
+                    if use_d:
+                        self._U[9:18] = D[j]
+                    self._slow_step()
+                    j += 1
 
     def _slow_step(self) -> None:
         """One step with mode switching and event location (inputs in self._U already sampled)."""

@@ -417,18 +417,19 @@ def test_set_state_rejects_impossible_states() -> None:
         plant.set_state(uav_pos_enu_m=(0, 0, -0.1), load_pos_enu_m=(0, 0, 0))
 
 
-def _disturbed_run(seed: int) -> list[PlantState]:
+def _disturbed_run(seed: int, steps_per_call: int = 100, white_alone: bool = False) -> list[PlantState]:
     rng = np.random.default_rng(seed)
-    dist = SumDisturbance(WhiteNoiseDisturbance((0.3, 0.3, 0.3), (0.002, 0.002, 0.002)),
-                          GustDisturbance(rate_hz=2.0, peak_force_n=1.0, duration_s=0.3,
-                                          vertical_fraction=0.2))
+    white = WhiteNoiseDisturbance((0.3, 0.3, 0.3), (0.002, 0.002, 0.002))
+    dist = white if white_alone else SumDisturbance(
+        white, GustDisturbance(rate_hz=2.0, peak_force_n=1.0, duration_s=0.3, vertical_fraction=0.2))
     plant = Plant(P, rng=rng, disturbance=dist)
     per = M * G / 4
     plant.set_state(uav_pos_enu_m=(0, 0, 10.3), load_pos_enu_m=(0, 0, 10.0), rotor_thrust_n=(per,) * 4)
     out = []
-    for _ in range(10):
-        plant.step_rotors((per / P.max_thrust_per_rotor_n,) * 4, 100)
-        out.append(plant.state)
+    for k in range(1, 1000 // steps_per_call + 1):
+        plant.step_rotors((per / P.max_thrust_per_rotor_n,) * 4, steps_per_call)
+        if (k * steps_per_call) % 100 == 0:  # a snapshot every 100 steps
+            out.append(plant.state)
     return out
 
 
@@ -437,3 +438,15 @@ def test_determinism_with_the_same_seed() -> None:
     assert a == b
     assert a != c
     assert a[-1].uav_pos_enu_m != (0.0, 0.0, 10.3)  # the disturbance acted
+
+
+@pytest.mark.parametrize("white_alone", [False, True])
+def test_disturbed_run_does_not_depend_on_how_the_steps_are_split(white_alone: bool) -> None:
+    """Samples are drawn per step in step order, whether the plant is stepped 1 or 100 at a time
+    (the white noise through its block sampler, the gusts one call per step)."""
+    one = _disturbed_run(3, 1, white_alone)
+    hundred = _disturbed_run(3, 100, white_alone)
+    assert len(one) == len(hundred) == 10
+    for a, b in zip(one, hundred):
+        assert_allclose(a.uav_pos_enu_m, b.uav_pos_enu_m, rtol=0, atol=1e-12)
+        assert_allclose(a.load_vel_enu_m_s, b.load_vel_enu_m_s, rtol=0, atol=1e-12)
