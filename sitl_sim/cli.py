@@ -117,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--tick-rate", type=_positive, default=250.0, metavar="HZ", help="real-time control tick (250)"
     )
+    p.add_argument("--physics-dt", type=_positive, default=0.001, metavar="S", help="physics step (0.001 s)")
     p.add_argument(
         "--load-compid", type=int, default=197, metavar="ID", help="component id of the load's ODOMETRY"
     )
@@ -211,6 +212,7 @@ def config_from_args(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         lockstep_timeout_s=args.lockstep_timeout,
         seed=args.seed,
         tick_hz=args.tick_rate,
+        physics_dt_s=args.physics_dt,
         load_compid=args.load_compid,
         load_rate_hz=args.load_rate,
         load_noise_m=args.load_noise,
