@@ -48,7 +48,9 @@ def _mode_changes(t: np.ndarray, modes: np.ndarray) -> list[tuple[float, str]]:
     return out
 
 
-def _mark_modes(ax: Any, changes: list[tuple[float, str]], label: bool) -> None:
+def _mark_modes(ax: Any, changes: list[tuple[float, str]], label: bool, t: np.ndarray | None = None) -> None:
+    if t is not None and len(t) > 1:
+        ax.set_xlim(float(t[0]), float(t[-1]))  # the whole run, also where a panel has no data
     for i, (ti, m) in enumerate(changes):
         if i > 0:
             ax.axvline(ti, color="k", ls="--", lw=0.8)
@@ -68,6 +70,9 @@ def _plot3(ax: Any, t: np.ndarray, y: np.ndarray, title: str, ylabel: str, ref: 
         ax.plot(t, y[:, i], color=_COLORS[i], lw=1.2, label=c)
         if ref is not None:
             ax.plot(t, ref[:, i], color=_COLORS[i], lw=0.9, ls=":", alpha=0.9)
+    if not np.isfinite(y).any():
+        ax.text(0.5, 0.5, "no data in this run", transform=ax.transAxes, ha="center", fontsize=8)
+        ax.set_ylim(-1.0, 1.0)
     ax.set_title(title, fontsize=9)
     ax.set_ylabel(ylabel, fontsize=8)
     ax.tick_params(labelsize=7)
@@ -123,7 +128,7 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
            _quat_to_euler_deg(qc), comps=("roll", "pitch", "yaw"))
     _plot3(axs[1, 1], t, _vec(cols, "uav_omega_flu_rad_s"), "UAV angular velocity (FLU)", "rad/s")
     for ax in axs.flat:
-        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1])
+        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1], t)
     for ax in axs[1]:
         ax.set_xlabel("t [s]", fontsize=8)
     fig.suptitle("Drone state" + suffix, fontsize=10)
@@ -144,7 +149,7 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
     _plot3(axs[1, 1], t, _vec(cols, "cable_dir_rate_1_s"), "Cable direction rate q̇_c (dotted: desired)",
            "1/s", masked(_vec(cols, "cable_dir_rate_des_1_s"), is_load))
     for ax in axs.flat:
-        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1])
+        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1], t)
     for ax in axs[1]:
         ax.set_xlabel("t [s]", fontsize=8)
     fig.suptitle("Load state" + suffix, fontsize=10)
@@ -164,7 +169,7 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
     _plot3(axs[1, 1], t, masked(rate_err, is_load),
            "Cable rate error q̇_c − q̇_c^d", "1/s")
     for ax in axs.flat:
-        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1])
+        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1], t)
     for ax in axs[1]:
         ax.set_xlabel("t [s]", fontsize=8)
     fig.suptitle("Load errors" + suffix, fontsize=10)
