@@ -21,8 +21,8 @@ from companion.dq import Quaternion
 from companion.state import CargoParams, CargoState, Reference
 
 N_STATES = 64
-NUMBER = 20
-REPEAT = 51
+NUMBER = 5
+REPEAT = 101
 
 
 def _cases(seed: int = 0) -> list[tuple[CargoState, Reference, Reference]]:
@@ -54,21 +54,30 @@ def _cases(seed: int = 0) -> list[tuple[CargoState, Reference, Reference]]:
     return out
 
 
-def bench(kind: str, role: str, cases) -> tuple[float, float]:  # type: ignore[no-untyped-def]
-    """(median, min) over REPEAT timings of NUMBER passes over the states, µs per update. The
-    median is the figure of merit; the min shows the cost on an unloaded core (the machine is
-    shared, so the median moves with the other load)."""
-    ctl = getattr(make_controller_set(kind, CargoParams(), None), role)
-    pairs = [(st, ru if role == "pose" else rl) for st, ru, rl in cases]
-    upd = ctl.update
+def bench_pair(role: str, cases) -> dict[str, tuple[float, float]]:  # type: ignore[no-untyped-def]
+    """{kind: (median, min)} µs per update over REPEAT interleaved timings (dq, geometric, dq, …)
+    of NUMBER passes over the states. The median is the figure of merit; the min shows the cost on
+    an unloaded core (the machine is shared, so the median moves with the other load; interleaving
+    keeps the two kinds under the same load)."""
+    fns = {}
+    for kind in ("dq", "geometric"):
+        try:
+            ctl = getattr(make_controller_set(kind, CargoParams(), None), role)
+        except ImportError:
+            continue
+        pairs = [(st, ru if role == "pose" else rl) for st, ru, rl in cases]
 
-    def run() -> None:
-        for st, ref in pairs:
-            upd(st, ref)
+        def run(upd=ctl.update, pairs=pairs) -> None:  # type: ignore[no-untyped-def]
+            for st, ref in pairs:
+                upd(st, ref)
 
-    times = timeit.repeat(run, number=NUMBER, repeat=REPEAT)
-    per_call = [t / (NUMBER * len(pairs)) * 1e6 for t in times]
-    return statistics.median(per_call), min(per_call)
+        fns[kind] = run
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(REPEAT):
+        for kind, fn in fns.items():
+            t = timeit.timeit(fn, number=NUMBER)
+            times[kind].append(t / (NUMBER * len(cases)) * 1e6)
+    return {k: (statistics.median(v), min(v)) for k, v in times.items()}
 
 
 CONTROL_DT = 0.01
@@ -152,12 +161,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"controller step: {REPEAT} repeats x {NUMBER} passes x {N_STATES} states, µs per update")
     print(f"{'role':<6} {'dq median':>10} {'dq min':>8} {'geo median':>11} {'geo min':>8} {'geo/dq':>7}")
     results = {}
+    nan = (float("nan"), float("nan"))
     for role in ("load", "pose"):
-        dq = bench("dq", role, cases)
-        try:
-            geo = bench("geometric", role, cases)
-        except ImportError:
-            geo = (float("nan"), float("nan"))
+        r = bench_pair(role, cases)
+        dq, geo = r["dq"], r.get("geometric", nan)
         results[role] = (dq, geo)
         print(f"{role:<6} {dq[0]:10.2f} {dq[1]:8.2f} {geo[0]:11.2f} {geo[1]:8.2f} {geo[0] / dq[0]:7.2f}")
     ok = all(v[0][0] <= 20.0 for v in results.values())

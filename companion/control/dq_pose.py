@@ -34,6 +34,7 @@ __all__ = ["DQPoseController"]
 
 _RAD2DEG = 180.0 / math.pi
 _new = tuple.__new__
+_rot = Quaternion.rotate  # only unpacks its receiver: works on plain (w, x, y, z) tuples
 
 
 class DQPoseController:
@@ -70,19 +71,20 @@ class DQPoseController:
         kp = self.gains.k_pv.dual
         kv = self.gains.k_vv.dual
         quat = state.uav_quat_wxyz
-        q = _new(Quaternion, tuple(quat))
+        w, x, y, z = quat
+        qc = (w, -x, -y, -z)
         p, v = state.uav_pos_enu_m, state.uav_vel_enu_m_s
         pd, vd, ad, jd = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3
         ex, ey, ez = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]
         vx, vy, vz = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]
-        tex, tey, tez = q.rotate_inverse((ex, ey, ez))
-        sex, sey, sez = q.rotate_inverse((vx, vy, vz))
+        tex, tey, tez = _rot(qc, (ex, ey, ez))  # Rᵀ e
+        sex, sey, sez = _rot(qc, (vx, vy, vz))
         wx, wy, wz = state.uav_omega_flu_rad_s
         # body-frame commanded change of the dual twist + cancellation of ω × v^b (−F̂ term)
         bx = (wy * sez - wz * sey) - kp[0] * tex - kv[0] * sex
         by = (wz * sex - wx * sez) - kp[1] * tey - kv[1] * sey
         bz = (wx * sey - wy * sex) - kp[2] * tez - kv[2] * sez
-        cx, cy, cz = q.rotate((bx, by, bz))
+        cx, cy, cz = _rot(quat, (bx, by, bz))
         Fx = mv * (ad[0] + cx)
         Fy = mv * (ad[1] + cy)
         Fz = mv * (ad[2] + cz + g)
@@ -96,7 +98,6 @@ class DQPoseController:
             mv * (jd[2] - kp[2] * vz - kv[2] * e2z),
         )
         q_d, _q_t, _u = force_to_attitude(force, ref.yaw_rad)
-        w, x, y, z = quat
         b3x = 2.0 * (x * z + w * y)
         b3y = 2.0 * (y * z - w * x)
         b3z = 1.0 - 2.0 * (x * x + y * y)
