@@ -113,10 +113,17 @@ def deriv(x, P, M, U, out):  # type: ignore[no-untyped-def]
                 a0y = (gly + mu * glz * sdy) / m_l
                 a1x = (nx + mu * nz * sdx) / m_l
                 a1y = (ny + mu * nz * sdy) / m_l
-                t = (gvn / m_v - (a0x * nx + a0y * ny) + cen) / (1.0 / m_v + a1x * nx + a1y * ny)
-                nrm = -(glz + t * nz)
-                alx = a0x + t * a1x
-                aly = a0y + t * a1y
+                den = 1.0 / m_v + a1x * nx + a1y * ny
+                if den > 1e-3 / m_v:
+                    t = (gvn / m_v - (a0x * nx + a0y * ny) + cen) / den
+                    nrm = -(glz + t * nz)
+                    alx = a0x + t * a1x
+                    aly = a0y + t * a1y
+                else:
+                    # Painlevé-type inconsistency (sliding away under a taut cable with friction):
+                    # no bounded solution; held as if sticking for this evaluation (documented limitation)
+                    t = gvn + m_v * cen
+                    nrm = -(glz + t * nz)
             avx = (gvx - t * nx) / m_v
             avy = (gvy - t * ny) / m_v
             avz = (gvz - t * nz) / m_v
