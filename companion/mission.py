@@ -104,7 +104,8 @@ class ControllerConfig:
 class SetupPhase:
     """Fly the UAV alone (slack cable) to `target_enu_m` (None: right above the load's start,
     one cable length up). Guard → Pull: |T_v − T_l| ≥ l − cable_tol_m, UAV position error ≤
-    pos_tol_m and speed ≤ vel_tol_m_s, all held for dwell_s (with hysteresis: once counting, the
+    pos_tol_m, speed ≤ vel_tol_m_s, attitude within att_tol_deg of level at the Setup yaw and body
+    rates ≤ rate_tol_rad_s, all held for dwell_s (with hysteresis: once counting, the
     timer survives tolerances × hysteresis)."""
 
     target_enu_m: Vec3 | None = None
@@ -113,6 +114,8 @@ class SetupPhase:
     duration_s: float = 2.5
     pos_tol_m: float = 0.03
     vel_tol_m_s: float = 0.05
+    att_tol_deg: float = 5.0  # UAV attitude within this of level at the Setup yaw ...
+    rate_tol_rad_s: float = 0.2  # ... and body rates below this (the paper's (q_ve, ξ_ve) → (1, 0))
     cable_tol_m: float = 0.02
     dwell_s: float = 0.2
     timeout_s: float = 15.0
@@ -708,6 +711,8 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             "duration_s",
             "pos_tol_m",
             "vel_tol_m_s",
+            "att_tol_deg",
+            "rate_tol_rad_s",
             "cable_tol_m",
             "dwell_s",
             "timeout_s",
@@ -723,6 +728,8 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             duration_s=_positive(s, "duration_s", d.duration_s, hi=600.0),
             pos_tol_m=_positive(s, "pos_tol_m", d.pos_tol_m, hi=l),
             vel_tol_m_s=_positive(s, "vel_tol_m_s", d.vel_tol_m_s, hi=10.0),
+            att_tol_deg=_positive(s, "att_tol_deg", d.att_tol_deg, hi=90.0),
+            rate_tol_rad_s=_positive(s, "rate_tol_rad_s", d.rate_tol_rad_s, hi=100.0),
             cable_tol_m=_positive(s, "cable_tol_m", d.cable_tol_m, hi=0.5 * l),
             dwell_s=_nonneg(s, "dwell_s", d.dwell_s, hi=60.0),
             timeout_s=_positive(s, "timeout_s", d.timeout_s, hi=3600.0),

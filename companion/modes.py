@@ -142,6 +142,12 @@ def _tilt_deg(q: tuple[float, float, float, float]) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
+def _angle_deg(q: tuple[float, float, float, float], r: tuple[float, float, float, float]) -> float:
+    """Rotation angle between two unit quaternions (either sign)."""
+    c = abs(q[0] * r[0] + q[1] * r[1] + q[2] * r[2] + q[3] * r[3])
+    return math.degrees(2.0 * math.acos(min(1.0, c)))
+
+
 def _level_quat(yaw: float) -> tuple[float, float, float, float]:
     return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
 
@@ -449,19 +455,31 @@ class ModeMachine:
         err = _norm(_sub(s.uav_pos_enu_m, self._setup_target))
         speed = _norm(s.uav_vel_enu_m_s)
         d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        att = _angle_deg(s.uav_quat_wxyz, _level_quat(self._yaw))
+        rate = _norm(s.uav_omega_flu_rad_s)
         moved = self._past_move(t) >= 0.0
-        enter = moved and err <= sp.pos_tol_m and speed <= sp.vel_tol_m_s and d >= self._l - sp.cable_tol_m
+        enter = (
+            moved
+            and err <= sp.pos_tol_m
+            and speed <= sp.vel_tol_m_s
+            and d >= self._l - sp.cable_tol_m
+            and att <= sp.att_tol_deg
+            and rate <= sp.rate_tol_rad_s
+        )
         stay = (
             moved
             and err <= HYSTERESIS * sp.pos_tol_m
             and speed <= HYSTERESIS * sp.vel_tol_m_s
             and d >= self._l - HYSTERESIS * sp.cable_tol_m
+            and att <= HYSTERESIS * sp.att_tol_deg
+            and rate <= HYSTERESIS * sp.rate_tol_rad_s
         )
         if self._guard.update(t, enter, stay):
             self._to_pull(
                 s,
                 f"cable straight (|Tv−Tl| = {d:.3f} m, l = {self._l:g} m) and UAV converged "
-                f"(error {err:.3f} m, speed {speed:.3f} m/s) for {sp.dwell_s:g} s",
+                f"(error {err:.3f} m, speed {speed:.3f} m/s, attitude {att:.1f}°, rates {rate:.2f} rad/s) "
+                f"for {sp.dwell_s:g} s",
             )
         elif self._timeout(s, t, sp.timeout_s):
             self._to_land(

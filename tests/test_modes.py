@@ -77,6 +77,7 @@ class World:
         self.t = 0.0
         self.cable_cut_at: float | None = None
         self.spike_next_m = 0.0  # added once to the next measured load height
+        self.tilted_until_s = -1.0  # the measured attitude reads 10° of roll until then
 
     def state(
         self, rng: np.random.Generator | None = None, sigma_p: float = 0.0, sigma_v: float = 0.0
@@ -92,7 +93,9 @@ class World:
             self.t,
             n(self.uav, sigma_p),
             n(self.uav_v, sigma_v),
-            (1.0, 0.0, 0.0, 0.0),
+            (math.cos(math.radians(5)), math.sin(math.radians(5)), 0.0, 0.0)
+            if self.t < self.tilted_until_s
+            else (1.0, 0.0, 0.0, 0.0),
             (0.0, 0.0, 0.0),
             load,
             n(self.load_v, sigma_v),
@@ -382,3 +385,14 @@ def test_shipped_missions_mode_order(name, expected):
     mm = ModeMachine(m, cs, m.params)
     steps = run(mm, World(tau_s=0.2), m.sim.duration_max_s)  # slow enough for the step Setup of literal
     assert modes_of(mm) == expected and steps[-1].done and not steps[-1].aborted
+
+
+def test_setup_waits_for_attitude():
+    """Position converged at 2.2 s, but the attitude reads 10° until 4 s: Pull only after that."""
+    mm, _, _ = machine()
+    world = World()
+    world.tilted_until_s = 4.0
+    run(mm, world, 8.0)
+    pull = mm.transitions[1]
+    assert pull.to_mode == PULL and pull.t_s == pytest.approx(4.2, abs=0.011)
+    assert "attitude 0.0°" in pull.reason
