@@ -95,31 +95,37 @@ def perturb_params(params: Any, rng: np.random.Generator, snr_db: float = DEFAUL
 class HeldWhiteDisturbance:
     """Zero-mean Gaussian force (ENU) and torque (FLU) on the UAV, a new draw every `hold_s`
     (the control period), held in between; its own Generator, so it is the same sequence for
-    every controller."""
+    every controller. `sample_block` gives exactly the values of the same `sample` calls."""
 
     def __init__(self, force_sigma_n: float, torque_sigma_nm: float, hold_s: float,
                  rng: np.random.Generator) -> None:
-        self.fs, self.ts, self.hold_s, self.rng = force_sigma_n, torque_sigma_nm, hold_s, rng
+        self.scale = np.array([force_sigma_n] * 3 + [torque_sigma_nm] * 3 + [0.0] * 3)
+        self.hold_s, self.rng = hold_s, rng
         self._next_t = -math.inf
-        self._sample: Any = None
+        self._row = np.zeros(9)
+
+    def _at(self, t_s: float) -> np.ndarray:
+        if t_s >= self._next_t - 1e-12:
+            self._row = np.concatenate([self.rng.standard_normal(6), np.zeros(3)]) * self.scale
+            self._next_t = (t_s if self._next_t == -math.inf else self._next_t) + self.hold_s
+        return self._row
+
+    def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
+        return np.stack([self._at(t0_s + k * dt_s) for k in range(n)])
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
         from sitl_sim.disturbance import DisturbanceSample
 
-        if t_s >= self._next_t - 1e-12:
-            z = self.rng.standard_normal(6)
-            self._sample = DisturbanceSample(
-                force_enu_n=(self.fs * z[0], self.fs * z[1], self.fs * z[2]),
-                torque_flu_nm=(self.ts * z[3], self.ts * z[4], self.ts * z[5]),
-            )
-            self._next_t = (t_s if self._next_t == -math.inf else self._next_t) + self.hold_s
-        return self._sample
+        r = self._at(t_s).tolist()
+        return DisturbanceSample(force_enu_n=(r[0], r[1], r[2]), torque_flu_nm=(r[3], r[4], r[5]))
 
 
 class OUDisturbance:
     """Ornstein-Uhlenbeck (first-order Gauss-Markov) force and torque on the UAV: per axis
     x' = −x/τ + noise, stationary standard deviation σ, started from its stationary law and
-    propagated exactly per physics step (x ← a x + σ√(1−a²) n, a = e^(−dt/τ))."""
+    propagated exactly per physics step (x ← a x + σ√(1−a²) n, a = e^(−dt/τ)). Each `sample`
+    call returns the current value, then advances one step; `sample_block` gives exactly the
+    values of the same calls."""
 
     def __init__(self, force_sigma_n: float, torque_sigma_nm: float, tau_s: float,
                  rng: np.random.Generator) -> None:
@@ -127,17 +133,32 @@ class OUDisturbance:
         self.tau_s = tau_s
         self.rng = rng
         self.x = self.sig * rng.standard_normal(6)
-        self._last_t: float | None = None
+        self._dt: float | None = None
+        self._a = self._c = np.zeros(6)
+
+    def _coef(self, dt_s: float) -> None:
+        if dt_s != self._dt:
+            a = math.exp(-dt_s / self.tau_s)
+            self._dt = dt_s
+            self._a = np.full(6, a)
+            self._c = self.sig * math.sqrt(1.0 - a * a)
+
+    def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
+        self._coef(dt_s)
+        z = self.rng.standard_normal((n, 6))
+        out = np.zeros((n, 9))
+        x = self.x
+        for k in range(n):
+            out[k, :6] = x
+            x = self._a * x + self._c * z[k]
+        self.x = x
+        return out
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
         from sitl_sim.disturbance import DisturbanceSample
 
-        if self._last_t is not None and t_s > self._last_t:
-            a = math.exp(-(t_s - self._last_t) / self.tau_s)
-            self.x = a * self.x + self.sig * math.sqrt(1.0 - a * a) * self.rng.standard_normal(6)
-        self._last_t = t_s
-        x = self.x.tolist()
-        return DisturbanceSample(force_enu_n=(x[0], x[1], x[2]), torque_flu_nm=(x[3], x[4], x[5]))
+        r = self.sample_block(t_s, dt_s, 1, rng)[0].tolist()
+        return DisturbanceSample(force_enu_n=(r[0], r[1], r[2]), torque_flu_nm=(r[3], r[4], r[5]))
 
 
 def make_disturbance(model: str, force_sigma_n: float, torque_sigma_nm: float, tau_s: float,

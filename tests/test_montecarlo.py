@@ -86,6 +86,19 @@ def test_disturbance_models() -> None:
         make_disturbance("gust", 0.1, 0.01, 0.5, 0.01, np.random.default_rng(0))
 
 
+@pytest.mark.parametrize("model", ["white", "ou"])
+def test_sample_block_equals_sample_calls(model: str) -> None:
+    a = make_disturbance(model, 0.1, 0.01, 0.5, 0.01, np.random.default_rng(3))
+    b = make_disturbance(model, 0.1, 0.01, 0.5, 0.01, np.random.default_rng(3))
+    dt = 0.001
+    one = []
+    for k in range(40):
+        smp = a.sample(k * dt, dt, None)
+        one.append([*smp.force_enu_n, *smp.torque_flu_nm, 0.0, 0.0, 0.0])
+    blocks = np.concatenate([b.sample_block(0.0, dt, 13, None), b.sample_block(13 * dt, dt, 27, None)])
+    np.testing.assert_array_equal(np.array(one), blocks)
+
+
 def test_ou_stationary_std_and_correlation() -> None:
     ou = OUDisturbance(0.2, 0.0, 0.5, np.random.default_rng(3))
     dt = 0.01
