@@ -664,9 +664,15 @@ class OffboardApp:
         if not await self._wait_telemetry(self.opts.telemetry_wait_s):
             stale = self.intake.staleness_s()
             missing = [k for k, v in stale.items() if not math.isfinite(v)]
+            hint = ""
+            if "load" in missing and self.intake.other_odometry_compids:
+                hint = (
+                    f"; ODOMETRY arrives from compid {sorted(self.intake.other_odometry_compids)}, "
+                    f"the mission's link.load_compid is {self.intake.load_compid}"
+                )
             raise FlyError(
                 f"no healthy telemetry within {self.opts.telemetry_wait_s:.0f} s"
-                + (f" (never received: {', '.join(missing)})" if missing else "")
+                + (f" (never received: {', '.join(missing)}{hint})" if missing else "")
             )
         self._checks()
 

@@ -122,6 +122,7 @@ class StateIntake:
         self._cable_rate: Vec3 = (0.0, 0.0, 0.0)
         self.counts: dict[str, int] = {s: 0 for s in SOURCES}
         self.rejected = 0  # messages with NaN/zero quaternions etc.
+        self.other_odometry_compids: set[int] = set()  # ODOMETRY seen from neither vehicle nor load
 
     # --- feeding ---------------------------------------------------------------------------
 
@@ -138,6 +139,7 @@ class StateIntake:
                 return self._vehicle_odometry(msg, t_rx)
             if self.load_compid is None or comp == self.load_compid:
                 return self._load_odometry(msg, t_rx)
+            self.other_odometry_compids.add(comp)
             return None
         if comp != self.vehicle_compid:
             return None

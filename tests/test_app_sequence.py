@@ -37,6 +37,7 @@ class FakePx4:
     switch_mode_after: int | None = None  # periods after arming at which "another client" selects Hold
     blackout_after: int | None = None  # periods after arming from which nothing is sent any more
     k_armed: int | None = None
+    identifies_as_sim: bool = True  # answers sitl-sim's SIM_* parameters
     switch_k: int | None = None
     blackout_at: int | None = None
     main_mode: int = 4
@@ -109,6 +110,8 @@ class FakePx4:
                 "MPC_THR_HOVER": 0.37,
                 "SIM_LOAD_COMPID": 197,
             }
+            if not self.identifies_as_sim and name.startswith("SIM_"):
+                return False
             if name in vals:
                 self.send(self.mav.param_value_encode(name.encode(), vals[name], 9, len(vals), 0))
         elif kind == "COMMAND_LONG":
@@ -328,3 +331,31 @@ def test_interrupt_mid_flight_holds(tmp_path, run_async):
     result, fake = run_async(go(), timeout_s=30)
     assert result.exit_code == appmod.EXIT_INTERRUPTED
     assert (fake.main_mode, fake.sub_mode) == (4, 3)
+
+
+def test_unknown_vehicle_needs_the_real_hardware_flag(tmp_path, run_async):
+    async def go(real_hardware: bool):
+        mission = load_mission(MISSION)
+        mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
+        a, b = memory_pair()
+        fake = FakePx4(b, identifies_as_sim=False)
+        backend = PymavlinkBackend(transport=a)
+        opts = appmod.FlyOptions(
+            out_dir=tmp_path, rate_hz=100.0, real_hardware=real_hardware, health_interval_s=60.0
+        )
+        machine = StandInMachine(mission.params.m_total_kg * 9.81)
+        app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
+        task = asyncio.create_task(fake.run())
+        try:
+            return await app.run(), fake
+        finally:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+
+    res, fake = run_async(go(False), timeout_s=30)
+    assert res.exit_code == appmod.EXIT_USAGE
+    assert "--real-hardware" in res.reason
+    assert not fake.armed and fake.setpoints == 0
+    res, fake = run_async(go(True), timeout_s=30)
+    # with the flag it flies (the stand-in is not in lockstep for an unknown vehicle: real-time path)
+    assert res.exit_code == appmod.EXIT_COMPLETED, res.reason
