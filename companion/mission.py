@@ -166,10 +166,10 @@ class TrackPhase:
 
 @dataclass(frozen=True, slots=True)
 class TimedPhase:
-    """Hold / Release: stay put for duration_s."""
+    """Hold / Release: stay put for duration_s. No guard, so no timeout: the phase ends with its
+    duration (tension lost, limits and failsafes still abort it)."""
 
     duration_s: float = 2.0
-    timeout_s: float = 60.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -792,13 +792,12 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
         )
     track = _track(ctx, m, params)
     dh = TimedPhase()
-    h = m.sub("hold", ("duration_s", "timeout_s"))
+    h = m.sub("hold", ("duration_s",))
     hold = (
         dh
         if h is None
         else TimedPhase(
             _nonneg(h, "duration_s", dh.duration_s, hi=3600.0),
-            _positive(h, "timeout_s", dh.timeout_s, hi=3600.0),
         )
     )
     delivery_keys = [k for k in ("set_down", "release", "land") if k in m]
@@ -854,13 +853,12 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             f"must be smaller than slack_m ({set_down.slack_m:g} m) or the cable never reads slack",
         )
     drl = TimedPhase(duration_s=1.0)
-    rl = m.sub("release", ("duration_s", "timeout_s"))
+    rl = m.sub("release", ("duration_s",))
     release = (
         drl
         if rl is None
         else TimedPhase(
             _nonneg(rl, "duration_s", drl.duration_s, hi=600.0),
-            _positive(rl, "timeout_s", drl.timeout_s, hi=3600.0),
         )
     )
     dd = LandPhase()
