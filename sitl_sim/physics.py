@@ -179,7 +179,7 @@ class Plant:
         current inputs would need is positive; a separating relative velocity at full length is
         removed by the inelastic jerk, an approaching one leaves the cable slack. Rotor thrusts
         default to zero. The held inputs are reset (zero rotor commands, no wrench); the cable-cut
-        flag and motor efficiencies are kept.
+        flag and motor efficiencies are kept; `event_log` and `max_constraint_drift_m` start afresh.
         Raises ValueError for a body below ground or a distance beyond the cable length.
         """
         vals = [*map(float, uav_pos_enu_m), *map(float, uav_vel_enu_m_s), *map(float, uav_quat_wxyz),
@@ -207,6 +207,8 @@ class Plant:
                 raise ValueError("set_state: rotor_thrust_n needs 4 finite values")
         self._x = np.array(vals + rotors)
         self._t = float(t_s)
+        self.event_log = []
+        self.max_constraint_drift_m = 0.0
         self._taut = d >= ln * (1.0 - 1e-9) and not self._cut
         self._lg = vals[_PL + 2] <= _GROUND_TOL_M and vals[_VL + 2] <= 0.0
         self._ug = vals[_P + 2] <= _GROUND_TOL_M and vals[_V + 2] <= 0.0

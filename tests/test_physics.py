@@ -397,6 +397,44 @@ def test_lift_from_the_ground_through_the_inner_loop() -> None:
     assert plant.max_constraint_drift_m < 1e-6 * L
 
 
+def test_lowering_the_load_onto_the_ground_slackens_the_cable() -> None:
+    """Pair descending at 0.2 m/s, load 5 cm up: the load stops on touching the ground (the cable
+    cannot push, so the UAV keeps its velocity), the cable goes slack and the load rests."""
+    plant = Plant(P)
+    vz = -0.2
+    plant.set_state(uav_pos_enu_m=(0, 0, 0.05 + L), load_pos_enu_m=(0, 0, 0.05), uav_vel_enu_m_s=(0, 0, vz),
+                    load_vel_enu_m_s=(0, 0, vz))
+    f = M * G  # the pair descends uniformly while taut
+    plant.step_wrench(f, (0, 0, 0), 300)
+    t_touch = 0.05 / -vz
+    ev = [(t, k) for t, k in plant.event_log if k in ("load_touchdown", "slack")]
+    assert ev[0][1] == "load_touchdown" and ev[0][0] == pytest.approx(t_touch, abs=1e-9)
+    s = plant.state
+    assert s.load_on_ground and not s.cable_taut
+    assert s.load_pos_enu_m == (0.0, 0.0, 0.0) and s.load_vel_enu_m_s == (0.0, 0.0, 0.0)
+    # the UAV, now alone with thrust m g, accelerates up at m_l g / m_v from the touchdown on
+    dt_after = s.t_s - t_touch
+    assert s.uav_vel_enu_m_s[2] == pytest.approx(vz + M_L * G / M_V * dt_after, abs=1e-9)
+
+
+def test_linear_drag_gives_the_terminal_velocity() -> None:
+    from sitl_sim.params import vehicle_from_mapping
+
+    data = {f: getattr(P, f) for f in P.__dataclass_fields__}
+    data["inertia_diag_kg_m2"] = list(P.inertia_diag_kg_m2)
+    data["uav_drag_coeff_n_s_m"] = 0.7
+    data["load_drag_coeff_n_s_m"] = 0.05
+    p = vehicle_from_mapping(data, "drag.yaml")
+    plant = Plant(p)
+    plant.set_state(uav_pos_enu_m=(0, 0, 500.0), load_pos_enu_m=(0, 0, 499.8))
+    plant.step_wrench(0.0, (0, 0, 0), 10000)  # 10 s ≫ m/c = 1 s
+    s = plant.state
+    # both bodies fall at m g / c = 9.81 m/s (same m/c, so the cable stays slack)
+    assert s.uav_vel_enu_m_s[2] == pytest.approx(-G, rel=1e-4)
+    assert s.load_vel_enu_m_s[2] == pytest.approx(-G, rel=1e-4)
+    assert s.uav_vel_enu_m_s[2] == pytest.approx(-G * (1 - math.exp(-10.0)), rel=1e-9)
+
+
 def test_cable_cut_frees_the_load() -> None:
     plant = Plant(P)
     per = M * G / 4
