@@ -23,8 +23,9 @@ P0 = (0.3, -0.2, 0.9)
 
 def levels(traj, t):
     r = traj.sample(t)
-    return [np.array(v) for v in (r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3,
-                                  r.snap_enu_m_s4)]
+    return [
+        np.array(v) for v in (r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3, r.snap_enu_m_s4)
+    ]
 
 
 def check_fd(traj, times, h=1e-5, rtol=2e-5):
@@ -34,8 +35,9 @@ def check_fd(traj, times, h=1e-5, rtol=2e-5):
         for k in range(4):
             fd = (hi[k] - lo[k]) / (2 * h)
             scale = max(1.0, float(np.max(np.abs(mid[k + 1]))))
-            np.testing.assert_allclose(fd, mid[k + 1], atol=rtol * scale * 10, rtol=rtol,
-                                       err_msg=f"level {k + 1} at t={t}")
+            np.testing.assert_allclose(
+                fd, mid[k + 1], atol=rtol * scale * 10, rtol=rtol, err_msg=f"level {k + 1} at t={t}"
+            )
         r_lo, r_hi, r = traj.sample(t - h), traj.sample(t + h), traj.sample(t)
         dyaw = math.remainder(r_hi.yaw_rad - r_lo.yaw_rad, 2 * math.pi) / (2 * h)
         assert dyaw == pytest.approx(r.yaw_rate_rad_s, abs=1e-5)
@@ -115,15 +117,18 @@ def test_waypoints(kind):
 
 
 def test_waypoints_relative_durations_and_dwell():
-    tr = make_trajectory("waypoints", {"points_enu_m": [[0, 0, 1]], "relative": True, "durations_s": [2.0],
-                                       "dwell_s": 0.5}, P0)
+    tr = make_trajectory(
+        "waypoints", {"points_enu_m": [[0, 0, 1]], "relative": True, "durations_s": [2.0], "dwell_s": 0.5}, P0
+    )
     assert tr.duration_s == pytest.approx(2.5)
     assert tr.sample(2.2).pos_enu_m == pytest.approx((P0[0], P0[1], P0[2] + 1))
     assert tr.sample(1.0).pos_enu_m[2] == pytest.approx(P0[2] + 0.5)  # symmetric blend
 
 
-@pytest.mark.parametrize("kind,yaw_mode", [("circle", "fixed"), ("circle", "tangent"),
-                                           ("lemniscate", "tangent"), ("lemniscate", "fixed")])
+@pytest.mark.parametrize(
+    "kind,yaw_mode",
+    [("circle", "fixed"), ("circle", "tangent"), ("lemniscate", "tangent"), ("lemniscate", "fixed")],
+)
 def test_closed_curves(kind, yaw_mode):
     params = {"period_s": 6.0, "turns": 1.5, "ramp_s": 2.0, "heading_deg": 30.0, "yaw_mode": yaw_mode}
     tr = make_trajectory(kind, params, P0, 0.2)
@@ -162,20 +167,87 @@ def test_lemniscate_shape():
     assert circle_path(1.0)(0.0)[0] == (0.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("kind,params,field", [
-    ("spiral", {}, "type"),
-    ("circle", {"radius": 1.0}, "radius"),
-    ("circle", {"radius_m": -1.0}, "radius_m"),
-    ("circle", {"ramp_s": 20.0}, "ramp_s"),
-    ("circle", {"yaw_mode": "sideways"}, "yaw_mode"),
-    ("waypoints", {}, "points_enu_m"),
-    ("waypoints", {"points_enu_m": [[0, 0]]}, "points_enu_m[0]"),
-    ("waypoints", {"points_enu_m": [[0, 0, 1]], "durations_s": [1, 2]}, "durations_s"),
-    ("waypoints", {"points_enu_m": [[0, 0, 1]], "kind": "cubic"}, "kind"),
-    ("paper_table1", {"duration_s": 0}, "duration_s"),
-    ("lemniscate", {"period_s": "fast"}, "period_s"),
-])
+@pytest.mark.parametrize(
+    "kind,params,field",
+    [
+        ("spiral", {}, "type"),
+        ("circle", {"radius": 1.0}, "radius"),
+        ("circle", {"radius_m": -1.0}, "radius_m"),
+        ("circle", {"ramp_s": 20.0}, "ramp_s"),
+        ("circle", {"yaw_mode": "sideways"}, "yaw_mode"),
+        ("waypoints", {}, "points_enu_m"),
+        ("waypoints", {"points_enu_m": [[0, 0]]}, "points_enu_m[0]"),
+        ("waypoints", {"points_enu_m": [[0, 0, 1]], "durations_s": [1, 2]}, "durations_s"),
+        ("waypoints", {"points_enu_m": [[0, 0, 1]], "kind": "cubic"}, "kind"),
+        ("paper_table1", {"duration_s": 0}, "duration_s"),
+        ("lemniscate", {"period_s": "fast"}, "period_s"),
+    ],
+)
 def test_bad_params(kind, params, field):
     with pytest.raises(TrajectoryError) as ei:
         make_trajectory(kind, params, P0)
     assert ei.value.field == field
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_coord = st.floats(-5.0, 5.0, allow_nan=False)
+_point = st.tuples(_coord, _coord, st.floats(0.0, 5.0, allow_nan=False))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pts=st.lists(_point, min_size=1, max_size=5),
+    speed=st.floats(0.2, 3.0),
+    kind=st.sampled_from(["min_jerk", "min_snap"]),
+)
+def test_waypoints_properties(pts, speed, kind):
+    """Any waypoint list: starts at the start, reaches every point at rest, never exceeds the
+    requested peak speed, position continuous everywhere."""
+    tr = make_trajectory(
+        "waypoints", {"points_enu_m": [list(p) for p in pts], "speed_m_s": speed, "kind": kind}, P0
+    )
+    assert tr.sample(0.0).pos_enu_m == P0
+    joins = np.cumsum(tr.durations_s)
+    for t, p in zip(joins, pts):
+        np.testing.assert_allclose(tr.sample(t).pos_enu_m, p, atol=1e-9)
+        np.testing.assert_allclose(tr.sample(t - 1e-9).vel_enu_m_s, 0.0, atol=1e-6)
+    ts = np.linspace(0.0, tr.duration_s, 400)
+    speeds = [np.linalg.norm(tr.sample(t).vel_enu_m_s) for t in ts]
+    assert max(speeds) <= speed * (1 + 1e-9)
+    pos = np.array([tr.sample(t).pos_enu_m for t in ts])
+    step = np.max(np.linalg.norm(np.diff(pos, axis=0), axis=1))
+    assert step <= speed * (ts[1] - ts[0]) * (1 + 1e-6) + 1e-12
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    kind=st.sampled_from(["circle", "lemniscate"]),
+    size=st.floats(0.2, 3.0),
+    period=st.floats(2.0, 20.0),
+    turns=st.floats(0.5, 3.0),
+    heading=st.floats(-180, 180),
+)
+def test_closed_curve_properties(kind, size, period, turns, heading):
+    key = "radius_m" if kind == "circle" else "half_width_m"
+    ramp = min(2.0, turns * period)
+    tr = make_trajectory(
+        kind,
+        {
+            key: size,
+            "period_s": period,
+            "turns": turns,
+            "ramp_s": ramp,
+            "heading_deg": heading,
+            "yaw_mode": "tangent",
+        },
+        P0,
+    )
+    np.testing.assert_allclose(tr.sample(0.0).pos_enu_m, P0, atol=1e-12)
+    end = tr.sample(tr.duration_s)
+    np.testing.assert_allclose(end.vel_enu_m_s, 0.0, atol=1e-12)
+    # stays in its plane and within its size of the start
+    for t in np.linspace(0, tr.duration_s, 50):
+        p = np.subtract(tr.sample(t).pos_enu_m, P0)
+        assert abs(p[2]) < 1e-12 and np.linalg.norm(p) <= 2 * size + 1e-9
