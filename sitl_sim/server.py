@@ -275,6 +275,8 @@ class SitlServer:
         self._release_stamp: int | None = None
         self._datagram = True
         self._marker = False
+        self._txbuf = bytearray()
+        self._tx_limit = 1200
         self._enc: dict[int, Callable[[], None]] = self._encoders()
 
     # ======================================================================================
@@ -315,6 +317,7 @@ class SitlServer:
         if self.transport is None:
             self.transport = await open_transport(self.config.connect)
         self._datagram = self.transport.kind in ("udpin", "udpout", "memory")
+        self._tx_limit = 1200 if self._datagram else 4096
         self._enc = self._encoders()
         self._task = asyncio.create_task(self._run(), name="sitl-sim clock")
 
@@ -364,6 +367,7 @@ class SitlServer:
         try:
             self._send_heartbeat()
             self._send_home()
+            self._flush_tx()
             if self.config.lockstep:
                 await self._run_lockstep(loop)
             else:
@@ -379,6 +383,7 @@ class SitlServer:
             self._drain_transport()
             self._process_pending(limit=5000)
             self._tick()
+            self._flush_tx()
             target = t0 + (self._k - k0) * wall_per_tick
             delay = target - loop.time()
             if delay < -0.25:  # far behind: do not try to catch up, restart the schedule
@@ -396,6 +401,7 @@ class SitlServer:
         while not self._stopping:
             stamp = self._ms(self.t_s)
             self._emit_telemetry(lockstep=True)
+            self._flush_tx()
             deadline = loop.time() + (wall_per_tick if self.free_running else self.lockstep_timeout_s)
             released = await self._wait_release(stamp, deadline)
             if released and self.free_running:
@@ -424,9 +430,11 @@ class SitlServer:
                 while self._pending:
                     msg = self._pending.popleft()
                     if self._handle(msg):
+                        self._flush_tx()
                         return True
                 data = self.transport.recv_nowait()  # type: ignore[union-attr]
                 if data is None:
+                    self._flush_tx()  # answers (ACKs, PARAM_VALUE) before waiting
                     remaining = deadline - loop.time()
                     if remaining <= 0:
                         return False
@@ -986,12 +994,22 @@ class SitlServer:
         self._send_raw(buf)
 
     def _send_raw(self, buf: bytes) -> None:
+        """Queue one packet; packets are coalesced into datagrams of up to ~1200 bytes (PX4 also
+        sends several MAVLink packets per UDP datagram) and flushed at the end of each tick, burst
+        and batch of handled messages."""
+        self._txbuf += buf
+        self.tx_messages += 1
+        if len(self._txbuf) >= self._tx_limit:
+            self._flush_tx()
+
+    def _flush_tx(self) -> None:
         tr = self.transport
-        if tr is None:
+        if not self._txbuf or tr is None:
             return
+        data = bytes(self._txbuf)
+        self._txbuf.clear()
         try:
-            tr.send_nowait(bytes(buf))
-            self.tx_messages += 1
+            tr.send_nowait(data)
         except TransportClosed:
             raise
         except OSError as exc:

@@ -140,6 +140,7 @@ def test_timesync_ping_and_long_statustext(run_async, mav_client) -> None:
             assert st.time_unix_usec - st.time_boot_ms * 1000 == sim._epoch_us
             start = len(c.messages)
             sim._statustext(6, "x" * 120)
+            sim._flush_tx()
             await c.wait(lambda m: m.get_type() == "STATUSTEXT" and m.chunk_seq == 2, 5, start)
             chunks = [m for m in c.messages[start:] if m.get_type() == "STATUSTEXT"]
             assert [m.chunk_seq for m in chunks] == [0, 1, 2] and len({m.id for m in chunks}) == 1
