@@ -112,6 +112,8 @@ def unit_vector_derivatives(v: Vec3, dv: Vec3, d2v: Vec3, d3v: Vec3 = (0.0, 0.0,
     and ṅ = u·v̇, n̈ = (v̇·v̇ + v·v̈ − ṅ²)/n, n⃛ = (3 v̇·v̈ + v·v⃛ − 3ṅn̈)/n.
     """
     n = _norm(v)
+    if n < 1e-9:  # undefined direction (a free-fall reference): no feed-forward
+        return (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     u = _sc(1.0 / n, v)
     n1 = _dot(u, dv)
     n2 = (_dot(dv, dv) + _dot(v, d2v) - n1 * n1) / n
