@@ -10,7 +10,7 @@ load on/off the ground and sticking/slipping, UAV on/off the ground) held consta
 substep. Events that change velocity (slack → taut jerk, load or UAV touching down, a slipping load
 stopping) are located inside the step by regula falsi on the RK4 map and handled exactly there;
 transitions without a velocity jump (taut → slack when the tension would go negative, load lift-off
-when its normal force would go negative, take-off) are applied at the step boundary where their
+when its normal force would go negative, slip onset, take-off) are applied at the step boundary where their
 condition first holds. After every step the cable constraint is projected (positions and
 velocities, keeping the centre of mass and the linear momentum), so drift stays at round-off.
 
