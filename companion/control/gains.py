@@ -108,6 +108,10 @@ class GainRule:
     att_zeta: float = 0.9
     uav_pos_wn: float = 2.0
     uav_pos_zeta: float = 1.0
+    # the z axis of the position loops acts through the thrust magnitude alone (no attitude or
+    # cable lag in the way), so it may be stiffer; None = same as x, y
+    pos_wn_z: float | None = 4.0
+    uav_pos_wn_z: float | None = 4.0
 
 
 DEFAULT_RULE = GainRule()
@@ -130,15 +134,17 @@ def paper_gains() -> DQGains:
 
 
 def design_dq_gains(rule: GainRule = DEFAULT_RULE) -> DQGains:
-    """k_p = ωn², k_v = 2 ζ ωn for each loop, same on every axis."""
+    """k_p = ωn², k_v = 2 ζ ωn for each loop (same on every axis, except the position loops' z when
+    the rule gives pos_wn_z / uav_pos_wn_z)."""
 
-    def pd(wn: float, zeta: float) -> tuple[Vec3, Vec3]:
-        return _v(wn * wn), _v(2.0 * zeta * wn)
+    def pd(wn: float, zeta: float, wn_z: float | None = None) -> tuple[Vec3, Vec3]:
+        wz = wn if wn_z is None else wn_z
+        return (wn * wn, wn * wn, wz * wz), (2.0 * zeta * wn, 2.0 * zeta * wn, 2.0 * zeta * wz)
 
     att_p, att_d = pd(rule.att_wn, rule.att_zeta)
-    uav_p, uav_d = pd(rule.uav_pos_wn, rule.uav_pos_zeta)
+    uav_p, uav_d = pd(rule.uav_pos_wn, rule.uav_pos_zeta, rule.uav_pos_wn_z)
     cab_p, cab_d = pd(rule.cable_wn, rule.cable_zeta)
-    pos_p, pos_d = pd(rule.pos_wn, rule.pos_zeta)
+    pos_p, pos_d = pd(rule.pos_wn, rule.pos_zeta, rule.pos_wn_z)
     return DQGains(
         k_pv=DualGain(att_p, uav_p),
         k_vv=DualGain(att_d, uav_d),
