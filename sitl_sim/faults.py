@@ -81,6 +81,7 @@ class FaultInjector:
         self.motor_faults: list[MotorFault] = list(cfg.motor_faults)
         self._applied_motor: set[int] = set()
         self.cable_cut = False
+        self.on_gusts: Any = None  # called when a gust is added at run time (the server installs the force)
         self.dropped_in = 0
         self.dropped_out = 0
 
@@ -104,6 +105,8 @@ class FaultInjector:
         if duration_s <= 0:
             raise ValueError("gust duration must be > 0")
         self.gusts.append(Gust(float(t0_s), float(duration_s), tuple(map(float, peak_force_enu_n))))  # type: ignore[arg-type]
+        if self.on_gusts is not None:
+            self.on_gusts()
 
     def cut_cable_at(self, t_s: float) -> None:
         self.cable_snap_t_s = float(t_s)

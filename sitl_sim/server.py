@@ -198,7 +198,10 @@ class SitlServer:
             uav_pos_enu_m=sc.uav_pos_enu_m, load_pos_enu_m=sc.load_pos_enu_m, uav_quat_wxyz=sc.uav_quat_wxyz
         )
         self.faults = FaultInjector(cfg.faults)
-        self.plant.set_disturbance(GustForce(self.faults))
+        # the gust force is installed only when there are gusts (it costs a call per physics step)
+        self.faults.on_gusts = lambda: self.plant.set_disturbance(GustForce(self.faults))
+        if self.faults.gusts:
+            self.faults.on_gusts()
         self._link_rng = np.random.default_rng([cfg.seed, 1])
         self._noise_rng = np.random.default_rng([cfg.seed, 2])
         # parameters

@@ -185,6 +185,11 @@ def test_faults_snap_gust_motor_and_link(run_async, mav_client) -> None:
             sim.faults.set_motor_efficiency(0, 0.5)
             await sim.run_until(3.2, timeout_s=10)
             assert sim.plant._eta[0] == 0.5
+            # a gust added at run time reaches the plant's disturbance input
+            t = sim.t_s
+            sim.faults.add_gust(t, 1.0, (0.0, 5.0, 0.0))
+            f = sim.plant.disturbance.sample(t + 0.5, 0.001, None).force_enu_n
+            assert f == pytest.approx((0.0, 5.0, 0.0))
 
     run_async(main(), 60)
 
