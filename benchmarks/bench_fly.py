@@ -120,6 +120,11 @@ def main(argv: list[str] | None = None) -> int:
         f" p99 {st.get('latency_us_p99', float('nan')) / 1000:.3f} ms (target p99 <= 2 ms)"
     )
     print(
+        f"  of which compute (mode machine + controller + encode + send): median "
+        f"{st.get('compute_us_median', float('nan')) / 1000:.3f} ms, "
+        f"p99 {st.get('compute_us_p99', float('nan')) / 1000:.3f} ms"
+    )
+    print(
         f"  CPU: companion {cpu_me / wall * 100:.0f} % of a core, sitl-sim {cpu_sim / wall * 100:.0f} %"
         f" over {wall:.1f} s wall"
     )

@@ -78,6 +78,7 @@ EXTRA_COLUMNS = (
     "thrust_norm_raw",
     "thrust_saturated",
     "latency_us",
+    "compute_us",
     "stale_attitude_s",
     "stale_load_s",
     "cable_rate_filt_x",
@@ -258,6 +259,7 @@ class OffboardApp:
         self.latencies_us: list[float] = []
         self.setpoint_times: list[float] = []
         self.mission_sp_times: list[float] = []
+        self.compute_us: list[float] = []  # step start → setpoint sent (mode machine + controller + encode)
         self.missed_cycles = 0
         self.steps = 0
         self.t_trip_mono: float | None = None
@@ -419,6 +421,7 @@ class OffboardApp:
     def _mission_step(self, state: CargoState, t_ms: int) -> None:
         from companion.runlog import make_row
 
+        t_start = time.monotonic()
         if self._t0_mission_s is None:
             self._t0_mission_s = state.t_s
         rel = dataclasses.replace(state, t_s=state.t_s - self._t0_mission_s)
@@ -440,6 +443,7 @@ class OffboardApp:
         t_sent = time.monotonic()
         lat_us = (t_sent - self._trigger_t_rx) * 1e6
         self.latencies_us.append(lat_us)
+        self.compute_us.append((t_sent - t_start) * 1e6)
         self.mission_sp_times.append(t_sent)
         self.steps += 1
         if sp.saturated and t_sent - self._sat_warn_t > 1.0:
@@ -457,6 +461,7 @@ class OffboardApp:
                 "thrust_norm_raw": sp.thrust_norm_raw,
                 "thrust_saturated": int(sp.saturated),
                 "latency_us": round(lat_us, 1),
+                "compute_us": round(self.compute_us[-1], 1),
                 "stale_attitude_s": round(stale["attitude"], 4),
                 "stale_load_s": round(stale["load"], 4),
                 "tilt_deg": tilt_deg(rel.uav_quat_wxyz),
@@ -825,6 +830,9 @@ class OffboardApp:
         if lat:
             out["latency_us_median"] = statistics.median(lat)
             out["latency_us_p99"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+            comp = sorted(self.compute_us)
+            out["compute_us_median"] = statistics.median(comp)
+            out["compute_us_p99"] = comp[min(len(comp) - 1, int(0.99 * len(comp)))]
         sp = self.mission_sp_times
         if len(sp) > 10 and sp[-1] > sp[0]:
             out["achieved_rate_hz"] = (len(sp) - 1) / (sp[-1] - sp[0])  # wall clock, mission only
