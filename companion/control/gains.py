@@ -95,8 +95,9 @@ class GainRule:
     on the autopilot path is PX4's attitude P + rate PID (sitl_sim.inner_loop with PX4's default
     MC_* gains: measured attitude step rise ≈ 0.2 s, i.e. ≈ 6–7 rad/s). So the cable loop sits at
     ≈ half that (3 rad/s) with ζ = 0.6 (the inner loop's lag adds phase; ζ ≥ 0.9 there oscillates),
-    the load position loop below it (2 rad/s, ζ = 1), the torque-level attitude law well above
-    (25 rad/s, ζ = 0.9) and the slack UAV position loop like the load's (2 rad/s, ζ = 1).
+    the load position loop below it (2 rad/s, ζ = 1; z, which acts through the thrust magnitude
+    only, 4 rad/s), the torque-level attitude law well above (25 rad/s, ζ = 0.9) and the slack UAV
+    position loop like the load's (2 rad/s, z 4 rad/s, ζ = 1).
     docs/control.md gives the scan behind these numbers and why the 10 rad/s cable loop suggested by
     NOTES.md only works at torque level."""
 
