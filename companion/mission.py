@@ -339,8 +339,12 @@ class _Ctx:
         line = node.start_mark.line + 1 if node is not None else None
         return MissionError(self.file, line, field, message)
 
-    def value(self, node: yaml.Node) -> Any:
-        return self.constructor.construct_object(node, deep=True)
+    def value(self, node: yaml.Node, field: str = "<yaml>") -> Any:
+        try:
+            return self.constructor.construct_object(node, deep=True)
+        except yaml.YAMLError as exc:  # e.g. an unknown !!tag
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise self.error(node, field, f"cannot read this value: {problem}") from None
 
 
 def _join(path: str, key: str) -> str:
@@ -407,7 +411,7 @@ class _Map:
         n = self.raw(key)
         if n is None:
             return default
-        v = self.ctx.value(n)
+        v = self.ctx.value(n, self.f(key))
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.ctx.error(n, self.f(key), f"expected an integer, got {_show(n)}")
         if not lo <= v <= hi:
@@ -426,7 +430,7 @@ class _Map:
         n = self.raw(key)
         if n is None:
             return default
-        v = self.ctx.value(n)
+        v = self.ctx.value(n, self.f(key))
         if not isinstance(v, bool):
             raise self.ctx.error(n, self.f(key), f"expected true or false, got {_show(n)}")
         return v
@@ -477,7 +481,7 @@ def _as_number(ctx: _Ctx, n: yaml.Node, field: str) -> float:
             " (quoted?)" if isinstance(n, yaml.ScalarNode) and _NUM_RE.match(str(n.value)) and n.value else ""
         )
         raise ctx.error(n, field, f"expected a number, got {_show(n)}{hint}")
-    x = float(ctx.value(n))
+    x = float(ctx.value(n, field))
     if not math.isfinite(x):
         raise ctx.error(n, field, f"must be finite, got {n.value}")
     return x
@@ -565,7 +569,7 @@ def _vehicle(ctx: _Ctx, top: _Map, mission_dir: Path) -> Any:
             if k.value in data or (k.value == "file" and "file" in lines):
                 raise ctx.error(k, f"vehicle.{k.value}", "duplicate key")
             lines[str(k.value)] = k.start_mark.line + 1
-            data[str(k.value)] = ctx.value(v)
+            data[str(k.value)] = ctx.value(v, f"vehicle.{k.value}")
         base: dict[str, Any] = {}
         if "file" in data:
             fnode = _node_at(n, ["file"])
@@ -662,7 +666,7 @@ def _controller(ctx: _Ctx, top: _Map, params: CargoParams) -> ControllerConfig:
                 continue
             if not isinstance(n, yaml.MappingNode):
                 raise ctx.error(n, f"controller.{key}", f"expected a mapping of gains, got {_kind(ctx, n)}")
-            given[k] = (ctx.value(n), n, f"controller.{key}")
+            given[k] = (ctx.value(n, f"controller.{key}"), n, f"controller.{key}")
     gm = _gains_module()
     resolved: dict[str, dict[str, Any]] = {}
     for k in CONTROLLER_TYPES:
@@ -909,7 +913,9 @@ def _track(ctx: _Ctx, phases: _Map, params: CargoParams) -> TrackPhase:
         tparams = {}
         if pn is not None and pn.tag != "tag:yaml.org,2002:null":
             pm = _Map(ctx, pn, "phases.track.trajectory.params", TRAJECTORY_TYPES[kind])
-            tparams = {k: ctx.value(v) for k, (_, v) in pm.items.items()}
+            tparams = {
+                k: ctx.value(v, f"phases.track.trajectory.params.{k}") for k, (_, v) in pm.items.items()
+            }
             # build it once from a nominal start to check every parameter now, with its line
             try:
                 make_trajectory(kind, tparams, (0.0, 0.0, 1.0))
@@ -1069,7 +1075,7 @@ def _montecarlo(ctx: _Ctx, top: _Map) -> MonteCarloConfig:
             raise ctx.error(pn, "montecarlo.perturb", f"expected a list out of {', '.join(PERTURBED)}")
         items = []
         for i, item in enumerate(pn.value):
-            v = ctx.value(item)
+            v = ctx.value(item, f"montecarlo.perturb[{i}]")
             if v not in PERTURBED:
                 raise ctx.error(
                     item, f"montecarlo.perturb[{i}]", f"must be one of {', '.join(PERTURBED)}, got {v!r}"

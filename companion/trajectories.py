@@ -512,7 +512,7 @@ def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3,
     - lemniscate: half_width_m (1), period_s (12), turns (1), ramp_s (2), heading_deg (0),
       yaw_mode (fixed | tangent).
     """
-    if kind not in TRAJECTORY_TYPES:
+    if not isinstance(kind, str) or kind not in TRAJECTORY_TYPES:
         raise TrajectoryError("type", f"unknown trajectory type {kind!r}; expected one of "
                               f"{', '.join(sorted(TRAJECTORY_TYPES))}")
     for key in params:
@@ -540,11 +540,11 @@ def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3,
         if relative:
             pts = [_add(p0, p) for p in pts]
         blend = params.get("kind", "min_snap")
-        if blend not in _BLENDS:
+        if not isinstance(blend, str) or blend not in _BLENDS:
             raise TrajectoryError("kind", f"must be one of {', '.join(sorted(_BLENDS))}, got {blend!r}")
         dwell = _positive(params.get("dwell_s", 0.0), "dwell_s", allow_zero=True)
         yaw_mode = params.get("yaw_mode", "fixed")
-        if yaw_mode not in ("fixed", "segment"):
+        if not isinstance(yaw_mode, str) or yaw_mode not in ("fixed", "segment"):
             raise TrajectoryError("yaw_mode", f"must be fixed or segment, got {yaw_mode!r}")
         if "durations_s" in params:
             if "speed_m_s" in params:
@@ -563,7 +563,7 @@ def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3,
     ramp = _positive(params.get("ramp_s", 2.0), "ramp_s", allow_zero=True)
     heading = math.radians(_number(params.get("heading_deg", 0.0), "heading_deg"))
     yaw_mode = params.get("yaw_mode", "fixed")
-    if yaw_mode not in ("fixed", "tangent"):
+    if not isinstance(yaw_mode, str) or yaw_mode not in ("fixed", "tangent"):
         raise TrajectoryError("yaw_mode", f"must be fixed or tangent, got {yaw_mode!r}")
     if kind == "circle":
         path = circle_path(_positive(params.get("radius_m", 1.0), "radius_m"))

@@ -1,0 +1,3 @@
+# expect: 3 link.real_hardware
+link:
+  real_hardware: !!python/name:os.system
