@@ -159,3 +159,41 @@ def test_mission_is_frozen():
     with pytest.raises(AttributeError):
         m.name = "y"  # type: ignore[misc]
     assert math.isfinite(m.limits.tilt_max_deg)
+
+
+def _leaves(d, path=()):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield from _leaves(v, (*path, i))
+    yield path
+
+
+_JUNK = ["abc", -1, 0, [1, 2], {"a": 1}, None, float("nan"), 1e300, True, "", [[1]], -1e-9]
+
+
+@pytest.mark.parametrize("source", ["paper_sim1", "delivery", "lemniscate"])
+def test_mutated_missions_never_leak_exceptions(source):
+    """Replace any one node of a shipped mission by junk: the loader either accepts it or raises
+    MissionError (one line), nothing else."""
+    import random
+
+    import yaml
+
+    base = yaml.safe_load((MISSIONS / f"{source}.yaml").read_text())
+    paths = [p for p in _leaves(base) if p]
+    rng = random.Random(1234)
+    for _ in range(100):
+        data = yaml.safe_load((MISSIONS / f"{source}.yaml").read_text())
+        path = rng.choice(paths)
+        node = data
+        for k in path[:-1]:
+            node = node[k]
+        node[path[-1]] = rng.choice(_JUNK)
+        text = yaml.safe_dump(data)
+        try:
+            mission_from_text(text, "mutant.yaml", MISSIONS)
+        except MissionError as e:
+            assert "\n" not in str(e) and str(e).startswith("mutant.yaml")
