@@ -55,8 +55,9 @@ def _mark_modes(ax: Any, changes: list[tuple[float, str]], label: bool, t: np.nd
         if i > 0:
             ax.axvline(ti, color="k", ls="--", lw=0.8)
         if label:
-            y = 1.0 + 0.07 * (i % 2)  # stagger labels so close mode changes stay readable
-            ax.text(ti, y, f" {m}", transform=ax.get_xaxis_transform(), fontsize=7, va="bottom")
+            # inside the axes, vertical, so close mode changes and the title stay readable
+            ax.text(ti, 0.98, f" {m}", transform=ax.get_xaxis_transform(), fontsize=6.5, va="top",
+                    ha="left", rotation=90, color="0.25")
 
 
 def _vec(cols: Mapping[str, np.ndarray], prefix: str, comps: tuple[str, ...] = _XYZ) -> np.ndarray:
@@ -99,6 +100,14 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
         raise PlotError(f"{csv_path}: no rows to plot")
     out = Path(out_dir) if out_dir is not None else run_dir
     out.mkdir(parents=True, exist_ok=True)
+    if title is None:  # name the run from its summary when there is one
+        try:
+            import json
+
+            sj = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+            title = ", ".join(str(sj[k]) for k in ("mission", "controller") if sj.get(k)) or None
+        except (OSError, ValueError):
+            title = None
     plt = _plt()
     t = cols["t_s"]
     modes = cols.get("mode", np.array([""] * len(t), dtype=object))
