@@ -269,3 +269,29 @@ def test_offboard_climb_then_loss_failsafe_hold_then_land(kind, run_async, pty_p
             assert any("Disarmed by landing" in t for _, _, t in sim.statustexts)
 
     run_async(main(), 90)
+
+
+def test_tcpin_link(run_async) -> None:
+    """tcpin: a TCP client connects, says HEARTBEAT, and gets the PX4 heartbeat and ACKs (a byte stream)."""
+    import asyncio
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    async def main() -> None:
+        async with SitlServer(SitlConfig(connect="tcpin://127.0.0.1:0", speed=4.0)) as sim:
+            reader, writer = await asyncio.open_connection("127.0.0.1", sim.local_address[1])
+            out: list[bytes] = []
+            mav = mavlink.MAVLink(type("S", (), {"write": lambda _s, b: out.append(bytes(b))})(), 255, 190)
+            parser = mavlink.MAVLink(None)
+            mav.heartbeat_send(6, 8, 0, 0, 0)
+            mav.command_long_send(1, 1, 512, 0, 148, *[NAN] * 6)
+            writer.write(b"".join(out))
+            await writer.drain()
+            seen: set[str] = set()
+            async with asyncio.timeout(10):
+                while not {"HEARTBEAT", "COMMAND_ACK", "AUTOPILOT_VERSION"} <= seen:
+                    for m in parser.parse_buffer(await reader.read(4096)) or []:
+                        seen.add(m.get_type())
+            writer.close()
+
+    run_async(main(), 30)
