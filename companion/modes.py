@@ -522,10 +522,12 @@ class ModeMachine:
         self._load_max_z = max(self._load_max_z, s.load_pos_enu_m[2])
         lifted = self._load_max_z - self._load_ground_z
         if lifted < rp.liftoff_m and (self._local(t) >= rp.liftoff_timeout_s or self._past_move(t) >= 0.0):
+            max_n = getattr(getattr(self.mission, "vehicle", None), "max_total_thrust_n", None)
+            of_max = f" of max {max_n:.2f} N" if isinstance(max_n, float) else ""
             self._to_set_down(
                 s,
                 f"abort: the load did not leave the ground within {rp.liftoff_timeout_s:g} s "
-                f"of Raise (rose {lifted:.3f} m, thrust {self._last_thrust_n:.2f} N): set down",
+                f"of Raise (rose {lifted:.3f} m, thrust {self._last_thrust_n:.2f} N{of_max}): set down",
                 abort=True,
             )
             return

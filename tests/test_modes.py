@@ -396,3 +396,36 @@ def test_setup_waits_for_attitude():
     pull = mm.transitions[1]
     assert pull.to_mode == PULL and pull.t_s == pytest.approx(4.2, abs=0.011)
     assert "attitude 0.0°" in pull.reason
+
+
+def test_too_heavy_load_on_the_plant_sets_down_and_lands():
+    """Integration: the real DQ controllers on sitl_sim's plant (torque path, thrust clamped at
+    the rotors' maximum) with a 2.5 kg load the UAV cannot lift: Raise aborts 2 s in, the UAV
+    sets down, releases and lands beside the load; the load never left the ground."""
+    import dataclasses
+    from pathlib import Path
+
+    from companion.control.factory import make_controller_set
+    from companion.mission import load_mission
+    from sitl_sim.physics import Plant
+
+    m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
+    mm = ModeMachine(m, make_controller_set("dq", m.params, m.controller.gains_for("dq")), m.params)
+    heavy = dataclasses.replace(m.vehicle, m_l_kg=2.5)
+    plant = Plant(heavy, 0.001)
+    plant.set_state(uav_pos_enu_m=m.scenario.uav_pos_enu_m, load_pos_enu_m=m.scenario.load_pos_enu_m)
+    max_load_z = 0.0
+    while plant.t_s < 30.0:
+        s = plant.state.as_cargo_state()
+        st = mm.step(s)
+        max_load_z = max(max_load_z, s.load_pos_enu_m[2])
+        if st.done:
+            break
+        plant.step_wrench(min(st.command.thrust_n, heavy.max_total_thrust_n), st.command.torque_flu_nm, 10)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, SETDOWN, RELEASE, LAND, DONE]
+    raise_t, abort = mm.transitions[2].t_s, mm.transitions[3]
+    assert abort.t_s - raise_t == pytest.approx(2.0, abs=0.011) and "did not leave the ground" in abort.reason
+    assert st.done and st.aborted and max_load_z < 1e-6
+    ps = plant.state
+    assert ps.uav_pos_enu_m[2] < 0.03
+    assert math.dist(ps.uav_pos_enu_m, ps.load_pos_enu_m) < m.params.cable_length_m
