@@ -434,15 +434,19 @@ class ModeMachine:
         return True
 
     def _slack_lost(self, s: CargoState, t: float) -> bool:
-        """Tension lost (cable shorter than l − tol for the dwell) → hover and land."""
+        """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an
+        intact cable cannot be (it broke, or the load state is wrong) — for the dwell → hover."""
         fs = self.mission.failsafes  # type: ignore[attr-defined]
         d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
         tol = fs.cable_slack_tol_m
-        if self._slack.update(t, d < self._l - tol, d < self._l - tol / HYSTERESIS):
+        off = abs(d - self._l)
+        if self._slack.update(t, off > tol, off > tol / HYSTERESIS):
+            if d < self._l:
+                what = f"|Tv−Tl| = {d:.3f} m < l − {tol:g} m"
+            else:
+                what = f"|Tv−Tl| = {d:.3f} m > l + {tol:g} m: cable broken or load state wrong"
             self._to_hover(
-                s,
-                f"abort: tension lost in {self._mode} (|Tv−Tl| = {d:.3f} m < l − {tol:g} m "
-                f"for {fs.cable_slack_dwell_s:g} s)",
+                s, f"abort: tension lost in {self._mode} ({what} for {fs.cable_slack_dwell_s:g} s)"
             )
             return True
         return False

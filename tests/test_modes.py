@@ -429,3 +429,33 @@ def test_too_heavy_load_on_the_plant_sets_down_and_lands():
     ps = plant.state
     assert ps.uav_pos_enu_m[2] < 0.03
     assert math.dist(ps.uav_pos_enu_m, ps.load_pos_enu_m) < m.params.cable_length_m
+
+
+def test_cable_cut_in_track_on_the_plant_hovers_and_lands():
+    """Integration: the cable snaps 2 s into Track (sitl_sim Plant.cut_cable). The load falls; the
+    machine sees the cable short for the dwell, hovers, and lands (the load already lies on the
+    ground, so no set-down)."""
+    from pathlib import Path
+
+    from companion.control.factory import make_controller_set
+    from companion.mission import load_mission
+    from sitl_sim.physics import Plant
+
+    m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
+    mm = ModeMachine(m, make_controller_set("dq", m.params, m.controller.gains_for("dq")), m.params)
+    plant = Plant(m.vehicle, 0.001)
+    plant.set_state(uav_pos_enu_m=m.scenario.uav_pos_enu_m, load_pos_enu_m=m.scenario.load_pos_enu_m)
+    cut_at = None
+    while plant.t_s < 40.0:
+        s = plant.state.as_cargo_state()
+        st = mm.step(s)
+        if st.mode == TRACK and cut_at is None and s.t_s >= mm.transitions[-1].t_s + 2.0:
+            plant.cut_cable()
+            cut_at = s.t_s
+        if st.done:
+            break
+        plant.step_wrench(st.command.thrust_n, st.command.torque_flu_nm, 10)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOVER, LAND, DONE]
+    hover = mm.transitions[4]
+    assert "tension lost" in hover.reason and 0.0 < hover.t_s - cut_at < 0.5
+    assert st.done and st.aborted and plant.state.uav_pos_enu_m[2] < 0.03
