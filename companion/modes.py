@@ -177,7 +177,6 @@ class ModeMachine:
         self._load_max_z = -math.inf
         self._setup_target: Vec3 = (0.0, 0.0, 0.0)
         self._landed = False
-        self._last_ref: Reference | None = None
         self._handlers: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
             PULL: self._guard_pull,
@@ -209,8 +208,10 @@ class ModeMachine:
     def request_abort(self, reason: str) -> None:
         """Ask for the abort path (Hover, then set the load down if it hangs, then Land) at the
         next step; a failsafe's entry point. Ignored (beyond being recorded) once on the abort
-        path, landing or done, so a failsafe may call it every cycle."""
-        if self._abort_path or self._mode in (LAND, DONE):
+        path or landing, so a failsafe may call it every cycle; ignored entirely once done."""
+        if self._mode == DONE:
+            return
+        if self._abort_path or self._mode == LAND:
             self._aborted = True
             self._reason = f"abort requested while in {self._mode}: {reason}"
             return
@@ -228,7 +229,6 @@ class ModeMachine:
         else:
             cmd = self._controller.update(state, ref)
         self._last_thrust_n = cmd.thrust_n
-        self._last_ref = ref
         return ModeStep(t, self._mode, ref, cmd, self._mode == DONE, self._aborted, self._reason)
 
     # ----------------------------------------------------------------------------------------
