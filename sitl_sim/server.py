@@ -396,9 +396,19 @@ class SitlServer:
             await asyncio.sleep(max(0.0, delay))
 
     async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
-        # the clock starts with the first message from a client
+        # the clock starts with the first message from a client; until then the HEARTBEAT is
+        # repeated every wall second (same sequence number, so runs stay byte-identical)
         while not self._stopping and not self._pending:
-            data = await self.transport.recv()  # type: ignore[union-attr]
+            try:
+                async with asyncio.timeout(1.0):
+                    data = await self.transport.recv()  # type: ignore[union-attr]
+            except TimeoutError:
+                seq = self._mav.seq
+                self._mav.seq = (seq - 1) % 256
+                self._send_heartbeat()
+                self._mav.seq = seq
+                self._flush_tx()
+                continue
             self._parse(data)
         wall_per_tick = self.tick_s
         while not self._stopping:

@@ -35,7 +35,9 @@ async def scripted_flight(mav_client, periods: int) -> tuple[list[bytes], SitlSe
     """A deterministic client: answer every burst; OFFBOARD at period 20, arm at 130, climb."""
     async with lockstep_session(mav_client) as (sim, c):
         received: list[bytes] = []
-        i = 0
+        # record from the first burst on (before the clock starts the sim may repeat its HEARTBEAT)
+        first = await c.wait(lambda m: m.get_type() == "ATTITUDE_QUATERNION", 5, start=0)
+        i = c.messages.index(first)
         for k in range(periods):
             st = await c.wait(lambda m: m.get_type() == "SYSTEM_TIME", 5, start=i)
             j = c.messages.index(st, i) + 1
@@ -122,3 +124,30 @@ def test_lockstep_falls_back_to_real_time_and_resumes(run_async, mav_client) -> 
             assert sim.lockstep_timeouts == 1
 
     run_async(main(), 60)
+
+
+def test_lockstep_heartbeat_repeats_until_a_client_speaks(run_async, mav_client) -> None:
+    """A client that comes up after the simulator and waits for a HEARTBEAT first still connects."""
+    import asyncio
+    import socket
+
+    async def main() -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        s.close()  # the simulator sends here before anybody listens: its first HEARTBEAT is lost
+        cfg = dataclasses.replace(BASE, connect=f"udpout://127.0.0.1:{port}")
+        async with SitlServer(cfg) as sim:
+            async with asyncio.timeout(5):  # HEARTBEAT + HOME sent (the clock is not running: no ticks)
+                while sim.tx_messages < 2:
+                    await asyncio.sleep(0)
+            tr = await open_transport(f"udpin://127.0.0.1:{port}")
+            async with mav_client(tr) as c:
+                hb = await c.wait(lambda m: m.get_type() == "HEARTBEAT", 5, start=0)
+                assert hb.custom_mode == (4 << 16) | (3 << 24)
+                c.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
+                await c.flush()
+                st = await c.wait(lambda m: m.get_type() == "SYSTEM_TIME", 5, start=0)
+                assert st.time_boot_ms == 0 and sim.t_s == 0.0
+
+    run_async(main(), 30)
