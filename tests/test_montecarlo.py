@@ -183,3 +183,26 @@ def test_montecarlo_figures(sim1, tmp_path: Path) -> None:
     assert sorted(Path(p).name for p in res["figures"]) == ["mc_comparison.png", "mc_l2_norm.png"]
     for p in res["figures"]:
         assert Path(p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_montecarlo_small(tmp_path: Path, capsys) -> None:
+    from companion.cli import main
+
+    rc = main(["montecarlo", str(MISSIONS / "paper_sim1.yaml"), "--runs", "2", "--controllers",
+               "dq,geometric", "--seed", "3", "--workers", "1", "--out", str(tmp_path), "--no-plots",
+               "--no-progress"])
+    out = capsys.readouterr().out
+    res = json.loads((tmp_path / MONTECARLO_JSON).read_text())
+    ok = all(res["per_controller"][c]["completed"] == 2 for c in ("dq", "geometric"))
+    assert rc == (0 if ok else 1)
+    assert "paired l2_err_m_s05 (dq - geometric)" in out
+
+
+@pytest.mark.parametrize("args", [["--runs", "0"], ["--controllers", "dq,pid"], ["--controllers", "dq,dq"]])
+def test_cli_montecarlo_bad_args_exit_2(args, capsys) -> None:
+    from companion.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["montecarlo", str(MISSIONS / "paper_sim1.yaml"), *args])
+    assert exc.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err

@@ -254,3 +254,34 @@ def test_simulate_draws_the_three_figures(sim1, tmp_path: Path) -> None:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(PlotError, match=r"no run\.csv"):
         plot_run(tmp_path / "nothing-here")
+
+
+def test_cli_simulate_prints_transitions_and_exits_0(tmp_path: Path, capsys) -> None:
+    from companion.cli import main
+
+    rc = main(["simulate", str(MISSIONS / "paper_sim1.yaml"), "--out", str(tmp_path / "run"), "--no-plots",
+               "--attitude-path", "torque"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    for mode in ("Setup", "Pull", "Raise", "Track"):
+        assert mode in out
+    assert "load position error max" in out
+    s = json.loads((tmp_path / "run" / SUMMARY_NAME).read_text())
+    assert s["completed"] is True and s["attitude_path"] == "torque"
+    assert not list((tmp_path / "run").glob("*.png"))
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["missing.yaml"], "no such mission file"),
+    (["{bad}", "--seed", "1"], "phases.raise.profile"),
+])
+def test_cli_simulate_bad_input_is_one_line_exit_2(tmp_path: Path, capsys, args, needle) -> None:
+    from companion.cli import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nphases:\n  raise:\n    profile: sine\n")
+    args = [str(bad) if a == "{bad}" else str(tmp_path / a) if a.endswith(".yaml") else a for a in args]
+    rc = main(["simulate", *args, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
