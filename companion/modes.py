@@ -41,7 +41,15 @@ from dataclasses import dataclass
 
 from companion.control.base import Controller, ControllerSet
 from companion.state import CargoParams, CargoState, Command, Reference, Vec3
-from companion.trajectories import MIN_SNAP_PEAK, Hold, PaperRaise, Trajectory, Waypoints, make_trajectory
+from companion.trajectories import (
+    MIN_SNAP_PEAK,
+    Hold,
+    PaperRaise,
+    Trajectory,
+    Waypoints,
+    blend_yaw_from,
+    make_trajectory,
+)
 
 __all__ = [
     "DONE",
@@ -264,7 +272,8 @@ class ModeMachine:
         self._controller = controller
         self._mode = mode
         self._t_enter = t
-        self._traj = traj
+        # a trajectory whose own yaw starts elsewhere (tangent yaw) joins the current yaw smoothly
+        self._traj = blend_yaw_from(traj, self._yaw) if self.transitions[:-1] else traj
         self._guard = DwellGuard(self._dwell_for(mode))
         self._slack.reset()
         self._reason = reason
@@ -400,6 +409,8 @@ class ModeMachine:
         mode = self._mode
         if mode == DONE:
             return
+        # the yaw every new phase starts from: the current reference's
+        self._yaw = self._ref_now(t).yaw_rad
         if self._pending_abort is not None:
             reason, self._pending_abort = self._pending_abort, None
             self._to_hover(s, f"abort: {reason}")

@@ -33,6 +33,7 @@ analytic). No I/O, no numpy needed: plain floats are faster for single samples.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -49,6 +50,8 @@ __all__ = [
     "Trajectory",
     "TrajectoryError",
     "Waypoints",
+    "YawBlend",
+    "blend_yaw_from",
     "circle_path",
     "lemniscate_path",
     "make_trajectory",
@@ -166,13 +169,15 @@ class PaperRaise:
     target: str = "load"
 
     @staticmethod
-    def literal(start_pos_enu_m: Vec3, v_peak_m_s: float = 0.5, duration_s: float = 3.0,
-                yaw_rad: float = 0.0) -> PaperRaise:
+    def literal(
+        start_pos_enu_m: Vec3, v_peak_m_s: float = 0.5, duration_s: float = 3.0, yaw_rad: float = 0.0
+    ) -> PaperRaise:
         return PaperRaise(start_pos_enu_m, 2.0 * v_peak_m_s * duration_s / math.pi, duration_s, yaw_rad)
 
     @staticmethod
-    def cosine(start_pos_enu_m: Vec3, height_m: float, duration_s: float = 3.0,
-               yaw_rad: float = 0.0) -> PaperRaise:
+    def cosine(
+        start_pos_enu_m: Vec3, height_m: float, duration_s: float = 3.0, yaw_rad: float = 0.0
+    ) -> PaperRaise:
         return PaperRaise(start_pos_enu_m, height_m, duration_s, yaw_rad)
 
     def _derivs(self, t: float) -> Derivs:
@@ -299,8 +304,14 @@ class Waypoints:
             raise TrajectoryError("durations_s", "every duration must be > 0")
 
     @staticmethod
-    def from_speed(start_pos_enu_m: Vec3, points_enu_m: Sequence[Vec3], speed_m_s: float,
-                   kind: str = "min_snap", min_duration_s: float = 0.5, **kw: Any) -> Waypoints:
+    def from_speed(
+        start_pos_enu_m: Vec3,
+        points_enu_m: Sequence[Vec3],
+        speed_m_s: float,
+        kind: str = "min_snap",
+        min_duration_s: float = 0.5,
+        **kw: Any,
+    ) -> Waypoints:
         """Durations so that each segment's peak speed is `speed_m_s` (not below `min_duration_s`)."""
         if kind not in _BLENDS:
             raise TrajectoryError("kind", f"must be one of {sorted(_BLENDS)}, got {kind!r}")
@@ -366,8 +377,13 @@ def circle_path(radius_m: float) -> PathFn:
     def f(th: float) -> Derivs:
         c, s = math.cos(th), math.sin(th)
         r = radius_m
-        return ((r * (c - 1.0), r * s, 0.0), (-r * s, r * c, 0.0), (-r * c, -r * s, 0.0),
-                (r * s, -r * c, 0.0), (r * c, r * s, 0.0))
+        return (
+            (r * (c - 1.0), r * s, 0.0),
+            (-r * s, r * c, 0.0),
+            (-r * c, -r * s, 0.0),
+            (r * s, -r * c, 0.0),
+            (r * c, r * s, 0.0),
+        )
 
     return f
 
@@ -379,8 +395,13 @@ def lemniscate_path(half_width_m: float) -> PathFn:
         a = half_width_m
         s1, c1 = math.sin(th), math.cos(th)
         s2, c2 = math.sin(2 * th), math.cos(2 * th)
-        return ((a * s1, 0.5 * a * s2, 0.0), (a * c1, a * c2, 0.0), (-a * s1, -2 * a * s2, 0.0),
-                (-a * c1, -4 * a * c2, 0.0), (a * s1, 8 * a * s2, 0.0))
+        return (
+            (a * s1, 0.5 * a * s2, 0.0),
+            (a * c1, a * c2, 0.0),
+            (-a * s1, -2 * a * s2, 0.0),
+            (-a * c1, -4 * a * c2, 0.0),
+            (a * s1, 8 * a * s2, 0.0),
+        )
 
     return f
 
@@ -419,8 +440,11 @@ class PathTrajectory:
         if not self.period_s > 0 or not self.turns > 0:
             raise TrajectoryError("period_s", "period_s and turns must be > 0")
         if not 0.0 <= self.ramp_s <= self.turns * self.period_s:
-            raise TrajectoryError("ramp_s", f"must be between 0 and turns * period_s = "
-                                  f"{self.turns * self.period_s:g} s, got {self.ramp_s:g}")
+            raise TrajectoryError(
+                "ramp_s",
+                f"must be between 0 and turns * period_s = "
+                f"{self.turns * self.period_s:g} s, got {self.ramp_s:g}",
+            )
         if self.yaw_mode not in ("fixed", "tangent"):
             raise TrajectoryError("yaw_mode", f"must be fixed or tangent, got {self.yaw_mode!r}")
 
@@ -471,13 +495,55 @@ class PathTrajectory:
 
 
 # ---------------------------------------------------------------------------------------------
+# Yaw blending
+
+
+@dataclass(frozen=True, slots=True)
+class YawBlend:
+    """`inner` with its yaw reference blended in from `inner`'s start yaw + `delta_rad`: the yaw
+    offset decays from delta_rad to 0 over `blend_s` with a min-snap profile, so a trajectory whose
+    own yaw starts elsewhere (yaw_mode tangent) joins the previous yaw without a step."""
+
+    inner: Trajectory
+    delta_rad: float
+    blend_s: float
+
+    @property
+    def duration_s(self) -> float:
+        return self.inner.duration_s
+
+    def sample(self, t_s: float) -> Reference:
+        r = self.inner.sample(t_s)
+        if t_s >= self.blend_s:
+            return r
+        u = max(0.0, t_s / self.blend_s)
+        s0, s1, _, _, _ = _min_snap(u)
+        return dataclasses.replace(
+            r,
+            yaw_rad=r.yaw_rad + self.delta_rad * (1.0 - s0),
+            yaw_rate_rad_s=r.yaw_rate_rad_s - self.delta_rad * s1 / self.blend_s,
+        )
+
+
+def blend_yaw_from(traj: Trajectory, yaw_rad: float, max_rate_rad_s: float = 1.0) -> Trajectory:
+    """`traj` starting at yaw `yaw_rad` (wrapped to the shorter way) and blending into its own yaw,
+    with a peak extra yaw rate of `max_rate_rad_s` (blend at least 0.5 s); `traj` itself when its
+    yaw already starts there."""
+    delta = math.remainder(yaw_rad - traj.sample(0.0).yaw_rad, 2.0 * math.pi)
+    if abs(delta) < 1e-9:
+        return traj
+    return YawBlend(traj, delta, max(0.5, MIN_SNAP_PEAK * abs(delta) / max_rate_rad_s))
+
+
+# ---------------------------------------------------------------------------------------------
 # Factory
 
 TRAJECTORY_TYPES: dict[str, frozenset[str]] = {
     "paper_table1": frozenset({"duration_s", "v_peak_m_s"}),
     "hold": frozenset({"duration_s"}),
-    "waypoints": frozenset({"points_enu_m", "relative", "kind", "speed_m_s", "durations_s", "dwell_s",
-                            "yaw_mode"}),
+    "waypoints": frozenset(
+        {"points_enu_m", "relative", "kind", "speed_m_s", "durations_s", "dwell_s", "yaw_mode"}
+    ),
     "circle": frozenset({"radius_m", "period_s", "turns", "ramp_s", "heading_deg", "yaw_mode"}),
     "lemniscate": frozenset({"half_width_m", "period_s", "turns", "ramp_s", "heading_deg", "yaw_mode"}),
 }
@@ -495,8 +561,13 @@ def _rotate_path(path: PathFn, heading_rad: float) -> PathFn:
     return f
 
 
-def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3, start_yaw_rad: float = 0.0,
-                    target: str = "load") -> Trajectory:
+def make_trajectory(
+    kind: str,
+    params: Mapping[str, Any],
+    start_pos_enu_m: Vec3,
+    start_yaw_rad: float = 0.0,
+    target: str = "load",
+) -> Trajectory:
     """Build a trajectory of `kind` starting exactly at `start_pos_enu_m`.
 
     Raises `TrajectoryError(field, message)` for unknown kinds, unknown or invalid parameters.
@@ -513,20 +584,28 @@ def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3,
       yaw_mode (fixed | tangent).
     """
     if not isinstance(kind, str) or kind not in TRAJECTORY_TYPES:
-        raise TrajectoryError("type", f"unknown trajectory type {kind!r}; expected one of "
-                              f"{', '.join(sorted(TRAJECTORY_TYPES))}")
+        raise TrajectoryError(
+            "type", f"unknown trajectory type {kind!r}; expected one of {', '.join(sorted(TRAJECTORY_TYPES))}"
+        )
     for key in params:
         if key not in TRAJECTORY_TYPES[kind]:
-            raise TrajectoryError(str(key), f"unknown parameter for {kind} (allowed: "
-                                  f"{', '.join(sorted(TRAJECTORY_TYPES[kind]))})")
+            raise TrajectoryError(
+                str(key),
+                f"unknown parameter for {kind} (allowed: {', '.join(sorted(TRAJECTORY_TYPES[kind]))})",
+            )
     p0 = start_pos_enu_m
     if kind == "paper_table1":
-        return PaperTrack(p0, _positive(params.get("duration_s", 6.0), "duration_s"),
-                          _vec3(params.get("v_peak_m_s", [1.0, 0.5, 0.5]), "v_peak_m_s"),
-                          start_yaw_rad, target)
+        return PaperTrack(
+            p0,
+            _positive(params.get("duration_s", 6.0), "duration_s"),
+            _vec3(params.get("v_peak_m_s", [1.0, 0.5, 0.5]), "v_peak_m_s"),
+            start_yaw_rad,
+            target,
+        )
     if kind == "hold":
-        return Hold(p0, _positive(params.get("duration_s", 5.0), "duration_s", allow_zero=True),
-                    start_yaw_rad, target)
+        return Hold(
+            p0, _positive(params.get("duration_s", 5.0), "duration_s", allow_zero=True), start_yaw_rad, target
+        )
     if kind == "waypoints":
         if "points_enu_m" not in params:
             raise TrajectoryError("points_enu_m", "required for waypoints")
@@ -555,8 +634,9 @@ def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3,
             durs = tuple(_positive(d, f"durations_s[{i}]") for i, d in enumerate(raw_d))
             return Waypoints(p0, tuple(pts), durs, blend, dwell, start_yaw_rad, yaw_mode, target)
         speed = _positive(params.get("speed_m_s", 0.5), "speed_m_s")
-        return Waypoints.from_speed(p0, pts, speed, blend, dwell_s=dwell, yaw_rad=start_yaw_rad,
-                                    yaw_mode=yaw_mode, target=target)
+        return Waypoints.from_speed(
+            p0, pts, speed, blend, dwell_s=dwell, yaw_rad=start_yaw_rad, yaw_mode=yaw_mode, target=target
+        )
     # circle / lemniscate
     period = _positive(params.get("period_s", 8.0 if kind == "circle" else 12.0), "period_s")
     turns = _positive(params.get("turns", 1.0), "turns")
@@ -569,5 +649,6 @@ def make_trajectory(kind: str, params: Mapping[str, Any], start_pos_enu_m: Vec3,
         path = circle_path(_positive(params.get("radius_m", 1.0), "radius_m"))
     else:
         path = lemniscate_path(_positive(params.get("half_width_m", 1.0), "half_width_m"))
-    return PathTrajectory(p0, _rotate_path(path, heading), period, turns, ramp, start_yaw_rad, yaw_mode,
-                          target)
+    return PathTrajectory(
+        p0, _rotate_path(path, heading), period, turns, ramp, start_yaw_rad, yaw_mode, target
+    )

@@ -385,6 +385,11 @@ def test_shipped_missions_mode_order(name, expected):
     mm = ModeMachine(m, cs, m.params)
     steps = run(mm, World(tau_s=0.2), m.sim.duration_max_s)  # slow enough for the step Setup of literal
     assert modes_of(mm) == expected and steps[-1].done and not steps[-1].aborted
+    # the yaw reference never steps (tangent-yaw trajectories are blended in) and its rate is
+    # consistent with it
+    for a, b in itertools.pairwise(steps):
+        dyaw = math.remainder(b.reference.yaw_rad - a.reference.yaw_rad, 2 * math.pi)
+        assert abs(dyaw - 0.5 * DT * (a.reference.yaw_rate_rad_s + b.reference.yaw_rate_rad_s)) < 2e-3, b.t_s
 
 
 def test_setup_waits_for_attitude():

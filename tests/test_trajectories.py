@@ -251,3 +251,21 @@ def test_closed_curve_properties(kind, size, period, turns, heading):
     for t in np.linspace(0, tr.duration_s, 50):
         p = np.subtract(tr.sample(t).pos_enu_m, P0)
         assert abs(p[2]) < 1e-12 and np.linalg.norm(p) <= 2 * size + 1e-9
+
+
+def test_yaw_blend():
+    from companion.trajectories import YawBlend, blend_yaw_from
+
+    tr = make_trajectory("lemniscate", {"yaw_mode": "tangent"}, P0)
+    assert tr.sample(0.0).yaw_rad == pytest.approx(math.pi / 4)
+    b = blend_yaw_from(tr, -3.0)  # wraps the shorter way: −3 − π/4 + 2π ≈ 2.5 rad
+    assert isinstance(b, YawBlend) and b.delta_rad == pytest.approx(2 * math.pi - 3.0 - math.pi / 4)
+    assert math.remainder(b.sample(0.0).yaw_rad + 3.0, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+    check_fd(b, np.linspace(0.01, b.blend_s + 1.0, 30))
+    # after the blend it is the inner trajectory; peak extra yaw rate 1 rad/s
+    assert b.sample(b.blend_s + 0.1) == tr.sample(b.blend_s + 0.1)
+    extra = [
+        abs(b.sample(t).yaw_rate_rad_s - tr.sample(t).yaw_rate_rad_s) for t in np.linspace(0, b.blend_s, 200)
+    ]
+    assert max(extra) == pytest.approx(1.0, rel=1e-3)
+    assert blend_yaw_from(tr, math.pi / 4) is tr
