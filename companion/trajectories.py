@@ -23,6 +23,8 @@ Contents:
   constant rate and back with a C³ (septic smoothstep) rate profile, so the trajectory starts
   and ends at rest and its snap is continuous. Derivatives by Faà di Bruno's formula from the
   curve's analytic θ-derivatives.
+- `YawBlend` / `blend_yaw_from(traj, yaw)`: a trajectory whose yaw reference starts at `yaw` and
+  blends into its own (min-snap, ≤ 1 rad/s extra), so the yaw never steps between phases.
 - `make_trajectory(kind, params, start_pos_enu_m, start_yaw_rad)`: the factory the mission
   loader and the mode machine use; every trajectory starts exactly at `start_pos_enu_m`.
 
