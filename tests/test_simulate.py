@@ -285,3 +285,48 @@ def test_cli_simulate_bad_input_is_one_line_exit_2(tmp_path: Path, capsys, args,
     err = capsys.readouterr().err
     assert rc == 2
     assert needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_sigterm_mid_run_closes_the_log(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    mission = tmp_path / "long.yaml"
+    mission.write_text("name: long\nphases:\n  hold:\n    duration_s: 500\nsim:\n  duration_max_s: 1000\n")
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "companion.cli", "simulate", str(mission), "--out", str(out), "--no-plots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+    def logged_t() -> float:
+        try:
+            lines = (out / CSV_NAME).read_text().splitlines()
+        except OSError:
+            return -1.0
+        # the last line may be partial: take the one before it
+        return float(lines[-2].split(",")[0]) if len(lines) > 2 else -1.0
+
+    try:
+        deadline = time.monotonic() + 60.0
+        # wait (bounded) until the run is well into the mission: rows on disk past t = 15 s (Hold)
+        while time.monotonic() < deadline and proc.poll() is None and logged_t() < 15.0:
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    s = json.loads((out / SUMMARY_NAME).read_text())
+    assert s["completed"] is False and s["reason"] == "interrupted"
+    assert s["phases"][-1]["mode"] == "Hold"
+    with open(out / CSV_NAME, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert all(len(r) == len(COLUMNS) for r in rows)
+    assert len(rows) - 1 == s["rows"]

@@ -5,7 +5,8 @@
 
 Writes run.csv, summary.json and the figures to DIR (default runs/simulate-<mission>-<controller>/),
 prints the mode transitions with their times and the key metrics. Exit 0 if the mission
-completed, 1 if not, 2 for bad input (one line on stderr).
+completed, 1 if not, 2 for bad input (one line on stderr), 130 on Ctrl-C or SIGTERM (the log is
+closed and summary.json says completed: false, reason "interrupted").
 """
 
 from __future__ import annotations
@@ -70,6 +71,12 @@ def run(args: argparse.Namespace) -> int:
     controller = args.controller or mission.controller.type
     name = getattr(mission, "name", None) or Path(args.mission).stem
     out_dir = Path(args.out) if args.out else Path("runs") / f"simulate-{name}-{controller}"
+    import signal
+
+    def _terminate(signum: int, frame: Any) -> None:  # SIGTERM: stop like Ctrl-C, logs closed
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         result = simulate(mission, controller, seed=args.seed, attitude_path=args.attitude_path,
                           out_dir=out_dir, plots=not args.no_plots)
@@ -83,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"companion simulate: simulation failed: {type(exc).__name__}: {exc} "
               f"(partial log in {out_dir})", file=sys.stderr)
         return 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     path = result.summary.get("attitude_path")
     print(f"mission {name}, controller {controller}, attitude path {path}, seed {args.seed}")
     print_summary(result.summary, out_dir)
