@@ -29,6 +29,7 @@ from companion.tlog import TlogWriter, read_tlog
 
 MISSION = Path(__file__).parent.parent / "config" / "missions" / "paper_sim1.yaml"
 P_MS = 10
+ARM_DENIED_TEXT = "Arming denied: Resolve system health failures first; this text is long enough to chunk"
 
 
 @dataclass
@@ -38,6 +39,8 @@ class FakePx4:
     blackout_after: int | None = None  # periods after arming from which nothing is sent any more
     k_armed: int | None = None
     identifies_as_sim: bool = True  # answers sitl-sim's SIM_* parameters
+    offboard_refusals: int = 0  # first N OFFBOARD requests: ACCEPTED then TEMPORARILY_REJECTED, mode kept
+    arm_denials: int = 0  # first N arm requests: DENIED with a STATUSTEXT
     switch_k: int | None = None
     blackout_at: int | None = None
     main_mode: int = 4
@@ -115,6 +118,20 @@ class FakePx4:
             if name in vals:
                 self.send(self.mav.param_value_encode(name.encode(), vals[name], 9, len(vals), 0))
         elif kind == "COMMAND_LONG":
+            if m.command == 176 and int(m.param2) == 6 and self.offboard_refusals > 0:
+                # what a real PX4 did: two ACKs for one command, the first ACCEPTED; mode unchanged
+                self.offboard_refusals -= 1
+                self.send(self.mav.command_ack_encode(176, 0, 0, 0, 0, 0))
+                self.send(self.mav.command_ack_encode(176, 1, 0, 0, 0, 0))
+                self.heartbeat()
+                return False
+            if m.command == 400 and m.param1 == 1.0 and self.arm_denials > 0:
+                self.arm_denials -= 1
+                text = ARM_DENIED_TEXT
+                for seq, i in enumerate(range(0, len(text), 50)):
+                    self.send(self.mav.statustext_encode(3, text[i : i + 50].encode(), 7, seq))
+                self.send(self.mav.command_ack_encode(400, 2, 0, 0, 0, 0))
+                return False
             if m.command == 400:
                 ok = self.main_mode == 6 and self.setpoints >= 100
                 result = 0 if ok else 1
@@ -359,3 +376,29 @@ def test_unknown_vehicle_needs_the_real_hardware_flag(tmp_path, run_async):
     res, fake = run_async(go(True), timeout_s=30)
     # with the flag it flies (the stand-in is not in lockstep for an unknown vehicle: real-time path)
     assert res.exit_code == appmod.EXIT_COMPLETED, res.reason
+
+
+def test_duplicate_acks_and_denials_are_judged_by_heartbeat_with_bounded_retries(tmp_path, run_async):
+    result, fake, _app, _machine, lines = run_async(
+        fly(tmp_path, offboard_refusals=1, arm_denials=1), timeout_s=30
+    )
+    assert result.exit_code == appmod.EXIT_COMPLETED, (result.reason, lines)
+    # the ACCEPTED first ACK did not fool it: it retried OFFBOARD once, and arming once
+    offboard_reqs = [
+        m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176 and m.param2 == 6
+    ]
+    arm_reqs = [m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 400 and m.param1 == 1]
+    assert len(offboard_reqs) >= 2 and len(arm_reqs) >= 2
+    assert any("offboard: attempt 1/3" in ln and "still shows HOLD" in ln for ln in lines)
+    # the chunked STATUSTEXT arrives joined, as one line, and is quoted in the arm message
+    full = ARM_DENIED_TEXT
+    assert f"vehicle: {full}" in lines
+    assert any(ln.startswith("arm: attempt 1/3: ACK DENIED") and full in ln for ln in lines)
+
+
+def test_offboard_never_granted_gives_a_clear_error(tmp_path, run_async):
+    result, fake, _app, _machine, _lines = run_async(fly(tmp_path, offboard_refusals=99), timeout_s=30)
+    assert result.exit_code == appmod.EXIT_ERROR
+    assert "refused OFFBOARD after retries" in result.reason
+    assert not fake.armed
+    assert len([m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176]) == 3
