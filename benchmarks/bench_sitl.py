@@ -9,6 +9,7 @@
    of the sim process (from /proc, user+system) as a fraction of one core.
 2. Lockstep closed loop at 100 Hz with a trivial client (P on altitude, one setpoint per
    burst): real-time factor = sim seconds / wall seconds (target >= 20), CPU of both processes.
+3. The same loop in one process over the in-memory pair (no scheduling between processes).
 """
 
 from __future__ import annotations
@@ -237,6 +238,46 @@ async def lockstep(sim_seconds: float, physics_dt: float) -> None:
         tr.close()
 
 
+async def lockstep_in_process(sim_seconds: float, physics_dt: float) -> None:
+    """The same closed loop with the simulator in this process over the in-memory pair: what the
+    two sides cost without the operating system's scheduling between two processes."""
+    from companion.link.transport import memory_pair
+    from sitl_sim.server import SitlConfig, SitlServer
+
+    a, b = memory_pair()
+    cfg = SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, physics_dt_s=physics_dt)
+    c = Client(b)
+    async with SitlServer(cfg, transport=a) as sim:
+        c.mav.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
+        c.flush()
+        n_periods = int(sim_seconds * 100)
+        k = 0
+        w0 = time.perf_counter()
+        pending_cmds = {110: (176, 1, 6), 111: (400, 1)}
+        while k < n_periods:
+            data = await asyncio.wait_for(b.recv(), timeout=10)
+            for m in c.parser.parse_buffer(data) or []:
+                c.latest[m.get_type()] = m
+                if m.get_type() == "SYSTEM_TIME":
+                    if k in pending_cmds:
+                        cmd, *p = pending_cmds[k]
+                        c.mav.send(c.mav.command_long_encode(1, 1, cmd, 0, *p, *[NAN] * (7 - len(p))))
+                    thr = thrust_for(c, 1.5, 0.41) if k > 111 else 0.0
+                    c.mav.send(
+                        c.mav.set_attitude_target_encode(
+                            m.time_boot_ms, 1, 1, 7, list(Q_LEVEL_EAST), 0, 0, 0, thr
+                        )
+                    )
+                    c.flush()
+                    k += 1
+        wall = time.perf_counter() - w0
+        print(
+            f"lockstep 100 Hz in one process (memory pair): {n_periods / 100:.0f} s sim in {wall:.2f} s "
+            f"wall: real-time factor {n_periods / 100 / wall:.1f}x; "
+            f"altitude {sim.plant.state.uav_pos_enu_m[2]:.2f} m"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0, help="real-time measurement, wall seconds (60)")
@@ -245,6 +286,7 @@ def main() -> None:
     args = ap.parse_args()
     asyncio.run(realtime(args.duration, args.physics_dt))
     asyncio.run(lockstep(args.lockstep_seconds, args.physics_dt))
+    asyncio.run(lockstep_in_process(args.lockstep_seconds, args.physics_dt))
 
 
 if __name__ == "__main__":
