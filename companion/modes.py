@@ -34,7 +34,6 @@ from the measured UAV position.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -156,6 +155,10 @@ def _angle_deg(q: tuple[float, float, float, float], r: tuple[float, float, floa
     return math.degrees(2.0 * math.acos(min(1.0, c)))
 
 
+def _inside(p: Vec3, lo: Vec3, hi: Vec3) -> bool:
+    return lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and lo[2] <= p[2] <= hi[2]
+
+
 def _level_quat(yaw: float) -> tuple[float, float, float, float]:
     return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
 
@@ -231,7 +234,18 @@ class ModeMachine:
             self._start(state)
         else:
             self._update(state)
-        ref = dataclasses.replace(self._traj.sample(t - self._t_enter), t_s=t)
+        r = self._traj.sample(t - self._t_enter)
+        ref = Reference(
+            t,
+            r.pos_enu_m,
+            r.vel_enu_m_s,
+            r.acc_enu_m_s2,
+            r.jerk_enu_m_s3,
+            r.snap_enu_m_s4,
+            r.yaw_rad,
+            r.yaw_rate_rad_s,
+            r.target,
+        )
         if self._mode == DONE and self._landed:
             cmd = Command(quat_wxyz=_level_quat(self._yaw), thrust_n=0.0)
         else:
@@ -430,7 +444,7 @@ class ModeMachine:
             why = f"tilt {tilt:.1f}° > limit {lim.tilt_max_deg:g}°"
         elif speed > lim.speed_max_m_s:
             why = f"speed {speed:.2f} m/s > limit {lim.speed_max_m_s:g} m/s"
-        elif not lim.geofence.contains(s.uav_pos_enu_m):
+        elif not _inside(s.uav_pos_enu_m, lim.geofence.min_enu_m, lim.geofence.max_enu_m):
             why = f"UAV at {_fmt(s.uav_pos_enu_m)} left the geofence"
         elif self._mode in (RAISE, TRACK, HOLD, LOWER):
             d = _sub(s.uav_pos_enu_m, s.load_pos_enu_m)
