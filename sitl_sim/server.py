@@ -761,7 +761,8 @@ class SitlServer:
                 self._reject("quat", f"Offboard: invalid attitude quaternion (norm {qn:.3g})")
                 return release
             sp.quat_enu_flu = quat_ned_frd_to_enu_flu(tuple(v / qn for v in m.q))
-        if use_rates:
+        if use_rates and not use_att:
+            # as PX4 (1.14+): with a quaternion the body rates are ignored (no feed-forward)
             sp.rates_flu = frd_to_flu((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate))
         if use_thrust:
             thr = float(m.thrust)
