@@ -121,7 +121,7 @@ def test_thrust_clamp_nan_and_type_mask(run_async, mav_client) -> None:
             assert sim._sp.kind == "rates" and sim._sp.rates_flu == pytest.approx((0.1, -0.2, -0.3))
             # attitude + rates (mask 0): the rates are ignored, as PX4 does
             await periods(
-                c, 1, lambda k, st: c.attitude_target(st.time_boot_ms, Q_LEVEL_EAST, 0.5, 0, (0.1, 0.2, 0.3))
+                c, 2, lambda k, st: c.attitude_target(st.time_boot_ms, Q_LEVEL_EAST, 0.5, 0, (0.1, 0.2, 0.3))
             )
             assert sim._sp.kind == "att" and sim._sp.rates_flu == (0.0, 0.0, 0.0)
             assert sim.armed and sim.flight_mode == "OFFBOARD"
