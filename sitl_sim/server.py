@@ -216,6 +216,7 @@ class SitlServer:
         self.param_specs["SIM_LOCKSTEP_HZ"] = ParamSpec(
             cfg.lockstep_rate_hz if cfg.lockstep else 0.0, 0, 1e4, read_only=True
         )
+        self.param_specs["SIM_ATT_RATE_FF"] = ParamSpec(0, 0, 1, is_int=True)
         self.param_specs["SIM_LOAD_COMPID"] = ParamSpec(cfg.load_compid, 1, 255, is_int=True, read_only=True)
         self.params: dict[str, float] = {k: float(s.default) for k, s in self.param_specs.items()}
         for k, v in cfg.params.items():
@@ -761,8 +762,9 @@ class SitlServer:
                 self._reject("quat", f"Offboard: invalid attitude quaternion (norm {qn:.3g})")
                 return release
             sp.quat_enu_flu = quat_ned_frd_to_enu_flu(tuple(v / qn for v in m.q))
-        if use_rates and not use_att:
-            # as PX4 (1.14+): with a quaternion the body rates are ignored (no feed-forward)
+        if use_rates and (not use_att or self.params["SIM_ATT_RATE_FF"] >= 1):
+            # as PX4 (1.14+): with a quaternion the body rates are ignored (no feed-forward),
+            # unless SIM_ATT_RATE_FF = 1 (not PX4: the rates become the inner loop's feed-forward)
             sp.rates_flu = frd_to_flu((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate))
         if use_thrust:
             thr = float(m.thrust)

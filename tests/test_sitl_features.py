@@ -124,6 +124,12 @@ def test_thrust_clamp_nan_and_type_mask(run_async, mav_client) -> None:
                 c, 2, lambda k, st: c.attitude_target(st.time_boot_ms, Q_LEVEL_EAST, 0.5, 0, (0.1, 0.2, 0.3))
             )
             assert sim._sp.kind == "att" and sim._sp.rates_flu == (0.0, 0.0, 0.0)
+            # ...unless the non-PX4 SIM_ATT_RATE_FF = 1 asks for them as feed-forward
+            sim.params["SIM_ATT_RATE_FF"] = 1.0
+            await periods(
+                c, 2, lambda k, st: c.attitude_target(st.time_boot_ms, Q_LEVEL_EAST, 0.5, 0, (0.1, 0.2, 0.3))
+            )
+            assert sim._sp.kind == "att" and sim._sp.rates_flu == pytest.approx((0.1, -0.2, -0.3))
             assert sim.armed and sim.flight_mode == "OFFBOARD"
 
     run_async(main(), 60)
