@@ -34,6 +34,7 @@ import json
 import logging
 import math
 import os
+import re
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -196,6 +197,21 @@ def _jsonable(v: Any) -> Any:
         return [_jsonable(x) for x in v]
     except TypeError:
         return str(v)
+
+
+_PLAIN_KEY = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def _debug_json(dbg: Mapping[str, Any]) -> str:
+    """Compact JSON of a controller's debug dict (floats with 10 significant digits, non-finite
+    as null); a hand-rolled fast path for the usual plain-name → float dict."""
+    parts = []
+    for k, v in dbg.items():
+        if type(v) is float and type(k) is str and _PLAIN_KEY.match(k):
+            parts.append(f'"{k}":{v:.10g}' if math.isfinite(v) else f'"{k}":null')
+        else:
+            parts.append(json.dumps(str(k)) + ":" + json.dumps(_jsonable(v), separators=(",", ":")))
+    return "{" + ",".join(parts) + "}"
 
 
 def _clean_json(obj: Any) -> Any:
@@ -397,7 +413,8 @@ def write_summary(path: Path, summary: Mapping[str, Any]) -> None:
 class RunLog:
     """CSV + transitions + summary.json of one run in `out_dir` (created if missing).
 
-    `write_row(row)` appends a row (keys outside `columns` are dropped, with one warning);
+    `write_row(row)` appends a row (keys outside `columns` are dropped, with one warning; floats
+    are written with 10 significant digits, the in-memory rows keep full precision);
     `transition(t_s, from_mode, to_mode, reason)` records a mode change (and flushes);
     `close(summary)` flushes and closes the CSV and writes `summary.json` (a summary computed
     from the kept rows, `completed: false`, when `summary` is None). `close` is idempotent.
@@ -432,8 +449,8 @@ class RunLog:
         self._warned_keys: set[str] = set()
         self._t_wall0 = time.perf_counter()
         self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
-        self._writer = csv.DictWriter(self._fh, fieldnames=self.columns, extrasaction="ignore", restval="")
-        self._writer.writeheader()
+        self._fmt_cache: dict[tuple[type, ...], tuple[str, list[int]]] = {}
+        self._fh.write(",".join(self.columns) + "\n")
         self._fh.flush()
         self._last_flush = time.perf_counter()
 
@@ -461,12 +478,24 @@ class RunLog:
             log.warning("run log: dropping columns not in the header: %s", ", ".join(sorted(unknown)))
         dbg = row.get("debug")
         if dbg and "debug_json" in self._colset:
-            out = dict(row)
-            enc = {str(k): _jsonable(v) for k, v in dbg.items()}
-            out["debug_json"] = json.dumps(enc, separators=(",", ":"))
-            self._writer.writerow(out)
-        else:
-            self._writer.writerow(row)
+            row = dict(row)
+            row["debug_json"] = _debug_json(dbg)
+        # floats with 10 significant digits (sub-µm at km scale; repr's 17 double the file), one
+        # %-format per row shape (cached), strings quoted as csv does: ~4x faster than csv.writer
+        get = row.get
+        vals = [get(c, "") for c in self.columns]
+        sig = tuple(map(type, vals))
+        cached = self._fmt_cache.get(sig)
+        if cached is None:
+            fmt = ",".join("%.10g" if t is float else "%s" for t in sig) + "\n"
+            cached = (fmt, [i for i, t in enumerate(sig) if t is str])
+            self._fmt_cache[sig] = cached
+        fmt, str_idx = cached
+        for i in str_idx:
+            v = vals[i]
+            if "," in v or '"' in v or "\n" in v or "\r" in v:
+                vals[i] = '"' + v.replace('"', '""') + '"'
+        self._fh.write(fmt % tuple(vals))
         if self.keep_rows:
             self.rows.append(dict(row))
         now = time.perf_counter()

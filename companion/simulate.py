@@ -237,6 +237,7 @@ def run_loop(
     stop_after_mode: str | None = None,
     stop_on_abort: bool = False,
     row_fn: Callable[[float, str, CargoState, Any], dict[str, Any] | None] | None = None,
+    stop_request: Callable[[], str | None] | None = None,
 ) -> LoopOutcome:
     """Measure → mode machine → actuate, every `control_dt_s`, until the machine says done,
     the state diverges or `max_time_s` of simulated time pass. With `stop_after_mode`, the run
@@ -244,7 +245,9 @@ def run_loop(
     left; with `stop_on_abort`, at the first step where the machine reports an abort (not
     completed, the abort's reason). `row_fn(t_s, mode, state, step)` replaces `make_row`
     (returning None skips the row; Monte Carlo keeps only what its metrics need). Rows go to
-    `runlog` when given (and are returned).
+    `runlog` when given (and are returned). `stop_request()` is asked before every step; a
+    reason it returns ends the run there, not completed (how the CLI turns Ctrl-C / SIGTERM into
+    a clean stop at a step boundary).
     Exceptions propagate; the caller closes the log."""
     from companion.runlog import _as_transition
 
@@ -255,6 +258,10 @@ def run_loop(
     n_max = math.ceil(max_time_s / control_dt_s) + 1
     t_s = 0.0
     for _ in range(n_max):
+        if stop_request is not None:
+            why = stop_request()
+            if why:
+                return LoopOutcome(False, why, rows, transitions, t_s)
         state = measure()
         t_s = state.t_s
         div = _diverged(state)
@@ -420,6 +427,7 @@ def simulate(
     stop_after_mode: str | None = None,
     stop_on_abort: bool = False,
     row_fn: Callable[[float, str, CargoState, Any], dict[str, Any] | None] | None = None,
+    stop_request: Callable[[], str | None] | None = None,
 ) -> SimResult:
     """Fly `mission` offline; see the module docstring. `controller` overrides the mission's
     ("dq" or "geometric"); `plant_params` replaces the plant's `VehicleParams` (the controller
@@ -428,7 +436,8 @@ def simulate(
     physics step (`sim.dt_s`; it must divide the control period); `max_time_s` overrides
     `sim.duration_max_s`; `stop_after_mode` ends the run once that mode is left (Monte Carlo
     stops after Track); `stop_on_abort` ends it at the first abort (Monte Carlo: a failed run
-    need not fly its hover-and-land); `row_fn` replaces the standard row (see `run_loop`)."""
+    need not fly its hover-and-land); `row_fn` replaces the standard row and `stop_request`
+    can end the run cleanly (see `run_loop`)."""
     if attitude_path is None:
         attitude_path = getattr(getattr(mission, "sim", None), "attitude_path", "inner_loop")
     if attitude_path not in ATTITUDE_PATHS:
@@ -467,7 +476,7 @@ def simulate(
         outcome = run_loop(built.machine, built.actuator, measure, control_dt_s=built.control_dt_s,
                            max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2,
                            stop_after_mode=stop_after_mode, stop_on_abort=stop_on_abort,
-                           row_fn=row_fn)
+                           row_fn=row_fn, stop_request=stop_request)
         completed, reason = outcome.completed, outcome.reason
     except KeyboardInterrupt:
         reason = "interrupted"

@@ -196,3 +196,19 @@ def test_idle_start_transition_is_not_a_phase() -> None:
     rows = _rows_for([(0.0, "Setup", 0.0), (1.0, "Setup", 0.0)])
     s = compute_summary(rows, [(0.0, "Idle", "Setup", "start")], completed=False, reason="r")
     assert s["phases"] == [{"mode": "Setup", "start_s": 0.0, "end_s": 1.0, "reason": "r"}]
+
+
+def test_csv_round_trips_awkward_strings_and_floats(tmp_path) -> None:
+    rl = RunLog(tmp_path, extra_columns=("note", "count"))
+    row = _rows_for([(0.125, "Track", 0.0)])[0]
+    row.update(note='a, "quoted"\nline', count=3, pos_err_norm_m=float("nan"), cable_len_m=1.0 / 3.0)
+    row["debug"] = {"why": 'x,"y"'}
+    rl.write_row(row)
+    rl.close()
+    cols = read_csv(tmp_path / CSV_NAME)
+    assert cols["note"][0] == 'a, "quoted"\nline'
+    assert cols["count"][0] == 3.0 and cols["t_s"][0] == 0.125
+    assert math.isnan(cols["pos_err_norm_m"][0])
+    assert cols["cable_len_m"][0] == pytest.approx(1.0 / 3.0, rel=1e-9)
+    assert json.loads(cols["debug_json"][0]) == {"why": 'x,"y"'}
+    assert list(cols["mode"]) == ["Track"]

@@ -118,6 +118,16 @@ def test_run_loop_detects_divergence() -> None:
     assert len(out.rows) == 21
 
 
+def test_stop_request_ends_the_run_at_a_step_boundary() -> None:
+    plant = _plant()
+    m = _HoverMachine(plant.params.m_total_kg, done_s=None)
+    out = run_loop(m, TorqueActuator(plant, plant.dt_s), lambda: cargo_state_from_plant(plant.state),
+                   control_dt_s=0.01, max_time_s=5.0,
+                   stop_request=lambda: "interrupted" if plant.t_s > 0.305 else None)
+    assert not out.completed and out.reason == "interrupted"
+    assert len(out.rows) == 31 and out.rows[-1]["t_s"] == pytest.approx(0.30)
+
+
 def test_exception_mid_run_leaves_closed_csv_and_incomplete_summary(tmp_path: Path) -> None:
     plant = _plant()
     m = _HoverMachine(plant.params.m_total_kg, done_s=None, fail_at_s=0.25)

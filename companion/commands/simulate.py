@@ -73,13 +73,19 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else Path("runs") / f"simulate-{name}-{controller}"
     import signal
 
-    def _terminate(signum: int, frame: Any) -> None:  # SIGTERM: stop like Ctrl-C, logs closed
-        raise KeyboardInterrupt
+    # Ctrl-C / SIGTERM: stop at the next control step (log closed, summary "interrupted"); a
+    # second signal interrupts at once (the log is still closed by simulate's finally)
+    stop: dict[str, str | None] = {"reason": None}
 
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    def _stop(signum: int, frame: Any) -> None:
+        if stop["reason"] is not None:
+            raise KeyboardInterrupt
+        stop["reason"] = "interrupted"
+
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         result = simulate(mission, controller, seed=args.seed, attitude_path=args.attitude_path,
-                          out_dir=out_dir, plots=not args.no_plots)
+                          out_dir=out_dir, plots=not args.no_plots, stop_request=lambda: stop["reason"])
     except SimulationError as exc:
         print(f"companion simulate: {exc}", file=sys.stderr)
         return 2
@@ -91,8 +97,12 @@ def run(args: argparse.Namespace) -> int:
               f"(partial log in {out_dir})", file=sys.stderr)
         return 1
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     path = result.summary.get("attitude_path")
     print(f"mission {name}, controller {controller}, attitude path {path}, seed {args.seed}")
     print_summary(result.summary, out_dir)
+    if stop["reason"] is not None:
+        print(f"companion simulate: interrupted; log closed in {out_dir}", file=sys.stderr)
+        return 130
     return 0 if result.completed else 1
