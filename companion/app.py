@@ -109,7 +109,10 @@ class FlyOptions:
     health_interval_s: float = 2.0
     max_flight_s: float = 300.0
     thr_hover_default: float | None = None  # else the vehicle model's
-    send_body_rates: bool = True  # feed-forward; PX4 ignores rates when a quaternion is given
+    # how the controller's body-rate feed-forward reaches the autopilot: "lead" (folded into the
+    # attitude with the autopilot's MC_*_P, see boundary.attitude_lead), "rates" (type_mask 0:
+    # only for autopilots that honour rates beside a quaternion; PX4 does not), "none"
+    rate_ff: str = "lead"
 
 
 @dataclass
@@ -225,6 +228,7 @@ class OffboardApp:
         vehicle = mission_vehicle(mission)
         hover = options.thr_hover_default
         self.hover_source = "configuration"
+        self.lead_gains: tuple[float, float, float] | None = None
         if hover is None:
             hover = _get(mission, "link.mpc_thr_hover")
             self.hover_source = "mission link.mpc_thr_hover"
@@ -348,9 +352,10 @@ class OffboardApp:
             mode = st.mode_name if st is not None else "?"
             armed = "armed" if st is not None and st.armed else "disarmed"
             self.progress(
-                f"link: attitude {rates['attitude']:.0f} Hz, position {rates['position']:.0f} Hz, "
-                f"load {rates['load']:.0f} Hz, setpoints {sp_rate:.0f} Hz, heartbeat age "
-                f"{self.backend.heartbeat_age_s():.1f} s, vehicle {mode} {armed}"
+                f"link: state updates attitude {rates['attitude']:.0f}/s, "
+                f"position {rates['position']:.0f}/s, load {rates['load']:.0f}/s, "
+                f"setpoints {sp_rate:.0f} Hz, heartbeat age {self.backend.heartbeat_age_s():.1f} s, "
+                f"vehicle {mode} {armed}"
             )
 
     async def _control_loop(self) -> None:
@@ -434,7 +439,9 @@ class OffboardApp:
             return
         try:
             step = self.machine.step(rel)
-            sp = boundary.attitude_target_from_command(step.command, self.mapper, self.opts.send_body_rates)
+            sp = boundary.attitude_target_from_command(
+                step.command, self.mapper, self.opts.rate_ff == "rates", self.lead_gains
+            )
         except Exception as exc:  # a controller bug must not leave the vehicle commanded blindly
             log.exception("controller step failed")
             self._on_trip(Trip("controller", f"controller error: {type(exc).__name__}: {exc}", "hold"))
@@ -657,6 +664,16 @@ class OffboardApp:
             self.mapper = self.mapper.with_hover(hover)
             self.hover_source = "MPC_THR_HOVER from the autopilot"
         self.progress(f"thrust: hover {self.mapper.thr_hover:.3f} normalised ({self.hover_source})")
+        if self.opts.rate_ff == "lead":
+            gains = [await b.read_param(n, 1.0) for n in ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")]
+            if all(g is not None and g > 0.0 for g in gains):
+                self.lead_gains = (float(gains[0]), float(gains[1]), float(gains[2]))  # type: ignore[arg-type]
+                self.progress(
+                    "body-rate feed-forward folded into the attitude setpoint (MC_ROLL_P/PITCH_P/YAW_P "
+                    f"= {gains[0]:g}/{gains[1]:g}/{gains[2]:g})"
+                )
+            else:
+                self.progress("attitude gains MC_*_P not readable: body-rate feed-forward not sent")
         sim_load = await b.read_param("SIM_LOAD_COMPID", 1.0) if is_sim else None
         if sim_load is not None and int(sim_load) != self.intake.load_compid:
             self.progress(
@@ -710,9 +727,15 @@ class OffboardApp:
         for who, p in (("UAV", state.uav_pos_enu_m), ("load", state.load_pos_enu_m)):
             if not lim.contains(p):
                 problems.append(f"{who} start {p} outside the geofence")
-        for who, p in mission_waypoints(self.mission):
-            if not lim.contains(p):
-                problems.append(f"mission {who} {p} outside the geofence")
+        path = mission_waypoints(self.mission, state.load_pos_enu_m, self.params.cable_length_m)
+        outside = [(who, p) for who, p in path if not lim.contains(p)]
+        if outside:
+            who, p = outside[0]
+            problems.append(
+                f"mission {who} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m ENU outside the geofence "
+                f"{lim.geofence_min_enu_m}..{lim.geofence_max_enu_m} ({len(outside)} of {len(path)} points)"
+            )
+        self._path_points = len(path)
         need = THRUST_MARGIN * (self.params.m_v_kg + self.params.m_l_kg) * self.params.g_m_s2
         if self.mapper.max_thrust_n < need:
             problems.append(
@@ -725,7 +748,8 @@ class OffboardApp:
         self.progress(
             "pre-flight checks passed: estimates valid, load state present"
             + (f" (cable {cable.length_m:.2f} m)" if cable else "")
-            + f", mission inside the geofence, max thrust {self.mapper.max_thrust_n:.1f} N"
+            + f", mission path inside the geofence ({self._path_points} points)"
+            f", max thrust {self.mapper.max_thrust_n:.1f} N"
             f" = {self.mapper.max_thrust_n / (need / THRUST_MARGIN):.2f} x loaded weight"
         )
 
@@ -856,14 +880,43 @@ def _log_task_error(task: asyncio.Future[Any]) -> None:
         log.error("send failed: %s", task.exception())
 
 
-def mission_waypoints(mission: Any) -> list[tuple[str, tuple[float, float, float]]]:
-    """Points of the mission to check against the geofence, when the mission exposes them."""
+def mission_waypoints(
+    mission: Any, load_start_enu_m: tuple[float, float, float] | None = None, cable_length_m: float = 0.3
+) -> list[tuple[str, tuple[float, float, float]]]:
+    """The planned path to check against the geofence before take-off: the Setup target, the
+    end of Raise and the Track trajectory sampled every 0.1 s (load, and the UAV one cable length
+    above it). Built with companion.trajectories the way the mode machine builds it; returns
+    what could be built (an unknown phase layout simply yields fewer points)."""
     pts: list[tuple[str, tuple[float, float, float]]] = []
-    fn = getattr(mission, "reference_points", None)
-    if callable(fn):
-        with contextlib.suppress(Exception):
-            for p in fn():
-                pts.append(("reference", tuple(float(c) for c in p)))  # type: ignore[arg-type]
+    load0 = load_start_enu_m or tuple(_get(mission, "scenario.load_pos_enu_m", (0.0, 0.0, 0.0)))
+    up = (0.0, 0.0, cable_length_m)
+
+    def add(p: Any) -> tuple[float, float, float]:
+        return (float(load0[0]) + p[0], float(load0[1]) + p[1], float(load0[2]) + p[2])
+
+    setup = _get(mission, "phases.setup.target_enu_m")
+    pts.append(("setup target", tuple(float(c) for c in setup) if setup is not None else add(up)))  # type: ignore[arg-type]
+    rp = _get(mission, "phases.raise")
+    if rp is None:
+        return pts
+    if str(getattr(rp, "profile", "cosine")) == "literal":
+        h = 2.0 * float(rp.v_peak_m_s) * float(rp.duration_s) / math.pi
+    else:
+        h = float(getattr(rp, "height_m", 0.0))
+    raise_end = add((0.0, 0.0, h))
+    pts.append(("raise end (load)", raise_end))
+    tp = _get(mission, "phases.track")
+    if tp is None:
+        return pts
+    with contextlib.suppress(Exception):
+        from companion.trajectories import make_trajectory
+
+        traj = make_trajectory(tp.trajectory, tp.params, raise_end, 0.0, "load")
+        n = max(2, int(float(traj.duration_s) / 0.1) + 1)
+        for i in range(n):
+            p = traj.sample(i * float(traj.duration_s) / (n - 1)).pos_enu_m
+            pts.append(("track (load)", (p[0], p[1], p[2])))
+            pts.append(("track (UAV)", (p[0], p[1], p[2] + cable_length_m)))
     return pts
 
 

@@ -141,3 +141,34 @@ def test_attitude_target_from_command_round_trip():
     with_rates = b.attitude_target_from_command(cmd, m, send_body_rates=True)
     assert with_rates.type_mask == 0
     assert with_rates.body_rate_frd_rad_s == pytest.approx((0.1, -0.2, -0.3))
+
+
+@given(
+    st.tuples(*(st.floats(-0.3, 0.3),) * 3),
+    st.tuples(*(st.floats(-0.05, 0.05),) * 3),
+    st.tuples(*(st.floats(-0.5, 0.5),) * 3),
+)
+@settings(max_examples=60, deadline=None)
+def test_attitude_lead_reproduces_the_rate_feed_forward_through_px4s_p_law(att, err, ff):
+    """PX4's attitude law (sitl_sim's model of it) fed the lead setpoint commands K e + ω_ff."""
+    from sitl_sim.inner_loop import InnerLoopGains, attitude_rate_setpoint
+
+    g = InnerLoopGains()
+    gains = (g.MC_ROLL_P, g.MC_PITCH_P, g.MC_YAW_P)
+    q = Quaternion.from_euler_zyx(*att).as_tuple()
+    qd = (Quaternion(*q) * Quaternion.from_rotation_vector(err)).as_tuple()  # small error
+    plain = attitude_rate_setpoint(q, qd, g)
+    lead = attitude_rate_setpoint(q, b.attitude_lead(qd, ff, gains), g)
+    got = tuple(lead[i] - plain[i] for i in range(3))
+    # first order: exact for roll/pitch; yaw goes through PX4's yaw weighting (same gain overall)
+    tol = 0.02 + 0.15 * max(abs(c) for c in ff)
+    assert close(got, ff, tol), (got, ff)
+
+
+def test_attitude_lead_is_identity_without_feed_forward():
+    q = Quaternion.from_euler_zyx(0.1, 0.2, 0.3).as_tuple()
+    assert b.attitude_lead(q, (0.0, 0.0, 0.0), (6.5, 6.5, 2.8)) == q
+    lead = b.attitude_lead(q, (0.65, 0.0, 0.0), (6.5, 6.5, 2.8))  # 0.1 rad ahead about body x
+    rel = (Quaternion(*q).conj() * Quaternion(*lead)).as_tuple()
+    assert 2 * math.atan2(math.hypot(*rel[1:]), rel[0]) == pytest.approx(0.1)
+    assert rel[1] > 0 and abs(rel[2]) < 1e-12 and abs(rel[3]) < 1e-12

@@ -112,15 +112,7 @@ def test_serial_pty_pymavlink(tmp_path, run_async, pty_pair, simulate_sim1):
 def test_udp_mavsdk_backend_real_time(tmp_path, run_async, simulate_sim1):
     mission = load_mission(SIM1)
     res = run_async(appmod.run_fly(mission, connect=None, backend="mavsdk", out_dir=tmp_path), timeout_s=120)
-    try:
-        check_completed(res, tmp_path, simulate_sim1)
-    except AssertionError as exc:
-        if "<= (2.0 *" in str(exc):
-            pytest.xfail(
-                "known: MAVSDK's set_attitude sends type_mask 7 (no body-rate feed-forward, as real PX4 "
-                f"would ignore it anyway) while simulate's inner loop gets it: {exc}"
-            )
-        raise
+    check_completed(res, tmp_path, simulate_sim1)
     assert res.stats["lockstep"] is False
     assert res.summary["backend"] == "mavsdk"
 

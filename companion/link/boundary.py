@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 from companion import frames
+from companion.dq import Quaternion
 from companion.state import Command, QuatWXYZ, Vec3
 
 log = logging.getLogger(__name__)
@@ -161,15 +162,40 @@ class AttitudeTargetNedFrd:
     thrust_norm_raw: float
 
 
+def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec3) -> QuatWXYZ:
+    """Carry a body-rate feed-forward through an attitude-only setpoint.
+
+    PX4 ignores the body rates of SET_ATTITUDE_TARGET when a quaternion is given; its attitude
+    loop is a P law on the quaternion error, ω_sp ≈ K_p ⊙ e (MC_ROLL_P, MC_PITCH_P, MC_YAW_P).
+    Rotating the setpoint ahead by θ = ω_ff ⊘ K_p in the body frame, q' = q ⊗ exp(θ/2), makes
+    that loop command ω_sp ≈ K_p ⊙ e + ω_ff (exact to first order in the error), so the
+    autopilot receives the feed-forward without honouring rates. FLU in, FLU out (θ has the
+    same components in FLU and FRD up to the axis flips, which frames handles at the wire).
+    """
+    theta = tuple(w / k if k > 0.0 else 0.0 for w, k in zip(rate_ff_flu_rad_s, att_p_gains, strict=True))
+    if not any(theta):
+        return quat_wxyz
+    dq = Quaternion.from_rotation_vector(theta)
+    return normalize_quat((Quaternion(*quat_wxyz) * dq).as_tuple())
+
+
 def attitude_target_from_command(
-    cmd: Command, mapper: ThrustMapper, send_body_rates: bool = False
+    cmd: Command,
+    mapper: ThrustMapper,
+    send_body_rates: bool = False,
+    lead_gains: Vec3 | None = None,
 ) -> AttitudeTargetNedFrd:
     """Convert a controller Command (ENU/FLU, newtons) to a SET_ATTITUDE_TARGET (NED/FRD, 0..1).
 
     With `send_body_rates` the body-rate feed-forward is sent too (type_mask 0); by default only
-    attitude + thrust (type_mask 7), which is what PX4 honours when a quaternion is given.
+    attitude + thrust (type_mask 7), which is what PX4 honours when a quaternion is given. With
+    `lead_gains` (the autopilot's attitude P gains) the feed-forward is folded into the
+    attitude instead (`attitude_lead`).
     """
-    q = quat_enu_flu_to_ned_frd(normalize_quat(cmd.quat_wxyz))
+    q_flu = normalize_quat(cmd.quat_wxyz)
+    if lead_gains is not None:
+        q_flu = attitude_lead(q_flu, cmd.body_rate_ff_flu_rad_s, lead_gains)
+    q = quat_enu_flu_to_ned_frd(q_flu)
     q = normalize_quat(q)
     rates = rates_flu_to_frd(cmd.body_rate_ff_flu_rad_s) if send_body_rates else (0.0, 0.0, 0.0)
     sp = mapper.newton_to_norm(cmd.thrust_n)
