@@ -896,7 +896,7 @@ def mission_waypoints(
 
     setup = _get(mission, "phases.setup.target_enu_m")
     pts.append(("setup target", tuple(float(c) for c in setup) if setup is not None else add(up)))  # type: ignore[arg-type]
-    rp = _get(mission, "phases.raise")
+    rp = _get(mission, "phases.raise_") or _get(mission, "phases.raise")
     if rp is None:
         return pts
     if str(getattr(rp, "profile", "cosine")) == "literal":

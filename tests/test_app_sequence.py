@@ -222,8 +222,8 @@ class StandInMachine:
         return Step(t, self.mode, ref, cmd, done, False, "track finished" if done else "")
 
 
-async def fly(tmp_path, **fake_kw):
-    mission = load_mission(MISSION)
+async def fly(tmp_path, mission=None, **fake_kw):
+    mission = mission or load_mission(MISSION)
     mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
     a, b = memory_pair()
     fake = FakePx4(b, **fake_kw)
@@ -402,3 +402,17 @@ def test_offboard_never_granted_gives_a_clear_error(tmp_path, run_async):
     assert "refused OFFBOARD after retries" in result.reason
     assert not fake.armed
     assert len([m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176]) == 3
+
+
+def test_mission_path_outside_the_geofence_is_refused_before_arming(tmp_path, run_async):
+    from companion.mission import Geofence
+
+    mission = load_mission(MISSION)
+    # the Table I track climbs the load to about 1.86 m: a 1.5 m ceiling must refuse the mission
+    fence = Geofence(min_enu_m=(-5.0, -5.0, -0.5), max_enu_m=(10.0, 10.0, 1.5))
+    mission = dataclasses.replace(mission, limits=dataclasses.replace(mission.limits, geofence=fence))
+    result, fake, _app, machine, _lines = run_async(fly(tmp_path, mission=mission), timeout_s=30)
+    assert result.exit_code == appmod.EXIT_USAGE
+    assert "pre-flight check failed" in result.reason and "outside the geofence" in result.reason
+    assert "track" in result.reason
+    assert not fake.armed and not machine.times
