@@ -11,6 +11,7 @@ given as a ratio against a baseline measured right beside it):
    can never beat;
 2. `simulate(mission)` (no files, no plots) on the inner-loop path and on the torque path:
    real-time factor = simulated time / wall time, and its ratio to the physics-alone factor;
+   then with the run log written (what `companion simulate --no-plots` does);
 3. `montecarlo(mission, runs, ("dq", "geometric"), workers)` wall time (target ≤ 10 s for
    100 runs × 2 controllers on 2 cores) in its default setup (torque path, the mission's
    physics step, stopped after Track, Track rows only), and its ratio to runs × (one nominal
@@ -84,6 +85,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"simulate dq {path:<10}: {sim_t:5.1f} s simulated in {wall:6.3f} s = {rtf:6.1f}x "
               f"real time (completed={res.completed}); physics alone {rtf_base:6.1f}x; "
               f"closed loop / physics alone = {rtf / rtf_base:.2f}")
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = simulate(mission, "dq", seed=0, out_dir=Path(tmp) / "run", plots=False)
+        wall = time.perf_counter() - t0
+        sim_t = res.summary["sim_time_s"] or 0.0
+        ratio = single[mission.sim.attitude_path] / wall
+        print(f"simulate dq {mission.sim.attitude_path} with run log (run.csv + summary.json, no plots): "
+              f"{sim_t / wall:6.1f}x real time; with / without log = {ratio:.2f}")
     if not args.skip_mc:
         from companion.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
 
