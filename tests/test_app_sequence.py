@@ -319,10 +319,15 @@ def test_blackout_mid_mission_trips_within_timeout_and_commands_hold(tmp_path, r
     assert len(cols["t_s"]) > 10
 
 
-def test_interrupt_mid_flight_holds(tmp_path, run_async):
+@pytest.mark.parametrize("on_interrupt", ["hold", "land"])
+def test_interrupt_mid_flight_holds_then_the_users_choice(tmp_path, run_async, on_interrupt):
     async def go():
         mission = load_mission(MISSION)
-        mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
+        mission = dataclasses.replace(
+            mission,
+            link=dataclasses.replace(mission.link, load_compid=197),
+            failsafes=dataclasses.replace(mission.failsafes, on_interrupt=on_interrupt),
+        )
         a, b = memory_pair()
         fake = FakePx4(b)
         backend = PymavlinkBackend(transport=a)
@@ -347,7 +352,20 @@ def test_interrupt_mid_flight_holds(tmp_path, run_async):
 
     result, fake = run_async(go(), timeout_s=30)
     assert result.exit_code == appmod.EXIT_INTERRUPTED
-    assert (fake.main_mode, fake.sub_mode) == (4, 3)
+    modes = [
+        (int(m.param2), int(m.param3)) for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176
+    ]
+    # Hold first, always; then Land only if the user chose it
+    assert (
+        modes[-2:] == [(6, 0), (4, 3)] if on_interrupt == "hold" else modes[-3:] == [(6, 0), (4, 3), (4, 6)]
+    )
+    assert (fake.main_mode, fake.sub_mode) == ((4, 3) if on_interrupt == "hold" else (4, 6))
+    # no setpoint after the interrupt was handled
+    sps = sent_by_client(fake, "SET_ATTITUDE_TARGET")
+    first_hold = next(
+        t for _, t, m in fake.rx if m.get_type() == "COMMAND_LONG" and m.command == 176 and m.param2 == 4
+    )
+    assert not [t for _, t, _ in sps if t > first_hold]
 
 
 def test_unknown_vehicle_needs_the_real_hardware_flag(tmp_path, run_async):
