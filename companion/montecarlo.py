@@ -92,6 +92,23 @@ def perturb_params(params: Any, rng: np.random.Generator, snr_db: float = DEFAUL
     )
 
 
+def _ou_run_py(x: np.ndarray, a: float, c: np.ndarray, z: np.ndarray, out: np.ndarray) -> None:
+    """out[k, :6] = x_k; x_{k+1} = a x_k + c z_k, in place on x (the OU recursion, one IEEE
+    multiply-add per element, so the JIT and plain versions agree bit for bit)."""
+    for k in range(z.shape[0]):
+        for i in range(6):
+            out[k, i] = x[i]
+            x[i] = a * x[i] + c[i] * z[k, i]
+
+
+try:  # numba is a dependency (sitl_sim's kernels); plain Python is the fallback
+    from numba import njit as _njit
+
+    _ou_run = _njit(cache=True)(_ou_run_py)
+except ImportError:  # pragma: no cover
+    _ou_run = _ou_run_py
+
+
 class HeldWhiteDisturbance:
     """Zero-mean Gaussian force (ENU) and torque (FLU) on the UAV, a new draw every `hold_s`
     (the control period), held in between; its own Generator, so it is the same sequence for
@@ -132,34 +149,24 @@ class OUDisturbance:
         self.sig = np.array([force_sigma_n] * 3 + [torque_sigma_nm] * 3, dtype=float)
         self.tau_s = tau_s
         self.rng = rng
-        self.x = (self.sig * rng.standard_normal(6)).tolist()
+        self.x = self.sig * rng.standard_normal(6)
         self._dt: float | None = None
         self._a = 0.0
-        self._c = [0.0] * 6
+        self._c = np.zeros(6)
 
     def _coef(self, dt_s: float) -> None:
         if dt_s != self._dt:
             a = math.exp(-dt_s / self.tau_s)
             self._dt = dt_s
             self._a = a
-            self._c = [float(sg) * math.sqrt(1.0 - a * a) for sg in self.sig]
+            self._c = self.sig * math.sqrt(1.0 - a * a)
 
     def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
         self._coef(dt_s)
-        z = self.rng.standard_normal((n, 6)).tolist()
-        a, c = self._a, self._c
-        x0, x1, x2, x3, x4, x5 = self.x
-        out = []
-        for zk in z:  # plain floats: ~5x faster than numpy rows for the usual n = 10
-            out.append((x0, x1, x2, x3, x4, x5, 0.0, 0.0, 0.0))
-            x0 = a * x0 + c[0] * zk[0]
-            x1 = a * x1 + c[1] * zk[1]
-            x2 = a * x2 + c[2] * zk[2]
-            x3 = a * x3 + c[3] * zk[3]
-            x4 = a * x4 + c[4] * zk[4]
-            x5 = a * x5 + c[5] * zk[5]
-        self.x = [x0, x1, x2, x3, x4, x5]
-        return np.array(out, dtype=float).reshape(n, 9)
+        z = self.rng.standard_normal((n, 6))
+        out = np.zeros((n, 9))
+        _ou_run(self.x, self._a, self._c, z, out)
+        return out
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
         from sitl_sim.disturbance import DisturbanceSample

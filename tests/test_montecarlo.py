@@ -99,6 +99,21 @@ def test_sample_block_equals_sample_calls(model: str) -> None:
     np.testing.assert_array_equal(np.array(one), blocks)
 
 
+def test_ou_jit_kernel_matches_plain_python() -> None:
+    from companion.montecarlo import _ou_run, _ou_run_py
+
+    rng = np.random.default_rng(8)
+    z = rng.standard_normal((64, 6))
+    c = np.linspace(0.01, 0.2, 6)
+    xa, xb = rng.standard_normal(6), None
+    xb = xa.copy()
+    oa, ob = np.zeros((64, 9)), np.zeros((64, 9))
+    _ou_run(xa, 0.998, c, z, oa)
+    _ou_run_py(xb, 0.998, c, z, ob)
+    np.testing.assert_array_equal(oa, ob)
+    np.testing.assert_array_equal(xa, xb)
+
+
 def test_ou_stationary_std_and_correlation() -> None:
     ou = OUDisturbance(0.2, 0.0, 0.5, np.random.default_rng(3))
     dt = 0.01
