@@ -265,7 +265,7 @@ class LinkConfig:
     connect: str | None = None  # None: start the bundled simulator
     backend: str = "pymavlink"
     rate_hz: float = 100.0
-    load_compid: int = 2  # component id whose ODOMETRY carries the load state
+    load_compid: int = 197  # component id whose ODOMETRY carries the load state
     mpc_thr_hover: float | None = None  # None: read PARAM MPC_THR_HOVER from the autopilot
     real_hardware: bool = False
 
