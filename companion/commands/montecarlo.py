@@ -1,7 +1,7 @@
 """`companion montecarlo MISSION.yaml`: the paper's Sim 2 robustness study.
 
     companion montecarlo MISSION.yaml [--runs 100] [--controllers dq,geometric] [--seed N]
-                         [--workers K] [--out DIR] [--snr-db 35] [--attitude-path torque|inner_loop]
+                         [--workers K] [--out DIR] [--snr-db DB] [--attitude-path torque|inner_loop]
                          [--physics-dt S] [--no-plots] [--no-progress]
 
 Each run perturbs the plant's m_v, m_l, l, J_v at the given SNR and disturbs the UAV's force and
@@ -54,8 +54,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="worker processes (default min(2, cores))")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="output directory (default runs/montecarlo-<mission>/)")
-    parser.add_argument("--snr-db", type=float, default=35.0,
-                        help="SNR of the parameter and input noise (default 35)")
+    parser.add_argument("--snr-db", type=float, default=None,
+                        help="SNR of the plant parameter noise in dB "
+                             "(default: the mission's montecarlo.snr_db)")
     parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="torque",
                         help="as for simulate (default torque: the paper's torque-level law, fast)")
     parser.add_argument("--physics-dt", type=float, default=None, metavar="S",
