@@ -212,3 +212,14 @@ def test_csv_round_trips_awkward_strings_and_floats(tmp_path) -> None:
     assert cols["cable_len_m"][0] == pytest.approx(1.0 / 3.0, rel=1e-9)
     assert json.loads(cols["debug_json"][0]) == {"why": 'x,"y"'}
     assert list(cols["mode"]) == ["Track"]
+
+
+def test_read_csv_drops_a_truncated_last_line(tmp_path) -> None:
+    rl = RunLog(tmp_path)
+    for row in _rows_for([(0.0, "Setup", 0.0), (0.01, "Setup", 0.0)]):
+        rl.write_row(row)
+    rl.close()
+    text = (tmp_path / CSV_NAME).read_text()
+    (tmp_path / CSV_NAME).write_text(text + "0.02,Setup,0.1,0.2")  # a crash mid-line
+    cols = read_csv(tmp_path / CSV_NAME)
+    assert list(cols["t_s"]) == [0.0, 0.01]
