@@ -322,8 +322,17 @@ class OffboardApp:
         """SIGINT/SIGTERM: graceful stop (Hold, then the mission's on_interrupt choice)."""
         if self._interrupt_reason is None:
             self._interrupt_reason = reason
-            self.progress(f"{reason}: stopping the controller, commanding Hold")
+            self.progress(f"{reason}: stopping the controller, commanding Hold (again to leave at once)")
             self._finished.set()
+            return
+        # a second interrupt: do not wait for the vehicle to confirm Hold/Land
+        self.phase = "stopped"
+        self._result = FlyResult(False, EXIT_INTERRUPTED, f"{reason} twice: left without waiting for Hold")
+        self._finished.set()
+        self.progress("second interrupt: leaving without waiting for the vehicle")
+        seq = self._tasks.get("sequence")
+        if seq is not None and not seq.done():
+            seq.cancel()
 
     # --- tasks -------------------------------------------------------------------------------
 
@@ -819,6 +828,7 @@ class OffboardApp:
                     ):
                         self._tasks[name] = tg.create_task(coro, name=name)
                     seq = tg.create_task(self._sequence(), name="sequence")
+                    self._tasks["sequence"] = seq
                     seq.add_done_callback(lambda _t: self._cancel_services())
             except* FlyError as eg:
                 error = eg.exceptions[0]  # type: ignore[assignment]
@@ -835,8 +845,9 @@ class OffboardApp:
         return res
 
     def _cancel_services(self) -> None:
-        for t in self._tasks.values():
-            t.cancel()
+        for name, t in self._tasks.items():
+            if name != "sequence":
+                t.cancel()
 
     def stats(self) -> dict[str, Any]:
         lat = sorted(self.latencies_us)

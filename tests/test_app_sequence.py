@@ -434,3 +434,43 @@ def test_mission_path_outside_the_geofence_is_refused_before_arming(tmp_path, ru
     assert "pre-flight check failed" in result.reason and "outside the geofence" in result.reason
     assert "track" in result.reason
     assert not fake.armed and not machine.times
+
+
+def test_second_interrupt_leaves_without_waiting(tmp_path, run_async):
+    async def go():
+        mission = load_mission(MISSION)
+        mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
+        a, b = memory_pair()
+        fake = FakePx4(b)
+        backend = PymavlinkBackend(transport=a)
+        opts = appmod.FlyOptions(out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0)
+        machine = StandInMachine(mission.params.m_total_kg * 9.81)
+        machine_step = machine.step
+        loop = asyncio.get_running_loop()
+        t_second: list[float] = []
+
+        def second() -> None:
+            t_second.append(loop.time())
+            app.request_interrupt("SIGINT received")
+
+        def step(state):
+            if state.t_s >= 0.3 and not t_second and app._interrupt_reason is None:
+                fake.blackout_after = 0  # the vehicle falls silent: Hold will never be confirmed
+                app.request_interrupt("SIGINT received")
+                loop.call_later(0.05, second)
+            return machine_step(state)
+
+        machine.step = step
+        app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
+        fake_task = asyncio.create_task(fake.run())
+        try:
+            res = await app.run()
+        finally:
+            fake_task.cancel()
+            await asyncio.gather(fake_task, return_exceptions=True)
+        return res, loop.time() - t_second[0]
+
+    res, after_second_s = run_async(go(), timeout_s=30)
+    assert res.exit_code == appmod.EXIT_INTERRUPTED
+    assert "twice" in res.reason
+    assert after_second_s < 0.5  # it did not sit through 3 x 2 s of unconfirmed Hold retries
