@@ -301,6 +301,7 @@ class OffboardApp:
         # stop commanding *now*: no further setpoint leaves after this heartbeat
         self.phase = "stopped"
         self._mode_lost = st
+        log.warning("vehicle left OFFBOARD (now %s): stopped commanding", st.mode_name)
         self.t_trip_mono = time.monotonic()
         if self.machine is not None:
             with contextlib.suppress(Exception):
@@ -533,6 +534,7 @@ class OffboardApp:
         if self.machine is not None:
             with contextlib.suppress(Exception):
                 self.machine.request_abort(f"failsafe: {trip.reason}")
+        log.warning("failsafe %s: %s -> %s", trip.kind, trip.reason, trip.action)
         self.progress(f"FAILSAFE {trip.kind}: {trip.reason} -> {trip.action.upper()}")
         code = EXIT_ERROR if trip.kind == "controller" else EXIT_FAILSAFE
         self._finish(False, code, f"failsafe {trip.kind}: {trip.reason}")

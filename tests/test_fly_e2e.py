@@ -226,7 +226,8 @@ def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
     assert not [x for x in after if x.get_type() == "COMMAND_LONG" and x.command == 176]
 
 
-def test_sigint_mid_flight_is_graceful(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_mid_flight_is_graceful(tmp_path, sig):
     out = tmp_path / "run"
     exe = Path(sys.executable).parent / "companion"
     proc = subprocess.Popen(
@@ -246,7 +247,7 @@ def test_sigint_mid_flight_is_graceful(tmp_path):
                 break
             lines.append(line)
             if "Setup -> Pull" in line:
-                proc.send_signal(signal.SIGINT)
+                proc.send_signal(sig)
                 break
         rest, err = proc.communicate(timeout=30)
     finally:
@@ -254,7 +255,7 @@ def test_sigint_mid_flight_is_graceful(tmp_path):
             proc.kill()
     text = "".join(lines) + rest
     assert proc.returncode == 130, (text, err)
-    assert "SIGINT received" in text and "vehicle in Hold" in text
+    assert f"{signal.Signals(sig).name} received" in text and "vehicle in Hold" in text
     assert "Traceback" not in err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] is False and summary["exit_code"] == 130
