@@ -91,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
+    if not args.verbose:
+        # the progress lines already say it (failsafes, saturation): no duplicate WARNING lines
+        logging.getLogger("companion.app").setLevel(logging.ERROR)
     from companion.mission import MissionError, load_mission
 
     try:
