@@ -369,18 +369,25 @@ class OffboardApp:
             )
 
     async def _control_loop(self) -> None:
-        miss_timeout = min(3.0 * self.period_s, 0.03)  # also the staleness check interval
+        miss_s = 3.0 * self.period_s  # no telemetry for this long: a missed cycle
+        check_s = min(miss_s, 0.03)  # staleness is checked at least this often
+        t_last = time.monotonic()
         while True:
             try:
-                async with asyncio.timeout(miss_timeout):
+                async with asyncio.timeout(check_s):
                     await self._trigger.wait()
             except TimeoutError:
                 if self.phase in ("prestream", "mission"):
-                    self.missed_cycles += 1
                     self._check_staleness_now()
-                    if self.phase in ("prestream", "mission") and self._last_sp is not None:
-                        self._send(self._last_sp, self._last_sp_ms + int(miss_timeout * 1000))
+                    now = time.monotonic()
+                    if now - t_last >= miss_s:
+                        t_last = now
+                        self.missed_cycles += 1
+                        if self.phase in ("prestream", "mission") and self._last_sp is not None:
+                            # keep the stream alive (not releasing a lockstep period)
+                            self._send(self._last_sp, self._last_sp_ms + round(miss_s * 1000))
                 continue
+            t_last = time.monotonic()
             self._trigger.clear()
             self._tick.set()
             self._tick = asyncio.Event()
