@@ -119,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
         f"  latency telemetry -> setpoint: median {st.get('latency_us_median', float('nan')) / 1000:.3f} ms,"
         f" p99 {st.get('latency_us_p99', float('nan')) / 1000:.3f} ms (target p99 <= 2 ms)"
     )
+    if "send_done_us_p99" in st:
+        print(
+            f"  until the library's send call returned (MAVSDK): median "
+            f"{st['send_done_us_median'] / 1000:.3f} ms, p99 {st['send_done_us_p99'] / 1000:.3f} ms"
+        )
     print(
         f"  of which compute (mode machine + controller + encode + send): median "
         f"{st.get('compute_us_median', float('nan')) / 1000:.3f} ms, "

@@ -263,6 +263,7 @@ class OffboardApp:
         self.latencies_us: list[float] = []
         self.setpoint_times: list[float] = []
         self.mission_sp_times: list[float] = []
+        self.send_done_us: list[float] = []  # async backends: trigger → the library call returned
         self.compute_us: list[float] = []  # step start → setpoint sent (mode machine + controller + encode)
         self.missed_cycles = 0
         self.steps = 0
@@ -437,6 +438,13 @@ class OffboardApp:
         else:
             task = asyncio.ensure_future(self.backend.send_attitude_target(sp, t_ms))
             task.add_done_callback(_log_task_error)
+            if self.phase == "mission":
+                t_trig = self._trigger_t_rx
+
+                def done(_t: Any, t_trig: float = t_trig) -> None:
+                    self.send_done_us.append((time.monotonic() - t_trig) * 1e6)
+
+                task.add_done_callback(done)
         self._last_sp, self._last_sp_ms = sp, t_ms
         self.setpoint_times.append(time.monotonic())
 
@@ -874,6 +882,10 @@ class OffboardApp:
         if lat:
             out["latency_us_median"] = statistics.median(lat)
             out["latency_us_p99"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+            if self.send_done_us:
+                sd = sorted(self.send_done_us)
+                out["send_done_us_median"] = statistics.median(sd)
+                out["send_done_us_p99"] = sd[min(len(sd) - 1, int(0.99 * len(sd)))]
             comp = sorted(self.compute_us)
             out["compute_us_median"] = statistics.median(comp)
             out["compute_us_p99"] = comp[min(len(comp) - 1, int(0.99 * len(comp)))]
