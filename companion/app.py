@@ -367,6 +367,7 @@ class OffboardApp:
                 f"position {rates['position']:.0f}/s, load {rates['load']:.0f}/s, "
                 f"setpoints {sp_rate:.0f} Hz, heartbeat age {self.backend.heartbeat_age_s():.1f} s, "
                 f"vehicle {mode} {armed}"
+                + "".join(f", {k} {v}" for k, v in self.backend.link_errors().items() if v)
             )
 
     async def _control_loop(self) -> None:

@@ -192,6 +192,10 @@ class Backend(ABC):
             except TimeoutError:
                 return self.status is not None and predicate(self.status)
 
+    def link_errors(self) -> dict[str, int]:
+        """Counters of link trouble (bad packets, drops); empty when the library hides them."""
+        return {}
+
     def heartbeat_age_s(self) -> float:
         return float("inf") if self.status is None else time.monotonic() - self.status.t_rx_s
 

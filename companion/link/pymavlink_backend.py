@@ -85,6 +85,14 @@ class PymavlinkBackend(Backend):
         if self.transport is not None and self._own_transport:
             self.transport.close()
 
+    def link_errors(self) -> dict[str, int]:
+        t = self.transport
+        return {
+            "bad packets": self.rx_bad,
+            "rx dropped": getattr(t, "dropped_rx", 0),
+            "tx dropped": getattr(t, "dropped_tx", 0),
+        }
+
     # --- receive ---------------------------------------------------------------------------
 
     async def run(self) -> None:
