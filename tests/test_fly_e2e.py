@@ -261,3 +261,24 @@ def test_signal_mid_flight_is_graceful(tmp_path, sig):
     assert summary["completed"] is False and summary["exit_code"] == 130
     assert len(read_csv(out / "run.csv")["t_s"]) > 10
     assert os.path.getsize(out / "flight.tlog") > 1000
+
+
+@pytest.mark.slow
+def test_lossy_link_real_time_still_completes(tmp_path, run_async, simulate_sim1):
+    """5 % packet loss both ways, 2 ms ± 1 ms latency, real time: commands are retried and the
+    track error stays within 2x of simulate."""
+
+    async def go():
+        cfg = SitlConfig(
+            connect="udpin://127.0.0.1:0",
+            seed=3,
+            faults=FaultConfig(loss_pct=5.0, latency_ms=2.0, jitter_ms=1.0),
+        )
+        async with SitlServer(cfg) as sim:
+            port = sim.local_address[1]
+            return await appmod.run_fly(
+                load_mission(SIM1), connect=f"udpout://127.0.0.1:{port}", out_dir=tmp_path
+            )
+
+    res = run_async(go(), timeout_s=120)
+    check_completed(res, tmp_path, simulate_sim1)
