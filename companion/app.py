@@ -662,7 +662,7 @@ class OffboardApp:
             f"vehicle found: sysid {b.vehicle_sysid}, mode {st.mode_name}, autopilot {st.autopilot}"
         )
         # identity: the bundled simulator exposes SIM_LOCKSTEP; anything else is treated as real
-        lockstep = await b.read_param("SIM_LOCKSTEP", 1.0)
+        lockstep = await b.read_param("SIM_LOCKSTEP", self.opts.command_timeout_s)
         is_sim = lockstep is not None
         if not is_sim and not self.opts.real_hardware and not self.opts.bundled:
             raise FlyError(
@@ -678,7 +678,7 @@ class OffboardApp:
                 EXIT_USAGE,
             )
         if self.lockstep:
-            hz = await b.read_param("SIM_LOCKSTEP_HZ", 1.0)
+            hz = await b.read_param("SIM_LOCKSTEP_HZ", self.opts.command_timeout_s)
             if hz is not None and abs(hz - self.opts.rate_hz) > 1e-6:
                 self.progress(f"simulator lockstep at {hz:.0f} Hz; control rate follows it")
                 self.opts.rate_hz = hz
@@ -686,13 +686,14 @@ class OffboardApp:
             self.progress(f"simulator in lockstep at {self.opts.rate_hz:.0f} Hz")
             if self._system_time_ms is not None:
                 self._trigger.set()  # release the period that is waiting for us
-        hover = await b.read_param("MPC_THR_HOVER", 1.0)
+        hover = await b.read_param("MPC_THR_HOVER", self.opts.command_timeout_s)
         if hover is not None and 0.0 < hover < 1.0:
             self.mapper = self.mapper.with_hover(hover)
             self.hover_source = "MPC_THR_HOVER from the autopilot"
         self.progress(f"thrust: hover {self.mapper.thr_hover:.3f} normalised ({self.hover_source})")
         if self.opts.rate_ff == "lead":
-            gains = [await b.read_param(n, 1.0) for n in ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")]
+            names = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
+            gains = [await b.read_param(n, self.opts.command_timeout_s) for n in names]
             if all(g is not None and g > 0.0 for g in gains):
                 self.lead_gains = (float(gains[0]), float(gains[1]), float(gains[2]))  # type: ignore[arg-type]
                 self.progress(
@@ -701,7 +702,7 @@ class OffboardApp:
                 )
             else:
                 self.progress("attitude gains MC_*_P not readable: body-rate feed-forward not sent")
-        sim_load = await b.read_param("SIM_LOAD_COMPID", 1.0) if is_sim else None
+        sim_load = await b.read_param("SIM_LOAD_COMPID", self.opts.command_timeout_s) if is_sim else None
         if sim_load is not None and int(sim_load) != self.intake.load_compid:
             self.progress(
                 f"load ODOMETRY: the simulator sends it from compid {int(sim_load)} "

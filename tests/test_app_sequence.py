@@ -231,7 +231,12 @@ async def fly(tmp_path, mission=None, **fake_kw):
     runlog = RunLog(tmp_path, extra_columns=appmod.EXTRA_COLUMNS)
     backend = PymavlinkBackend(transport=a, tlog=tlog)
     opts = appmod.FlyOptions(
-        out_dir=tmp_path, rate_hz=100.0, bundled=True, heartbeat_timeout_s=5.0, health_interval_s=60.0
+        out_dir=tmp_path,
+        rate_hz=100.0,
+        bundled=True,
+        heartbeat_timeout_s=5.0,
+        health_interval_s=60.0,
+        command_timeout_s=0.3,
     )
     machine = StandInMachine(mission.params.m_total_kg * mission.params.g_m_s2)
     lines: list[str] = []
@@ -331,7 +336,9 @@ def test_interrupt_mid_flight_holds_then_the_users_choice(tmp_path, run_async, o
         a, b = memory_pair()
         fake = FakePx4(b)
         backend = PymavlinkBackend(transport=a)
-        opts = appmod.FlyOptions(out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0)
+        opts = appmod.FlyOptions(
+            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0, command_timeout_s=0.3
+        )
         machine = StandInMachine(mission.params.m_total_kg * 9.81)
         machine_step = machine.step
 
@@ -376,7 +383,11 @@ def test_unknown_vehicle_needs_the_real_hardware_flag(tmp_path, run_async):
         fake = FakePx4(b, identifies_as_sim=False)
         backend = PymavlinkBackend(transport=a)
         opts = appmod.FlyOptions(
-            out_dir=tmp_path, rate_hz=100.0, real_hardware=real_hardware, health_interval_s=60.0
+            out_dir=tmp_path,
+            rate_hz=100.0,
+            real_hardware=real_hardware,
+            health_interval_s=60.0,
+            command_timeout_s=0.3,
         )
         machine = StandInMachine(mission.params.m_total_kg * 9.81)
         app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
@@ -443,7 +454,9 @@ def test_second_interrupt_leaves_without_waiting(tmp_path, run_async):
         a, b = memory_pair()
         fake = FakePx4(b)
         backend = PymavlinkBackend(transport=a)
-        opts = appmod.FlyOptions(out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0)
+        opts = appmod.FlyOptions(
+            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0, command_timeout_s=0.3
+        )
         machine = StandInMachine(mission.params.m_total_kg * 9.81)
         machine_step = machine.step
         loop = asyncio.get_running_loop()
