@@ -140,6 +140,11 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         return _fail("interrupted before the flight started", 130)
+    except Exception as exc:  # a bug, not bad input: one line here, the traceback with -v
+        logging.getLogger(__name__).debug("fly failed", exc_info=True)
+        first = exc.exceptions[0] if isinstance(exc, BaseExceptionGroup) and exc.exceptions else exc
+        where = settings["out_dir"]
+        return _fail(f"internal error: {type(first).__name__}: {first} (logs in {where}; -v for details)", 1)
     tr = result.summary.get("track") or {}
     err = tr.get("load_pos_err_max_m")
     st = result.stats
