@@ -282,3 +282,22 @@ def test_lossy_link_real_time_still_completes(tmp_path, run_async, simulate_sim1
 
     res = run_async(go(), timeout_s=120)
     check_completed(res, tmp_path, simulate_sim1)
+
+
+def test_start_yaw_90_deg_agrees_with_simulate(tmp_path, run_async):
+    """A heading that is not east: every ENU/NED and FLU/FRD conversion on the way shows up."""
+    from companion.simulate import simulate
+
+    text = SIM1.read_text().replace("uav_yaw_deg: 0.0", "uav_yaw_deg: 90.0")
+    text = text.replace("vehicle: ../vehicles/", f"vehicle: {ROOT / 'config' / 'vehicles'}/")
+    assert "uav_yaw_deg: 90.0" in text
+    path = tmp_path / "yaw90.yaml"
+    path.write_text(text)
+    mission = load_mission(path)
+    sim = simulate(mission, plots=False).summary
+    res = run_async(appmod.run_fly(mission, connect=None, out_dir=tmp_path / "run"), timeout_s=90)
+    check_completed(res, tmp_path / "run", sim)
+    cols = read_csv(tmp_path / "run" / "run.csv")
+    # facing north in ENU: the attitude is a +90 deg turn about up
+    w, z = cols["uav_quat_w"][0], cols["uav_quat_z"][0]
+    assert abs(abs(w) - abs(z)) < 0.01 and abs(z) > 0.7
