@@ -27,7 +27,7 @@ from sitl_sim import _kernels as K
 from sitl_sim.params import VehicleParams
 from sitl_sim.physics import Plant
 
-__all__ = ["InnerLoopGains", "InnerLoopSim", "ThrustCurve", "mix_normalised"]
+__all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "mix_normalised"]
 
 _SQRT1_2 = 1.0 / math.sqrt(2.0)
 
@@ -36,25 +36,31 @@ _SQRT1_2 = 1.0 / math.sqrt(2.0)
 class InnerLoopGains:
     """PX4 multicopter attitude/rate parameters (rates in rad/s here; PX4's *_MAX are deg/s).
 
-    The defaults are PX4's stock multicopter values. On the paper vehicle (J = diag(0.005, 0.007,
-    0.006) kg·m², 4.6 N rotors on 0.17 m arms, 25 ms motor lag) they give a PX4-like response:
-    10 % → 90 % rise of a 10° roll/pitch step ≈ 0.21–0.23 s without overshoot, a 1 rad/s roll/pitch-rate
-    step rises in 0.06–0.07 s with ≈ 5 % overshoot, and they stay stable with the rate gains tripled
-    (MC_ROLLRATE_K = 3). docs/physics.md has the table and the command that measures it.
+    The defaults are PX4's stock multicopter values re-tuned for the paper vehicle (0.7 kg,
+    J = diag(0.005, 0.007, 0.006) kg·m², 4.6 N rotors on 0.17 m arms, 25 ms motor lag) the way the
+    PX4 multicopter PID tuning guide tunes a small quad, inside PX4's parameter ranges: roll/pitch
+    rate P raised (0.15 → 0.4, range 0.01–0.5) with D raised with it (0.003 → 0.006, range 0–0.01)
+    until the rate step has no ringing and the loop still has a gain margin ≥ 3 (MC_*RATE_K = 3
+    stable, 4 not), then attitude P raised to PX4's maximum, 12 (range 0–12), where the 10° step
+    still has no overshoot. Yaw, the I gains and the limits are PX4's stock values. Measured:
+    10 → 90 % rise of a 10° roll/pitch step 0.12–0.13 s without overshoot (stock 0.21–0.23 s),
+    attitude −3 dB bandwidth ≈ 17 rad/s and −45° phase at ≈ 10 rad/s (stock ≈ 10 and 5.6 rad/s),
+    a 1 rad/s roll/pitch-rate step rises in 33–37 ms with ≈ 1 % overshoot. docs/physics.md has the
+    table, the rule and the commands that measure it; `PX4_STOCK_GAINS` keeps PX4's own defaults.
     """
 
-    MC_ROLL_P: float = 6.5
-    MC_PITCH_P: float = 6.5
+    MC_ROLL_P: float = 12.0
+    MC_PITCH_P: float = 12.0
     MC_YAW_P: float = 2.8
     MC_YAW_WEIGHT: float = 0.4
-    MC_ROLLRATE_P: float = 0.15
+    MC_ROLLRATE_P: float = 0.4
     MC_ROLLRATE_I: float = 0.2
-    MC_ROLLRATE_D: float = 0.003
+    MC_ROLLRATE_D: float = 0.006
     MC_ROLLRATE_FF: float = 0.0
     MC_ROLLRATE_K: float = 1.0
-    MC_PITCHRATE_P: float = 0.15
+    MC_PITCHRATE_P: float = 0.4
     MC_PITCHRATE_I: float = 0.2
-    MC_PITCHRATE_D: float = 0.003
+    MC_PITCHRATE_D: float = 0.006
     MC_PITCHRATE_FF: float = 0.0
     MC_PITCHRATE_K: float = 1.0
     MC_YAWRATE_P: float = 0.2
@@ -81,6 +87,11 @@ class InnerLoopGains:
         if unknown:
             raise KeyError(f"unknown inner-loop parameter(s): {', '.join(unknown)}")
         return cls(**{k: float(v) for k, v in params.items()})
+
+
+# PX4's own stock multicopter values (before the re-tune above), for comparison and for tests
+PX4_STOCK_GAINS = InnerLoopGains(MC_ROLL_P=6.5, MC_PITCH_P=6.5, MC_ROLLRATE_P=0.15, MC_PITCHRATE_P=0.15,
+                                 MC_ROLLRATE_D=0.003, MC_PITCHRATE_D=0.003)
 
 
 class ThrustCurve:
