@@ -163,6 +163,59 @@ class _Writer:
         self.write = out
 
 
+_HDR2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+try:  # the same CRC pymavlink uses when fastcrc is installed (a dependency)
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover - fall back on pymavlink's own CRC
+    _mcrf4xx = None
+
+
+class _FastPack:
+    """Encode one numeric message type exactly as ``mav.send(mav.<msg>_encode(...))`` would (MAVLink
+    2, unsigned, same sequence counter), without building a pymavlink message object: the
+    telemetry burst is the simulator's hottest path. Arguments in the declaration order of
+    pymavlink's ``*_encode``; ``tests/test_sitl_units.py`` checks the bytes against pymavlink."""
+
+    __slots__ = ("_cls", "_extra", "_id_hi", "_id_lo", "_plan", "_st", "mav")
+
+    def __init__(self, mav: Any, cls: Any) -> None:
+        if "s" in cls.unpacker.format or "c" in cls.unpacker.format:
+            raise ValueError(f"{cls.msgname}: char fields are not supported by the fast packer")
+        self.mav = mav
+        self._cls = cls
+        self._st = cls.unpacker
+        self._plan = tuple(
+            (cls.fieldnames.index(name), cls.array_lengths[i] > 0)
+            for i, name in enumerate(cls.ordered_fieldnames)
+        )
+        self._id_lo, self._id_hi = cls.id & 0xFFFF, cls.id >> 16
+        self._extra = bytes([cls.crc_extra])
+
+    def send(self, *args: Any) -> None:
+        mav = self.mav
+        if mav.signing.sign_outgoing or _mcrf4xx is None:  # pragma: no cover - not used here
+            mav.send(self._cls(*args))
+            return
+        flat: list[Any] = []
+        for i, is_array in self._plan:
+            if is_array:
+                flat.extend(args[i])
+            else:
+                flat.append(args[i])
+        payload = self._st.pack(*flat)
+        # MAVLink 2 strips trailing zero bytes from the payload (at least one byte stays)
+        body = payload.rstrip(b"\0") or payload[:1]
+        seq = mav.seq
+        hdr = _HDR2.pack(253, len(body), 0, 0, seq, mav.srcSystem, mav.srcComponent, self._id_lo, self._id_hi)
+        crc = _mcrf4xx(self._extra, _mcrf4xx(body, _mcrf4xx(hdr[1:])))
+        buf = hdr + body + _CRC.pack(crc)
+        mav.seq = (seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
+        mav.file.write(buf)
+
+
 def _rot(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
     """Rotate v by unit quaternion q (w-first): q v q*."""
     w, x, y, z = q
@@ -243,6 +296,15 @@ class SitlServer:
         self._mav_load = mavlink.MAVLink(
             _Writer(self._out), srcSystem=cfg.sysid, srcComponent=cfg.load_compid
         )
+        fp = _FastPack
+        self._fp_system_time = fp(self._mav, mavlink.MAVLink_system_time_message)
+        self._fp_attitude_quaternion = fp(self._mav, mavlink.MAVLink_attitude_quaternion_message)
+        self._fp_attitude = fp(self._mav, mavlink.MAVLink_attitude_message)
+        self._fp_local_position_ned = fp(self._mav, mavlink.MAVLink_local_position_ned_message)
+        self._fp_global_position_int = fp(self._mav, mavlink.MAVLink_global_position_int_message)
+        self._fp_highres_imu = fp(self._mav, mavlink.MAVLink_highres_imu_message)
+        self._fp_odometry = fp(self._mav, mavlink.MAVLink_odometry_message)
+        self._fp_load_odometry = fp(self._mav_load, mavlink.MAVLink_odometry_message)
         self._parser = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
         self._parser.robust_parsing = True
         self._pending: deque[Any] = deque()
@@ -1159,7 +1221,7 @@ class SitlServer:
 
     def _send_system_time(self) -> None:
         t = self.t_s
-        self._mav.send(self._mav.system_time_encode(self._epoch_us + round(t * 1e6), self._ms(t)))
+        self._fp_system_time.send(self._epoch_us + round(t * 1e6), self._ms(t))
 
     def _ned_attitude(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
         s = self._state
@@ -1167,10 +1229,8 @@ class SitlServer:
 
     def _send_attitude_quaternion(self) -> None:
         q, w = self._ned_attitude()
-        self._mav.send(
-            self._mav.attitude_quaternion_encode(
-                self._ms(self.t_s), q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0)
-            )
+        self._fp_attitude_quaternion.send(
+            self._ms(self.t_s), q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0)
         )
 
     def _send_attitude(self) -> None:
@@ -1178,14 +1238,12 @@ class SitlServer:
         roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
         pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        self._mav.send(self._mav.attitude_encode(self._ms(self.t_s), roll, pitch, yaw, w[0], w[1], w[2]))
+        self._fp_attitude.send(self._ms(self.t_s), roll, pitch, yaw, w[0], w[1], w[2])
 
     def _send_local_position(self) -> None:
         s = self._state
         p, v = enu_to_ned(s.uav_pos_enu_m), enu_to_ned(s.uav_vel_enu_m_s)
-        self._mav.send(
-            self._mav.local_position_ned_encode(self._ms(self.t_s), p[0], p[1], p[2], v[0], v[1], v[2])
-        )
+        self._fp_local_position_ned.send(self._ms(self.t_s), p[0], p[1], p[2], v[0], v[1], v[2])
 
     def _latlon(self, pos_enu: tuple[float, float, float]) -> tuple[int, int, int]:
         sc = self.scenario
@@ -1201,18 +1259,16 @@ class SitlServer:
         v = enu_to_ned(s.uav_vel_enu_m_s)
         yaw_ned = math.pi / 2 - yaw_of(s.uav_quat_wxyz)
         hdg = round(math.degrees(yaw_ned) * 100) % 36000
-        self._mav.send(
-            self._mav.global_position_int_encode(
-                self._ms(self.t_s),
-                lat,
-                lon,
-                alt,
-                round(s.uav_pos_enu_m[2] * 1000),
-                round(v[0] * 100),
-                round(v[1] * 100),
-                round(v[2] * 100),
-                hdg,
-            )
+        self._fp_global_position_int.send(
+            self._ms(self.t_s),
+            lat,
+            lon,
+            alt,
+            round(s.uav_pos_enu_m[2] * 1000),
+            round(v[0] * 100),
+            round(v[1] * 100),
+            round(v[2] * 100),
+            hdg,
         )
 
     def _send_home(self) -> None:
@@ -1234,25 +1290,23 @@ class SitlServer:
         mag = flu_to_frd(_rot_inv(q, ned_to_enu(MAG_NED_GAUSS)))
         alt = self.scenario.home_alt_m + s.uav_pos_enu_m[2]
         press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        self._mav.send(
-            self._mav.highres_imu_encode(
-                round(self.t_s * 1e6),
-                acc[0],
-                acc[1],
-                acc[2],
-                gyro[0],
-                gyro[1],
-                gyro[2],
-                mag[0],
-                mag[1],
-                mag[2],
-                press,
-                0.0,
-                alt,
-                25.0,
-                0x1FFF,
-                0,
-            )
+        self._fp_highres_imu.send(
+            round(self.t_s * 1e6),
+            acc[0],
+            acc[1],
+            acc[2],
+            gyro[0],
+            gyro[1],
+            gyro[2],
+            mag[0],
+            mag[1],
+            mag[2],
+            press,
+            0.0,
+            alt,
+            25.0,
+            0x1FFF,
+            0,
         )
 
     def _send_battery(self) -> None:
@@ -1287,27 +1341,25 @@ class SitlServer:
         p = enu_to_ned(s.uav_pos_enu_m)
         v_body = flu_to_frd(_rot_inv(s.uav_quat_wxyz, s.uav_vel_enu_m_s))
         cov = [NAN] + [0.0] * 20
-        self._mav.send(
-            self._mav.odometry_encode(
-                round(self.t_s * 1e6),
-                mavlink.MAV_FRAME_LOCAL_NED,
-                mavlink.MAV_FRAME_BODY_FRD,
-                p[0],
-                p[1],
-                p[2],
-                q,
-                v_body[0],
-                v_body[1],
-                v_body[2],
-                w[0],
-                w[1],
-                w[2],
-                cov,
-                cov,
-                0,
-                mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
-                100,
-            )
+        self._fp_odometry.send(
+            round(self.t_s * 1e6),
+            mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_FRAME_BODY_FRD,
+            p[0],
+            p[1],
+            p[2],
+            q,
+            v_body[0],
+            v_body[1],
+            v_body[2],
+            w[0],
+            w[1],
+            w[2],
+            cov,
+            cov,
+            0,
+            mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            100,
         )
 
     def _send_load_odometry(self) -> None:
@@ -1329,27 +1381,25 @@ class SitlServer:
             pos = (pos[0] + sigma * float(n[0]), pos[1] + sigma * float(n[1]), pos[2] + sigma * float(n[2]))
         p, v = enu_to_ned(pos), enu_to_ned(vel)
         cov = [NAN] + [0.0] * 20
-        self._mav_load.send(
-            self._mav_load.odometry_encode(
-                round(t_meas * 1e6),
-                mavlink.MAV_FRAME_LOCAL_NED,
-                mavlink.MAV_FRAME_LOCAL_NED,
-                p[0],
-                p[1],
-                p[2],
-                (1.0, 0.0, 0.0, 0.0),
-                v[0],
-                v[1],
-                v[2],
-                0.0,
-                0.0,
-                0.0,
-                cov,
-                cov,
-                0,
-                mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
-                100,
-            )
+        self._fp_load_odometry.send(
+            round(t_meas * 1e6),
+            mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            p[0],
+            p[1],
+            p[2],
+            (1.0, 0.0, 0.0, 0.0),
+            v[0],
+            v[1],
+            v[2],
+            0.0,
+            0.0,
+            0.0,
+            cov,
+            cov,
+            0,
+            mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
+            100,
         )
 
     def _send_cable(self) -> None:

@@ -315,3 +315,65 @@ def test_cli_clean_shutdown_on_signal(sig) -> None:
         if p.poll() is None:
             p.kill()
             p.communicate()
+
+
+# --------------------------------------------------------------------------- fast encoder
+@pytest.mark.parametrize(
+    "name",
+    [
+        "system_time",
+        "attitude_quaternion",
+        "attitude",
+        "local_position_ned",
+        "global_position_int",
+        "highres_imu",
+        "odometry",
+    ],
+)
+def test_fast_packer_gives_pymavlink_bytes(name: str) -> None:
+    """The simulator's telemetry encoder must be byte-identical to pymavlink's (same sequence
+    numbers, trailing-zero trimming, CRC), including zero and NaN fields."""
+    import random
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from sitl_sim.server import _FastPack
+
+    cls = getattr(mavlink, f"MAVLink_{name}_message")
+    rng = random.Random(7)
+    ref_out: list[bytes] = []
+    fast_out: list[bytes] = []
+    ref = mavlink.MAVLink(type("W", (), {"write": lambda _s, b: ref_out.append(bytes(b))})(), 1, 197)
+    fast = mavlink.MAVLink(type("W", (), {"write": lambda _s, b: fast_out.append(bytes(b))})(), 1, 197)
+    ref.seq = fast.seq = 250  # wraps within the run
+    fp = _FastPack(fast, cls)
+    fmt = {n: t for n, t in zip(cls.fieldnames, cls.fieldtypes)}
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+
+    def value(typ: str, case: int) -> float | int:
+        if typ in ("float", "double"):
+            return [0.0, float("nan"), rng.uniform(-1e3, 1e3)][case % 3]
+        bits = int("".join(ch for ch in typ if ch.isdigit()))
+        if case % 3 == 0:
+            return 0
+        lo, hi = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if not typ.startswith("u") else (0, 2**bits - 1)
+        return rng.randint(lo, hi)
+
+    for case in range(12):
+        args = []
+        for n in cls.fieldnames:
+            typ = fmt[n]
+            if lengths[n]:
+                args.append([value(typ, case + j) for j in range(lengths[n])])
+            else:
+                args.append(value(typ, case))
+        ref.send(cls(*args))
+        fp.send(*args)
+    assert len(fast_out) == len(ref_out) == 12
+    for a, b in zip(fast_out, ref_out):
+        assert a == b
+    assert fast.seq == ref.seq
+    parser = mavlink.MAVLink(None)
+    for a in fast_out:
+        msg = parser.parse_char(a)
+        assert msg is not None and msg.get_type() == cls.msgname
