@@ -103,10 +103,15 @@ class ControllerConfig:
 @dataclass(frozen=True, slots=True)
 class SetupPhase:
     """Fly the UAV alone (slack cable) to `target_enu_m` (None: right above the load's start,
-    one cable length up). Guard → Pull: |T_v − T_l| ≥ l − cable_tol_m, UAV position error ≤
-    pos_tol_m, speed ≤ vel_tol_m_s, attitude within att_tol_deg of level at the Setup yaw and body
-    rates ≤ rate_tol_rad_s, all held for dwell_s (with hysteresis: once counting, the
-    timer survives tolerances × hysteresis)."""
+    one cable length up). Guard → Pull (companion.modes): the move finished; the cable straight,
+    |T_v − T_l| ≥ l − max(cable_tol_m, cable_tol_rel·l), and within swing_tol_deg of vertical;
+    UAV position error ≤ pos_tol_m + noise_k·σ_p (capped at pos_tol_max_m), speed ≤ vel_tol_m_s
+    + noise_k·σ_v (capped at vel_tol_max_m_s), where σ_p, σ_v are the measured fluctuations of
+    the error and the speed (exponential window window_s after the move: what disturbance and
+    noise leave); attitude within att_tol_deg of level at the Setup yaw and body rates ≤
+    rate_tol_rad_s; all held for dwell_s (with hysteresis: once counting, the timer survives
+    tolerances × hysteresis). Without disturbance σ ≈ 0 and the tolerances are the given ones;
+    a UAV that cannot get within pos_tol_max_m times out (→ Land)."""
 
     target_enu_m: Vec3 | None = None
     yaw_deg: float | None = None  # None: the scenario's start yaw
@@ -119,19 +124,32 @@ class SetupPhase:
     cable_tol_m: float = 0.02
     dwell_s: float = 0.2
     timeout_s: float = 15.0
+    # robustness to disturbance and model error (docs/missions.md, "Setup guard"):
+    cable_tol_rel: float = 0.1  # cable straight: |T_v − T_l| ≥ l − max(cable_tol_m, cable_tol_rel·l)
+    swing_tol_deg: float = 10.0  # ... and within this of vertical (the UAV over the load)
+    noise_k: float = 2.0  # tolerances widen by noise_k × the measured fluctuation (σ) ...
+    window_s: float = 1.0  # ... estimated with this exponential time constant after the move ...
+    pos_tol_max_m: float | None = None  # ... up to this (None: l/2): beyond it Setup times out
+    vel_tol_max_m_s: float | None = None  # (None: 4 × vel_tol_m_s)
 
 
 @dataclass(frozen=True, slots=True)
 class PullPhase:
     """Cable straight, load on the ground, tension rising (load controller, load held where it
-    is). Guard → Raise: |T_v − T_l| ≥ l − cable_tol_m and commanded thrust ≥ thrust_ratio·m_v g
-    for dwell_s — or the load already above its start by liftoff_m (the physics disagreed)."""
+    is). Guard → Raise: |T_v − T_l| ≥ l − max(cable_tol_m, setup.cable_tol_rel·l), the UAV not
+    sinking and commanded thrust ≥ thrust_ratio·m_v g (tension rising) for dwell_s — or the load
+    already above its start by liftoff_m (the physics disagreed). The cable slack again for
+    failsafes.cable_slack_dwell_s → back to Setup over the load (at most `retries` times, then
+    the timeout's abort)."""
 
     thrust_ratio: float = 1.0
     cable_tol_m: float = 0.02
     liftoff_m: float = 0.02
     dwell_s: float = 0.05
     timeout_s: float = 3.0
+    # the cable goes slack again in Pull (|T_v − T_l| < l − tol for failsafes.cable_slack_dwell_s,
+    # the UAV sinking): back to Setup, re-targeted over the load, at most this many times
+    retries: int = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,6 +301,7 @@ class SimConfig:
     control_rate_hz: float = 100.0
     attitude_path: str = "inner_loop"
     duration_max_s: float = 120.0
+    seed: int = 0  # every random draw of simulate / the bundled simulator of fly (CLI --seed wins)
 
 
 @dataclass(frozen=True, slots=True)
@@ -720,6 +739,12 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             "cable_tol_m",
             "dwell_s",
             "timeout_s",
+            "cable_tol_rel",
+            "swing_tol_deg",
+            "noise_k",
+            "window_s",
+            "pos_tol_max_m",
+            "vel_tol_max_m_s",
         ),
     )
     setup = (
@@ -737,10 +762,28 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             cable_tol_m=_positive(s, "cable_tol_m", d.cable_tol_m, hi=0.5 * l),
             dwell_s=_nonneg(s, "dwell_s", d.dwell_s, hi=60.0),
             timeout_s=_positive(s, "timeout_s", d.timeout_s, hi=3600.0),
+            cable_tol_rel=_nonneg(s, "cable_tol_rel", d.cable_tol_rel, hi=0.5),
+            swing_tol_deg=_positive(s, "swing_tol_deg", d.swing_tol_deg, hi=60.0),
+            noise_k=_nonneg(s, "noise_k", d.noise_k, hi=10.0),
+            window_s=_positive(s, "window_s", d.window_s, hi=60.0),
+            pos_tol_max_m=_positive(s, "pos_tol_max_m", None, hi=l, nullable=True),
+            vel_tol_max_m_s=_positive(s, "vel_tol_max_m_s", None, hi=10.0, nullable=True),
         )
     )
+    if setup.pos_tol_max_m is not None and setup.pos_tol_max_m < setup.pos_tol_m:
+        raise ctx.error(
+            s.key_node("pos_tol_max_m") if s is not None else m.node,
+            "phases.setup.pos_tol_max_m",
+            f"must be at least pos_tol_m ({setup.pos_tol_m:g} m)",
+        )
+    if setup.vel_tol_max_m_s is not None and setup.vel_tol_max_m_s < setup.vel_tol_m_s:
+        raise ctx.error(
+            s.key_node("vel_tol_max_m_s") if s is not None else m.node,
+            "phases.setup.vel_tol_max_m_s",
+            f"must be at least vel_tol_m_s ({setup.vel_tol_m_s:g} m/s)",
+        )
     dp = PullPhase()
-    p = m.sub("pull", ("thrust_ratio", "cable_tol_m", "liftoff_m", "dwell_s", "timeout_s"))
+    p = m.sub("pull", ("thrust_ratio", "cable_tol_m", "liftoff_m", "dwell_s", "timeout_s", "retries"))
     pull = (
         dp
         if p is None
@@ -750,6 +793,7 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             liftoff_m=_positive(p, "liftoff_m", dp.liftoff_m, hi=1.0),
             dwell_s=_nonneg(p, "dwell_s", dp.dwell_s, hi=60.0),
             timeout_s=_positive(p, "timeout_s", dp.timeout_s, hi=3600.0),
+            retries=p.integer("retries", dp.retries, 0, 20),
         )
     )
     dr = RaisePhase(height_m=3.0 * l)
@@ -1042,7 +1086,7 @@ def _scenario(ctx: _Ctx, top: _Map, params: CargoParams) -> Scenario:
 
 def _sim(ctx: _Ctx, top: _Map) -> SimConfig:
     d = SimConfig()
-    m = top.sub("sim", ("dt_s", "control_rate_hz", "attitude_path", "duration_max_s"))
+    m = top.sub("sim", ("dt_s", "control_rate_hz", "attitude_path", "duration_max_s", "seed"))
     if m is None:
         return d
     sim = SimConfig(
@@ -1050,6 +1094,7 @@ def _sim(ctx: _Ctx, top: _Map) -> SimConfig:
         control_rate_hz=m.num("control_rate_hz", d.control_rate_hz, lo=1.0, hi=1000.0),
         attitude_path=m.string("attitude_path", d.attitude_path, choices=ATTITUDE_PATHS),
         duration_max_s=_positive(m, "duration_max_s", d.duration_max_s, hi=36000.0),
+        seed=m.integer("seed", d.seed, 0, 2**63 - 1),
     )
     ratio = 1.0 / (sim.control_rate_hz * sim.dt_s)
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
@@ -1175,9 +1220,13 @@ def apply_overrides(
     rate_hz: float | None = None,
     attitude_path: str | None = None,
     real_hardware: bool | None = None,
+    seed: int | None = None,
 ) -> Mission:
-    """The command line's layer of the precedence defaults → file → CLI. Bad values raise
-    MissionError with file "<command line>" and the option as the field."""
+    """The command line's layer of the precedence defaults → file → CLI: every argument that is
+    not None replaces the mission's value (`controller` → controller.type, `connect`, `backend`,
+    `rate_hz`, `real_hardware` → link.*, `attitude_path`, `seed` → sim.*). Bad values raise
+    MissionError with file "<command line>" and the option as the field, so str() is one line
+    `<command line>: --flag: what is wrong`."""
     cli = "<command line>"
     link, sim, ctl = mission.link, mission.sim, mission.controller
     if controller is not None:
@@ -1217,4 +1266,8 @@ def apply_overrides(
         sim = dataclasses.replace(sim, attitude_path=attitude_path)
     if real_hardware is not None:
         link = dataclasses.replace(link, real_hardware=bool(real_hardware))
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+            raise MissionError(cli, None, "--seed", f"must be an integer 0..2^63-1, got {seed!r}")
+        sim = dataclasses.replace(sim, seed=seed)
     return dataclasses.replace(mission, controller=ctl, link=link, sim=sim)

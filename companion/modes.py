@@ -13,10 +13,26 @@ reference target "uav"); Pull, Raise, Track, Hold and Lower fly the load through
 Guards (NOTES.md point 5) use tolerances with hysteresis and a dwell: a guard starts its timer
 when its condition holds at the tolerance, keeps it while the condition holds at HYSTERESIS ×
 the tolerance, and fires after the dwell — so measurement noise near a threshold neither fires a
-guard early nor resets it every other sample. Every mode has a timeout that counts from the end
-of its reference (its move), and a defined abort:
+guard early nor resets it every other sample.
+
+The Setup → Pull guard is judged on what the Pull needs, from measured states: the cable straight
+within a tolerance relative to l (the plant's l is itself uncertain), the cable within
+swing_tol_deg of vertical (the UAV over the load, wherever the load now lies), and the UAV near its
+target, slow, level and calm. The position and speed tolerances widen with the fluctuation the
+machine measures after the move (`Fluctuation`: exponentially weighted σ of the position error
+and of the velocity about their means) — what disturbances and noise leave and the pose loop
+cannot remove — by noise_k·σ, capped at pos_tol_max_m / vel_tol_max_m_s, so a disturbed or
+slightly mis-modelled UAV (heavier: it sags) still starts the lift, while one that cannot get
+near its target still times out. The Pull guard wants the cable straight, the UAV not sinking
+and the commanded thrust at thrust_ratio·m_v g (tension rising); if instead the cable goes slack
+again or the UAV sinks (the load controller cannot hold a UAV on a slack cable), the machine goes
+back to Setup over the measured load, at most `pull.retries` times.
+
+Every mode has a timeout that counts from the end of its reference (its move), and a defined
+abort:
 - Setup does not converge → Land.
-- Pull: cable not straight or thrust not reaching thrust_ratio·m_v g → SetDown (report).
+- Pull: cable not straight or thrust not reaching thrust_ratio·m_v g → SetDown (report); cable
+  slack again after the retries → SetDown.
 - Raise: the load has not left the ground liftoff_timeout_s into the phase (not enough thrust)
   → SetDown, Release, Land (report).
 - Tension lost in Raise/Track/Hold/Lower (|T_v − T_l| < l − cable_slack_tol_m for
@@ -65,6 +81,7 @@ __all__ = [
     "SETUP",
     "TRACK",
     "DwellGuard",
+    "Fluctuation",
     "ModeMachine",
     "ModeStep",
     "Transition",
@@ -124,6 +141,40 @@ class DwellGuard:
         elif not (stay or enter):
             self.since = None
         return self.since is not None and t_s - self.since >= self.dwell_s - 1e-9
+
+
+class Fluctuation:
+    """Exponentially weighted mean and σ of a vector signal (time constant `tau_s`): σ² is the
+    weighted mean of |x − mean|², the spread about the running mean, so a steady offset adds
+    nothing and a wandering (disturbed, noisy) signal adds its spread. Irregular steps are fine
+    (the weight of a step is 1 − e^(−dt/τ)); σ is 0 until the first update after `reset`."""
+
+    def __init__(self, tau_s: float) -> None:
+        self.tau_s = tau_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._t: float | None = None
+        self.mean: Vec3 = (0.0, 0.0, 0.0)
+        self._var = 0.0
+
+    @property
+    def sigma(self) -> float:
+        return math.sqrt(self._var)
+
+    def update(self, t_s: float, x: Vec3) -> float:
+        if self._t is None:
+            self._t, self.mean, self._var = t_s, x, 0.0
+            return 0.0
+        dt = max(0.0, t_s - self._t)
+        self._t = t_s
+        a = 1.0 - math.exp(-dt / self.tau_s) if self.tau_s > 0.0 else 1.0
+        m = self.mean
+        dx = (x[0] - m[0], x[1] - m[1], x[2] - m[2])
+        self.mean = (m[0] + a * dx[0], m[1] + a * dx[1], m[2] + a * dx[2])
+        # West's weighted incremental variance: var ← (1 − a)(var + a |dx|²)
+        self._var = (1.0 - a) * (self._var + a * (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]))
+        return self.sigma
 
 
 def _sub(a: Vec3, b: Vec3) -> Vec3:
@@ -187,6 +238,11 @@ class ModeMachine:
         self._uav_ground_z = 0.0
         self._load_max_z = -math.inf
         self._setup_target: Vec3 = (0.0, 0.0, 0.0)
+        win = mission.phases.setup.window_s  # type: ignore[attr-defined]
+        self._fl_pos = Fluctuation(win)  # the Setup position error after the move
+        self._fl_vel = Fluctuation(win)  # the UAV velocity after the move
+        self._pull_retries = 0
+        self._sink = DwellGuard(mission.phases.pull.dwell_s)  # type: ignore[attr-defined]
         self._landed = False
         self._handlers: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
@@ -290,6 +346,9 @@ class ModeMachine:
         self._traj = blend_yaw_from(traj, self._yaw) if self.transitions[:-1] else traj
         self._guard = DwellGuard(self._dwell_for(mode))
         self._slack.reset()
+        self._sink.reset()
+        self._fl_pos.reset()
+        self._fl_vel.reset()
         self._reason = reason
         if abort:
             self._aborted = True
@@ -330,6 +389,18 @@ class ModeMachine:
                 s.uav_pos_enu_m, (target,), (ph.setup.duration_s,), "min_snap", 0.0, self._yaw, "fixed", "uav"
             )
         self._enter(s.t_s, SETUP, traj, f"start: fly to {_fmt(target)} above the load, cable slack")
+
+    def _to_setup_again(self, s: CargoState, reason: str) -> None:
+        """Back from Pull to Setup: fly from where the UAV is to one cable length above where the
+        load now lies (it may have been dragged), at the landing speed."""
+        self._pull_retries += 1
+        target = _up(s.load_pos_enu_m, self._l)
+        self._setup_target = target
+        speed = self.mission.phases.land.speed_m_s  # type: ignore[attr-defined]
+        traj = Waypoints.from_speed(
+            s.uav_pos_enu_m, [target], speed, "min_snap", min_duration_s=1.0, yaw_rad=self._yaw, target="uav"
+        )
+        self._enter(s.t_s, SETUP, traj, reason)
 
     def _to_pull(self, s: CargoState, reason: str) -> None:
         self._enter(s.t_s, PULL, Hold(s.load_pos_enu_m, 0.0, self._yaw, "load"), reason)
@@ -479,65 +550,109 @@ class ModeMachine:
     def _timeout(self, s: CargoState, t: float, timeout_s: float) -> bool:
         return self._past_move(t) > timeout_s
 
+    def _cable_tol(self) -> float:
+        """How far short of l the measured |T_v − T_l| may be and the cable still count as
+        straight: the larger of setup.cable_tol_m and setup.cable_tol_rel·l (the plant's cable
+        length is itself known only to a few per cent)."""
+        sp = self.mission.phases.setup  # type: ignore[attr-defined]
+        return max(sp.cable_tol_m, sp.cable_tol_rel * self._l)
+
     def _guard_setup(self, s: CargoState, t: float) -> None:
         sp = self.mission.phases.setup  # type: ignore[attr-defined]
-        err = _norm(_sub(s.uav_pos_enu_m, self._setup_target))
+        l = self._l
+        e = _sub(s.uav_pos_enu_m, self._setup_target)
+        err = _norm(e)
         speed = _norm(s.uav_vel_enu_m_s)
-        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        dv = _sub(s.uav_pos_enu_m, s.load_pos_enu_m)
+        d = _norm(dv)
+        swing = math.degrees(math.acos(max(-1.0, min(1.0, dv[2] / d)))) if d > 1e-9 else 0.0
         att = _angle_deg(s.uav_quat_wxyz, _level_quat(self._yaw))
         rate = _norm(s.uav_omega_flu_rad_s)
         moved = self._past_move(t) >= 0.0
+        # tolerances widen with the fluctuation measured after the move (disturbance, noise)
+        sig_p = self._fl_pos.update(t, e) if moved else 0.0
+        sig_v = self._fl_vel.update(t, s.uav_vel_enu_m_s) if moved else 0.0
+        pos_max = sp.pos_tol_max_m if sp.pos_tol_max_m is not None else 0.5 * l
+        vel_max = sp.vel_tol_max_m_s if sp.vel_tol_max_m_s is not None else 4.0 * sp.vel_tol_m_s
+        pos_tol = min(sp.pos_tol_m + sp.noise_k * sig_p, pos_max)
+        vel_tol = min(sp.vel_tol_m_s + sp.noise_k * sig_v, vel_max)
+        cab_tol = self._cable_tol()
         enter = (
             moved
-            and err <= sp.pos_tol_m
-            and speed <= sp.vel_tol_m_s
-            and d >= self._l - sp.cable_tol_m
+            and err <= pos_tol
+            and speed <= vel_tol
+            and d >= l - cab_tol
+            and swing <= sp.swing_tol_deg
             and att <= sp.att_tol_deg
             and rate <= sp.rate_tol_rad_s
         )
         stay = (
             moved
-            and err <= HYSTERESIS * sp.pos_tol_m
-            and speed <= HYSTERESIS * sp.vel_tol_m_s
-            and d >= self._l - HYSTERESIS * sp.cable_tol_m
+            and err <= HYSTERESIS * pos_tol
+            and speed <= HYSTERESIS * vel_tol
+            and d >= l - HYSTERESIS * cab_tol
+            and swing <= HYSTERESIS * sp.swing_tol_deg
             and att <= HYSTERESIS * sp.att_tol_deg
             and rate <= HYSTERESIS * sp.rate_tol_rad_s
         )
         if self._guard.update(t, enter, stay):
             self._to_pull(
                 s,
-                f"cable straight (|Tv−Tl| = {d:.3f} m, l = {self._l:g} m) and UAV converged "
-                f"(error {err:.3f} m, speed {speed:.3f} m/s, attitude {att:.1f}°, rates {rate:.2f} rad/s) "
+                f"cable straight (|Tv−Tl| = {d:.3f} m ≥ l − {cab_tol:.3f} m, l = {l:g} m, swing "
+                f"{swing:.1f}°) and UAV converged (error {err:.3f} m ≤ {pos_tol:.3f} m, speed "
+                f"{speed:.3f} ≤ {vel_tol:.3f} m/s, attitude {att:.1f}°, rates {rate:.2f} rad/s) "
                 f"for {sp.dwell_s:g} s",
             )
         elif self._timeout(s, t, sp.timeout_s):
             self._to_land(
                 s,
-                f"abort: Setup timed out ({sp.timeout_s:g} s after the move; error {err:.3f} m, "
-                f"|Tv−Tl| = {d:.3f} m)",
+                f"abort: Setup timed out ({sp.timeout_s:g} s after the move; error {err:.3f} m "
+                f"(tolerance {pos_tol:.3f} m), |Tv−Tl| = {d:.3f} m, swing {swing:.1f}°, "
+                f"speed {speed:.3f} m/s)",
                 abort=True,
             )
 
     def _guard_pull(self, s: CargoState, t: float) -> None:
-        pp = self.mission.phases.pull  # type: ignore[attr-defined]
+        ph = self.mission.phases  # type: ignore[attr-defined]
+        pp = ph.pull
         p = self.params
         d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
         need = pp.thrust_ratio * p.m_v_kg * p.g_m_s2
         f = self._last_thrust_n
         lifted = s.load_pos_enu_m[2] - self._load_ground_z
-        enter = d >= self._l - pp.cable_tol_m and f >= need
-        stay = d >= self._l - HYSTERESIS * pp.cable_tol_m and f >= need * 0.95
+        cab_tol = max(pp.cable_tol_m, ph.setup.cable_tol_rel * self._l)
+        vz = s.uav_vel_enu_m_s[2]
+        sink = 2.0 * ph.setup.vel_tol_m_s  # the UAV sinking faster than this: not pulling
+        enter = d >= self._l - cab_tol and f >= need and vz >= -sink
+        stay = d >= self._l - HYSTERESIS * cab_tol and f >= need * 0.95 and vz >= -HYSTERESIS * sink
+        # slack again: short by more than the tolerance × hysteresis for failsafes.cable_slack_dwell_s
+        slack = self._slack.update(t, d < self._l - HYSTERESIS * cab_tol, d < self._l - cab_tol)
+        sinking = self._sink.update(t, vz < -sink, vz < -sink / HYSTERESIS)
         if self._guard.update(t, enter, stay):
             self._to_raise(
                 s,
-                f"cable straight (|Tv−Tl| = {d:.3f} m) and thrust {f:.2f} N ≥ {need:.2f} N "
-                f"for {pp.dwell_s:g} s",
+                f"cable straight (|Tv−Tl| = {d:.3f} m ≥ l − {cab_tol:.3f} m) and thrust {f:.2f} N ≥ "
+                f"{need:.2f} N for {pp.dwell_s:g} s",
             )
         elif lifted > pp.liftoff_m:
             self._to_raise(
                 s,
                 f"load already {lifted:.3f} m off the ground (physics ahead of the guard; thrust {f:.2f} N)",
             )
+        elif slack or sinking:
+            what = (
+                f"UAV sinking at {-vz:.2f} m/s" if sinking else f"cable slack (|Tv−Tl| = {d:.3f} m)"
+            )
+            if self._pull_retries < pp.retries:
+                self._to_setup_again(
+                    s,
+                    f"{what} in Pull: back to Setup over the load "
+                    f"(retry {self._pull_retries + 1} of {pp.retries})",
+                )
+            else:
+                self._to_set_down(
+                    s, f"abort: {what} in Pull after {pp.retries} retries", abort=True
+                )
         elif self._timeout(s, t, pp.timeout_s):
             self._to_set_down(
                 s,
