@@ -1,6 +1,7 @@
 """Benchmark of the sitl-sim MAVLink shell, with the simulator in its own process.
 
     python benchmarks/bench_sitl.py [--duration S] [--lockstep-seconds S] [--physics-dt DT]
+                                    [--only realtime|lockstep] [--repeat N] [--pin CPU]
 
 1. Real time: the client asks for ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY and the
    load's ODOMETRY at 250 Hz (SET_MESSAGE_INTERVAL) and streams SET_ATTITUDE_TARGET at 250 Hz
@@ -182,7 +183,7 @@ async def realtime(duration_s: float, physics_dt: float) -> None:
         tr.close()
 
 
-async def lockstep(sim_seconds: float, physics_dt: float) -> None:
+async def lockstep(sim_seconds: float, physics_dt: float) -> float:
     tr = await open_transport("udpin://127.0.0.1:0")
     c = Client(tr)
     sim = start_sim(
@@ -203,9 +204,9 @@ async def lockstep(sim_seconds: float, physics_dt: float) -> None:
         cpu_sim0, cpu_me0 = cpu_s(sim.pid), time.process_time()
         pending_cmds = {110: (176, 1, 6), 111: (400, 1)}
         while k < n_periods:
-            if tr.recv_nowait is None:
-                break
-            data = await asyncio.wait_for(tr.recv(), timeout=10)
+            data = await tr.recv_until(asyncio.get_running_loop().time() + 10.0)
+            if data is None:
+                raise TimeoutError("no burst from sitl-sim within 10 s")
             for m in c.parser.parse_buffer(data) or []:
                 if m.get_type() == "BAD_DATA":
                     continue
@@ -230,9 +231,11 @@ async def lockstep(sim_seconds: float, physics_dt: float) -> None:
             f"{n_periods / 100 / wall:.1f}x (target >= 20x), physics dt {physics_dt * 1000:g} ms"
         )
         print(
-            f"  CPU: sitl-sim {cpu_sim / wall * 100:.0f} % of a core, client {cpu_me / wall * 100:.0f} %; "
-            f"altitude at the end {-lp.z:.2f} m (target 1.5)"
-        )  # type: ignore[attr-defined]
+            f"  CPU: sitl-sim {cpu_sim / wall * 100:.0f} % of a core ({cpu_sim / n_periods * 1e6:.0f} us per "
+            f"period), client {cpu_me / wall * 100:.0f} % ({cpu_me / n_periods * 1e6:.0f} us); "
+            f"altitude at the end {-lp.z:.2f} m (target 1.5)"  # type: ignore[attr-defined]
+        )
+        return n_periods / 100 / wall
     finally:
         stop_sim(sim)
         tr.close()
@@ -255,7 +258,9 @@ async def lockstep_in_process(sim_seconds: float, physics_dt: float) -> None:
         w0 = time.perf_counter()
         pending_cmds = {110: (176, 1, 6), 111: (400, 1)}
         while k < n_periods:
-            data = await asyncio.wait_for(b.recv(), timeout=10)
+            data = await b.recv_until(asyncio.get_running_loop().time() + 10.0)
+            if data is None:
+                raise TimeoutError("no burst from sitl-sim within 10 s")
             for m in c.parser.parse_buffer(data) or []:
                 c.latest[m.get_type()] = m
                 if m.get_type() == "SYSTEM_TIME":
@@ -283,9 +288,31 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0, help="real-time measurement, wall seconds (60)")
     ap.add_argument("--lockstep-seconds", type=float, default=20.0, help="lockstep run, sim seconds (20)")
     ap.add_argument("--physics-dt", type=float, default=0.001, help="physics step of the simulator (0.001)")
+    ap.add_argument("--only", choices=("realtime", "lockstep"), help="run one part only")
+    ap.add_argument("--repeat", type=int, default=1, help="lockstep runs (between processes) to repeat (1)")
+    ap.add_argument(
+        "--pin",
+        type=int,
+        metavar="CPU",
+        help="run client and simulator on this one CPU for the lockstep part (a strictly alternating "
+        "loop; saves the cross-core wake-ups)",
+    )
     args = ap.parse_args()
-    asyncio.run(realtime(args.duration, args.physics_dt))
-    asyncio.run(lockstep(args.lockstep_seconds, args.physics_dt))
+    if args.only != "lockstep":
+        asyncio.run(realtime(args.duration, args.physics_dt))
+    if args.only == "realtime":
+        return
+    if args.pin is not None:
+        os.sched_setaffinity(0, {args.pin})  # inherited by the simulator process
+        print(f"both processes pinned to CPU {args.pin}")
+    n_runs = max(1, args.repeat)
+    factors = [asyncio.run(lockstep(args.lockstep_seconds, args.physics_dt)) for _ in range(n_runs)]
+    if len(factors) > 1:
+        factors.sort()
+        print(
+            f"lockstep real-time factor over {len(factors)} runs: min {factors[0]:.1f}x, "
+            f"median {factors[len(factors) // 2]:.1f}x, max {factors[-1]:.1f}x"
+        )
     asyncio.run(lockstep_in_process(args.lockstep_seconds, args.physics_dt))
 
 

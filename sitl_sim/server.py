@@ -499,8 +499,12 @@ class SitlServer:
             self._step_physics_and_logic()
 
     async def _wait_release(self, stamp: int, deadline: float) -> bool:
-        loop = asyncio.get_running_loop()
         self._release_stamp = stamp
+        tr = self.transport
+        assert tr is not None
+        # right after the burst the client's answer cannot be in yet: wait on the event loop
+        # first (no failing non-blocking read); afterwards drain what the kernel holds
+        waited = False
         try:
             while not self._stopping:
                 while self._pending:
@@ -508,16 +512,12 @@ class SitlServer:
                     if self._handle(msg):
                         self._flush_tx()
                         return True
-                data = self.transport.recv_nowait()  # type: ignore[union-attr]
+                data = tr.recv_nowait() if waited else None
                 if data is None:
                     self._flush_tx()  # answers (ACKs, PARAM_VALUE) before waiting
-                    remaining = deadline - loop.time()
-                    if remaining <= 0:
-                        return False
-                    try:
-                        async with asyncio.timeout(remaining):
-                            data = await self.transport.recv()  # type: ignore[union-attr]
-                    except TimeoutError:
+                    data = await tr.recv_until(deadline)
+                    waited = True
+                    if data is None:
                         return False
                 self._parse(data)
             return False

@@ -200,3 +200,37 @@ def test_rx_queue_is_bounded(run_async) -> None:
         assert await b.recv() == bytes([150])
 
     run_async(main(), 10)
+
+
+@pytest.mark.parametrize("kind", ["memory", "udp"])
+def test_recv_until_returns_data_none_at_the_deadline_and_raises_when_closed(run_async, kind: str) -> None:
+    async def main() -> None:
+        if kind == "memory":
+            a, b = memory_pair()
+        else:
+            b = await open_transport("udpin://127.0.0.1:0")
+            a = await open_transport(f"udpout://127.0.0.1:{b.local_address[1]}")
+        loop = asyncio.get_running_loop()
+        # nothing sent: None once the deadline has passed, not before
+        t0 = loop.time()
+        assert await b.recv_until(t0 + 0.05) is None
+        assert loop.time() >= t0 + 0.05 - 1e-3
+        assert await b.recv_until(loop.time() - 1.0) is None  # a past deadline does not wait
+        # queued data is returned at once, even with a past deadline
+        a.send_nowait(b"one")
+        async with asyncio.timeout(5):
+            while not b._rx:  # wait on the condition (the datagram reaching the queue)
+                await asyncio.sleep(0.001)
+        assert await b.recv_until(loop.time() - 1.0) == b"one"
+        # data arriving while waiting wakes the waiter before its deadline
+        loop.call_later(0.01, a.send_nowait, b"two")
+        t0 = loop.time()
+        assert await b.recv_until(t0 + 5.0) == b"two"
+        assert loop.time() - t0 < 2.0
+        # closing wakes a waiter with TransportClosed
+        loop.call_later(0.01, b.close)
+        with pytest.raises(TransportClosed):
+            await b.recv_until(loop.time() + 5.0)
+        a.close()
+
+    run_async(main(), 20)

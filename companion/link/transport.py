@@ -40,6 +40,11 @@ class TransportClosed(TransportError):
     """recv()/send() on a closed transport."""
 
 
+def _wake(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
+
+
 class Transport:
     """Base class: a bounded receive queue, counters and the context-manager protocol."""
 
@@ -79,6 +84,30 @@ class Transport:
             finally:
                 self._rx_waiter = None
         return self._rx.popleft()
+
+    async def recv_until(self, deadline: float) -> bytes | None:
+        """The next received item, or None if nothing arrived by event-loop time ``deadline``.
+        Cheaper than ``asyncio.timeout`` around `recv` (one future, one timer handle): the
+        lockstep loops wait like this once per period."""
+        if self._rx:
+            return self._rx.popleft()
+        if self._closed:
+            raise TransportClosed(f"{self.kind} transport closed")
+        loop = asyncio.get_running_loop()
+        if deadline <= loop.time():
+            return None
+        fut = self._rx_waiter = loop.create_future()
+        timer = loop.call_at(deadline, _wake, fut)
+        try:
+            await fut
+        finally:
+            self._rx_waiter = None
+            timer.cancel()
+        if self._rx:
+            return self._rx.popleft()
+        if self._closed:
+            raise TransportClosed(f"{self.kind} transport closed")
+        return None
 
     def recv_nowait(self) -> bytes | None:
         """The next received item, or None if nothing is waiting."""
