@@ -425,6 +425,26 @@ class SitlServer:
     async def run_until(self, t_s: float, timeout_s: float) -> None:
         await self.wait_for(lambda s: s.t_s >= t_s - 1e-9, timeout_s)
 
+    def set_mode_as_other_client(self, mode: Mode | str) -> list[int]:
+        """Change the flight mode as another client would: a GCS sending DO_SET_MODE, or the
+        pilot's RC mode switch. The PX4 rules apply (e.g. OFFBOARD needs a setpoint stream when
+        armed; Manual/Altitude/Mission/Return are refused: no RC, no mission); the STATUSTEXTs and
+        the immediate HEARTBEAT go out as for a MAVLink command, but no COMMAND_ACK (nobody on
+        this link asked). ``mode`` is a `Mode` or its name (``"HOLD"``, ``"POSCTL"``, ``"LAND"``,
+        ...). Returns the MAV_RESULT codes PX4 would have acknowledged with, e.g. ``[0]``.
+        Call it from the event loop that runs the simulator (between ticks)."""
+        if isinstance(mode, str):
+            try:
+                mode = Mode[mode.strip().upper()]
+            except KeyError:
+                raise ValueError(
+                    f"mode: unknown flight mode {mode!r} (one of {', '.join(m.name for m in Mode)})"
+                ) from None
+        d = self.commander.request_mode(self.t_s, mode)
+        self._apply(d)
+        self._flush_tx()
+        return list(d.acks)
+
     # ======================================================================================
     # clock
     # ======================================================================================

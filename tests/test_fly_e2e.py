@@ -194,7 +194,7 @@ def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
                     timeout_s=60,
                 )
                 # what a GCS or the pilot's RC switch does: the commander selects Hold
-                sim._apply(sim.commander.request_mode(sim.t_s, Mode.HOLD))
+                assert sim.set_mode_as_other_client(Mode.HOLD) == [0]  # MAV_RESULT_ACCEPTED
 
             task = asyncio.create_task(take_over())
             res = await appmod.run_fly(

@@ -224,3 +224,34 @@ def test_packet_loss_and_latency_on_telemetry(run_async, mav_client) -> None:
             assert 0.55 * 100 < n_aq < 0.85 * 100  # ~70 % of one per 10 ms period arrive
 
     run_async(main(), 60)
+
+
+def test_mode_change_as_another_client(run_async, mav_client) -> None:
+    """`set_mode_as_other_client`: what a GCS or the pilot's RC switch does. PX4's rules apply,
+    the HEARTBEAT shows the new mode at once, and this client gets no COMMAND_ACK."""
+
+    async def main() -> None:
+        async with lockstep(mav_client) as (sim, c):
+            await arm_offboard(c, sim)
+            await periods(c, 10, att(c, 0.3))
+            start = len(c.messages)
+            assert sim.set_mode_as_other_client("HOLD") == [0]
+            assert sim.flight_mode == "HOLD"
+            hb = await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 5, start)
+            assert hb.custom_mode == 0x03040000 and hb.base_mode & 128  # Hold, still armed
+            # no RC here: Manual is refused as by PX4, the mode stays
+            assert sim.set_mode_as_other_client("manual") == [1]  # TEMPORARILY_REJECTED
+            assert sim.flight_mode == "HOLD"
+            assert any("Manual is currently not possible" in text for _, _, text in sim.statustexts)
+            # back to OFFBOARD: the stream is alive, so it is granted
+            await periods(c, 5, att(c, 0.3))
+            from sitl_sim.px4_commander import Mode
+
+            assert sim.set_mode_as_other_client(Mode.OFFBOARD) == [0]
+            assert sim.flight_mode == "OFFBOARD"
+            await periods(c, 5, att(c, 0.3))
+            assert not any(m.get_type() == "COMMAND_ACK" for m in c.messages[start:])
+            with pytest.raises(ValueError, match="unknown flight mode"):
+                sim.set_mode_as_other_client("CIRCLE")
+
+    run_async(main(), 30)
