@@ -763,7 +763,7 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             dwell_s=_nonneg(s, "dwell_s", d.dwell_s, hi=60.0),
             timeout_s=_positive(s, "timeout_s", d.timeout_s, hi=3600.0),
             cable_tol_rel=_nonneg(s, "cable_tol_rel", d.cable_tol_rel, hi=0.5),
-            swing_tol_deg=_positive(s, "swing_tol_deg", d.swing_tol_deg, hi=60.0),
+            swing_tol_deg=_positive(s, "swing_tol_deg", d.swing_tol_deg, hi=90.0),
             noise_k=_nonneg(s, "noise_k", d.noise_k, hi=10.0),
             window_s=_positive(s, "window_s", d.window_s, hi=60.0),
             pos_tol_max_m=_positive(s, "pos_tol_max_m", None, hi=l, nullable=True),

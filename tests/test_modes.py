@@ -464,3 +464,160 @@ def test_cable_cut_in_track_on_the_plant_hovers_and_lands():
     hover = mm.transitions[4]
     assert "tension lost" in hover.reason and 0.0 < hover.t_s - cut_at < 0.5
     assert st.done and st.aborted and plant.state.uav_pos_enu_m[2] < 0.03
+
+
+# ---------------------------------------------------------------------------------------------
+# Robust guards: disturbance and model error must not stop the mission; real failures still do
+
+
+class WanderWorld(World):
+    """The kinematic world with what a disturbed, mis-modelled UAV does: it settles `sag_m` below
+    its reference (heavier than the controller's nominal mass) and wanders horizontally about it
+    (an Ornstein-Uhlenbeck offset, σ `wander_m`, time constant 0.5 s, seeded, smoothed by a 0.3 s
+    lag so its speed is that of a flying UAV, ≈ 5–10 cm/s) — as the DQ pose loop does under the
+    Monte Carlo disturbance through the inner loop (error 4–11 cm, speed 2–10 cm/s measured).
+    `offset_m` adds a fixed horizontal offset (a UAV that cannot reach its target)."""
+
+    def __init__(self, seed: int, wander_m: float = 0.04, sag_m: float = 0.027, offset_m: float = 0.0):
+        super().__init__()
+        self.rng = np.random.default_rng(seed)
+        self.wander_m, self.sag_m, self.offset_m = wander_m, sag_m, offset_m
+        self.w = self.rng.normal(0.0, wander_m, 2)
+        self.w_smooth = self.w.copy()
+        self.a = math.exp(-DT / 0.5)
+
+    def advance(self, ref: Reference) -> None:
+        import dataclasses
+
+        self.w = self.a * self.w + self.wander_m * math.sqrt(1 - self.a**2) * self.rng.normal(0.0, 1.0, 2)
+        p = ref.pos_enu_m
+        self.w_smooth = self.w_smooth + (self.w - self.w_smooth) * (DT / 0.3)
+        w = self.w_smooth
+        shifted = (p[0] + w[0] + self.offset_m, p[1] + w[1], p[2] - self.sag_m)
+        super().advance(dataclasses.replace(ref, pos_enu_m=shifted))
+
+
+# the guard of the first version: 2 cm of cable tolerance on the nominal l, the position and
+# speed tolerances fixed, no cable-angle check, no retry
+STRICT = PAPER.replace(
+    "setup: {target_enu_m: [0, 0, 0.3], duration_s: 2.0}",
+    "setup: {target_enu_m: [0, 0, 0.3], duration_s: 2.0, cable_tol_rel: 0.0, noise_k: 0.0, "
+    "swing_tol_deg: 90.0}\n  pull: {retries: 0}",
+)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_wandering_sagging_uav_starts_the_lift(seed):
+    """A UAV that sags 2.7 cm (heavier than nominal) and wanders 4 cm (σ) under a disturbance,
+    measured with 3 mm / 2 cm/s noise: the strict guard times Setup out; the robust one lifts
+    and completes, and its Pull starts with the cable straight within 3 cm and near vertical."""
+    strict, _, _ = machine(STRICT)
+    run(strict, WanderWorld(seed), 40.0, np.random.default_rng(seed), 0.003, 0.02)
+    assert modes_of(strict)[:2] == [SETUP, LAND] and "Setup timed out" in strict.transitions[1].reason
+
+    mm, _, _ = machine(PAPER)
+    measured: list[CargoState] = []
+    steps = run(mm, WanderWorld(seed), 40.0, np.random.default_rng(seed), 0.003, 0.02, measured=measured)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOLD, DONE] and not steps[-1].aborted
+    t_pull = mm.transitions[1].t_s
+    s = next(x for x in measured if x.t_s == t_pull)
+    dv = np.subtract(s.uav_pos_enu_m, s.load_pos_enu_m)
+    assert np.linalg.norm(dv) >= L - 0.03 - 1e-9
+    assert math.degrees(math.acos(dv[2] / np.linalg.norm(dv))) <= 15.0 + 1e-9  # swing tol × hysteresis
+
+
+def test_setup_tolerance_widens_with_the_measured_fluctuation_only():
+    """Without wander the Setup guard keeps the given 3 cm: a UAV that settles 5 cm off its target
+    (steady, no fluctuation) times out; with a 4 cm wander about the same offset it does not."""
+    mm, _, _ = machine(PAPER)
+    run(mm, WanderWorld(4, wander_m=0.0, sag_m=0.0, offset_m=0.05), 40.0)
+    assert modes_of(mm)[:2] == [SETUP, LAND] and "Setup timed out" in mm.transitions[1].reason
+    mm2, _, _ = machine(PAPER)
+    run(mm2, WanderWorld(4, wander_m=0.04, sag_m=0.0, offset_m=0.05), 40.0)
+    assert modes_of(mm2)[:3] == [SETUP, PULL, RAISE]
+
+
+def test_uav_that_cannot_reach_its_target_still_times_out_under_disturbance():
+    """A real failure: the UAV settles 0.2 m beside its target (beyond the cap, l/2 = 0.15 m),
+    wandering and measured with noise: Setup times out and the machine lands, aborted."""
+    mm, _, _ = machine(PAPER)
+    steps = run(mm, WanderWorld(5, offset_m=0.2), 40.0, np.random.default_rng(5), 0.003, 0.02)
+    assert modes_of(mm)[:2] == [SETUP, LAND] and "Setup timed out" in mm.transitions[1].reason
+    assert steps[-1].aborted
+
+
+class SinkInPull(World):
+    """In the first `times` Pulls the UAV sinks at 0.3 m/s instead of pulling (a load controller
+    on a cable that went slack): the machine must notice and go back to Setup."""
+
+    def __init__(self, times: int) -> None:
+        super().__init__()
+        self.times = times
+        self.mm: ModeMachine | None = None
+
+    def advance(self, ref: Reference) -> None:
+        assert self.mm is not None
+        pulls = modes_of(self.mm).count(PULL)
+        if self.mm.mode == PULL and pulls <= self.times:
+            self.uav_v = np.array([0.0, 0.0, -0.3])
+            self.uav = self.uav + self.uav_v * DT
+            self.load_v = np.zeros(3)
+            self.t = round(self.t + DT, 9)
+        else:
+            super().advance(ref)
+
+
+def test_pull_sinking_goes_back_to_setup_then_completes():
+    mm, _, _ = machine(PAPER)
+    world = SinkInPull(times=1)
+    world.mm = mm
+    steps = run(mm, world, 40.0)
+    assert modes_of(mm) == [SETUP, PULL, SETUP, PULL, RAISE, TRACK, HOLD, DONE]
+    back = mm.transitions[2]
+    assert "sinking" in back.reason and "retry 1 of 2" in back.reason
+    assert back.t_s - mm.transitions[1].t_s < 0.3  # caught within a few samples
+    assert not steps[-1].aborted
+    # the retry's reference starts where the UAV was and ends one cable length above the load
+    retry = [st for st in steps if st.mode == SETUP and st.t_s >= back.t_s]
+    np.testing.assert_allclose(retry[0].reference.pos_enu_m, world_uav_at(mm, back.t_s, steps), atol=1e-9)
+
+
+def world_uav_at(mm: ModeMachine, t_s: float, steps) -> tuple[float, float, float]:
+    # the Setup-again move starts at the measured UAV position; the step at t_s carries it
+    st = next(x for x in steps if x.t_s == t_s)
+    return st.reference.pos_enu_m
+
+
+def test_pull_that_keeps_sinking_aborts_after_the_retries():
+    mm, _, _ = machine(PAPER)
+    world = SinkInPull(times=99)
+    world.mm = mm
+    steps = run(mm, world, 60.0)
+    assert modes_of(mm)[:7] == [SETUP, PULL, SETUP, PULL, SETUP, PULL, SETDOWN]
+    assert "after 2 retries" in mm.transitions[6].reason
+    assert steps[-1].done and steps[-1].aborted
+
+
+def test_disturbed_perturbed_plant_run_that_failed_setup_completes():
+    """Integration on sitl_sim's plant through the PX4-like inner loop: Monte Carlo draw 23 of
+    `montecarlo paper_sim1.yaml --seed 1 --runs 100` (plant m_v 0.693 kg, l 0.295 m, OU force
+    0.1 N / torque 0.002 N m) timed Setup out with the first guard (error 0.10 m at the timeout,
+    docs/results.md); with the robust guard it lifts and tracks."""
+    from pathlib import Path
+
+    from companion import montecarlo as mc
+    from companion.mission import load_mission
+    from companion.simulate import simulate
+
+    m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
+    dm = m.montecarlo.disturbance
+    rng = mc.run_generator(1, 23, 100)
+    plant = mc.perturb_params(mc._nominal_plant(m), rng, 35.0, m.montecarlo.perturb)
+    assert plant.m_v_kg == pytest.approx(0.6931, abs=1e-4)
+    assert plant.cable_length_m == pytest.approx(0.2950, abs=1e-4)
+    dist = mc.make_disturbance(dm.model, dm.force_sigma_n, dm.torque_sigma_nm, dm.tau_s, 0.01, rng)
+    res = simulate(m, "dq", seed=int(rng.integers(0, 2**31)), attitude_path="inner_loop", plant_params=plant,
+                   disturbance=dist, out_dir=None, stop_after_mode="Track", stop_on_abort=True,
+                   row_fn=mc.mc_row)
+    assert [tr.to_mode for tr in res.transitions][:5] == ["Setup", "Pull", "Raise", "Track", "Hold"]
+    assert res.summary["completed"], res.summary["reason"]
