@@ -38,29 +38,28 @@ class InnerLoopGains:
 
     The defaults are PX4's stock multicopter values re-tuned for the paper vehicle (0.7 kg,
     J = diag(0.005, 0.007, 0.006) kg·m², 4.6 N rotors on 0.17 m arms, 25 ms motor lag) the way the
-    PX4 multicopter PID tuning guide tunes a small quad, inside PX4's parameter ranges: roll/pitch
-    rate P raised (0.15 → 0.4, range 0.01–0.5) with D raised with it (0.003 → 0.006, range 0–0.01)
-    until the rate step has no ringing and the loop still has a gain margin ≥ 3 (MC_*RATE_K = 3
-    stable, 4 not), then attitude P raised to PX4's maximum, 12 (range 0–12), where the 10° step
-    still has no overshoot. Yaw, the I gains and the limits are PX4's stock values. Measured:
-    10 → 90 % rise of a 10° roll/pitch step 0.12–0.13 s without overshoot (stock 0.21–0.23 s),
-    attitude −3 dB bandwidth ≈ 17 rad/s and −45° phase at ≈ 10 rad/s (stock ≈ 10 and 5.6 rad/s),
-    a 1 rad/s roll/pitch-rate step rises in 33–37 ms with ≈ 1 % overshoot. docs/physics.md has the
-    table, the rule and the commands that measure it; `PX4_STOCK_GAINS` keeps PX4's own defaults.
+    PX4 multicopter PID tuning guide tunes a small quad, inside PX4's parameter ranges (docs/physics.md
+    has the rule): roll/pitch rate P 0.15 → 0.2 (D, I stock), attitude P 6.5 → 10. Higher rate or
+    attitude gains (rate P 0.25–0.4 with D up to 0.006, attitude P 12) give cleaner small steps but
+    saturate the mixer on a 20° upset near the ground and the vehicle falls. Yaw, the I gains and the
+    limits are PX4's stock values. Measured: 10 → 90 % rise of a 10° roll/pitch step 0.13–0.14 s,
+    ≤ 0.4 % overshoot (stock 0.21–0.23 s), attitude gain 0.72 at 15 rad/s (−3 dB ≈ 15.5 rad/s; stock
+    −3 dB ≈ 9.7 rad/s), a 1 rad/s roll/pitch-rate step rises in 44–53 ms with 3–4 % overshoot, stable
+    with the rate gains ×4 (MC_*RATE_K = 4). `PX4_STOCK_GAINS` keeps PX4's own defaults.
     """
 
-    MC_ROLL_P: float = 12.0
-    MC_PITCH_P: float = 12.0
+    MC_ROLL_P: float = 10.0
+    MC_PITCH_P: float = 10.0
     MC_YAW_P: float = 2.8
     MC_YAW_WEIGHT: float = 0.4
-    MC_ROLLRATE_P: float = 0.4
+    MC_ROLLRATE_P: float = 0.2
     MC_ROLLRATE_I: float = 0.2
-    MC_ROLLRATE_D: float = 0.006
+    MC_ROLLRATE_D: float = 0.003
     MC_ROLLRATE_FF: float = 0.0
     MC_ROLLRATE_K: float = 1.0
-    MC_PITCHRATE_P: float = 0.4
+    MC_PITCHRATE_P: float = 0.2
     MC_PITCHRATE_I: float = 0.2
-    MC_PITCHRATE_D: float = 0.006
+    MC_PITCHRATE_D: float = 0.003
     MC_PITCHRATE_FF: float = 0.0
     MC_PITCHRATE_K: float = 1.0
     MC_YAWRATE_P: float = 0.2

@@ -22,6 +22,8 @@ from companion.control.dq_load import DQLoadController, unit_vector_derivatives
 from companion.control.dq_pose import DQPoseController
 from companion.control.factory import make_controller_set, resolve_gains
 from companion.control.gains import (
+    INNER_LOOP_BANDWIDTH_RAD_S,
+    TIME_SCALE_SEPARATION,
     GainsError,
     default_gains,
     design_dq_gains,
@@ -264,10 +266,52 @@ def test_paper_gains_are_table1() -> None:
 def test_default_gains_follow_the_rule_and_time_scale_separation() -> None:
     wz = loop_frequencies(default_gains("dq"))
     pos, cab, att = wz["load_position"][0][0], wz["cable_direction"][0][0], wz["attitude"][0][0]
-    assert pos < cab < att
+    sep, bw = TIME_SCALE_SEPARATION, INNER_LOOP_BANDWIDTH_RAD_S
+    assert sep >= 3.0
+    # each outer loop ≥ 3× slower than the loop inside it, from the autopilot's attitude bandwidth
+    assert cab <= bw / sep + 0.05 and pos <= cab / sep + 0.05  # rounding to 0.1 rad/s
+    assert att >= sep * cab  # the torque-level attitude law that replaces the inner loop
+    assert wz["uav_position"][0][0] <= bw / sep
     for loop in wz.values():
         for zeta in loop[1]:
             assert 0.5 <= zeta <= 1.0
+
+
+def _attitude_gain(w_rad_s: float, amp_rad: float = math.radians(2.0)) -> float:
+    """|roll(jω)/roll_sp(jω)| of the default inner loop in hover with the load hanging (sine setpoint,
+    the last 2 periods after ≥ 2 s of settling, one Fourier bin)."""
+    from sitl_sim.inner_loop import InnerLoopSim
+    from sitl_sim.params import load_vehicle
+    from sitl_sim.physics import Plant
+
+    vp = load_vehicle()
+    plant = Plant(vp, 0.001)
+    plant.set_state(uav_pos_enu_m=(0.0, 0.0, 5.3), load_pos_enu_m=(0.0, 0.0, 5.0),
+                    rotor_thrust_n=(vp.m_total_kg * vp.g_m_s2 / 4.0,) * 4)
+    loop = InnerLoopSim(plant)
+    thr = loop.thrust_curve.hover_thrust_norm_with_load(vp.m_l_kg)
+    period = 2.0 * math.pi / w_rad_s
+    n = round((2.0 + 4.0 * period) / 0.001)
+    n_keep = round(2.0 * period / 0.001)
+    acc_y, acc_u = 0j, 0j
+    for k in range(n):
+        t = k * 0.001
+        a = amp_rad * math.sin(w_rad_s * t)
+        loop.step_attitude((math.cos(a / 2), math.sin(a / 2), 0.0, 0.0), thr, 0.001)
+        if k >= n - n_keep:
+            q = plant.state.uav_quat_wxyz
+            c = complex(math.cos(w_rad_s * (t + 0.001)), -math.sin(w_rad_s * (t + 0.001)))
+            acc_y += 2.0 * math.atan2(q[1], q[0]) * c
+            acc_u += amp_rad * math.sin(w_rad_s * (t + 0.001)) * c
+    return abs(acc_y / acc_u)
+
+
+def test_rule_bandwidth_is_the_measured_inner_loop_bandwidth() -> None:
+    # the rule's bandwidth is at or below the −3 dB point of the tuned inner loop's roll attitude
+    # response (measured gain 0.72 at 15, 0.67 at 17, 0.59 at 20 rad/s; PX4 stock gains: 0.50 at 15)
+    bw = INNER_LOOP_BANDWIDTH_RAD_S
+    assert _attitude_gain(bw) > 1 / math.sqrt(2)
+    assert _attitude_gain(1.33 * bw) < 1 / math.sqrt(2)
 
 
 def test_geometric_matching_gives_equal_linearised_loops() -> None:

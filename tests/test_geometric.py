@@ -222,16 +222,20 @@ def test_hover_with_load_from_perturbed_state():
 def test_flat_cable_feedforward_needs_time_scale_separation():
     """The authors' MATLAB feeds forward the flat reference's q̇_d, q̈_d only. Linearised in hover
     that loop is s⁴ + 2ζ_cω_c s³ + ω_c² s² + ω_c² 2ζω s + ω_c² ω² (cable ω_c, ζ_c; load ω, ζ = 1):
-    with the project's cable 3 rad/s / ζ 0.6 over position 2 rad/s the s² Routh entry is negative
-    (unstable), with NOTES.md's 10 rad/s over 3 rad/s it is stable. Both seen here."""
+    with cable 3 rad/s / ζ 0.6 over position 2 rad/s (the project's earlier, 1.5× separated
+    defaults) the s² Routh entry is negative (unstable); with the project's 3× separated defaults
+    (cable 5 rad/s / ζ 0.7 over 1.7 rad/s) and with NOTES.md's 10 rad/s over 3 rad/s it is stable.
+    All three seen here."""
     from companion.control.gains import GainRule, design_dq_gains, match_geometric_gains
 
-    _, log = perturbed_hover(GAINS, "flat", 8.0)
+    close = match_geometric_gains(design_dq_gains(GainRule(pos_wn=2.0, cable_wn=3.0, cable_zeta=0.6)), P)
+    _, log = perturbed_hover(close, "flat", 8.0)
     assert max(swing_deg(s) for s, _, _ in log if s.t_s >= 6.0) > 5.0  # diverging
     stiff = match_geometric_gains(design_dq_gains(GainRule(pos_wn=3.0, cable_wn=10.0, cable_zeta=1.0)), P)
-    world, log = perturbed_hover(stiff, "flat", 6.0)
-    assert max(swing_deg(s) for s, _, _ in log if s.t_s >= 4.0) < 1.0
-    assert world.min_tension > 0.0
+    for gains, t_end in ((GAINS, 8.0), (stiff, 6.0)):  # defaults settle slower: measured 0.62° after 6 s
+        world, log = perturbed_hover(gains, "flat", t_end)
+        assert max(swing_deg(s) for s, _, _ in log if s.t_s >= t_end - 2.0) < 1.0
+        assert world.min_tension > 0.0
 
 
 def test_tracks_circle():

@@ -27,6 +27,8 @@ from companion.state import CargoParams, Vec3
 
 __all__ = [
     "DEFAULT_RULE",
+    "INNER_LOOP_BANDWIDTH_RAD_S",
+    "TIME_SCALE_SEPARATION",
     "DQGains",
     "DualGain",
     "GainRule",
@@ -87,24 +89,33 @@ class GeometricGains:
     k_v_uav: Vec3
 
 
+# The measured −3 dB bandwidth of the autopilot's attitude loop (sitl_sim.inner_loop defaults, tuned
+# for this vehicle; docs/physics.md "Inner loop", checked by tests/test_dq_control.py) and the
+# time-scale separation the rule keeps between each loop and the loop inside it.
+INNER_LOOP_BANDWIDTH_RAD_S = 15.0
+TIME_SCALE_SEPARATION = 3.0
+
+
 @dataclass(frozen=True, slots=True)
 class GainRule:
     """Pole placement per loop: natural frequency ωn (rad/s) and damping ζ; k_p = ωn², k_v = 2ζωn.
 
-    The defaults are bounded by the autopilot: the cable loop acts through the UAV attitude, which
-    on the autopilot path is PX4's attitude P + rate PID (sitl_sim.inner_loop with PX4's default
-    MC_* gains: measured attitude step rise ≈ 0.2 s, i.e. ≈ 6–7 rad/s). So the cable loop sits at
-    ≈ half that (3 rad/s) with ζ = 0.6 (the inner loop's lag adds phase; ζ ≥ 0.9 there oscillates),
-    the load position loop below it (2 rad/s, ζ = 1; z, which acts through the thrust magnitude
-    only, 4 rad/s), the torque-level attitude law well above (25 rad/s, ζ = 0.9) and the slack UAV
-    position loop like the load's (2 rad/s, z 4 rad/s, ζ = 1).
-    docs/control.md gives the scan behind these numbers and why the 10 rad/s cable loop suggested by
-    NOTES.md only works at torque level."""
+    The rule (docs/control.md §5, docs/sim1_tuning.md): time-scale separation, each outer loop
+    ≥ 3× slower than the loop inside it, starting from the measured bandwidth of the autopilot's
+    attitude loop (INNER_LOOP_BANDWIDTH_RAD_S = 15 rad/s: gain 0.72 there, −3 dB at ≈ 15.5 rad/s,
+    with the tuned PX4-like inner loop). The cable loop acts through the UAV attitude:
+    ωn = 15/3 = 5 rad/s, ζ = 0.7 (the inner loop's lag adds phase; 0.7 is the best damped
+    choice in the scan). The load position loop (x, y)
+    acts through the cable direction: ωn = 5/3 ≈ 1.7 rad/s, ζ = 1; its z acts through the thrust
+    magnitude alone (motor pole ≈ 40 rad/s) and stays at 4 rad/s. The torque-level attitude law
+    (the paper's own path) replaces the inner loop at 25 rad/s, ζ = 0.9 (5× the cable loop), and
+    the slack UAV position loop, which acts through the attitude directly, stays at 2 rad/s (z 4),
+    inside its 15/3 bound."""
 
-    pos_wn: float = 2.0
+    pos_wn: float = 1.7
     pos_zeta: float = 1.0
-    cable_wn: float = 3.0
-    cable_zeta: float = 0.6
+    cable_wn: float = 5.0
+    cable_zeta: float = 0.7
     att_wn: float = 25.0
     att_zeta: float = 0.9
     uav_pos_wn: float = 2.0
