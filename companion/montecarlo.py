@@ -415,7 +415,7 @@ def montecarlo(
     mission: Any,
     runs: int = 100,
     controllers: Sequence[str] = ("dq", "geometric"),
-    seed: int = 0,
+    seed: int | None = None,
     workers: int = 1,
     out_dir: Path | str | None = None,
     *,
@@ -426,7 +426,8 @@ def montecarlo(
     progress: Callable[[int], None] | None = None,
     sim_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the study; returns the `montecarlo.json` content (also written to `out_dir`)."""
+    """Run the study; returns the `montecarlo.json` content (also written to `out_dir`).
+    `seed` None takes the mission's `sim.seed`."""
     import json
 
     from companion.runlog import _clean_json
@@ -439,6 +440,8 @@ def montecarlo(
     sim_kwargs = dict(sim_kwargs or {})
     if snr_db is None:
         snr_db = float(mission.montecarlo.snr_db)
+    if seed is None:  # the mission's sim.seed (0 when it has none)
+        seed = int(getattr(mission.sim, "seed", 0))
     if physics_dt_s is None:  # default: the mission's physics step
         physics_dt_s = float(mission.sim.dt_s)
     control_dt = 1.0 / float(mission.sim.control_rate_hz)

@@ -414,7 +414,7 @@ def _rngs(seed: int) -> dict[str, np.random.Generator]:
 def simulate(
     mission: Any,
     controller: str | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     attitude_path: str | None = None,
     plant_params: Any | None = None,
     disturbance: Any = None,
@@ -431,7 +431,8 @@ def simulate(
 ) -> SimResult:
     """Fly `mission` offline; see the module docstring. `controller` overrides the mission's
     ("dq" or "geometric"); `plant_params` replaces the plant's `VehicleParams` (the controller
-    keeps the mission's nominal values); `disturbance` is handed to the plant; `attitude_path`
+    keeps the mission's nominal values); `disturbance` is handed to the plant; `seed` None takes
+    the mission's `sim.seed`; `attitude_path`
     None takes the mission's (`sim.attitude_path`); `physics_dt_s` overrides the mission's
     physics step (`sim.dt_s`; it must divide the control period); `max_time_s` overrides
     `sim.duration_max_s`; `stop_after_mode` ends the run once that mode is left (Monte Carlo
@@ -440,6 +441,8 @@ def simulate(
     can end the run cleanly (see `run_loop`)."""
     if attitude_path is None:
         attitude_path = getattr(getattr(mission, "sim", None), "attitude_path", "inner_loop")
+    if seed is None:  # the mission's sim.seed (0 when it has none)
+        seed = int(getattr(getattr(mission, "sim", None), "seed", 0))
     if attitude_path not in ATTITUDE_PATHS:
         raise SimulationError(
             f"attitude_path: expected one of {', '.join(ATTITUDE_PATHS)}, got {attitude_path!r}"

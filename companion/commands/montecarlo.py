@@ -49,7 +49,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=_positive_int, default=100, help="number of runs (default 100)")
     parser.add_argument("--controllers", type=_controllers, default=["dq", "geometric"],
                         help="comma-separated controller families (default dq,geometric)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every draw (default 0)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of every draw (default: the mission's sim.seed)")
     parser.add_argument("--workers", type=_positive_int, default=min(2, os.cpu_count() or 1),
                         help="worker processes (default min(2, cores))")
     parser.add_argument("--out", metavar="DIR", default=None,

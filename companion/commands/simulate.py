@@ -23,7 +23,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="controller family (default: the mission's)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="output directory (default runs/simulate-<mission>-<controller>/)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of every random draw (default: the mission's sim.seed)")
     parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default=None,
                         help="inner_loop: attitude+thrust into the PX4-like inner loop (as in flight); "
                              "torque: the paper's torque-level law (default: the mission's "
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     path = result.summary.get("attitude_path")
-    print(f"mission {name}, controller {controller}, attitude path {path}, seed {args.seed}")
+    print(f"mission {name}, controller {controller}, attitude path {path}, seed {result.summary.get('seed')}")
     print_summary(result.summary, out_dir)
     if stop["reason"] is not None:
         print(f"companion simulate: interrupted; log closed in {out_dir}", file=sys.stderr)
