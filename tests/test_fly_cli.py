@@ -64,3 +64,81 @@ def test_fly_then_plot(capsys, tmp_path):
 def test_plot_bad_run_dir_one_line(capsys, tmp_path):
     assert main(["plot", str(tmp_path)]) == 2
     one_line_error(capsys)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--backend", "ardupilot"], "<command line>: --backend: must be one of pymavlink, mavsdk"),
+        (["--rate", "fast"], "<command line>: --rate: must be between 1 and 250 Hz"),
+        (["--seed", "x"], "<command line>: --seed: must be an integer"),
+        (["--seed", "-1"], "<command line>: --seed: must be an integer"),
+    ],
+)
+def test_bad_flags_through_apply_overrides_one_line(capsys, argv, needle):
+    assert main(["fly", SIM1, *argv]) == 2
+    err = one_line_error(capsys)
+    assert err.startswith("companion fly: ") and needle in err, err
+
+
+def _fly_args(*argv: str):
+    import argparse
+
+    from companion.commands import fly
+
+    parser = argparse.ArgumentParser()
+    fly.configure(parser)
+    return parser.parse_args([SIM1, *argv])
+
+
+def test_precedence_defaults_file_cli(tmp_path):
+    """defaults → file → command line, for every flag fly routes through apply_overrides."""
+    from companion.commands.fly import resolve
+    from companion.mission import load_mission, mission_from_text
+
+    base = load_mission(SIM1)
+    s = resolve(_fly_args(), base)
+    assert isinstance(s, dict)
+    assert (s["connect"], s["backend"], s["rate_hz"], s["real_hardware"], s["seed"]) == (
+        None, "pymavlink", 100.0, False, 0
+    )
+    text = (ROOT / "config" / "missions" / "paper_sim1.yaml").read_text()
+    text = text.replace("  rate_hz: 100", "  rate_hz: 125\n  connect: udpout://127.0.0.1:14600")
+    text = text.replace("  duration_max_s: 40.0", "  duration_max_s: 40.0\n  seed: 11")
+    filed = mission_from_text(text, str(tmp_path / "m.yaml"), ROOT / "config" / "missions")
+    s = resolve(_fly_args(), filed)
+    assert isinstance(s, dict)
+    assert (s["connect"], s["rate_hz"], s["seed"]) == ("udpout://127.0.0.1:14600", 125.0, 11)
+    s = resolve(
+        _fly_args("--connect", "udpin://127.0.0.1:14550", "--rate", "200", "--backend", "mavsdk",
+                  "--seed", "5", "--real-hardware"),
+        filed,
+    )
+    assert isinstance(s, dict)
+    assert (s["connect"], s["backend"], s["rate_hz"], s["real_hardware"], s["seed"]) == (
+        "udpin://127.0.0.1:14550", "mavsdk", 200.0, True, 5
+    )
+    # the mission handed on carries the overrides
+    m = s["mission"]
+    assert (m.link.connect, m.link.rate_hz, m.link.backend, m.sim.seed) == ("udpin://127.0.0.1:14550", 200.0,
+                                                                            "mavsdk", 5)
+
+
+def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_path):
+    """`--seed` reaches the app inside the mission (sim.seed: the bundled simulator's seed)."""
+    import types
+
+    import companion.app
+
+    seen = {}
+
+    async def fake_run_fly(mission, **kw):
+        seen["mission"], seen["kw"] = mission, kw
+        return types.SimpleNamespace(summary={}, stats={}, completed=True, reason="fake", exit_code=0,
+                                     out_dir=kw["out_dir"])
+
+    monkeypatch.setattr(companion.app, "run_fly", fake_run_fly)
+    assert main(["fly", SIM1, "--seed", "42", "--rate", "125", "--out", str(tmp_path)]) == 0
+    assert seen["mission"].sim.seed == 42 and seen["mission"].link.rate_hz == 125.0
+    assert seen["kw"]["rate_hz"] == 125.0 and seen["kw"]["connect"] is None
+    assert "completed: fake" in capsys.readouterr().out

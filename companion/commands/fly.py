@@ -1,7 +1,11 @@
-"""`companion fly MISSION.yaml [--connect URL] [--backend pymavlink|mavsdk] [--rate HZ] [--out DIR]`.
+"""`companion fly MISSION.yaml [--connect URL] [--backend pymavlink|mavsdk] [--rate HZ] [--out DIR]
+[--real-hardware] [--seed N] [--realtime] [-v]`.
 
 Without --connect it starts the bundled simulator on 127.0.0.1 (ephemeral port) and flies the
-mission there. Precedence: defaults → the mission's `link` section → these flags. Progress lines
+mission there. Precedence: defaults → the mission's `link` / `sim` sections → these flags, applied
+by companion.mission.apply_overrides (--connect, --backend, --rate, --real-hardware → link.*,
+--seed → sim.seed, the bundled simulator's seed); a bad flag is one line
+`companion fly: <command line>: --flag: what is wrong`. Progress lines
 (mode transitions with times, vehicle messages, link health, failsafes) go to stdout; the final
 line says how it ended. Exit codes: 0 completed, 1 error, 2 bad input or refused, 3 failsafe,
 4 another client took the vehicle out of OFFBOARD, 5 mission aborted, 130 interrupted.
@@ -29,10 +33,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "(default: the mission's link.connect, else the bundled simulator)",
     )
     parser.add_argument(
-        "--backend", choices=BACKENDS, help="MAVLink backend (default: the mission's, else pymavlink)"
+        "--backend",
+        metavar="|".join(BACKENDS),
+        help="MAVLink backend (default: the mission's, else pymavlink)",
     )
     parser.add_argument(
-        "--rate", type=float, metavar="HZ", help="control rate, 1..250 Hz (default: mission, else 100)"
+        "--rate", type=_number, metavar="HZ", help="control rate, 1..250 Hz (default: mission, else 100)"
     )
     parser.add_argument(
         "--out", metavar="DIR", help="run directory (default runs/fly-<mission>-<controller>)"
@@ -43,9 +49,30 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="confirm that --connect may reach a real autopilot (required unless it is sitl-sim)",
     )
     parser.add_argument(
+        "--seed",
+        type=_integer,
+        metavar="N",
+        help="seed of the bundled simulator's random draws (default: the mission's sim.seed, else 0)",
+    )
+    parser.add_argument(
         "--realtime", action="store_true", help="run the bundled simulator in real time instead of lockstep"
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
+
+
+def _number(text: str) -> float | str:
+    """A float, or the text itself so apply_overrides reports it in one line."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _integer(text: str) -> int | str:
+    try:
+        return int(text)
+    except ValueError:
+        return text
 
 
 def _fail(msg: str, code: int = 2) -> int:
@@ -54,16 +81,23 @@ def _fail(msg: str, code: int = 2) -> int:
 
 
 def resolve(args: argparse.Namespace, mission: Any) -> dict[str, Any] | str:
-    """The effective settings (dict) or a one-line error (str)."""
-    from companion.app import _get
+    """The effective settings (dict, with the overridden mission under "mission") or a one-line
+    error (str). The flags go through companion.mission.apply_overrides (defaults → file → CLI)."""
+    from companion.mission import MissionError, apply_overrides
 
-    connect = args.connect if args.connect is not None else _get(mission, "link.connect")
-    backend = args.backend or str(_get(mission, "link.backend", "pymavlink"))
-    if backend not in BACKENDS:
-        return f"backend: {backend!r} is not one of {', '.join(BACKENDS)}"
-    rate = args.rate if args.rate is not None else float(_get(mission, "link.rate_hz", 100.0))
-    if not (1.0 <= rate <= 250.0):
-        return f"--rate: {rate:g} Hz is outside 1..250 Hz"
+    try:
+        mission = apply_overrides(
+            mission,
+            connect=args.connect,
+            backend=args.backend,
+            rate_hz=args.rate,
+            real_hardware=True if args.real_hardware else None,
+            seed=getattr(args, "seed", None),
+        )
+    except MissionError as exc:
+        return str(exc)
+    link = mission.link
+    connect, backend, rate = link.connect, link.backend, float(link.rate_hz)
     if connect is None and backend == "pymavlink" and not args.realtime:
         period_ms = 1000.0 / rate
         if abs(period_ms - round(period_ms)) > 1e-9:
@@ -78,11 +112,17 @@ def resolve(args: argparse.Namespace, mission: Any) -> dict[str, Any] | str:
             parse_url(connect)
         except UrlError as exc:
             return f"--connect: {exc}"
-    real_hw = bool(args.real_hardware or _get(mission, "link.real_hardware", False))
-    name = str(_get(mission, "name", Path(args.mission).stem))
-    ctrl = str(_get(mission, "controller.type", _get(mission, "controller.kind", "dq")))
-    out = Path(args.out) if args.out else Path("runs") / f"fly-{name}-{ctrl}"
-    return {"connect": connect, "backend": backend, "rate_hz": rate, "real_hardware": real_hw, "out_dir": out}
+    name = mission.name or Path(args.mission).stem
+    out = Path(args.out) if args.out else Path("runs") / f"fly-{name}-{mission.controller.type}"
+    return {
+        "connect": connect,
+        "backend": backend,
+        "rate_hz": rate,
+        "real_hardware": bool(link.real_hardware),
+        "seed": int(mission.sim.seed),
+        "out_dir": out,
+        "mission": mission,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -105,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
     settings = resolve(args, mission)
     if isinstance(settings, str):
         return _fail(settings)
+    mission = settings["mission"]
     if settings["backend"] == "mavsdk":
         try:
             import mavsdk  # noqa: F401
