@@ -571,21 +571,21 @@ def test_pull_sinking_goes_back_to_setup_then_completes():
     mm, _, _ = machine(PAPER)
     world = SinkInPull(times=1)
     world.mm = mm
-    steps = run(mm, world, 40.0)
+    measured: list[CargoState] = []
+    steps = run(mm, world, 40.0, measured=measured)
     assert modes_of(mm) == [SETUP, PULL, SETUP, PULL, RAISE, TRACK, HOLD, DONE]
     back = mm.transitions[2]
     assert "sinking" in back.reason and "retry 1 of 2" in back.reason
     assert back.t_s - mm.transitions[1].t_s < 0.3  # caught within a few samples
     assert not steps[-1].aborted
-    # the retry's reference starts where the UAV was and ends one cable length above the load
-    retry = [st for st in steps if st.mode == SETUP and st.t_s >= back.t_s]
-    np.testing.assert_allclose(retry[0].reference.pos_enu_m, world_uav_at(mm, back.t_s, steps), atol=1e-9)
-
-
-def world_uav_at(mm: ModeMachine, t_s: float, steps) -> tuple[float, float, float]:
-    # the Setup-again move starts at the measured UAV position; the step at t_s carries it
-    st = next(x for x in steps if x.t_s == t_s)
-    return st.reference.pos_enu_m
+    # the retry's move starts where the UAV was measured and ends one cable length above the load
+    i = next(k for k, st in enumerate(steps) if st.t_s == back.t_s)
+    assert steps[i].mode == SETUP
+    np.testing.assert_allclose(steps[i].reference.pos_enu_m, measured[i].uav_pos_enu_m, atol=1e-9)
+    last = max(k for k, st in enumerate(steps) if st.mode == SETUP)
+    np.testing.assert_allclose(
+        steps[last].reference.pos_enu_m, np.add(measured[i].load_pos_enu_m, [0.0, 0.0, L]), atol=1e-9
+    )
 
 
 def test_pull_that_keeps_sinking_aborts_after_the_retries():
