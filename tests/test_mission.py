@@ -197,3 +197,28 @@ def test_mutated_missions_never_leak_exceptions(source):
             mission_from_text(text, "mutant.yaml", MISSIONS)
         except MissionError as e:
             assert "\n" not in str(e) and str(e).startswith("mutant.yaml")
+
+
+def test_seed_default_file_and_override():
+    assert mission_from_text("name: x\n").sim.seed == 0
+    m = mission_from_text("name: x\nsim: {seed: 17}\n")
+    assert m.sim.seed == 17
+    assert apply_overrides(m, seed=3).sim.seed == 3 and apply_overrides(m).sim.seed == 17
+    for bad in (-1, 1.5, "7", True, 2**63):
+        with pytest.raises(MissionError) as ei:
+            apply_overrides(m, seed=bad)  # type: ignore[arg-type]
+        assert str(ei.value).startswith("<command line>: --seed: ")
+
+
+def test_setup_guard_fields_defaults_and_file():
+    d = mission_from_text("name: x\n").phases
+    su = d.setup
+    assert (su.cable_tol_rel, su.swing_tol_deg, su.noise_k, su.window_s) == (0.1, 10.0, 2.0, 1.0)
+    assert d.setup.pos_tol_max_m is None and d.setup.vel_tol_max_m_s is None and d.pull.retries == 2
+    m = mission_from_text(
+        "name: x\nphases:\n  setup: {cable_tol_rel: 0.05, swing_tol_deg: 5, noise_k: 0, window_s: 2,"
+        " pos_tol_max_m: 0.1, vel_tol_max_m_s: 0.3}\n  pull: {retries: 0}\n"
+    ).phases
+    su = m.setup
+    assert (su.cable_tol_rel, su.swing_tol_deg, su.noise_k, su.window_s) == (0.05, 5.0, 0.0, 2.0)
+    assert (m.setup.pos_tol_max_m, m.setup.vel_tol_max_m_s, m.pull.retries) == (0.1, 0.3, 0)

@@ -1,0 +1,4 @@
+# expect: 4 phases.pull.retries
+phases:
+  pull:
+    retries: two

@@ -1,0 +1,3 @@
+# expect: 3 sim.seed
+sim:
+  seed: 1.5
