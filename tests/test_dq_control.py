@@ -490,3 +490,25 @@ def test_dq_pose_controller_tracks_a_circle(path: str) -> None:
     log = _fly(ctl, plant, ref, 12.0, path)
     errs = [np.linalg.norm(np.subtract(s.uav_pos_enu_m, ref(t).pos_enu_m)) for t, s, _ in log if t >= 4.0]
     assert max(errs) < 0.05
+
+
+def test_paper_sim1_track_error_with_the_default_gains() -> None:
+    """Sim 1 (config/missions/paper_sim1.yaml, inner-loop path, the Table I Track reference with its
+    acceleration steps): Track load error max / rms measured dq 0.052 / 0.023 m, geometric
+    0.074 / 0.032 m (docs/sim1_tuning.md §3; before the inner-loop tune and the rule: 0.087 / 0.153)."""
+    from pathlib import Path
+
+    from companion.mission import load_mission
+    from companion.simulate import simulate
+
+    mission = load_mission(Path(__file__).resolve().parents[1] / "config" / "missions" / "paper_sim1.yaml")
+    track = {}
+    for kind in ("dq", "geometric"):
+        s = simulate(mission, controller=kind, attitude_path="inner_loop", plots=False,
+                     stop_after_mode="Track").summary
+        assert s["completed"]
+        assert [p["mode"] for p in s["phases"]][:4] == ["Setup", "Pull", "Raise", "Track"]
+        track[kind] = s["track"]
+    assert track["dq"]["load_pos_err_max_m"] < 0.06 and track["dq"]["load_pos_err_rms_m"] < 0.027
+    assert track["geometric"]["load_pos_err_max_m"] < 0.085
+    assert track["dq"]["load_pos_err_max_m"] < track["geometric"]["load_pos_err_max_m"]
