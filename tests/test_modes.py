@@ -30,6 +30,7 @@ from companion.modes import (
     SETUP,
     TRACK,
     DwellGuard,
+    Fluctuation,
     ModeMachine,
 )
 from companion.state import CargoState, Command, Reference
@@ -621,3 +622,20 @@ def test_disturbed_perturbed_plant_run_that_failed_setup_completes():
                    row_fn=mc.mc_row)
     assert [tr.to_mode for tr in res.transitions][:5] == ["Setup", "Pull", "Raise", "Track", "Hold"]
     assert res.summary["completed"], res.summary["reason"]
+
+
+def test_fluctuation_measures_spread_not_offset():
+    f = Fluctuation(1.0)
+    for k in range(500):  # a steady 5 cm offset: no spread
+        f.update(k * DT, (0.05, 0.0, 0.0))
+    assert f.sigma == 0.0 and f.mean == pytest.approx((0.05, 0.0, 0.0))
+    rng = np.random.default_rng(3)
+    g = Fluctuation(1.0)
+    est = []
+    for k in range(3000):  # 1 cm white noise per axis about the same offset: σ of the vector √3 cm
+        g.update(k * DT, tuple(float(v) for v in np.array([0.05, 0.0, 0.0]) + rng.normal(0.0, 0.01, 3)))
+        if k > 500:
+            est.append(g.sigma)
+    assert np.mean(est) == pytest.approx(0.01 * math.sqrt(3), rel=0.1)
+    g.reset()
+    assert g.sigma == 0.0 and g.update(0.0, (1.0, 2.0, 3.0)) == 0.0
