@@ -32,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import gc
 import itertools
 import logging
 import math
@@ -516,6 +517,10 @@ class OffboardApp:
                     extra=extra,
                 )
             )
+        # what this step kept alive (its CSV row and the summary's samples) leaves the collector's
+        # generations at once (O(1)): collections then scan only one step's young objects, never
+        # the flight's growing history (which cost 1-3 ms of CPU per gen-1 pass, in mid-step)
+        gc.freeze()
         if step.aborted:
             self.phase = "stopped"
             self._finish(False, EXIT_ABORTED, f"mission aborted in {step.mode}: {step.reason}")
@@ -834,6 +839,12 @@ class OffboardApp:
             except (NotImplementedError, RuntimeError, ValueError):
                 pass
         error: FlyError | None = None
+        # Everything alive now (imports, the mission, the controllers, a bundled simulator) is
+        # moved out of the garbage collector's generations for the flight: otherwise its older
+        # collections scan it all, pauses of 1-7 ms in the middle of control steps (measured
+        # with gc.callbacks during benchmarks/bench_fly.py). Reference counting still frees.
+        gc.collect()
+        gc.freeze()
         try:
             if self.machine is None:
                 self.machine = build_machine(self.mission, self.params)
@@ -854,6 +865,7 @@ class OffboardApp:
             except* BackendError as eg:
                 error = FlyError(str(eg.exceptions[0]))
         finally:
+            gc.unfreeze()
             for sig in installed:
                 loop.remove_signal_handler(sig)
         if error is not None:
