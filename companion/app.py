@@ -242,6 +242,7 @@ class OffboardApp:
         self.phase = "idle"  # idle | prestream | mission | stopped
         self.lockstep = False
         self._trigger = asyncio.Event()
+        self._trigger_pending = False  # a control step is due (run at the end of the datagram)
         self._tick = asyncio.Event()  # set (and replaced) on every control trigger
         self._trigger_t_rx = 0.0
         self._trigger_src = "attitude"  # becomes "vehicle_odometry" once the vehicle sends ODOMETRY
@@ -273,6 +274,7 @@ class OffboardApp:
         self.t_last_rx_mono = 0.0
         backend.on_message = self._on_message
         backend.on_statustext = self._on_statustext
+        backend.on_batch_end = self._on_batch_end
 
     # --- callbacks from the receive loop -----------------------------------------------------
 
@@ -284,12 +286,14 @@ class OffboardApp:
             self._system_time_ms = int(msg.time_boot_ms)
             if self.lockstep:
                 self._trigger_t_rx = t_rx
+                self._trigger_pending = True
                 self._trigger.set()
         elif not self.lockstep and src in ("vehicle_odometry", "attitude"):
             if src == "vehicle_odometry":
                 self._trigger_src = src
             if src == self._trigger_src:
                 self._trigger_t_rx = t_rx
+                self._trigger_pending = True
                 self._trigger.set()
         if kind == "HEARTBEAT" and self.phase == "mission":
             st = self.backend.status
@@ -392,30 +396,43 @@ class OffboardApp:
                 continue
             t_last = time.monotonic()
             self._trigger.clear()
-            self._tick.set()
-            self._tick = asyncio.Event()
-            keepalive = self.lockstep and self.phase == "idle"  # keep the lockstep clock running
-            if self.phase not in ("prestream", "mission") and not keepalive:
-                continue
-            state = self.intake.state()
-            if state is None:
-                if keepalive and self._system_time_ms is not None:
-                    self._send(self._neutral_setpoint(None), self._system_time_ms, force=True)
-                continue
-            if keepalive:
-                self._send(self._neutral_setpoint(state), self._system_time_ms or 0, force=True)
-                continue
-            if self.lockstep:
-                t_ms = self._system_time_ms if self._system_time_ms is not None else int(state.t_s * 1000)
-            else:
-                if state.t_s - self._last_step_t_s < 0.5 * self.period_s:
-                    continue
-                t_ms = round(state.t_s * 1000)
-            self._last_step_t_s = state.t_s
-            if self.phase == "prestream":
-                self._send(self._neutral_setpoint(state), t_ms)
-                continue
-            self._mission_step(state, t_ms)
+            if self._trigger_pending:  # not yet run by the backend's end-of-datagram hook
+                self._trigger_pending = False
+                self._control_once()
+
+    def _on_batch_end(self) -> None:
+        """The backend dispatched one received datagram: run the control step it triggered right
+        here, in the receive task, instead of waking the control task (one event-loop pass
+        less between the telemetry and the setpoint). The control task stays the watchdog."""
+        if self._trigger_pending:
+            self._trigger_pending = False
+            self._control_once()
+
+    def _control_once(self) -> None:
+        self._tick.set()
+        self._tick = asyncio.Event()
+        keepalive = self.lockstep and self.phase == "idle"  # keep the lockstep clock running
+        if self.phase not in ("prestream", "mission") and not keepalive:
+            return
+        state = self.intake.state()
+        if state is None:
+            if keepalive and self._system_time_ms is not None:
+                self._send(self._neutral_setpoint(None), self._system_time_ms, force=True)
+            return
+        if keepalive:
+            self._send(self._neutral_setpoint(state), self._system_time_ms or 0, force=True)
+            return
+        if self.lockstep:
+            t_ms = self._system_time_ms if self._system_time_ms is not None else int(state.t_s * 1000)
+        else:
+            if state.t_s - self._last_step_t_s < 0.5 * self.period_s:
+                return
+            t_ms = round(state.t_s * 1000)
+        self._last_step_t_s = state.t_s
+        if self.phase == "prestream":
+            self._send(self._neutral_setpoint(state), t_ms)
+            return
+        self._mission_step(state, t_ms)
 
     def _check_staleness_now(self) -> None:
         if self.phase != "mission":
@@ -690,6 +707,7 @@ class OffboardApp:
                 self.period_s = 1.0 / hz
             self.progress(f"simulator in lockstep at {self.opts.rate_hz:.0f} Hz")
             if self._system_time_ms is not None:
+                self._trigger_pending = True
                 self._trigger.set()  # release the period that is waiting for us
         hover = await b.read_param("MPC_THR_HOVER", self.opts.command_timeout_s)
         if hover is not None and 0.0 < hover < 1.0:

@@ -6,7 +6,9 @@ A backend owns one link to one vehicle. It
   message to `on_message(msg, t_rx_s)` (pymavlink-like objects: `get_type()`, `get_srcSystem()`,
   `get_srcComponent()`, fields as attributes) and keeps `VehicleStatus` from the autopilot's
   HEARTBEAT — the only place where armed state and flight mode are judged (a real PX4 may send
-  two COMMAND_ACKs for one command, the first ACCEPTED; the heartbeat is the truth);
+  two COMMAND_ACKs for one command, the first ACCEPTED; the heartbeat is the truth), and calls
+  `on_batch_end()` after each received datagram's messages (the app runs the control step it
+  triggered there, without waking another task);
 - joins chunked STATUSTEXT (same `id`, rising `chunk_seq`) into whole lines (`statustexts`);
 - sends SET_ATTITUDE_TARGET (`send_attitude_target`), the GCS heartbeat, and commands
   (arm/disarm, set mode), returning the first COMMAND_ACK's result or TIMEOUT;
@@ -129,6 +131,8 @@ class Backend(ABC):
         self.vehicle_compid = vehicle_compid
         self.on_message: Callable[[Any, float], None] = lambda msg, t: None
         self.on_statustext: Callable[[int, str], None] = lambda sev, text: None
+        # called after the messages of one received datagram (or stream chunk) were dispatched
+        self.on_batch_end: Callable[[], None] = lambda: None
         self.status: VehicleStatus | None = None
         self.statustexts: list[str] = []
         self.params: dict[str, float] = {}

@@ -173,6 +173,7 @@ class MavsdkBackend(Backend):
             if self.tlog is not None:
                 self._log_rx(msg, fields)
             self._dispatch(msg, t_rx)
+            self.on_batch_end()  # MAVSDK hands over one message at a time
 
     def _log_rx(self, msg: _DirectMessage, fields: dict[str, Any]) -> None:
         cls = getattr(mavlink, f"MAVLink_{msg.get_type().lower()}_message", None)

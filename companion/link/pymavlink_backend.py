@@ -121,6 +121,7 @@ class PymavlinkBackend(Backend):
                 if msg.get_type() == "COMMAND_ACK":
                     self._on_ack(msg)
                 self._dispatch(msg, t_rx)
+            self.on_batch_end()
 
     def _on_ack(self, msg: Any) -> None:
         if msg.get_srcSystem() != self.vehicle_sysid:
