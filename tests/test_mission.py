@@ -222,3 +222,60 @@ def test_setup_guard_fields_defaults_and_file():
     su = m.setup
     assert (su.cable_tol_rel, su.swing_tol_deg, su.noise_k, su.window_s) == (0.05, 5.0, 0.0, 2.0)
     assert (m.setup.pos_tol_max_m, m.setup.vel_tol_max_m_s, m.pull.retries) == (0.1, 0.3, 0)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["simulate", "--controller", "pid"], "<command line>: --controller: must be one of dq, geometric"),
+        (["simulate", "--attitude-path", "rates"], "<command line>: --attitude-path: must be one of"),
+        (["simulate", "--seed", "x"], "<command line>: --seed: must be an integer"),
+        (["montecarlo", "--attitude-path", "rates"], "<command line>: --attitude-path: must be one of"),
+        (["montecarlo", "--seed", "-2"], "<command line>: --seed: must be an integer"),
+    ],
+)
+def test_cli_overrides_go_through_apply_overrides(argv, needle, capsys):
+    """simulate / montecarlo: a bad override is the one line of apply_overrides, exit 2."""
+    rc = cli.main([argv[0], str(MISSIONS / "paper_sim1.yaml"), *argv[1:]])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith(f"companion {argv[0]}: {needle}"), err
+
+
+def test_simulate_cli_precedence(tmp_path, capsys):
+    """The file says geometric / torque / seed 9; the command line says dq / inner_loop / seed 4."""
+    text = (MISSIONS / "paper_sim1.yaml").read_text(encoding="utf-8")
+    text = text.replace("  type: dq", "  type: geometric")
+    text = text.replace("attitude_path: inner_loop", "attitude_path: torque")
+    text = text.replace("  duration_max_s: 40.0", "  duration_max_s: 3.0\n  seed: 9")
+    vehicle = ROOT / "config" / "vehicles" / "paper_table1.yaml"
+    mfile = tmp_path / "m.yaml"
+    mfile.write_text(text.replace("../vehicles/paper_table1.yaml", str(vehicle)), encoding="utf-8")
+    import json
+
+    out = tmp_path / "file"
+    cli.main(["simulate", str(mfile), "--out", str(out), "--no-plots"])
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["controller"], s["attitude_path"], s["seed"]) == ("geometric", "torque", 9)
+    out = tmp_path / "cli"
+    cli.main(["simulate", str(mfile), "--out", str(out), "--no-plots", "--controller", "dq",
+              "--attitude-path", "inner_loop", "--seed", "4"])
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["controller"], s["attitude_path"], s["seed"]) == ("dq", "inner_loop", 4)
+    capsys.readouterr()
+
+
+def test_montecarlo_cli_attitude_path_and_seed(tmp_path, capsys):
+    """montecarlo: without --attitude-path the study's torque path (not the mission's
+    inner_loop); with it, the flag; --seed reaches the study."""
+    import json
+
+    base = ["montecarlo", str(MISSIONS / "paper_sim1.yaml"), "--runs", "1", "--controllers", "dq",
+            "--workers", "1", "--no-plots", "--no-progress"]
+    cli.main([*base, "--out", str(tmp_path / "a")])
+    a = json.loads((tmp_path / "a" / "montecarlo.json").read_text())
+    assert (a["attitude_path"], a["seed"]) == ("torque", 0)
+    cli.main([*base, "--out", str(tmp_path / "b"), "--attitude-path", "inner_loop", "--seed", "6"])
+    b = json.loads((tmp_path / "b" / "montecarlo.json").read_text())
+    assert (b["attitude_path"], b["seed"]) == ("inner_loop", 6)
+    capsys.readouterr()

@@ -4,6 +4,10 @@
                          [--workers K] [--out DIR] [--snr-db DB] [--attitude-path torque|inner_loop]
                          [--physics-dt S] [--no-plots] [--no-progress]
 
+Precedence: defaults → the mission file → these flags. --attitude-path and --seed go through
+companion.mission.apply_overrides (a bad value is one line `companion montecarlo: <command
+line>: --flag: ...`, exit 2); without --attitude-path the study uses the torque path, the paper's
+Sim 2 setting, not the mission's sim.attitude_path; without --seed, the mission's sim.seed.
 Each run perturbs the plant's m_v, m_l, l, J_v at the given SNR and disturbs the UAV's force and
 torque; every controller flies the same draws (see companion.montecarlo). Writes
 DIR/montecarlo.json (default runs/montecarlo-<mission>/) and the figures; prints per-controller
@@ -34,6 +38,14 @@ def _controllers(text: str) -> list[str]:
     return items
 
 
+def _integer(text: str) -> int | str:
+    """An int, or the text itself so apply_overrides reports it in one line."""
+    try:
+        return int(text)
+    except ValueError:
+        return text
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -49,7 +61,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=_positive_int, default=100, help="number of runs (default 100)")
     parser.add_argument("--controllers", type=_controllers, default=["dq", "geometric"],
                         help="comma-separated controller families (default dq,geometric)")
-    parser.add_argument("--seed", type=int, default=None,
+    parser.add_argument("--seed", type=_integer, default=None, metavar="N",
                         help="seed of every draw (default: the mission's sim.seed)")
     parser.add_argument("--workers", type=_positive_int, default=min(2, os.cpu_count() or 1),
                         help="worker processes (default min(2, cores))")
@@ -58,7 +70,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--snr-db", type=float, default=None,
                         help="SNR of the plant parameter noise in dB "
                              "(default: the mission's montecarlo.snr_db)")
-    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default="torque",
+    parser.add_argument("--attitude-path", metavar="torque|inner_loop", default=None,
                         help="as for simulate (default torque: the paper's torque-level law, fast)")
     parser.add_argument("--physics-dt", type=float, default=None, metavar="S",
                         help="physics step in s (default: the mission's sim.dt_s)")
@@ -94,18 +106,21 @@ def print_report(res: dict[str, Any], out_dir: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.mission import MissionError, load_mission
-    from companion.montecarlo import montecarlo
+    from companion.mission import MissionError, apply_overrides, load_mission
+    from companion.montecarlo import MC_ATTITUDE_PATH, montecarlo
     from companion.simulate import SimulationError
 
     try:
-        mission = load_mission(args.mission)
+        mission = apply_overrides(load_mission(args.mission), attitude_path=args.attitude_path,
+                                  seed=args.seed)
     except MissionError as exc:
         print(f"companion montecarlo: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"companion montecarlo: {args.mission}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    # the study's own default path is the paper's torque level (companion.montecarlo)
+    attitude_path = mission.sim.attitude_path if args.attitude_path is not None else MC_ATTITUDE_PATH
     name = getattr(mission, "name", None) or Path(args.mission).stem
     out_dir = Path(args.out) if args.out else Path("runs") / f"montecarlo-{name}"
     bar = None
@@ -114,9 +129,9 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=args.runs, desc="montecarlo", unit="run", file=sys.stderr)
     try:
-        res = montecarlo(mission, runs=args.runs, controllers=args.controllers, seed=args.seed,
+        res = montecarlo(mission, runs=args.runs, controllers=args.controllers, seed=mission.sim.seed,
                          workers=args.workers, out_dir=out_dir, snr_db=args.snr_db,
-                         attitude_path=args.attitude_path, physics_dt_s=args.physics_dt,
+                         attitude_path=attitude_path, physics_dt_s=args.physics_dt,
                          plots=not args.no_plots,
                          progress=bar.update if bar is not None else None)
     except (SimulationError, ValueError) as exc:

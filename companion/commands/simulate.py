@@ -3,6 +3,9 @@
     companion simulate MISSION.yaml [--controller dq|geometric] [--out DIR] [--seed N]
                        [--attitude-path inner_loop|torque] [--no-plots]
 
+Precedence: defaults → the mission file → these flags (companion.mission.apply_overrides:
+--controller → controller.type, --attitude-path → sim.attitude_path, --seed → sim.seed); a bad
+flag is one line `companion simulate: <command line>: --flag: what is wrong`, exit 2.
 Writes run.csv, summary.json and the figures to DIR (default runs/simulate-<mission>-<controller>/),
 prints the mode transitions with their times and the key metrics. Exit 0 if the mission
 completed, 1 if not, 2 for bad input (one line on stderr), 130 on Ctrl-C or SIGTERM (the log is
@@ -19,17 +22,25 @@ from typing import Any
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mission", metavar="MISSION.yaml", help="mission file (config/missions/...)")
-    parser.add_argument("--controller", choices=("dq", "geometric"), default=None,
+    parser.add_argument("--controller", metavar="dq|geometric", default=None,
                         help="controller family (default: the mission's)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="output directory (default runs/simulate-<mission>-<controller>/)")
-    parser.add_argument("--seed", type=int, default=None,
+    parser.add_argument("--seed", type=_integer, default=None, metavar="N",
                         help="seed of every random draw (default: the mission's sim.seed)")
-    parser.add_argument("--attitude-path", choices=("inner_loop", "torque"), default=None,
+    parser.add_argument("--attitude-path", metavar="inner_loop|torque", default=None,
                         help="inner_loop: attitude+thrust into the PX4-like inner loop (as in flight); "
                              "torque: the paper's torque-level law (default: the mission's "
                              "sim.attitude_path)")
     parser.add_argument("--no-plots", action="store_true", help="do not draw the PNG figures")
+
+
+def _integer(text: str) -> int | str:
+    """An int, or the text itself so apply_overrides reports it in one line."""
+    try:
+        return int(text)
+    except ValueError:
+        return text
 
 
 def _fmt(x: Any, unit: str = "", nd: int = 3) -> str:
@@ -58,18 +69,19 @@ def print_summary(summary: dict[str, Any], out_dir: Path | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.mission import MissionError, load_mission
+    from companion.mission import MissionError, apply_overrides, load_mission
     from companion.simulate import SimulationError, simulate
 
     try:
-        mission = load_mission(args.mission)
+        mission = apply_overrides(load_mission(args.mission), controller=args.controller,
+                                  attitude_path=args.attitude_path, seed=args.seed)
     except MissionError as exc:
         print(f"companion simulate: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"companion simulate: {args.mission}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    controller = args.controller or mission.controller.type
+    controller = mission.controller.type
     name = getattr(mission, "name", None) or Path(args.mission).stem
     out_dir = Path(args.out) if args.out else Path("runs") / f"simulate-{name}-{controller}"
     import signal
@@ -85,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        result = simulate(mission, controller, seed=args.seed, attitude_path=args.attitude_path,
+        result = simulate(mission, controller, seed=mission.sim.seed, attitude_path=mission.sim.attitude_path,
                           out_dir=out_dir, plots=not args.no_plots, stop_request=lambda: stop["reason"])
     except SimulationError as exc:
         print(f"companion simulate: {exc}", file=sys.stderr)
