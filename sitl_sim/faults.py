@@ -1,6 +1,7 @@
 """Fault injection for the simulator: link faults and vehicle faults, as flags and as an API.
 
-Link: packet loss (percent, both directions), latency + jitter (outgoing, in sim time), a
+Link: packet loss (percent, both directions), latency + jitter (in sim time; outgoing always,
+incoming too when not in lockstep, where the releasing setpoint is part of the protocol), a
 blackout window [t0, t1) of sim time (nothing in or out). Vehicle: wind gusts ("1 − cos" force
 pulses on the UAV, ENU newtons), a cable snap at sim time t, one motor's efficiency reduced
 from sim time t. `FaultConfig` is the frozen description (from CLI flags or code);
@@ -127,6 +128,10 @@ class FaultInjector:
             else:
                 self.dropped_out += 1
         return lost
+
+    def rx_delay_s(self, rng: np.random.Generator) -> float:
+        """Delay of one incoming message (same law as outgoing; the caller's own generator)."""
+        return self.tx_delay_s(rng)
 
     def tx_delay_s(self, rng: np.random.Generator) -> float:
         if self.latency_s <= 0.0 and self.jitter_s <= 0.0:

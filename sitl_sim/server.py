@@ -256,6 +256,7 @@ class SitlServer:
         if self.faults.gusts:
             self.faults.on_gusts()
         self._link_rng = np.random.default_rng([cfg.seed, 1])
+        self._rx_link_rng = np.random.default_rng([cfg.seed, 3])  # incoming latency/jitter
         self._noise_rng = np.random.default_rng([cfg.seed, 2])
         # parameters
         gains = InnerLoopGains()
@@ -309,6 +310,7 @@ class SitlServer:
         self._parser.robust_parsing = True
         self._pending: deque[Any] = deque()
         self._delayed: list[tuple[float, int, bytes]] = []
+        self._rx_delayed: list[tuple[float, int, Any]] = []  # incoming messages held by latency
         self._delay_seq = 0
         self.intervals_s: dict[int, float] = {
             m: (1.0 / r if r > 0 else 0.0) for m, r in DEFAULT_RATES_HZ.items()
@@ -467,6 +469,7 @@ class SitlServer:
         k0 = self._k
         while not self._stopping:
             self._drain_transport()
+            self._release_rx_delayed()
             self._process_pending(limit=5000)
             self._tick()
             self._flush_tx()
@@ -732,11 +735,27 @@ class SitlServer:
             if isinstance(m, mavlink.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
                 bad += 1
                 continue
+            if not self.config.lockstep:
+                delay = self.faults.rx_delay_s(self._rx_link_rng)
+                if delay > 0.0:
+                    if len(self._rx_delayed) >= 100_000:  # a flood under latency: memory bounded
+                        self.faults.dropped_in += 1
+                        continue
+                    self._delay_seq += 1
+                    heapq.heappush(self._rx_delayed, (self.t_s + delay, self._delay_seq, m))
+                    continue
             self._pending.append(m)
         # a datagram counts once however much garbage it held; a byte stream counts bad frames
         self.rx_bad += min(bad, 1) if self._datagram else bad
         if not self._started_clock and self._pending:
             self._started_clock = True
+
+    def _release_rx_delayed(self) -> None:
+        """Incoming messages whose latency (sim time) has passed join the queue, in order."""
+        q = self._rx_delayed
+        t = self.t_s + 1e-12
+        while q and q[0][0] <= t:
+            self._pending.append(heapq.heappop(q)[2])
 
     def _process_pending(self, limit: int) -> None:
         for _ in range(limit):

@@ -255,3 +255,28 @@ def test_mode_change_as_another_client(run_async, mav_client) -> None:
                 sim.set_mode_as_other_client("CIRCLE")
 
     run_async(main(), 30)
+
+
+@pytest.mark.parametrize("latency_ms", [0.0, 150.0])
+def test_latency_delays_incoming_messages_in_real_time(run_async, mav_client, latency_ms: float) -> None:
+    """In real time (here 5x) a latency fault delays both ways: a command's ACK comes back one
+    round trip (2 x latency of sim time) after it was sent, not before."""
+
+    async def main() -> None:
+        a, b = memory_pair()
+        cfg = SitlConfig(
+            connect="udpin://127.0.0.1:0", speed=5.0, seed=2, faults=FaultConfig(latency_ms=latency_ms)
+        )
+        async with SitlServer(cfg, transport=a) as sim, mav_client(b) as c:
+            await c.wait(lambda m: m.get_type() == "HEARTBEAT", 5)
+            t_sent = sim.t_s
+            ack = await c.command(512, 148, timeout_s=5)  # REQUEST_MESSAGE AUTOPILOT_VERSION
+            t_ack = sim.t_s
+            assert ack.result == 0
+            rtt = t_ack - t_sent
+            if latency_ms:
+                assert 2 * latency_ms / 1000 - 0.01 <= rtt <= 2 * latency_ms / 1000 + 0.05
+            else:
+                assert rtt <= 0.03
+
+    run_async(main(), 30)
