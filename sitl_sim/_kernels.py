@@ -418,10 +418,24 @@ def mix(thrust_norm, r, p, y, out):  # type: ignore[no-untyped-def]
     yw2 = k * y
     yw3 = k * y
     c = min(1.0, max(0.0, thrust_norm))
+    f0 = c + rp0 + yw0
+    f1 = c + rp1 + yw1
+    f2 = c + rp2 + yw2
+    f3 = c + rp3 + yw3
+    if min(min(f0, f1), min(f2, f3)) >= 0.0 and max(max(f0, f1), max(f2, f3)) <= 1.0:
+        # the whole demand fits: allocated unchanged
+        out[0], out[1], out[2], out[3] = f0, f1, f2, f3
+        return
     hi = max(max(rp0, rp1), max(rp2, rp3))
     lo = min(min(rp0, rp1), min(rp2, rp3))
-    if c + hi > 1.0:
+    # Thrust is only ever lowered (airmode off): to fit the top motor when roll/pitch fit in the
+    # range, or to the centred value 0.5 - (hi + lo)/2 when they do not (as PX4's thrust
+    # desaturation with its half-gain equilibration ends up); never below 0.
+    if hi - lo > 1.0:
+        c = min(c, max(0.0, 0.5 - 0.5 * (hi + lo)))
+    elif c + hi > 1.0:
         c = max(0.0, 1.0 - hi)
+    # Then roll and pitch are scaled together (torque direction kept) to fit around c.
     alpha = 1.0
     if c + lo < 0.0 and lo < 0.0:
         alpha = min(alpha, c / -lo)

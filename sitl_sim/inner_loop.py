@@ -48,18 +48,18 @@ class InnerLoopGains:
     with the rate gains ×4 (MC_*RATE_K = 4). `PX4_STOCK_GAINS` keeps PX4's own defaults.
     """
 
-    MC_ROLL_P: float = 10.0
-    MC_PITCH_P: float = 10.0
+    MC_ROLL_P: float = 12.0
+    MC_PITCH_P: float = 12.0
     MC_YAW_P: float = 2.8
     MC_YAW_WEIGHT: float = 0.4
-    MC_ROLLRATE_P: float = 0.2
+    MC_ROLLRATE_P: float = 0.4
     MC_ROLLRATE_I: float = 0.2
-    MC_ROLLRATE_D: float = 0.003
+    MC_ROLLRATE_D: float = 0.006
     MC_ROLLRATE_FF: float = 0.0
     MC_ROLLRATE_K: float = 1.0
-    MC_PITCHRATE_P: float = 0.2
+    MC_PITCHRATE_P: float = 0.4
     MC_PITCHRATE_I: float = 0.2
-    MC_PITCHRATE_D: float = 0.003
+    MC_PITCHRATE_D: float = 0.006
     MC_PITCHRATE_FF: float = 0.0
     MC_PITCHRATE_K: float = 1.0
     MC_YAWRATE_P: float = 0.2

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
 from dataclasses import replace
 
+import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from sitl_sim import _kernels as K
 from sitl_sim.inner_loop import (
     PX4_STOCK_GAINS,
     InnerLoopGains,
@@ -39,7 +45,7 @@ def test_thrust_curve_is_linear_and_publishes_mpc_thr_hover() -> None:
 def test_gains_round_trip_through_px4_parameter_names() -> None:
     g = InnerLoopGains(MC_ROLLRATE_P=0.2, MC_YAW_P=3.0)
     d = g.as_params()
-    assert d["MC_ROLLRATE_P"] == 0.2 and d["MC_PITCH_P"] == 10.0 and "MC_RR_INT_LIM" in d
+    assert d["MC_ROLLRATE_P"] == 0.2 and d["MC_PITCH_P"] == 12.0 and "MC_RR_INT_LIM" in d
     assert InnerLoopGains.from_params(d) == g
     with pytest.raises(KeyError, match="MC_FOO"):
         InnerLoopGains.from_params({"MC_FOO": 1.0})
@@ -67,6 +73,86 @@ def test_mixer_allocates_thrust_and_torque_and_stays_in_range() -> None:
     for thr in (0.0, 0.2, 1.0):
         for tq in ((2.0, 2.0, 2.0), (-1.0, 0.3, -5.0)):
             assert all(0.0 <= c <= 1.0 for c in mix_normalised(thr, tq))
+
+
+_K_MIX = 1.0 / math.sqrt(2.0)
+
+
+def _allocated(u: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """Invert the quad-X allocation: (thrust, roll, pitch, yaw) normalised demands that u realises."""
+    thrust = sum(u) / 4
+    roll = (-u[0] + u[1] + u[2] - u[3]) / (4 * _K_MIX)
+    pitch = (-u[0] + u[1] - u[2] + u[3]) / (4 * _K_MIX)
+    yaw = (-u[0] - u[1] + u[2] + u[3]) / (4 * _K_MIX)
+    return thrust, roll, pitch, yaw
+
+
+def test_mixer_keeps_thrust_and_torque_direction_when_roll_pitch_alone_saturate() -> None:
+    # engineer F's report: this demand used to switch all four motors off
+    u = mix_normalised(0.4, (-1.0, -0.6, 0.0))
+    assert all(0.0 <= c <= 1.0 for c in u)
+    thrust, roll, pitch, yaw = _allocated(u)
+    assert thrust == pytest.approx(0.4, abs=1e-12)  # airmode off: thrust not raised, not lowered here
+    assert roll < 0 and pitch < 0 and yaw == pytest.approx(0.0, abs=1e-12)
+    assert pitch / roll == pytest.approx(0.6, rel=1e-12)  # direction kept, magnitude scaled
+    assert min(u) == pytest.approx(0.0, abs=1e-12)  # scaled exactly to the bottom of the range
+    # near full thrust the thrust is lowered to the centre and roll/pitch fill the whole range
+    u = mix_normalised(0.9, (1.5, 0.5, 0.0))
+    thrust, roll, pitch, _ = _allocated(u)
+    assert thrust == pytest.approx(0.5, abs=1e-12)
+    assert max(u) == pytest.approx(1.0) and min(u) == pytest.approx(0.0, abs=1e-12)
+    assert roll > 0 and pitch / roll == pytest.approx(1 / 3, rel=1e-12)
+    # with thrust below the centre it is kept (never raised) and roll/pitch fit above 0
+    u = mix_normalised(0.1, (2.0, 0.0, 0.0))
+    assert _allocated(u)[0] == pytest.approx(0.1, abs=1e-12) and min(u) == pytest.approx(0.0, abs=1e-12)
+    # zero thrust: no torque either (airmode off)
+    assert mix_normalised(0.0, (1.0, 1.0, 0.0)) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_mixer_leaves_unsaturated_demands_unchanged_and_stays_in_range() -> None:
+    rng = np.random.default_rng(7)
+    n_free = 0
+    for _ in range(3000):
+        thr = float(rng.uniform(-0.2, 1.2))
+        tq = rng.normal(0.0, float(rng.choice((0.1, 0.3, 1.0))), 3)
+        u = mix_normalised(thr, tq)
+        assert all(0.0 <= c <= 1.0 for c in u)
+        r, p, y = (float(v) for v in tq)
+        lin = (thr + _K_MIX * (-r - p - y), thr + _K_MIX * (r + p - y),
+               thr + _K_MIX * (r - p + y), thr + _K_MIX * (-r + p + y))
+        if all(0.0 <= c <= 1.0 for c in lin):
+            n_free += 1
+            assert_allclose(u, lin, rtol=0, atol=1e-15)
+        else:
+            # saturated: roll/pitch are scaled, never reversed, and thrust is never raised
+            t_a, r_a, p_a, y_a = _allocated(u)
+            assert t_a <= max(0.0, min(1.0, thr)) + 1e-12
+            assert r_a * r >= -1e-12 and p_a * p >= -1e-12 and y_a * y >= -1e-12
+            if abs(r) > 1e-3 and abs(p) > 1e-3 and abs(r_a) > 1e-6:
+                assert p_a / r_a == pytest.approx(p / r, rel=1e-9)
+    assert n_free > 300  # the random set holds enough unsaturated demands to mean something
+
+
+def test_mixer_numba_and_python_paths_agree_exactly() -> None:
+    rng = np.random.default_rng(11)
+    cases = [(float(rng.uniform(-0.2, 1.2)), *(float(v) for v in rng.normal(0.0, 0.8, 3)))
+             for _ in range(500)]
+    cases.append((0.4, -1.0, -0.6, 0.0))
+    here = [mix_normalised(c[0], c[1:]) for c in cases]
+    # the same kernel run as plain Python in this process (numba keeps it as py_func) ...
+    py = getattr(K.mix, "py_func", K.mix)
+    out = np.zeros(4)
+    for c, u in zip(cases, here, strict=True):
+        py(*c, out)
+        assert tuple(out.tolist()) == u
+    # ... and in a fresh process with SITL_SIM_NO_JIT=1 (the documented pure-Python switch)
+    code = ("import json, sys; from sitl_sim.inner_loop import mix_normalised; "
+            "from sitl_sim import _kernels as K; assert not K.JIT; "
+            "cs = json.load(sys.stdin); print(json.dumps([mix_normalised(c[0], c[1:]) for c in cs]))")
+    env = dict(os.environ, SITL_SIM_NO_JIT="1")
+    res = subprocess.run([sys.executable, "-c", code], input=json.dumps(cases), capture_output=True,
+                         text=True, env=env, timeout=60, check=True)
+    assert [tuple(u) for u in json.loads(res.stdout)] == here
 
 
 def test_attitude_law_is_the_quaternion_error_with_roll_pitch_priority() -> None:

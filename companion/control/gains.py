@@ -92,8 +92,11 @@ class GeometricGains:
 # The measured −3 dB bandwidth of the autopilot's attitude loop (sitl_sim.inner_loop defaults, tuned
 # for this vehicle; docs/physics.md "Inner loop", checked by tests/test_dq_control.py) and the
 # time-scale separation the rule keeps between each loop and the loop inside it.
-INNER_LOOP_BANDWIDTH_RAD_S = 15.0
+INNER_LOOP_BANDWIDTH_RAD_S = 16.5
 TIME_SCALE_SEPARATION = 3.0
+# the rule's two derived loops, rounded to 0.1 rad/s: cable 16.5/3 = 5.5, load position 5.5/3 ≈ 1.8
+_CABLE_WN = round(INNER_LOOP_BANDWIDTH_RAD_S / TIME_SCALE_SEPARATION, 1)
+_POS_WN = round(_CABLE_WN / TIME_SCALE_SEPARATION, 1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,9 +115,9 @@ class GainRule:
     the slack UAV position loop, which acts through the attitude directly, stays at 2 rad/s (z 4),
     inside its 15/3 bound."""
 
-    pos_wn: float = 1.7
+    pos_wn: float = _POS_WN
     pos_zeta: float = 1.0
-    cable_wn: float = 5.0
+    cable_wn: float = _CABLE_WN
     cable_zeta: float = 0.7
     att_wn: float = 25.0
     att_zeta: float = 0.9
