@@ -639,3 +639,29 @@ def test_fluctuation_measures_spread_not_offset():
     assert np.mean(est) == pytest.approx(0.01 * math.sqrt(3), rel=0.1)
     g.reset()
     assert g.sigma == 0.0 and g.update(0.0, (1.0, 2.0, 3.0)) == 0.0
+
+
+def test_too_heavy_load_is_still_caught_under_disturbance():
+    """The robust guard does not hide a real failure: the same disturbed, perturbed plant as
+    above (draw 23) through the inner loop, with a 2.5 kg load: Raise aborts 2 s in (the load
+    never rises), the UAV sets it down, releases it and lands; the run is not completed."""
+    import dataclasses
+    from pathlib import Path
+
+    from companion import montecarlo as mc
+    from companion.mission import load_mission
+    from companion.simulate import simulate
+
+    m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
+    dm = m.montecarlo.disturbance
+    rng = mc.run_generator(1, 23, 100)
+    plant = dataclasses.replace(mc.perturb_params(mc._nominal_plant(m), rng, 35.0, m.montecarlo.perturb),
+                                m_l_kg=2.5)
+    dist = mc.make_disturbance(dm.model, dm.force_sigma_n, dm.torque_sigma_nm, dm.tau_s, 0.01, rng)
+    res = simulate(m, "dq", seed=1, attitude_path="inner_loop", plant_params=plant, disturbance=dist,
+                   out_dir=None)
+    assert [tr.to_mode for tr in res.transitions] == [SETUP, PULL, RAISE, SETDOWN, RELEASE, LAND, DONE]
+    abort = res.transitions[3]
+    assert "did not leave the ground" in abort.reason
+    assert abort.t_s - res.transitions[2].t_s == pytest.approx(2.0, abs=0.011)
+    assert not res.summary["completed"]
