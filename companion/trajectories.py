@@ -36,10 +36,13 @@ analytic). No I/O, no numpy needed: plain floats are faster for single samples.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
 
 from companion.state import ZERO3, Reference, Vec3
 
@@ -213,26 +216,93 @@ def _sin_vel_axis(t: float, v_peak: float, w: float, t_end: float) -> tuple[floa
     return (v_peak / w * (1.0 - c), v_peak * s, v_peak * w * c, -v_peak * w * w * s, -v_peak * w**3 * c)
 
 
+# Gauss–Legendre nodes/weights on [0, 1] (16 points): exact for polynomials to degree 31, so for the
+# kernel (degree 6) times a sinusoid over a smooth piece it is exact to rounding for the blend lengths
+# allowed (phase span ≤ π per piece)
+_GL_X, _GL_WX = np.polynomial.legendre.leggauss(16)
+_GL_U = tuple(float(x) for x in (_GL_X + 1.0) / 2.0)
+_GL_W = tuple(float(x) for x in _GL_WX / 2.0)
+
+
+def _blend_kernel(s: float, tau: float) -> tuple[float, float]:
+    """k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ] (∫k = 1; k, k′, k″ vanish at both ends) and k′(s)."""
+    if s <= 0.0 or s >= tau:
+        return 0.0, 0.0
+    u = s / tau
+    v = 1.0 - u
+    return 140.0 / tau * u**3 * v**3, 140.0 / tau**2 * (3.0 * u * u * v**3 - 3.0 * u**3 * v * v)
+
+
+def _blended_axis(t: float, v_peak: float, w: float, t_end: float, tau: float) -> tuple[float, ...]:
+    """`_sin_vel_axis` convolved with the blend kernel: (p − p0, v, a, j, s)(t) = ∫₀^τ k(σ) f(t − σ) dσ.
+
+    Position, velocity and acceleration are continuous in the Table I profile, so their blends are
+    the kernel integral of the profile's own analytic p, v, a. Jerk and snap: the derivatives fall on
+    the profile, whose acceleration jumps by Δa_b (and jerk by Δj_b) at its kinks t_b ∈ {0, t_end};
+    d/dt ∫ k(σ) a(t − σ) dσ = ∫ k j + Σ_b k(t − t_b) Δa_b, and once more ∫ k s + Σ_b (k Δj_b + k′ Δa_b).
+    Each integral is split at the kinks and done by Gauss–Legendre on the smooth pieces."""
+    acc = [0.0, 0.0, 0.0, 0.0, 0.0]
+    cuts = sorted({0.0, tau, *(c for c in (t, t - t_end) if 0.0 < c < tau)})
+    for lo, hi in itertools.pairwise(cuts):
+        span = hi - lo
+        for u, wq in zip(_GL_U, _GL_W, strict=True):
+            sig = lo + u * span
+            k, _ = _blend_kernel(sig, tau)
+            f = _sin_vel_axis(t - sig, v_peak, w, t_end)
+            kw = k * wq * span
+            for i in range(5):
+                acc[i] += kw * f[i]
+    # jumps of the profile's acceleration and jerk at its two kinks
+    c_end, s_end = math.cos(w * t_end), math.sin(w * t_end)
+    for t_b, da, dj in ((0.0, v_peak * w, 0.0), (t_end, -v_peak * w * c_end, v_peak * w * w * s_end)):
+        k, k1 = _blend_kernel(t - t_b, tau)
+        acc[3] += k * da
+        acc[4] += k * dj + k1 * da
+    return tuple(acc)
+
+
 @dataclass(frozen=True, slots=True)
 class PaperTrack:
     """Table I's Track phase, velocities integrated from `start_pos_enu_m` (NOTES.md point 4).
 
     ẋ = vx sin(πt/T), ẏ = vy sin(πt/T), ż = max(0, vz sin(2πt/T)) for T = 6 s, with
     vx, vy, vz = 1, 0.5, 0.5 m/s: the carry is 2T/π·(vx, vy) ≈ (3.82, 1.91) m, up T vz/π ≈ 0.955 m.
+
+    `blend_s` = τ > 0 (default 0 = the literal Table I profile) gives a DIFFERENT trajectory: the
+    profile convolved with the jerk-limited kernel k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ]
+    (docs/sim1_tuning.md §4). Its acceleration steps at t = 0 and T and the ż kink at T/2 become
+    smooth ramps of length τ (snap continuous); everything else is the same profile delayed by τ/2
+    on average; the displacement (end point) is exactly the same (∫k = 1) and it ends at rest at
+    T + τ (`duration_s` here is T; the trajectory's own duration is `duration_s + blend_s`). Allowed
+    0 ≤ τ ≤ T/2.
     """
 
     start_pos_enu_m: Vec3
-    duration_s: float = 6.0
+    table_duration_s: float = 6.0
     v_peak_m_s: Vec3 = (1.0, 0.5, 0.5)
     yaw_rad: float = 0.0
     target: str = "load"
+    blend_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.blend_s <= 0.5 * self.table_duration_s:
+            raise TrajectoryError("blend_s", f"must be in [0, duration_s/2 = {0.5 * self.table_duration_s:g}]"
+                                  f", got {self.blend_s!r}")
+
+    @property
+    def duration_s(self) -> float:
+        return self.table_duration_s + self.blend_s
 
     def sample(self, t_s: float) -> Reference:
-        w = math.pi / self.duration_s
-        ax = _sin_vel_axis(t_s, self.v_peak_m_s[0], w, self.duration_s)
-        ay = _sin_vel_axis(t_s, self.v_peak_m_s[1], w, self.duration_s)
+        T = self.table_duration_s
+        w = math.pi / T
+        vp = self.v_peak_m_s
         # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
-        az = _sin_vel_axis(t_s, self.v_peak_m_s[2], 2.0 * w, 0.5 * self.duration_s)
+        axes = ((vp[0], w, T), (vp[1], w, T), (vp[2], 2.0 * w, 0.5 * T))
+        if self.blend_s > 0.0:
+            ax, ay, az = (_blended_axis(t_s, v, ww, te, self.blend_s) for v, ww, te in axes)
+        else:
+            ax, ay, az = (_sin_vel_axis(t_s, v, ww, te) for v, ww, te in axes)
         p0 = self.start_pos_enu_m
         d: Derivs = (
             (p0[0] + ax[0], p0[1] + ay[0], p0[2] + az[0]),
@@ -541,7 +611,7 @@ def blend_yaw_from(traj: Trajectory, yaw_rad: float, max_rate_rad_s: float = 1.0
 # Factory
 
 TRAJECTORY_TYPES: dict[str, frozenset[str]] = {
-    "paper_table1": frozenset({"duration_s", "v_peak_m_s"}),
+    "paper_table1": frozenset({"duration_s", "v_peak_m_s", "blend_s"}),
     "hold": frozenset({"duration_s"}),
     "waypoints": frozenset(
         {"points_enu_m", "relative", "kind", "speed_m_s", "durations_s", "dwell_s", "yaw_mode"}
@@ -574,7 +644,9 @@ def make_trajectory(
 
     Raises `TrajectoryError(field, message)` for unknown kinds, unknown or invalid parameters.
     Parameters (all optional unless said):
-    - paper_table1: duration_s (6), v_peak_m_s ([1, 0.5, 0.5]).
+    - paper_table1: duration_s (6), v_peak_m_s ([1, 0.5, 0.5]), blend_s (0 = Table I literally;
+      τ > 0, up to duration_s/2: the profile blended with the jerk-limited kernel, NOT the same
+      trajectory, see PaperTrack).
     - hold: duration_s (5).
     - waypoints: points_enu_m (required, list of [x, y, z]), relative (false: absolute ENU;
       true: offsets from the start), kind (min_snap | min_jerk), speed_m_s (0.5, peak speed) or
@@ -603,6 +675,7 @@ def make_trajectory(
             _vec3(params.get("v_peak_m_s", [1.0, 0.5, 0.5]), "v_peak_m_s"),
             start_yaw_rad,
             target,
+            _positive(params.get("blend_s", 0.0), "blend_s", allow_zero=True),
         )
     if kind == "hold":
         return Hold(

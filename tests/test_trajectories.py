@@ -91,6 +91,74 @@ def test_track_table1():
     assert a.acc_enu_m_s2[2] == pytest.approx(-math.pi / 6, rel=1e-6) and b.acc_enu_m_s2[2] == 0.0
 
 
+def _kernel(s, tau):
+    u = np.clip(s / tau, 0.0, 1.0)
+    return 140.0 / tau * u**3 * (1 - u) ** 3
+
+
+def test_track_blend_zero_is_the_literal_table1():
+    lit = make_trajectory("paper_table1", {}, P0)
+    zero = make_trajectory("paper_table1", {"blend_s": 0}, P0)
+    assert zero.duration_s == lit.duration_s == 6.0
+    for t in np.linspace(-0.5, 6.5, 71):
+        assert zero.sample(float(t)) == lit.sample(float(t))
+
+
+@pytest.mark.parametrize("tau", [0.5, 1.0])
+def test_track_blended_derivatives_continuity_and_displacement(tau):
+    tr = make_trajectory("paper_table1", {"blend_s": tau}, P0)
+    lit = make_trajectory("paper_table1", {}, P0)
+    assert isinstance(tr, PaperTrack) and tr.duration_s == pytest.approx(6.0 + tau)
+    # analytic derivatives to snap agree with finite differences everywhere, kinks included
+    kinks = (0.01, tau / 2, 3.0, 3.0 + tau / 2, 6.0 + tau / 2)
+    times = sorted({*np.linspace(-0.1, 6.0 + tau + 0.1, 37), *kinks})
+    check_fd(tr, [float(t) for t in times])
+    # every level continuous at the blend ends and at the literal kinks (0, T/2, T and + tau)
+    for tb in (0.0, tau, 3.0, 3.0 + tau, 6.0, 6.0 + tau):
+        a, b = levels(tr, tb - 1e-9), levels(tr, tb + 1e-9)
+        for k in range(5):
+            np.testing.assert_allclose(a[k], b[k], atol=1e-6, err_msg=f"level {k} at {tb}")
+    # starts at rest at the start point, ends at rest at exactly the literal end point (∫k = 1)
+    r0 = tr.sample(0.0)
+    assert r0.pos_enu_m == pytest.approx(P0, abs=1e-15) and max(map(abs, r0.acc_enu_m_s2)) < 1e-12
+    end = tr.sample(6.0 + tau)
+    np.testing.assert_allclose(end.pos_enu_m, lit.sample(6.0).pos_enu_m, rtol=0, atol=1e-12)
+    for v in (end.vel_enu_m_s, end.acc_enu_m_s2, end.jerk_enu_m_s3, end.snap_enu_m_s4):
+        assert max(map(abs, v)) < 1e-12
+    assert tr.sample(7.5).pos_enu_m == pytest.approx(end.pos_enu_m, abs=1e-12)
+    # the acceleration step of the literal profile (π/6 m/s² in x at t = 0) becomes a ramp inside
+    # [0, π/6] whose jerk is at most the step times the kernel's peak (35/16)/tau
+    ax = [tr.sample(t).acc_enu_m_s2[0] for t in np.linspace(0.0, tau, 21)]
+    assert all(0.0 <= a <= math.pi / 6 + 1e-12 for a in ax)
+    assert ax[:6] == sorted(ax[:6])
+    jx = [tr.sample(t).jerk_enu_m_s3[0] for t in np.linspace(0.0, tau, 41)]
+    assert max(jx) <= math.pi / 6 * 35 / 16 / tau + 1e-12 and max(jx) > 0.8 * math.pi / 6 * 35 / 16 / tau
+    # an independent check: brute-force convolution of the literal position and acceleration
+    s = np.linspace(0.0, tau, 40001)
+    wk = _kernel(s, tau) * (s[1] - s[0])
+    wk[0] *= 0.5
+    wk[-1] *= 0.5
+    for t in (0.2, 0.45, 2.9, 3.3, 5.8, 6.0 + 0.7 * tau):
+        p = np.array([lit.sample(float(t - x)).pos_enu_m for x in s])
+        a = np.array([lit.sample(float(t - x)).acc_enu_m_s2 for x in s])
+        r = tr.sample(t)
+        np.testing.assert_allclose(r.pos_enu_m, wk @ p, atol=1e-8)
+        np.testing.assert_allclose(r.acc_enu_m_s2, wk @ a, atol=2e-5)  # a steps: trapezoid O(h)
+
+
+def test_paper_sim1_smoothed_mission_is_sim1_with_the_blend():
+    from pathlib import Path
+
+    from companion.mission import load_mission
+
+    root = Path(__file__).resolve().parents[1] / "config" / "missions"
+    smooth, sim1 = load_mission(root / "paper_sim1_smoothed.yaml"), load_mission(root / "paper_sim1.yaml")
+    assert smooth.phases.track.trajectory == "paper_table1"
+    assert dict(smooth.phases.track.params) == {"blend_s": 0.5}
+    assert dict(sim1.phases.track.params) == {}
+    assert smooth.phases.setup == sim1.phases.setup and smooth.phases.raise_ == sim1.phases.raise_
+
+
 @pytest.mark.parametrize("kind", ["min_jerk", "min_snap"])
 def test_waypoints(kind):
     pts = [[1.0, 0.0, 1.0], [1.0, 2.0, 1.5], [0.0, 2.0, 0.5]]
@@ -180,6 +248,9 @@ def test_lemniscate_shape():
         ("waypoints", {"points_enu_m": [[0, 0, 1]], "durations_s": [1, 2]}, "durations_s"),
         ("waypoints", {"points_enu_m": [[0, 0, 1]], "kind": "cubic"}, "kind"),
         ("paper_table1", {"duration_s": 0}, "duration_s"),
+        ("paper_table1", {"blend_s": -0.1}, "blend_s"),
+        ("paper_table1", {"blend_s": 3.5}, "blend_s"),
+        ("paper_table1", {"blend_s": "soft"}, "blend_s"),
         ("lemniscate", {"period_s": "fast"}, "period_s"),
     ],
 )
