@@ -8,7 +8,8 @@ stays below 1° from a swinging start (15°, 0.3 m/s, load 14 cm off), the final
 max / RMS load error on a 1 m, 8 s circle after the first 4 s.
 
 `python benchmarks/bench_control.py --sim1-smoothed TAU` flies Sim 1 with the Track reference's
-acceleration steps blended over TAU s (docs/sim1_tuning.md §4; not the Table I trajectory)."""
+acceleration steps blended over TAU s (the `paper_table1` trajectory's `blend_s`; docs/sim1_tuning.md
+§4; not the Table I trajectory)."""
 
 from __future__ import annotations
 
@@ -159,57 +160,27 @@ def closed_loop_figures() -> None:
 
 
 def sim1_smoothed(tau_s: float) -> None:
-    """Sim 1 with the Track reference's acceleration steps blended (docs/sim1_tuning.md §4): the
-    Table I reference convolved with the C³ kernel k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ].
-    NOT the Table I trajectory. Measurement only: it wraps the mode machine's trajectory factory
-    for the duration of the call (companion.trajectories has no blend option yet)."""
-    import companion.modes as modes
+    """Sim 1 (config/missions/paper_sim1.yaml) with the Track reference blended over tau_s: the
+    `paper_table1` trajectory's `blend_s` parameter (companion.trajectories.PaperTrack: the Table I
+    profile convolved with the jerk-limited kernel k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ]).
+    NOT the Table I trajectory; blend_s 0.5 is config/missions/paper_sim1_smoothed.yaml
+    (docs/sim1_tuning.md §4)."""
+    import dataclasses
+
     from companion.mission import load_mission
     from companion.simulate import simulate
 
-    xg, wg = np.polynomial.legendre.leggauss(48)
-    u = (xg + 1.0) / 2.0
-    w = wg / 2.0
-    k0 = w * 140.0 * u**3 * (1 - u) ** 3
-    k1 = w * 140.0 * (3 * u**2 * (1 - u) ** 3 - 3 * u**3 * (1 - u) ** 2) / tau_s
-    k2 = w * 140.0 * (6 * u * (1 - u) ** 3 - 18 * u**2 * (1 - u) ** 2 + 6 * u**3 * (1 - u)) / tau_s**2
-
-    class Smoothed:
-        def __init__(self, inner) -> None:  # type: ignore[no-untyped-def]
-            self.inner = inner
-            self.duration_s = inner.duration_s + tau_s
-
-        def sample(self, t: float) -> Reference:
-            rs = [self.inner.sample(t - x * tau_s) for x in u]
-            p = np.array([r.pos_enu_m for r in rs])
-            v = np.array([r.vel_enu_m_s for r in rs])
-            a = np.array([r.acc_enu_m_s2 for r in rs])
-
-            def t3(x: np.ndarray) -> tuple[float, float, float]:
-                return (float(x[0]), float(x[1]), float(x[2]))
-
-            return Reference(t, t3(k0 @ p), t3(k0 @ v), t3(k0 @ a), t3(k1 @ a), t3(k2 @ a),
-                             yaw_rad=rs[0].yaw_rad, target=rs[0].target)
-
-    orig = modes.make_trajectory
-
-    def patched(kind, params, start, yaw=0.0, target="load"):  # type: ignore[no-untyped-def]
-        tr = orig(kind, params, start, yaw, target)
-        return Smoothed(tr) if kind == "paper_table1" else tr
-
-    modes.make_trajectory = patched
-    try:
-        mission = load_mission("config/missions/paper_sim1.yaml")
-        print(f"Sim 1, Track reference blended over tau = {tau_s} s (NOT the Table I trajectory)")
-        for kind in ("dq", "geometric"):
-            for path in ("inner_loop", "torque"):
-                s = simulate(mission, controller=kind, attitude_path=path, plots=False).summary
-                t = s["track"]
-                mx, rms, cab = t["load_pos_err_max_m"], t["load_pos_err_rms_m"], t["cable_dir_err_max_deg"]
-                print(f"{kind:<10} {path:<10} completed {s['completed']!s:<5} max {mx:.4f} m "
-                      f"rms {rms:.4f} m cable err max {cab:.2f} deg")
-    finally:
-        modes.make_trajectory = orig
+    base = load_mission("config/missions/paper_sim1.yaml")
+    track = dataclasses.replace(base.phases.track, params={"blend_s": tau_s})
+    mission = dataclasses.replace(base, phases=dataclasses.replace(base.phases, track=track))
+    print(f"Sim 1, Track reference blended over tau = {tau_s} s (NOT the Table I trajectory)")
+    for kind in ("dq", "geometric"):
+        for path in ("inner_loop", "torque"):
+            s = simulate(mission, controller=kind, attitude_path=path, plots=False).summary
+            t = s["track"]
+            mx, rms, cab = t["load_pos_err_max_m"], t["load_pos_err_rms_m"], t["cable_dir_err_max_deg"]
+            print(f"{kind:<10} {path:<10} completed {s['completed']!s:<5} max {mx:.4f} m "
+                  f"rms {rms:.4f} m cable err max {cab:.2f} deg")
 
 
 def main(argv: list[str] | None = None) -> int:

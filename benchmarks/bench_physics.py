@@ -10,7 +10,8 @@ Cases (all at the physics step dt, default 1 ms, simulated time S, default 5 s):
   physics + inner loop (rates)      InnerLoopSim.step_rates, one step per call
   ... the same with a white-noise disturbance (sampled in Python every step)
   Plant.state read alone                 cost of one state snapshot (not a physics step)
-Also prints the inner loop's measured step responses (the figures in docs/physics.md).
+Also prints the inner loop's measured step responses, tuned defaults and PX4 stock gains (the
+figures in docs/physics.md).
 Real-time factor = simulated seconds / wall seconds; the target is >= 100 at 1 kHz.
 """
 
@@ -23,7 +24,7 @@ import time
 from collections.abc import Callable
 
 from sitl_sim.disturbance import WhiteNoiseDisturbance
-from sitl_sim.inner_loop import InnerLoopSim
+from sitl_sim.inner_loop import PX4_STOCK_GAINS, InnerLoopGains, InnerLoopSim
 from sitl_sim.params import load_vehicle
 from sitl_sim.physics import Plant
 from sitl_sim.step_response import attitude_step_response, rate_step_response
@@ -123,15 +124,18 @@ def main(argv: list[str] | None = None) -> int:
         rate, rtf = _time(fn, n, dt)
         print(f"{name:56s} {rate:10.0f} {1e6 / rate:8.1f} {rtf:12.1f}")
     print()
-    print("inner-loop step responses (hover, load hanging, PX4 stock gains):")
-    for axis, step in (("roll", 10.0), ("pitch", 10.0), ("yaw", 30.0)):
-        r = attitude_step_response(p, axis, math.radians(step))
-        print(f"  attitude {axis:5s} {step:4.0f} deg: rise(10-90%) {r.rise_time_s * 1e3:5.0f} ms, overshoot "
-              f"{r.overshoot_frac * 100:4.1f} %, settling(5%) {r.settling_time_s * 1e3:5.0f} ms")
-    for axis in ("roll", "pitch", "yaw"):
-        r = rate_step_response(p, axis, 1.0)
-        print(f"  rate     {axis:5s} 1 rad/s: rise(10-90%) {r.rise_time_s * 1e3:5.0f} ms, overshoot "
-              f"{r.overshoot_frac * 100:4.1f} %, error at 0.5 s {r.final_error_frac * 100:4.1f} %")
+    for label, gains in (("tuned defaults, InnerLoopGains()", InnerLoopGains()),
+                         ("PX4 stock gains, PX4_STOCK_GAINS", PX4_STOCK_GAINS)):
+        print(f"inner-loop step responses (hover, load hanging, {label}):")
+        for axis, step in (("roll", 10.0), ("pitch", 10.0), ("yaw", 30.0)):
+            r = attitude_step_response(p, axis, math.radians(step), gains)
+            print(f"  attitude {axis:5s} {step:4.0f} deg: rise(10-90%) {r.rise_time_s * 1e3:5.0f} ms, "
+                  f"overshoot {r.overshoot_frac * 100:4.1f} %, "
+                  f"settling(5%) {r.settling_time_s * 1e3:5.0f} ms")
+        for axis in ("roll", "pitch", "yaw"):
+            r = rate_step_response(p, axis, 1.0, gains)
+            print(f"  rate     {axis:5s} 1 rad/s: rise(10-90%) {r.rise_time_s * 1e3:5.0f} ms, overshoot "
+                  f"{r.overshoot_frac * 100:4.1f} %, error at 0.5 s {r.final_error_frac * 100:4.1f} %")
     print()
     print("integration error, taut swinging 10 s (theta0 = 0.8 rad, f = 1.1 m g, no drag), vs dt = 0.125 ms:")
     ref = _swing_final(p, 0.000125)

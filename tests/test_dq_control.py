@@ -308,7 +308,8 @@ def _attitude_gain(w_rad_s: float, amp_rad: float = math.radians(2.0)) -> float:
 
 def test_rule_bandwidth_is_the_measured_inner_loop_bandwidth() -> None:
     # the rule's bandwidth is at or below the −3 dB point of the tuned inner loop's roll attitude
-    # response (measured gain 0.72 at 15, 0.67 at 17, 0.59 at 20 rad/s; PX4 stock gains: 0.50 at 15)
+    # response (measured gain 0.75 at 15, 0.713 at 16.5, 0.701 at 17, 0.63 at 20 rad/s; −3 dB ≈ 16.7
+    # rad/s; before the retune (rate P 0.2, attitude P 10) 0.72 at 15; PX4 stock gains: 0.50 at 15)
     bw = INNER_LOOP_BANDWIDTH_RAD_S
     assert _attitude_gain(bw) > 1 / math.sqrt(2)
     assert _attitude_gain(1.33 * bw) < 1 / math.sqrt(2)
@@ -494,8 +495,9 @@ def test_dq_pose_controller_tracks_a_circle(path: str) -> None:
 
 def test_paper_sim1_track_error_with_the_default_gains() -> None:
     """Sim 1 (config/missions/paper_sim1.yaml, inner-loop path, the Table I Track reference with its
-    acceleration steps): Track load error max / rms measured dq 0.052 / 0.023 m, geometric
-    0.074 / 0.032 m (docs/sim1_tuning.md §3; before the inner-loop tune and the rule: 0.087 / 0.153)."""
+    acceleration steps): Track load error max / rms measured dq 0.044 / 0.018 m, geometric
+    0.059 / 0.024 m (docs/sim1_tuning.md §3; before the mixer fix and retune 0.052 / 0.074, before
+    the first inner-loop tune and the rule 0.087 / 0.153)."""
     from pathlib import Path
 
     from companion.mission import load_mission
@@ -509,6 +511,26 @@ def test_paper_sim1_track_error_with_the_default_gains() -> None:
         assert s["completed"]
         assert [p["mode"] for p in s["phases"]][:4] == ["Setup", "Pull", "Raise", "Track"]
         track[kind] = s["track"]
-    assert track["dq"]["load_pos_err_max_m"] < 0.06 and track["dq"]["load_pos_err_rms_m"] < 0.027
-    assert track["geometric"]["load_pos_err_max_m"] < 0.085
+    assert track["dq"]["load_pos_err_max_m"] < 0.05 and track["dq"]["load_pos_err_rms_m"] < 0.021
+    assert track["geometric"]["load_pos_err_max_m"] < 0.068
     assert track["dq"]["load_pos_err_max_m"] < track["geometric"]["load_pos_err_max_m"]
+
+
+def test_paper_sim1_smoothed_meets_the_one_centimetre_goal() -> None:
+    """config/missions/paper_sim1_smoothed.yaml (NOT the Table I trajectory: its Track reference
+    blended over 0.5 s): Track load error max measured dq 0.0046 m, geometric 0.0042 m (inner-loop
+    path; docs/sim1_tuning.md §4): both under the 0.01 m goal, which the literal reference cannot
+    reach through this inner loop (test above)."""
+    from pathlib import Path
+
+    from companion.mission import load_mission
+    from companion.simulate import simulate
+
+    root = Path(__file__).resolve().parents[1] / "config" / "missions"
+    mission = load_mission(root / "paper_sim1_smoothed.yaml")
+    for kind in ("dq", "geometric"):
+        s = simulate(mission, controller=kind, attitude_path="inner_loop", plots=False,
+                     stop_after_mode="Track").summary
+        assert s["completed"]
+        assert [p["mode"] for p in s["phases"]][:4] == ["Setup", "Pull", "Raise", "Track"]
+        assert s["track"]["load_pos_err_max_m"] < 0.0055 and s["track"]["load_pos_err_rms_m"] < 0.0017

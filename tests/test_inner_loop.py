@@ -186,9 +186,9 @@ def test_hover_through_the_inner_loop_at_the_published_thrust() -> None:
 @pytest.mark.parametrize("axis", ["roll", "pitch"])
 def test_roll_pitch_attitude_step_response(axis: str) -> None:
     r = attitude_step_response(P, axis, math.radians(10.0))
-    assert 0.10 <= r.rise_time_s <= 0.17  # measured 0.126–0.139 s (PX4 stock gains: 0.21–0.23 s)
-    assert r.overshoot_frac <= 0.02  # measured 0–0.4 %
-    assert r.settling_time_s <= 0.26  # measured 0.19–0.21 s (±5 %)
+    assert 0.10 <= r.rise_time_s <= 0.15  # measured 0.120–0.128 s (PX4 stock gains: 0.21–0.23 s)
+    assert r.overshoot_frac <= 0.01  # measured 0 %
+    assert r.settling_time_s <= 0.22  # measured 0.18–0.19 s (±5 %)
     assert r.final_error_frac <= 0.01
     assert r.cross_axis_peak_rad <= math.radians(0.1)
 
@@ -197,11 +197,11 @@ def test_roll_pitch_attitude_step_response(axis: str) -> None:
 def test_tuned_defaults_are_faster_than_px4_stock_and_keep_a_gain_margin(axis: str) -> None:
     stock = attitude_step_response(P, axis, math.radians(10.0), PX4_STOCK_GAINS)
     tuned = attitude_step_response(P, axis, math.radians(10.0))
-    assert tuned.rise_time_s < 0.7 * stock.rise_time_s  # measured 0.61 ×
+    assert tuned.rise_time_s < 0.65 * stock.rise_time_s  # measured 0.56–0.58 ×
     # rate gains tripled (MC_*RATE_K = 3): still a clean step (gain margin)
     k3 = replace(InnerLoopGains(), MC_ROLLRATE_K=3.0, MC_PITCHRATE_K=3.0)
     r = rate_step_response(P, axis, 1.0, k3, duration_s=1.0)
-    assert r.overshoot_frac <= 0.05 and r.settling_time_s <= 0.1  # measured 1.8–2.0 %, 50–53 ms
+    assert r.overshoot_frac <= 0.05 and r.settling_time_s <= 0.1  # measured 0.9–1.0 %, 54–56 ms
     # the defaults are inside PX4's parameter ranges
     g = InnerLoopGains()
     assert 0.01 <= g.MC_ROLLRATE_P <= 0.5 and 0.01 <= g.MC_PITCHRATE_P <= 0.5
@@ -220,9 +220,9 @@ def test_yaw_attitude_step_response() -> None:
 def test_rate_step_response(axis: str) -> None:
     r = rate_step_response(P, axis, 1.0)
     yaw = axis == "yaw"
-    assert r.rise_time_s <= (0.30 if yaw else 0.065)  # measured 44–53 ms roll/pitch, 0.24 s yaw
-    assert r.overshoot_frac <= (0.10 if yaw else 0.06)  # measured 3.0–3.9 % roll/pitch, 4.1 % yaw
-    assert r.final_error_frac <= (0.06 if yaw else 0.04)  # PI tail at 0.5 s: 2.0–2.4 %, yaw 4.1 %
+    assert r.rise_time_s <= (0.30 if yaw else 0.05)  # measured 33–37 ms roll/pitch, 0.24 s yaw
+    assert r.overshoot_frac <= (0.10 if yaw else 0.03)  # measured 1.1–1.2 % roll/pitch, 4.1 % yaw
+    assert r.final_error_frac <= (0.06 if yaw else 0.02)  # PI tail at 0.5 s: 0.9–1.0 %, yaw 4.1 %
 
 
 def test_body_rate_feed_forward_and_integrator_freeze_on_the_ground() -> None:
