@@ -131,6 +131,9 @@ class SetupPhase:
     window_s: float = 1.0  # ... estimated with this exponential time constant after the move ...
     pos_tol_max_m: float | None = None  # ... up to this (None: l/2): beyond it Setup times out
     vel_tol_max_m_s: float | None = None  # (None: 4 × vel_tol_m_s)
+    # the load dragged more than max(pos_tol_m, l·tan(swing_tol_deg)/2) since the target was set
+    # (a taut, tilted cable pulls it over the ground): move the target over it, at most this often
+    retargets: int = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -745,6 +748,7 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             "window_s",
             "pos_tol_max_m",
             "vel_tol_max_m_s",
+            "retargets",
         ),
     )
     setup = (
@@ -768,6 +772,7 @@ def _phases(ctx: _Ctx, top: _Map, params: CargoParams) -> tuple[Phases, yaml.Nod
             window_s=_positive(s, "window_s", d.window_s, hi=60.0),
             pos_tol_max_m=_positive(s, "pos_tol_max_m", None, hi=l, nullable=True),
             vel_tol_max_m_s=_positive(s, "vel_tol_max_m_s", None, hi=10.0, nullable=True),
+            retargets=s.integer("retargets", d.retargets, 0, 20),
         )
     )
     if setup.pos_tol_max_m is not None and setup.pos_tol_max_m < setup.pos_tol_m:

@@ -242,6 +242,8 @@ class ModeMachine:
         self._fl_pos = Fluctuation(win)  # the Setup position error after the move
         self._fl_vel = Fluctuation(win)  # the UAV velocity after the move
         self._pull_retries = 0
+        self._retargets = 0
+        self._setup_load: Vec3 = (0.0, 0.0, 0.0)  # where the load was when the Setup target was set
         self._sink = DwellGuard(mission.phases.pull.dwell_s)  # type: ignore[attr-defined]
         self._landed = False
         self._handlers: dict[str, Callable[[CargoState, float], None]] = {
@@ -382,6 +384,7 @@ class ModeMachine:
             ph.setup.target_enu_m if ph.setup.target_enu_m is not None else _up(s.load_pos_enu_m, self._l)
         )
         self._setup_target = target
+        self._setup_load = s.load_pos_enu_m
         if ph.setup.profile == "step":
             traj: Trajectory = Hold(target, 0.0, self._yaw, "uav")
         else:
@@ -396,11 +399,31 @@ class ModeMachine:
         self._pull_retries += 1
         target = _up(s.load_pos_enu_m, self._l)
         self._setup_target = target
+        self._setup_load = s.load_pos_enu_m
         speed = self.mission.phases.land.speed_m_s  # type: ignore[attr-defined]
         traj = Waypoints.from_speed(
             s.uav_pos_enu_m, [target], speed, "min_snap", min_duration_s=1.0, yaw_rad=self._yaw, target="uav"
         )
         self._enter(s.t_s, SETUP, traj, reason)
+
+    def _retarget_setup(self, s: CargoState, shift: Vec3) -> None:
+        """The load was dragged during Setup: move the Setup target by the same horizontal shift,
+        from where the reference is now, at the landing speed. Not a mode change (no transition);
+        the move's end restarts the timeout and the guard."""
+        self._retargets += 1
+        old = self._setup_target
+        target = (old[0] + shift[0], old[1] + shift[1], old[2])
+        self._setup_target = target
+        self._setup_load = s.load_pos_enu_m
+        speed = self.mission.phases.land.speed_m_s  # type: ignore[attr-defined]
+        start = self._ref_now(s.t_s).pos_enu_m
+        self._traj = Waypoints.from_speed(
+            start, [target], speed, "min_snap", min_duration_s=1.0, yaw_rad=self._yaw, target="uav"
+        )
+        self._t_enter = s.t_s
+        self._guard.reset()
+        self._fl_pos.reset()
+        self._fl_vel.reset()
 
     def _to_pull(self, s: CargoState, reason: str) -> None:
         self._enter(s.t_s, PULL, Hold(s.load_pos_enu_m, 0.0, self._yaw, "load"), reason)
@@ -569,6 +592,14 @@ class ModeMachine:
         att = _angle_deg(s.uav_quat_wxyz, _level_quat(self._yaw))
         rate = _norm(s.uav_omega_flu_rad_s)
         moved = self._past_move(t) >= 0.0
+        if moved and self._retargets < sp.retargets:
+            lp, lp0 = s.load_pos_enu_m, self._setup_load
+            shift = (lp[0] - lp0[0], lp[1] - lp0[1], 0.0)
+            if math.hypot(shift[0], shift[1]) > max(
+                sp.pos_tol_m, 0.5 * l * math.tan(math.radians(min(sp.swing_tol_deg, 80.0)))
+            ):
+                self._retarget_setup(s, shift)
+                return
         # tolerances widen with the fluctuation measured after the move (disturbance, noise)
         sig_p = self._fl_pos.update(t, e) if moved else 0.0
         sig_v = self._fl_vel.update(t, s.uav_vel_enu_m_s) if moved else 0.0
@@ -601,7 +632,8 @@ class ModeMachine:
                 f"cable straight (|Tv−Tl| = {d:.3f} m ≥ l − {cab_tol:.3f} m, l = {l:g} m, swing "
                 f"{swing:.1f}°) and UAV converged (error {err:.3f} m ≤ {pos_tol:.3f} m, speed "
                 f"{speed:.3f} ≤ {vel_tol:.3f} m/s, attitude {att:.1f}°, rates {rate:.2f} rad/s) "
-                f"for {sp.dwell_s:g} s",
+                f"for {sp.dwell_s:g} s"
+                + (f"; target moved {self._retargets}× over the dragged load" if self._retargets else ""),
             )
         elif self._timeout(s, t, sp.timeout_s):
             self._to_land(

@@ -665,3 +665,33 @@ def test_too_heavy_load_is_still_caught_under_disturbance():
     assert "did not leave the ground" in abort.reason
     assert abort.t_s - res.transitions[2].t_s == pytest.approx(2.0, abs=0.011)
     assert not res.summary["completed"]
+
+
+def test_setup_follows_a_dragged_load():
+    """The load is dragged 10 cm during the Setup move (a taut, tilted cable pulling it over the
+    ground): the cable would stay 18° off vertical over the old target, so without re-targeting
+    Setup times out; with it the target moves over the load (no mode transition) and the lift
+    starts there."""
+
+    def drag(w, m):  # the load lies 10 cm over from 1 s on, as long as the machine is in Setup
+        if w.t >= 1.0 - 1e-9 and m.mode == SETUP:
+            w.load = np.array([0.1, 0.0, 0.0])
+            w.load_v = np.zeros(3)
+
+    stuck, _, _ = machine(PAPER.replace("duration_s: 2.0}", "duration_s: 2.0, retargets: 0}", 1))
+    run(stuck, World(), 40.0, hook=drag)
+    assert modes_of(stuck)[:2] == [SETUP, LAND] and "swing 1" in stuck.transitions[1].reason
+
+    mm, _, _ = machine(PAPER)
+    world = World()
+    measured: list[CargoState] = []
+    steps = run(mm, world, 40.0, hook=drag, measured=measured)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOLD, DONE] and not steps[-1].aborted
+    pull = mm.transitions[1]
+    assert "target moved 1× over the dragged load" in pull.reason
+    i = next(k for k, st in enumerate(steps) if st.t_s == pull.t_s)
+    # Pull starts with the UAV over the load, the Setup reference having moved with no jump
+    assert math.dist(measured[i].uav_pos_enu_m[:2], measured[i].load_pos_enu_m[:2]) < 0.03
+    jumps = [math.dist(a.reference.pos_enu_m, b.reference.pos_enu_m)
+             for a, b in itertools.pairwise(steps[:i])]  # Setup steps (Pull switches to a load reference)
+    assert max(jumps) < 0.6 * DT  # below the Setup move's and the re-target's peak speeds
