@@ -26,7 +26,8 @@ slightly mis-modelled UAV (heavier: it sags) still starts the lift, while one th
 near its target still times out. The Pull guard wants the cable straight, the UAV not sinking
 and the commanded thrust at thrust_ratio·m_v g (tension rising); if instead the cable goes slack
 again or the UAV sinks (the load controller cannot hold a UAV on a slack cable), the machine goes
-back to Setup over the measured load, at most `pull.retries` times.
+back to Setup over the measured load, at most `pull.retries` times. A load dragged over the
+ground during Setup (a taut, tilted cable) moves the Setup target with it (`setup.retargets`).
 
 Every mode has a timeout that counts from the end of its reference (its move), and a defined
 abort:

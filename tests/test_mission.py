@@ -215,13 +215,14 @@ def test_setup_guard_fields_defaults_and_file():
     su = d.setup
     assert (su.cable_tol_rel, su.swing_tol_deg, su.noise_k, su.window_s) == (0.1, 10.0, 2.0, 1.0)
     assert d.setup.pos_tol_max_m is None and d.setup.vel_tol_max_m_s is None and d.pull.retries == 2
+    assert d.setup.retargets == 3
     m = mission_from_text(
         "name: x\nphases:\n  setup: {cable_tol_rel: 0.05, swing_tol_deg: 5, noise_k: 0, window_s: 2,"
-        " pos_tol_max_m: 0.1, vel_tol_max_m_s: 0.3}\n  pull: {retries: 0}\n"
+        " pos_tol_max_m: 0.1, vel_tol_max_m_s: 0.3, retargets: 1}\n  pull: {retries: 0}\n"
     ).phases
     su = m.setup
     assert (su.cable_tol_rel, su.swing_tol_deg, su.noise_k, su.window_s) == (0.05, 5.0, 0.0, 2.0)
-    assert (m.setup.pos_tol_max_m, m.setup.vel_tol_max_m_s, m.pull.retries) == (0.1, 0.3, 0)
+    assert (m.setup.pos_tol_max_m, m.setup.vel_tol_max_m_s, m.pull.retries, m.setup.retargets) == (0.1, 0.3, 0, 1)
 
 
 @pytest.mark.parametrize(
