@@ -222,7 +222,7 @@ def test_setup_guard_fields_defaults_and_file():
     ).phases
     su = m.setup
     assert (su.cable_tol_rel, su.swing_tol_deg, su.noise_k, su.window_s) == (0.05, 5.0, 0.0, 2.0)
-    assert (m.setup.pos_tol_max_m, m.setup.vel_tol_max_m_s, m.pull.retries, m.setup.retargets) == (0.1, 0.3, 0, 1)
+    assert (su.pos_tol_max_m, su.vel_tol_max_m_s, m.pull.retries, su.retargets) == (0.1, 0.3, 0, 1)
 
 
 @pytest.mark.parametrize(
