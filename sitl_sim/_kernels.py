@@ -407,7 +407,8 @@ def attitude_rate_sp(qw, qx, qy, qz, dw, dx, dy, dz, kp_r, kp_p, kp_y, yaw_w):  
 
 @njit(cache=True)
 def mix(thrust_norm, r, p, y, out):  # type: ignore[no-untyped-def]
-    """PX4-like quad-X allocation, airmode off (see inner_loop.mix_normalised)."""
+    """PX4-like quad-X allocation, airmode off (see inner_loop.mix_normalised): a fitting demand
+    unchanged; else thrust lowered (never raised), roll/pitch scaled together, yaw fitted last."""
     k = 0.7071067811865476
     rp0 = k * (-r - p)
     rp1 = k * (r + p)

@@ -39,13 +39,14 @@ class InnerLoopGains:
     The defaults are PX4's stock multicopter values re-tuned for the paper vehicle (0.7 kg,
     J = diag(0.005, 0.007, 0.006) kg·m², 4.6 N rotors on 0.17 m arms, 25 ms motor lag) the way the
     PX4 multicopter PID tuning guide tunes a small quad, inside PX4's parameter ranges (docs/physics.md
-    has the rule): roll/pitch rate P 0.15 → 0.2 (D, I stock), attitude P 6.5 → 10. Higher rate or
-    attitude gains (rate P 0.25–0.4 with D up to 0.006, attitude P 12) give cleaner small steps but
-    saturate the mixer on a 20° upset near the ground and the vehicle falls. Yaw, the I gains and the
-    limits are PX4's stock values. Measured: 10 → 90 % rise of a 10° roll/pitch step 0.13–0.14 s,
-    ≤ 0.4 % overshoot (stock 0.21–0.23 s), attitude gain 0.72 at 15 rad/s (−3 dB ≈ 15.5 rad/s; stock
-    −3 dB ≈ 9.7 rad/s), a 1 rad/s roll/pitch-rate step rises in 44–53 ms with 3–4 % overshoot, stable
-    with the rate gains ×4 (MC_*RATE_K = 4). `PX4_STOCK_GAINS` keeps PX4's own defaults.
+    has the rule): roll/pitch rate P 0.15 → 0.4, D 0.003 → 0.006 (I stock), attitude P 6.5 → 12 (the
+    top of PX4's range). Yaw, the I gains and the limits are PX4's stock values. Measured: 10 → 90 %
+    rise of a 10° roll/pitch step 0.120–0.128 s, 0 % overshoot (stock 0.21–0.23 s), attitude gain
+    0.713 at 16.5 rad/s (−3 dB ≈ 16.7 rad/s; stock −3 dB ≈ 9.7 rad/s), a 1 rad/s roll/pitch-rate step
+    rises in 33–37 ms with 1.1–1.2 % overshoot and stays clean with MC_*RATE_K up to 6; the 20° upset
+    recovery 0.1 m above the ground keeps 0.079 m. (Before the mixer fix these gains let the vehicle
+    fall in that recovery, so rate P 0.2 / attitude P 10 were used.) `PX4_STOCK_GAINS` keeps PX4's own
+    defaults.
     """
 
     MC_ROLL_P: float = 12.0
@@ -124,8 +125,14 @@ def mix_normalised(thrust_norm: float, torque_norm: Sequence[float]) -> tuple[fl
     """PX4-like quad-X allocation of normalised thrust and torque to rotor commands 0..1.
 
     A unit normalised roll/pitch/yaw torque moves each motor by ±1/√2 (PX4 normalises its
-    pseudo-inverse that way). Airmode off: lower (never raise) the thrust to fit, then scale
-    roll/pitch, then add yaw scaled to what is left.
+    pseudo-inverse that way). A demand that fits in [0, 1] is allocated unchanged. Otherwise, airmode
+    off (the thrust is never raised): the thrust is lowered so the roll/pitch part fits under 1 or,
+    when roll/pitch alone span more than the motor range, to the centre 0.5 (what PX4's thrust
+    desaturation with its half-gain equilibration reaches; a lower thrust is kept as it is); then
+    roll and pitch are scaled together by one factor (the torque direction is kept; PX4 reduces roll
+    then pitch one after the other) until they fit around that thrust; then yaw is added, scaled to
+    what is left. The outputs are in [0, 1]. Zero thrust allows no torque. E.g. (0.4, (−1, −0.6, 0))
+    → thrust 0.4 with roll/pitch scaled by 0.354 (it used to give all four motors 0).
     """
     out = np.zeros(4)
     K.mix(float(thrust_norm), float(torque_norm[0]), float(torque_norm[1]), float(torque_norm[2]), out)

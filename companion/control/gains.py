@@ -89,9 +89,10 @@ class GeometricGains:
     k_v_uav: Vec3
 
 
-# The measured −3 dB bandwidth of the autopilot's attitude loop (sitl_sim.inner_loop defaults, tuned
-# for this vehicle; docs/physics.md "Inner loop", checked by tests/test_dq_control.py) and the
-# time-scale separation the rule keeps between each loop and the loop inside it.
+# The measured bandwidth (gain still above −3 dB) of the autopilot's attitude loop
+# (sitl_sim.inner_loop defaults, tuned for this vehicle; docs/physics.md "Inner loop", checked by
+# tests/test_dq_control.py) and the time-scale separation the rule keeps between each loop and the
+# loop inside it.
 INNER_LOOP_BANDWIDTH_RAD_S = 16.5
 TIME_SCALE_SEPARATION = 3.0
 # the rule's two derived loops, rounded to 0.1 rad/s: cable 16.5/3 = 5.5, load position 5.5/3 ≈ 1.8
@@ -105,15 +106,15 @@ class GainRule:
 
     The rule (docs/control.md §5, docs/sim1_tuning.md): time-scale separation, each outer loop
     ≥ 3× slower than the loop inside it, starting from the measured bandwidth of the autopilot's
-    attitude loop (INNER_LOOP_BANDWIDTH_RAD_S = 15 rad/s: gain 0.72 there, −3 dB at ≈ 15.5 rad/s,
-    with the tuned PX4-like inner loop). The cable loop acts through the UAV attitude:
-    ωn = 15/3 = 5 rad/s, ζ = 0.7 (the inner loop's lag adds phase; 0.7 is the best damped
-    choice in the scan). The load position loop (x, y)
-    acts through the cable direction: ωn = 5/3 ≈ 1.7 rad/s, ζ = 1; its z acts through the thrust
-    magnitude alone (motor pole ≈ 40 rad/s) and stays at 4 rad/s. The torque-level attitude law
-    (the paper's own path) replaces the inner loop at 25 rad/s, ζ = 0.9 (5× the cable loop), and
-    the slack UAV position loop, which acts through the attitude directly, stays at 2 rad/s (z 4),
-    inside its 15/3 bound."""
+    attitude loop (INNER_LOOP_BANDWIDTH_RAD_S = 16.5 rad/s: gain 0.713 there, −3 dB at ≈ 16.7 rad/s,
+    with the tuned PX4-like inner loop, rate P 0.4 / D 0.006, attitude P 12). The cable loop acts
+    through the UAV attitude: ωn = 16.5/3 = 5.5 rad/s, ζ = 0.7 (the inner loop's lag adds phase; in a
+    0.5–1.0 scan 0.6–0.7 give the lowest max error). The load position loop (x, y) acts through the
+    cable direction: ωn = 5.5/3 ≈ 1.8 rad/s, ζ = 1; its z acts through the thrust magnitude alone
+    (motor pole ≈ 40 rad/s) and stays at 4 rad/s. The torque-level attitude law (the paper's own
+    path) replaces the inner loop at 25 rad/s, ζ = 0.9 (4.5× the cable loop), and the slack UAV
+    position loop, which acts through the attitude directly, stays at 2 rad/s (z 4), inside its
+    16.5/3 bound."""
 
     pos_wn: float = _POS_WN
     pos_zeta: float = 1.0
