@@ -330,6 +330,8 @@ class SitlServer:
         self._last_thrust_norm = 0.0
         self._mode_seen = self.commander.mode
         self._hold_pos: tuple[float, float, float] | None = None
+        # HOME_POSITION: the local origin until the first arming, then where the vehicle armed
+        self.home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._hold_yaw = 0.0
         self._takeoff_z = 0.0
         self._consumed_mah = 0.0
@@ -966,6 +968,7 @@ class SitlServer:
                 self._ack(m, cmd, DENIED)
                 return
             force = math.isfinite(p[1]) and int(p[1]) == FORCE_MAGIC
+            was_armed = self.armed
             d = self.commander.request_arm(
                 t,
                 p[0] == 1.0,
@@ -974,6 +977,10 @@ class SitlServer:
                 battery_ok=self._battery_ok(),
             )
             self._apply(d, m, cmd)
+            if self.armed and not was_armed:
+                # as PX4: home is set where the vehicle arms, and announced (the local origin stays)
+                self.home_enu_m = s.uav_pos_enu_m
+                self._send_home()
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             if not _finite(p[0], p[1]) or not int(p[0]) & 1:
                 self._ack(m, cmd, DENIED)
@@ -1303,7 +1310,7 @@ class SitlServer:
             lat,
             lon,
             alt,
-            round(s.uav_pos_enu_m[2] * 1000),
+            round((s.uav_pos_enu_m[2] - self.home_enu_m[2]) * 1000),  # above home, as PX4
             round(v[0] * 100),
             round(v[1] * 100),
             round(v[2] * 100),
@@ -1311,10 +1318,12 @@ class SitlServer:
         )
 
     def _send_home(self) -> None:
-        lat, lon, alt = self._latlon((0.0, 0.0, 0.0))
+        h = self.home_enu_m
+        lat, lon, alt = self._latlon(h)
+        x, y, z = enu_to_ned(h)
         self._mav.send(
             self._mav.home_position_encode(
-                lat, lon, alt, 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, round(self.t_s * 1e6)
+                lat, lon, alt, x, y, z, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, round(self.t_s * 1e6)
             )
         )
 

@@ -280,3 +280,29 @@ def test_latency_delays_incoming_messages_in_real_time(run_async, mav_client, la
                 assert rtt <= 0.03
 
     run_async(main(), 30)
+
+
+def test_home_is_set_where_the_vehicle_arms(run_async, mav_client) -> None:
+    """As PX4: HOME_POSITION moves to the arming position (announced at once); the local origin
+    (LOCAL_POSITION_NED) does not move."""
+
+    async def main() -> None:
+        async with lockstep(mav_client) as (sim, c):
+            first = await c.wait(lambda m: m.get_type() == "HOME_POSITION", 5, start=0)
+            assert (first.x, first.y, first.z) == (0.0, 0.0, 0.0)
+            start = len(c.messages)
+            uav0 = sim.plant.state.uav_pos_enu_m
+            assert math.hypot(uav0[0], uav0[1]) > 0.1  # the scenario does not arm at the origin
+            await arm_offboard(c, sim)
+            home = await c.wait(lambda m: m.get_type() == "HOME_POSITION", 5, start=start)
+            n, e, d = enu_to_ned(sim.home_enu_m)
+            assert sim.home_enu_m == pytest.approx(uav0, abs=1e-3)
+            assert (home.x, home.y, home.z) == pytest.approx((n, e, d), abs=1e-4)
+            # east of the origin by uav0[0] metres: longitude grows by that much
+            dlon_m = (home.longitude - first.longitude) * 1e-7 * math.pi / 180 * 6378137.0
+            dlon_m *= math.cos(math.radians(first.latitude * 1e-7))
+            assert dlon_m == pytest.approx(uav0[0], abs=0.02)
+            lp = c.latest[("LOCAL_POSITION_NED", 1)]  # this period's: the clock waits for us
+            assert (lp.x, lp.y) == pytest.approx(enu_to_ned(sim.plant.state.uav_pos_enu_m)[:2], abs=1e-3)
+
+    run_async(main(), 30)
