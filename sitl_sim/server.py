@@ -63,7 +63,7 @@ from sitl_sim.scenario import Scenario, default_scenario
 log = logging.getLogger(__name__)
 
 # message ids
-HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING = 0, 1, 2, 4
+HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING, GPS_RAW_INT = 0, 1, 2, 4, 24
 ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
 HIGHRES_IMU, TIMESYNC, BATTERY_STATUS, AUTOPILOT_VERSION = 105, 111, 147, 148
 HOME_POSITION, MESSAGE_INTERVAL, EXTENDED_SYS_STATE, NAMED_VALUE_FLOAT, ODOMETRY = 242, 244, 245, 251, 331
@@ -76,6 +76,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     ATTITUDE_QUATERNION: 50.0,
     LOCAL_POSITION_NED: 30.0,
     GLOBAL_POSITION_INT: 10.0,
+    GPS_RAW_INT: 5.0,
     HIGHRES_IMU: 50.0,
     BATTERY_STATUS: 1.0,
     EXTENDED_SYS_STATE: 5.0,
@@ -1213,6 +1214,7 @@ class SitlServer:
             ATTITUDE_QUATERNION: self._send_attitude_quaternion,
             LOCAL_POSITION_NED: self._send_local_position,
             GLOBAL_POSITION_INT: self._send_global_position,
+            GPS_RAW_INT: self._send_gps_raw,
             HIGHRES_IMU: self._send_highres_imu,
             BATTERY_STATUS: self._send_battery,
             EXTENDED_SYS_STATE: self._send_extended_sys_state,
@@ -1315,6 +1317,34 @@ class SitlServer:
             round(v[1] * 100),
             round(v[2] * 100),
             hdg,
+        )
+
+    def _send_gps_raw(self) -> None:
+        """A healthy 3D fix at the vehicle's position (MAVSDK's raw_gps / gps_info read it)."""
+        s = self._state
+        lat, lon, alt = self._latlon(s.uav_pos_enu_m)
+        ve, vn = s.uav_vel_enu_m_s[0], s.uav_vel_enu_m_s[1]
+        speed = math.hypot(ve, vn)
+        cog = round(math.degrees(math.atan2(ve, vn)) * 100) % 36000 if speed > 0.2 else 65535
+        self._mav.send(
+            self._mav.gps_raw_int_encode(
+                round(self.t_s * 1e6),
+                3,
+                lat,
+                lon,
+                alt,
+                80,
+                120,
+                round(speed * 100),
+                cog,
+                12,
+                alt,
+                500,
+                800,
+                100,
+                0,
+                0,
+            )
         )
 
     def _send_home(self) -> None:

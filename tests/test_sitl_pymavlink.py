@@ -61,6 +61,7 @@ def test_identity_and_telemetry(kind, run_async, pty_pair, mav_client) -> None:
                 "LOCAL_POSITION_NED",
                 "ODOMETRY",
                 "GLOBAL_POSITION_INT",
+                "GPS_RAW_INT",
                 "SYS_STATUS",
                 "BATTERY_STATUS",
                 "EXTENDED_SYS_STATE",
@@ -96,6 +97,9 @@ def test_identity_and_telemetry(kind, run_async, pty_pair, mav_client) -> None:
             assert 90 <= bat.battery_remaining <= 100 and bat.voltages[0] > 3500
             gp = lat[("GLOBAL_POSITION_INT", 1)]
             assert gp.lat == pytest.approx(47.397742e7, abs=2) and gp.relative_alt == 0
+            gps = lat[("GPS_RAW_INT", 1)]  # a 3D fix where GLOBAL_POSITION_INT puts the vehicle
+            assert gps.fix_type == 3 and gps.satellites_visible >= 6
+            assert (gps.lat, gps.lon, gps.alt) == (gp.lat, gp.lon, gp.alt)
             names = {m.name for m in c.messages if m.get_type() == "NAMED_VALUE_FLOAT"}
             assert names == {"CBL_TEN_N", "CBL_TAUT"}
             # on request: AUTOPILOT_VERSION and HOME_POSITION
