@@ -36,7 +36,6 @@ analytic). No I/O, no numpy needed: plain floats are faster for single samples.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -233,32 +232,57 @@ def _blend_kernel(s: float, tau: float) -> tuple[float, float]:
     return 140.0 / tau * u**3 * v**3, 140.0 / tau**2 * (3.0 * u * u * v**3 - 3.0 * u**3 * v * v)
 
 
-def _blended_axis(t: float, v_peak: float, w: float, t_end: float, tau: float) -> tuple[float, ...]:
-    """`_sin_vel_axis` convolved with the blend kernel: (p − p0, v, a, j, s)(t) = ∫₀^τ k(σ) f(t − σ) dσ.
+def _blend_cdf(s: float, tau: float) -> float:
+    """∫₀^s k: the septic smoothstep 35u⁴ − 84u⁵ + 70u⁶ − 20u⁷ of u = s/τ (0 before, 1 after)."""
+    u = min(1.0, max(0.0, s / tau))
+    return u**4 * (35.0 + u * (-84.0 + u * (70.0 - 20.0 * u)))
 
-    Position, velocity and acceleration are continuous in the Table I profile, so their blends are
-    the kernel integral of the profile's own analytic p, v, a. Jerk and snap: the derivatives fall on
-    the profile, whose acceleration jumps by Δa_b (and jerk by Δj_b) at its kinks t_b ∈ {0, t_end};
-    d/dt ∫ k(σ) a(t − σ) dσ = ∫ k j + Σ_b k(t − t_b) Δa_b, and once more ∫ k s + Σ_b (k Δj_b + k′ Δa_b).
-    Each integral is split at the kinks and done by Gauss–Legendre on the smooth pieces."""
-    acc = [0.0, 0.0, 0.0, 0.0, 0.0]
-    cuts = sorted({0.0, tau, *(c for c in (t, t - t_end) if 0.0 < c < tau)})
-    for lo, hi in itertools.pairwise(cuts):
+
+def _blended_sin_axes(t: float, w: float, t_end: float, tau: float) -> tuple[float, float, float, float]:
+    """Kernel sums for an axis with velocity V sin(w t') on [0, t_end] (rest before and after):
+    K_on = ∫k, C = ∫k cos(w(t − σ)), S = ∫k sin(w(t − σ)) over the σ ∈ [0, τ] where 0 < t − σ < t_end
+    (one smooth piece: 16-point Gauss–Legendre, exact to rounding), and K_after = ∫k over the σ
+    where t − σ ≥ t_end (analytic)."""
+    lo, hi = max(0.0, t - t_end), min(tau, t)
+    k_on = c_sum = s_sum = 0.0
+    if hi > lo:
         span = hi - lo
         for u, wq in zip(_GL_U, _GL_W, strict=True):
             sig = lo + u * span
-            k, _ = _blend_kernel(sig, tau)
-            f = _sin_vel_axis(t - sig, v_peak, w, t_end)
-            kw = k * wq * span
-            for i in range(5):
-                acc[i] += kw * f[i]
-    # jumps of the profile's acceleration and jerk at its two kinks
+            x = sig / tau
+            kw = 140.0 * x**3 * (1.0 - x) ** 3 * wq * span / tau
+            ph = w * (t - sig)
+            k_on += kw
+            c_sum += kw * math.cos(ph)
+            s_sum += kw * math.sin(ph)
+    return k_on, c_sum, s_sum, _blend_cdf(t - t_end, tau)
+
+
+def _blended_axis(t: float, v_peak: float, w: float, t_end: float, tau: float,
+                  sums: tuple[float, float, float, float] | None = None) -> tuple[float, ...]:
+    """`_sin_vel_axis` convolved with the blend kernel: (p − p0, v, a, j, s)(t) = ∫₀^τ k(σ) f(t − σ) dσ.
+
+    Position, velocity and acceleration are continuous in the Table I profile, so their blends are
+    the kernel integral of the profile's own analytic p, v, a: on the moving piece p − p0 =
+    (V/w)(1 − cos), v = V sin, a = V w cos, after it p − p0 = (V/w)(1 − cos(w t_end)). Jerk and snap:
+    the derivatives fall on the profile, whose acceleration jumps by Δa_b (and jerk by Δj_b) at its
+    kinks t_b ∈ {0, t_end}: d/dt ∫ k(σ) a(t − σ) dσ = ∫ k j + Σ_b k(t − t_b) Δa_b, and once more
+    ∫ k s + Σ_b (k Δj_b + k′ Δa_b). `sums` = `_blended_sin_axes(t, w, t_end, tau)` if already known
+    (x and y share it)."""
+    k_on, c_sum, s_sum, k_after = sums if sums is not None else _blended_sin_axes(t, w, t_end, tau)
     c_end, s_end = math.cos(w * t_end), math.sin(w * t_end)
+    vw = v_peak / w
+    p = vw * (k_on - c_sum) + vw * (1.0 - c_end) * k_after
+    v = v_peak * s_sum
+    a = v_peak * w * c_sum
+    j = -v_peak * w * w * s_sum
+    sn = -v_peak * w**3 * c_sum
+    # jumps of the profile's acceleration and jerk at its two kinks
     for t_b, da, dj in ((0.0, v_peak * w, 0.0), (t_end, -v_peak * w * c_end, v_peak * w * w * s_end)):
         k, k1 = _blend_kernel(t - t_b, tau)
-        acc[3] += k * da
-        acc[4] += k * dj + k1 * da
-    return tuple(acc)
+        j += k * da
+        sn += k * dj + k1 * da
+    return (p, v, a, j, sn)
 
 
 @dataclass(frozen=True, slots=True)
@@ -300,7 +324,11 @@ class PaperTrack:
         # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
         axes = ((vp[0], w, T), (vp[1], w, T), (vp[2], 2.0 * w, 0.5 * T))
         if self.blend_s > 0.0:
-            ax, ay, az = (_blended_axis(t_s, v, ww, te, self.blend_s) for v, ww, te in axes)
+            tau = self.blend_s
+            sums_xy = _blended_sin_axes(t_s, w, T, tau)  # x and y share w and the end time
+            ax = _blended_axis(t_s, vp[0], w, T, tau, sums_xy)
+            ay = _blended_axis(t_s, vp[1], w, T, tau, sums_xy)
+            az = _blended_axis(t_s, vp[2], 2.0 * w, 0.5 * T, tau)
         else:
             ax, ay, az = (_sin_vel_axis(t_s, v, ww, te) for v, ww, te in axes)
         p0 = self.start_pos_enu_m
