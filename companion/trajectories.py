@@ -15,6 +15,8 @@ Contents:
   ẏ = 0.5 sin(πt/6), ż = max(0, 0.5 sin(πt/3)) for 6 s, integrated analytically from the start
   point. Honest kinks: acceleration steps at t = 0 (ẍ, ÿ jump to π/6, π/12; z̈ to π/6) and at
   t = 6 (ẍ, ÿ jump back from −π/6, −π/12), and ż has a corner at t = 3 (z̈ jumps from −π/6 to 0).
+  With `blend_s` = τ > 0 it is a different, smoothed trajectory: the profile convolved with a
+  jerk-limited kernel over τ (same end point, τ longer, no steps; see `PaperTrack`).
 - `Waypoints`: rest-to-rest segments through a list of points, minimum-jerk (quintic; jerk
   steps at each join) or minimum-snap (septic; velocity, acceleration and jerk zero at each
   join, snap steps), durations given or computed from a peak speed.
