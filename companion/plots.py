@@ -89,6 +89,20 @@ def _quat_to_euler_deg(q: np.ndarray) -> np.ndarray:
     return np.degrees(np.stack([roll, pitch, yaw], axis=1))
 
 
+def _finish_run_figure(plt: Any, fig: Any, axs: Any, changes: list[tuple[float, str]], t: np.ndarray,
+                       title: str, path: Path) -> Path:
+    """Mode marks (labelled on the top row), x labels on the bottom row, the title; save and close."""
+    for ax in axs.flat:
+        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1], t)
+    for ax in axs[1]:
+        ax.set_xlabel("t [s]", fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str | None = None) -> list[Path]:
     """Draw drone_state.png, load_state.png and errors.png from `run_dir/run.csv`; returns the paths."""
     run_dir = Path(run_dir)
@@ -136,16 +150,8 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
     _plot3(axs[1, 0], t, _quat_to_euler_deg(q), "UAV attitude roll/pitch/yaw (dotted: commanded)", "deg",
            _quat_to_euler_deg(qc), comps=("roll", "pitch", "yaw"))
     _plot3(axs[1, 1], t, _vec(cols, "uav_omega_flu_rad_s"), "UAV angular velocity (FLU)", "rad/s")
-    for ax in axs.flat:
-        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1], t)
-    for ax in axs[1]:
-        ax.set_xlabel("t [s]", fontsize=8)
-    fig.suptitle("Drone state" + suffix, fontsize=10)
-    fig.tight_layout()
-    p = out / "drone_state.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_finish_run_figure(plt, fig, axs, changes, t, "Drone state" + suffix,
+                                    out / "drone_state.png"))
 
     # load state
     fig, axs = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
@@ -157,16 +163,7 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
            masked(_vec(cols, "cable_dir_des"), is_load))
     _plot3(axs[1, 1], t, _vec(cols, "cable_dir_rate_1_s"), "Cable direction rate q̇_c (dotted: desired)",
            "1/s", masked(_vec(cols, "cable_dir_rate_des_1_s"), is_load))
-    for ax in axs.flat:
-        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1], t)
-    for ax in axs[1]:
-        ax.set_xlabel("t [s]", fontsize=8)
-    fig.suptitle("Load state" + suffix, fontsize=10)
-    fig.tight_layout()
-    p = out / "load_state.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_finish_run_figure(plt, fig, axs, changes, t, "Load state" + suffix, out / "load_state.png"))
 
     # errors (load-targeted phases only)
     fig, axs = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
@@ -177,16 +174,7 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
     rate_err = _vec(cols, "cable_dir_rate_1_s") - _vec(cols, "cable_dir_rate_des_1_s")
     _plot3(axs[1, 1], t, masked(rate_err, is_load),
            "Cable rate error q̇_c − q̇_c^d", "1/s")
-    for ax in axs.flat:
-        _mark_modes(ax, changes, ax is axs[0, 0] or ax is axs[0, 1], t)
-    for ax in axs[1]:
-        ax.set_xlabel("t [s]", fontsize=8)
-    fig.suptitle("Load errors" + suffix, fontsize=10)
-    fig.tight_layout()
-    p = out / "errors.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_finish_run_figure(plt, fig, axs, changes, t, "Load errors" + suffix, out / "errors.png"))
     return paths
 
 
