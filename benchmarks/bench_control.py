@@ -115,12 +115,13 @@ def _circle_ref(t: float) -> Reference:
 
 def closed_loop_figures() -> None:
     from companion.control.gains import dq_gains_to_mapping, paper_gains
+    from companion.mission import cargo_params_from_vehicle
     from companion.model import cable_state, swing_angle_rad
     from sitl_sim.params import DEFAULT_VEHICLE_PATH, load_vehicle
     from sitl_sim.physics import Plant
 
     vp = load_vehicle(DEFAULT_VEHICLE_PATH)
-    params = CargoParams(vp.m_v_kg, vp.m_l_kg, vp.cable_length_m, vp.inertia_diag_kg_m2, vp.g_m_s2)
+    params = cargo_params_from_vehicle(vp)
     l = vp.cable_length_m
     paper = dq_gains_to_mapping(paper_gains())
     print("closed loop on sitl_sim (load controller, 100 Hz control, 1 kHz physics)")

@@ -165,13 +165,9 @@ def mission_params(mission: Any) -> CargoParams:
         return p
     v = _get(mission, "vehicle")
     if v is not None and hasattr(v, "m_v_kg"):
-        return CargoParams(
-            m_v_kg=v.m_v_kg,
-            m_l_kg=v.m_l_kg,
-            cable_length_m=v.cable_length_m,
-            inertia_diag_kg_m2=tuple(v.inertia_diag_kg_m2),
-            g_m_s2=v.g_m_s2,
-        )
+        from companion.mission import cargo_params_from_vehicle
+
+        return cargo_params_from_vehicle(v)
     return CargoParams()
 
 

@@ -615,7 +615,8 @@ def _vehicle(ctx: _Ctx, top: _Map, mission_dir: Path) -> Any:
         ) from None
 
 
-def _cargo_params(v: Any) -> CargoParams:
+def cargo_params_from_vehicle(v: Any) -> CargoParams:
+    """The controllers' nominal CargoParams of a vehicle (sitl_sim.params.VehicleParams or alike)."""
     return CargoParams(
         m_v_kg=v.m_v_kg,
         m_l_kg=v.m_l_kg,
@@ -1171,7 +1172,7 @@ def mission_from_text(text: str, source: str = "<string>", base_dir: str | Path 
     mission_dir = Path(base_dir) if base_dir is not None else Path.cwd()
     name = top.string("name", None) or (Path(source).stem if source != "<string>" else "mission")
     vehicle = _vehicle(ctx, top, mission_dir)
-    params = _cargo_params(vehicle)
+    params = cargo_params_from_vehicle(vehicle)
     controller = _controller(ctx, top, params)
     phases, _ = _phases(ctx, top, params)
     limits = _limits(ctx, top)

@@ -21,6 +21,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from companion.commands._common import integer_or_text as _integer
+from companion.commands._common import number_or_text as _number
+
 BACKENDS = ("pymavlink", "mavsdk")
 
 
@@ -58,21 +61,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--realtime", action="store_true", help="run the bundled simulator in real time instead of lockstep"
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
-
-
-def _number(text: str) -> float | str:
-    """A float, or the text itself so apply_overrides reports it in one line."""
-    try:
-        return float(text)
-    except ValueError:
-        return text
-
-
-def _integer(text: str) -> int | str:
-    try:
-        return int(text)
-    except ValueError:
-        return text
 
 
 def _fail(msg: str, code: int = 2) -> int:

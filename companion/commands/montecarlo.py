@@ -23,6 +23,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from companion.commands._common import integer_or_text as _integer
+from companion.commands._common import load_mission_with_overrides
+
 KINDS = ("dq", "geometric")
 
 
@@ -36,14 +39,6 @@ def _controllers(text: str) -> list[str]:
     if len(set(items)) != len(items):
         raise argparse.ArgumentTypeError("a controller is listed twice")
     return items
-
-
-def _integer(text: str) -> int | str:
-    """An int, or the text itself so apply_overrides reports it in one line."""
-    try:
-        return int(text)
-    except ValueError:
-        return text
 
 
 def _positive_int(text: str) -> int:
@@ -106,18 +101,12 @@ def print_report(res: dict[str, Any], out_dir: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.mission import MissionError, apply_overrides, load_mission
     from companion.montecarlo import MC_ATTITUDE_PATH, montecarlo
     from companion.simulate import SimulationError
 
-    try:
-        mission = apply_overrides(load_mission(args.mission), attitude_path=args.attitude_path,
-                                  seed=args.seed)
-    except MissionError as exc:
-        print(f"companion montecarlo: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"companion montecarlo: {args.mission}: {exc.strerror or exc}", file=sys.stderr)
+    mission = load_mission_with_overrides("montecarlo", args.mission, attitude_path=args.attitude_path,
+                                          seed=args.seed)
+    if mission is None:
         return 2
     # the study's own default path is the paper's torque level (companion.montecarlo)
     attitude_path = mission.sim.attitude_path if args.attitude_path is not None else MC_ATTITUDE_PATH

@@ -19,6 +19,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from companion.commands._common import integer_or_text as _integer
+from companion.commands._common import load_mission_with_overrides
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mission", metavar="MISSION.yaml", help="mission file (config/missions/...)")
@@ -33,14 +36,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "torque: the paper's torque-level law (default: the mission's "
                              "sim.attitude_path)")
     parser.add_argument("--no-plots", action="store_true", help="do not draw the PNG figures")
-
-
-def _integer(text: str) -> int | str:
-    """An int, or the text itself so apply_overrides reports it in one line."""
-    try:
-        return int(text)
-    except ValueError:
-        return text
 
 
 def _fmt(x: Any, unit: str = "", nd: int = 3) -> str:
@@ -69,17 +64,11 @@ def print_summary(summary: dict[str, Any], out_dir: Path | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.mission import MissionError, apply_overrides, load_mission
     from companion.simulate import SimulationError, simulate
 
-    try:
-        mission = apply_overrides(load_mission(args.mission), controller=args.controller,
-                                  attitude_path=args.attitude_path, seed=args.seed)
-    except MissionError as exc:
-        print(f"companion simulate: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"companion simulate: {args.mission}: {exc.strerror or exc}", file=sys.stderr)
+    mission = load_mission_with_overrides("simulate", args.mission, controller=args.controller,
+                                          attitude_path=args.attitude_path, seed=args.seed)
+    if mission is None:
         return 2
     controller = mission.controller.type
     name = getattr(mission, "name", None) or Path(args.mission).stem
