@@ -10,6 +10,7 @@ No I/O other than reading the YAML file; no printing.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ __all__ = [
     "ParamsError",
     "VehicleParams",
     "load_vehicle",
+    "read_yaml_file",
     "vehicle_from_mapping",
 ]
 
@@ -193,14 +195,17 @@ def _key_lines(node: yaml.Node) -> dict[str, int]:
     return out
 
 
-def load_vehicle(path: str | Path = DEFAULT_VEHICLE_PATH) -> VehicleParams:
-    """Read and validate a vehicle YAML file."""
-    path = Path(path)
+def read_yaml_file(
+    path: str | Path, error: Callable[[str, str, str, int | None], Exception]
+) -> tuple[Any, dict[str, int]]:
+    """The parsed YAML of `path` (None when empty) and the line of each top-level key. A file that
+    cannot be read or parsed raises `error(source, "<file>" | "<yaml>", message, line)` (ParamsError,
+    sitl_sim.scenario.ScenarioError)."""
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
-        raise ParamsError(source, "<file>", f"cannot read: {exc.strerror or exc}") from None
+        raise error(source, "<file>", f"cannot read: {exc.strerror or exc}", None) from None
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
         data = yaml.safe_load(text)
@@ -208,8 +213,14 @@ def load_vehicle(path: str | Path = DEFAULT_VEHICLE_PATH) -> VehicleParams:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
         problem = getattr(exc, "problem", None) or str(exc)
-        raise ParamsError(source, "<yaml>", f"invalid YAML: {problem}", line) from None
+        raise error(source, "<yaml>", f"invalid YAML: {problem}", line) from None
+    return data, (_key_lines(node) if node is not None else {})
+
+
+def load_vehicle(path: str | Path = DEFAULT_VEHICLE_PATH) -> VehicleParams:
+    """Read and validate a vehicle YAML file."""
+    source = str(Path(path))
+    data, lines = read_yaml_file(source, ParamsError)
     if data is None:
         raise ParamsError(source, "<file>", "empty file")
-    lines = _key_lines(node) if node is not None else {}
     return vehicle_from_mapping(data, source, lines)

@@ -14,9 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from companion.state import Vec3
+from sitl_sim.params import read_yaml_file
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 _KEYS = ("name", "uav_pos_enu_m", "load_pos_enu_m", "uav_yaw_rad", "home")
@@ -137,25 +136,5 @@ def scenario_from_mapping(
 
 def load_scenario(path: str | Path, cable_length_m: float) -> Scenario:
     """Read and validate a scenario YAML file."""
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(source, "<file>", f"cannot read: {exc.strerror or exc}") from None
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ScenarioError(
-            source,
-            "<yaml>",
-            f"invalid YAML: {getattr(exc, 'problem', None) or exc}",
-            mark.line + 1 if mark is not None else None,
-        ) from None
-    lines: dict[str, int] = {}
-    if isinstance(node, yaml.MappingNode):
-        for k, _ in node.value:
-            if isinstance(k, yaml.ScalarNode):
-                lines[str(k.value)] = k.start_mark.line + 1
-    return scenario_from_mapping(data, source, cable_length_m, lines)
+    data, lines = read_yaml_file(path, ScenarioError)
+    return scenario_from_mapping(data, str(path), cable_length_m, lines)
