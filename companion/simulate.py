@@ -36,6 +36,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from companion.dq import Quaternion
 from companion.runlog import RunLog, TransitionRecord, compute_summary, make_row
 from companion.state import CargoState, Command
 
@@ -141,15 +142,8 @@ def add_noise(s: CargoState, noise: MeasurementNoise, rng: np.random.Generator) 
         if ang > 0.0:
             ax = rv / ang
             h = 0.5 * ang
-            dq = (math.cos(h), *(float(a) * math.sin(h) for a in ax))
-            w1, x1, y1, z1 = q
-            w2, x2, y2, z2 = dq
-            q = (
-                w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-            )
+            dq = Quaternion(math.cos(h), *(float(a) * math.sin(h) for a in ax))
+            q = (Quaternion.from_seq(q) * dq).as_tuple()
     return CargoState(
         t_s=s.t_s,
         uav_pos_enu_m=jitter(s.uav_pos_enu_m, noise.pos_m),
