@@ -27,7 +27,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.link.transport import open_transport
+from companion.link.transport import Transport, open_transport
 
 ROOT = Path(__file__).resolve().parent.parent
 Q_LEVEL_EAST = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
@@ -183,6 +183,33 @@ async def realtime(duration_s: float, physics_dt: float) -> None:
         tr.close()
 
 
+async def _drive_lockstep(c: Client, tr: Transport, n_periods: int) -> None:
+    """Answer n_periods lockstep bursts (each ends with SYSTEM_TIME): arm and take off at periods
+    110/111, then hold 1.5 m with a level attitude target facing east."""
+    k = 0
+    pending_cmds = {110: (176, 1, 6), 111: (400, 1)}
+    while k < n_periods:
+        data = await tr.recv_until(asyncio.get_running_loop().time() + 10.0)
+        if data is None:
+            raise TimeoutError("no burst from sitl-sim within 10 s")
+        for m in c.parser.parse_buffer(data) or []:
+            if m.get_type() == "BAD_DATA":
+                continue
+            c.latest[m.get_type()] = m
+            if m.get_type() == "SYSTEM_TIME":
+                if k in pending_cmds:
+                    cmd, *p = pending_cmds[k]
+                    c.mav.send(c.mav.command_long_encode(1, 1, cmd, 0, *p, *[NAN] * (7 - len(p))))
+                thr = thrust_for(c, 1.5, 0.41) if k > 111 else 0.0
+                c.mav.send(
+                    c.mav.set_attitude_target_encode(
+                        m.time_boot_ms, 1, 1, 7, list(Q_LEVEL_EAST), 0, 0, 0, thr
+                    )
+                )
+                c.flush()
+                k += 1
+
+
 async def lockstep(sim_seconds: float, physics_dt: float) -> float:
     tr = await open_transport("udpin://127.0.0.1:0")
     c = Client(tr)
@@ -199,30 +226,9 @@ async def lockstep(sim_seconds: float, physics_dt: float) -> float:
         c.mav.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
         c.flush()
         n_periods = int(sim_seconds * 100)
-        k = 0
         w0 = time.perf_counter()
         cpu_sim0, cpu_me0 = cpu_s(sim.pid), time.process_time()
-        pending_cmds = {110: (176, 1, 6), 111: (400, 1)}
-        while k < n_periods:
-            data = await tr.recv_until(asyncio.get_running_loop().time() + 10.0)
-            if data is None:
-                raise TimeoutError("no burst from sitl-sim within 10 s")
-            for m in c.parser.parse_buffer(data) or []:
-                if m.get_type() == "BAD_DATA":
-                    continue
-                c.latest[m.get_type()] = m
-                if m.get_type() == "SYSTEM_TIME":
-                    if k in pending_cmds:
-                        cmd, *p = pending_cmds[k]
-                        c.mav.send(c.mav.command_long_encode(1, 1, cmd, 0, *p, *[NAN] * (7 - len(p))))
-                    thr = thrust_for(c, 1.5, 0.41) if k > 111 else 0.0
-                    c.mav.send(
-                        c.mav.set_attitude_target_encode(
-                            m.time_boot_ms, 1, 1, 7, list(Q_LEVEL_EAST), 0, 0, 0, thr
-                        )
-                    )
-                    c.flush()
-                    k += 1
+        await _drive_lockstep(c, tr, n_periods)
         wall = time.perf_counter() - w0
         cpu_sim, cpu_me = cpu_s(sim.pid) - cpu_sim0, time.process_time() - cpu_me0
         lp = c.latest["LOCAL_POSITION_NED"]
@@ -254,27 +260,8 @@ async def lockstep_in_process(sim_seconds: float, physics_dt: float) -> None:
         c.mav.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
         c.flush()
         n_periods = int(sim_seconds * 100)
-        k = 0
         w0 = time.perf_counter()
-        pending_cmds = {110: (176, 1, 6), 111: (400, 1)}
-        while k < n_periods:
-            data = await b.recv_until(asyncio.get_running_loop().time() + 10.0)
-            if data is None:
-                raise TimeoutError("no burst from sitl-sim within 10 s")
-            for m in c.parser.parse_buffer(data) or []:
-                c.latest[m.get_type()] = m
-                if m.get_type() == "SYSTEM_TIME":
-                    if k in pending_cmds:
-                        cmd, *p = pending_cmds[k]
-                        c.mav.send(c.mav.command_long_encode(1, 1, cmd, 0, *p, *[NAN] * (7 - len(p))))
-                    thr = thrust_for(c, 1.5, 0.41) if k > 111 else 0.0
-                    c.mav.send(
-                        c.mav.set_attitude_target_encode(
-                            m.time_boot_ms, 1, 1, 7, list(Q_LEVEL_EAST), 0, 0, 0, thr
-                        )
-                    )
-                    c.flush()
-                    k += 1
+        await _drive_lockstep(c, b, n_periods)
         wall = time.perf_counter() - w0
         print(
             f"lockstep 100 Hz in one process (memory pair): {n_periods / 100:.0f} s sim in {wall:.2f} s "
