@@ -39,7 +39,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 from companion.dq import Quaternion
 from companion.link import boundary
@@ -50,12 +50,6 @@ MAV_FRAME_BODY_FRD = 12
 MAV_FRAME_BODY_NED = 8  # legacy PX4 senders use it for body velocities too
 
 SOURCES = ("attitude", "position", "load")
-
-
-class MavMessage(Protocol):
-    def get_type(self) -> str: ...
-    def get_srcSystem(self) -> int: ...
-    def get_srcComponent(self) -> int: ...
 
 
 @dataclass(frozen=True, slots=True)

@@ -406,10 +406,6 @@ class _Map:
     def f(self, key: str) -> str:
         return _join(self.path, key)
 
-    def is_null(self, key: str) -> bool:
-        n = self.raw(key)
-        return n is not None and n.tag == "tag:yaml.org,2002:null"
-
     def num(
         self,
         key: str,

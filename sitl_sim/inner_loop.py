@@ -29,9 +29,6 @@ from sitl_sim.physics import Plant
 
 __all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "mix_normalised"]
 
-_SQRT1_2 = 1.0 / math.sqrt(2.0)
-
-
 @dataclass(frozen=True)
 class InnerLoopGains:
     """PX4 multicopter attitude/rate parameters (rates in rad/s here; PX4's *_MAX are deg/s).
