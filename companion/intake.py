@@ -43,6 +43,7 @@ from typing import Any
 
 from companion.dq import Quaternion
 from companion.link import boundary
+from companion.model import norm3, sub3
 from companion.state import CargoState, QuatWXYZ, Vec3
 
 MAV_FRAME_LOCAL_NED = 1
@@ -71,14 +72,6 @@ class _Sample:
 
 def _finite(*vals: float) -> bool:
     return all(math.isfinite(v) for v in vals)
-
-
-def _sub(a: Vec3, b: Vec3) -> Vec3:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _norm(a: Vec3) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
 def _extrap(s: _Sample, t_s: float, max_dt_s: float) -> Vec3:
@@ -226,8 +219,8 @@ class StateIntake:
         t = max(self._vehicle.t_sample_s, self._load.t_sample_s)
         pv = _extrap(self._vehicle, t, self.max_extrapolation_s)
         pl = _extrap(self._load, t, self.max_extrapolation_s)
-        d = _sub(pv, pl)
-        length = _norm(d)
+        d = sub3(pv, pl)
+        length = norm3(d)
         if length < 1e-6:
             return
         qc = (d[0] / length, d[1] / length, d[2] / length)
@@ -248,7 +241,7 @@ class StateIntake:
                 return
         if self._cable_prev is None or t > self._cable_prev[0]:
             self._cable_prev = (t, qc)
-        dv = _sub(self._vehicle.vel_enu_m_s, self._load.vel_enu_m_s)
+        dv = sub3(self._vehicle.vel_enu_m_s, self._load.vel_enu_m_s)
         along = dv[0] * qc[0] + dv[1] * qc[1] + dv[2] * qc[2]
         kin = (
             (dv[0] - along * qc[0]) / length,

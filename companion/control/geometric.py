@@ -44,6 +44,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from companion.dq import Quaternion
+from companion.model import cross3 as _cross
+from companion.model import dot3 as _dot
+from companion.model import norm3 as _norm
+from companion.model import scale3 as _sc
+from companion.model import sub3 as _sub
 from companion.state import CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
 
 __all__ = ["GeometricLoadController", "GeometricPoseController", "lee_attitude", "unit_vector_derivatives"]
@@ -67,18 +72,6 @@ def _gains(g: Any) -> dict[str, Vec3]:
     return out
 
 
-def _cross(a: Vec3, b: Vec3) -> Vec3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _dot(a: Vec3, b: Vec3) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _norm(a: Vec3) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
 def _add(a: Vec3, b: Vec3, c: Vec3 | None = None, d: Vec3 | None = None) -> Vec3:
     if c is None:
         return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
@@ -90,14 +83,6 @@ def _add(a: Vec3, b: Vec3, c: Vec3 | None = None, d: Vec3 | None = None) -> Vec3
 def _pd(k1: Vec3, e1: Vec3, k2: Vec3, e2: Vec3) -> Vec3:
     """−k1 e1 − k2 e2 (per axis)."""
     return (-k1[0] * e1[0] - k2[0] * e2[0], -k1[1] * e1[1] - k2[1] * e2[1], -k1[2] * e1[2] - k2[2] * e2[2])
-
-
-def _sub(a: Vec3, b: Vec3) -> Vec3:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _sc(k: float, a: Vec3) -> Vec3:
-    return (k * a[0], k * a[1], k * a[2])
 
 
 def _mul(k: Vec3, a: Vec3) -> Vec3:
