@@ -111,19 +111,25 @@ def thrust_for(c: Client, z_target: float, hover: float) -> float:
     return min(0.8, max(0.1, hover + 0.1 * (z_target - z) - 0.1 * vz))
 
 
+async def _hello(c: Client) -> None:
+    """Wait (15 s at most) for the simulator's first heartbeat, which tells udpin its address,
+    then answer with ours (a GCS)."""
+    t_end = time.monotonic() + 15
+    while not c.counts[("HEARTBEAT", 1)]:
+        if time.monotonic() > t_end:
+            raise TimeoutError("no heartbeat from sitl-sim")
+        c.drain()
+        await asyncio.sleep(0.01)
+    c.mav.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
+    c.flush()
+
+
 async def realtime(duration_s: float, physics_dt: float) -> None:
     tr = await open_transport("udpin://127.0.0.1:0")
     c = Client(tr)
     sim = start_sim(tr.local_address[1], "--physics-dt", str(physics_dt))
     try:
-        t_end = time.monotonic() + 15
-        while not c.counts[("HEARTBEAT", 1)]:  # the sim's first heartbeat tells udpin its address
-            if time.monotonic() > t_end:
-                raise TimeoutError("no heartbeat from sitl-sim")
-            c.drain()
-            await asyncio.sleep(0.01)
-        c.mav.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
-        c.flush()
+        await _hello(c)
         for mid in (31, 32, 331):
             assert await c.command(511, mid, 4000) == 0
         assert await c.command(511, 331, 4000, comp=197) == 0
@@ -217,14 +223,7 @@ async def lockstep(sim_seconds: float, physics_dt: float) -> float:
         tr.local_address[1], "--lockstep", "--lockstep-rate", "100", "--physics-dt", str(physics_dt)
     )
     try:
-        t_end = time.monotonic() + 15
-        while not c.counts[("HEARTBEAT", 1)]:
-            if time.monotonic() > t_end:
-                raise TimeoutError("no heartbeat from sitl-sim")
-            c.drain()
-            await asyncio.sleep(0.01)
-        c.mav.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
-        c.flush()
+        await _hello(c)
         n_periods = int(sim_seconds * 100)
         w0 = time.perf_counter()
         cpu_sim0, cpu_me0 = cpu_s(sim.pid), time.process_time()
