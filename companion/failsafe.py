@@ -22,6 +22,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from companion.model import norm3
 from companion.state import CargoState, Vec3
 
 TAUT_MODES = frozenset({"raise", "track", "hold", "lower"})
@@ -63,10 +64,6 @@ def tilt_deg(quat_wxyz: tuple[float, float, float, float]) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
 
 
-def _speed(v: Vec3) -> float:
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-
-
 class FailsafeMonitor:
     def __init__(self, limits: Limits | None = None, config: FailsafeConfig | None = None) -> None:
         self.limits = limits or Limits()
@@ -98,7 +95,7 @@ class FailsafeMonitor:
         if swing_deg is not None and mode.lower() in TAUT_MODES and swing_deg > lim.swing_max_deg:
             return Trip("swing", f"swing {swing_deg:.1f} deg > {lim.swing_max_deg} deg in {mode}", act)
         for who, v in (("UAV", state.uav_vel_enu_m_s), ("load", state.load_vel_enu_m_s)):
-            s = _speed(v)
+            s = norm3(v)
             if s > lim.speed_max_m_s:
                 return Trip("speed", f"{who} speed {s:.2f} m/s > {lim.speed_max_m_s} m/s", act)
         for who, p in (("UAV", state.uav_pos_enu_m), ("load", state.load_pos_enu_m)):
