@@ -456,25 +456,35 @@ def montecarlo(
     wall0 = time.perf_counter()
     initargs = (mission, controllers, seed, runs, snr_db, attitude_path, sim_kwargs)
     results: list[dict[str, Any]] = []
-    if workers == 1:
-        _init_worker(*initargs)
-        for i in range(runs):
-            results.append(one_run(i))
-            if progress:
-                progress(1)
-    else:
-        # load/compile the plant's numba kernels once here, so forked workers inherit them
-        from companion.simulate import simulate
-
-        simulate(mission, controllers[0], seed=0, attitude_path=attitude_path,
-                 physics_dt_s=sim_kwargs["physics_dt_s"], max_time_s=0.02)
-        methods = mp.get_all_start_methods()
-        ctx = mp.get_context("fork" if "fork" in methods else "spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
-            for r in pool.imap(one_run, range(runs), chunksize=1):
-                results.append(r)
+    interrupted = False
+    try:
+        if workers == 1:
+            _init_worker(*initargs)
+            for i in range(runs):
+                results.append(one_run(i))
                 if progress:
                     progress(1)
+        else:
+            # load/compile the plant's numba kernels once here, so forked workers inherit them
+            from companion.simulate import simulate
+
+            simulate(mission, controllers[0], seed=0, attitude_path=attitude_path,
+                     physics_dt_s=sim_kwargs["physics_dt_s"], max_time_s=0.02)
+            methods = mp.get_all_start_methods()
+            ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+            with ctx.Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
+                # imap keeps run order, so an interrupted study holds runs 0..k-1: a reproducible prefix
+                for r in pool.imap(one_run, range(runs), chunksize=1):
+                    results.append(r)
+                    if progress:
+                        progress(1)
+    except KeyboardInterrupt:
+        # keep what finished: the partial study is written below, then the interrupt goes on
+        if not results:
+            raise
+        interrupted = True
+        log.warning("Monte Carlo interrupted after %d of %d runs; writing the partial study",
+                    len(results), runs)
     results.sort(key=lambda r: r["run"])
     wall = time.perf_counter() - wall0
     agg = aggregate(results, controllers, seed)
@@ -497,6 +507,8 @@ def montecarlo(
         "parameter_model": "plant x + N(0, (|x|·10^(−snr_db/20))²) for each perturbed parameter "
                            "(J_v per diagonal entry); controllers keep the nominal values",
         "wall_time_s": wall,
+        "interrupted": interrupted,
+        "runs_finished": len(results),
         **agg,
         "runs_detail": public_runs,
     }
@@ -516,4 +528,6 @@ def montecarlo(
                 out["figures"] = [str(p) for p in plot_montecarlo({**out, "runs": out["runs_detail"]}, od)]
             except Exception as exc:
                 log.warning("Monte Carlo plots failed: %s", exc)
+    if interrupted:
+        raise KeyboardInterrupt
     return out

@@ -221,3 +221,24 @@ def test_cli_montecarlo_bad_args_exit_2(args, capsys) -> None:
         main(["montecarlo", str(MISSIONS / "paper_sim1.yaml"), *args])
     assert exc.value.code == 2
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_interrupt_keeps_the_finished_runs(sim1, tmp_path: Path) -> None:
+    """Ctrl-C mid-study: the runs already finished are written (in run order) before the
+    interrupt propagates, so no result is lost."""
+    finished = 0
+
+    def progress(n: int) -> None:
+        nonlocal finished
+        finished += n
+        if finished == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        montecarlo(sim1, runs=5, controllers=("dq",), seed=3, workers=1, out_dir=tmp_path,
+                   plots=False, progress=progress)
+    out = json.loads((tmp_path / MONTECARLO_JSON).read_text())
+    assert out["interrupted"] is True
+    assert out["runs_finished"] == 2 and out["runs"] == 5
+    assert [r["run"] for r in out["runs_detail"]] == [0, 1]
+    assert out["per_controller"]["dq"]["runs"] == 2

@@ -101,7 +101,7 @@ def print_report(res: dict[str, Any], out_dir: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.montecarlo import MC_ATTITUDE_PATH, montecarlo
+    from companion.montecarlo import MC_ATTITUDE_PATH, MONTECARLO_JSON, montecarlo
     from companion.simulate import SimulationError
 
     mission = load_mission_with_overrides("montecarlo", args.mission, attitude_path=args.attitude_path,
@@ -126,6 +126,11 @@ def run(args: argparse.Namespace) -> int:
     except (SimulationError, ValueError) as exc:
         print(f"companion montecarlo: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        saved = out_dir / MONTECARLO_JSON
+        where = f"; the finished runs are in {saved}" if saved.exists() else ""
+        print(f"companion montecarlo: interrupted{where}", file=sys.stderr)
+        return 130
     finally:
         if bar is not None:
             bar.close()
