@@ -20,9 +20,9 @@ import timeit
 
 import numpy as np
 
+from companion.algebra.quaternion import Quaternion
 from companion.control.factory import make_controller_set
-from companion.dq import Quaternion
-from companion.state import CargoParams, CargoState, Reference
+from companion.model.state import CargoParams, CargoState, Reference
 
 N_STATES = 64
 NUMBER = 5
@@ -88,7 +88,7 @@ CONTROL_DT = 0.01
 
 
 def _fly(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
-    from sitl_sim.inner_loop import InnerLoopSim
+    from sitl_sim.plant.inner_loop import InnerLoopSim
 
     il = InnerLoopSim(plant) if path == "autopilot" else None
     out = []
@@ -115,10 +115,10 @@ def _circle_ref(t: float) -> Reference:
 
 def closed_loop_figures() -> None:
     from companion.control.gains import dq_gains_to_mapping, paper_gains
-    from companion.mission import cargo_params_from_vehicle
-    from companion.model import cable_state, swing_angle_rad
-    from sitl_sim.params import DEFAULT_VEHICLE_PATH, load_vehicle
-    from sitl_sim.physics import Plant
+    from companion.mission.load import cargo_params_from_vehicle
+    from companion.model.cargo import cable_state, swing_angle_rad
+    from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, load_vehicle
+    from sitl_sim.plant.physics import Plant
 
     vp = load_vehicle(DEFAULT_VEHICLE_PATH)
     params = cargo_params_from_vehicle(vp)
@@ -162,14 +162,14 @@ def closed_loop_figures() -> None:
 
 def sim1_smoothed(tau_s: float) -> None:
     """Sim 1 (config/missions/paper_sim1.yaml) with the Track reference blended over tau_s: the
-    `paper_table1` trajectory's `blend_s` parameter (companion.trajectories.PaperTrack: the Table I
+    `paper_table1` trajectory's `blend_s` parameter (companion.flight.trajectories.PaperTrack: the Table I
     profile convolved with the jerk-limited kernel k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ]).
     NOT the Table I trajectory; blend_s 0.5 is config/missions/paper_sim1_smoothed.yaml
     (docs/sim1_tuning.md §4)."""
     import dataclasses
 
-    from companion.mission import load_mission
-    from companion.simulate import simulate
+    from companion.mission.load import load_mission
+    from companion.offline.simulate import simulate
 
     base = load_mission("config/missions/paper_sim1.yaml")
     track = dataclasses.replace(base.phases.track, params={"blend_s": tau_s})

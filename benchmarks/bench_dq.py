@@ -2,7 +2,7 @@
 
     python benchmarks/bench_dq.py [--number N] [--repeat R]
 
-For each operation: median over R repeats of (time of N calls)/N, in µs, for companion.dq
+For each operation: median over R repeats of (time of N calls)/N, in µs, for companion.algebra.dual_quaternion
 (plain floats) and for numpy homogeneous matrices, in the same run, and their ratio
 (numpy / dq: > 1 means the dual quaternion is faster). Before timing, each pair is checked to
 compute the same numbers.
@@ -19,7 +19,8 @@ import timeit
 
 import numpy as np
 
-from companion.dq import DualQuaternion, Quaternion
+from companion.algebra.dual_quaternion import DualQuaternion
+from companion.algebra.quaternion import Quaternion
 
 
 def _np_homog(X: DualQuaternion) -> np.ndarray:

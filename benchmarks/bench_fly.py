@@ -72,8 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default="pymavlink", choices=("pymavlink", "mavsdk"))
     args = ap.parse_args(argv)
 
-    from companion.app import run_fly
-    from companion.mission import load_mission
+    from companion.app.offboard import run_fly
+    from companion.mission.load import load_mission
 
     mission = load_mission(MISSION)
     base_s = 14.0  # paper_sim1 without its final hold: setup + pull + raise + track ≈ 11.8 s, hold 2 s

@@ -23,11 +23,11 @@ import sys
 import time
 from collections.abc import Callable
 
-from sitl_sim.disturbance import WhiteNoiseDisturbance
-from sitl_sim.inner_loop import PX4_STOCK_GAINS, InnerLoopGains, InnerLoopSim
-from sitl_sim.params import load_vehicle
-from sitl_sim.physics import Plant
-from sitl_sim.step_response import attitude_step_response, rate_step_response
+from sitl_sim.plant.disturbance import WhiteNoiseDisturbance
+from sitl_sim.plant.inner_loop import PX4_STOCK_GAINS, InnerLoopGains, InnerLoopSim
+from sitl_sim.plant.params import load_vehicle
+from sitl_sim.plant.physics import Plant
+from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 
 
 def _hover(dt: float) -> Plant:
@@ -109,8 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         ("physics + inner loop, attitude, white-noise disturbance", inner_attitude_noise),
         ("Plant.state read alone (per call)", state_reads),
     ]
-    from sitl_sim import _kernels
-
+    from sitl_sim.plant import _kernels
     t0 = time.perf_counter()
     warm = InnerLoopSim(_hover(dt))
     warm.step_attitude((1.0, 0.0, 0.0, 0.0), hover_norm, 10 * dt)

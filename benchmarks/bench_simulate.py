@@ -33,8 +33,8 @@ DEFAULT_MISSION = REPO / "config" / "missions" / "paper_sim1.yaml"
 
 def _physics_alone(mission, sim_time_s: float, path: str) -> float:
     """Wall time of `sim_time_s` of plant (+ inner loop) at a fixed hover setpoint."""
-    from sitl_sim.inner_loop import InnerLoopSim, ThrustCurve
-    from sitl_sim.physics import Plant
+    from sitl_sim.plant.inner_loop import InnerLoopSim, ThrustCurve
+    from sitl_sim.plant.physics import Plant
 
     vp = mission.vehicle
     plant = Plant(vp, mission.sim.dt_s)
@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-mc", action="store_true")
     args = ap.parse_args(argv if argv is not None else [])
 
-    from companion.mission import load_mission
-    from companion.montecarlo import montecarlo
-    from companion.simulate import simulate
+    from companion.mission.load import load_mission
+    from companion.offline.montecarlo import montecarlo
+    from companion.offline.simulate import simulate
 
     mission = load_mission(args.mission)
     print(f"mission {mission.name}: physics dt {mission.sim.dt_s:g} s, "
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"simulate dq {mission.sim.attitude_path} with run log (run.csv + summary.json, no plots): "
               f"{sim_t / wall:6.1f}x real time; with / without log = {ratio:.2f}")
     if not args.skip_mc:
-        from companion.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
+        from companion.offline.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
 
         path = MC_ATTITUDE_PATH
         dt_mc = mission.sim.dt_s

@@ -81,7 +81,7 @@ def _home(text: str) -> tuple[float, float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sitl_sim.faults import parse_blackout, parse_gust, parse_motor
+    from sitl_sim.plant.faults import parse_blackout, parse_gust, parse_motor
 
     p = _Parser(prog="sitl-sim", description="PX4-like MAVLink simulator of a quadrotor with a slung load")
     p.add_argument("--version", action="version", version=f"cargo-dq sitl-sim {__version__}")
@@ -178,9 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     """Build a SitlConfig; raises ValueError subclasses with one-line messages on bad input."""
-    from sitl_sim.faults import FaultConfig
-    from sitl_sim.params import DEFAULT_VEHICLE_PATH, load_vehicle
-    from sitl_sim.scenario import default_scenario, load_scenario
+    from sitl_sim.plant.faults import FaultConfig
+    from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, load_vehicle
+    from sitl_sim.plant.scenario import default_scenario, load_scenario
     from sitl_sim.server import SitlConfig
 
     vehicle = load_vehicle(args.vehicle or DEFAULT_VEHICLE_PATH)

@@ -4,7 +4,7 @@
 ``speed`` × real time, or lockstep — docs/lockstep.md): each tick it handles the MAVLink
 messages that arrived (commander, params, setpoints), advances the plant through the PX4-like
 inner loop, runs the failsafe logic and sends the telemetry that is due. Everything inside is
-ENU/FLU; NED/FRD appears only in the encode/decode helpers here, via `companion.frames`.
+ENU/FLU; NED/FRD appears only in the encode/decode helpers here, via `companion.algebra.frames`.
 Wire conventions (identity, the load's ODOMETRY component, frames) are in docs/sitl.md.
 Logging only; never prints.
 """
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.frames import (
+from companion.algebra.frames import (
     enu_to_ned,
     flu_to_frd,
     frd_to_flu,
@@ -35,11 +35,12 @@ from companion.frames import (
 )
 from companion.link.transport import Transport, TransportClosed, open_transport
 from companion.link.url import parse_url
-from sitl_sim.faults import FaultConfig, FaultInjector, GustForce
-from sitl_sim.inner_loop import InnerLoopGains, InnerLoopSim
-from sitl_sim.params import DEFAULT_VEHICLE_PATH, VehicleParams, load_vehicle
-from sitl_sim.physics import Plant, PlantState
-from sitl_sim.px4_commander import (
+from sitl_sim.plant.faults import FaultConfig, FaultInjector, GustForce
+from sitl_sim.plant.inner_loop import InnerLoopGains, InnerLoopSim
+from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, VehicleParams, load_vehicle
+from sitl_sim.plant.physics import Plant, PlantState
+from sitl_sim.plant.scenario import Scenario, default_scenario
+from sitl_sim.px4.commander import (
     ACCEPTED,
     DENIED,
     LANDED_IN_AIR,
@@ -58,7 +59,6 @@ from sitl_sim.px4_commander import (
     mode_from_px4,
     yaw_of,
 )
-from sitl_sim.scenario import Scenario, default_scenario
 
 log = logging.getLogger(__name__)
 

@@ -8,8 +8,8 @@ import struct
 
 import pytest
 
-from companion.intake import StateIntake
 from companion.link.backend import StatusTextJoiner, VehicleStatus, param_value, px4_mode_name
+from companion.link.intake import StateIntake
 from companion.link.mavsdk_backend import _DirectMessage, _fix
 
 

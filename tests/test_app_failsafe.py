@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from companion.dq import Quaternion
-from companion.failsafe import FailsafeConfig, FailsafeMonitor, Limits, tilt_deg
-from companion.state import CargoState
+from companion.algebra.quaternion import Quaternion
+from companion.app.failsafe import FailsafeConfig, FailsafeMonitor, Limits, tilt_deg
+from companion.model.state import CargoState
 
 
 def state(

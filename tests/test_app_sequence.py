@@ -19,13 +19,13 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion import app as appmod
+from companion.app import offboard as appmod
 from companion.link.pymavlink_backend import PymavlinkBackend
+from companion.link.tlog import TlogWriter, read_tlog
 from companion.link.transport import memory_pair
-from companion.mission import load_mission
-from companion.runlog import RunLog, read_csv
-from companion.state import Command, Reference
-from companion.tlog import TlogWriter, read_tlog
+from companion.logs.runlog import RunLog, read_csv
+from companion.mission.load import load_mission
+from companion.model.state import Command, Reference
 
 MISSION = Path(__file__).parent.parent / "config" / "missions" / "paper_sim1.yaml"
 P_MS = 10
@@ -434,7 +434,7 @@ def test_offboard_never_granted_gives_a_clear_error(tmp_path, run_async):
 
 
 def test_mission_path_outside_the_geofence_is_refused_before_arming(tmp_path, run_async):
-    from companion.mission import Geofence
+    from companion.mission.load import Geofence
 
     mission = load_mission(MISSION)
     # the Table I track climbs the load to about 1.86 m: a 1.5 m ceiling must refuse the mission

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.dq import Quaternion
+from companion.algebra.quaternion import Quaternion
 from companion.link import boundary as b
-from companion.state import Command
+from companion.model.state import Command
 
 finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
 vec3 = st.tuples(finite, finite, finite)
@@ -151,7 +151,7 @@ def test_attitude_target_from_command_round_trip():
 @settings(max_examples=60, deadline=None)
 def test_attitude_lead_reproduces_the_rate_feed_forward_through_px4s_p_law(att, err, ff):
     """PX4's attitude law (sitl_sim's model of it) fed the lead setpoint commands K e + ω_ff."""
-    from sitl_sim.inner_loop import InnerLoopGains, attitude_rate_setpoint
+    from sitl_sim.plant.inner_loop import InnerLoopGains, attitude_rate_setpoint
 
     g = InnerLoopGains()
     gains = (g.MC_ROLL_P, g.MC_PITCH_P, g.MC_YAW_P)

@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
+from companion.algebra.quaternion import Quaternion
 from companion.control.base import Controller, ControllerSet
 from companion.control.factory import KINDS, make_controller_set
 from companion.control.gains import dq_gains_to_mapping, paper_gains
-from companion.dq import Quaternion
-from companion.state import CargoParams, CargoState, Command, Reference
+from companion.model.state import CargoParams, CargoState, Command, Reference
 
 PARAMS = CargoParams()
 Z = (0.0, 0.0, 0.0)

@@ -1,4 +1,4 @@
-"""Properties of companion.dq: quaternion and dual-quaternion algebra, poses, twists, errors.
+"""Properties of companion.algebra: quaternion and dual-quaternion algebra, poses, twists, errors.
 
 Independent references: rotation matrices from Rodrigues' formula in numpy, 4x4 homogeneous
 matrices, velocity fields of rigid motions, closed-form screw motions and an RK4 integration.
@@ -13,9 +13,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.dq import (
-    DualQuaternion,
-    Quaternion,
+from companion.algebra.dual_quaternion import DualQuaternion
+from companion.algebra.quaternion import Quaternion
+from companion.algebra.twist import (
     body_twist,
     dq_derivative,
     integrate_body_twist,

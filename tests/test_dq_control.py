@@ -12,6 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from companion.algebra.dual_quaternion import DualQuaternion
+from companion.algebra.quaternion import Quaternion
+from companion.algebra.twist import body_twist, pose_error, twist_error
 from companion.control.attitude import (
     attitude_error,
     attitude_torque,
@@ -32,9 +35,8 @@ from companion.control.gains import (
     match_geometric_gains,
     paper_gains,
 )
-from companion.dq import DualQuaternion, Quaternion, body_twist, pose_error, twist_error
-from companion.model import cable_state, swing_angle_rad, taut_accelerations
-from companion.state import CargoParams, CargoState, Reference
+from companion.model.cargo import cable_state, swing_angle_rad, taut_accelerations
+from companion.model.state import CargoParams, CargoState, Reference
 
 PARAMS = CargoParams()
 E3 = np.array([0.0, 0.0, 1.0])
@@ -280,9 +282,9 @@ def test_default_gains_follow_the_rule_and_time_scale_separation() -> None:
 def _attitude_gain(w_rad_s: float, amp_rad: float = math.radians(2.0)) -> float:
     """|roll(jω)/roll_sp(jω)| of the default inner loop in hover with the load hanging (sine setpoint,
     the last 2 periods after ≥ 2 s of settling, one Fourier bin)."""
-    from sitl_sim.inner_loop import InnerLoopSim
-    from sitl_sim.params import load_vehicle
-    from sitl_sim.physics import Plant
+    from sitl_sim.plant.inner_loop import InnerLoopSim
+    from sitl_sim.plant.params import load_vehicle
+    from sitl_sim.plant.physics import Plant
 
     vp = load_vehicle()
     plant = Plant(vp, 0.001)
@@ -364,9 +366,9 @@ def test_factory_round_trip_and_errors() -> None:
 
 # --- closed loops on the independent simulator ----------------------------------------------------
 
-sim_params = pytest.importorskip("sitl_sim.params")
-physics = pytest.importorskip("sitl_sim.physics")
-inner_loop = pytest.importorskip("sitl_sim.inner_loop")
+sim_params = pytest.importorskip("sitl_sim.plant.params")
+physics = pytest.importorskip("sitl_sim.plant.physics")
+inner_loop = pytest.importorskip("sitl_sim.plant.inner_loop")
 
 VEHICLE = sim_params.load_vehicle(sim_params.DEFAULT_VEHICLE_PATH)
 NOMINAL = CargoParams(VEHICLE.m_v_kg, VEHICLE.m_l_kg, VEHICLE.cable_length_m, VEHICLE.inertia_diag_kg_m2,
@@ -500,8 +502,8 @@ def test_paper_sim1_track_error_with_the_default_gains() -> None:
     the first inner-loop tune and the rule 0.087 / 0.153)."""
     from pathlib import Path
 
-    from companion.mission import load_mission
-    from companion.simulate import simulate
+    from companion.mission.load import load_mission
+    from companion.offline.simulate import simulate
 
     mission = load_mission(Path(__file__).resolve().parents[1] / "config" / "missions" / "paper_sim1.yaml")
     track = {}
@@ -523,8 +525,8 @@ def test_paper_sim1_smoothed_meets_the_one_centimetre_goal() -> None:
     reach through this inner loop (test above)."""
     from pathlib import Path
 
-    from companion.mission import load_mission
-    from companion.simulate import simulate
+    from companion.mission.load import load_mission
+    from companion.offline.simulate import simulate
 
     root = Path(__file__).resolve().parents[1] / "config" / "missions"
     mission = load_mission(root / "paper_sim1_smoothed.yaml")

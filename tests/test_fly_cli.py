@@ -94,7 +94,7 @@ def _fly_args(*argv: str):
 def test_precedence_defaults_file_cli(tmp_path):
     """defaults → file → command line, for every flag fly routes through apply_overrides."""
     from companion.commands.fly import resolve
-    from companion.mission import load_mission, mission_from_text
+    from companion.mission.load import load_mission, mission_from_text
 
     base = load_mission(SIM1)
     s = resolve(_fly_args(), base)
@@ -128,7 +128,7 @@ def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_pa
     """`--seed` reaches the app inside the mission (sim.seed: the bundled simulator's seed)."""
     import types
 
-    import companion.app
+    import companion.app.offboard
 
     seen = {}
 
@@ -137,7 +137,7 @@ def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_pa
         return types.SimpleNamespace(summary={}, stats={}, completed=True, reason="fake", exit_code=0,
                                      out_dir=kw["out_dir"])
 
-    monkeypatch.setattr(companion.app, "run_fly", fake_run_fly)
+    monkeypatch.setattr(companion.app.offboard, "run_fly", fake_run_fly)
     assert main(["fly", SIM1, "--seed", "42", "--rate", "125", "--out", str(tmp_path)]) == 0
     assert seen["mission"].sim.seed == 42 and seen["mission"].link.rate_hz == 125.0
     assert seen["kw"]["rate_hz"] == 125.0 and seen["kw"]["connect"] is None

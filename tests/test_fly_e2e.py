@@ -18,11 +18,11 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from companion import app as appmod
+from companion.app import offboard as appmod
 from companion.link.transport import open_fd_transport
-from companion.mission import load_mission
-from companion.runlog import read_csv
-from sitl_sim.faults import FaultConfig
+from companion.logs.runlog import read_csv
+from companion.mission.load import load_mission
+from sitl_sim.plant.faults import FaultConfig
 from sitl_sim.server import SitlConfig, SitlServer
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,7 +32,7 @@ DELIVERY = ROOT / "config" / "missions" / "delivery.yaml"
 
 @pytest.fixture(scope="module")
 def simulate_sim1() -> dict:
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     return simulate(load_mission(SIM1), plots=False).summary
 
@@ -177,7 +177,7 @@ def test_blackout_mid_track_trips_within_timeout_logs_intact(tmp_path, run_async
 
 
 def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
-    from sitl_sim.px4_commander import Mode
+    from sitl_sim.px4.commander import Mode
 
     mission = load_mission(SIM1)
 
@@ -286,7 +286,7 @@ def test_lossy_link_real_time_still_completes(tmp_path, run_async, simulate_sim1
 
 def test_start_yaw_90_deg_agrees_with_simulate(tmp_path, run_async):
     """A heading that is not east: every ENU/NED and FLU/FRD conversion on the way shows up."""
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     text = SIM1.read_text().replace("uav_yaw_deg: 0.0", "uav_yaw_deg: 90.0")
     text = text.replace("vehicle: ../vehicles/", f"vehicle: {ROOT / 'config' / 'vehicles'}/")

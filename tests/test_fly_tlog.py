@@ -7,7 +7,7 @@ import struct
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.tlog import TlogWriter, read_tlog
+from companion.link.tlog import TlogWriter, read_tlog
 
 
 def test_tlog_round_trip_and_mavutil_reads_it(tmp_path):

@@ -1,4 +1,4 @@
-"""companion.frames: ENU↔NED, FLU↔FRD for vectors and attitude quaternions."""
+"""companion.algebra.frames: ENU↔NED, FLU↔FRD for vectors and attitude quaternions."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.dq import Quaternion
-from companion.frames import (
+from companion.algebra.frames import (
     enu_to_ned,
     flu_to_frd,
     frd_to_flu,
@@ -19,6 +18,7 @@ from companion.frames import (
     yaw_enu_to_ned,
     yaw_ned_to_enu,
 )
+from companion.algebra.quaternion import Quaternion
 
 settings.register_profile("frames", max_examples=150, deadline=None)
 settings.load_profile("frames")

@@ -2,7 +2,7 @@
 
 Closed loops run on a small integrator written here from Newton's laws (taut cable: point-mass
 load, massless rod of length l, rigid-body UAV driven by thrust along body z and body torque),
-independent of companion.model and of the controller's own equations:
+independent of companion.model.cargo and of the controller's own equations:
   m (T̈_l + g e3) = (p·F + m_v l |ṗ|²) p,   m_v l (p̈ + |ṗ|² p) = (I − ppᵀ) F,   p = (T_v − T_l)/l,
   q̇ = ½ q ⊗ Ω,  J Ω̇ = M − Ω × JΩ,  F = f R e3.
 The derivation: the tension t p acts up on the load and down on the UAV; eliminating t with the
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.algebra.quaternion import Quaternion
 from companion.control.base import Controller
 from companion.control.gains import default_gains
 from companion.control.geometric import (
@@ -25,9 +26,8 @@ from companion.control.geometric import (
     lee_attitude,
     unit_vector_derivatives,
 )
-from companion.dq import Quaternion
-from companion.state import CargoParams, CargoState, Reference
-from companion.trajectories import Hold, make_trajectory
+from companion.flight.trajectories import Hold, make_trajectory
+from companion.model.state import CargoParams, CargoState, Reference
 
 P = CargoParams()
 GAINS = default_gains("geometric", P)
@@ -276,12 +276,12 @@ def test_pose_controller_hover_and_step():
 
 
 class OnPlant:
-    """The same closed loops on the project's simulator (sitl_sim.physics.Plant.step_wrench:
+    """The same closed loops on the project's simulator (sitl_sim.plant.physics.Plant.step_wrench:
     rigid body, unilateral cable with slack/taut events, ground), derived independently."""
 
     def __init__(self, load_pos, p, q=(1.0, 0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)):
-        from sitl_sim.params import load_vehicle
-        from sitl_sim.physics import Plant
+        from sitl_sim.plant.params import load_vehicle
+        from sitl_sim.plant.physics import Plant
 
         vehicle = load_vehicle(
             Path(__file__).resolve().parent.parent / "config" / "vehicles" / "paper_table1.yaml"

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from sitl_sim import _kernels as K
-from sitl_sim.inner_loop import (
+from sitl_sim.plant import _kernels as K
+from sitl_sim.plant.inner_loop import (
     PX4_STOCK_GAINS,
     InnerLoopGains,
     InnerLoopSim,
@@ -22,9 +22,9 @@ from sitl_sim.inner_loop import (
     attitude_rate_setpoint,
     mix_normalised,
 )
-from sitl_sim.params import load_vehicle
-from sitl_sim.physics import Plant
-from sitl_sim.step_response import attitude_step_response, rate_step_response
+from sitl_sim.plant.params import load_vehicle
+from sitl_sim.plant.physics import Plant
+from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 
 P = load_vehicle()
 G = P.g_m_s2
@@ -146,8 +146,8 @@ def test_mixer_numba_and_python_paths_agree_exactly() -> None:
         py(*c, out)
         assert tuple(out.tolist()) == u
     # ... and in a fresh process with SITL_SIM_NO_JIT=1 (the documented pure-Python switch)
-    code = ("import json, sys; from sitl_sim.inner_loop import mix_normalised; "
-            "from sitl_sim import _kernels as K; assert not K.JIT; "
+    code = ("import json, sys; from sitl_sim.plant.inner_loop import mix_normalised; "
+            "from sitl_sim.plant import _kernels as K; assert not K.JIT; "
             "cs = json.load(sys.stdin); print(json.dumps([mix_normalised(c[0], c[1:]) for c in cs]))")
     env = dict(os.environ, SITL_SIM_NO_JIT="1")
     res = subprocess.run([sys.executable, "-c", code], input=json.dumps(cases), capture_output=True,

@@ -7,9 +7,9 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.dq import Quaternion
-from companion.intake import MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_NED, StateIntake
+from companion.algebra.quaternion import Quaternion
 from companion.link import boundary
+from companion.link.intake import MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_NED, StateIntake
 
 NAN = float("nan")
 

@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 
 from companion import cli
-from companion.mission import MissionError, apply_overrides, load_mission, mission_from_text
-from companion.modes import ModeMachine
-from companion.state import CargoParams
+from companion.flight.modes import ModeMachine
+from companion.mission.load import MissionError, apply_overrides, load_mission, mission_from_text
+from companion.model.state import CargoParams
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "config" / "missions"

@@ -1,4 +1,4 @@
-"""companion.model against brute-force Newton computations (numpy linear solves, finite differences)."""
+"""companion.model.cargo against brute-force Newton computations (numpy linear solves, finite differences)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.dq import Quaternion
-from companion.model import (
+from companion.algebra.quaternion import Quaternion
+from companion.model.cargo import (
     body_twist,
     cable_state,
     hover_thrust_n,
@@ -20,7 +20,7 @@ from companion.model import (
     taut_accelerations,
     taut_uav_acceleration,
 )
-from companion.state import CargoParams
+from companion.model.state import CargoParams
 
 PARAMS = CargoParams()
 

@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 from companion.control.base import Controller, ControllerSet
-from companion.mission import mission_from_text
-from companion.modes import (
+from companion.flight.modes import (
     DONE,
     HOLD,
     HOVER,
@@ -33,7 +32,8 @@ from companion.modes import (
     Fluctuation,
     ModeMachine,
 )
-from companion.state import CargoState, Command, Reference
+from companion.mission.load import mission_from_text
+from companion.model.state import CargoState, Command, Reference
 
 DT = 0.01
 L = 0.3
@@ -379,7 +379,7 @@ def test_request_abort_and_limits():
 def test_shipped_missions_mode_order(name, expected):
     from pathlib import Path
 
-    from companion.mission import load_mission
+    from companion.mission.load import load_mission
 
     m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / f"{name}.yaml")
     cs, _, _ = controllers()
@@ -412,8 +412,8 @@ def test_too_heavy_load_on_the_plant_sets_down_and_lands():
     from pathlib import Path
 
     from companion.control.factory import make_controller_set
-    from companion.mission import load_mission
-    from sitl_sim.physics import Plant
+    from companion.mission.load import load_mission
+    from sitl_sim.plant.physics import Plant
 
     m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
     mm = ModeMachine(m, make_controller_set("dq", m.params, m.controller.gains_for("dq")), m.params)
@@ -444,8 +444,8 @@ def test_cable_cut_in_track_on_the_plant_hovers_and_lands():
     from pathlib import Path
 
     from companion.control.factory import make_controller_set
-    from companion.mission import load_mission
-    from sitl_sim.physics import Plant
+    from companion.mission.load import load_mission
+    from sitl_sim.plant.physics import Plant
 
     m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
     mm = ModeMachine(m, make_controller_set("dq", m.params, m.controller.gains_for("dq")), m.params)
@@ -606,9 +606,9 @@ def test_disturbed_perturbed_plant_run_that_failed_setup_completes():
     docs/results.md); with the robust guard it lifts and tracks."""
     from pathlib import Path
 
-    from companion import montecarlo as mc
-    from companion.mission import load_mission
-    from companion.simulate import simulate
+    from companion.mission.load import load_mission
+    from companion.offline import montecarlo as mc
+    from companion.offline.simulate import simulate
 
     m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
     dm = m.montecarlo.disturbance
@@ -648,9 +648,9 @@ def test_too_heavy_load_is_still_caught_under_disturbance():
     import dataclasses
     from pathlib import Path
 
-    from companion import montecarlo as mc
-    from companion.mission import load_mission
-    from companion.simulate import simulate
+    from companion.mission.load import load_mission
+    from companion.offline import montecarlo as mc
+    from companion.offline.simulate import simulate
 
     m = load_mission(Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml")
     dm = m.montecarlo.disturbance

@@ -1,4 +1,4 @@
-"""companion.montecarlo: draws, disturbances, statistics, determinism for a seed and worker count."""
+"""companion.offline.montecarlo: draws, disturbances, statistics, determinism for a seed and worker count."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.montecarlo import (
+from companion.offline.montecarlo import (
     MONTECARLO_JSON,
     OUDisturbance,
     bootstrap_ci,
@@ -20,7 +20,7 @@ from companion.montecarlo import (
     run_generator,
     snr_sigma,
 )
-from sitl_sim.params import load_vehicle
+from sitl_sim.plant.params import load_vehicle
 
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "config" / "missions"
@@ -28,7 +28,7 @@ MISSIONS = REPO / "config" / "missions"
 
 @pytest.fixture(scope="module")
 def sim1():
-    from companion.mission import load_mission
+    from companion.mission.load import load_mission
 
     return load_mission(MISSIONS / "paper_sim1.yaml")
 
@@ -100,7 +100,7 @@ def test_sample_block_equals_sample_calls(model: str) -> None:
 
 
 def test_ou_jit_kernel_matches_plain_python() -> None:
-    from companion.montecarlo import _ou_run, _ou_run_py
+    from companion.offline.montecarlo import _ou_run, _ou_run_py
 
     rng = np.random.default_rng(8)
     z = rng.standard_normal((64, 6))

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sitl_sim.params import (
+from sitl_sim.plant.params import (
     DEFAULT_VEHICLE_PATH,
     ParamsError,
     VehicleParams,

@@ -11,9 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from sitl_sim.disturbance import ConstantDisturbance, GustDisturbance, SumDisturbance, WhiteNoiseDisturbance
-from sitl_sim.params import VehicleParams, load_vehicle
-from sitl_sim.physics import Plant, PlantState
+from sitl_sim.plant.disturbance import (
+    ConstantDisturbance,
+    GustDisturbance,
+    SumDisturbance,
+    WhiteNoiseDisturbance,
+)
+from sitl_sim.plant.params import VehicleParams, load_vehicle
+from sitl_sim.plant.physics import Plant, PlantState
 
 P = load_vehicle()
 M_V, M_L, L, G = P.m_v_kg, P.m_l_kg, P.cable_length_m, P.g_m_s2
@@ -379,7 +384,7 @@ def test_lift_from_the_ground_through_the_inner_loop() -> None:
     """The paper's start (UAV on the ground at (l/2, 0, 0), load at the origin, cable slack), then a
     level climb at 1.15 × MPC_THR_HOVER: take-off, the cable snaps taut (the jerk lifts the load),
     and the pair climbs together with the constraint held."""
-    from sitl_sim.inner_loop import InnerLoopSim
+    from sitl_sim.plant.inner_loop import InnerLoopSim
 
     plant = Plant(P)
     plant.set_state(uav_pos_enu_m=(L / 2, 0.0, 0.0), load_pos_enu_m=(0.0, 0.0, 0.0))
@@ -418,7 +423,7 @@ def test_lowering_the_load_onto_the_ground_slackens_the_cable() -> None:
 
 
 def test_linear_drag_gives_the_terminal_velocity() -> None:
-    from sitl_sim.params import vehicle_from_mapping
+    from sitl_sim.plant.params import vehicle_from_mapping
 
     data = {f: getattr(P, f) for f in P.__dataclass_fields__}
     data["inertia_diag_kg_m2"] = list(P.inertia_diag_kg_m2)

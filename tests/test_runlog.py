@@ -1,4 +1,4 @@
-"""companion.runlog: row derivation, CSV flushing/closing, summary contract and metrics."""
+"""companion.logs.runlog: row derivation, CSV flushing/closing, summary contract and metrics."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.runlog import (
+from companion.logs.runlog import (
     COLUMNS,
     CSV_NAME,
     SUMMARY_NAME,
@@ -19,7 +19,7 @@ from companion.runlog import (
     read_csv,
     track_metrics,
 )
-from companion.state import CargoState, Command, Reference
+from companion.model.state import CargoState, Command, Reference
 
 CONTRACT_KEYS = {"completed", "controller", "phases", "lift_time_s", "track"}
 TRACK_KEYS = {"load_pos_err_max_m", "load_pos_err_rms_m", "cable_dir_err_max_deg", "swing_angle_max_deg"}

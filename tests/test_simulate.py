@@ -1,4 +1,4 @@
-"""companion.simulate: the closed loop (with small stand-in mode machines over the real plant)
+"""companion.offline.simulate: the closed loop (with small stand-in mode machines over the real plant)
 and `simulate` on the shipped missions."""
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from companion.runlog import COLUMNS, CSV_NAME, SUMMARY_NAME, RunLog
-from companion.simulate import (
+from companion.logs.runlog import COLUMNS, CSV_NAME, SUMMARY_NAME, RunLog
+from companion.model.state import CargoState, Command, Reference
+from companion.offline.simulate import (
     MeasurementNoise,
     SimulationError,
     TorqueActuator,
@@ -21,9 +22,8 @@ from companion.simulate import (
     cargo_state_from_plant,
     run_loop,
 )
-from companion.state import CargoState, Command, Reference
-from sitl_sim.params import load_vehicle
-from sitl_sim.physics import Plant
+from sitl_sim.plant.params import load_vehicle
+from sitl_sim.plant.physics import Plant
 
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "config" / "missions"
@@ -155,7 +155,7 @@ def test_measurement_noise_is_seeded_and_sized() -> None:
 
 
 def test_bad_attitude_path_is_rejected() -> None:
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     with pytest.raises(SimulationError, match="attitude_path"):
         simulate(None, "dq", attitude_path="wrench")
@@ -169,7 +169,7 @@ TRACK_KEYS = {"load_pos_err_max_m", "load_pos_err_rms_m", "cable_dir_err_max_deg
 
 @pytest.fixture(scope="module")
 def sim1():
-    from companion.mission import load_mission
+    from companion.mission.load import load_mission
 
     return load_mission(MISSIONS / "paper_sim1.yaml")
 
@@ -182,7 +182,7 @@ class _InterruptAt:
         self.t_s, self.exc = t_s, exc
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator):
-        from sitl_sim.disturbance import ZERO_SAMPLE
+        from sitl_sim.plant.disturbance import ZERO_SAMPLE
 
         if t_s >= self.t_s:
             raise self.exc
@@ -190,7 +190,7 @@ class _InterruptAt:
 
 
 def test_simulate_is_deterministic_and_writes_the_contract(sim1, tmp_path: Path) -> None:
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     a = simulate(sim1, "dq", seed=3, out_dir=tmp_path / "a", plots=False, max_time_s=6.0,
                  measurement_noise=MeasurementNoise(pos_m=0.002, vel_m_s=0.01))
@@ -219,7 +219,7 @@ def test_simulate_is_deterministic_and_writes_the_contract(sim1, tmp_path: Path)
                                         (RuntimeError("plant exploded"), "plant exploded")])
 def test_interrupt_or_crash_leaves_closed_csv_and_incomplete_summary(sim1, tmp_path: Path, exc,
                                                                      reason) -> None:
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     with pytest.raises(type(exc)):
         simulate(sim1, "dq", seed=0, out_dir=tmp_path, disturbance=_InterruptAt(1.0005, exc), plots=False)
@@ -234,7 +234,7 @@ def test_interrupt_or_crash_leaves_closed_csv_and_incomplete_summary(sim1, tmp_p
 
 
 def test_torque_path_runs_the_same_mode_code(sim1) -> None:
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     r = simulate(sim1, "dq", seed=0, attitude_path="torque", out_dir=None, max_time_s=3.0)
     assert r.summary["attitude_path"] == "torque"
@@ -245,7 +245,7 @@ def test_torque_path_runs_the_same_mode_code(sim1) -> None:
 
 @pytest.mark.parametrize("controller", ["dq", "geometric"])
 def test_paper_sim1_passes_setup_pull_raise_track_in_order(sim1, controller: str) -> None:
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     r = simulate(sim1, controller, seed=0, out_dir=None)
     modes = [p["mode"] for p in r.summary["phases"]]
@@ -255,8 +255,8 @@ def test_paper_sim1_passes_setup_pull_raise_track_in_order(sim1, controller: str
 
 
 def test_simulate_draws_the_three_figures(sim1, tmp_path: Path) -> None:
-    from companion.plots import PlotError, plot_run
-    from companion.simulate import simulate
+    from companion.logs.plots import PlotError, plot_run
+    from companion.offline.simulate import simulate
 
     r = simulate(sim1, "dq", seed=0, out_dir=tmp_path, max_time_s=4.0)
     assert sorted(p.name for p in r.figures) == ["drone_state.png", "errors.png", "load_state.png"]

@@ -11,9 +11,9 @@ import math
 
 import pytest
 
-from companion.frames import enu_to_ned
+from companion.algebra.frames import enu_to_ned
 from companion.link.transport import memory_pair
-from sitl_sim.faults import FaultConfig, Gust
+from sitl_sim.plant.faults import FaultConfig, Gust
 from sitl_sim.server import SitlConfig, SitlServer
 
 Q_LEVEL_EAST = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
@@ -245,7 +245,7 @@ def test_mode_change_as_another_client(run_async, mav_client) -> None:
             assert any("Manual is currently not possible" in text for _, _, text in sim.statustexts)
             # back to OFFBOARD: the stream is alive, so it is granted
             await periods(c, 5, att(c, 0.3))
-            from sitl_sim.px4_commander import Mode
+            from sitl_sim.px4.commander import Mode
 
             assert sim.set_mode_as_other_client(Mode.OFFBOARD) == [0]
             assert sim.flight_mode == "OFFBOARD"

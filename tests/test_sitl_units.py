@@ -13,8 +13,9 @@ import time
 import pytest
 
 from sitl_sim.cli import build_parser, config_from_args
-from sitl_sim.faults import FaultConfig, FaultInjector, Gust, parse_blackout, parse_gust, parse_motor
-from sitl_sim.px4_commander import (
+from sitl_sim.plant.faults import FaultConfig, FaultInjector, Gust, parse_blackout, parse_gust, parse_motor
+from sitl_sim.plant.scenario import ScenarioError, default_scenario, load_scenario
+from sitl_sim.px4.commander import (
     ACCEPTED,
     DENIED,
     TEMPORARILY_REJECTED,
@@ -26,7 +27,6 @@ from sitl_sim.px4_commander import (
     mode_from_custom,
     mode_from_px4,
 )
-from sitl_sim.scenario import ScenarioError, default_scenario, load_scenario
 
 
 # --------------------------------------------------------------------------- scenario

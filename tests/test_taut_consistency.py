@@ -1,6 +1,6 @@
 """The simulator's taut-cable accelerations against the corrected taut equations.
 
-The plant (sitl_sim.physics) is written from Newton's laws for two bodies with a constraint
+The plant (sitl_sim.plant.physics) is written from Newton's laws for two bodies with a constraint
 force. Here the corrected equations of /work/shared/paper/NOTES.md point 1 are written out
 independently, with q_c the unit vector from the load to the UAV and F_uI the UAV's thrust force
 in ENU:
@@ -10,7 +10,7 @@ in ENU:
     t                          = (m_l / m)(q_c·F_uI + m_v l |q̇_c|²)
     T_v = T_l + l q_c,   J ω̇ = τ − ω × Jω
 
-At random taut states and inputs both must agree to 1e-9; and so must companion.model's
+At random taut states and inputs both must agree to 1e-9; and so must companion.model.cargo's
 `taut_accelerations`, which implements the same equations for the controllers.
 """
 
@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from companion.state import CargoParams
-from sitl_sim.params import load_vehicle
-from sitl_sim.physics import Plant
+from companion.model.state import CargoParams
+from sitl_sim.plant.params import load_vehicle
+from sitl_sim.plant.physics import Plant
 
 P = load_vehicle()
 M_V, M_L, L, G = P.m_v_kg, P.m_l_kg, P.cable_length_m, P.g_m_s2
@@ -104,7 +104,7 @@ def test_a_pushing_input_makes_the_cable_slack() -> None:
 
 
 def test_companion_model_agrees_with_the_plant() -> None:
-    model = pytest.importorskip("companion.model")
+    model = pytest.importorskip("companion.model.cargo")
     params = CargoParams(m_v_kg=M_V, m_l_kg=M_L, cable_length_m=L, inertia_diag_kg_m2=P.inertia_diag_kg_m2,
                          g_m_s2=G)
     for q_c, dq_c, quat, omega, thrust, torque, f_ui, load, vel_l in _random_cases(40, seed=12):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.trajectories import (
+from companion.flight.trajectories import (
     PaperRaise,
     PaperTrack,
     PathTrajectory,
@@ -149,7 +149,7 @@ def test_track_blended_derivatives_continuity_and_displacement(tau):
 def test_paper_sim1_smoothed_mission_is_sim1_with_the_blend():
     from pathlib import Path
 
-    from companion.mission import load_mission
+    from companion.mission.load import load_mission
 
     root = Path(__file__).resolve().parents[1] / "config" / "missions"
     smooth, sim1 = load_mission(root / "paper_sim1_smoothed.yaml"), load_mission(root / "paper_sim1.yaml")
@@ -325,7 +325,7 @@ def test_closed_curve_properties(kind, size, period, turns, heading):
 
 
 def test_yaw_blend():
-    from companion.trajectories import YawBlend, blend_yaw_from
+    from companion.flight.trajectories import YawBlend, blend_yaw_from
 
     tr = make_trajectory("lemniscate", {"yaw_mode": "tangent"}, P0)
     assert tr.sample(0.0).yaw_rad == pytest.approx(math.pi / 4)

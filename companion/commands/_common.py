@@ -1,5 +1,5 @@
 """Pieces the `companion` commands share: argument types that leave the verdict to
-companion.mission.apply_overrides (so a bad flag is its one line), and loading a mission with the
+companion.mission.load.apply_overrides (so a bad flag is its one line), and loading a mission with the
 flags applied, reporting a bad file or flag in one line on stderr."""
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ def number_or_text(text: str) -> float | str:
 
 
 def load_mission_with_overrides(command: str, path: str, **overrides: Any) -> Any | None:
-    """companion.mission.load_mission(path) with apply_overrides(**overrides); on a bad file or
+    """companion.mission.load.load_mission(path) with apply_overrides(**overrides); on a bad file or
     flag, print `companion COMMAND: file:line: field: what is wrong` (or the OS error) on stderr
     and return None (the caller exits 2)."""
-    from companion.mission import MissionError, apply_overrides, load_mission
+    from companion.mission.load import MissionError, apply_overrides, load_mission
 
     try:
         return apply_overrides(load_mission(path), **overrides)

@@ -1,4 +1,4 @@
-"""`companion demo`: a short printout of the dual-quaternion algebra (companion.dq, companion.frames).
+"""`companion demo`: a short printout of the dual-quaternion algebra (companion.algebra).
 
 Composes two poses, checks them against 4x4 matrices, takes the screw log and exp, moves a
 point, integrates a constant body twist, and converts an ENU/FLU attitude to MAVLink's NED/FRD.
@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import math
 
-from companion.dq import DualQuaternion, Quaternion, integrate_body_twist, pose_error
-from companion.frames import enu_to_ned, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
+from companion.algebra.dual_quaternion import DualQuaternion
+from companion.algebra.frames import enu_to_ned, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
+from companion.algebra.quaternion import Quaternion
+from companion.algebra.twist import integrate_body_twist, pose_error
 
 
 def _digits(text: str) -> int:

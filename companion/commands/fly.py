@@ -3,7 +3,7 @@
 
 Without --connect it starts the bundled simulator on 127.0.0.1 (ephemeral port) and flies the
 mission there. Precedence: defaults → the mission's `link` / `sim` sections → these flags, applied
-by companion.mission.apply_overrides (--connect, --backend, --rate, --real-hardware → link.*,
+by companion.mission.load.apply_overrides (--connect, --backend, --rate, --real-hardware → link.*,
 --seed → sim.seed, the bundled simulator's seed); a bad flag is one line
 `companion fly: <command line>: --flag: what is wrong`. Progress lines
 (mode transitions with times, vehicle messages, link health, failsafes) go to stdout; the final
@@ -70,8 +70,8 @@ def _fail(msg: str, code: int = 2) -> int:
 
 def resolve(args: argparse.Namespace, mission: Any) -> dict[str, Any] | str:
     """The effective settings (dict, with the overridden mission under "mission") or a one-line
-    error (str). The flags go through companion.mission.apply_overrides (defaults → file → CLI)."""
-    from companion.mission import MissionError, apply_overrides
+    error (str). The flags go through companion.mission.load.apply_overrides (defaults → file → CLI)."""
+    from companion.mission.load import MissionError, apply_overrides
 
     try:
         mission = apply_overrides(
@@ -121,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if not args.verbose:
         # the progress lines already say it (failsafes, saturation): no duplicate WARNING lines
-        logging.getLogger("companion.app").setLevel(logging.ERROR)
-    from companion.mission import MissionError, load_mission
+        logging.getLogger("companion.app.offboard").setLevel(logging.ERROR)
+    from companion.mission.load import MissionError, load_mission
 
     try:
         mission = load_mission(args.mission)
@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
                 "--backend mavsdk: the mavsdk package is not installed (pip install 'mavsdk>=4.1,<5')"
             )
 
-    from companion.app import run_fly
+    from companion.app.offboard import run_fly
 
     t0 = time.monotonic()
 

@@ -5,11 +5,11 @@
                          [--physics-dt S] [--no-plots] [--no-progress]
 
 Precedence: defaults → the mission file → these flags. --attitude-path and --seed go through
-companion.mission.apply_overrides (a bad value is one line `companion montecarlo: <command
+companion.mission.load.apply_overrides (a bad value is one line `companion montecarlo: <command
 line>: --flag: ...`, exit 2); without --attitude-path the study uses the torque path, the paper's
 Sim 2 setting, not the mission's sim.attitude_path; without --seed, the mission's sim.seed.
 Each run perturbs the plant's m_v, m_l, l, J_v at the given SNR and disturbs the UAV's force and
-torque; every controller flies the same draws (see companion.montecarlo). Writes
+torque; every controller flies the same draws (see companion.offline.montecarlo). Writes
 DIR/montecarlo.json (default runs/montecarlo-<mission>/) and the figures; prints per-controller
 statistics and the paired comparison. A progress bar goes to stderr. Exit 0 when every run of
 every controller completed, 1 otherwise, 2 for bad input.
@@ -101,14 +101,14 @@ def print_report(res: dict[str, Any], out_dir: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.montecarlo import MC_ATTITUDE_PATH, MONTECARLO_JSON, montecarlo
-    from companion.simulate import SimulationError
+    from companion.offline.montecarlo import MC_ATTITUDE_PATH, MONTECARLO_JSON, montecarlo
+    from companion.offline.simulate import SimulationError
 
     mission = load_mission_with_overrides("montecarlo", args.mission, attitude_path=args.attitude_path,
                                           seed=args.seed)
     if mission is None:
         return 2
-    # the study's own default path is the paper's torque level (companion.montecarlo)
+    # the study's own default path is the paper's torque level (companion.offline.montecarlo)
     attitude_path = mission.sim.attitude_path if args.attitude_path is not None else MC_ATTITUDE_PATH
     name = getattr(mission, "name", None) or Path(args.mission).stem
     out_dir = Path(args.out) if args.out else Path("runs") / f"montecarlo-{name}"

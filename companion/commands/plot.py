@@ -15,7 +15,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.plots import PlotError, plot_run
+    from companion.logs.plots import PlotError, plot_run
 
     try:
         paths = plot_run(args.run_dir, args.out)

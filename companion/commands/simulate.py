@@ -3,7 +3,7 @@
     companion simulate MISSION.yaml [--controller dq|geometric] [--out DIR] [--seed N]
                        [--attitude-path inner_loop|torque] [--no-plots]
 
-Precedence: defaults → the mission file → these flags (companion.mission.apply_overrides:
+Precedence: defaults → the mission file → these flags (companion.mission.load.apply_overrides:
 --controller → controller.type, --attitude-path → sim.attitude_path, --seed → sim.seed); a bad
 flag is one line `companion simulate: <command line>: --flag: what is wrong`, exit 2.
 Writes run.csv, summary.json and the figures to DIR (default runs/simulate-<mission>-<controller>/),
@@ -64,7 +64,7 @@ def print_summary(summary: dict[str, Any], out_dir: Path | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.simulate import SimulationError, simulate
+    from companion.offline.simulate import SimulationError, simulate
 
     mission = load_mission_with_overrides("simulate", args.mission, controller=args.controller,
                                           attitude_path=args.attitude_path, seed=args.seed)

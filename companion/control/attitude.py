@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import math
 
-from companion.dq import Quaternion
-from companion.state import QuatWXYZ, Vec3
+from companion.algebra.quaternion import Quaternion
+from companion.model.state import QuatWXYZ, Vec3
 
 __all__ = ["attitude_error", "attitude_torque", "body_rates_from_force", "force_to_attitude"]
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from companion.state import CargoState, Command, Reference
+from companion.model.state import CargoState, Command, Reference
 
 
 @runtime_checkable

@@ -29,8 +29,8 @@ import math
 
 from companion.control.attitude import attitude_torque, body_rates_from_force, force_to_attitude
 from companion.control.gains import DQGains
-from companion.model import cable_state
-from companion.state import CargoParams, CargoState, Command, Reference, Vec3
+from companion.model.cargo import cable_state
+from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
 
 __all__ = ["DQLoadController", "unit_vector_derivatives"]
 

@@ -2,7 +2,7 @@
 
 Pure core, plain floats. Derivation: docs/control.md. The UAV pose is the unit DQ
 q̂ = r + ½ r T^b ε and its body twist ξ̂ = ω + v^b ε (v^b = Rᵀ Ṫ); the errors are
-q̂_e = q̂_d* ⊗ q̂ and ξ̂_e = ξ̂ − Ad_{q̂_e*} ξ̂_d (companion.dq.pose_error / twist_error), so
+q̂_e = q̂_d* ⊗ q̂ and ξ̂_e = ξ̂ − Ad_{q̂_e*} ξ̂_d (companion.algebra.dual_quaternion.pose_error / twist_error), so
 
     2 ln q̂_e = θ_e + T_e ε,   T_e = Rᵀ(T − T_d)           (log_decoupled, the paper's ln)
     ξ̂_e dual  = Rᵀ(Ṫ − Ṫ_d)                              (with the desired twist's ω_d = 0, below)
@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import math
 
+from companion.algebra.quaternion import Quaternion
 from companion.control.attitude import attitude_torque, body_rates_from_force, force_to_attitude
 from companion.control.gains import DQGains
-from companion.dq import Quaternion
-from companion.state import CargoParams, CargoState, Command, Reference
+from companion.model.state import CargoParams, CargoState, Command, Reference
 
 __all__ = ["DQPoseController"]
 

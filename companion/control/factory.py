@@ -29,7 +29,7 @@ from companion.control.gains import (
     parse_dq_gains,
     parse_geometric_gains,
 )
-from companion.state import CargoParams
+from companion.model.state import CargoParams
 
 __all__ = ["KINDS", "GainsError", "default_gains", "make_controller_set", "paper_gains", "resolve_gains"]
 

@@ -23,7 +23,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from companion.state import CargoParams, Vec3
+from companion.model.state import CargoParams, Vec3
 
 __all__ = [
     "DEFAULT_RULE",
@@ -90,7 +90,7 @@ class GeometricGains:
 
 
 # The measured bandwidth (gain still above −3 dB) of the autopilot's attitude loop
-# (sitl_sim.inner_loop defaults, tuned for this vehicle; docs/physics.md "Inner loop", checked by
+# (sitl_sim.plant.inner_loop defaults, tuned for this vehicle; docs/physics.md "Inner loop", checked by
 # tests/test_dq_control.py) and the time-scale separation the rule keeps between each loop and the
 # loop inside it.
 INNER_LOOP_BANDWIDTH_RAD_S = 16.5

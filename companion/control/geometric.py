@@ -43,13 +43,13 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from companion.dq import Quaternion
-from companion.model import cross3 as _cross
-from companion.model import dot3 as _dot
-from companion.model import norm3 as _norm
-from companion.model import scale3 as _sc
-from companion.model import sub3 as _sub
-from companion.state import CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
+from companion.algebra.quaternion import Quaternion
+from companion.model.state import CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
+from companion.model.vec3 import cross3 as _cross
+from companion.model.vec3 import dot3 as _dot
+from companion.model.vec3 import norm3 as _norm
+from companion.model.vec3 import scale3 as _sc
+from companion.model.vec3 import sub3 as _sub
 
 __all__ = ["GeometricLoadController", "GeometricPoseController", "lee_attitude", "unit_vector_derivatives"]
 

@@ -2,7 +2,7 @@
 
 Every conversion between the internal convention (inertial ENU, body FLU, Hamilton w-first
 quaternions rotating body → inertial) and MAVLink's (NED, FRD, quaternion rotating FRD → NED)
-goes through here, and all of them call `companion.frames` — nothing here re-derives a rotation.
+goes through here, and all of them call `companion.algebra.frames` — nothing here re-derives a rotation.
 
 Thrust: PX4 takes a collective thrust normalised to 0..1. With a linear thrust curve whose hover
 point is MPC_THR_HOVER for the bare vehicle (mass m_v),
@@ -23,9 +23,9 @@ import logging
 import math
 from dataclasses import dataclass
 
-from companion import frames
-from companion.dq import Quaternion
-from companion.state import Command, QuatWXYZ, Vec3
+from companion.algebra import frames
+from companion.algebra.quaternion import Quaternion
+from companion.model.state import Command, QuatWXYZ, Vec3
 
 log = logging.getLogger(__name__)
 

@@ -34,7 +34,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.dq import Quaternion
+from companion.algebra.quaternion import Quaternion
 from companion.link.backend import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
@@ -50,7 +50,7 @@ from companion.link.backend import (
     BackendError,
 )
 from companion.link.boundary import AttitudeTargetNedFrd
-from companion.tlog import TlogWriter
+from companion.link.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
 

@@ -30,9 +30,9 @@ from companion.link.backend import (
     BackendError,
 )
 from companion.link.boundary import AttitudeTargetNedFrd
+from companion.link.tlog import TlogWriter
 from companion.link.transport import Transport, TransportClosed, TransportError, open_transport
 from companion.link.url import UrlError
-from companion.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 # Simulation 1 with a SMOOTHED Track reference: NOT the paper's trajectory. Everything is
 # paper_sim1.yaml (same scenario, gains, Setup/Pull/Raise, inner-loop path) except the Track
 # reference: the Table I velocity profile convolved with the jerk-limited kernel
-# k(s) = (140/tau) u^3 (1 - u)^3, u = s/tau, tau = blend_s = 0.5 s (companion.trajectories.PaperTrack):
+# k(s) = (140/tau) u^3 (1 - u)^3, u = s/tau, tau = blend_s = 0.5 s (companion.flight.trajectories.PaperTrack):
 # its acceleration steps at the start and end and the z-velocity kink become 0.5 s ramps; it is
 # the Table I profile delayed by 0.25 s on average, ends at the same point 0.5 s later (6.5 s).
 # docs/sim1_tuning.md section 4 has the figures beside those of the literal reference.

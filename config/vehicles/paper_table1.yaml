@@ -1,6 +1,6 @@
 # Quadrotor with a cable-suspended load: the paper's Table I values (Yuan & Ryll,
 # "Dual Quaternion Control of UAVs with Cable-suspended Load"), plus what a real quadrotor
-# needs and the paper omits. Read by sitl_sim.params.load_vehicle; every key is checked.
+# needs and the paper omits. Read by sitl_sim.plant.params.load_vehicle; every key is checked.
 name: paper_table1
 
 # --- from Table I of the paper ---

@@ -41,10 +41,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from companion.dq import Quaternion
+from companion.algebra.quaternion import Quaternion
 from companion.link import boundary
-from companion.model import norm3, sub3
-from companion.state import CargoState, QuatWXYZ, Vec3
+from companion.model.state import CargoState, QuatWXYZ, Vec3
+from companion.model.vec3 import norm3, sub3
 
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.state import CargoState, Command, Reference
+from companion.model.state import CargoState, Command, Reference
 
 log = logging.getLogger(__name__)
 

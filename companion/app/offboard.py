@@ -19,7 +19,7 @@ the trigger is the vehicle's state message, rate-limited to the control rate by 
 period with no telemetry for 3 periods counts as a missed cycle and re-sends the last setpoint;
 the failsafes decide when that becomes a loss of link.
 
-Failsafes (companion.failsafe) stop the controller and streaming at once and command Hold or
+Failsafes (companion.app.failsafe) stop the controller and streaming at once and command Hold or
 Land; leaving OFFBOARD by another client stops commanding at once (no mode command is sent:
 somebody else is in charge); SIGINT/SIGTERM (or `request_interrupt`) → Hold, then the
 mission's `on_interrupt` choice. Logs are flushed every ≤ 0.1 s and closed on every exit path.
@@ -44,8 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from companion.failsafe import FailsafeConfig, FailsafeMonitor, Limits, Trip, tilt_deg
-from companion.intake import StateIntake
+from companion.app.failsafe import FailsafeConfig, FailsafeMonitor, Limits, Trip, tilt_deg
 from companion.link import boundary
 from companion.link.backend import (
     MAV_RESULT_ACCEPTED,
@@ -59,8 +58,9 @@ from companion.link.backend import (
     BackendError,
     VehicleStatus,
 )
-from companion.state import CargoParams, CargoState, Command
-from companion.tlog import TlogWriter
+from companion.link.intake import StateIntake
+from companion.link.tlog import TlogWriter
+from companion.model.state import CargoParams, CargoState, Command
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +126,7 @@ class FlyResult:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
-# --- reading the mission (companion.mission, engineer C1) -------------------------------------
+# --- reading the mission (companion.mission.load, engineer C1) -------------------------------------
 
 
 def _get(obj: Any, path: str, default: Any = None) -> Any:
@@ -165,7 +165,7 @@ def mission_params(mission: Any) -> CargoParams:
         return p
     v = _get(mission, "vehicle")
     if v is not None and hasattr(v, "m_v_kg"):
-        from companion.mission import cargo_params_from_vehicle
+        from companion.mission.load import cargo_params_from_vehicle
 
         return cargo_params_from_vehicle(v)
     return CargoParams()
@@ -181,7 +181,7 @@ def mission_vehicle(mission: Any) -> Any:
 
 def build_machine(mission: Any, params: CargoParams) -> Any:
     from companion.control.factory import make_controller_set
-    from companion.modes import ModeMachine
+    from companion.flight.modes import ModeMachine
 
     kind = str(_get(mission, "controller.type", "dq"))
     gains_for = getattr(getattr(mission, "controller", None), "gains_for", None)
@@ -464,7 +464,7 @@ class OffboardApp:
         self.setpoint_times.append(time.monotonic())
 
     def _mission_step(self, state: CargoState, t_ms: int) -> None:
-        from companion.runlog import make_row
+        from companion.logs.runlog import make_row
 
         t_start = time.monotonic()
         if self._t0_mission_s is None:
@@ -945,7 +945,7 @@ def mission_waypoints(
 ) -> list[tuple[str, tuple[float, float, float]]]:
     """The planned path to check against the geofence before take-off: the Setup target, the
     end of Raise and the Track trajectory sampled every 0.1 s (load, and the UAV one cable length
-    above it). Built with companion.trajectories the way the mode machine builds it; returns
+    above it). Built with companion.flight.trajectories the way the mode machine builds it; returns
     what could be built (an unknown phase layout simply yields fewer points)."""
     pts: list[tuple[str, tuple[float, float, float]]] = []
     load0 = load_start_enu_m or tuple(_get(mission, "scenario.load_pos_enu_m", (0.0, 0.0, 0.0)))
@@ -969,7 +969,7 @@ def mission_waypoints(
     if tp is None:
         return pts
     with contextlib.suppress(Exception):
-        from companion.trajectories import make_trajectory
+        from companion.flight.trajectories import make_trajectory
 
         traj = make_trajectory(tp.trajectory, tp.params, raise_end, 0.0, "load")
         n = max(2, int(float(traj.duration_s) / 0.1) + 1)
@@ -1003,7 +1003,7 @@ async def run_fly(
     `realtime=True`) in real time. `on_app` is called with the app once it exists (tests use it
     to interrupt or inspect a flight)."""
     from companion.link.backend import make_backend
-    from companion.runlog import RunLog
+    from companion.logs.runlog import RunLog
 
     say = progress or (lambda line: log.info("%s", line))
     out_dir = Path(out_dir)
@@ -1110,7 +1110,7 @@ def bundled_sim_config(mission: Any, *, rate_hz: float, lockstep: bool) -> Any:
 
 def to_sim_scenario(scenario: Any, vehicle: Any) -> Any:
     """The mission's scenario section as sitl_sim's Scenario (passed through if it already is)."""
-    from sitl_sim.scenario import Scenario, default_scenario
+    from sitl_sim.plant.scenario import Scenario, default_scenario
 
     if isinstance(scenario, Scenario):
         return scenario

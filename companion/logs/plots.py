@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.runlog import CSV_NAME, read_csv
+from companion.logs.runlog import CSV_NAME, read_csv
 
 _XYZ = ("x", "y", "z")
 _COLORS = ("tab:red", "tab:green", "tab:blue", "tab:purple")
@@ -179,7 +179,7 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None, title: str 
 
 
 def plot_montecarlo(result: Mapping[str, Any], out_dir: Path | str) -> list[Path]:
-    """Sim 2 figure equivalents from a Monte Carlo result (see companion.montecarlo):
+    """Sim 2 figure equivalents from a Monte Carlo result (see companion.offline.montecarlo):
     `mc_comparison.png` (mean ± std of the load tracking error norm over time, and the mean load
     speed over time, per controller) and `mc_l2_norm.png` (the L2 norm of the tracking error per
     run, per controller, and the paired differences)."""

@@ -1,7 +1,7 @@
 """Failsafe checks for the offboard app: pure functions of the measured state, no I/O.
 
 `FailsafeMonitor.check(...)` returns the first `Trip` (kind, reason, action) that applies, or
-None. The app (companion.app) acts on it: stop the controller, stop streaming setpoints,
+None. The app (companion.app.offboard) acts on it: stop the controller, stop streaming setpoints,
 command Hold (or Land) by DO_SET_MODE, log why. Kinds:
 
 - `telemetry_timeout`: no vehicle attitude or position for `telemetry_timeout_s` (default 0.3 s,
@@ -22,8 +22,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from companion.model import norm3
-from companion.state import CargoState, Vec3
+from companion.model.state import CargoState, Vec3
+from companion.model.vec3 import norm3
 
 TAUT_MODES = frozenset({"raise", "track", "hold", "lower"})
 ACTIONS = ("hold", "land")

@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sitl_sim.inner_loop import InnerLoopGains, InnerLoopSim
-from sitl_sim.params import VehicleParams
-from sitl_sim.physics import Plant
+from sitl_sim.plant.inner_loop import InnerLoopGains, InnerLoopSim
+from sitl_sim.plant.params import VehicleParams
+from sitl_sim.plant.physics import Plant
 
 __all__ = ["StepResponse", "attitude_step_response", "rate_step_response"]
 

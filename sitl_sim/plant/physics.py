@@ -1,6 +1,6 @@
 """The plant: a rigid-body quadrotor, a massless inextensible unilateral cable, a point-mass load
 and the ground, written from Newton's laws with a constraint force (independent of
-companion.model — see docs/physics.md for the equations and their derivation).
+companion.model.cargo — see docs/physics.md for the equations and their derivation).
 
 Convention: inertial ENU (z up, gravity −g e3), body FLU, quaternions Hamilton w-first rotating
 body vectors into ENU, SI units. The ground is the plane z = 0.
@@ -15,7 +15,7 @@ condition first holds. After every step the cable constraint is projected (posit
 velocities, keeping the centre of mass and the linear momentum), so drift stays at round-off.
 
 Pure: no I/O, no printing. The per-step numerics (derivative, RK4, consistency and event checks,
-projection) are the kernels of `sitl_sim._kernels`, compiled with numba when available; a step in
+projection) are the kernels of `sitl_sim.plant._kernels`, compiled with numba when available; a step in
 which a mode changes or an event happens falls back to the Python logic here.
 """
 
@@ -28,10 +28,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from companion.state import IDENTITY_Q, ZERO3, CargoState, QuatWXYZ, Vec3
-from sitl_sim import _kernels as K
-from sitl_sim.disturbance import Disturbance, DisturbanceSample
-from sitl_sim.params import VehicleParams
+from companion.model.state import IDENTITY_Q, ZERO3, CargoState, QuatWXYZ, Vec3
+from sitl_sim.plant import _kernels as K
+from sitl_sim.plant.disturbance import Disturbance, DisturbanceSample
+from sitl_sim.plant.params import VehicleParams
 
 __all__ = ["ROTOR_SPIN", "Plant", "PlantState", "rotor_positions_flu_m", "wrench_to_rotor_thrusts"]
 

@@ -26,7 +26,7 @@ __all__ = [
     "vehicle_from_mapping",
 ]
 
-DEFAULT_VEHICLE_PATH: Path = (Path(__file__).resolve().parent.parent / "config" / "vehicles"
+DEFAULT_VEHICLE_PATH: Path = (Path(__file__).resolve().parents[2] / "config" / "vehicles"
                               / "paper_table1.yaml")
 
 ROTOR_LAYOUTS = ("x",)
@@ -200,7 +200,7 @@ def read_yaml_file(
 ) -> tuple[Any, dict[str, int]]:
     """The parsed YAML of `path` (None when empty) and the line of each top-level key. A file that
     cannot be read or parsed raises `error(source, "<file>" | "<yaml>", message, line)` (ParamsError,
-    sitl_sim.scenario.ScenarioError)."""
+    sitl_sim.plant.scenario.ScenarioError)."""
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")

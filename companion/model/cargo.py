@@ -1,7 +1,7 @@
 """The cargo-UAV model in the project's convention, with the paper's sign slips corrected.
 
 Pure core: plain floats and tuples, no I/O. Used only for the controllers' model-based terms
-(feed-forward, force split); the simulator (`sitl_sim.physics`) is derived independently and a
+(feed-forward, force split); the simulator (`sitl_sim.plant.physics`) is derived independently and a
 test compares the two.
 
 Convention (docs/conventions.md, docs/control.md): inertial ENU (z up, gravity −g e3), body FLU
@@ -33,8 +33,8 @@ from __future__ import annotations
 
 import math
 
-from companion.dq import Quaternion
-from companion.state import CargoParams, QuatWXYZ, Vec3
+from companion.algebra.quaternion import Quaternion
+from companion.model.state import CargoParams, QuatWXYZ, Vec3
 
 # Quaternion.rotate only unpacks its receiver, so it works on plain (w, x, y, z) tuples too.
 _q_rotate = Quaternion.rotate
@@ -62,35 +62,11 @@ __all__ = [
 E3: Vec3 = (0.0, 0.0, 1.0)
 
 
-# --- 3-vector helpers on plain tuples (faster than numpy for single 3-vectors) -----------------
-
-
-def dot3(a: Vec3, b: Vec3) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def cross3(a: Vec3, b: Vec3) -> Vec3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def add3(a: Vec3, b: Vec3) -> Vec3:
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-
-
-def sub3(a: Vec3, b: Vec3) -> Vec3:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def scale3(s: float, a: Vec3) -> Vec3:
-    return (s * a[0], s * a[1], s * a[2])
-
-
-def norm3(a: Vec3) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+from companion.model.vec3 import add3, cross3, dot3, norm3, scale3, sub3  # noqa: E402
 
 
 def rotate(q: QuatWXYZ, v: Vec3) -> Vec3:
-    """R(q) v for a unit quaternion (w, x, y, z): body → inertial (companion.dq's rotation)."""
+    """R(q) v for a unit quaternion (w, x, y, z): body → inertial (Quaternion.rotate)."""
     return _q_rotate(q, v)  # type: ignore[arg-type]
 
 

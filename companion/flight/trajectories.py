@@ -1,4 +1,4 @@
-"""Reference trajectories: pure functions of time giving a `companion.state.Reference`.
+"""Reference trajectories: pure functions of time giving a `companion.model.state.Reference`.
 
 Every trajectory here is a `Trajectory`: `sample(t_s)` takes the time since the trajectory
 began (local time) and returns position, velocity, acceleration, jerk and snap — all
@@ -45,7 +45,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from companion.state import ZERO3, Reference, Vec3
+from companion.model.state import ZERO3, Reference, Vec3
 
 __all__ = [
     "TRAJECTORY_TYPES",

@@ -22,8 +22,8 @@ from typing import Any
 import yaml
 from yaml.constructor import SafeConstructor
 
-from companion.state import CargoParams, Vec3
-from companion.trajectories import TRAJECTORY_TYPES, TrajectoryError, make_trajectory
+from companion.flight.trajectories import TRAJECTORY_TYPES, TrajectoryError, make_trajectory
+from companion.model.state import CargoParams, Vec3
 
 __all__ = [
     "ControllerConfig",
@@ -103,7 +103,7 @@ class ControllerConfig:
 @dataclass(frozen=True, slots=True)
 class SetupPhase:
     """Fly the UAV alone (slack cable) to `target_enu_m` (None: right above the load's start,
-    one cable length up). Guard → Pull (companion.modes): the move finished; the cable straight,
+    one cable length up). Guard → Pull (companion.flight.modes): the move finished; the cable straight,
     |T_v − T_l| ≥ l − max(cable_tol_m, cable_tol_rel·l), and within swing_tol_deg of vertical;
     UAV position error ≤ pos_tol_m + noise_k·σ_p (capped at pos_tol_max_m), speed ≤ vel_tol_m_s
     + noise_k·σ_v (capped at vel_tol_max_m_s), where σ_p, σ_v are the measured fluctuations of
@@ -175,7 +175,7 @@ class RaisePhase:
 
 @dataclass(frozen=True, slots=True)
 class TrackPhase:
-    """The load follows `trajectory` (companion.trajectories.make_trajectory type and params),
+    """The load follows `trajectory` (companion.flight.trajectories.make_trajectory type and params),
     starting where Raise ended."""
 
     trajectory: str = "paper_table1"
@@ -330,7 +330,7 @@ class MonteCarloConfig:
 class Mission:
     name: str
     source: str  # the mission file ("<string>" for mission_from_text)
-    vehicle: Any  # sitl_sim.params.VehicleParams (the plant's nominal parameters)
+    vehicle: Any  # sitl_sim.plant.params.VehicleParams (the plant's nominal parameters)
     params: CargoParams  # the controllers' nominal parameters, from the vehicle
     controller: ControllerConfig
     phases: Phases
@@ -565,7 +565,7 @@ _TOP = (
 
 
 def _vehicle(ctx: _Ctx, top: _Map, mission_dir: Path) -> Any:
-    from sitl_sim.params import DEFAULT_VEHICLE_PATH, ParamsError, load_vehicle, vehicle_from_mapping
+    from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, ParamsError, load_vehicle, vehicle_from_mapping
 
     n = top.raw("vehicle")
     try:
@@ -612,7 +612,7 @@ def _vehicle(ctx: _Ctx, top: _Map, mission_dir: Path) -> Any:
 
 
 def cargo_params_from_vehicle(v: Any) -> CargoParams:
-    """The controllers' nominal CargoParams of a vehicle (sitl_sim.params.VehicleParams or alike)."""
+    """The controllers' nominal CargoParams of a vehicle (sitl_sim.plant.params.VehicleParams or alike)."""
     return CargoParams(
         m_v_kg=v.m_v_kg,
         m_l_kg=v.m_l_kg,

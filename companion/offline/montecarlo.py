@@ -131,7 +131,7 @@ class HeldWhiteDisturbance:
         return np.stack([self._at(t0_s + k * dt_s) for k in range(n)])
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
-        from sitl_sim.disturbance import DisturbanceSample
+        from sitl_sim.plant.disturbance import DisturbanceSample
 
         r = self._at(t_s).tolist()
         return DisturbanceSample(force_enu_n=(r[0], r[1], r[2]), torque_flu_nm=(r[3], r[4], r[5]))
@@ -169,7 +169,7 @@ class OUDisturbance:
         return out
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
-        from sitl_sim.disturbance import DisturbanceSample
+        from sitl_sim.plant.disturbance import DisturbanceSample
 
         r = self.sample_block(t_s, dt_s, 1, rng)[0].tolist()
         return DisturbanceSample(force_enu_n=(r[0], r[1], r[2]), torque_flu_nm=(r[3], r[4], r[5]))
@@ -180,7 +180,7 @@ def make_disturbance(model: str, force_sigma_n: float, torque_sigma_nm: float, t
     """The input disturbance of one run: `model` none | constant (one draw per run, held) |
     white (a draw per control period) | ou (Ornstein-Uhlenbeck, time constant tau_s), with
     per-axis standard deviations on the UAV force (N, ENU) and torque (N·m, FLU)."""
-    from sitl_sim.disturbance import ConstantDisturbance
+    from sitl_sim.plant.disturbance import ConstantDisturbance
 
     own = np.random.Generator(np.random.PCG64(int(rng.integers(0, 2**63))))
     if model == "none":
@@ -221,7 +221,7 @@ def _rms_jerk(v: np.ndarray, dt: float) -> float | None:
 
 def mc_row(t_s: float, mode: str, state: Any, step: Any) -> dict[str, Any] | None:
     """The slim row Monte Carlo keeps: Track only, the columns its metrics read (same names and
-    definitions as companion.runlog.make_row)."""
+    definitions as companion.logs.runlog.make_row)."""
     if mode != "Track":
         return None
     ref = step.reference
@@ -286,14 +286,14 @@ def _init_worker(mission: Any, controllers: Sequence[str], seed: int, runs: int,
 
 
 def _nominal_plant(mission: Any) -> Any:
-    from companion.simulate import mission_vehicle
+    from companion.offline.simulate import mission_vehicle
 
     return mission_vehicle(mission)
 
 
 def one_run(i: int) -> dict[str, Any]:
     """Run index i for every controller, on the same perturbed plant and disturbance draws."""
-    from companion.simulate import simulate
+    from companion.offline.simulate import simulate
 
     w = _WORKER
     mission = w["mission"]
@@ -430,7 +430,7 @@ def montecarlo(
     `seed` None takes the mission's `sim.seed`."""
     import json
 
-    from companion.runlog import _clean_json
+    from companion.logs.runlog import _clean_json
 
     if runs < 1:
         raise ValueError("runs must be >= 1")
@@ -466,7 +466,7 @@ def montecarlo(
                     progress(1)
         else:
             # load/compile the plant's numba kernels once here, so forked workers inherit them
-            from companion.simulate import simulate
+            from companion.offline.simulate import simulate
 
             simulate(mission, controllers[0], seed=0, attitude_path=attitude_path,
                      physics_dt_s=sim_kwargs["physics_dt_s"], max_time_s=0.02)
@@ -523,7 +523,7 @@ def montecarlo(
         tmp.replace(od / MONTECARLO_JSON)
         if plots:
             try:
-                from companion.plots import plot_montecarlo
+                from companion.logs.plots import plot_montecarlo
 
                 out["figures"] = [str(p) for p in plot_montecarlo({**out, "runs": out["runs_detail"]}, od)]
             except Exception as exc:

@@ -56,8 +56,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from companion.control.base import Controller, ControllerSet
-from companion.state import CargoParams, CargoState, Command, Reference, Vec3
-from companion.trajectories import (
+from companion.flight.trajectories import (
     MIN_SNAP_PEAK,
     Hold,
     PaperRaise,
@@ -66,6 +65,7 @@ from companion.trajectories import (
     blend_yaw_from,
     make_trajectory,
 )
+from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
 
 __all__ = [
     "DONE",
@@ -216,7 +216,7 @@ def _level_quat(yaw: float) -> tuple[float, float, float, float]:
 
 
 class ModeMachine:
-    """See the module docstring. `mission` is a companion.mission.Mission."""
+    """See the module docstring. `mission` is a companion.mission.load.Mission."""
 
     def __init__(self, mission: object, controllers: ControllerSet, params: CargoParams) -> None:
         self.mission = mission

@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from companion.state import ZERO3, Vec3
+from companion.model.state import ZERO3, Vec3
 
 __all__ = [
     "ZERO_SAMPLE",

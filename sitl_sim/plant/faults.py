@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.state import ZERO3, Vec3
+from companion.model.state import ZERO3, Vec3
 
 
 @dataclass(frozen=True, slots=True)
@@ -171,7 +171,7 @@ class GustForce:
         self.injector = injector
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> Any:
-        from sitl_sim.disturbance import ZERO_SAMPLE, DisturbanceSample
+        from sitl_sim.plant.disturbance import ZERO_SAMPLE, DisturbanceSample
 
         if not self.injector.gusts:
             return ZERO_SAMPLE

@@ -1,12 +1,12 @@
 """The offline closed loop: sitl_sim physics + mode machine + controller in one process.
 
 `simulate(mission, controller, seed, attitude_path, ...)` flies a mission deterministically:
-the plant (`sitl_sim.physics.Plant`) advances at its physics step; the mode machine
-(`companion.modes.ModeMachine`) and the controller it picks run at the mission's control rate.
+the plant (`sitl_sim.plant.physics.Plant`) advances at its physics step; the mode machine
+(`companion.flight.modes.ModeMachine`) and the controller it picks run at the mission's control rate.
 The command reaches the plant the way it would in flight:
 
 - `attitude_path="inner_loop"` (default): attitude + collective thrust setpoint, newtons
-  normalised through the vehicle's thrust curve (`sitl_sim.inner_loop.ThrustCurve`), into the
+  normalised through the vehicle's thrust curve (`sitl_sim.plant.inner_loop.ThrustCurve`), into the
   PX4-like inner loop (`InnerLoopSim`: attitude P → rate PID → mixer → motors) — the same
   controller and mode code path as a real flight;
 - `attitude_path="torque"`: the paper's own torque-level law, `Plant.step_wrench(thrust, torque)`.
@@ -15,8 +15,8 @@ Measurements: a `CargoState` built from the plant state, with optional white noi
 a Generator spawned from `seed`. Everything random comes from `numpy.random.SeedSequence(seed)`,
 so one seed gives one run, bit for bit.
 
-With `out_dir`, the run is logged by `companion.runlog.RunLog` (run.csv at the control rate,
-summary.json, and the PNG figures of `companion.plots` unless `plots=False`). The log is closed
+With `out_dir`, the run is logged by `companion.logs.runlog.RunLog` (run.csv at the control rate,
+summary.json, and the PNG figures of `companion.logs.plots` unless `plots=False`). The log is closed
 in `finally`: an exception or Ctrl-C still leaves a closed CSV and a summary with
 `completed: false` and the reason. No printing (`logging` only).
 
@@ -36,9 +36,9 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from companion.dq import Quaternion
-from companion.runlog import RunLog, TransitionRecord, compute_summary, make_row
-from companion.state import CargoState, Command
+from companion.algebra.quaternion import Quaternion
+from companion.logs.runlog import RunLog, TransitionRecord, compute_summary, make_row
+from companion.model.state import CargoState, Command
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +71,7 @@ class MeasurementNoise:
 @dataclass
 class SimResult:
     """What `simulate` returns: the summary (as written to summary.json), the rows logged at
-    the control rate (`companion.runlog.COLUMNS`), the transitions and the output directory."""
+    the control rate (`companion.logs.runlog.COLUMNS`), the transitions and the output directory."""
 
     summary: dict[str, Any]
     rows: list[dict[str, Any]] = field(repr=False)
@@ -243,7 +243,7 @@ def run_loop(
     reason it returns ends the run there, not completed (how the CLI turns Ctrl-C / SIGTERM into
     a clean stop at a step boundary).
     Exceptions propagate; the caller closes the log."""
-    from companion.runlog import _as_transition
+    from companion.logs.runlog import _as_transition
 
     rows: list[dict[str, Any]] = runlog.rows if runlog is not None and runlog.keep_rows else []
     transitions: list[TransitionRecord] = []
@@ -351,8 +351,8 @@ def build_closed_loop(
     The controllers and the mode machine get the mission's nominal `CargoParams`; the plant gets
     `plant_params` (default: the mission's vehicle)."""
     from companion.control.factory import GainsError, make_controller_set
-    from companion.modes import ModeMachine
-    from sitl_sim.physics import Plant
+    from companion.flight.modes import ModeMachine
+    from sitl_sim.plant.physics import Plant
 
     kind = controller or mission.controller.type
     if kind not in ("dq", "geometric"):
@@ -379,7 +379,7 @@ def build_closed_loop(
     if attitude_path == "torque":
         actuator = TorqueActuator(plant, dt)
     else:
-        from sitl_sim.inner_loop import InnerLoopSim, ThrustCurve
+        from sitl_sim.plant.inner_loop import InnerLoopSim, ThrustCurve
 
         inner = InnerLoopSim(plant)
         # the companion's newton→normalised map comes from the NOMINAL vehicle, as in flight
@@ -492,7 +492,7 @@ def simulate(
             runlog.close(summary)
             if plots and rows:
                 try:
-                    from companion.plots import plot_run
+                    from companion.logs.plots import plot_run
 
                     figures = plot_run(runlog.out_dir, title=f"{built.mission_name}, {built.controller_name}")
                 except Exception as exc:  # figures are a by-product: never lose the run over them

@@ -22,10 +22,10 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from companion.state import ZERO3, QuatWXYZ, Vec3
-from sitl_sim import _kernels as K
-from sitl_sim.params import VehicleParams
-from sitl_sim.physics import Plant
+from companion.model.state import ZERO3, QuatWXYZ, Vec3
+from sitl_sim.plant import _kernels as K
+from sitl_sim.plant.params import VehicleParams
+from sitl_sim.plant.physics import Plant
 
 __all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "mix_normalised"]
 

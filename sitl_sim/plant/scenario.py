@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.state import Vec3
-from sitl_sim.params import read_yaml_file
+from companion.model.state import Vec3
+from sitl_sim.plant.params import read_yaml_file
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 _KEYS = ("name", "uav_pos_enu_m", "load_pos_enu_m", "uav_yaw_rad", "home")
