@@ -23,6 +23,7 @@ import numpy as np
 from companion.algebra.quaternion import Quaternion
 from companion.control.factory import make_controller_set
 from companion.model.state import CargoParams, CargoState, Reference
+from companion.offline.simulate import cargo_state_from_plant
 
 N_STATES = 64
 NUMBER = 5
@@ -94,7 +95,7 @@ def _fly(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-u
     out = []
     for _ in range(round(duration_s / CONTROL_DT)):
         s = plant.state
-        cmd = ctl.update(s.as_cargo_state(), ref_fn(s.t_s))
+        cmd = ctl.update(cargo_state_from_plant(s), ref_fn(s.t_s))
         if il is None:
             plant.step_wrench(cmd.thrust_n, cmd.torque_flu_nm, round(CONTROL_DT / plant.dt_s))
         else:

@@ -37,6 +37,7 @@ from companion.control.gains import (
 )
 from companion.model.cargo import cable_state, swing_angle_rad, taut_accelerations
 from companion.model.state import CargoParams, CargoState, Reference
+from companion.offline.simulate import cargo_state_from_plant
 
 PARAMS = CargoParams()
 E3 = np.array([0.0, 0.0, 1.0])
@@ -382,7 +383,7 @@ def _fly(controller, plant, ref_fn, duration_s: float, path: str):  # type: igno
     out = []
     for _ in range(round(duration_s / CONTROL_DT)):
         s = plant.state
-        cmd = controller.update(s.as_cargo_state(), ref_fn(s.t_s))
+        cmd = controller.update(cargo_state_from_plant(s), ref_fn(s.t_s))
         if il is None:
             plant.step_wrench(cmd.thrust_n, cmd.torque_flu_nm, round(CONTROL_DT / plant.dt_s))
         else:

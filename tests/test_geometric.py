@@ -28,6 +28,7 @@ from companion.control.geometric import (
 )
 from companion.flight.trajectories import Hold, make_trajectory
 from companion.model.state import CargoParams, CargoState, Reference
+from companion.offline.simulate import cargo_state_from_plant
 
 P = CargoParams()
 GAINS = default_gains("geometric", P)
@@ -304,7 +305,7 @@ class OnPlant:
             self.always_taut &= self.plant.state.cable_taut
 
     def state(self) -> CargoState:
-        return self.plant.state.as_cargo_state()
+        return cargo_state_from_plant(self.plant.state)
 
 
 def test_on_plant_hover_and_circle():

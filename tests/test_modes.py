@@ -34,6 +34,7 @@ from companion.flight.modes import (
 )
 from companion.mission.load import mission_from_text
 from companion.model.state import CargoState, Command, Reference
+from companion.offline.simulate import cargo_state_from_plant
 
 DT = 0.01
 L = 0.3
@@ -422,7 +423,7 @@ def test_too_heavy_load_on_the_plant_sets_down_and_lands():
     plant.set_state(uav_pos_enu_m=m.scenario.uav_pos_enu_m, load_pos_enu_m=m.scenario.load_pos_enu_m)
     max_load_z = 0.0
     while plant.t_s < 30.0:
-        s = plant.state.as_cargo_state()
+        s = cargo_state_from_plant(plant.state)
         st = mm.step(s)
         max_load_z = max(max_load_z, s.load_pos_enu_m[2])
         if st.done:
@@ -453,7 +454,7 @@ def test_cable_cut_in_track_on_the_plant_hovers_and_lands():
     plant.set_state(uav_pos_enu_m=m.scenario.uav_pos_enu_m, load_pos_enu_m=m.scenario.load_pos_enu_m)
     cut_at = None
     while plant.t_s < 40.0:
-        s = plant.state.as_cargo_state()
+        s = cargo_state_from_plant(plant.state)
         st = mm.step(s)
         if st.mode == TRACK and cut_at is None and s.t_s >= mm.transitions[-1].t_s + 2.0:
             plant.cut_cable()

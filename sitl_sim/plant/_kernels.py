@@ -25,7 +25,7 @@ N_X = 23
 _GROUND_TOL_M = 1e-9
 
 
-def _identity(*args, **kwargs):  # type: ignore[no-untyped-def]
+def _identity(*args, **kwargs):
     if len(args) == 1 and callable(args[0]) and not kwargs:
         return args[0]
     return lambda f: f
@@ -44,7 +44,7 @@ if not os.environ.get("SITL_SIM_NO_JIT"):
 
 
 @njit(cache=True, fastmath=False)
-def deriv(x, P, M, U, out):  # type: ignore[no-untyped-def]
+def deriv(x, P, M, U, out):
     """Write dx/dt into `out` for fixed modes M and held inputs U; return (tension, load normal force)."""
     px, py, pz = x[0], x[1], x[2]
     vx, vy, vz = x[3], x[4], x[5]
@@ -187,7 +187,7 @@ def deriv(x, P, M, U, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def rk4(x, h, P, M, U):  # type: ignore[no-untyped-def]
+def rk4(x, h, P, M, U):
     """One classic RK4 step of size h from x (returns a new array)."""
     n = x.shape[0]
     k1 = np.empty(n)
@@ -214,7 +214,7 @@ def rk4(x, h, P, M, U):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def mode_violation(x, P, M, U, t, nrm):  # type: ignore[no-untyped-def]
+def mode_violation(x, P, M, U, t, nrm):
     """Which mode is inconsistent at x (given the tension and normal force of deriv):
     0 none, 1 cable would push (→ slack), 2 load normal force < 0 (→ lift-off),
     3 friction exceeded (→ slip), 4 net upward force on a grounded UAV (→ take-off)."""
@@ -253,7 +253,7 @@ def mode_violation(x, P, M, U, t, nrm):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def any_event(x, P, M):  # type: ignore[no-untyped-def]
+def any_event(x, P, M):
     """True if any velocity-changing event has happened by state x (see Plant._event_fns)."""
     ln = P[2]
     if M[0] < 0.5 and M[6] < 0.5:
@@ -268,7 +268,7 @@ def any_event(x, P, M):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def project_taut(x, P, M):  # type: ignore[no-untyped-def]
+def project_taut(x, P, M):
     """Put x back on |T_v − T_l| = l, (v − v_l)·n = 0, moving the bodies along the cable in inverse
     proportion to their masses (a body held by the ground does not move); return the drift fixed."""
     ln = P[2]
@@ -300,7 +300,7 @@ def project_taut(x, P, M):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def after_step(x, P, M):  # type: ignore[no-untyped-def]
+def after_step(x, P, M):
     """Renormalise the quaternion, pin grounded bodies to z = 0, project the taut constraint;
     return the constraint drift before projection (0 when slack)."""
     qn = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
@@ -317,7 +317,7 @@ def after_step(x, P, M):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def fast_step(x, h, P, M, U, scratch):  # type: ignore[no-untyped-def]
+def fast_step(x, h, P, M, U, scratch):
     """One step if nothing happens: returns (status, drift). status 0: x advanced in place;
     1: a mode is inconsistent at the start; 2: an event happens inside the step (x untouched)."""
     t, nrm = deriv(x, P, M, U, scratch)
@@ -333,7 +333,7 @@ def fast_step(x, h, P, M, U, scratch):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def fast_steps(x, h, P, M, U, n, D, use_d):  # type: ignore[no-untyped-def]
+def fast_steps(x, h, P, M, U, n, D, use_d):
     """Up to n fast steps; returns (steps done, status of the step that stopped, max drift).
     With use_d, step k first loads the disturbance row D[k] (force ENU, torque FLU, load force)
     into U[9:18]."""
@@ -359,7 +359,7 @@ def fast_steps(x, h, P, M, U, n, D, use_d):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _qmul(aw, ax, ay, az, bw, bx, by, bz):  # type: ignore[no-untyped-def]
+def _qmul(aw, ax, ay, az, bw, bx, by, bz):
     return (aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
@@ -367,7 +367,7 @@ def _qmul(aw, ax, ay, az, bw, bx, by, bz):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def attitude_rate_sp(qw, qx, qy, qz, dw, dx, dy, dz, kp_r, kp_p, kp_y, yaw_w):  # type: ignore[no-untyped-def]
+def attitude_rate_sp(qw, qx, qy, qz, dw, dx, dy, dz, kp_r, kp_p, kp_y, yaw_w):
     """PX4's quaternion attitude law (roll/pitch first, yaw weighted); kp_y is the compensated yaw gain."""
     # body z axes in the inertial frame
     ex = 2.0 * (qx * qz + qw * qy)
@@ -406,7 +406,7 @@ def attitude_rate_sp(qw, qx, qy, qz, dw, dx, dy, dz, kp_r, kp_p, kp_y, yaw_w):  
 
 
 @njit(cache=True)
-def mix(thrust_norm, r, p, y, out):  # type: ignore[no-untyped-def]
+def mix(thrust_norm, r, p, y, out):
     """PX4-like quad-X allocation, airmode off (see inner_loop.mix_normalised): a fitting demand
     unchanged; else thrust lowered (never raised), roll/pitch scaled together, yaw fitted last."""
     k = 0.7071067811865476
@@ -460,7 +460,7 @@ def mix(thrust_norm, r, p, y, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,  # type: ignore[no-untyped-def]
+def controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,
                     last):
     """One inner-loop update on the current plant state: rate setpoint (attitude law or given),
     rate PID, mixer; writes the rotor thrust commands into U[1:5] and
@@ -507,7 +507,7 @@ def controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta
 
 
 @njit(cache=True)
-def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,  # type: ignore[no-untyped-def]
+def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,
                 last, D, use_d):
     """Up to n steps of inner loop + fast physics step. Returns (steps done, status, max drift);
     when status != 0 the controller has run for the failing step and U holds its rotor commands

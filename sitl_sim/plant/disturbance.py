@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from companion.model.state import ZERO3, Vec3
+from sitl_sim.plant.types import ZERO3, Vec3
 
 __all__ = [
     "ZERO_SAMPLE",
@@ -91,7 +91,8 @@ class WhiteNoiseDisturbance:
     def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
         """n steps at once: the same draws as n calls of `sample` (the Generator fills in order)."""
         z = (self._rng or rng).standard_normal((n, 9))
-        return z * np.array([*self.force_std_n, *self.torque_std_nm, *self.load_force_std_n])
+        out: np.ndarray = z * np.array([*self.force_std_n, *self.torque_std_nm, *self.load_force_std_n])
+        return out
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
         z = (self._rng or rng).standard_normal(9).tolist()

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.model.state import ZERO3, Vec3
+from sitl_sim.plant.types import ZERO3, Vec3
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,7 +105,8 @@ class FaultInjector:
     def add_gust(self, t0_s: float, duration_s: float, peak_force_enu_n: Vec3) -> None:
         if duration_s <= 0:
             raise ValueError("gust duration must be > 0")
-        self.gusts.append(Gust(float(t0_s), float(duration_s), tuple(map(float, peak_force_enu_n))))  # type: ignore[arg-type]
+        fx, fy, fz = peak_force_enu_n
+        self.gusts.append(Gust(float(t0_s), float(duration_s), (float(fx), float(fy), float(fz))))
         if self.on_gusts is not None:
             self.on_gusts()
 

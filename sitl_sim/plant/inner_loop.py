@@ -22,10 +22,10 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from companion.model.state import ZERO3, QuatWXYZ, Vec3
 from sitl_sim.plant import _kernels as K
 from sitl_sim.plant.params import VehicleParams
 from sitl_sim.plant.physics import Plant
+from sitl_sim.plant.types import ZERO3, QuatWXYZ, Vec3
 
 __all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "mix_normalised"]
 
@@ -184,7 +184,7 @@ class InnerLoopSim:
 
     @property
     def _int(self) -> list[float]:
-        return self._S[0:3].tolist()
+        return [float(v) for v in self._S[0:3]]
 
     @property
     def last_rate_sp_flu_rad_s(self) -> Vec3:
@@ -223,20 +223,14 @@ class InnerLoopSim:
         self._run(False, self._qd, self._sp, float(thrust_norm), self._n_steps(duration_s))
 
     def _run(self, use_att: bool, qd: np.ndarray, sp: np.ndarray, thr: float, n: int) -> None:
-        plant = self._plant
-        h = plant.dt_s
-        tmax = plant.params.max_thrust_per_rotor_n
-        for m, D, use_d in plant._chunks(n):
-            j = 0
-            while j < m:
-                done, status, drift = K.inner_steps(plant._x, h, plant._P, plant._M, plant._U, m - j,
-                                                    use_att, qd, sp, thr, self._G, self._S, tmax, plant._eta,
-                                                    self._last, D[j:], use_d)
-                plant._t += done * h
-                j += done
-                if drift > plant.max_constraint_drift_m:
-                    plant.max_constraint_drift_m = float(drift)
-                if status != 0:
-                    # the controller already ran for this step; U holds its commands and disturbance
-                    plant._slow_step()
-                    j += 1
+        tmax = self._plant.params.max_thrust_per_rotor_n
+        G, S, last = self._G, self._S, self._last
+
+        def kernel(x: np.ndarray, h: float, P: np.ndarray, M: np.ndarray, U: np.ndarray, eta: np.ndarray,
+                   m: int, D: np.ndarray, use_d: bool) -> tuple[int, int, float]:
+            # the controller runs inside the kernel, so a step it stops at has its inputs in U already
+            done, status, drift = K.inner_steps(x, h, P, M, U, m, use_att, qd, sp, thr, G, S, tmax, eta,
+                                                last, D, use_d)
+            return int(done), int(status), float(drift)
+
+        self._plant.advance_with_kernel(n, kernel, kernel_sets_inputs=True)

@@ -17,6 +17,8 @@ from typing import Any
 
 import yaml
 
+from companion.errors import CargoDqError
+
 __all__ = [
     "DEFAULT_VEHICLE_PATH",
     "ParamsError",
@@ -32,16 +34,12 @@ DEFAULT_VEHICLE_PATH: Path = (Path(__file__).resolve().parents[2] / "config" / "
 ROTOR_LAYOUTS = ("x",)
 
 
-class ParamsError(ValueError):
+class ParamsError(CargoDqError, ValueError):
     """A bad vehicle parameter. `str()` is `file:line: field: what is wrong` (line when known)."""
 
     def __init__(self, source: str, field: str, message: str, line: int | None = None) -> None:
         self.source = source
-        self.field = field
-        self.message = message
-        self.line = line
-        where = f"{source}:{line}" if line is not None else source
-        super().__init__(f"{where}: {field}: {message}")
+        super().__init__(message, file=source, line=line, field=field)
 
 
 @dataclass(frozen=True)

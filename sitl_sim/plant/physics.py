@@ -22,16 +22,16 @@ which a mode changes or an event happens falls back to the Python logic here.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from companion.model.state import IDENTITY_Q, ZERO3, CargoState, QuatWXYZ, Vec3
 from sitl_sim.plant import _kernels as K
 from sitl_sim.plant.disturbance import Disturbance, DisturbanceSample
 from sitl_sim.plant.params import VehicleParams
+from sitl_sim.plant.types import IDENTITY_Q, ZERO3, QuatWXYZ, Vec3
 
 __all__ = ["ROTOR_SPIN", "Plant", "PlantState", "rotor_positions_flu_m", "wrench_to_rotor_thrusts"]
 
@@ -53,7 +53,8 @@ _NO_D = np.zeros((1, 9))
 
 def rotor_positions_flu_m(params: VehicleParams) -> tuple[Vec3, Vec3, Vec3, Vec3]:
     s = params.arm_length_m / math.sqrt(2.0)
-    return tuple((sx * s, sy * s, 0.0) for sx, sy in _ROTOR_XY_SIGN)  # type: ignore[return-value]
+    (ax, ay), (bx, by), (cx, cy), (dx, dy) = _ROTOR_XY_SIGN
+    return ((ax * s, ay * s, 0.0), (bx * s, by * s, 0.0), (cx * s, cy * s, 0.0), (dx * s, dy * s, 0.0))
 
 
 def wrench_to_rotor_thrusts(params: VehicleParams, thrust_n: float, torque_flu_nm: Sequence[float]
@@ -88,9 +89,20 @@ class PlantState:
     uav_acc_enu_m_s2: Vec3 = ZERO3
     load_acc_enu_m_s2: Vec3 = ZERO3
 
-    def as_cargo_state(self) -> CargoState:
-        return CargoState(self.t_s, self.uav_pos_enu_m, self.uav_vel_enu_m_s, self.uav_quat_wxyz,
-                          self.uav_omega_flu_rad_s, self.load_pos_enu_m, self.load_vel_enu_m_s)
+
+# A stepping kernel: (x, dt_s, P, M, U, eta, n_max, disturbance rows, use_rows) -> (steps done,
+# status, constraint drift); it stops early (status != 0) at the first step needing the event logic.
+StepKernel = Callable[
+    [np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, bool],
+    tuple[int, int, float],
+]
+
+
+def _held_input_kernel(x: np.ndarray, h: float, P: np.ndarray, M: np.ndarray, U: np.ndarray,
+                       eta: np.ndarray, n: int, D: np.ndarray, use_d: bool) -> tuple[int, int, float]:
+    del eta  # the rotor inputs in U already include the motor efficiencies
+    done, status, drift = K.fast_steps(x, h, P, M, U, n, D, use_d)
+    return int(done), int(status), float(drift)
 
 
 class Plant:
@@ -334,6 +346,7 @@ class Plant:
         """Disturbance samples for the next n steps (rows: force ENU, torque FLU, load force ENU),
         drawn in step order at t_k = t + k·dt — the same draws as one `sample` call per step."""
         d = self.disturbance
+        assert d is not None  # only called when a disturbance is set (see _chunks)
         h = self.dt_s
         block = getattr(d, "sample_block", None)
         if block is not None:
@@ -341,11 +354,11 @@ class Plant:
         out = np.empty((n, 9))
         t0 = self._t
         for k in range(n):
-            smp: DisturbanceSample = d.sample(t0 + k * h, h, self.rng)  # type: ignore[union-attr]
+            smp: DisturbanceSample = d.sample(t0 + k * h, h, self.rng)
             out[k] = (*smp.force_enu_n, *smp.torque_flu_nm, *smp.load_force_enu_n)
         return out
 
-    def _chunks(self, n_steps: int):  # type: ignore[no-untyped-def]
+    def _chunks(self, n_steps: int) -> Iterator[tuple[int, np.ndarray, bool]]:
         """Split n_steps into (length, disturbance block, use_block) chunks of at most 1024 steps
         when a disturbance is set (one chunk and no block otherwise)."""
         left = int(n_steps)
@@ -361,17 +374,25 @@ class Plant:
 
     def _advance(self, n_steps: int) -> None:
         """n_steps physics steps with the held inputs: fast kernel while nothing happens."""
+        self.advance_with_kernel(n_steps, _held_input_kernel, kernel_sets_inputs=False)
+
+    def advance_with_kernel(self, n_steps: int, kernel: StepKernel, *, kernel_sets_inputs: bool) -> None:
+        """n_steps physics steps, run by `kernel` while no mode changes or event happens; a step the
+        kernel stops at (status != 0) is redone by the Python event logic here. With
+        `kernel_sets_inputs` the kernel has already written that step's inputs (controller output
+        and disturbance) into U; otherwise the step's disturbance row is copied in first."""
         h = self.dt_s
         for m, D, use_d in self._chunks(n_steps):
             j = 0
             while j < m:
-                done, status, drift = K.fast_steps(self._x, h, self._P, self._M, self._U, m - j, D[j:], use_d)
+                done, status, drift = kernel(self._x, h, self._P, self._M, self._U, self._eta, m - j,
+                                             D[j:], use_d)
                 self._t += done * h
                 j += done
                 if drift > self.max_constraint_drift_m:
                     self.max_constraint_drift_m = float(drift)
                 if status != 0:
-                    if use_d:
+                    if use_d and not kernel_sets_inputs:
                         self._U[9:18] = D[j]
                     self._slow_step()
                     j += 1

@@ -14,19 +14,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.model.state import Vec3
+from companion.errors import CargoDqError
 from sitl_sim.plant.params import read_yaml_file
+from sitl_sim.plant.types import Vec3
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 _KEYS = ("name", "uav_pos_enu_m", "load_pos_enu_m", "uav_yaw_rad", "home")
 _HOME_KEYS = ("lat_deg", "lon_deg", "alt_m")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(CargoDqError, ValueError):
+    """A bad scenario file or field. `str()` is `file:line: field: what is wrong` (line when known)."""
+
     def __init__(self, source: str, field: str, message: str, line: int | None = None) -> None:
-        where = f"{source}:{line}" if line is not None else source
-        super().__init__(f"{where}: {field}: {message}")
-        self.source, self.field, self.message, self.line = source, field, message, line
+        self.source = source
+        super().__init__(message, file=source, line=line, field=field)
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,7 +55,8 @@ def default_scenario(cable_length_m: float) -> Scenario:
 def _vec(value: Any, source: str, field: str, line: int | None) -> Vec3:
     if not isinstance(value, list | tuple) or len(value) != 3:
         raise ScenarioError(source, field, f"expected a list of 3 numbers, got {value!r}", line)
-    return tuple(_num(v, source, field, line) for v in value)  # type: ignore[return-value]
+    x, y, z = (_num(v, source, field, line) for v in value)
+    return (x, y, z)
 
 
 def _num(value: Any, source: str, field: str, line: int | None) -> float:
