@@ -18,9 +18,13 @@ import logging
 import math
 import signal
 import sys
-from typing import NoReturn
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 from sitl_sim import __version__
+
+if TYPE_CHECKING:  # for annotations only: the server is imported when a command runs
+    from sitl_sim.server import SitlConfig, SitlServer
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,8 +52,13 @@ def _non_negative(text: str) -> float:
     return x
 
 
-def _wrap(fn):  # type: ignore[no-untyped-def]
-    def parse(text: str):  # type: ignore[no-untyped-def]
+_T = TypeVar("_T")
+
+
+def _wrap(fn: Callable[[str], _T]) -> Callable[[str], _T]:
+    """An argparse `type=` that reports a ValueError as argparse's one-line usage error."""
+
+    def parse(text: str) -> _T:
         try:
             return fn(text)
         except ValueError as exc:
@@ -176,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def config_from_args(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def config_from_args(args: argparse.Namespace) -> SitlConfig:
     """Build a SitlConfig; raises ValueError subclasses with one-line messages on bad input."""
     from sitl_sim.plant.faults import FaultConfig
     from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, load_vehicle
@@ -222,7 +231,7 @@ def config_from_args(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     )
 
 
-async def _serve(sim, duration_s: float | None) -> int:  # type: ignore[no-untyped-def]
+async def _serve(sim: SitlServer, duration_s: float | None) -> int:
     from companion.link.transport import TransportError
 
     cfg = sim.config

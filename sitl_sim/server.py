@@ -15,31 +15,23 @@ import asyncio
 import heapq
 import logging
 import math
-import struct
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.algebra.frames import (
-    enu_to_ned,
-    flu_to_frd,
-    frd_to_flu,
-    ned_to_enu,
-    quat_enu_flu_to_ned_frd,
-    quat_ned_frd_to_enu_flu,
-)
 from companion.link.transport import Transport, TransportClosed, open_transport
-from companion.link.url import parse_url
-from sitl_sim.plant.faults import FaultConfig, FaultInjector, GustForce
+from sitl_sim.config import SitlConfig
+from sitl_sim.errors import SitlConfigError
+from sitl_sim.plant.faults import FaultInjector, GustForce
 from sitl_sim.plant.inner_loop import InnerLoopGains, InnerLoopSim
-from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, VehicleParams, load_vehicle
+from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, load_vehicle
 from sitl_sim.plant.physics import Plant, PlantState
-from sitl_sim.plant.scenario import Scenario, default_scenario
+from sitl_sim.plant.scenario import default_scenario
+from sitl_sim.px4.battery import Battery
 from sitl_sim.px4.commander import (
     ACCEPTED,
     DENIED,
@@ -59,179 +51,37 @@ from sitl_sim.px4.commander import (
     mode_from_px4,
     yaw_of,
 )
+from sitl_sim.wire.fastpack import Writer
+from sitl_sim.wire.messages import (
+    ATTITUDE,
+    ATTITUDE_QUATERNION,
+    AUTOPILOT_VERSION,
+    BATTERY_STATUS,
+    DEFAULT_RATES_HZ,
+    EXTENDED_SYS_STATE,
+    FORCE_MAGIC,
+    GLOBAL_POSITION_INT,
+    GPS_RAW_INT,
+    HEARTBEAT,
+    HIGHRES_IMU,
+    HOME_POSITION,
+    LOCAL_POSITION_NED,
+    LOCKSTEP_ALWAYS,
+    MAV_TYPE_GCS,
+    NAMED_VALUE_FLOAT,
+    ODOMETRY,
+    PING,
+    SYS_STATUS,
+    SYSTEM_TIME,
+    TIMESYNC,
+)
+from sitl_sim.wire.params import ParamTable, param_id
+from sitl_sim.wire.setpoints import Rejection, Setpoint, decode_attitude_target, decode_position_target
+from sitl_sim.wire.telemetry import Telemetry, time_ms
+
+__all__ = ["SitlConfig", "SitlServer"]  # SitlConfig lives in sitl_sim.config
 
 log = logging.getLogger(__name__)
-
-# message ids
-HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING, GPS_RAW_INT = 0, 1, 2, 4, 24
-ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
-HIGHRES_IMU, TIMESYNC, BATTERY_STATUS, AUTOPILOT_VERSION = 105, 111, 147, 148
-HOME_POSITION, MESSAGE_INTERVAL, EXTENDED_SYS_STATE, NAMED_VALUE_FLOAT, ODOMETRY = 242, 244, 245, 251, 331
-
-DEFAULT_RATES_HZ: dict[int, float] = {
-    HEARTBEAT: 1.0,
-    SYS_STATUS: 2.0,
-    SYSTEM_TIME: 1.0,
-    ATTITUDE: 20.0,
-    ATTITUDE_QUATERNION: 50.0,
-    LOCAL_POSITION_NED: 30.0,
-    GLOBAL_POSITION_INT: 10.0,
-    GPS_RAW_INT: 5.0,
-    HIGHRES_IMU: 50.0,
-    BATTERY_STATUS: 1.0,
-    EXTENDED_SYS_STATE: 5.0,
-    ODOMETRY: 30.0,
-    NAMED_VALUE_FLOAT: 10.0,
-    HOME_POSITION: 0.0,
-}
-LOCKSTEP_ALWAYS = (ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY)
-MAV_TYPE_GCS = 6
-FORCE_MAGIC = 21196
-EARTH_RADIUS_M = 6378137.0
-MAG_NED_GAUSS = (0.21, 0.015, 0.43)
-PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # "1.15.0 official", as PX4 encodes it
-NAN = float("nan")
-
-
-@dataclass(frozen=True)
-class SitlConfig:
-    """Everything the simulator needs; docs/sitl.md lists the fields and their defaults."""
-
-    connect: str = "udpout://127.0.0.1:14540"
-    vehicle: VehicleParams | None = None
-    scenario: Scenario | None = None
-    speed: float = 1.0
-    lockstep: bool = False
-    lockstep_rate_hz: float = 100.0
-    lockstep_timeout_s: float = 1.0
-    seed: int = 0
-    tick_hz: float = 250.0
-    physics_dt_s: float = 0.001
-    sysid: int = 1
-    compid: int = 1
-    load_compid: int = 197
-    load_rate_hz: float = 50.0
-    load_noise_m: float = 0.0
-    load_latency_s: float = 0.0
-    faults: FaultConfig = field(default_factory=FaultConfig)
-    params: Mapping[str, float] = field(default_factory=dict)
-    battery_capacity_mah: float = 5000.0
-    statustext_gcs_only: bool = True  # PX4 sends STATUSTEXT only after a GCS-type HEARTBEAT
-
-    def __post_init__(self) -> None:
-        parse_url(self.connect)
-        if not (self.speed > 0 and math.isfinite(self.speed)):
-            raise ValueError(f"speed: must be a positive number, got {self.speed!r}")
-        if self.lockstep:
-            if not self.lockstep_rate_hz > 0:
-                raise ValueError("lockstep_rate_hz: must be > 0")
-            p_ms = 1000.0 / self.lockstep_rate_hz
-            if abs(p_ms - round(p_ms)) > 1e-9 or round(p_ms) < 1:
-                raise ValueError(
-                    f"lockstep_rate_hz: {self.lockstep_rate_hz:g} Hz is not a whole number of "
-                    "milliseconds per period (use 1000, 500, 250, 200, 125, 100, 50, ...)"
-                )
-            if not self.lockstep_timeout_s > 0:
-                raise ValueError("lockstep_timeout_s: must be > 0")
-        if not 1 <= self.tick_hz <= 2000:
-            raise ValueError("tick_hz: must be in 1..2000")
-        if not 1 <= self.load_compid <= 255 or self.load_compid == self.compid:
-            raise ValueError(
-                f"load_compid: {self.load_compid} must be 1..255 and differ from the autopilot's"
-            )
-        if self.load_rate_hz < 0 or self.load_noise_m < 0 or self.load_latency_s < 0:
-            raise ValueError("load_rate_hz, load_noise_m, load_latency_s: must be >= 0")
-
-
-@dataclass(slots=True)
-class _Setpoint:
-    kind: str  # "att", "rates" or "pos"
-    quat_enu_flu: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
-    thrust_norm: float = 0.0
-    rates_flu: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    use_att: bool = True
-    pos_enu: tuple[float, float, float] | None = None
-    vel_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    acc_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_enu: float | None = None
-    yaw_rate: float | None = None
-
-
-class _Writer:
-    """File-like sink for pymavlink: each packed message goes to the server's output path."""
-
-    def __init__(self, out: Callable[[bytes], None]) -> None:
-        self.write = out
-
-
-_HDR2 = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-try:  # the same CRC pymavlink uses when fastcrc is installed (a dependency)
-    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
-except ImportError:  # pragma: no cover - fall back on pymavlink's own CRC
-    _mcrf4xx = None
-
-
-class _FastPack:
-    """Encode one numeric message type exactly as ``mav.send(mav.<msg>_encode(...))`` would (MAVLink
-    2, unsigned, same sequence counter), without building a pymavlink message object: the
-    telemetry burst is the simulator's hottest path. Arguments in the declaration order of
-    pymavlink's ``*_encode``; ``tests/test_sitl_units.py`` checks the bytes against pymavlink."""
-
-    __slots__ = ("_cls", "_extra", "_id_hi", "_id_lo", "_plan", "_st", "mav")
-
-    def __init__(self, mav: Any, cls: Any) -> None:
-        if "s" in cls.unpacker.format or "c" in cls.unpacker.format:
-            raise ValueError(f"{cls.msgname}: char fields are not supported by the fast packer")
-        self.mav = mav
-        self._cls = cls
-        self._st = cls.unpacker
-        self._plan = tuple(
-            (cls.fieldnames.index(name), cls.array_lengths[i] > 0)
-            for i, name in enumerate(cls.ordered_fieldnames)
-        )
-        self._id_lo, self._id_hi = cls.id & 0xFFFF, cls.id >> 16
-        self._extra = bytes([cls.crc_extra])
-
-    def send(self, *args: Any) -> None:
-        mav = self.mav
-        if mav.signing.sign_outgoing or _mcrf4xx is None:  # pragma: no cover - not used here
-            mav.send(self._cls(*args))
-            return
-        flat: list[Any] = []
-        for i, is_array in self._plan:
-            if is_array:
-                flat.extend(args[i])
-            else:
-                flat.append(args[i])
-        payload = self._st.pack(*flat)
-        # MAVLink 2 strips trailing zero bytes from the payload (at least one byte stays)
-        body = payload.rstrip(b"\0") or payload[:1]
-        seq = mav.seq
-        hdr = _HDR2.pack(253, len(body), 0, 0, seq, mav.srcSystem, mav.srcComponent, self._id_lo, self._id_hi)
-        crc = _mcrf4xx(self._extra, _mcrf4xx(body, _mcrf4xx(hdr[1:])))
-        buf = hdr + body + _CRC.pack(crc)
-        mav.seq = (seq + 1) % 256
-        mav.total_packets_sent += 1
-        mav.total_bytes_sent += len(buf)
-        mav.file.write(buf)
-
-
-def _rot(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Rotate v by unit quaternion q (w-first): q v q*."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
-
-
-def _rot_inv(
-    q: tuple[float, float, float, float], v: tuple[float, float, float]
-) -> tuple[float, float, float]:
-    return _rot((q[0], -q[1], -q[2], -q[3]), v)
-
 
 def _finite(*vals: float) -> bool:
     return all(math.isfinite(v) for v in vals)
@@ -273,15 +123,9 @@ class SitlServer:
         )
         self.param_specs["SIM_ATT_RATE_FF"] = ParamSpec(0, 0, 1, is_int=True)
         self.param_specs["SIM_LOAD_COMPID"] = ParamSpec(cfg.load_compid, 1, 255, is_int=True, read_only=True)
-        self.params: dict[str, float] = {k: float(s.default) for k, s in self.param_specs.items()}
-        for k, v in cfg.params.items():
-            if k not in self.param_specs:
-                raise ValueError(f"params: unknown parameter {k!r}")
-            spec = self.param_specs[k]
-            if spec.read_only or not (math.isfinite(float(v)) and spec.lo <= float(v) <= spec.hi):
-                raise ValueError(f"params: {k} = {v!r} is read-only or out of range {spec.lo:g}..{spec.hi:g}")
-            self.params[k] = float(v)
-        self._param_names = sorted(self.params)
+        self.param_table = ParamTable(self.param_specs, cfg.params)
+        self.params: dict[str, float] = self.param_table.values
+        self._param_names = self.param_table.names
         self.inner = InnerLoopSim(self.plant, self._gains_from_params())
         self.commander = Commander(self.params)
         self.posctl = PositionController(self.vehicle.g_m_s2, self.params)
@@ -294,19 +138,11 @@ class SitlServer:
         self.overruns = 0
         self._epoch_us = 1_800_000_000_000_000 if cfg.lockstep else int(time.time() * 1e6)
         # MAVLink
-        self._mav = mavlink.MAVLink(_Writer(self._out), srcSystem=cfg.sysid, srcComponent=cfg.compid)
-        self._mav_load = mavlink.MAVLink(
-            _Writer(self._out), srcSystem=cfg.sysid, srcComponent=cfg.load_compid
+        self._mav = mavlink.MAVLink(Writer(self._out), srcSystem=cfg.sysid, srcComponent=cfg.compid)
+        self._mav_load = mavlink.MAVLink(Writer(self._out), srcSystem=cfg.sysid, srcComponent=cfg.load_compid)
+        self.telemetry = Telemetry(
+            self._mav, self._mav_load, self.scenario, self.vehicle.g_m_s2, self._epoch_us
         )
-        fp = _FastPack
-        self._fp_system_time = fp(self._mav, mavlink.MAVLink_system_time_message)
-        self._fp_attitude_quaternion = fp(self._mav, mavlink.MAVLink_attitude_quaternion_message)
-        self._fp_attitude = fp(self._mav, mavlink.MAVLink_attitude_message)
-        self._fp_local_position_ned = fp(self._mav, mavlink.MAVLink_local_position_ned_message)
-        self._fp_global_position_int = fp(self._mav, mavlink.MAVLink_global_position_int_message)
-        self._fp_highres_imu = fp(self._mav, mavlink.MAVLink_highres_imu_message)
-        self._fp_odometry = fp(self._mav, mavlink.MAVLink_odometry_message)
-        self._fp_load_odometry = fp(self._mav_load, mavlink.MAVLink_odometry_message)
         self._parser = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
         self._parser.robust_parsing = True
         self._pending: deque[Any] = deque()
@@ -327,7 +163,7 @@ class SitlServer:
         self.rx_bad = 0
         self.tx_messages = 0
         # vehicle shell state
-        self._sp: _Setpoint | None = None
+        self._sp: Setpoint | None = None
         self._last_thrust_norm = 0.0
         self._mode_seen = self.commander.mode
         self._hold_pos: tuple[float, float, float] | None = None
@@ -335,8 +171,7 @@ class SitlServer:
         self.home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._hold_yaw = 0.0
         self._takeoff_z = 0.0
-        self._consumed_mah = 0.0
-        self._current_a = 0.0
+        self.battery = Battery(cfg.battery_capacity_mah)
         self._load_hist: deque[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = deque()
         self._state: PlantState = self.plant.state
         self._waiters: list[tuple[Callable[[SitlServer], bool], asyncio.Future[None]]] = []
@@ -375,7 +210,8 @@ class SitlServer:
         addr = getattr(t, "local_address", None)
         if addr is None:
             raise AttributeError("this transport has no local address")
-        return addr
+        host, port = addr
+        return str(host), int(port)
 
     async def __aenter__(self) -> SitlServer:
         await self.start()
@@ -442,7 +278,7 @@ class SitlServer:
             try:
                 mode = Mode[mode.strip().upper()]
             except KeyError:
-                raise ValueError(
+                raise SitlConfigError(
                     f"mode: unknown flight mode {mode!r} (one of {', '.join(m.name for m in Mode)})"
                 ) from None
         d = self.commander.request_mode(self.t_s, mode)
@@ -487,10 +323,12 @@ class SitlServer:
     async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
         # the clock starts with the first message from a client; until then the HEARTBEAT is
         # repeated every wall second (same sequence number, so runs stay byte-identical)
+        tr = self.transport
+        assert tr is not None  # start() opened it
         while not self._stopping and not self._pending:
             try:
                 async with asyncio.timeout(1.0):
-                    data = await self.transport.recv()  # type: ignore[union-attr]
+                    data = await tr.recv()
             except TimeoutError:
                 seq = self._mav.seq
                 self._mav.seq = (seq - 1) % 256
@@ -501,7 +339,7 @@ class SitlServer:
             self._parse(data)
         wall_per_tick = self.tick_s
         while not self._stopping:
-            stamp = self._ms(self.t_s)
+            stamp = time_ms(self.t_s)
             self._emit_telemetry(lockstep=True)
             self._flush_tx()
             deadline = loop.time() + (wall_per_tick if self.free_running else self.lockstep_timeout_s)
@@ -562,11 +400,11 @@ class SitlServer:
         self._control(h)
         self._k += 1
         self._state = s = self.plant.state
-        self._battery(h, s)
+        self.battery.step(h, s.rotor_thrust_n)
         t = self.t_s
         landed = s.uav_on_ground
         in_air = (not s.uav_on_ground) and s.uav_pos_enu_m[2] > 0.05
-        self._apply(self.commander.update(t, landed=landed, in_air=in_air, battery_ok=self._battery_ok()))
+        self._apply(self.commander.update(t, landed=landed, in_air=in_air, battery_ok=self.battery.ok))
         self._check_mode_entry()
         if (
             self.commander.mode is Mode.TAKEOFF
@@ -606,9 +444,8 @@ class SitlServer:
         hover = self.params["MPC_THR_HOVER"]
         if self._last_thrust_norm > 0:
             # bumpless: start the vertical integrator at the thrust being flown now
-            self.posctl._int[2] = max(
-                -5.0, min(5.0, self._last_thrust_norm / hover * self.vehicle.g_m_s2 - self.vehicle.g_m_s2)
-            )
+            g = self.vehicle.g_m_s2
+            self.posctl.preset_vertical(self._last_thrust_norm / hover * g - g)
         if mode is Mode.TAKEOFF:
             self._takeoff_z = s.uav_pos_enu_m[2] + self.params["MIS_TAKEOFF_ALT"]
 
@@ -680,19 +517,6 @@ class SitlServer:
     def _gains_from_params(self) -> InnerLoopGains:
         return InnerLoopGains.from_params({k: v for k, v in self.params.items() if k in self._gain_names})
 
-    def _battery(self, h: float, s: PlantState) -> None:
-        self._current_a = 0.3 + 1.2 * sum(s.rotor_thrust_n)
-        self._consumed_mah += self._current_a * h / 3.6
-
-    def _battery_remaining(self) -> float:
-        return max(0.0, 1.0 - self._consumed_mah / self.config.battery_capacity_mah)
-
-    def _battery_ok(self) -> bool:
-        return self._battery_remaining() > 0.15
-
-    def _battery_voltage(self) -> float:
-        return 3.0 * (3.5 + 0.7 * self._battery_remaining()) - 0.01 * self._current_a
-
     def _landed_state(self, s: PlantState) -> int:
         if s.uav_on_ground:
             return LANDED_ON_GROUND
@@ -710,8 +534,9 @@ class SitlServer:
     # ======================================================================================
     def _drain_transport(self) -> None:
         tr = self.transport
+        assert tr is not None  # start() opened it
         for _ in range(20000):
-            data = tr.recv_nowait()  # type: ignore[union-attr]
+            data = tr.recv_nowait()
             if data is None:
                 return
             self._parse(data)
@@ -841,90 +666,24 @@ class SitlServer:
         if not self._targets_us(m):
             return False
         release = self._releases(m)
-        tm = m.type_mask
-        use_rates = (tm & 0b111) == 0
-        use_thrust = not tm & 64
-        use_att = not tm & 128
-        vals: list[float] = []
-        if use_att:
-            vals += list(m.q)
-        if use_rates:
-            vals += [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate]
-        if use_thrust:
-            vals.append(m.thrust)
-        if not _finite(*vals):
-            self._reject("nan", "Offboard: setpoint with NaN/Inf rejected")
-            return release
-        if not use_att and not use_rates:
-            self._reject("mask", "Offboard: attitude target ignores both attitude and rates")
-            return release
         prev = self._sp
-        sp = _Setpoint(kind="att" if use_att else "rates", use_att=use_att)
-        if use_att:
-            qn = math.sqrt(sum(v * v for v in m.q))
-            if not 0.5 < qn < 1.5:
-                self._reject("quat", f"Offboard: invalid attitude quaternion (norm {qn:.3g})")
-                return release
-            sp.quat_enu_flu = quat_ned_frd_to_enu_flu(tuple(v / qn for v in m.q))
-        if use_rates and (not use_att or self.params["SIM_ATT_RATE_FF"] >= 1):
-            # as PX4 (1.14+): with a quaternion the body rates are ignored (no feed-forward),
-            # unless SIM_ATT_RATE_FF = 1 (not PX4: the rates become the inner loop's feed-forward)
-            sp.rates_flu = frd_to_flu((m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate))
-        if use_thrust:
-            thr = float(m.thrust)
-            if thr < 0.0 or thr > 1.0:
-                self._reject("thrust", f"Offboard: thrust {thr:.3g} clamped to [0, 1]")
-                thr = min(1.0, max(0.0, thr))
-            sp.thrust_norm = thr
-        else:
-            sp.thrust_norm = (
-                prev.thrust_norm if prev is not None and prev.kind != "pos" else self._last_thrust_norm
-            )
-        self._sp = sp
-        self.commander.on_setpoint(self.t_s)
+        held = prev.thrust_norm if prev is not None and prev.kind != "pos" else self._last_thrust_norm
+        sp, warnings = decode_attitude_target(m, self.params["SIM_ATT_RATE_FF"] >= 1, held)
+        for w in warnings:
+            self._reject(w.key, w.text)
+        if sp is not None:
+            self._sp = sp
+            self.commander.on_setpoint(self.t_s)
         return release
 
     def _on_set_position_target(self, m: Any) -> bool:
         if not self._targets_us(m):
             return False
         release = self._releases(m)
-        if m.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            self._reject("frame", f"Offboard: frame {m.coordinate_frame} not supported (use LOCAL_NED)")
+        sp = decode_position_target(m)
+        if isinstance(sp, Rejection):
+            self._reject(sp.key, sp.text)
             return release
-        tm = m.type_mask
-        use_pos = (tm & 0b111) == 0
-        use_vel = (tm & 0b111000) == 0
-        use_acc = (tm & 0b111000000) == 0
-        use_yaw = not tm & 1024
-        use_yaw_rate = not tm & 2048
-        vals: list[float] = []
-        if use_pos:
-            vals += [m.x, m.y, m.z]
-        if use_vel:
-            vals += [m.vx, m.vy, m.vz]
-        if use_acc:
-            vals += [m.afx, m.afy, m.afz]
-        if use_yaw:
-            vals.append(m.yaw)
-        if use_yaw_rate:
-            vals.append(m.yaw_rate)
-        if not _finite(*vals):
-            self._reject("nan", "Offboard: setpoint with NaN/Inf rejected")
-            return release
-        if not (use_pos or use_vel):
-            self._reject("mask", "Offboard: position target without position or velocity")
-            return release
-        sp = _Setpoint(kind="pos")
-        if use_pos:
-            sp.pos_enu = ned_to_enu((m.x, m.y, m.z))
-        if use_vel:
-            sp.vel_enu = ned_to_enu((m.vx, m.vy, m.vz))
-        if use_acc:
-            sp.acc_enu = ned_to_enu((m.afx, m.afy, m.afz))
-        if use_yaw:
-            sp.yaw_enu = math.remainder(0.5 * math.pi - m.yaw, 2.0 * math.pi)
-        if use_yaw_rate:
-            sp.yaw_rate = -float(m.yaw_rate)
         if self._sp is None or self._sp.kind != "pos":
             self.posctl.reset()
         self._sp = sp
@@ -975,7 +734,7 @@ class SitlServer:
                 p[0] == 1.0,
                 force,
                 landed=s.uav_on_ground or s.uav_pos_enu_m[2] < 0.05,
-                battery_ok=self._battery_ok(),
+                battery_ok=self.battery.ok,
             )
             self._apply(d, m, cmd)
             if self.armed and not was_armed:
@@ -1045,57 +804,32 @@ class SitlServer:
         return True
 
     # -- params ---------------------------------------------------------------------------
-    def _param_wire(self, name: str) -> tuple[float, int]:
-        v = self.params[name]
-        if self.param_specs[name].is_int:
-            return struct.unpack("<f", struct.pack("<i", int(v)))[0], mavlink.MAV_PARAM_TYPE_INT32
-        return float(v), mavlink.MAV_PARAM_TYPE_REAL32
-
     def _send_param(self, index: int) -> None:
         name = self._param_names[index]
-        value, ptype = self._param_wire(name)
+        value, ptype = self.param_table.wire(name)
         self._mav.send(
             self._mav.param_value_encode(name.encode(), value, ptype, len(self._param_names), index)
         )
-
-    @staticmethod
-    def _pid(m: Any) -> str:
-        pid = m.param_id
-        if isinstance(pid, bytes):
-            pid = pid.decode("ascii", "replace")
-        return str(pid).split("\x00", 1)[0]
 
     def _on_param_read(self, m: Any) -> None:
         if m.param_index >= 0:
             if m.param_index < len(self._param_names):
                 self._send_param(m.param_index)
             return
-        name = self._pid(m)
+        name = param_id(m)
         if name in self.params:
             self._send_param(self._param_names.index(name))
 
     def _on_param_set(self, m: Any) -> None:
-        name = self._pid(m)
+        name = param_id(m)
         spec = self.param_specs.get(name)
         if spec is None:
             self._reject(f"param:{name}", f"Parameter {name[:16]} not found")
             return
         idx = self._param_names.index(name)
-        if spec.is_int and m.param_type in (
-            mavlink.MAV_PARAM_TYPE_INT32,
-            mavlink.MAV_PARAM_TYPE_UINT32,
-            mavlink.MAV_PARAM_TYPE_INT8,
-            mavlink.MAV_PARAM_TYPE_INT16,
-            mavlink.MAV_PARAM_TYPE_UINT8,
-            mavlink.MAV_PARAM_TYPE_UINT16,
-        ):
-            value = float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
-        else:
-            value = float(m.param_value)
-            if spec.is_int and math.isfinite(value):
-                value = float(round(value))
-        if spec.read_only or not math.isfinite(value) or not spec.lo <= value <= spec.hi:
-            why = "read-only" if spec.read_only else f"{value:g} out of range {spec.lo:g}..{spec.hi:g}"
+        value = self.param_table.decode_set(spec, m.param_value, m.param_type)
+        why = self.param_table.refusal(spec, value)
+        if why is not None:
             self._reject(f"param:{name}", f"Parameter {name}: {why}")
             self._send_param(idx)
             return
@@ -1161,10 +895,6 @@ class SitlServer:
         for seq, chunk in enumerate(chunks):
             self._mav.send(self._mav.statustext_encode(severity, chunk, self._text_id, seq))
 
-    @staticmethod
-    def _ms(t: float) -> int:
-        return round(t * 1000.0)
-
     def _emit_telemetry(self, lockstep: bool) -> None:
         t = self.t_s
         eps = 1e-9
@@ -1206,239 +936,35 @@ class SitlServer:
         return True
 
     def _encoders(self) -> dict[int, Callable[[], None]]:
+        tm = self.telemetry
         return {
             HEARTBEAT: self._send_heartbeat,
-            SYS_STATUS: self._send_sys_status,
-            SYSTEM_TIME: self._send_system_time,
-            ATTITUDE: self._send_attitude,
-            ATTITUDE_QUATERNION: self._send_attitude_quaternion,
-            LOCAL_POSITION_NED: self._send_local_position,
-            GLOBAL_POSITION_INT: self._send_global_position,
-            GPS_RAW_INT: self._send_gps_raw,
-            HIGHRES_IMU: self._send_highres_imu,
-            BATTERY_STATUS: self._send_battery,
-            EXTENDED_SYS_STATE: self._send_extended_sys_state,
-            ODOMETRY: self._send_odometry,
-            NAMED_VALUE_FLOAT: self._send_cable,
+            SYS_STATUS: lambda: tm.sys_status(self.battery),
+            SYSTEM_TIME: lambda: tm.system_time(self.t_s),
+            ATTITUDE: lambda: tm.attitude(self.t_s, self._state),
+            ATTITUDE_QUATERNION: lambda: tm.attitude_quaternion(self.t_s, self._state),
+            LOCAL_POSITION_NED: lambda: tm.local_position(self.t_s, self._state),
+            GLOBAL_POSITION_INT: lambda: tm.global_position(self.t_s, self._state, self.home_enu_m),
+            GPS_RAW_INT: lambda: tm.gps_raw(self.t_s, self._state),
+            HIGHRES_IMU: lambda: tm.highres_imu(self.t_s, self._state),
+            BATTERY_STATUS: lambda: tm.battery(self.battery),
+            EXTENDED_SYS_STATE: lambda: tm.extended_sys_state(self.landed_state),
+            ODOMETRY: lambda: tm.odometry(self.t_s, self._state),
+            NAMED_VALUE_FLOAT: lambda: tm.cable(self.t_s, self._state),
             HOME_POSITION: self._send_home,
             AUTOPILOT_VERSION: self._send_autopilot_version,
         }
 
-    # -- encoders (ENU/FLU → NED/FRD here and only here) ---------------------------------
+    # -- telemetry: the encoders are in sitl_sim.wire.telemetry ---------------------------
     def _send_heartbeat(self) -> None:
         c = self.commander
-        base = 29 | (128 if c.armed else 0)
-        if c.armed:
-            status = mavlink.MAV_STATE_CRITICAL if c.failsafe_t is not None else mavlink.MAV_STATE_ACTIVE
-        else:
-            status = mavlink.MAV_STATE_STANDBY
-        self._mav.send(
-            self._mav.heartbeat_encode(
-                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, c.mode.custom_mode, status, 3
-            )
-        )
-
-    def _sensor_bits(self) -> tuple[int, int]:
-        present = (
-            1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | (1 << 21) | (1 << 25) | (1 << 28)
-        )
-        health = present
-        if not self._battery_ok():
-            health &= ~((1 << 25) | (1 << 28))
-        return present, health
-
-    def _send_sys_status(self) -> None:
-        present, health = self._sensor_bits()
-        self._mav.send(
-            self._mav.sys_status_encode(
-                present,
-                present,
-                health,
-                250,
-                int(self._battery_voltage() * 1000),
-                int(self._current_a * 100),
-                int(self._battery_remaining() * 100),
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
-        )
-
-    def _send_system_time(self) -> None:
-        t = self.t_s
-        self._fp_system_time.send(self._epoch_us + round(t * 1e6), self._ms(t))
-
-    def _ned_attitude(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
-        s = self._state
-        return quat_enu_flu_to_ned_frd(s.uav_quat_wxyz), flu_to_frd(s.uav_omega_flu_rad_s)
-
-    def _send_attitude_quaternion(self) -> None:
-        q, w = self._ned_attitude()
-        self._fp_attitude_quaternion.send(
-            self._ms(self.t_s), q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0)
-        )
-
-    def _send_attitude(self) -> None:
-        (qw, qx, qy, qz), w = self._ned_attitude()
-        roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        self._fp_attitude.send(self._ms(self.t_s), roll, pitch, yaw, w[0], w[1], w[2])
-
-    def _send_local_position(self) -> None:
-        s = self._state
-        p, v = enu_to_ned(s.uav_pos_enu_m), enu_to_ned(s.uav_vel_enu_m_s)
-        self._fp_local_position_ned.send(self._ms(self.t_s), p[0], p[1], p[2], v[0], v[1], v[2])
-
-    def _latlon(self, pos_enu: tuple[float, float, float]) -> tuple[int, int, int]:
-        sc = self.scenario
-        lat = sc.home_lat_deg + math.degrees(pos_enu[1] / EARTH_RADIUS_M)
-        lon = sc.home_lon_deg + math.degrees(
-            pos_enu[0] / (EARTH_RADIUS_M * math.cos(math.radians(sc.home_lat_deg)))
-        )
-        return round(lat * 1e7), round(lon * 1e7), round((sc.home_alt_m + pos_enu[2]) * 1000)
-
-    def _send_global_position(self) -> None:
-        s = self._state
-        lat, lon, alt = self._latlon(s.uav_pos_enu_m)
-        v = enu_to_ned(s.uav_vel_enu_m_s)
-        yaw_ned = math.pi / 2 - yaw_of(s.uav_quat_wxyz)
-        hdg = round(math.degrees(yaw_ned) * 100) % 36000
-        self._fp_global_position_int.send(
-            self._ms(self.t_s),
-            lat,
-            lon,
-            alt,
-            round((s.uav_pos_enu_m[2] - self.home_enu_m[2]) * 1000),  # above home, as PX4
-            round(v[0] * 100),
-            round(v[1] * 100),
-            round(v[2] * 100),
-            hdg,
-        )
-
-    def _send_gps_raw(self) -> None:
-        """A healthy 3D fix at the vehicle's position (MAVSDK's raw_gps / gps_info read it)."""
-        s = self._state
-        lat, lon, alt = self._latlon(s.uav_pos_enu_m)
-        ve, vn = s.uav_vel_enu_m_s[0], s.uav_vel_enu_m_s[1]
-        speed = math.hypot(ve, vn)
-        cog = round(math.degrees(math.atan2(ve, vn)) * 100) % 36000 if speed > 0.2 else 65535
-        self._mav.send(
-            self._mav.gps_raw_int_encode(
-                round(self.t_s * 1e6),
-                3,
-                lat,
-                lon,
-                alt,
-                80,
-                120,
-                round(speed * 100),
-                cog,
-                12,
-                alt,
-                500,
-                800,
-                100,
-                0,
-                0,
-            )
-        )
+        self.telemetry.heartbeat(c.armed, c.failsafe_t is not None, c.mode.custom_mode)
 
     def _send_home(self) -> None:
-        h = self.home_enu_m
-        lat, lon, alt = self._latlon(h)
-        x, y, z = enu_to_ned(h)
-        self._mav.send(
-            self._mav.home_position_encode(
-                lat, lon, alt, x, y, z, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, round(self.t_s * 1e6)
-            )
-        )
+        self.telemetry.home(self.t_s, self.home_enu_m)
 
-    def _send_highres_imu(self) -> None:
-        s = self._state
-        q = s.uav_quat_wxyz
-        a = s.uav_acc_enu_m_s2
-        g = self.vehicle.g_m_s2
-        f_flu = _rot_inv(q, (a[0], a[1], a[2] + g)) if not s.uav_on_ground else _rot_inv(q, (0.0, 0.0, g))
-        acc = flu_to_frd(f_flu)
-        gyro = flu_to_frd(s.uav_omega_flu_rad_s)
-        mag = flu_to_frd(_rot_inv(q, ned_to_enu(MAG_NED_GAUSS)))
-        alt = self.scenario.home_alt_m + s.uav_pos_enu_m[2]
-        press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        self._fp_highres_imu.send(
-            round(self.t_s * 1e6),
-            acc[0],
-            acc[1],
-            acc[2],
-            gyro[0],
-            gyro[1],
-            gyro[2],
-            mag[0],
-            mag[1],
-            mag[2],
-            press,
-            0.0,
-            alt,
-            25.0,
-            0x1FFF,
-            0,
-        )
-
-    def _send_battery(self) -> None:
-        v_cell = int(self._battery_voltage() / 3.0 * 1000)
-        volts = [v_cell] * 3 + [65535] * 7
-        self._mav.send(
-            self._mav.battery_status_encode(
-                0,
-                mavlink.MAV_BATTERY_FUNCTION_ALL,
-                mavlink.MAV_BATTERY_TYPE_LIPO,
-                32767,
-                volts,
-                int(self._current_a * 100),
-                int(self._consumed_mah),
-                -1,
-                int(self._battery_remaining() * 100),
-                0,
-                mavlink.MAV_BATTERY_CHARGE_STATE_OK
-                if self._battery_ok()
-                else mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
-            )
-        )
-
-    def _send_extended_sys_state(self) -> None:
-        self._mav.send(
-            self._mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
-        )
-
-    def _send_odometry(self) -> None:
-        s = self._state
-        q, w = self._ned_attitude()
-        p = enu_to_ned(s.uav_pos_enu_m)
-        v_body = flu_to_frd(_rot_inv(s.uav_quat_wxyz, s.uav_vel_enu_m_s))
-        cov = [NAN] + [0.0] * 20
-        self._fp_odometry.send(
-            round(self.t_s * 1e6),
-            mavlink.MAV_FRAME_LOCAL_NED,
-            mavlink.MAV_FRAME_BODY_FRD,
-            p[0],
-            p[1],
-            p[2],
-            q,
-            v_body[0],
-            v_body[1],
-            v_body[2],
-            w[0],
-            w[1],
-            w[2],
-            cov,
-            cov,
-            0,
-            mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
-            100,
-        )
+    def _send_autopilot_version(self) -> None:
+        self.telemetry.autopilot_version()
 
     def _send_load_odometry(self) -> None:
         t = self.t_s
@@ -1457,48 +983,4 @@ class SitlServer:
         if sigma > 0:
             n = self._noise_rng.standard_normal(3)
             pos = (pos[0] + sigma * float(n[0]), pos[1] + sigma * float(n[1]), pos[2] + sigma * float(n[2]))
-        p, v = enu_to_ned(pos), enu_to_ned(vel)
-        cov = [NAN] + [0.0] * 20
-        self._fp_load_odometry.send(
-            round(t_meas * 1e6),
-            mavlink.MAV_FRAME_LOCAL_NED,
-            mavlink.MAV_FRAME_LOCAL_NED,
-            p[0],
-            p[1],
-            p[2],
-            (1.0, 0.0, 0.0, 0.0),
-            v[0],
-            v[1],
-            v[2],
-            0.0,
-            0.0,
-            0.0,
-            cov,
-            cov,
-            0,
-            mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
-            100,
-        )
-
-    def _send_cable(self) -> None:
-        s = self._state
-        ms = self._ms(self.t_s)
-        self._mav.send(self._mav.named_value_float_encode(ms, b"CBL_TEN_N", float(s.cable_tension_n)))
-        self._mav.send(self._mav.named_value_float_encode(ms, b"CBL_TAUT", 1.0 if s.cable_taut else 0.0))
-
-    def _send_autopilot_version(self) -> None:
-        caps = (
-            mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-        )
-        self._mav.send(
-            self._mav.autopilot_version_encode(
-                caps, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x53494D43_4152474F, [0] * 18
-            )
-        )
+        self.telemetry.load_odometry(t_meas, pos, vel)

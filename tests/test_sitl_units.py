@@ -337,7 +337,7 @@ def test_fast_packer_gives_pymavlink_bytes(name: str) -> None:
 
     from pymavlink.dialects.v20 import common as mavlink
 
-    from sitl_sim.server import _FastPack
+    from sitl_sim.wire.fastpack import FastPack
 
     cls = getattr(mavlink, f"MAVLink_{name}_message")
     rng = random.Random(7)
@@ -346,7 +346,7 @@ def test_fast_packer_gives_pymavlink_bytes(name: str) -> None:
     ref = mavlink.MAVLink(type("W", (), {"write": lambda _s, b: ref_out.append(bytes(b))})(), 1, 197)
     fast = mavlink.MAVLink(type("W", (), {"write": lambda _s, b: fast_out.append(bytes(b))})(), 1, 197)
     ref.seq = fast.seq = 250  # wraps within the run
-    fp = _FastPack(fast, cls)
+    fp = FastPack(fast, cls)
     fmt = {n: t for n, t in zip(cls.fieldnames, cls.fieldtypes)}
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
 

@@ -164,6 +164,11 @@ class PositionController:
     def reset(self) -> None:
         self._int = [0.0, 0.0, 0.0]
 
+    def preset_vertical(self, acc_m_s2: float) -> None:
+        """Start the vertical integrator at `acc_m_s2` (clamped like the integrator): bumpless
+        entry into an autopilot mode at the thrust being flown."""
+        self._int[2] = max(-5.0, min(5.0, acc_m_s2))
+
     def update(
         self,
         pos_enu_m: Vec3,

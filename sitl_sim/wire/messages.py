@@ -1,0 +1,30 @@
+"""MAVLink message ids the simulator sends or handles, their default rates, and wire constants."""
+
+from __future__ import annotations
+
+HEARTBEAT, SYS_STATUS, SYSTEM_TIME, PING, GPS_RAW_INT = 0, 1, 2, 4, 24
+ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
+HIGHRES_IMU, TIMESYNC, BATTERY_STATUS, AUTOPILOT_VERSION = 105, 111, 147, 148
+HOME_POSITION, MESSAGE_INTERVAL, EXTENDED_SYS_STATE, NAMED_VALUE_FLOAT, ODOMETRY = 242, 244, 245, 251, 331
+
+DEFAULT_RATES_HZ: dict[int, float] = {
+    HEARTBEAT: 1.0,
+    SYS_STATUS: 2.0,
+    SYSTEM_TIME: 1.0,
+    ATTITUDE: 20.0,
+    ATTITUDE_QUATERNION: 50.0,
+    LOCAL_POSITION_NED: 30.0,
+    GLOBAL_POSITION_INT: 10.0,
+    GPS_RAW_INT: 5.0,
+    HIGHRES_IMU: 50.0,
+    BATTERY_STATUS: 1.0,
+    EXTENDED_SYS_STATE: 5.0,
+    ODOMETRY: 30.0,
+    NAMED_VALUE_FLOAT: 10.0,
+    HOME_POSITION: 0.0,
+}
+# sent in every lockstep burst, whatever their interval
+LOCKSTEP_ALWAYS = (ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY)
+MAV_TYPE_GCS = 6
+FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that forces arming/disarming, as PX4
+PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # "1.15.0 official", as PX4 encodes it
