@@ -1,8 +1,10 @@
 """sitl_sim: a bundled PX4 stand-in.
 
-Pure core (no I/O): params (vehicle YAML), physics (UAV + cable + load + ground), inner_loop
-(PX4-like attitude/rate control, mixer, thrust curve). Shell: the MAVLink server and CLI.
-The physics is written from Newton's laws, independently of companion.model.cargo.
+plant/ is the pure core (vehicle params, UAV + cable + load + ground physics, the PX4-like inner
+loop, disturbances, faults, scenarios), written from Newton's laws independently of
+companion.model.cargo; px4/ is PX4's vehicle logic (commander, position controller, battery);
+wire/ is the MAVLink side (setpoint decoding, PARAM protocol, telemetry encoders); server.py
+wires them under an asyncio clock, cli.py is the `sitl-sim` command. docs/sitl.md has the table.
 """
 
 __version__ = "0.1.0"

@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1] / "sitl_sim"
 RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "plant": (("asyncio", "socket", "pymavlink", "companion", "sitl_sim.server", "sitl_sim.wire",
                "sitl_sim.px4"), ("companion.errors",)),
-    "px4": (("asyncio", "socket", "pymavlink", "sitl_sim.server", "sitl_sim.wire"), ()),
+    "px4": (("asyncio", "socket", "pymavlink", "companion", "sitl_sim.server", "sitl_sim.wire"),
+            ("companion.algebra", "companion.errors")),
     "wire": (("asyncio", "socket", "sitl_sim.server"), ()),
 }
 

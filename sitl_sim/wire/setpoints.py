@@ -1,6 +1,7 @@
 """Offboard setpoints off the wire: SET_ATTITUDE_TARGET and SET_POSITION_TARGET_LOCAL_NED decoded,
 checked (finite, a usable type_mask, a unit quaternion) and converted to ENU/FLU, as PX4 reads
-them. A message that fails a check gives a `Rejection` (a STATUSTEXT key and text) instead."""
+them. A message that fails a check gives a `Rejection` (a STATUSTEXT key and text) instead; a
+thrust clamped to [0, 1] is accepted with one."""
 
 from __future__ import annotations
 
@@ -33,7 +34,8 @@ class Setpoint:
 
 @dataclass(frozen=True, slots=True)
 class Rejection:
-    """Why a setpoint was refused: `key` rate-limits the STATUSTEXT, `text` is what PX4 says."""
+    """A STATUSTEXT about a setpoint (refused, or clamped): `key` rate-limits it, `text` is what
+    PX4 says."""
 
     key: str
     text: str
