@@ -108,7 +108,14 @@ class MavsdkBackend(Backend):
         vehicle_sysid: int = 1,
         vehicle_compid: int = 1,
         discovery_timeout_s: float = 10.0,
+        signing_key_path: str | None = None,
+        require_signing: bool = False,
     ) -> None:
+        if signing_key_path is not None or require_signing:
+            # MAVSDK (C++ core, so MAVSDK-Python too) has no MAVLink 2 signing
+            raise BackendError(
+                "--backend mavsdk cannot sign MAVLink (MAVSDK has no signing): use --backend pymavlink"
+            )
         super().__init__(vehicle_sysid, vehicle_compid)
         self.url = url
         self.tlog = tlog

@@ -6,6 +6,19 @@ packet in and out is written to the .tlog, when one is given, exactly as on the 
 
 Commands return the first COMMAND_ACK's result; callers judge the outcome by the heartbeat
 (see companion.link.backend).
+
+Link hygiene (docs/security.md):
+- UDP transports are opened with peer locking: ``udpout`` talks to and hears only the configured
+  address; on ``udpin`` nothing is dispatched or sent until a HEARTBEAT of the configured vehicle
+  (sysid/compid; signed when signing is required) names the autopilot's address, and datagrams
+  from other addresses are then dropped and counted, except the `extra_sources` the caller
+  trusts for reading (e.g. a motion-capture bridge sending the load's ODOMETRY).
+- One parser decodes, another encodes; on datagram transports the decoder is reset before each
+  datagram, so a partial frame (the 2-byte ``fd ff`` flood) cannot swallow the next datagrams.
+- Signing (`signing_key_path`, `require_signing`): every frame sent is signed; received frames
+  are verified by `companion.link.signing.SignatureVerifier`. Badly signed and replayed frames
+  are always dropped; unsigned ones too when signing is required (except the few PX4 also
+  accepts unsigned, e.g. RADIO_STATUS). Everything is counted in `link_counters()`.
 """
 
 from __future__ import annotations
@@ -30,8 +43,26 @@ from companion.link.backend import (
     BackendError,
 )
 from companion.link.boundary import AttitudeTargetNedFrd
+from companion.link.signing import (
+    SIG_BAD,
+    SIG_OK,
+    SIG_REPLAY,
+    UNSIGNED_ALLOWED_MSG_IDS,
+    SignatureVerifier,
+    SigningError,
+    SigningOptions,
+    signing_options,
+    timestamp_now,
+)
 from companion.link.tlog import TlogWriter
-from companion.link.transport import Transport, TransportClosed, TransportError, open_transport
+from companion.link.transport import (
+    LinkCounters,
+    Transport,
+    TransportClosed,
+    TransportError,
+    UdpTransport,
+    open_transport,
+)
 from companion.link.url import UrlError
 
 log = logging.getLogger(__name__)
@@ -56,6 +87,10 @@ class PymavlinkBackend(Backend):
         vehicle_compid: int = 1,
         sysid: int = COMPANION_SYSID,
         compid: int = COMPANION_COMPID,
+        signing_key_path: str | None = None,
+        require_signing: bool = False,
+        signing_link_id: int = 0,
+        extra_sources: tuple[tuple[str, int], ...] = (),
     ) -> None:
         super().__init__(vehicle_sysid, vehicle_compid)
         if url is None and transport is None:
@@ -64,11 +99,32 @@ class PymavlinkBackend(Backend):
         self.transport = transport
         self._own_transport = transport is None
         self.tlog = tlog
-        self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self._mav.robust_parsing = True
+        self.extra_sources = extra_sources
+        try:
+            self.signing: SigningOptions | None = signing_options(
+                signing_key_path, require_signing, signing_link_id
+            )
+        except SigningError as exc:
+            raise BackendError(f"signing: {exc}") from exc
+        self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)  # encoder
+        self._rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)  # decoder
+        self._rx.robust_parsing = True
+        self._verifier: SignatureVerifier | None = None
+        if self.signing is not None:
+            self._mav.signing.secret_key = self.signing.key.secret
+            self._mav.signing.sign_outgoing = True
+            self._mav.signing.link_id = self.signing.link_id
+            self._mav.signing.timestamp = timestamp_now()
+            self._verifier = SignatureVerifier(self.signing.key.secret)
         self._ack_waiters: dict[int, list[asyncio.Future[int]]] = {}
         self.rx_messages = 0
         self.rx_bad = 0
+        self.tx_messages = 0
+        self.rx_bad_crc = 0
+        self.rx_bad_signature = 0
+        self.rx_unsigned_rejected = 0
+        self.rx_replay_rejected = 0
+        self.rx_before_lock = 0  # frames ignored on udpin before the autopilot was found
         self._t0_mono = time.monotonic()
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -77,33 +133,68 @@ class PymavlinkBackend(Backend):
         if self.transport is None:
             assert self.url is not None
             try:
-                self.transport = await open_transport(self.url)
+                self.transport = await open_transport(self.url, lock_peer=True)
             except (UrlError, TransportError) as exc:
                 raise BackendError(f"--connect: {exc}") from exc
+        t = self.transport
+        if isinstance(t, UdpTransport):
+            for host, port in self.extra_sources:
+                t.allow_source(host, port)
 
     async def close(self) -> None:
         if self.transport is not None and self._own_transport:
             self.transport.close()
 
     def link_errors(self) -> dict[str, int]:
-        t = self.transport
+        c = self.link_counters()
         return {
             "bad packets": self.rx_bad,
-            "rx dropped": getattr(t, "dropped_rx", 0),
-            "tx dropped": getattr(t, "dropped_tx", 0),
+            "bad CRC": c.bad_crc,
+            "foreign datagrams": c.rejected_foreign,
+            "bad signature": c.bad_signature,
+            "unsigned rejected": c.unsigned_rejected,
+            "replays rejected": c.replay_rejected,
+            "rx dropped": c.rx_dropped,
+            "tx dropped": c.tx_dropped,
         }
+
+    def link_counters(self) -> LinkCounters:
+        t = self.transport
+        return LinkCounters(
+            sent=self.tx_messages,
+            received=self.rx_messages,
+            rejected_foreign=0 if t is None else t.rejected_foreign,
+            bad_crc=self.rx_bad_crc,
+            bad_signature=self.rx_bad_signature,
+            unsigned_rejected=self.rx_unsigned_rejected,
+            replay_rejected=self.rx_replay_rejected,
+            rx_dropped=0 if t is None else t.dropped_rx,
+            tx_dropped=0 if t is None else t.dropped_tx,
+        )
 
     # --- receive ---------------------------------------------------------------------------
 
     async def run(self) -> None:
         assert self.transport is not None
-        parse = self._mav.parse_buffer
+        transport = self.transport
+        rx = self._rx
+        parse = rx.parse_buffer
+        per_datagram = transport.datagram
+        pending_lock = isinstance(transport, UdpTransport) and transport.lock_peer and not transport.locked
         while True:
             try:
-                data = await self.transport.recv()
+                data, addr = await transport.recv_datagram()
             except TransportClosed as exc:
                 raise BackendError(f"link closed: {exc}") from exc
             t_rx = time.monotonic()
+            if per_datagram:
+                # a frame never spans datagrams: forget what the previous one left open
+                if rx.buf_len() > 0:
+                    self.rx_bad += 1
+                rx.buf = bytearray()
+                rx.buf_index = 0
+                rx.expected_length = mavlink.HEADER_LEN_V1 + 2
+                rx.have_prefix_error = False
             try:
                 msgs = parse(data)
             except mavlink.MAVError:
@@ -111,10 +202,16 @@ class PymavlinkBackend(Backend):
                 continue
             if not msgs:
                 continue
-            for msg in msgs:
-                if msg.get_type() == "BAD_DATA":
-                    self.rx_bad += 1
+            accepted = [m for m in msgs if self._accept(m)]
+            if pending_lock:
+                assert isinstance(transport, UdpTransport)
+                if not any(self._is_vehicle_heartbeat(m) for m in accepted):
+                    self.rx_before_lock += len(accepted)
                     continue
+                transport.lock(addr)
+                pending_lock = False
+                log.info("link locked to the autopilot at %s:%d", addr[0], addr[1])
+            for msg in accepted:
                 self.rx_messages += 1
                 if self.tlog is not None:
                     self.tlog.write(msg.get_msgbuf())
@@ -122,6 +219,36 @@ class PymavlinkBackend(Backend):
                     self._on_ack(msg)
                 self._dispatch(msg, t_rx)
             self.on_batch_end()
+
+    def _accept(self, msg: Any) -> bool:
+        """Whether a decoded frame may be dispatched; counts why not."""
+        if msg.get_type() == "BAD_DATA":
+            self.rx_bad += 1
+            if "CRC" in str(getattr(msg, "reason", "")):
+                self.rx_bad_crc += 1
+            return False
+        if self._verifier is None or self.signing is None:
+            return True
+        verdict = self._verifier.check(bytes(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_srcComponent())
+        if verdict == SIG_OK:
+            return True
+        if verdict == SIG_BAD:
+            self.rx_bad_signature += 1
+            return False
+        if verdict == SIG_REPLAY:
+            self.rx_replay_rejected += 1
+            return False
+        if not self.signing.require or msg.get_msgId() in UNSIGNED_ALLOWED_MSG_IDS:
+            return True
+        self.rx_unsigned_rejected += 1
+        return False
+
+    def _is_vehicle_heartbeat(self, msg: Any) -> bool:
+        return bool(
+            msg.get_type() == "HEARTBEAT"
+            and msg.get_srcSystem() == self.vehicle_sysid
+            and msg.get_srcComponent() == self.vehicle_compid
+        )
 
     def _on_ack(self, msg: Any) -> None:
         if msg.get_srcSystem() != self.vehicle_sysid:
@@ -136,13 +263,28 @@ class PymavlinkBackend(Backend):
 
     def _send(self, msg: Any) -> None:
         assert self.transport is not None
-        buf = msg.pack(self._mav)
+        mav = self._mav
+        if mav.signing.sign_outgoing:
+            # keep the timestamp on the wall clock: pymavlink only adds 1 per frame, and a
+            # receiver refuses a new stream more than a minute behind its own clock
+            mav.signing.timestamp = max(mav.signing.timestamp, timestamp_now())
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
         try:
             self.transport.send_nowait(buf)
         except TransportClosed as exc:
             raise BackendError(f"link closed: {exc}") from exc
+        self.tx_messages += 1
         if self.tlog is not None:
             self.tlog.write(buf)
+
+    async def send_setup_signing(self, secret: bytes, initial_timestamp: int) -> None:
+        """Send SETUP_SIGNING (the key in clear: only over a link the user trusts)."""
+        self._send(
+            self._mav.setup_signing_encode(
+                self.vehicle_sysid, self.vehicle_compid, list(secret), initial_timestamp
+            )
+        )
 
     async def send_heartbeat(self) -> None:
         self._send(self._mav.heartbeat_encode(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 4))

@@ -11,6 +11,18 @@ Semantics shared by every implementation:
 - ``recv`` raises `TransportClosed` once the transport is closed (by either side for the pair).
 - Received data waits in a bounded queue (``rx_queue_max`` items); on overflow the oldest item
   is dropped and counted in ``dropped_rx`` so a flood cannot exhaust memory.
+- ``datagram`` says whether one received item is one whole datagram (UDP, the pair) or a piece
+  of a byte stream (serial, TCP); a parser must not carry state across datagrams.
+- ``recv_datagram()`` gives the item with its source address (None where there is none).
+
+Peer locking (UDP, ``lock_peer=True`` in `open_transport`, what the companion uses): the transport
+talks to one peer, never to whoever sent last. ``udpout``: the peer is the configured address
+from the start. ``udpin``: nothing is sent until `UdpTransport.lock` names the peer (the backend
+calls it with the address of the autopilot's first heartbeat); until then every datagram is
+delivered so that heartbeat can be found. Once the peer is known, only datagrams from it and
+from the sources named with `UdpTransport.allow_source` (e.g. a motion-capture bridge) are
+delivered; the others are dropped and counted in ``rejected_foreign``. Without ``lock_peer``
+(the bundled simulator's server side) ``udpin`` answers the last sender as before.
 No MAVLink here: bytes only.
 """
 
@@ -23,6 +35,7 @@ import socket
 import termios
 import tty
 from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 from companion.link.url import LinkUrl, parse_url
@@ -34,6 +47,24 @@ RX_QUEUE_MAX = 8192
 
 class TransportError(ConnectionError):
     """A transport could not be opened or failed."""
+
+
+@dataclass(frozen=True, slots=True)
+class LinkCounters:
+    """What a link saw, for the run summary's ``link`` section: messages sent and received
+    (whole MAVLink frames), datagrams rejected because they came from a foreign address,
+    frames with a bad CRC, frames with a bad signature, unsigned frames refused (signing
+    required), replayed or stale signed frames, and queue drops on either side."""
+
+    sent: int = 0
+    received: int = 0
+    rejected_foreign: int = 0
+    bad_crc: int = 0
+    bad_signature: int = 0
+    unsigned_rejected: int = 0
+    replay_rejected: int = 0
+    rx_dropped: int = 0
+    tx_dropped: int = 0
 
 
 class TransportClosed(TransportError):
@@ -49,9 +80,10 @@ class Transport:
     """Base class: a bounded receive queue, counters and the context-manager protocol."""
 
     kind = "base"
+    datagram = False
 
     def __init__(self, rx_queue_max: int = RX_QUEUE_MAX) -> None:
-        self._rx: deque[bytes] = deque()
+        self._rx: deque[tuple[bytes, Any]] = deque()
         self._rx_max = rx_queue_max
         self._rx_waiter: asyncio.Future[None] | None = None
         self._closed = False
@@ -59,21 +91,26 @@ class Transport:
         self.dropped_tx = 0
         self.bytes_rx = 0
         self.bytes_tx = 0
+        self.rejected_foreign = 0
 
     # -- receive side ---------------------------------------------------------------------
-    def _feed(self, data: bytes) -> None:
+    def deliver(self, data: bytes, addr: Any = None) -> None:
         if self._closed or not data:
             return
         if len(self._rx) >= self._rx_max:
             self._rx.popleft()
             self.dropped_rx += 1
-        self._rx.append(bytes(data))
+        self._rx.append((bytes(data), addr))
         self.bytes_rx += len(data)
         w = self._rx_waiter
         if w is not None and not w.done():
             w.set_result(None)
 
     async def recv(self) -> bytes:
+        return (await self.recv_datagram())[0]
+
+    async def recv_datagram(self) -> tuple[bytes, Any]:
+        """The next received item and its source address (None for streams and the pair)."""
         while not self._rx:
             if self._closed:
                 raise TransportClosed(f"{self.kind} transport closed")
@@ -90,7 +127,7 @@ class Transport:
         Cheaper than ``asyncio.timeout`` around `recv` (one future, one timer handle): the
         lockstep loops wait like this once per period."""
         if self._rx:
-            return self._rx.popleft()
+            return self._rx.popleft()[0]
         if self._closed:
             raise TransportClosed(f"{self.kind} transport closed")
         loop = asyncio.get_running_loop()
@@ -104,7 +141,7 @@ class Transport:
             self._rx_waiter = None
             timer.cancel()
         if self._rx:
-            return self._rx.popleft()
+            return self._rx.popleft()[0]
         if self._closed:
             raise TransportClosed(f"{self.kind} transport closed")
         return None
@@ -112,7 +149,7 @@ class Transport:
     def recv_nowait(self) -> bytes | None:
         """The next received item, or None if nothing is waiting."""
         if self._rx:
-            return self._rx.popleft()
+            return self._rx.popleft()[0]
         if self._closed:
             raise TransportClosed(f"{self.kind} transport closed")
         return None
@@ -157,6 +194,7 @@ class MemoryTransport(Transport):
     """One end of an in-process pair: what one end sends, the other receives (datagrams)."""
 
     kind = "memory"
+    datagram = True
 
     def __init__(self) -> None:
         super().__init__()
@@ -167,14 +205,14 @@ class MemoryTransport(Transport):
             raise TransportClosed("memory transport closed")
         self.bytes_tx += len(data)
         peer = self.peer
-        if peer is None or peer._closed:
+        if peer is None or peer.closed:
             self.dropped_tx += 1
             return
-        peer._feed(data)
+        peer.deliver(data)
 
     def _close_impl(self) -> None:
         peer = self.peer
-        if peer is not None and not peer._closed:
+        if peer is not None and not peer.closed:
             peer.close()
 
 
@@ -193,7 +231,7 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self.owner = owner
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.owner._on_datagram(data, addr)
+        self.owner.on_datagram(data, addr)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable while the peer is not up yet: normal on loopback.
@@ -201,17 +239,24 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 
 
 class UdpTransport(Transport):
-    """``udpin`` (listen, answer the last sender) or ``udpout`` (send to a fixed address)."""
+    """``udpin`` (listen) or ``udpout`` (send to a fixed address); see the module docstring for
+    which peer it answers (``lock_peer``)."""
 
-    def __init__(self, url: LinkUrl) -> None:
+    datagram = True
+
+    def __init__(self, url: LinkUrl, *, lock_peer: bool = False) -> None:
         super().__init__()
         self.url = url
         self.kind = url.scheme
+        self.lock_peer = lock_peer
         self._udp: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
         self.remote: tuple[str, int] | None = None if url.scheme == "udpin" else (url.host, url.port)
+        self.locked = False
+        self._allowed: set[tuple[str, int]] = set()
+        self.foreign_sources: set[tuple[str, int]] = set()  # the first few, for a diagnostic line
 
-    async def _open(self) -> None:
+    async def open(self) -> None:
         loop = asyncio.get_running_loop()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -228,8 +273,29 @@ class UdpTransport(Transport):
         except OSError as exc:
             sock.close()
             raise TransportError(f"{self.url}: {exc.strerror or exc}") from exc
+        if self.url.scheme == "udpout" and self.lock_peer:
+            # compare source addresses numerically: "localhost" arrives as 127.0.0.1
+            try:
+                infos = await loop.getaddrinfo(self.url.host, self.url.port, family=socket.AF_INET)
+            except OSError as exc:
+                sock.close()
+                raise TransportError(f"{self.url}: {exc.strerror or exc}") from exc
+            host, port = infos[0][4][:2]
+            self.remote = (str(host), int(port))
+            self.locked = True
         self._sock = sock
         self._udp, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), sock=sock)
+
+    def lock(self, addr: tuple[str, int]) -> None:
+        """Talk only to `addr` from now on (udpin with ``lock_peer``); a no-op once locked."""
+        if self.locked:
+            return
+        self.remote = (addr[0], addr[1])
+        self.locked = True
+
+    def allow_source(self, host: str, port: int) -> None:
+        """Deliver datagrams from host:port too (read only: nothing is sent there)."""
+        self._allowed.add((host, port))
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -250,13 +316,20 @@ class UdpTransport(Transport):
                 except OSError as exc:  # e.g. ICMP port unreachable reported on the next read
                     log.debug("udp recv error ignored: %s", exc)
                     continue
-                self._on_datagram(data, addr)
+                self.on_datagram(data, addr)
         return super().recv_nowait()
 
-    def _on_datagram(self, data: bytes, addr: Any) -> None:
-        if self.url.scheme == "udpin":
-            self.remote = (addr[0], addr[1])
-        self._feed(data)
+    def on_datagram(self, data: bytes, addr: Any) -> None:
+        src = (addr[0], addr[1])
+        if not self.lock_peer:
+            if self.url.scheme == "udpin":
+                self.remote = src
+        elif self.locked and src != self.remote and src not in self._allowed:
+            self.rejected_foreign += 1
+            if len(self.foreign_sources) < 8:
+                self.foreign_sources.add(src)
+            return
+        self.deliver(data, src)
 
     def send_nowait(self, data: bytes) -> None:
         if self._closed or self._udp is None:
@@ -281,16 +354,16 @@ class SerialTransport(Transport):
     kind = "serial"
     READ_CHUNK = 4096
 
-    def __init__(self, url: LinkUrl) -> None:
+    def __init__(self, url: LinkUrl, *, own_fd: bool = True) -> None:
         super().__init__()
         self.url = url
         self._fd: int | None = None
-        self._own_fd = True
+        self._own_fd = own_fd
         self._tx: bytearray = bytearray()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._writer_on = False
 
-    async def _open(self) -> None:
+    async def open(self) -> None:
         self._loop = asyncio.get_running_loop()
         speed = getattr(termios, f"B{self.url.baud}", None)
         if speed is None:
@@ -308,9 +381,9 @@ class SerialTransport(Transport):
         except termios.error as exc:
             os.close(fd)
             raise TransportError(f"{self.url}: not a terminal device ({exc})") from exc
-        self._attach(fd)
+        self.attach(fd)
 
-    def _attach(self, fd: int) -> None:
+    def attach(self, fd: int) -> None:
         self._loop = asyncio.get_running_loop()
         os.set_blocking(fd, False)
         self._fd = fd
@@ -328,7 +401,7 @@ class SerialTransport(Transport):
             self._loop.remove_reader(self._fd)  # type: ignore[union-attr]
             return
         if data:
-            self._feed(data)
+            self.deliver(data)
 
     def send_nowait(self, data: bytes) -> None:
         if self._closed or self._fd is None:
@@ -398,7 +471,7 @@ class TcpInTransport(Transport):
         self._writer: asyncio.StreamWriter | None = None
         self._tasks: set[asyncio.Task[None]] = set()
 
-    async def _open(self) -> None:
+    async def open(self) -> None:
         try:
             self._server = await asyncio.start_server(self._on_client, self.url.host, self.url.port)
         except OSError as exc:
@@ -419,7 +492,7 @@ class TcpInTransport(Transport):
                 data = await reader.read(65536)
                 if not data:
                     break
-                self._feed(data)
+                self.deliver(data)
         except (ConnectionError, asyncio.CancelledError):
             pass
         finally:
@@ -453,23 +526,23 @@ async def open_fd_transport(fd: int, *, close_fd: bool = False) -> SerialTranspo
 
     The fd is switched to non-blocking; it is closed by `close()` only if `close_fd`.
     """
-    t = SerialTransport(LinkUrl(scheme="serial", path=f"fd:{fd}", baud=0))
-    t._own_fd = close_fd
-    t._attach(fd)
+    t = SerialTransport(LinkUrl(scheme="serial", path=f"fd:{fd}", baud=0), own_fd=close_fd)
+    t.attach(fd)
     return t
 
 
-async def open_transport(url: str | LinkUrl) -> Transport:
-    """Open the transport a URL names (raises `UrlError` or `TransportError`, one line each)."""
+async def open_transport(url: str | LinkUrl, *, lock_peer: bool = False) -> Transport:
+    """Open the transport a URL names (raises `UrlError` or `TransportError`, one line each).
+    ``lock_peer``: on UDP, talk to one peer only (module docstring); ignored for streams."""
     link = parse_url(url) if isinstance(url, str) else url
     t: UdpTransport | SerialTransport | TcpInTransport
     if link.scheme in ("udpin", "udpout"):
-        t = UdpTransport(link)
+        t = UdpTransport(link, lock_peer=lock_peer)
     elif link.scheme == "serial":
         t = SerialTransport(link)
     elif link.scheme == "tcpin":
         t = TcpInTransport(link)
     else:  # pragma: no cover - parse_url rejects others
         raise TransportError(f"{link}: unsupported scheme")
-    await t._open()
+    await t.open()
     return t

@@ -3,7 +3,8 @@
 Accepted forms (one scheme each, no query strings):
 
 - ``udpout://HOST:PORT``   send to HOST:PORT from an ephemeral local port; answer arrives there.
-- ``udpin://HOST:PORT``    listen on HOST:PORT and answer the last sender (PORT 0 = ephemeral).
+- ``udpin://HOST:PORT``    listen on HOST:PORT (PORT 0 = ephemeral); which sender it answers is the
+  transport's choice (`companion.link.transport`: the companion locks onto its autopilot).
 - ``tcpin://HOST:PORT``    listen for one TCP client at a time on HOST:PORT (PORT 0 = ephemeral).
 - ``serial:///dev/PATH:BAUD``  a serial device (or a pty) in raw mode at BAUD (``:BAUD`` optional,
   default 57600).
