@@ -4,9 +4,24 @@ Sources (all from the vehicle's system id):
 - vehicle attitude: ATTITUDE_QUATERNION (q1..q4 = w,x,y,z FRD→NED, body rates FRD), or the
   vehicle's ODOMETRY (component = the autopilot's);
 - vehicle position/velocity: LOCAL_POSITION_NED, or the vehicle's ODOMETRY;
-- load position/velocity: ODOMETRY from the load's component id (a motion-capture bridge, or
-  sitl-sim's load component). When `load_compid` is None, any ODOMETRY from a component other
-  than the autopilot's is taken as the load.
+- load position/velocity: ODOMETRY from the load's source (`load_sysid`, default the vehicle's,
+  and `load_compid`: a motion-capture bridge, or sitl-sim's load component). When `load_compid`
+  is None, the first component other than the autopilot's that sends an accepted ODOMETRY
+  becomes the load's source, and stays it.
+
+Load samples are trusted only when plausible (docs/security.md), each test against the last
+*accepted* sample so that rejected ones neither refresh the stream's staleness nor move its
+reference (a spoofer cannot keep a dead stream alive, nor poison a live one):
+- signed, when `require_signed_load` (the backend verified its signature:
+  `companion.link.signing.signature_verified`);
+- the sample time rises, and by no more than the vehicle's own sample clock advanced since the
+  last accepted load sample plus `load_max_clock_lead_s` (no jumping ahead into the future);
+- within `cable_length_m` + `load_distance_tol_m` of the UAV (when the cable length is given);
+- within `load_max_jump_m` + ½·`load_max_accel_m_s2`·dt² of where the last accepted sample's
+  velocity predicts it (dt = sample-time step);
+- the first accepted sample needs `load_acquire_samples` consecutive samples that agree with
+  each other under the same jump test.
+Rejections are counted per reason in `load_rejected`.
 ODOMETRY velocities are honoured in the frame its `child_frame_id` names (MAV_FRAME_BODY_FRD:
 rotated into NED with the message's own quaternion; MAV_FRAME_LOCAL_NED: as is).
 
@@ -43,6 +58,7 @@ from typing import Any
 
 from companion.algebra.quaternion import Quaternion
 from companion.link import boundary
+from companion.link.signing import signature_verified
 from companion.model.state import CargoState, QuatWXYZ, Vec3
 from companion.model.vec3 import norm3, sub3
 
@@ -51,6 +67,7 @@ MAV_FRAME_BODY_FRD = 12
 MAV_FRAME_BODY_NED = 8  # legacy PX4 senders use it for body velocities too
 
 SOURCES = ("attitude", "position", "load")
+LOAD_REJECT_REASONS = ("unsigned", "stale_time", "clock_jump", "no_vehicle", "too_far", "jump")
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,10 +108,30 @@ class StateIntake:
         cable_rate_tau_s: float = 0.02,
         max_extrapolation_s: float = 0.05,
         clock: Callable[[], float] = time.monotonic,
+        *,
+        load_sysid: int | None = None,
+        cable_length_m: float | None = None,
+        load_distance_tol_m: float = 0.5,
+        load_max_jump_m: float = 0.5,
+        load_max_accel_m_s2: float = 30.0,
+        load_max_clock_lead_s: float = 0.25,
+        load_acquire_samples: int = 1,
+        require_signed_load: bool = False,
     ) -> None:
         self.vehicle_sysid = vehicle_sysid
         self.vehicle_compid = vehicle_compid
         self.load_compid = load_compid
+        self.load_sysid = vehicle_sysid if load_sysid is None else load_sysid
+        self.cable_length_m = cable_length_m
+        self.load_distance_tol_m = load_distance_tol_m
+        self.load_max_jump_m = load_max_jump_m
+        self.load_max_accel_m_s2 = load_max_accel_m_s2
+        self.load_max_clock_lead_s = load_max_clock_lead_s
+        self.load_acquire_samples = max(1, load_acquire_samples)
+        self.require_signed_load = require_signed_load
+        self.load_rejected: dict[str, int] = {r: 0 for r in LOAD_REJECT_REASONS}
+        self._load_candidate: tuple[_Sample, int] | None = None  # before the first acceptance
+        self._vehicle_t_at_load_s: float | None = None  # vehicle sample time at the last load
         self.cable_rate_tau_s = cable_rate_tau_s
         self.max_extrapolation_s = max_extrapolation_s
         self._clock = clock
@@ -116,16 +153,21 @@ class StateIntake:
     def handle(self, msg: Any, t_rx_s: float | None = None) -> str | None:
         """Take one message; return which source it updated ("attitude", "position", "load",
         "vehicle_odometry") or None when it is not a state message for us."""
-        if msg.get_srcSystem() != self.vehicle_sysid:
-            return None
         kind = msg.get_type()
         comp = msg.get_srcComponent()
+        sysid = msg.get_srcSystem()
+        if kind == "ODOMETRY" and sysid == self.load_sysid and comp != self.vehicle_compid:
+            t_rx = self._clock() if t_rx_s is None else t_rx_s
+            if self.load_compid is None or comp == self.load_compid:
+                return self._load_odometry(msg, t_rx)
+            self.other_odometry_compids.add(comp)
+            return None
+        if sysid != self.vehicle_sysid:
+            return None
         t_rx = self._clock() if t_rx_s is None else t_rx_s
         if kind == "ODOMETRY":
             if comp == self.vehicle_compid:
                 return self._vehicle_odometry(msg, t_rx)
-            if self.load_compid is None or comp == self.load_compid:
-                return self._load_odometry(msg, t_rx)
             self.other_odometry_compids.add(comp)
             return None
         if comp != self.vehicle_compid:
@@ -202,14 +244,60 @@ class StateIntake:
         return "vehicle_odometry"
 
     def _load_odometry(self, msg: Any, t_rx: float) -> str | None:
+        if self.require_signed_load and not signature_verified(msg):
+            self.load_rejected["unsigned"] += 1
+            return None
         pv = self._odometry_pos_vel(msg)
         if pv is None:
             self.rejected += 1
             return None
-        self._load = _Sample(msg.time_usec * 1e-6, t_rx, pv[0], pv[1])
+        sample = _Sample(msg.time_usec * 1e-6, t_rx, pv[0], pv[1])
+        reason = self._implausible_load(sample)
+        if reason is not None:
+            self.load_rejected[reason] += 1
+            return None
+        if self._load is None:
+            cand = self._load_candidate
+            n = 1
+            if cand is not None and self._jump_reason(cand[0], sample) is None:
+                n = cand[1] + 1
+            if n < self.load_acquire_samples:
+                self._load_candidate = (sample, n)
+                return None
+            self._load_candidate = None
+        if self.load_compid is None:
+            self.load_compid = int(msg.get_srcComponent())  # the first accepted source stays it
+        self._load = sample
+        self._vehicle_t_at_load_s = None if self._vehicle is None else self._vehicle.t_sample_s
         self._mark("load", t_rx)
         self._update_cable()
         return "load"
+
+    def _implausible_load(self, s: _Sample) -> str | None:
+        """Why sample `s` cannot be the load (None when it can), judged against the UAV and the
+        last accepted load sample only."""
+        last = self._load
+        if last is not None:
+            if s.t_sample_s <= last.t_sample_s:
+                return "stale_time"
+            if self._vehicle is not None and self._vehicle_t_at_load_s is not None:
+                vehicle_advance = self._vehicle.t_sample_s - self._vehicle_t_at_load_s
+                if s.t_sample_s - last.t_sample_s > vehicle_advance + self.load_max_clock_lead_s:
+                    return "clock_jump"
+        if self.cable_length_m is not None:
+            if self._vehicle is None:
+                return "no_vehicle"
+            pv = _extrap(self._vehicle, s.t_sample_s, self.max_extrapolation_s)
+            if norm3(sub3(pv, s.pos_enu_m)) > self.cable_length_m + self.load_distance_tol_m:
+                return "too_far"
+        return None if last is None else self._jump_reason(last, s)
+
+    def _jump_reason(self, ref: _Sample, s: _Sample) -> str | None:
+        dt = max(0.0, s.t_sample_s - ref.t_sample_s)
+        p, v = ref.pos_enu_m, ref.vel_enu_m_s
+        predicted = (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)
+        allowed = self.load_max_jump_m + 0.5 * self.load_max_accel_m_s2 * dt * dt
+        return "jump" if norm3(sub3(s.pos_enu_m, predicted)) > allowed else None
 
     # --- cable -----------------------------------------------------------------------------
 

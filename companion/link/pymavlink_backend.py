@@ -51,6 +51,7 @@ from companion.link.signing import (
     SignatureVerifier,
     SigningError,
     SigningOptions,
+    mark_verified,
     signing_options,
     timestamp_now,
 )
@@ -231,6 +232,7 @@ class PymavlinkBackend(Backend):
             return True
         verdict = self._verifier.check(bytes(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_srcComponent())
         if verdict == SIG_OK:
+            mark_verified(msg)
             return True
         if verdict == SIG_BAD:
             self.rx_bad_signature += 1

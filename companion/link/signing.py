@@ -25,6 +25,7 @@ import os
 import stat
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 from companion.errors import CargoDqError
 
@@ -165,6 +166,19 @@ def _write_all(fd: int, data: bytes, name: str) -> None:
         raise SigningError(f"cannot write: {exc.strerror or exc}", file=name) from exc
     finally:
         os.close(fd)
+
+
+VERIFIED_ATTR = "signature_verified"
+
+
+def mark_verified(msg: Any) -> None:
+    """Tag a decoded message whose signature `SignatureVerifier` accepted (pymavlink's own flag
+    reflects only its own check, which the decoder does not run)."""
+    setattr(msg, VERIFIED_ATTR, True)
+
+
+def signature_verified(msg: Any) -> bool:
+    return getattr(msg, VERIFIED_ATTR, False) is True
 
 
 def frame_is_signed(frame: bytes) -> bool:
