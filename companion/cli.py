@@ -19,6 +19,8 @@ SUBCOMMANDS: dict[str, str] = {
     "montecarlo": "Monte Carlo robustness study (the paper's Sim 2)",
     "fly": "fly a mission over MAVLink (bundled simulator by default)",
     "plot": "draw the figures of a run directory",
+    "keygen": "make a MAVLink 2 signing key (32 random bytes, mode 0600)",
+    "provision-key": "send a signing key to an autopilot over a link you trust (SETUP_SIGNING)",
 }
 
 
@@ -37,9 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _load(name: str):  # type: ignore[no-untyped-def]
     try:
-        return importlib.import_module(f"companion.commands.{name}")
+        module = name.replace("-", "_")  # command names may have dashes, modules cannot
+        return importlib.import_module(f"companion.commands.{module}")
     except ModuleNotFoundError as exc:
-        if exc.name == f"companion.commands.{name}":
+        if exc.name == f"companion.commands.{name.replace('-', '_')}":
             return None
         raise
 

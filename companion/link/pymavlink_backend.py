@@ -250,6 +250,7 @@ class PymavlinkBackend(Backend):
             msg.get_type() == "HEARTBEAT"
             and msg.get_srcSystem() == self.vehicle_sysid
             and msg.get_srcComponent() == self.vehicle_compid
+            and msg.autopilot != MAV_AUTOPILOT_INVALID  # an autopilot's, not a GCS's
         )
 
     def _on_ack(self, msg: Any) -> None:
