@@ -37,17 +37,16 @@ def test_flood_from_the_vehicles_own_address_is_cut_per_datagram(run_async) -> N
     """Even from the locked peer's address (spoofed source), a partial frame dies with its datagram."""
 
     async def main() -> None:
-        async with companion() as be:
-            async with peer(port_of(be), 1, 1) as vehicle:
+        async with companion() as be, peer(port_of(be), 1, 1) as vehicle:
+            vehicle.heartbeat()
+            assert await until(lambda: be.status is not None)
+            n = 100
+            for _ in range(n):
+                vehicle.send_raw(b"\xfd\xff")
                 vehicle.heartbeat()
-                assert await until(lambda: be.status is not None)
-                n = 100
-                for _ in range(n):
-                    vehicle.send_raw(b"\xfd\xff")
-                    vehicle.heartbeat()
-                hbs = lambda: sum(m.get_type() == "HEARTBEAT" for m in be.seen)  # noqa: E731
-                assert await until(lambda: hbs() == n + 1)
-                assert be.rx_bad >= n  # each cut-off partial frame counted
+            hbs = lambda: sum(m.get_type() == "HEARTBEAT" for m in be.seen)  # noqa: E731
+            assert await until(lambda: hbs() == n + 1)
+            assert be.rx_bad >= n  # each cut-off partial frame counted
 
     run_async(main(), 30)
 

@@ -12,6 +12,10 @@ from __future__ import annotations
 import argparse
 import asyncio
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from companion.link.pymavlink_backend import PymavlinkBackend
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -52,7 +56,7 @@ async def provision(key_file: str, url: str, sysid: int, timeout_s: float) -> tu
     plain = PymavlinkBackend(url, vehicle_sysid=sysid)
     await plain.open()
     try:
-        rx = asyncio.create_task(plain.run())
+        rx = asyncio.create_task(_run_with_heartbeat(plain))
         try:
             if not await plain.wait_status(lambda s: True, timeout_s):
                 return False, f"no heartbeat from sysid {sysid} on {url} within {timeout_s:.0f} s"
@@ -67,7 +71,7 @@ async def provision(key_file: str, url: str, sysid: int, timeout_s: float) -> tu
     signed = PymavlinkBackend(url, vehicle_sysid=sysid, signing_key_path=key_file, require_signing=True)
     await signed.open()
     try:
-        rx = asyncio.create_task(signed.run())
+        rx = asyncio.create_task(_run_with_heartbeat(signed))
         try:
             if await signed.wait_status(lambda s: True, timeout_s):
                 return True, f"sysid {sysid} now signs with the key in {key_file}"
@@ -81,3 +85,20 @@ async def provision(key_file: str, url: str, sysid: int, timeout_s: float) -> tu
             await asyncio.gather(rx, return_exceptions=True)
     finally:
         await signed.close()
+
+
+async def _run_with_heartbeat(backend: PymavlinkBackend) -> None:
+    """The receive loop plus a 2 Hz GCS heartbeat: an autopilot on a listening port (udpin
+    on its side) learns where to answer only once the companion speaks."""
+
+    async def beat() -> None:
+        while True:
+            await backend.send_heartbeat()
+            await asyncio.sleep(0.5)
+
+    hb = asyncio.create_task(beat())
+    try:
+        await backend.run()
+    finally:
+        hb.cancel()
+        await asyncio.gather(hb, return_exceptions=True)
