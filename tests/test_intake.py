@@ -175,3 +175,115 @@ def test_cable_rate_filter_lag_is_as_documented():
         assert it.cable.rate_kin_1_s[0] == pytest.approx(math.cos(th) * thd, abs=1e-6)
     assert max(errs_delayed) < 0.05 * max(errs_now)
     assert max(errs_delayed) < 5e-4
+
+
+def _pendulum_load(t: float, length: float, amp: float = 0.2, w: float = 2.0):
+    th = amp * math.sin(w * t)
+    thd = amp * w * math.cos(w * t)
+    pos = (-length * math.sin(th), 0.0, 1.0 - length * math.cos(th))
+    vel = (-length * math.cos(th) * thd, 0.0, length * math.sin(th) * thd)
+    return pos, vel
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_spoofed_load_is_rejected_and_cannot_refresh_or_poison_the_genuine_stream(seed: int):
+    """A spoofer with the load's own ids (sysid 1, compid 197) interleaves samples: 1.5 m off,
+    on the cable sphere but swung 60°, with a future timestamp, or replaying old samples. The
+    genuine 100 Hz stream stays accepted throughout and alone sets staleness and swing."""
+    import random
+
+    rng = random.Random(seed)
+    clk = Clock()
+    length, dt = 1.0, 0.01
+    it = StateIntake(load_compid=197, clock=clk, cable_length_m=length)
+    spoofs = {"far": 0, "swung": 0, "future": 0, "replay": 0}
+    rejected_before = 0
+    history = []
+    for k in range(300):
+        t = k * dt
+        clk.t = 100.0 + t
+        it.handle(att((1.0, 0.0, 0.0, 0.0), t_ms=round(t * 1000)))
+        it.handle(lpos((0.0, 0.0, -1.0), (0.0, 0.0, 0.0), t_ms=round(t * 1000)))
+        pos, vel = _pendulum_load(t, length)
+        history.append((pos, vel, t))
+        assert (
+            it.handle(odom(boundary.pos_enu_to_ned(pos), boundary.vel_enu_to_ned(vel), t_us=round(t * 1e6)))
+            == "load"
+        )
+        if k < 5:
+            continue
+        kind = rng.choice(list(spoofs))
+        ts = t + 0.004
+        if kind == "far":
+            sp = (pos[0] + 1.5, pos[1], pos[2])
+        elif kind == "swung":
+            sp = (-length * math.sin(math.radians(60)), 0.0, 1.0 - length * math.cos(math.radians(60)))
+        elif kind == "future":
+            sp, ts = pos, t + 5.0
+        else:
+            sp, _, ts = history[rng.randrange(len(history) - 1)]
+        assert it.handle(odom(boundary.pos_enu_to_ned(sp), (0.0, 0.0, 0.0), t_us=round(ts * 1e6))) is None
+        spoofs[kind] += 1
+        rejected = sum(it.load_rejected.values())
+        assert rejected == rejected_before + 1
+        rejected_before = rejected
+        assert it.cable.swing_deg < math.degrees(0.2) + 0.5  # the genuine swing, never the spoof's
+    assert all(n > 0 for n in spoofs.values())
+    assert it.counts["load"] == 300
+    assert it.load_rejected["too_far"] + it.load_rejected["jump"] >= spoofs["far"] + spoofs["swung"]
+    assert it.load_rejected["clock_jump"] >= 1 and it.load_rejected["stale_time"] >= 1
+    # the genuine source goes silent: the spoofer keeps sending, staleness still grows
+    t_end = clk.t
+    for j in range(50):
+        clk.t = t_end + 0.01 * (j + 1)
+        pos, _ = _pendulum_load(3.0 + 0.01 * j, length)
+        it.handle(
+            odom(
+                boundary.pos_enu_to_ned((pos[0] + 1.5, 0.0, pos[2])),
+                (0.0, 0.0, 0.0),
+                t_us=round((3.0 + 0.01 * j) * 1e6),
+            )
+        )
+    assert it.staleness_s()["load"] == pytest.approx(0.5)
+
+
+def test_load_from_another_system_or_compid_is_not_the_load():
+    it = StateIntake(load_compid=197, clock=Clock(), cable_length_m=1.0)
+    it.handle(att((1.0, 0.0, 0.0, 0.0)))
+    it.handle(lpos((0.0, 0.0, -1.0), (0.0, 0.0, 0.0)))
+    other_sys = wire(
+        mavlink.MAVLink_odometry_message(
+            1000, 1, 1, 0.0, 0.0, -0.1, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [0.0] * 21, [0.0] * 21, 0, 6, 100
+        ),
+        sysid=7,
+        compid=197,
+    )
+    assert it.handle(other_sys) is None and not it.has_load
+    assert it.handle(odom((0.0, 0.0, -0.1), (0.0, 0.0, 0.0), t_us=1000, compid=198)) is None
+    assert it.other_odometry_compids == {198}
+    # the first plausible sample from the configured source is the load
+    assert it.handle(odom((0.0, 0.0, -0.1), (0.0, 0.0, 0.0), t_us=1000)) == "load"
+
+
+def test_signed_load_required_refuses_unverified_samples():
+    it = StateIntake(load_compid=197, clock=Clock(), require_signed_load=True)
+    msg = odom((0.0, 0.0, -0.1), (0.0, 0.0, 0.0), t_us=1000)
+    assert it.handle(msg) is None and it.load_rejected["unsigned"] == 1
+    from companion.link.signing import mark_verified
+
+    mark_verified(msg)
+    assert it.handle(msg) == "load"
+
+
+def test_acquisition_needs_consistent_samples_when_asked():
+    it = StateIntake(load_compid=197, clock=Clock(), load_acquire_samples=3)
+    it.handle(att((1.0, 0.0, 0.0, 0.0)))
+    it.handle(lpos((0.0, 0.0, -1.0), (0.0, 0.0, 0.0)))
+    # alternating genuine / spoofed samples never agree three times in a row
+    for k in range(10):
+        z = -0.1 if k % 2 == 0 else -2.0
+        assert it.handle(odom((0.0, 0.0, z), (0.0, 0.0, 0.0), t_us=1000 * (k + 1))) is None
+    assert not it.has_load
+    for k in range(10, 13):
+        got = it.handle(odom((0.0, 0.0, -0.1), (0.0, 0.0, 0.0), t_us=1000 * (k + 1)))
+    assert got == "load" and it.has_load

@@ -146,6 +146,44 @@ def test_udpin_answers_the_last_sender(run_async) -> None:
     run_async(main(), 20)
 
 
+def test_udpin_locked_talks_to_its_peer_only(run_async) -> None:
+    """lock_peer: nothing is sent before `lock`; afterwards only the peer is answered and
+    only it (and allowed sources) is heard; the others are counted."""
+
+    async def main() -> None:
+        server = await open_transport("udpin://127.0.0.1:0", lock_peer=True)
+        port = server.local_address[1]
+        c1 = await open_transport(f"udpout://127.0.0.1:{port}")
+        c2 = await open_transport(f"udpout://127.0.0.1:{port}")
+        c3 = await open_transport(f"udpout://127.0.0.1:{port}")
+        async with server, c1, c2, c3:
+            await c1.send(b"hello")
+            async with asyncio.timeout(5):
+                data, addr = await server.recv_datagram()
+            assert data == b"hello" and addr == c1.local_address
+            await server.send(b"not yet")  # no peer until lock(): dropped, counted
+            assert server.dropped_tx == 1
+            server.lock(addr)
+            server.allow_source(*c3.local_address)
+            await c2.send(b"foreign")
+            await c3.send(b"bridge")
+            await c1.send(b"peer")
+            async with asyncio.timeout(5):
+                got = {await server.recv(), await server.recv()}
+            assert got == {b"bridge", b"peer"}
+            assert server.rejected_foreign == 1 and server.foreign_sources == {c2.local_address}
+            await server.send(b"reply")
+            async with asyncio.timeout(5):
+                assert await c1.recv() == b"reply"
+            assert c2.recv_nowait() is None and c3.recv_nowait() is None
+            assert (
+                server.datagram
+                and not (await open_fd_transport(os.open("/dev/null", os.O_RDWR), close_fd=True)).datagram
+            )
+
+    run_async(main(), 20)
+
+
 def test_serial_over_pty(run_async, pty_pair) -> None:
     master, slave_path = pty_pair
 
