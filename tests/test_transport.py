@@ -8,6 +8,8 @@ import os
 import pytest
 
 from companion.link.transport import (
+    SerialTransport,
+    TcpInTransport,
     TransportClosed,
     TransportError,
     memory_pair,
@@ -176,10 +178,7 @@ def test_udpin_locked_talks_to_its_peer_only(run_async) -> None:
             async with asyncio.timeout(5):
                 assert await c1.recv() == b"reply"
             assert c2.recv_nowait() is None and c3.recv_nowait() is None
-            assert (
-                server.datagram
-                and not (await open_fd_transport(os.open("/dev/null", os.O_RDWR), close_fd=True)).datagram
-            )
+            assert server.datagram and not SerialTransport.datagram and not TcpInTransport.datagram
 
     run_async(main(), 20)
 
