@@ -83,7 +83,6 @@ def test_missing_key_and_require_without_key(tmp_path) -> None:
 
 
 def test_mavsdk_with_signing_is_one_clear_error(tmp_path) -> None:
-    pytest.importorskip("mavsdk")  # a third-party optional dependency, not our module
     with pytest.raises(BackendError) as err:
         make_backend("mavsdk", "udpin://127.0.0.1:0", signing_key_path=_key_file(tmp_path))
     assert "mavsdk" in str(err.value) and "signing" in str(err.value) and "\n" not in str(err.value)
