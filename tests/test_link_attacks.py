@@ -115,3 +115,17 @@ def test_udpout_hears_only_its_peer_and_extra_sources(run_async) -> None:
             bridge.close()
 
     run_async(main(), 30)
+
+
+def test_bad_crc_is_dropped_and_counted(run_async) -> None:
+    async def main() -> None:
+        async with companion() as be, peer(port_of(be), 1, 1) as vehicle:
+            vehicle.heartbeat()
+            assert await until(lambda: be.status is not None)
+            frame = bytearray(vehicle.mav.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(vehicle.mav))
+            frame[-1] ^= 0xFF  # the CRC's high byte
+            vehicle.send_raw(bytes(frame))
+            assert await until(lambda: be.link_counters().bad_crc == 1)
+            assert be.status is not None and not be.status.armed  # the corrupted frame said armed
+
+    run_async(main(), 20)
