@@ -7,6 +7,10 @@
 - `sitl_config`: a `sitl_sim.server.SitlConfig` listening on an ephemeral 127.0.0.1 UDP port
   (``udpin://127.0.0.1:0``), seeded, real-time x1; override fields with `dataclasses.replace`.
   Start it with ``async with SitlServer(cfg) as sim:`` and read ``sim.local_address``.
+- `_no_leaks` (autouse): fails a test that leaves behind an open socket (and so a bound port),
+  a child process (running or an unreaped zombie) or an unfinished asyncio task. It compares
+  cheap snapshots of /proc taken around the test, after its function-scoped fixtures are torn
+  down; resources of module- or session-scoped fixtures exist before the first snapshot.
 """
 
 from __future__ import annotations
@@ -18,6 +22,95 @@ from collections.abc import Callable, Coroutine, Iterator
 from typing import Any
 
 import pytest
+
+# --- leak check --------------------------------------------------------------------------------
+
+
+def _open_sockets() -> dict[str, int]:
+    """{'socket:[inode]': fd} of this process's open sockets (from /proc/self/fd)."""
+    found: dict[str, int] = {}
+    for name in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{name}")
+        except OSError:  # the fd of the listing itself, or one closed meanwhile
+            continue
+        if target.startswith("socket:"):
+            found[target] = int(name)
+    return found
+
+
+def _children() -> set[int]:
+    """Pids whose parent is this process (running or zombie), from /proc/<pid>/stat."""
+    me = os.getpid()
+    kids: set[int] = set()
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat", "rb") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        # "pid (comm) state ppid ...": comm may hold spaces and ')' so split at the last ')'
+        if int(stat.rsplit(b")", 1)[1].split()[1]) == me:
+            kids.add(int(name))
+    return kids
+
+
+def _live_tasks() -> set[asyncio.Task[Any]]:
+    """Every asyncio task of any loop in this process that has not finished."""
+    # asyncio keeps a weak registry of all tasks; all_tasks() only sees one running loop
+    return {t for t in list(asyncio.tasks._all_tasks) if not t.done()}
+
+
+def _describe_sockets(inodes: dict[str, int]) -> list[str]:
+    """'fd 12 udp 127.0.0.1:40123' lines for leaked sockets, with the bound address if inet."""
+    by_inode: dict[str, str] = {}
+    for proto in ("tcp", "udp", "tcp6", "udp6"):
+        with contextlib.suppress(OSError), open(f"/proc/net/{proto}") as f:
+            for row in f.readlines()[1:]:
+                cols = row.split()
+                addr_hex, port_hex = cols[1].rsplit(":", 1)
+                if len(addr_hex) == 8:
+                    addr = ".".join(str(b) for b in reversed(bytes.fromhex(addr_hex)))
+                else:
+                    addr = f"[{addr_hex}]"
+                by_inode[cols[9]] = f"{proto} {addr}:{int(port_hex, 16)}"
+    out = []
+    for target, fd in sorted(inodes.items(), key=lambda kv: kv[1]):
+        inode = target[len("socket:[") : -1]
+        out.append(f"fd {fd} {by_inode.get(inode, target)}")
+    return out
+
+
+def _describe_child(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            cmd = f.read().replace(b"\0", b" ").decode(errors="replace").strip()
+    except OSError:
+        cmd = ""
+    return f"pid {pid} {cmd or '(zombie: exited, never waited for)'}"
+
+
+@pytest.fixture(autouse=True)
+def _no_leaks() -> Iterator[None]:
+    sockets_before = _open_sockets()
+    children_before = _children()
+    tasks_before = _live_tasks()
+    yield
+    problems: list[str] = []
+    new_sockets = {k: v for k, v in _open_sockets().items() if k not in sockets_before}
+    if new_sockets:
+        problems.append("open sockets: " + "; ".join(_describe_sockets(new_sockets)))
+    new_children = _children() - children_before
+    if new_children:
+        problems.append("child processes: " + "; ".join(_describe_child(p) for p in sorted(new_children)))
+    new_tasks = _live_tasks() - tasks_before
+    if new_tasks:
+        problems.append("asyncio tasks not finished: " + "; ".join(sorted(t.get_name() for t in new_tasks)))
+    if problems:
+        pytest.fail("test leaked " + " | ".join(problems), pytrace=False)
+
 
 
 @pytest.fixture

@@ -1,14 +1,20 @@
-"""Dual quaternions r + ε d over plain floats (conventions in companion.algebra.quaternion)."""
+"""Dual quaternions r + ε d over plain floats (conventions in companion.algebra.quaternion).
+
+A unit dual quaternion ``q̂ = r + ε ½ t ⊗ r`` is the pose whose rotation is ``r`` and whose
+translation ``t`` is expressed in the parent frame; ``transform_point(p) = R p + t``.
+``DualQuaternion`` is the 8-tuple (real w, x, y, z, dual w, x, y, z); its ``+``, ``-`` and
+``*`` are the algebra's, not the tuple's.
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 from companion.algebra.quaternion import (
     _QZERO,
     _SCALAR,
+    MatrixLike,
     Quaternion,
     Vec3,
     _dsinc_over_x,
@@ -23,7 +29,7 @@ _cos = math.cos
 _atan2 = math.atan2
 
 
-class DualQuaternion(tuple):
+class DualQuaternion(tuple[float, float, float, float, float, float, float, float]):
     """A dual quaternion r + ε d, stored as the 8-tuple (r.w, r.x, r.y, r.z, d.w, d.x, d.y, d.z).
 
     Construct with ``DualQuaternion(real, dual)`` from two Quaternions (or 4-sequences, w first).
@@ -66,7 +72,8 @@ class DualQuaternion(tuple):
         return (self[5], self[6], self[7])
 
     def as_tuple(self) -> tuple[float, float, float, float, float, float, float, float]:
-        return tuple(self)  # type: ignore[return-value]
+        r0, r1, r2, r3, d0, d1, d2, d3 = self
+        return (r0, r1, r2, r3, d0, d1, d2, d3)
 
     def __repr__(self) -> str:
         return f"DualQuaternion({self.real!r}, {self.dual!r})"
@@ -129,7 +136,7 @@ class DualQuaternion(tuple):
         )
 
     # -- algebra ----------------------------------------------------------------------------
-    def __mul__(self, other: Any) -> DualQuaternion:  # type: ignore[override]
+    def __mul__(self, other: object) -> DualQuaternion:
         if isinstance(other, DualQuaternion):
             a0, a1, a2, a3, a4, a5, a6, a7 = self
             b0, b1, b2, b3, b4, b5, b6, b7 = other
@@ -152,18 +159,18 @@ class DualQuaternion(tuple):
             return _new(DualQuaternion, tuple(a * s for a in self))
         return NotImplemented
 
-    def __rmul__(self, other: Any) -> DualQuaternion:  # type: ignore[override]
+    def __rmul__(self, other: object) -> DualQuaternion:
         if isinstance(other, _SCALAR):
             s = float(other)
             return _new(DualQuaternion, tuple(a * s for a in self))
         return NotImplemented
 
-    def __add__(self, other: Any) -> DualQuaternion:  # type: ignore[override]
+    def __add__(self, other: object) -> DualQuaternion:
         if isinstance(other, DualQuaternion):
             return _new(DualQuaternion, tuple(a + b for a, b in zip(self, other)))
         return NotImplemented
 
-    def __sub__(self, other: Any) -> DualQuaternion:
+    def __sub__(self, other: object) -> DualQuaternion:
         if isinstance(other, DualQuaternion):
             return _new(DualQuaternion, tuple(a - b for a, b in zip(self, other)))
         return NotImplemented
@@ -294,7 +301,7 @@ class DualQuaternion(tuple):
         )
 
     @classmethod
-    def from_matrix(cls, M: Any) -> DualQuaternion:
+    def from_matrix(cls, M: MatrixLike) -> DualQuaternion:
         """From a 4x4 homogeneous matrix (nested sequences or numpy, M[i][j])."""
         R = ((M[0][0], M[0][1], M[0][2]), (M[1][0], M[1][1], M[1][2]), (M[2][0], M[2][1], M[2][2]))
         return cls.from_rotation_translation(Quaternion.from_rotation_matrix(R), (M[0][3], M[1][3], M[2][3]))

@@ -1,20 +1,14 @@
-"""Quaternions and dual quaternions: small immutable value types over plain floats.
+"""Quaternions: a small immutable value type over plain floats, and the project's convention.
 
-Conventions (docs/conventions.md): Hamilton product, w-first order (w, x, y, z), a unit
-quaternion ``q`` rotates a body vector into the parent (inertial) frame as ``q ⊗ v ⊗ q*``.
-A unit dual quaternion ``q̂ = r + ε ½ t ⊗ r`` is the pose whose rotation is ``r`` and whose
-translation ``t`` is expressed in the parent frame; ``transform_point(p) = R p + t``.
+Conventions (docs/conventions.md), shared by the whole `companion.algebra` package: Hamilton
+product, w-first order (w, x, y, z), a unit quaternion ``q`` rotates a body vector into the
+parent (inertial) frame as ``q ⊗ v ⊗ q*``. Dual quaternions (poses ``r + ε ½ t ⊗ r``) live in
+`companion.algebra.dual_quaternion`, twist kinematics in `companion.algebra.twist`; both build
+on the helpers here.
 
-Twists (after Wang 2013, the paper's ``eq:qdot``/``eq:twist``): ``q̂̇ = ½ q̂ ⊗ ξ̂ᵇ`` with the
-BODY twist ``ξ̂ᵇ = ωᵇ + ε vᵇ``, where ``ωᵇ`` is the angular velocity in body axes and
-``vᵇ = Rᵀ Ṫ`` is the velocity of the body origin expressed in body axes. In the paper's
-notation ``Tᵇ = Rᵀ T`` (position in body axes) and ``vᵇ = Ṫᵇ + ωᵇ × Tᵇ``. The spatial twist is
-``ξ̂ˢ = Ad_q̂ ξ̂ᵇ = ω + ε (Ṫ + T × ω)`` with ``q̂̇ = ½ ξ̂ˢ ⊗ q̂``.
-
-Both types subclass ``tuple`` (fast construction, unpacking and immutability):
-``Quaternion`` is the 4-tuple (w, x, y, z); ``DualQuaternion`` is the 8-tuple
-(real w, x, y, z, dual w, x, y, z). Their ``+``, ``-`` and ``*`` are the algebra's, not the
-tuple's. Vectors are plain 3-tuples of floats. Only stdlib here: no numpy, no I/O.
+``Quaternion`` subclasses ``tuple`` (fast construction, unpacking and immutability) as the
+4-tuple (w, x, y, z); its ``+``, ``-`` and ``*`` are the algebra's, not the tuple's. Vectors are
+plain 3-tuples of floats. Only stdlib here: no numpy, no I/O.
 """
 
 from __future__ import annotations
@@ -22,10 +16,16 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
-from typing import Any
+from typing import Protocol
 
 Vec3 = tuple[float, float, float]
 Matrix3 = tuple[Vec3, Vec3, Vec3]
+
+
+class MatrixLike(Protocol):
+    """A matrix read as ``M[i][j]``: nested sequences of floats or a 2-D numpy array."""
+
+    def __getitem__(self, i: int, /) -> Sequence[float]: ...
 
 _new = tuple.__new__
 _hypot = math.hypot
@@ -52,7 +52,25 @@ def _dsinc_over_x(x: float) -> float:
     return (_cos(x) - _sin(x) / x) / (x * x)
 
 
-class Quaternion(tuple):
+def rotate_wxyz(q: Sequence[float], v: Sequence[float]) -> Vec3:
+    """q ⊗ v ⊗ q* for a unit q = (w, x, y, z): the body vector v expressed in the parent frame.
+
+    Takes any 4-sequence, so plain tuples need no Quaternion; ``Quaternion.rotate`` is this.
+    """
+    w, x, y, z = q
+    vx, vy, vz = v[0], v[1], v[2]
+    # t = 2 (q_v × v);  v' = v + w t + q_v × t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (
+        vx + w * tx + y * tz - z * ty,
+        vy + w * ty + z * tx - x * tz,
+        vz + w * tz + x * ty - y * tx,
+    )
+
+
+class Quaternion(tuple[float, float, float, float]):
     """A quaternion (w, x, y, z), Hamilton product. Immutable."""
 
     __slots__ = ()
@@ -134,7 +152,7 @@ class Quaternion(tuple):
         return cls.from_vector((0.5 * rotvec[0], 0.5 * rotvec[1], 0.5 * rotvec[2])).exp()
 
     @classmethod
-    def from_rotation_matrix(cls, R: Any) -> Quaternion:
+    def from_rotation_matrix(cls, R: MatrixLike) -> Quaternion:
         """From a proper 3x3 rotation matrix (nested sequences or a numpy array, R[i][j]).
 
         Shepperd's method (largest diagonal pivot), so it is accurate for every angle incl. π.
@@ -222,7 +240,7 @@ class Quaternion(tuple):
         return _new(cls, (w / n, cx / n, cy / n, cz / n))
 
     # -- algebra ----------------------------------------------------------------------------
-    def __mul__(self, other: Any) -> Quaternion:  # type: ignore[override]
+    def __mul__(self, other: object) -> Quaternion:
         if isinstance(other, Quaternion):
             a0, a1, a2, a3 = self
             b0, b1, b2, b3 = other
@@ -240,26 +258,26 @@ class Quaternion(tuple):
             return _new(Quaternion, (self[0] * s, self[1] * s, self[2] * s, self[3] * s))
         return NotImplemented
 
-    def __rmul__(self, other: Any) -> Quaternion:  # type: ignore[override]
+    def __rmul__(self, other: object) -> Quaternion:
         if isinstance(other, _SCALAR):
             s = float(other)
             return _new(Quaternion, (self[0] * s, self[1] * s, self[2] * s, self[3] * s))
         return NotImplemented
 
-    def __truediv__(self, other: Any) -> Quaternion:
+    def __truediv__(self, other: object) -> Quaternion:
         if isinstance(other, _SCALAR):
             s = 1.0 / float(other)
             return _new(Quaternion, (self[0] * s, self[1] * s, self[2] * s, self[3] * s))
         return NotImplemented
 
-    def __add__(self, other: Any) -> Quaternion:  # type: ignore[override]
+    def __add__(self, other: object) -> Quaternion:
         if isinstance(other, Quaternion):
             return _new(
                 Quaternion, (self[0] + other[0], self[1] + other[1], self[2] + other[2], self[3] + other[3])
             )
         return NotImplemented
 
-    def __sub__(self, other: Any) -> Quaternion:
+    def __sub__(self, other: object) -> Quaternion:
         if isinstance(other, Quaternion):
             return _new(
                 Quaternion, (self[0] - other[0], self[1] - other[1], self[2] - other[2], self[3] - other[3])
@@ -301,19 +319,8 @@ class Quaternion(tuple):
         """The same rotation with w ≥ 0 (the shorter way round)."""
         return self if self[0] >= 0.0 else -self
 
-    def rotate(self, v: Sequence[float]) -> Vec3:
-        """q ⊗ v ⊗ q* for a unit q: the body vector v expressed in the parent frame."""
-        w, x, y, z = self
-        vx, vy, vz = v[0], v[1], v[2]
-        # t = 2 (q_v × v);  v' = v + w t + q_v × t
-        tx = 2.0 * (y * vz - z * vy)
-        ty = 2.0 * (z * vx - x * vz)
-        tz = 2.0 * (x * vy - y * vx)
-        return (
-            vx + w * tx + y * tz - z * ty,
-            vy + w * ty + z * tx - x * tz,
-            vz + w * tz + x * ty - y * tx,
-        )
+    # the method is the module function itself (no wrapper call on this hot path)
+    rotate = rotate_wxyz
 
     def rotate_inverse(self, v: Sequence[float]) -> Vec3:
         """q* ⊗ v ⊗ q for a unit q: a parent-frame vector expressed in the body frame."""

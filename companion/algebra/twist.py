@@ -1,4 +1,11 @@
-"""Twist kinematics and pose/twist errors on unit dual quaternions (the paper's eq:qdot, eq:twist)."""
+"""Twist kinematics and pose/twist errors on unit dual quaternions (the paper's eq:qdot, eq:twist).
+
+After Wang 2013: ``q̂̇ = ½ q̂ ⊗ ξ̂ᵇ`` with the BODY twist ``ξ̂ᵇ = ωᵇ + ε vᵇ``, where ``ωᵇ`` is the
+angular velocity in body axes and ``vᵇ = Rᵀ Ṫ`` is the velocity of the body origin expressed in
+body axes. In the paper's notation ``Tᵇ = Rᵀ T`` (position in body axes) and
+``vᵇ = Ṫᵇ + ωᵇ × Tᵇ``. The spatial twist is ``ξ̂ˢ = Ad_q̂ ξ̂ᵇ = ω + ε (Ṫ + T × ω)`` with
+``q̂̇ = ½ ξ̂ˢ ⊗ q̂``.
+"""
 
 from __future__ import annotations
 

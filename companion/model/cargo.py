@@ -33,11 +33,8 @@ from __future__ import annotations
 
 import math
 
-from companion.algebra.quaternion import Quaternion
+from companion.algebra.quaternion import rotate_wxyz
 from companion.model.state import CargoParams, QuatWXYZ, Vec3
-
-# Quaternion.rotate only unpacks its receiver, so it works on plain (w, x, y, z) tuples too.
-_q_rotate = Quaternion.rotate
 
 __all__ = [
     "E3",
@@ -67,7 +64,7 @@ from companion.model.vec3 import add3, cross3, dot3, norm3, scale3, sub3  # noqa
 
 def rotate(q: QuatWXYZ, v: Vec3) -> Vec3:
     """R(q) v for a unit quaternion (w, x, y, z): body → inertial (Quaternion.rotate)."""
-    return _q_rotate(q, v)  # type: ignore[arg-type]
+    return rotate_wxyz(q, v)
 
 
 def rotate_inverse(q: QuatWXYZ, v: Vec3) -> Vec3:
