@@ -8,6 +8,8 @@ one type and print one line: `str(err)` reads ``file:line: field: message`` (or
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class CargoDqError(Exception):
     """An error with the context a user needs to act on it: which file, field and link."""
@@ -28,6 +30,12 @@ class CargoDqError(Exception):
         self.link = link
         super().__init__(self._render())
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Exception pickles as cls(*args), which loses the context and breaks subclasses with
+        # their own __init__ signature; rebuild from the attributes instead (Monte Carlo
+        # workers send errors across processes)
+        return (_restore, (type(self), self.args, dict(self.__dict__)))
+
     def _render(self) -> str:
         where = []
         if self.file is not None:
@@ -37,3 +45,10 @@ class CargoDqError(Exception):
         if self.link is not None:
             where.append(self.link)
         return ": ".join([*where, self.message])
+
+
+def _restore(cls: type[CargoDqError], args: tuple[Any, ...], state: dict[str, Any]) -> CargoDqError:
+    err = cls.__new__(cls)
+    err.args = args
+    err.__dict__.update(state)
+    return err

@@ -52,3 +52,35 @@ def test_mavsdk_raw_message_adapter_feeds_the_same_intake():
     assert it.handle(msg) == "load"
     assert it._load.pos_enu_m == pytest.approx((2.0, 1.0, 0.5))
     assert it._load.vel_enu_m_s == pytest.approx((0.2, 0.1, 0.3))
+
+
+def test_backend_registry_builds_by_name_and_rejects_unknown_kinds():
+    from companion.link.backend import Backend, BackendError
+    from companion.link.backend_registry import BACKENDS, make_backend
+    from companion.link.pymavlink_backend import PymavlinkBackend
+
+    assert sorted(BACKENDS) == ["mavsdk", "pymavlink"]
+    be = make_backend("pymavlink", "udpout://127.0.0.1:14540")
+    assert isinstance(be, PymavlinkBackend) and isinstance(be, Backend)
+    with pytest.raises(BackendError) as info:
+        make_backend("ardupilot", "udpout://127.0.0.1:14540")
+    assert str(info.value) == "--backend: unknown backend 'ardupilot' (choose pymavlink or mavsdk)"
+    with pytest.raises(TypeError):
+        BACKENDS["x"] = BACKENDS["pymavlink"]  # type: ignore[index]
+
+
+def test_backend_registry_imports_an_implementation_only_when_asked():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from companion.link.backend_registry import make_backend\n"
+        "assert 'companion.link.pymavlink_backend' not in sys.modules\n"
+        "assert 'companion.link.mavsdk_backend' not in sys.modules\n"
+        "make_backend('pymavlink', 'udpout://127.0.0.1:14540')\n"
+        "assert 'companion.link.pymavlink_backend' in sys.modules\n"
+        "assert 'companion.link.mavsdk_backend' not in sys.modules\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr

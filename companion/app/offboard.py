@@ -1002,7 +1002,7 @@ async def run_fly(
     pymavlink backend it runs in lockstep at the control rate (docs/fly.md), with MAVSDK (or
     `realtime=True`) in real time. `on_app` is called with the app once it exists (tests use it
     to interrupt or inspect a flight)."""
-    from companion.link.backend import make_backend
+    from companion.link.backend_registry import make_backend
     from companion.logs.runlog import RunLog
 
     say = progress or (lambda line: log.info("%s", line))

@@ -23,6 +23,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from companion.errors import CargoDqError
 from companion.model.state import CargoParams, Vec3
 
 __all__ = [
@@ -46,13 +47,11 @@ __all__ = [
 ]
 
 
-class GainsError(ValueError):
+class GainsError(CargoDqError, ValueError):
     """A bad gains entry: `field` is a dotted path inside the gains mapping (e.g. `k_pv.dual[2]`)."""
 
     def __init__(self, field: str, message: str) -> None:
-        self.field = field
-        self.message = message
-        super().__init__(f"{field}: {message}")
+        super().__init__(message, field=field)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,5 +1,8 @@
 """The backend interface the offboard app talks to; pymavlink (default) and MAVSDK implement it.
 
+The implementations import this module (the abstract `Backend`, the MAVLink/PX4 constants,
+`BackendError`); it imports none of them. Selection by name is `companion.link.backend_registry`.
+
 A backend owns one link to one vehicle. It
 
 - runs a receive loop (`run()`, started by the app as a named task) that hands every state
@@ -28,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from companion.errors import CargoDqError
 from companion.link.boundary import AttitudeTargetNedFrd
 
 log = logging.getLogger(__name__)
@@ -99,7 +103,7 @@ class VehicleStatus:
         return px4_mode_name(self.main_mode, self.sub_mode)
 
 
-class BackendError(Exception):
+class BackendError(CargoDqError):
     """A link-level failure with one readable line (connection refused, no heartbeat, ...)."""
 
 
@@ -264,14 +268,3 @@ def _text(v: Any) -> str:
         return bytes(v).decode("utf-8", "replace")
     return str(v)
 
-
-def make_backend(kind: str, url: str, **kwargs: Any) -> Backend:
-    if kind == "pymavlink":
-        from companion.link.pymavlink_backend import PymavlinkBackend
-
-        return PymavlinkBackend(url, **kwargs)
-    if kind == "mavsdk":
-        from companion.link.mavsdk_backend import MavsdkBackend
-
-        return MavsdkBackend(url, **kwargs)
-    raise BackendError(f"--backend: unknown backend {kind!r} (choose pymavlink or mavsdk)")

@@ -25,6 +25,7 @@ import tty
 from collections import deque
 from typing import Any
 
+from companion.errors import CargoDqError
 from companion.link.url import LinkUrl, parse_url
 
 log = logging.getLogger(__name__)
@@ -32,7 +33,7 @@ log = logging.getLogger(__name__)
 RX_QUEUE_MAX = 8192
 
 
-class TransportError(ConnectionError):
+class TransportError(CargoDqError, ConnectionError):
     """A transport could not be opened or failed."""
 
 

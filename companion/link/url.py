@@ -17,12 +17,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from companion.errors import CargoDqError
+
 SCHEMES = ("udpin", "udpout", "tcpin", "serial")
 DEFAULT_BAUD = 57600
 _LISTEN = ("udpin", "tcpin")
 
 
-class UrlError(ValueError):
+class UrlError(CargoDqError, ValueError):
     """A link URL that does not follow the grammar; str() is one clear line."""
 
     def __init__(self, url: str, what: str) -> None:
