@@ -95,7 +95,7 @@ IMPORTS = {m: _imports(m) for m in MODULES}
 def _graph() -> dict[str, set[str]]:
     """module → our modules it imports (a package's own __init__ is no dependency of its parts)."""
     return {
-        m: {i.target for i in imps if i.target in MODULES and i.target != m and not m.startswith(i.target + ".")}
+        m: {i.target for i in imps if i.target in MODULES and not _in(m, (i.target,))}
         for m, imps in IMPORTS.items()
     }
 
@@ -131,7 +131,9 @@ def _in(module: str, packages: tuple[str, ...]) -> bool:
     return any(module == p or module.startswith(p + ".") for p in packages)
 
 
-def _offences(packages: tuple[str, ...], banned: frozenset[str] | None, banned_prefix: str | None) -> list[str]:
+def _offences(
+    packages: tuple[str, ...], banned: frozenset[str] | None, banned_prefix: str | None
+) -> list[str]:
     out: list[str] = []
     for m in sorted(MODULES):
         if not _in(m, packages):
