@@ -59,8 +59,13 @@ def _children() -> set[int]:
 
 def _live_tasks() -> set[asyncio.Task[Any]]:
     """Every asyncio task of any loop in this process that has not finished."""
-    # asyncio keeps a weak registry of all tasks; all_tasks() only sees one running loop
-    return {t for t in list(asyncio.tasks._all_tasks) if not t.done()}
+    # asyncio keeps a weak registry of all tasks (all_tasks() only sees one running loop); 3.12
+    # split it into scheduled and eager tasks
+    tasks = asyncio.tasks
+    registry = getattr(tasks, "_all_tasks", None)
+    if registry is None:
+        registry = [*tasks._scheduled_tasks, *tasks._eager_tasks]
+    return {t for t in list(registry) if not t.done()}
 
 
 def _describe_sockets(inodes: dict[str, int]) -> list[str]:
