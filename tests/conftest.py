@@ -11,6 +11,10 @@
   a child process (running or an unreaped zombie) or an unfinished asyncio task. It compares
   cheap snapshots of /proc taken around the test, after its function-scoped fixtures are torn
   down; resources of module- or session-scoped fixtures exist before the first snapshot.
+
+Hypothesis runs every property test of the suite under one profile, loaded here before any test
+module is imported (a profile loaded by one test module would leak into the others): 150
+examples and no deadline, since a test never judges wall-clock speed (that is `benchmarks/`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,10 @@ from collections.abc import Callable, Coroutine, Iterator
 from typing import Any
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("cargo-dq", max_examples=150, deadline=None)
+settings.load_profile("cargo-dq")
 
 # --- leak check --------------------------------------------------------------------------------
 

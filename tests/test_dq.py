@@ -25,9 +25,6 @@ from companion.algebra.twist import (
     twist_velocity_parent,
 )
 
-settings.register_profile("dq", max_examples=150, deadline=None)
-settings.load_profile("dq")
-
 finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 coord = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 vec3 = st.tuples(coord, coord, coord)

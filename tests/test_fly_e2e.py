@@ -40,11 +40,14 @@ def simulate_sim1() -> dict:
 def tlog_messages(path: Path) -> list:
     m = mavutil.mavlink_connection(str(path), dialect="common")
     out = []
-    while True:
-        x = m.recv_match()
-        if x is None:
-            return out
-        out.append(x)
+    try:
+        while True:
+            x = m.recv_match()
+            if x is None:
+                return out
+            out.append(x)
+    finally:
+        m.close()  # else the open log file is found unclosed later (ResourceWarning)
 
 
 def check_completed(res, out: Path, simulate_summary: dict) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.algebra.frames import (
@@ -19,9 +19,6 @@ from companion.algebra.frames import (
     yaw_ned_to_enu,
 )
 from companion.algebra.quaternion import Quaternion
-
-settings.register_profile("frames", max_examples=150, deadline=None)
-settings.load_profile("frames")
 
 coord = st.floats(-100.0, 100.0, allow_nan=False)
 vec3 = st.tuples(coord, coord, coord)
