@@ -49,6 +49,10 @@ def _open_sockets() -> dict[str, int]:
 
 def _children() -> set[int]:
     """Pids whose parent is this process (running or zombie), from /proc/<pid>/stat."""
+    try:  # cheap common case: no child at all (WNOWAIT: look, do not reap)
+        os.waitid(os.P_ALL, 0, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+    except ChildProcessError:
+        return set()
     me = os.getpid()
     kids: set[int] = set()
     for name in os.listdir("/proc"):
