@@ -38,6 +38,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+from companion.errors import CargoDqError
 from companion.link.url import LinkUrl, parse_url
 
 log = logging.getLogger(__name__)
@@ -45,7 +46,7 @@ log = logging.getLogger(__name__)
 RX_QUEUE_MAX = 8192
 
 
-class TransportError(ConnectionError):
+class TransportError(CargoDqError, ConnectionError):
     """A transport could not be opened or failed."""
 
 
