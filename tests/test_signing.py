@@ -12,7 +12,8 @@ from _linkpeers import Peer, companion, peer, port_of, until
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion import cli
-from companion.link.backend import BackendError, make_backend
+from companion.link.backend import BackendError
+from companion.link.backend_registry import LinkSecurity, make_backend
 from companion.link.signing import (
     SIG_BAD,
     SIG_OK,
@@ -79,12 +80,12 @@ def test_missing_key_and_require_without_key(tmp_path) -> None:
         signing_options(None, True)
     assert signing_options(None, False) is None
     with pytest.raises(BackendError, match=r"signing: .*nope"):
-        make_backend("pymavlink", "udpin://127.0.0.1:0", signing_key_path=str(tmp_path / "nope"))
+        make_backend("pymavlink", "udpin://127.0.0.1:0", security=LinkSecurity(str(tmp_path / "nope")))
 
 
 def test_mavsdk_with_signing_is_one_clear_error(tmp_path) -> None:
     with pytest.raises(BackendError) as err:
-        make_backend("mavsdk", "udpin://127.0.0.1:0", signing_key_path=_key_file(tmp_path))
+        make_backend("mavsdk", "udpin://127.0.0.1:0", security=LinkSecurity(_key_file(tmp_path)))
     assert "mavsdk" in str(err.value) and "signing" in str(err.value) and "\n" not in str(err.value)
 
 

@@ -9,34 +9,61 @@ library (MAVSDK's binding is optional).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
 
 from companion.link.backend import Backend, BackendError
 from companion.link.tlog import TlogWriter
 
 
-def _pymavlink(url: str, tlog: TlogWriter | None) -> Backend:
+@dataclass(frozen=True, slots=True)
+class LinkSecurity:
+    """What the link checks besides the peer: MAVLink 2 signing and extra read-only sources."""
+
+    signing_key_path: str | None = None
+    require_signing: bool = False
+    # (host, port) of senders whose datagrams are read but never answered (e.g. a mocap bridge)
+    extra_sources: tuple[tuple[str, int], ...] = ()
+
+
+def _pymavlink(url: str, tlog: TlogWriter | None, sec: LinkSecurity) -> Backend:
     from companion.link.pymavlink_backend import PymavlinkBackend
 
-    return PymavlinkBackend(url, tlog=tlog)
+    return PymavlinkBackend(
+        url,
+        tlog=tlog,
+        signing_key_path=sec.signing_key_path,
+        require_signing=sec.require_signing,
+        extra_sources=sec.extra_sources,
+    )
 
 
-def _mavsdk(url: str, tlog: TlogWriter | None) -> Backend:
+def _mavsdk(url: str, tlog: TlogWriter | None, sec: LinkSecurity) -> Backend:
     from companion.link.mavsdk_backend import MavsdkBackend
 
-    return MavsdkBackend(url, tlog=tlog)
+    if sec.extra_sources:
+        raise BackendError("extra read-only sources need the pymavlink backend", field="--backend")
+    return MavsdkBackend(
+        url, tlog=tlog, signing_key_path=sec.signing_key_path, require_signing=sec.require_signing
+    )
 
 
 # read-only: the kinds are fixed by the code, not registered at run time
-BACKENDS: Mapping[str, Callable[[str, TlogWriter | None], Backend]] = MappingProxyType(
+BACKENDS: Mapping[str, Callable[[str, TlogWriter | None, LinkSecurity], Backend]] = MappingProxyType(
     {"pymavlink": _pymavlink, "mavsdk": _mavsdk}
 )
 
 
-def make_backend(kind: str, url: str, *, tlog: TlogWriter | None = None) -> Backend:
+def make_backend(
+    kind: str,
+    url: str,
+    *,
+    tlog: TlogWriter | None = None,
+    security: LinkSecurity = LinkSecurity(),
+) -> Backend:
     """A new, unopened backend of `kind` ("pymavlink" or "mavsdk") for the link at `url`."""
     factory = BACKENDS.get(kind)
     if factory is None:
         choices = " or ".join(BACKENDS)
         raise BackendError(f"unknown backend {kind!r} (choose {choices})", field="--backend")
-    return factory(url, tlog)
+    return factory(url, tlog, security)
