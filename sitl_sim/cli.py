@@ -269,6 +269,11 @@ async def _serve(sim, duration_s: float | None) -> int:  # type: ignore[no-untyp
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a == "--px4" or a.startswith("--px4=") for a in argv):  # a real PX4 SITL: docs/px4_sitl.md
+        from sitl_sim.hil.cli import main as hil_main
+
+        return hil_main(argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],

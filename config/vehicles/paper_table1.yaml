@@ -30,3 +30,37 @@ motor_time_constant_s: 0.025
 uav_drag_coeff_n_s_m: 0.0                    # linear aerodynamic drag on the UAV, off as in the paper
 load_drag_coeff_n_s_m: 0.0                   # linear drag on the load, off as in the paper
 ground_friction_coeff: 0.5                   # Coulomb friction of the load on the ground
+
+# --- PX4 parameters for runs on the real PX4 SITL (sitl-sim --px4; docs/px4_sitl.md) ---
+# Applied at PX4's start as PX4_PARAM_<NAME>=value, so the real PX4 flies with the stand-in's tune
+# (sitl_sim.plant.inner_loop.InnerLoopGains) and this vehicle's thrust and mixer geometry.
+px4_params:
+  MPC_THR_HOVER: 0.373          # m_v g / (4 * 4.6 N), as the stand-in reports
+  THR_MDL_FAC: 0.0              # thrust linear in the command, as the plant's rotor model
+  MC_ROLL_P: 12.0
+  MC_PITCH_P: 12.0
+  MC_YAW_P: 2.8
+  MC_YAW_WEIGHT: 0.4
+  MC_ROLLRATE_P: 0.4
+  MC_ROLLRATE_I: 0.2
+  MC_ROLLRATE_D: 0.006
+  MC_PITCHRATE_P: 0.4
+  MC_PITCHRATE_I: 0.2
+  MC_PITCHRATE_D: 0.006
+  MC_YAWRATE_P: 0.2
+  MC_YAWRATE_I: 0.1
+  # mixer: quad X, 0.17 m arms (0.1202 m along each body axis), FRD; KM = rotor drag torque per
+  # thrust (0.015 m), positive for CCW rotors (1 front-right, 2 rear-left), negative for CW
+  CA_ROTOR_COUNT: 4
+  CA_ROTOR0_PX: 0.1202
+  CA_ROTOR0_PY: 0.1202
+  CA_ROTOR0_KM: 0.015
+  CA_ROTOR1_PX: -0.1202
+  CA_ROTOR1_PY: -0.1202
+  CA_ROTOR1_KM: 0.015
+  CA_ROTOR2_PX: 0.1202
+  CA_ROTOR2_PY: -0.1202
+  CA_ROTOR2_KM: -0.015
+  CA_ROTOR3_PX: -0.1202
+  CA_ROTOR3_PY: 0.1202
+  CA_ROTOR3_KM: -0.015

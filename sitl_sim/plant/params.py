@@ -21,6 +21,7 @@ __all__ = [
     "DEFAULT_VEHICLE_PATH",
     "ParamsError",
     "VehicleParams",
+    "load_px4_params",
     "load_vehicle",
     "read_yaml_file",
     "vehicle_from_mapping",
@@ -30,6 +31,7 @@ DEFAULT_VEHICLE_PATH: Path = (Path(__file__).resolve().parents[2] / "config" / "
                               / "paper_table1.yaml")
 
 ROTOR_LAYOUTS = ("x",)
+PX4_PARAMS_KEY = "px4_params"
 
 
 class ParamsError(ValueError):
@@ -146,6 +148,8 @@ def vehicle_from_mapping(data: Any, source: str, lines: dict[str, int] | None = 
     if not isinstance(data, dict):
         raise ParamsError(source, "<vehicle>", f"expected a mapping of parameters, got {type(data).__name__}")
     for key in data:
+        if key == PX4_PARAMS_KEY:  # read by load_px4_params (PX4 SITL runs), not a plant parameter
+            continue
         if key not in _SPEC:
             known = ", ".join(sorted(_SPEC))
             raise ParamsError(source, str(key), f"unknown key (known keys: {known})", lines.get(str(key)))
@@ -224,3 +228,25 @@ def load_vehicle(path: str | Path = DEFAULT_VEHICLE_PATH) -> VehicleParams:
     if data is None:
         raise ParamsError(source, "<file>", "empty file")
     return vehicle_from_mapping(data, source, lines)
+
+
+def load_px4_params(path: str | Path = DEFAULT_VEHICLE_PATH) -> dict[str, float]:
+    """The vehicle file's optional `px4_params:` mapping (PX4 parameter NAME: number), checked:
+    names are PX4-style (upper case, digits, `_`, at most 16 characters), values finite numbers."""
+    source = str(Path(path))
+    data, lines = read_yaml_file(source, ParamsError)
+    if not isinstance(data, dict) or PX4_PARAMS_KEY not in data:
+        return {}
+    block = data[PX4_PARAMS_KEY]
+    line = lines.get(PX4_PARAMS_KEY)
+    if not isinstance(block, dict):
+        raise ParamsError(source, PX4_PARAMS_KEY, f"expected a mapping NAME: value, got {block!r}", line)
+    out: dict[str, float] = {}
+    for name, value in block.items():
+        field = f"{PX4_PARAMS_KEY}.{name}"
+        if not isinstance(name, str) or not name or len(name) > 16 or not all(
+                c.isupper() or c.isdigit() or c == "_" for c in name):
+            raise ParamsError(source, field, "PX4 parameter names are upper case, digits and _, "
+                              "at most 16 characters", line)
+        out[name] = _number(value, source, field, line)
+    return out
