@@ -1,0 +1,232 @@
+"""Our physics as the simulator of the real PX4 SITL (sitl_sim.hil; docs/px4_sitl.md).
+
+The `px4` tests need the PX4 SITL build: `PX4_SITL_DIR`, or `../shared/px4-sitl` from the repo
+root (or from its parent, where git worktrees live). Each test has its own PX4 instance (ports
+4560+N, 14540+N), stops every process it starts by pid, and bounds every wait. The tests without
+the marker check the pure parts (motor order, sensors, parameters) and always run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.algebra.frames import enu_to_ned
+from sitl_sim.hil.actuators import rotor_commands
+from sitl_sim.hil.sensors import (
+    FIELDS_ACCEL,
+    FIELDS_BARO,
+    FIELDS_GYRO,
+    FIELDS_MAG,
+    NoiseConfig,
+    SensorSuite,
+    dipole_field_ned_gauss,
+)
+from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, ParamsError, load_px4_params, load_vehicle
+from sitl_sim.plant.physics import Plant
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _px4_dir() -> Path | None:
+    env = os.environ.get("PX4_SITL_DIR")
+    candidates = [Path(env)] if env else [ROOT.parent / "shared" / "px4-sitl", ROOT.parent.parent / "shared" / "px4-sitl"]
+    for c in candidates:
+        if (c / "bin" / "px4").exists():
+            return c
+    return None
+
+
+PX4_DIR = _px4_dir()
+needs_px4 = pytest.mark.skipif(
+    PX4_DIR is None, reason="no PX4 SITL build: set PX4_SITL_DIR or put it at ../shared/px4-sitl"
+)
+
+
+# ---------------------------------------------------------------------- pure parts (always run)
+def _omega_dot_flu(controls: tuple[float, float, float, float]) -> np.ndarray:
+    """Body angular acceleration (FLU) after 20 ms of PX4-ordered controls from a held hover."""
+    v = load_vehicle()
+    plant = Plant(v, 0.001)
+    plant.set_state(uav_pos_enu_m=(0, 0, 5.3), load_pos_enu_m=(0, 0, 5.0))
+    plant.step_rotors(rotor_commands(controls, 128 + 1), 20)
+    return np.array(plant.state.uav_omega_flu_rad_s)
+
+
+def test_px4_motor_order_maps_to_the_plant_rotors() -> None:
+    # PX4 quad X: 1 front-right CCW, 2 rear-left CCW, 3 front-left CW, 4 rear-right CW.
+    lo, hi = 0.35, 0.45
+    roll_right = _omega_dot_flu((lo, hi, hi, lo))  # left motors up: right wing down, +roll FRD
+    assert roll_right[0] > 0.02 and abs(roll_right[1]) < 0.1 * roll_right[0]
+    nose_up = _omega_dot_flu((hi, lo, hi, lo))  # front motors up: +pitch FRD = −y FLU
+    assert nose_up[1] < -0.02 and abs(nose_up[0]) < 0.1 * abs(nose_up[1])
+    yaw_cw = _omega_dot_flu((hi, hi, lo, lo))  # CCW rotors up: body turns clockwise from above
+    assert yaw_cw[2] < -0.01 and abs(yaw_cw[0]) < 0.1 * abs(yaw_cw[2])
+
+
+def test_disarmed_or_bad_controls_turn_the_motors_off() -> None:
+    assert rotor_commands((0.5, 0.5, 0.5, 0.5), 1) == (0.0, 0.0, 0.0, 0.0)  # armed bit clear
+    assert rotor_commands((math.nan, 2.0, -1.0, 0.25), 129) == (0.0, 1.0, 0.0, 0.25)
+
+
+def test_imu_at_rest_reads_minus_g_in_frd_and_all_groups_set() -> None:
+    v = load_vehicle()
+    plant = Plant(v, 0.001)
+    plant.set_state(uav_pos_enu_m=(0.15, 0, 0), load_pos_enu_m=(0, 0, 0))
+    s = SensorSuite(47.397742, 8.545594, 488.0, v.g_m_s2, NoiseConfig(), np.random.default_rng(3))
+    samples = [s.imu(plant.state) for _ in range(400)]
+    acc = np.mean([x.accel_frd_m_s2 for x in samples], axis=0)
+    assert abs(acc[2] + v.g_m_s2) < 0.1 and abs(acc[0]) < 0.1
+    assert samples[0].fields_updated == FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO == 7 | 56 | 448 | 6656
+    assert abs(samples[0].pressure_alt_m - 488.0) < 5.0
+
+
+def test_dipole_field_passes_ekf2_strength_and_inclination_checks_at_home() -> None:
+    # World Magnetic Model at PX4's default home (Zurich): about 0.48 G, inclination about 64 deg
+    n, e, d = dipole_field_ned_gauss(47.397742, 8.545594)
+    strength = math.sqrt(n * n + e * e + d * d)
+    incl_deg = math.degrees(math.atan2(d, math.hypot(n, e)))
+    assert abs(strength - 0.48) < 0.2 and abs(incl_deg - 64.0) < 20.0
+    n, e, d = dipole_field_ned_gauss(-33.9, 18.4)  # Cape Town: southern hemisphere, field points up
+    assert d < 0
+
+
+def test_px4_params_section_is_read_and_checked(tmp_path: Path) -> None:
+    p = load_px4_params(DEFAULT_VEHICLE_PATH)
+    v = load_vehicle()
+    assert p["MPC_THR_HOVER"] == pytest.approx(v.hover_thrust_norm, abs=1e-3)
+    assert p["MC_ROLL_P"] == 12.0
+    bad = tmp_path / "v.yaml"
+    bad.write_text(DEFAULT_VEHICLE_PATH.read_text() + "  mc_roll_p: 3\n")
+    with pytest.raises(ParamsError, match=r"px4_params\.mc_roll_p"):
+        load_px4_params(bad)
+
+
+# ---------------------------------------------------------------------- real PX4
+def _ekf_close_to_truth(probe, session) -> float:  # type: ignore[no-untyped-def]
+    m = probe.last.get("LOCAL_POSITION_NED")
+    if m is None:
+        return math.inf
+    truth = enu_to_ned(session.truth().uav_pos_enu_m)
+    return math.dist((m.x, m.y, m.z), truth)
+
+
+@pytest.mark.px4
+@needs_px4
+def test_px4_boots_on_our_physics_ekf_converges_and_reports_vehicle_params() -> None:
+    from sitl_sim.hil.session import HilSession, OffboardProbe
+
+    with HilSession(PX4_DIR, 11) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(11, session)
+        try:
+            probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
+            probe.set_interval(32, 30.0)
+            err: list[float] = []
+
+            def converged() -> bool:
+                if "LOCAL_POSITION_NED" in probe.last:
+                    err.append(_ekf_close_to_truth(probe, session))
+                    probe.last.pop("LOCAL_POSITION_NED")
+                return len(err) >= 30 and max(err[-30:]) < 0.05
+
+            probe.wait(converged, 60.0, "EKF2 position within 5 cm of the truth for 30 samples")
+            assert session.bridge.actuator_msgs > 1000  # lockstep: PX4 answers the sensor steps
+            for name, value in load_px4_params(DEFAULT_VEHICLE_PATH).items():
+                if name in ("MPC_THR_HOVER", "MC_ROLL_P", "MC_PITCHRATE_D", "CA_ROTOR2_KM"):
+                    assert probe.param(name) == pytest.approx(value, rel=1e-5), name
+        finally:
+            probe.close()
+
+
+def _arm_offboard_hover(probe, session, z_ned_m: float) -> None:  # type: ignore[no-untyped-def]
+    from sitl_sim.hil.session import PX4_MODE_OFFBOARD
+
+    probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
+    probe.set_interval(32, 30.0)
+    probe.wait(lambda: _ekf_close_to_truth(probe, session) < 0.05, 60.0, "EKF2 convergence")
+    x0, y0 = probe.last["LOCAL_POSITION_NED"].x, probe.last["LOCAL_POSITION_NED"].y
+
+    def stream() -> None:
+        probe.send_position_ned(x0, y0, z_ned_m)
+
+    deadline = time.monotonic() + 60.0
+    while not (probe.armed and probe.custom_mode == PX4_MODE_OFFBOARD):
+        assert time.monotonic() < deadline, "PX4 did not arm in OFFBOARD within 60 s"
+        probe.set_mode(PX4_MODE_OFFBOARD)
+        probe.arm()
+        t_end = time.monotonic() + 1.0
+        probe.wait(lambda: time.monotonic() > t_end, 2.0, "arming", stream)
+    probe.wait(lambda: abs(session.truth().uav_pos_enu_m[2] + z_ned_m) < 0.1, 30.0, "climb to the hover height",
+               stream)
+    t_end = time.monotonic() + 3.0
+    probe.wait(lambda: time.monotonic() > t_end, 5.0, "hover", stream)
+    stream()
+
+
+@pytest.mark.px4
+@needs_px4
+def test_px4_arms_and_hovers_our_vehicle_with_the_load() -> None:
+    from sitl_sim.hil.session import HilSession, OffboardProbe
+
+    with HilSession(PX4_DIR, 12) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(12, session)
+        try:
+            _arm_offboard_hover(probe, session, -1.5)
+            s = session.truth()
+            assert abs(s.uav_pos_enu_m[2] - 1.5) < 0.1
+            assert math.hypot(*s.uav_vel_enu_m_s[:2]) < 0.2
+            assert s.cable_taut and not s.load_on_ground  # the load is lifted and hangs
+            assert s.load_pos_enu_m[2] == pytest.approx(1.5 - session.vehicle.cable_length_m, abs=0.05)
+        finally:
+            probe.close()
+
+
+_STREAMER = """
+import sys, time
+from pymavlink import mavutil
+inst, x, y, z = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{14580 + inst}", source_system=246, source_component=191)
+end = time.monotonic() + 300
+while time.monotonic() < end:
+    c.mav.set_position_target_local_ned_send(0, inst + 1, 1, 1, 0b100111111000, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0)
+    time.sleep(0.05)
+"""
+
+
+@pytest.mark.px4
+@needs_px4
+def test_kill_9_of_the_offboard_client_triggers_px4s_own_failsafe() -> None:
+    from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
+
+    with HilSession(PX4_DIR, 13) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(13, session)
+        child: subprocess.Popen[bytes] | None = None
+        try:
+            _arm_offboard_hover(probe, session, -1.5)
+            lp = probe.last["LOCAL_POSITION_NED"]
+            child = subprocess.Popen([sys.executable, "-c", _STREAMER, "13", str(lp.x), str(lp.y), "-1.5"])
+            t_end = time.monotonic() + 3.0  # the child streams alone from here on
+            probe.wait(lambda: time.monotonic() > t_end, 5.0, "child streaming")
+            assert probe.custom_mode == PX4_MODE_OFFBOARD
+            t_kill_sim = session.truth().t_s
+            child.kill()  # SIGKILL: no goodbye on the wire
+            child.wait(timeout=10)
+            probe.wait(lambda: probe.custom_mode != PX4_MODE_OFFBOARD, 20.0, "PX4 leaving OFFBOARD")
+            dt_sim = session.truth().t_s - t_kill_sim
+            assert 0.5 < dt_sim < 3.0  # COM_OF_LOSS_T = 1 s, plus PX4's failsafe hold-off
+            assert probe.armed
+            t_end = time.monotonic() + 3.0
+            probe.wait(lambda: time.monotonic() > t_end, 5.0, "failsafe action")
+            assert session.truth().uav_pos_enu_m[2] > 0.5  # PX4 holds or lands; it does not drop
+        finally:
+            if child is not None and child.poll() is None:
+                child.kill()
+                child.wait(timeout=10)
+            probe.close()
