@@ -123,8 +123,8 @@ def _ekf_close_to_truth(probe, session) -> float:  # type: ignore[no-untyped-def
 def test_px4_boots_on_our_physics_ekf_converges_and_reports_vehicle_params() -> None:
     from sitl_sim.hil.session import HilSession, OffboardProbe
 
-    with HilSession(PX4_DIR, 11) as session:  # type: ignore[arg-type]
-        probe = OffboardProbe(11, session)
+    with HilSession(PX4_DIR, 6) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(6, session)
         try:
             probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
             probe.set_interval(32, 30.0)
@@ -137,9 +137,12 @@ def test_px4_boots_on_our_physics_ekf_converges_and_reports_vehicle_params() -> 
                 return len(err) >= 30 and max(err[-30:]) < 0.05
 
             probe.wait(converged, 60.0, "EKF2 position within 5 cm of the truth for 30 samples")
-            assert session.bridge.actuator_msgs > 1000  # lockstep: PX4 answers the sensor steps
+            b = session.bridge
+            assert b.lockstep_from_step is not None  # lockstep: PX4 answered every step from then on
+            assert b.actuator_msgs >= b.steps - b.lockstep_from_step > 250
+            assert probe.param("EKF2_EV_CTRL") == 15 and probe.param("EKF2_HGT_REF") == 3  # mocap set-up
             for name, value in load_px4_params(DEFAULT_VEHICLE_PATH).items():
-                if name in ("MPC_THR_HOVER", "MC_ROLL_P", "MC_PITCHRATE_D", "CA_ROTOR2_KM"):
+                if name in ("MPC_THR_HOVER", "MC_ROLL_P", "MC_PITCHRATE_D", "CA_ROTOR2_KM", "CA_ROTOR_COUNT"):
                     assert probe.param(name) == pytest.approx(value, rel=1e-5), name
         finally:
             probe.close()
@@ -175,8 +178,8 @@ def _arm_offboard_hover(probe, session, z_ned_m: float) -> None:  # type: ignore
 def test_px4_arms_and_hovers_our_vehicle_with_the_load() -> None:
     from sitl_sim.hil.session import HilSession, OffboardProbe
 
-    with HilSession(PX4_DIR, 12) as session:  # type: ignore[arg-type]
-        probe = OffboardProbe(12, session)
+    with HilSession(PX4_DIR, 7) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(7, session)
         try:
             _arm_offboard_hover(probe, session, -1.5)
             s = session.truth()
@@ -205,13 +208,13 @@ while time.monotonic() < end:
 def test_kill_9_of_the_offboard_client_triggers_px4s_own_failsafe() -> None:
     from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
 
-    with HilSession(PX4_DIR, 13) as session:  # type: ignore[arg-type]
-        probe = OffboardProbe(13, session)
+    with HilSession(PX4_DIR, 8) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(8, session)
         child: subprocess.Popen[bytes] | None = None
         try:
             _arm_offboard_hover(probe, session, -1.5)
             lp = probe.last["LOCAL_POSITION_NED"]
-            child = subprocess.Popen([sys.executable, "-c", _STREAMER, "13", str(lp.x), str(lp.y), "-1.5"])
+            child = subprocess.Popen([sys.executable, "-c", _STREAMER, "8", str(lp.x), str(lp.y), "-1.5"])
             t_end = time.monotonic() + 3.0  # the child streams alone from here on
             probe.wait(lambda: time.monotonic() > t_end, 5.0, "child streaming")
             assert probe.custom_mode == PX4_MODE_OFFBOARD

@@ -1,12 +1,15 @@
 """The simulator side of PX4's simulator_mavlink link: our plant as the physics of a real PX4.
 
 `HilBridge.run()` listens on TCP 127.0.0.1:4560+N (PX4 is the client), then runs lockstep: each
-4 ms physics step it sends HIL_SENSOR (plus HIL_GPS at the GPS rate and, in mocap mode, the UAV's
-ODOMETRY as external vision) and advances only when PX4 answers with HIL_ACTUATOR_CONTROLS.
+4 ms physics step it sends HIL_SENSOR (plus HIL_GPS at the GPS rate) and advances only when PX4 answers with HIL_ACTUATOR_CONTROLS.
 While PX4 boots it sends none; until the first one arrives the bridge steps with motors off at
-the wall-clock pace. The load's ODOMETRY goes to the companion's offboard port (UDP 14540+N) as
-the vehicle's sysid, compid 197; whatever the companion sends to that socket is relayed to PX4's
-offboard port (14580+N), because a `udpin` companion answers the last sender.
+the wall-clock pace.
+
+The offboard link (PX4's UDP 14580+N ⇄ the companion's 14540+N) runs through one UDP socket of
+ours: PX4 answers the first address it hears from (its "partner IP") and a `udpin` companion the
+last one, so a third sender on that link must be a proxy. Through it go the UAV's mocap pose to
+PX4 (ODOMETRY, estimator type VISION, which PX4 routes to EKF2's external vision) and the load's
+ODOMETRY to the companion (the vehicle's sysid, compid 197, as the bundled stand-in sends it).
 
 Why 4 ms: PX4 SITL integrates the IMU at IMU_INTEG_RATE = 250 Hz (set by rcS), jMAVSim and
 Gazebo send HIL_SENSOR at 250 Hz, and PX4's rate controller runs once per gyro sample; the
@@ -68,8 +71,8 @@ class HilConfig:
     duration_s: float | None = None  # stop after this much sim time
 
     def __post_init__(self) -> None:
-        if not 0 <= self.instance < 100:
-            raise ValueError(f"--instance: must be 0..99, got {self.instance}")
+        if not 0 <= self.instance <= 9:  # PX4's rcS sends every instance above 9 to remote port 14549
+            raise ValueError(f"--instance: must be 0..9, got {self.instance}")
         if not (self.speed > 0 and math.isfinite(self.speed)):
             raise ValueError(f"--speed: must be a positive number, got {self.speed}")
         if not (0 < self.physics_dt_s <= STEP_S):
@@ -132,6 +135,7 @@ class HilBridge:
         self.state: PlantState = self.plant.state
         self.steps = 0
         self.actuator_msgs = 0
+        self.lockstep_from_step: int | None = None  # the step at which PX4 first answered
         self.armed = False
         self.rotor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.px4_sysid = config.instance + 1
@@ -233,6 +237,8 @@ class HilBridge:
                     self.rotor_cmd = rotor_commands(m.controls, m.mode)
                     self.armed = bool(m.mode & 128)
                     self.actuator_msgs += 1
+                    if self.lockstep_from_step is None:
+                        self.lockstep_from_step = self.steps
                     got = True
 
     # ------------------------------------------------------------------ messages
@@ -254,29 +260,34 @@ class HilBridge:
             self._mav.hil_gps_send(t_us, 3, fix.lat_e7, fix.lon_e7, fix.alt_mm, fix.eph_cm, fix.epv_cm,
                                    fix.vel_cm_s, fix.vn_cm_s, fix.ve_cm_s, fix.vd_cm_s, fix.cog_cdeg,
                                    fix.satellites)
-        if self.config.mocap and k % max(1, round(1.0 / (nz.mocap_rate_hz * STEP_S))) == 0:
-            mc = self.sensors.mocap(s.t_s)
-            cov = [NAN] + [0.0] * 20
-            t_meas_us = 4000 + round(mc.t_meas_s * 1e6)
-            self._mav.odometry_send(t_meas_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                                    mc.pos_ned_m[0], mc.pos_ned_m[1], mc.pos_ned_m[2], mc.quat_ned_frd,
-                                    NAN, NAN, NAN, NAN, NAN, NAN, cov, cov, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
         self._send_tcp()
 
-    def _load_step(self) -> None:
-        """The load's ODOMETRY to the companion at load_rate_hz, and the companion→PX4 relay."""
+    def _offboard_link_step(self) -> None:
+        """The offboard link through our UDP proxy: relay PX4 ⇄ companion, inject the UAV's mocap
+        ODOMETRY towards PX4 and the load's ODOMETRY towards the companion, each at its rate."""
         udp = self._udp
         if udp is None:
             return
         cfg = self.config
-        inst = cfg.instance
-        while True:
+        px4_addr = ("127.0.0.1", PX4_OFFBOARD_RX_BASE + cfg.instance)
+        companion_addr = ("127.0.0.1", OFFBOARD_PORT_BASE + cfg.instance)
+        for _ in range(256):  # bounded per step; the rest waits 4 ms
             try:
-                data, _ = udp.recvfrom(65536)
+                data, addr = udp.recvfrom(65536)
             except (BlockingIOError, ConnectionRefusedError):
                 break
-            udp.sendto(data, ("127.0.0.1", PX4_OFFBOARD_RX_BASE + inst))
+            self._sendto(data, companion_addr if addr[1] == px4_addr[1] else px4_addr)
         s = self.state
+        nz = cfg.noise
+        if cfg.mocap and self.steps % max(1, round(1.0 / (nz.mocap_rate_hz * STEP_S))) == 0:
+            mc = self.sensors.mocap(s.t_s)
+            cov = [NAN] + [0.0] * 20
+            self._mav.odometry_send(4000 + round(mc.t_meas_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED,
+                                    mavlink.MAV_FRAME_BODY_FRD, mc.pos_ned_m[0], mc.pos_ned_m[1], mc.pos_ned_m[2],
+                                    mc.quat_ned_frd, NAN, NAN, NAN, NAN, NAN, NAN, cov, cov, 0,
+                                    mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
+            self._sendto(bytes(self._tx.buf), px4_addr)
+            self._tx.buf.clear()
         self._load_hist.append((s.t_s, s.load_pos_enu_m, s.load_vel_enu_m_s))
         while len(self._load_hist) > 2 and self._load_hist[1][0] < s.t_s - cfg.load_latency_s - 0.05:
             self._load_hist.pop(0)
@@ -291,14 +302,18 @@ class HilBridge:
             pos = (pos[0] + float(n[0]), pos[1] + float(n[1]), pos[2] + float(n[2]))
         p, v = enu_to_ned(pos), enu_to_ned(vel)
         cov = [NAN] + [0.0] * 20
-        self._load_mav.odometry_send(round(t_meas * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
-                                     p[0], p[1], p[2], (1.0, 0.0, 0.0, 0.0), v[0], v[1], v[2], 0.0, 0.0, 0.0,
-                                     cov, cov, 0, mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
-        data = bytes(self._load_tx.buf)
+        self._load_mav.odometry_send(4000 + round(t_meas * 1e6), mavlink.MAV_FRAME_LOCAL_NED,
+                                     mavlink.MAV_FRAME_LOCAL_NED, p[0], p[1], p[2], (1.0, 0.0, 0.0, 0.0),
+                                     v[0], v[1], v[2], 0.0, 0.0, 0.0, cov, cov, 0,
+                                     mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
+        self._sendto(bytes(self._load_tx.buf), companion_addr)
         self._load_tx.buf.clear()
+
+    def _sendto(self, data: bytes, addr: tuple[str, int]) -> None:
+        assert self._udp is not None
         try:
-            udp.sendto(data, ("127.0.0.1", OFFBOARD_PORT_BASE + inst))
-        except OSError:  # nobody listening yet
+            self._udp.sendto(data, addr)
+        except OSError:  # nobody listening there yet (ICMP port unreachable on loopback)
             pass
 
     # ------------------------------------------------------------------ the loop
@@ -323,7 +338,7 @@ class HilBridge:
             self.plant.step_rotors(self.rotor_cmd, n_sub)
             self.state = self.plant.state
             self.steps += 1
-            self._load_step()
+            self._offboard_link_step()
             if self.on_step is not None:
                 self.on_step(self)
             ahead = (self.state.t_s - t0) / cfg.speed - (time.monotonic() - wall0)

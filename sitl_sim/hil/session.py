@@ -9,6 +9,7 @@ bridge (`session.truth()`), PX4's view from its own messages.
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -31,6 +32,15 @@ PX4_MODE_OFFBOARD = 6 << 16
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:
     return (main << 16) | (sub << 24)
+
+
+def _param_value(m: Any) -> float:
+    """PARAM_VALUE's value: PX4 sends integer parameters bytewise in the float field."""
+    if m.param_type in (mavutil.mavlink.MAV_PARAM_TYPE_INT32, mavutil.mavlink.MAV_PARAM_TYPE_UINT32,
+                        mavutil.mavlink.MAV_PARAM_TYPE_INT16, mavutil.mavlink.MAV_PARAM_TYPE_INT8,
+                        mavutil.mavlink.MAV_PARAM_TYPE_UINT8, mavutil.mavlink.MAV_PARAM_TYPE_UINT16):
+        return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
+    return float(m.param_value)
 
 
 class HilSession:
@@ -149,7 +159,7 @@ class OffboardProbe:
         def seen() -> bool:
             m = self.last.pop("PARAM_VALUE", None)
             if m is not None and m.param_id == name:
-                got["v"] = float(m.param_value)
+                got["v"] = _param_value(m)
             return "v" in got
 
         deadline = time.monotonic() + timeout_s
