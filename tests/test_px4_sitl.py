@@ -219,15 +219,32 @@ def test_kill_9_of_the_offboard_client_triggers_px4s_own_failsafe() -> None:
             probe.wait(lambda: time.monotonic() > t_end, 5.0, "child streaming")
             assert probe.custom_mode == PX4_MODE_OFFBOARD
             t_kill_sim = session.truth().t_s
+            z_kill = session.truth().uav_pos_enu_m[2]
             child.kill()  # SIGKILL: no goodbye on the wire
             child.wait(timeout=10)
             probe.wait(lambda: probe.custom_mode != PX4_MODE_OFFBOARD, 20.0, "PX4 leaving OFFBOARD")
             dt_sim = session.truth().t_s - t_kill_sim
             assert 0.5 < dt_sim < 3.0  # COM_OF_LOSS_T = 1 s, plus PX4's failsafe hold-off
-            assert probe.armed
+            mode = probe.custom_mode
+            main, sub = (mode >> 16) & 0xFF, (mode >> 24) & 0xFF
+            # PX4's failsafe picks Position, Hold (AUTO 3), Land (AUTO 6) or Descend (AUTO 10)
+            assert (main, sub) in ((3, 0), (4, 3), (4, 6), (4, 10)), (main, sub)
+            # Seen on this PX4: POSCTL, and with no manual control input it descends at ~0.75 m/s
+            # and lands. Either way the descent is controlled and the vehicle stays upright.
+            descent: list[float] = []
+            tilt: list[float] = []
             t_end = time.monotonic() + 3.0
-            probe.wait(lambda: time.monotonic() > t_end, 5.0, "failsafe action")
-            assert session.truth().uav_pos_enu_m[2] > 0.5  # PX4 holds or lands; it does not drop
+
+            def watch() -> bool:
+                s = session.truth()
+                descent.append(-s.uav_vel_enu_m_s[2])
+                w, x, y, _ = s.uav_quat_wxyz
+                tilt.append(math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y))))))
+                return s.uav_on_ground or time.monotonic() > t_end
+
+            probe.wait(watch, 30.0, "the failsafe action (landed, or 3 s)")
+            assert max(descent) < 1.5, (main, sub, z_kill, descent[::50])  # not a drop
+            assert max(tilt) < 20.0
         finally:
             if child is not None and child.poll() is None:
                 child.kill()
