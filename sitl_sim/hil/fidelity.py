@@ -1,0 +1,201 @@
+"""Fidelity of the stand-in's inner loop against the real PX4's, on identical physics.
+
+    python -m sitl_sim.hil.fidelity --px4 DIR [--instance N]
+
+Both fly the plant of `config/vehicles/paper_table1.yaml` (load hanging) with the same tune (the
+vehicle file's `px4_params:` = the stand-in's InnerLoopGains). The stand-in's figures come from
+`sitl_sim.plant.step_response` (hover with the load at rest, steps commanded on the inner loop);
+the real PX4's from offboard setpoints sent to it while it hovers on `sitl_sim.hil` (attitude
+10 deg roll and pitch steps at the measured hover thrust, a 1 rad/s roll-rate step, the hover
+thrust it settles at, and the time from the last offboard setpoint to its failsafe mode change).
+Metrics on the true state: 10 → 90 % rise time and overshoot of the step. "Differ" means more
+than 20 % apart, or for overshoots (themselves fractions) more than 5 points. Prints a Markdown
+table (docs/px4_fidelity.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+from sitl_sim.hil.bridge import HilBridge
+from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
+from sitl_sim.plant.inner_loop import InnerLoopGains, ThrustCurve
+from sitl_sim.plant.params import load_vehicle
+from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
+
+__all__ = ["Sample", "main", "step_metrics"]
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    t_s: float
+    rpy_rad: tuple[float, float, float]  # FRD-style roll/pitch/yaw of the body (roll right +, nose up +)
+    rates_frd_rad_s: tuple[float, float, float]
+    rotor_mean: float
+
+
+def _rpy_frd(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """Roll (right wing down +), pitch (nose up +), yaw of an ENU/FLU attitude quaternion."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, -pitch, -yaw  # FLU pitch/yaw → FRD sense
+
+
+def step_metrics(t: list[float], y: list[float], step: float) -> tuple[float, float]:
+    """(10 → 90 % rise time, overshoot fraction) of y (already minus its initial value)."""
+    v = [yi / step for yi in y]
+    t10 = next((ti for ti, vi in zip(t, v, strict=True) if vi >= 0.1), math.inf)
+    t90 = next((ti for ti, vi in zip(t, v, strict=True) if vi >= 0.9), math.inf)
+    return t90 - t10, max(0.0, max(v) - 1.0)
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.samples: list[Sample] = []
+
+    def __call__(self, bridge: HilBridge) -> None:
+        s = bridge.state
+        p, q, r = s.uav_omega_flu_rad_s
+        smp = Sample(s.t_s, _rpy_frd(s.uav_quat_wxyz), (p, -q, -r), sum(bridge.rotor_cmd) / 4.0)
+        with self.lock:
+            self.samples.append(smp)
+            if len(self.samples) > 20000:
+                del self.samples[:5000]
+
+    def since(self, t0: float) -> list[Sample]:
+        with self.lock:
+            return [s for s in self.samples if s.t_s >= t0]
+
+
+def _hold(probe: OffboardProbe, seconds: float, send: object) -> None:
+    t_end = time.monotonic() + seconds
+    probe.wait(lambda: time.monotonic() > t_end, seconds + 5.0, "holding", send)  # type: ignore[arg-type]
+
+
+def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
+    rec = _Recorder()
+    out: dict[str, float] = {}
+    with HilSession(px4_dir, instance, on_step=rec) as session:
+        probe = OffboardProbe(instance, session)
+        try:
+            probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
+            probe.set_interval(32, 30.0)
+            probe.wait(lambda: "LOCAL_POSITION_NED" in probe.last, 60.0, "a local position")
+            lp = probe.last["LOCAL_POSITION_NED"]
+            x0, y0, z0 = lp.x, lp.y, -2.0
+
+            def pos() -> None:
+                probe.send_position_ned(x0, y0, z0)
+
+            deadline = time.monotonic() + 60.0
+            while not (probe.armed and probe.custom_mode == PX4_MODE_OFFBOARD):
+                if time.monotonic() > deadline:
+                    raise TimeoutError("PX4 did not arm in OFFBOARD")
+                probe.set_mode(PX4_MODE_OFFBOARD)
+                probe.arm()
+                _hold(probe, 1.0, pos)
+            _hold(probe, 8.0, pos)
+            t_h = session.truth().t_s
+            _hold(probe, 3.0, pos)
+            hover = [s.rotor_mean for s in rec.since(t_h)]
+            thr = sum(hover) / len(hover)
+            out["hover_thrust"] = thr
+            for axis, idx in (("roll", 0), ("pitch", 1)):
+                step = math.radians(10.0)
+                t0 = session.truth().t_s
+                base = rec.since(t0 - 0.1)[0].rpy_rad[idx]
+                yaw_ned = math.pi / 2 + rec.since(t0 - 0.1)[0].rpy_rad[2]  # hold the heading
+
+                def att(axis: str = axis, yaw_ned: float = yaw_ned) -> None:
+                    probe.send_attitude(step if axis == "roll" else 0.0, step if axis == "pitch" else 0.0,
+                                        yaw_ned, thr)
+
+                _hold(probe, 0.6, att)
+                ss = rec.since(t0)
+                out[f"{axis}_rise_s"], out[f"{axis}_overshoot"] = step_metrics(
+                    [s.t_s - t0 for s in ss], [s.rpy_rad[idx] - base for s in ss], step)
+                _hold(probe, 5.0, pos)
+            t0 = session.truth().t_s
+
+            def rate() -> None:
+                probe.send_rates_frd(1.0, 0.0, 0.0, thr)
+
+            _hold(probe, 0.25, rate)
+            ss = rec.since(t0)
+            out["rate_rise_s"], out["rate_overshoot"] = step_metrics(
+                [s.t_s - t0 for s in ss], [s.rates_frd_rad_s[0] for s in ss], 1.0)
+            out["rate_peak"] = max(s.rates_frd_rad_s[0] for s in ss)
+            _hold(probe, 5.0, pos)
+            t_last = session.truth().t_s  # the last setpoint goes out now
+            probe.wait(lambda: probe.custom_mode != PX4_MODE_OFFBOARD, 20.0, "PX4's offboard-loss failsafe")
+            out["failsafe_s"] = session.truth().t_s - t_last
+        finally:
+            probe.close()
+    return out
+
+
+def measure_standin() -> dict[str, float]:
+    v = load_vehicle()
+    g = InnerLoopGains()
+    r = attitude_step_response(v, "roll", gains=g)
+    p = attitude_step_response(v, "pitch", gains=g)
+    w = rate_step_response(v, "roll", gains=g)
+    return {
+        "hover_thrust": ThrustCurve(v).hover_thrust_norm_with_load(v.m_l_kg),
+        "roll_rise_s": r.rise_time_s, "roll_overshoot": r.overshoot_frac,
+        "pitch_rise_s": p.rise_time_s, "pitch_overshoot": p.overshoot_frac,
+        "rate_rise_s": w.rise_time_s, "rate_overshoot": w.overshoot_frac, "rate_peak": 1.0 + w.overshoot_frac,
+        "failsafe_s": 1.0,  # sitl_sim.px4.commander: Hold once COM_OF_LOSS_T (1.0 s) has elapsed
+    }
+
+
+_ROWS = (
+    ("hover thrust (normalised, load hanging)", "hover_thrust", "{:.3f}"),
+    ("roll 10 deg step: 10-90 % rise (s)", "roll_rise_s", "{:.3f}"),
+    ("roll 10 deg step: overshoot", "roll_overshoot", "{:.1%}"),
+    ("pitch 10 deg step: 10-90 % rise (s)", "pitch_rise_s", "{:.3f}"),
+    ("pitch 10 deg step: overshoot", "pitch_overshoot", "{:.1%}"),
+    ("roll rate 1 rad/s step: 10-90 % rise (s)", "rate_rise_s", "{:.3f}"),
+    ("roll rate 1 rad/s step: overshoot", "rate_overshoot", "{:.1%}"),
+    ("roll rate 1 rad/s step: peak rate in 0.25 s (rad/s)", "rate_peak", "{:.2f}"),
+    ("offboard loss → failsafe mode (s, sim time)", "failsafe_s", "{:.2f}"),
+)
+
+
+def table(standin: dict[str, float], px4: dict[str, float]) -> str:
+    lines = ["| quantity | stand-in | real PX4 | differ > 20 %? |", "|---|---|---|---|"]
+    for label, key, fmt in _ROWS:
+        a, b = standin[key], px4[key]
+        if key.endswith("overshoot"):  # a fraction itself: compare in points (5 % of the step)
+            big = not abs(b - a) <= 0.05
+        else:
+            big = not abs(b - a) <= 0.2 * abs(a)
+        lines.append(f"| {label} | {fmt.format(a)} | {fmt.format(b)} | {'**yes**' if big else 'no'} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sitl_sim.hil.fidelity")
+    ap.add_argument("--px4", required=True, metavar="DIR", help="PX4 SITL folder")
+    ap.add_argument("--instance", type=int, default=4, metavar="N")
+    args = ap.parse_args(argv)
+    standin = measure_standin()
+    try:
+        px4 = measure_px4(args.px4, args.instance)
+    except (TimeoutError, RuntimeError, ValueError) as exc:
+        print(f"fidelity: {exc}", file=sys.stderr)
+        return 1
+    print(table(standin, px4))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
