@@ -37,7 +37,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _px4_dir() -> Path | None:
     env = os.environ.get("PX4_SITL_DIR")
-    candidates = [Path(env)] if env else [ROOT.parent / "shared" / "px4-sitl", ROOT.parent.parent / "shared" / "px4-sitl"]
+    candidates = ([Path(env)] if env
+                  else [ROOT.parent / "shared" / "px4-sitl", ROOT.parent.parent / "shared" / "px4-sitl"])
     for c in candidates:
         if (c / "bin" / "px4").exists():
             return c
@@ -84,7 +85,8 @@ def test_imu_at_rest_reads_minus_g_in_frd_and_all_groups_set() -> None:
     samples = [s.imu(plant.state) for _ in range(400)]
     acc = np.mean([x.accel_frd_m_s2 for x in samples], axis=0)
     assert abs(acc[2] + v.g_m_s2) < 0.1 and abs(acc[0]) < 0.1
-    assert samples[0].fields_updated == FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO == 7 | 56 | 448 | 6656
+    bits = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO
+    assert samples[0].fields_updated == bits == 7 | 56 | 448 | 6656
     assert abs(samples[0].pressure_alt_m - 488.0) < 5.0
 
 
@@ -148,6 +150,12 @@ def test_px4_boots_on_our_physics_ekf_converges_and_reports_vehicle_params() -> 
             probe.close()
 
 
+def _stream_for(probe, seconds: float, each=None) -> None:  # type: ignore[no-untyped-def]
+    """Pump PX4's messages for `seconds` of wall time, running `each` every 50 ms."""
+    t_end = time.monotonic() + seconds
+    probe.wait(lambda: time.monotonic() > t_end, seconds + 5.0, f"{seconds:g} s", each)
+
+
 def _arm_offboard_hover(probe, session, z_ned_m: float) -> None:  # type: ignore[no-untyped-def]
     from sitl_sim.hil.session import PX4_MODE_OFFBOARD
 
@@ -164,13 +172,10 @@ def _arm_offboard_hover(probe, session, z_ned_m: float) -> None:  # type: ignore
         assert time.monotonic() < deadline, "PX4 did not arm in OFFBOARD within 60 s"
         probe.set_mode(PX4_MODE_OFFBOARD)
         probe.arm()
-        t_end = time.monotonic() + 1.0
-        probe.wait(lambda: time.monotonic() > t_end, 2.0, "arming", stream)
-    probe.wait(lambda: abs(session.truth().uav_pos_enu_m[2] + z_ned_m) < 0.1, 30.0, "climb to the hover height",
-               stream)
-    t_end = time.monotonic() + 3.0
-    probe.wait(lambda: time.monotonic() > t_end, 5.0, "hover", stream)
-    stream()
+        _stream_for(probe, 1.0, stream)
+    probe.wait(lambda: abs(session.truth().uav_pos_enu_m[2] + z_ned_m) < 0.1, 30.0,
+               "climb to the hover height", stream)
+    _stream_for(probe, 3.0, stream)
 
 
 @pytest.mark.px4
@@ -198,7 +203,8 @@ inst, x, y, z = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), float(
 c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{14580 + inst}", source_system=246, source_component=191)
 end = time.monotonic() + 300
 while time.monotonic() < end:
-    c.mav.set_position_target_local_ned_send(0, inst + 1, 1, 1, 0b100111111000, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0)
+    c.mav.set_position_target_local_ned_send(0, inst + 1, 1, 1, 0b100111111000, x, y, z,
+                                             0, 0, 0, 0, 0, 0, 0, 0)
     time.sleep(0.05)
 """
 
@@ -238,7 +244,7 @@ def test_kill_9_of_the_offboard_client_triggers_px4s_own_failsafe() -> None:
             def watch() -> bool:
                 s = session.truth()
                 descent.append(-s.uav_vel_enu_m_s[2])
-                w, x, y, _ = s.uav_quat_wxyz
+                _, x, y, _ = s.uav_quat_wxyz
                 tilt.append(math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y))))))
                 return s.uav_on_ground or time.monotonic() > t_end
 

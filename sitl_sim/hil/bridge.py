@@ -1,7 +1,8 @@
 """The simulator side of PX4's simulator_mavlink link: our plant as the physics of a real PX4.
 
 `HilBridge.run()` listens on TCP 127.0.0.1:4560+N (PX4 is the client), then runs lockstep: each
-4 ms physics step it sends HIL_SENSOR (plus HIL_GPS at the GPS rate) and advances only when PX4 answers with HIL_ACTUATOR_CONTROLS.
+4 ms physics step it sends HIL_SENSOR (plus HIL_GPS at the GPS rate) and advances only when PX4
+answers with HIL_ACTUATOR_CONTROLS.
 While PX4 boots it sends none; until the first one arrives the bridge steps with motors off at
 the wall-clock pace.
 
@@ -21,6 +22,7 @@ lockstep, `connect_timeout_s` for the connection). Frames: our ENU/FLU inside, N
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import select
@@ -39,7 +41,7 @@ from sitl_sim.plant.params import VehicleParams
 from sitl_sim.plant.physics import Plant, PlantState
 from sitl_sim.plant.scenario import Scenario
 
-__all__ = ["HilBridge", "HilConfig", "HilError", "mocap_px4_params", "gps_px4_params"]
+__all__ = ["HilBridge", "HilConfig", "HilError", "gps_px4_params", "mocap_px4_params"]
 
 log = logging.getLogger(__name__)
 
@@ -144,7 +146,8 @@ class HilBridge:
         self._rx = mavlink.MAVLink(None)
         self._rx.robust_parsing = True
         self._load_tx = _Sink()
-        self._load_mav = mavlink.MAVLink(self._load_tx, srcSystem=self.px4_sysid, srcComponent=config.load_compid)
+        self._load_mav = mavlink.MAVLink(self._load_tx, srcSystem=self.px4_sysid,
+                                         srcComponent=config.load_compid)
         self._load_hist: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = []
         self._conn: socket.socket | None = None
         self._server: socket.socket | None = None
@@ -283,7 +286,7 @@ class HilBridge:
             mc = self.sensors.mocap(s.t_s)
             cov = [NAN] + [0.0] * 20
             self._mav.odometry_send(4000 + round(mc.t_meas_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED,
-                                    mavlink.MAV_FRAME_BODY_FRD, mc.pos_ned_m[0], mc.pos_ned_m[1], mc.pos_ned_m[2],
+                                    mavlink.MAV_FRAME_BODY_FRD, *mc.pos_ned_m,
                                     mc.quat_ned_frd, NAN, NAN, NAN, NAN, NAN, NAN, cov, cov, 0,
                                     mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
             self._sendto(bytes(self._tx.buf), px4_addr)
@@ -311,10 +314,8 @@ class HilBridge:
 
     def _sendto(self, data: bytes, addr: tuple[str, int]) -> None:
         assert self._udp is not None
-        try:
+        with contextlib.suppress(OSError):  # nobody listening there yet (ICMP port unreachable)
             self._udp.sendto(data, addr)
-        except OSError:  # nobody listening there yet (ICMP port unreachable on loopback)
-            pass
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:

@@ -17,7 +17,11 @@ import signal
 import sys
 from pathlib import Path
 from types import FrameType
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
+
+if TYPE_CHECKING:
+    from sitl_sim.hil.sensors import NoiseConfig
+    from sitl_sim.plant.scenario import Scenario
 
 __all__ = ["build_parser", "main"]
 
@@ -45,35 +49,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--px4", nargs="?", const="", default="", metavar="DIR",
                    help="PX4 SITL folder to start (bin/px4, etc/); omit DIR to wait for a running PX4")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 instance: ports 4560+N, 14540+N")
-    p.add_argument("--vehicle", metavar="YAML", help="vehicle file (default config/vehicles/paper_table1.yaml)")
+    p.add_argument("--vehicle", metavar="YAML",
+                   help="vehicle file (default config/vehicles/paper_table1.yaml)")
     p.add_argument("--scenario", metavar="YAML", help="initial placement (default: Table I start)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="sensor noise seed (0)")
     p.add_argument("--speed", type=_checked(0.0, True), default=1.0, metavar="X",
                    help="X times real time (1; docs/px4_sitl.md says which values keep PX4's timeouts right)")
     p.add_argument("--gps-only", action="store_true", help="GPS + magnetometer + baro, no motion capture")
-    p.add_argument("--mocap-rate", type=_checked(0.0, True), default=50.0, metavar="HZ", help="UAV pose rate (50)")
+    p.add_argument("--mocap-rate", type=_checked(0.0, True), default=50.0, metavar="HZ",
+                   help="UAV pose rate (50)")
     p.add_argument("--mocap-noise", type=_checked(0.0, False), default=0.001, metavar="M",
                    help="UAV pose position noise sigma (0.001)")
-    p.add_argument("--mocap-latency", type=_checked(0.0, False), default=0.0, metavar="S", help="UAV pose latency")
-    p.add_argument("--load-rate", type=_checked(0.0, False), default=50.0, metavar="HZ", help="load ODOMETRY rate")
-    p.add_argument("--load-noise", type=_checked(0.0, False), default=0.0, metavar="M", help="load noise sigma")
-    p.add_argument("--load-latency", type=_checked(0.0, False), default=0.0, metavar="S", help="load latency")
-    p.add_argument("--duration", type=_checked(0.0, True), metavar="S", help="stop after S seconds of sim time")
+    p.add_argument("--mocap-latency", type=_checked(0.0, False), default=0.0, metavar="S",
+                   help="UAV pose latency")
+    p.add_argument("--load-rate", type=_checked(0.0, False), default=50.0, metavar="HZ",
+                   help="load ODOMETRY rate")
+    p.add_argument("--load-noise", type=_checked(0.0, False), default=0.0, metavar="M",
+                   help="load noise sigma")
+    p.add_argument("--load-latency", type=_checked(0.0, False), default=0.0, metavar="S",
+                   help="load latency")
+    p.add_argument("--duration", type=_checked(0.0, True), metavar="S",
+                   help="stop after S seconds of sim time")
     p.add_argument("--connect-timeout", type=_checked(0.0, True), default=60.0, metavar="S",
                    help="wait at most S for PX4 to connect (60)")
     p.add_argument("--keep-workdir", action="store_true", help="keep PX4's working folder after a clean stop")
     return p
 
 
-def px4_start_params(vehicle_path: str | Path, mocap: bool, noise: object, scenario: object) -> dict[str, float]:
+def px4_start_params(vehicle_path: str | Path, mocap: bool, noise: NoiseConfig,
+                     scenario: Scenario) -> dict[str, float]:
     """Parameters PX4 gets at start: the estimator mode's, then the vehicle file's (they win)."""
     from sitl_sim.hil.bridge import gps_px4_params, mocap_px4_params
-    from sitl_sim.hil.sensors import NoiseConfig
     from sitl_sim.plant.params import load_px4_params
 
-    from sitl_sim.plant.scenario import Scenario
-
-    assert isinstance(noise, NoiseConfig) and isinstance(scenario, Scenario)
     out = (mocap_px4_params(noise) if mocap
            else gps_px4_params(noise, scenario.home_lat_deg, scenario.home_lon_deg))
     out.update(load_px4_params(vehicle_path))

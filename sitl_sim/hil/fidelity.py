@@ -114,7 +114,7 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
                 base = rec.since(t0 - 0.1)[0].rpy_rad[idx]
                 yaw_ned = math.pi / 2 + rec.since(t0 - 0.1)[0].rpy_rad[2]  # hold the heading
 
-                def att(axis: str = axis, yaw_ned: float = yaw_ned) -> None:
+                def att(axis: str = axis, yaw_ned: float = yaw_ned, step: float = step) -> None:
                     probe.send_attitude(step if axis == "roll" else 0.0, step if axis == "pitch" else 0.0,
                                         yaw_ned, thr)
 

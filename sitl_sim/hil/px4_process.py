@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["Px4Process", "Px4NotFound", "find_px4_dir"]
+__all__ = ["Px4NotFound", "Px4Process", "find_px4_dir"]
 
 
 class Px4NotFound(ValueError):

@@ -57,7 +57,7 @@ def dipole_declination_deg(lat_deg: float, lon_deg: float) -> float:
 
 def pressure_hpa(alt_amsl_m: float) -> float:
     """International Standard Atmosphere (troposphere) static pressure."""
-    return 1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
+    return float(1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588)
 
 
 @dataclass(frozen=True, slots=True)
@@ -201,7 +201,8 @@ class SensorSuite:
         dt = 1.0 / nz.gps_rate_hz
         a = math.exp(-dt / nz.gps_tau_s) if nz.gps_tau_s > 0 else 0.0
         sig = np.array([nz.gps_pos_m, nz.gps_pos_m, nz.gps_alt_m])
-        self._gps_err = a * self._gps_err + math.sqrt(max(0.0, 1.0 - a * a)) * self.rng.normal(0.0, 1.0, 3) * sig
+        drive = math.sqrt(max(0.0, 1.0 - a * a)) * self.rng.normal(0.0, 1.0, 3) * sig
+        self._gps_err = a * self._gps_err + drive
         n, e, d = enu_to_ned(pos)
         n += float(self._gps_err[0])
         e += float(self._gps_err[1])
@@ -209,7 +210,8 @@ class SensorSuite:
         lat0, lon0, alt0 = self.home
         lat = lat0 + math.degrees(n / EARTH_RADIUS_M)
         lon = lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-        vn, ve, vd = (float(c) + float(w) for c, w in zip(enu_to_ned(vel), self._n3(nz.gps_vel_m_s), strict=True))
+        dv = self._n3(nz.gps_vel_m_s)
+        vn, ve, vd = (float(c) + float(w) for c, w in zip(enu_to_ned(vel), dv, strict=True))
         ground = math.hypot(vn, ve)
         cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) if ground > 0.2 else 65535
         return GpsSample(

@@ -24,7 +24,7 @@ from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, load_px4_params, load_ve
 from sitl_sim.plant.physics import PlantState
 from sitl_sim.plant.scenario import Scenario, default_scenario
 
-__all__ = ["HilSession", "OffboardProbe", "PX4_MODE_OFFBOARD", "px4_custom_mode"]
+__all__ = ["PX4_MODE_OFFBOARD", "HilSession", "OffboardProbe", "px4_custom_mode"]
 
 # PX4 custom_mode: main mode in bits 16..23, sub mode in bits 24..31
 PX4_MODE_OFFBOARD = 6 << 16
@@ -49,7 +49,8 @@ class HilSession:
     def __init__(self, px4_dir: str | Path, instance: int, *, mocap: bool = True, speed: float = 1.0,
                  seed: int = 0, vehicle_path: str | Path = DEFAULT_VEHICLE_PATH,
                  scenario: Scenario | None = None, extra_params: dict[str, float] | None = None,
-                 on_step: Callable[[HilBridge], None] | None = None, workdir: str | Path | None = None) -> None:
+                 on_step: Callable[[HilBridge], None] | None = None,
+                 workdir: str | Path | None = None) -> None:
         self.vehicle = load_vehicle(vehicle_path)
         self.scenario = scenario or default_scenario(self.vehicle.cable_length_m)
         self.config = HilConfig(instance=instance, speed=speed, mocap=mocap, seed=seed)
@@ -123,7 +124,8 @@ class OffboardProbe:
         m = self.conn.recv_match(blocking=True, timeout=timeout_s)
         if m is not None:
             self.last[m.get_type()] = m
-            if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.get_srcSystem() == self.target_system:
+            if (m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                    and m.get_srcSystem() == self.target_system):
                 self.heartbeat = m
         return m
 
@@ -147,8 +149,7 @@ class OffboardProbe:
         return self.last[name]
 
     def set_interval(self, msg_id: int, hz: float) -> None:
-        self.conn.mav.command_long_send(self.target_system, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                        msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+        self.command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
 
     def param(self, name: str, timeout_s: float = 10.0) -> float:
         got: dict[str, float] = {}
