@@ -256,3 +256,30 @@ def test_kill_9_of_the_offboard_client_triggers_px4s_own_failsafe() -> None:
                 child.kill()
                 child.wait(timeout=10)
             probe.close()
+
+
+@pytest.mark.px4
+@needs_px4
+def test_gps_only_mode_gives_ekf2_an_absolute_position_and_px4_reads_eph_as_cm() -> None:
+    from sitl_sim.hil.session import HilSession, OffboardProbe
+
+    with HilSession(PX4_DIR, 9, mocap=False) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(9, session)
+        try:
+            probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
+            probe.set_interval(24, 5.0)  # GPS_RAW_INT
+            probe.set_interval(230, 5.0)  # ESTIMATOR_STATUS
+            pos_horiz_abs = 16  # ESTIMATOR_POS_HORIZ_ABS
+
+            def fused() -> bool:
+                es = probe.last.get("ESTIMATOR_STATUS")
+                return es is not None and bool(es.flags & pos_horiz_abs)
+
+            probe.wait(fused, 90.0, "EKF2 fusing GPS (ESTIMATOR_POS_HORIZ_ABS)")
+            gps = probe.wait_msg("GPS_RAW_INT", 10.0)
+            nz = session.config.noise
+            assert gps.fix_type == 3 and gps.satellites_visible == 10
+            assert abs(gps.h_acc - 10 * nz.gps_eph_cm) <= 2 and abs(gps.v_acc - 10 * nz.gps_epv_cm) <= 2
+            assert probe.param("EKF2_GPS_CTRL") != 0 and probe.param("EKF2_DECL_TYPE") == 0
+        finally:
+            probe.close()

@@ -20,6 +20,7 @@ from pymavlink import mavutil
 
 from sitl_sim.hil.bridge import HilBridge, HilConfig, gps_px4_params, mocap_px4_params
 from sitl_sim.hil.px4_process import Px4Process
+from sitl_sim.hil.sensors import NoiseConfig
 from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, load_px4_params, load_vehicle
 from sitl_sim.plant.physics import PlantState
 from sitl_sim.plant.scenario import Scenario, default_scenario
@@ -49,11 +50,12 @@ class HilSession:
     def __init__(self, px4_dir: str | Path, instance: int, *, mocap: bool = True, speed: float = 1.0,
                  seed: int = 0, vehicle_path: str | Path = DEFAULT_VEHICLE_PATH,
                  scenario: Scenario | None = None, extra_params: dict[str, float] | None = None,
-                 on_step: Callable[[HilBridge], None] | None = None,
+                 noise: NoiseConfig | None = None, on_step: Callable[[HilBridge], None] | None = None,
                  workdir: str | Path | None = None) -> None:
         self.vehicle = load_vehicle(vehicle_path)
         self.scenario = scenario or default_scenario(self.vehicle.cable_length_m)
-        self.config = HilConfig(instance=instance, speed=speed, mocap=mocap, seed=seed)
+        self.config = HilConfig(instance=instance, speed=speed, mocap=mocap, seed=seed,
+                                noise=noise or NoiseConfig())
         nz = self.config.noise
         params = (mocap_px4_params(nz) if mocap
                   else gps_px4_params(nz, self.scenario.home_lat_deg, self.scenario.home_lon_deg))
