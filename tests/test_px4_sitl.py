@@ -283,3 +283,15 @@ def test_gps_only_mode_gives_ekf2_an_absolute_position_and_px4_reads_eph_as_cm()
             assert probe.param("EKF2_GPS_CTRL") != 0 and probe.param("EKF2_DECL_TYPE") == 0
         finally:
             probe.close()
+
+
+def test_sitl_sim_px4_bad_input_is_one_line_and_exit_2(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from sitl_sim.cli import main
+
+    assert main(["--px4", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a PX4 SITL folder" in err[0] and "bin/px4 missing" in err[0]
+    assert main(["--px4", str(tmp_path), "--instance", "12"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--instance: must be 0..9" in err[0]
