@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.algebra.frames import enu_to_ned, flu_to_frd, quat_enu_flu_to_ned_frd
-from companion.model.state import QuatWXYZ, Vec3
 from sitl_sim.plant.physics import PlantState
+from sitl_sim.plant.types import QuatWXYZ, Vec3
 
 __all__ = [
     "FIELDS_ACCEL", "FIELDS_BARO", "FIELDS_GYRO", "FIELDS_MAG", "GpsSample", "ImuSample", "MocapSample",
