@@ -54,6 +54,11 @@ from companion.model.vec3 import sub3 as _sub
 __all__ = ["GeometricLoadController", "GeometricPoseController", "lee_attitude", "unit_vector_derivatives"]
 
 CABLE_FF = ("closed_loop", "flat")
+# "commanded": the body-rate feed-forward differentiates the commanded force A (feedback
+# included, as Lee 2010 does) and the cable jerk in Ä is the designed one (error dynamics), the
+# same information the DQ law uses; "nominal": the rate feed-forward from the flat reference's
+# force m j_d + m_v l p⃛_d and the cable jerk from the measured cable (the earlier baseline).
+FEEDFORWARD = ("commanded", "nominal")
 GAIN_NAMES = ("k_x", "k_v", "k_q", "k_w", "k_R", "k_Omega", "k_x_uav", "k_v_uav")
 
 
@@ -207,11 +212,15 @@ class GeometricLoadController:
 
     name = "geometric_load"
 
-    def __init__(self, params: CargoParams, gains: Any, cable_ff: str = "closed_loop") -> None:
+    def __init__(self, params: CargoParams, gains: Any, cable_ff: str = "closed_loop",
+                 feedforward: str = "commanded") -> None:
         if cable_ff not in CABLE_FF:
             raise ValueError(f"cable_ff must be one of {CABLE_FF}, got {cable_ff!r}")
+        if feedforward not in FEEDFORWARD:
+            raise ValueError(f"feedforward must be one of {FEEDFORWARD}, got {feedforward!r}")
         self.params = params
         self.cable_ff = cable_ff
+        self.feedforward = feedforward
         g = _gains(gains)
         self.k_x, self.k_v = g["k_x"], g["k_v"]
         self.k_q, self.k_w = g["k_q"], g["k_w"]
@@ -253,11 +262,20 @@ class GeometricLoadController:
             # derivatives of p_cmd = A/|A| itself: Ȧ, Ä from the reference's jerk and snap and the
             # load acceleration this law realises at the measured cable direction,
             # ẍ_L = (A·p) p/m − g e3, and its rate (the |ṗ|² term of A is not differentiated)
-            acc_l = _add(_sc(_dot(A, p) / m, p), (0.0, 0.0, -grav))
+            if self.feedforward == "commanded":
+                # taut model: m ẍ_L = (p·F + m_v l |ṗ|²) p − m g e3 with p·F = A·p, i.e. the
+                # |ṗ|² term of A cancels in the realised acceleration
+                acc_l = _add(_sc((_dot(A, p) + mv * l * _dot(pdot, pdot)) / m, p), (0.0, 0.0, -grav))
+            else:
+                acc_l = _add(_sc(_dot(A, p) / m, p), (0.0, 0.0, -grav))
             e_a = _sub(acc_l, a)
             dA = _add(_pd(kx, e_v, kv, e_a), _sc(m, ref.jerk_enu_m_s3))
-            jerk_l = _sc(1.0 / m, _add(_sc(_dot(dA, p) + _dot(A, pdot), p), _sc(_dot(A, p), pdot)))
-            e_j = _sub(jerk_l, ref.jerk_enu_m_s3)
+            if self.feedforward == "commanded":
+                # designed error jerk: the rate of the commanded acceleration, not the measured one
+                e_j = _sub(_sc(1.0 / m, dA), ref.jerk_enu_m_s3)
+            else:
+                jerk_l = _sc(1.0 / m, _add(_sc(_dot(dA, p) + _dot(A, pdot), p), _sc(_dot(A, p), pdot)))
+                e_j = _sub(jerk_l, ref.jerk_enu_m_s3)
             d2A = _add(_pd(kx, e_a, kv, e_j), _sc(m, ref.snap_enu_m_s4))
             p_d, dp_d, d2p_d, _ = unit_vector_derivatives(A, dA, d2A)
         w_d = _cross(p_d, dp_d)
@@ -267,8 +285,12 @@ class GeometricLoadController:
         F_ff = _add(_sc(mv * l * _dot(p, w_d), _cross(p, pdot)),
                     _sc(mv * l, _cross(_cross(p_d, d2p_d), p)))
         F = _add(F_n, F_pd, F_ff)
-        # nominal force rate for the body-rate feed-forward: F_nom = m(ẍ_d + g e3) + m_v l p̈_d
-        dF = _add(_sc(m, ref.jerk_enu_m_s3), _sc(mv * l, d3p_f))
+        if self.feedforward == "commanded" and self.cable_ff == "closed_loop" and nA > 1e-9:
+            # the rate of the commanded along-cable force, feedback included (Ḟ ≈ Ȧ)
+            dF = dA
+        else:
+            # nominal force rate: F_nom = m(ẍ_d + g e3) + m_v l p̈_d
+            dF = _add(_sc(m, ref.jerk_enu_m_s3), _sc(mv * l, d3p_f))
         q, thrust, Om_c, M, eR = lee_attitude(F, dF, ref, state, P.inertia_diag_kg_m2, self.k_R, self.k_Om)
         cable_err = math.acos(max(-1.0, min(1.0, _dot(p, p_cmd))))
         return Command(q, thrust, Om_c, M, {
@@ -276,4 +298,5 @@ class GeometricLoadController:
             "cable_dir_err_rad": cable_err,
             "att_err_rad": eR,
             "p_c_x": p_cmd[0], "p_c_y": p_cmd[1], "p_c_z": p_cmd[2],
+            "force_x_n": F[0], "force_y_n": F[1], "force_z_n": F[2],
         })

@@ -1,0 +1,101 @@
+"""Preview: track a zero-lag smoothing of the known future reference instead of the reference itself.
+
+Pure core, plain floats. An acceleration step in the reference demands an instant cable tilt
+(3.2° on the Table I profile) that no finite-bandwidth loop can give; with the reference known
+ahead, the controller can start tilting before the step. `PreviewController` feeds its wrapped
+controller r̃(t) = ∫ k(s) r(t + s) ds over s ∈ [−h, h], h = horizon/2, with the triweight kernel
+k(s) = (35/32h)(1 − (s/h)²)³ (C², symmetric, so r̃ = r for references polynomial up to degree 1 and
+the bias is ≈ ½ var(k) r̈ with var(k) = h²/9). Position, velocity and acceleration are smoothed
+with k; jerk and snap come from differentiating the kernel, j̃ = −∫ k′ a, s̃ = ∫ k″ a, so a step in a
+(whose jerk is a Dirac the samples never see) still gives a consistent, bounded feed-forward.
+
+The future reference comes from a `source(t_abs) → Reference` set with `set_source` by whoever
+plans the flight (the mode machine knows its next phases). Without a source, when a sample targets
+another body (a slack/taut hand-over inside the window) or when the source disagrees with the
+reference given at t by more than `SOURCE_TOL_M` (the plan changed, e.g. an abort), the controller
+flies the reference unchanged: preview never replaces what the mode machine commands.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from companion.control.base import Controller
+from companion.model.state import CargoState, Command, Reference
+
+__all__ = ["SOURCE_TOL_M", "PreviewController", "kernel_weights"]
+
+SOURCE_TOL_M = 1e-3
+
+ReferenceSource = Callable[[float], Reference]
+
+
+def kernel_weights(half_width_s: float, n: int) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...],
+                                                          tuple[float, ...]]:
+    """(offsets s_i, w_i, w′_i, w″_i): midpoint quadrature of k, −k′ and k″ on [−h, h], with Σw = 1
+    and the derivative weights scaled by the same normalisation."""
+    h = half_width_s
+    ds = 2.0 * h / n
+    offs = tuple(-h + (i + 0.5) * ds for i in range(n))
+    k0, k1, k2 = [], [], []
+    for s in offs:
+        u = s / h
+        b = 1.0 - u * u
+        k0.append(b ** 3)
+        k1.append(6.0 * u * b * b / h)            # −k′(s) ∝ −d/ds (1−u²)³ = 6u(1−u²)²/h
+        k2.append((-6.0 * b * b + 24.0 * u * u * b) / (h * h))  # k″ ∝ d²/ds² (1−u²)³
+    norm = sum(k0)
+    return (offs, tuple(x / norm for x in k0), tuple(x / (norm * ds) * ds for x in k1),
+            tuple(x / (norm * ds) * ds for x in k2))
+
+
+class PreviewController:
+    """Wraps a load controller; see the module docstring. `horizon_s` = 2h, the window width."""
+
+    def __init__(self, inner: Controller, horizon_s: float, n_points: int = 24) -> None:
+        if not horizon_s > 0.0 or n_points < 4:
+            raise ValueError(f"preview needs horizon_s > 0 and n_points ≥ 4, got {horizon_s}, {n_points}")
+        self.inner = inner
+        self.name = inner.name
+        self.horizon_s = horizon_s
+        self._offs, self._w0, self._w1, self._w2 = kernel_weights(0.5 * horizon_s, n_points)
+        self._source: ReferenceSource | None = None
+
+    def set_source(self, source: ReferenceSource | None) -> None:
+        self._source = source
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def smoothed(self, ref: Reference) -> Reference | None:
+        """r̃ at ref.t_s, or None when preview does not apply (see the module docstring)."""
+        src = self._source
+        if src is None:
+            return None
+        now = src(ref.t_s)
+        if now.target != ref.target or max(abs(now.pos_enu_m[i] - ref.pos_enu_m[i]) for i in range(3)) > SOURCE_TOL_M:
+            return None
+        p = [0.0, 0.0, 0.0]
+        v = [0.0, 0.0, 0.0]
+        a = [0.0, 0.0, 0.0]
+        j = [0.0, 0.0, 0.0]
+        s = [0.0, 0.0, 0.0]
+        for off, w0, w1, w2 in zip(self._offs, self._w0, self._w1, self._w2, strict=True):
+            r = src(ref.t_s + off)
+            if r.target != ref.target:
+                return None
+            for i in range(3):
+                p[i] += w0 * r.pos_enu_m[i]
+                v[i] += w0 * r.vel_enu_m_s[i]
+                a[i] += w0 * r.acc_enu_m_s2[i]
+                j[i] += w1 * r.acc_enu_m_s2[i]
+                s[i] += w2 * r.acc_enu_m_s2[i]
+        return Reference(ref.t_s, (p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2]),
+                         (j[0], j[1], j[2]), (s[0], s[1], s[2]), ref.yaw_rad, ref.yaw_rate_rad_s, ref.target)
+
+    def update(self, state: CargoState, ref: Reference) -> Command:
+        r = self.smoothed(ref)
+        cmd = self.inner.update(state, ref if r is None else r)
+        debug = dict(cmd.debug)
+        debug["preview_on"] = 0.0 if r is None else 1.0
+        return Command(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm, debug)
