@@ -497,9 +497,10 @@ def test_dq_pose_controller_tracks_a_circle(path: str) -> None:
 
 def test_paper_sim1_track_error_with_the_default_gains() -> None:
     """Sim 1 (config/missions/paper_sim1.yaml, inner-loop path, the Table I Track reference with its
-    acceleration steps): Track load error max / rms measured dq 0.044 / 0.018 m, geometric
-    0.059 / 0.024 m (docs/sim1_tuning.md §3; before the mixer fix and retune 0.052 / 0.074, before
-    the first inner-loop tune and the rule 0.087 / 0.153)."""
+    acceleration steps): Track load error max / rms measured dq 0.044 / 0.018 m, geometric (with
+    the commanded-force feed-forward) 0.044 / 0.018 m: the two laws are the same on the taut cable
+    up to the centripetal term in the geometric desired direction (docs/results.md). No ranking
+    is asserted: each must meet the bound on its own."""
     from pathlib import Path
 
     from companion.mission.load import load_mission
@@ -513,9 +514,8 @@ def test_paper_sim1_track_error_with_the_default_gains() -> None:
         assert s["completed"]
         assert [p["mode"] for p in s["phases"]][:4] == ["Setup", "Pull", "Raise", "Track"]
         track[kind] = s["track"]
-    assert track["dq"]["load_pos_err_max_m"] < 0.05 and track["dq"]["load_pos_err_rms_m"] < 0.021
-    assert track["geometric"]["load_pos_err_max_m"] < 0.068
-    assert track["dq"]["load_pos_err_max_m"] < track["geometric"]["load_pos_err_max_m"]
+    for kind in ("dq", "geometric"):
+        assert track[kind]["load_pos_err_max_m"] < 0.05 and track[kind]["load_pos_err_rms_m"] < 0.021
 
 
 def test_paper_sim1_smoothed_meets_the_one_centimetre_goal() -> None:

@@ -8,17 +8,18 @@ hand-over between them; each wrapper's `reset()` only restarts its integration c
 
 The estimate enters as an acceleration offset added to the reference's feed-forward, so every
 controller (DQ or geometric) gets the same correction through the same input:
-  vertical:   a_z += σ g,          σ̇ = −k_i clip(e_z)/g        (σ: thrust shortfall as a fraction
-                                                                   of the weight, i.e. a thrust scale
-                                                                   1/(1+σ) the same in both modes)
+  vertical:   thrust ×= (1 + σ),   σ̇ = −k_i clip(e_z)/g        (σ: the thrust shortfall as a
+                                                                   fraction, i.e. the inverse thrust
+                                                                   scale − 1, the same in both modes)
   horizontal: a_xy += f_xy / m,   ḟ_xy = −k_i m clip(e_xy)     (f: a force, N, so it carries over
                                                                    from m_v to m_v + m_l unchanged)
 with e the tracked body's position error (UAV in pose modes, load in taut ones) and m that mode's
-mass. The offset's derivatives (−k_i clip(e) and −k_i ė inside the clip) are added to the jerk and
+mass. The horizontal offset's derivatives (−k_i clip(e) and −k_i ė inside the clip) are added to the jerk and
 snap so the laws that differentiate their commanded force see a consistent reference.
 
 Closed loop per axis: e⃛ + k_v ë + k_p ė + k_i e = 0, stable iff k_i < k_p k_v; k_i = ratio·k_p k_v
-with 0 < ratio < 1 (default 0.3). Anti-windup: the integrand is the error clipped to
+with 0 < ratio < 1 (default 0.1: measured on paper_sim1, 0.3 gives a 1.5× Track rms).
+Anti-windup: the integrand is the error clipped to
 `error_clip_m` (bounded rate during large transients such as a Setup move) and the state is
 clamped (|σ| ≤ max_thrust_frac, |f_xy/m| ≤ max_horizontal_m_s2).
 """
@@ -37,7 +38,7 @@ __all__ = ["BiasEstimate", "EstimationOptions", "IntegralController"]
 class EstimationOptions:
     """Integral-action settings (see the module docstring)."""
 
-    ki_ratio: float = 0.3
+    ki_ratio: float = 0.1
     error_clip_m: float = 0.05
     max_thrust_frac: float = 0.6
     max_horizontal_m_s2: float = 1.0
@@ -104,9 +105,9 @@ class IntegralController:
             lim_f = o.max_horizontal_m_s2 * m
             est.force_xy_n = (_clip(est.force_xy_n[0] - dt * ki[0] * m * e[0], lim_f),
                               _clip(est.force_xy_n[1] - dt * ki[1] * m * e[1], lim_f))
-        off = (est.force_xy_n[0] / m, est.force_xy_n[1] / m, est.sigma * g)
-        d_off = (-ki[0] * e[0], -ki[1] * e[1], -ki[2] * e[2])
-        dd_off = tuple(-ki[i] * de[i] if inside[i] else 0.0 for i in range(3))
+        off = (est.force_xy_n[0] / m, est.force_xy_n[1] / m, 0.0)
+        d_off = (-ki[0] * e[0], -ki[1] * e[1], 0.0)
+        dd_off = (-ki[0] * de[0] if inside[0] else 0.0, -ki[1] * de[1] if inside[1] else 0.0, 0.0)
         a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
         ref2 = Reference(
             ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
@@ -119,4 +120,7 @@ class IntegralController:
         debug = dict(cmd.debug)
         debug.update({"est_thrust_frac": est.sigma, "est_force_x_n": est.force_xy_n[0],
                       "est_force_y_n": est.force_xy_n[1]})
-        return Command(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm, debug)
+        # the thrust scale multiplies the whole collective (feedback included): a wrong hover
+        # thrust scales every vertical gain too, an additive offset would not undo that
+        return Command(cmd.quat_wxyz, cmd.thrust_n * (1.0 + est.sigma), cmd.body_rate_ff_flu_rad_s,
+                       cmd.torque_flu_nm, debug)

@@ -71,7 +71,8 @@ def parse_options(gains: Mapping[str, Any] | None) -> ControlOptions:
         raise GainsError("options", f"expected a mapping, got {type(raw).__name__}")
     unknown = [k for k in raw if k not in ("feedforward", "estimation", "preview")]
     if unknown:
-        raise GainsError(f"options.{unknown[0]}", "unknown option (expected feedforward, estimation, preview)")
+        raise GainsError(f"options.{unknown[0]}",
+                         "unknown option (expected feedforward, estimation, preview)")
     ff = raw.get("feedforward", "commanded")
     if ff not in ("commanded", "nominal"):
         raise GainsError("options.feedforward", f"expected commanded or nominal, got {ff!r}")
@@ -87,7 +88,8 @@ def parse_options(gains: Mapping[str, Any] | None) -> ControlOptions:
         except (TypeError, ValueError) as exc:
             raise GainsError("options.estimation", str(exc)) from None
     else:
-        raise GainsError("options.estimation", f"expected a mapping or a boolean, got {type(est_raw).__name__}")
+        raise GainsError("options.estimation",
+                         f"expected a mapping or a boolean, got {type(est_raw).__name__}")
     pv_raw = raw.get("preview", False)
     horizon: float | None
     if pv_raw is False or pv_raw is None:

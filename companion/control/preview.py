@@ -30,8 +30,10 @@ SOURCE_TOL_M = 1e-3
 ReferenceSource = Callable[[float], Reference]
 
 
-def kernel_weights(half_width_s: float, n: int) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...],
-                                                          tuple[float, ...]]:
+Weights = tuple[float, ...]
+
+
+def kernel_weights(half_width_s: float, n: int) -> tuple[Weights, Weights, Weights, Weights]:
     """(offsets s_i, w_i, w′_i, w″_i): midpoint quadrature of k, −k′ and k″ on [−h, h], with Σw = 1
     and the derivative weights scaled by the same normalisation."""
     h = half_width_s
@@ -73,7 +75,8 @@ class PreviewController:
         if src is None:
             return None
         now = src(ref.t_s)
-        if now.target != ref.target or max(abs(now.pos_enu_m[i] - ref.pos_enu_m[i]) for i in range(3)) > SOURCE_TOL_M:
+        gap = max(abs(now.pos_enu_m[i] - ref.pos_enu_m[i]) for i in range(3))
+        if now.target != ref.target or gap > SOURCE_TOL_M:
             return None
         p = [0.0, 0.0, 0.0]
         v = [0.0, 0.0, 0.0]
