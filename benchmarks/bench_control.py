@@ -58,7 +58,17 @@ def _cases(seed: int = 0) -> list[tuple[CargoState, Reference, Reference]]:
     return out
 
 
-def bench_pair(role: str, cases) -> dict[str, tuple[float, float]]:  # type: ignore[no-untyped-def]
+def _preview_of(ctl):  # type: ignore[no-untyped-def]
+    from companion.control.preview import PreviewController
+
+    while not isinstance(ctl, PreviewController):
+        ctl = getattr(ctl, "inner", None)
+        if ctl is None:
+            return None
+    return ctl
+
+
+def bench_pair(role: str, cases, options=None) -> dict[str, tuple[float, float]]:  # type: ignore[no-untyped-def]
     """{kind: (median, min)} µs per update over REPEAT interleaved timings (dq, geometric, dq, …)
     of NUMBER passes over the states. The median is the figure of merit; the min shows the cost on
     an unloaded core (the machine is shared, so the median moves with the other load; interleaving
@@ -66,13 +76,20 @@ def bench_pair(role: str, cases) -> dict[str, tuple[float, float]]:  # type: ign
     fns = {}
     for kind in ("dq", "geometric"):
         try:
-            ctl = getattr(make_controller_set(kind, CargoParams(), None), role)
+            gains = None if options is None else {"options": options}
+            ctl = getattr(make_controller_set(kind, CargoParams(), gains), role)
         except ImportError:
             continue
         pairs = [(st, ru if role == "pose" else rl) for st, ru, rl in cases]
+        pv = _preview_of(ctl)
+        # preview: a source that plans exactly the case's (constant) reference, so the window is
+        # evaluated every step (the worst case: n_points samples of the source)
+        srcs = [(lambda t, r=ref: r) for _, ref in pairs]
 
-        def run(upd=ctl.update, pairs=pairs) -> None:  # type: ignore[no-untyped-def]
-            for st, ref in pairs:
+        def run(upd=ctl.update, pairs=pairs, pv=pv, srcs=srcs) -> None:  # type: ignore[no-untyped-def]
+            for (st, ref), src in zip(pairs, srcs, strict=True):
+                if pv is not None:
+                    pv.set_source(src)
                 upd(st, ref)
 
         fns[kind] = run
@@ -202,6 +219,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{role:<6} {dq[0]:10.2f} {dq[1]:8.2f} {geo[0]:11.2f} {geo[1]:8.2f} {geo[0] / dq[0]:7.2f}")
     ok = all(v[0][0] <= 20.0 for v in results.values())
     print(f"target DQ <= 20 µs median: {'met' if ok else 'NOT met'}")
+    base = results["load"][0][0]
+    for label, opts in (("+est", {"estimation": True}), ("+preview", {"preview": True}),
+                        ("+est+preview", {"estimation": True, "preview": True})):
+        r = bench_pair("load", cases, opts)
+        dq, geo = r["dq"], r.get("geometric", nan)
+        print(f"load{label:<13} dq median {dq[0]:7.2f} µs ({dq[0] / base:4.2f}x plain dq)"
+              f"  geometric median {geo[0]:7.2f} µs")
     if "--closed-loop" in argv:
         closed_loop_figures()
     return 0

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from companion.control.attitude import force_to_attitude
 from companion.control.base import Controller
 from companion.model.state import CargoState, Command, Reference, Vec3
 
@@ -42,10 +43,15 @@ class EstimationOptions:
     error_clip_m: float = 0.05
     max_thrust_frac: float = 0.6
     max_horizontal_m_s2: float = 1.0
+    # > 0: the horizontal force comes from a momentum observer of this bandwidth instead of the
+    # integral (see the module docstring); 0: integral action on x, y as on z
+    observer_rad_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.ki_ratio < 1.0:
             raise ValueError(f"ki_ratio must be in (0, 1) (stability: k_i < k_p k_v), got {self.ki_ratio}")
+        if self.observer_rad_s < 0.0:
+            raise ValueError(f"observer_rad_s must be ≥ 0, got {self.observer_rad_s}")
         for name in ("error_clip_m", "max_thrust_frac", "max_horizontal_m_s2"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -62,6 +68,17 @@ class BiasEstimate:
         self.force_xy_n = (0.0, 0.0)
 
 
+def _force_of(cmd: Command, b3_now: Vec3) -> Vec3 | None:
+    """The force a command stands for: its thrust is F·b3_now along b3_cmd = F/|F|."""
+    w, x, y, z = cmd.quat_wxyz
+    bc = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+    c = bc[0] * b3_now[0] + bc[1] * b3_now[1] + bc[2] * b3_now[2]
+    if c < 0.5:
+        return None
+    f = cmd.thrust_n / c
+    return (f * bc[0], f * bc[1], f * bc[2])
+
+
 def _clip(x: float, c: float) -> float:
     return c if x > c else (-c if x < -c else x)
 
@@ -72,20 +89,35 @@ class IntegralController:
     (m_v for the pose controller, m_v + m_l for the load one)."""
 
     def __init__(self, inner: Controller, kp: Vec3, kv: Vec3, mass_kg: float, g_m_s2: float,
-                 estimate: BiasEstimate, options: EstimationOptions | None = None) -> None:
+                 estimate: BiasEstimate, options: EstimationOptions | None = None,
+                 m_v_kg: float | None = None) -> None:
         self.inner = inner
         self.name = inner.name
         self.options = options if options is not None else EstimationOptions()
         r = self.options.ki_ratio
         self.ki = (r * kp[0] * kv[0], r * kp[1] * kv[1], r * kp[2] * kv[2])
         self.mass_kg = mass_kg
+        self.m_v_kg = mass_kg if m_v_kg is None else m_v_kg
         self.g = g_m_s2
         self.estimate = estimate
         self._t_last: float | None = None
+        self._force_xy_n = (0.0, 0.0)  # last commanded horizontal thrust (N, ENU)
+        self._mom_hat: tuple[float, float] | None = None
 
     def reset(self) -> None:
         self.inner.reset()
         self._t_last = None
+        self._mom_hat = None
+
+    def _momentum_xy(self, state: CargoState, target: str) -> tuple[float, float]:
+        """Horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV
+        and the load (mass_kg in total) on a taut one."""
+        vu = state.uav_vel_enu_m_s
+        if target == "uav":
+            return (self.mass_kg * vu[0], self.mass_kg * vu[1])
+        vl = state.load_vel_enu_m_s
+        m_l = self.mass_kg - self.m_v_kg
+        return (self.m_v_kg * vu[0] + m_l * vl[0], self.m_v_kg * vu[1] + m_l * vl[1])
 
     def update(self, state: CargoState, ref: Reference) -> Command:
         o, est, m, g, ki = self.options, self.estimate, self.mass_kg, self.g, self.ki
@@ -103,11 +135,29 @@ class IntegralController:
             lim_s = o.max_thrust_frac
             est.sigma = _clip(est.sigma - dt * ki[2] * e[2] / g, lim_s)
             lim_f = o.max_horizontal_m_s2 * m
-            est.force_xy_n = (_clip(est.force_xy_n[0] - dt * ki[0] * m * e[0], lim_f),
-                              _clip(est.force_xy_n[1] - dt * ki[1] * m * e[1], lim_f))
-        off = (est.force_xy_n[0] / m, est.force_xy_n[1] / m, 0.0)
-        d_off = (-ki[0] * e[0], -ki[1] * e[1], 0.0)
-        dd_off = (-ki[0] * de[0] if inside[0] else 0.0, -ki[1] * de[1] if inside[1] else 0.0, 0.0)
+            if o.observer_rad_s > 0.0:
+                mom = self._momentum_xy(state, ref.target)
+                if self._mom_hat is None:
+                    self._mom_hat = mom
+                else:
+                    # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂
+                    d_hat = (-est.force_xy_n[0], -est.force_xy_n[1])
+                    mh = (self._mom_hat[0] + dt * (self._force_xy_n[0] + d_hat[0]),
+                          self._mom_hat[1] + dt * (self._force_xy_n[1] + d_hat[1]))
+                    self._mom_hat = mh
+                    L = o.observer_rad_s
+                    est.force_xy_n = (_clip(-L * (mom[0] - mh[0]), lim_f), _clip(-L * (mom[1] - mh[1]), lim_f))
+            else:
+                est.force_xy_n = (_clip(est.force_xy_n[0] - dt * ki[0] * m * e[0], lim_f),
+                                  _clip(est.force_xy_n[1] - dt * ki[1] * m * e[1], lim_f))
+        at_uav = o.observer_rad_s > 0.0 and ref.target != "uav"
+        off = (0.0, 0.0, 0.0) if at_uav else (est.force_xy_n[0] / m, est.force_xy_n[1] / m, 0.0)
+        if o.observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
+            d_off: Vec3 = (0.0, 0.0, 0.0)
+            dd_off: Vec3 = (0.0, 0.0, 0.0)
+        else:
+            d_off = (-ki[0] * e[0], -ki[1] * e[1], 0.0)
+            dd_off = (-ki[0] * de[0] if inside[0] else 0.0, -ki[1] * de[1] if inside[1] else 0.0, 0.0)
         a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
         ref2 = Reference(
             ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
@@ -120,7 +170,22 @@ class IntegralController:
         debug = dict(cmd.debug)
         debug.update({"est_thrust_frac": est.sigma, "est_force_x_n": est.force_xy_n[0],
                       "est_force_y_n": est.force_xy_n[1]})
+        w, x, y, z = state.uav_quat_wxyz  # body z in ENU (the measured attitude)
+        b3 = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+        quat = cmd.quat_wxyz
+        thrust_raw = cmd.thrust_n
+        if at_uav:
+            # the observed force acts on the UAV: cancel it in the UAV's own force, not through
+            # the cable direction (which would pull the load aside); rates and torque unchanged
+            F = _force_of(cmd, b3)
+            if F is not None:
+                F2 = (F[0] + est.force_xy_n[0], F[1] + est.force_xy_n[1], F[2])
+                q_d, _q_t, _u = force_to_attitude(F2, ref.yaw_rad)
+                quat = (q_d[0], q_d[1], q_d[2], q_d[3])
+                thrust_raw = max(0.0, F2[0] * b3[0] + F2[1] * b3[1] + F2[2] * b3[2])
+        thrust = thrust_raw * (1.0 + est.sigma)
+        self._force_xy_n = (thrust * b3[0], thrust * b3[1])
         # the thrust scale multiplies the whole collective (feedback included): a wrong hover
         # thrust scales every vertical gain too, an additive offset would not undo that
-        return Command(cmd.quat_wxyz, cmd.thrust_n * (1.0 + est.sigma), cmd.body_rate_ff_flu_rad_s,
+        return Command(quat, thrust, cmd.body_rate_ff_flu_rad_s,
                        cmd.torque_flu_nm, debug)

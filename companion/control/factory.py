@@ -11,7 +11,7 @@ Accepted gains mappings:
              {match_dq: <a dq mapping>}: the geometric gains matched to those DQ gains.
 Either mapping may carry an `options` entry (parsed by `parse_options`, not a gain):
   {feedforward: commanded | nominal   (geometric only; companion.control.geometric),
-   estimation: {ki_ratio, error_clip_m, max_thrust_frac, max_horizontal_m_s2} | true
+   estimation: {ki_ratio, error_clip_m, max_thrust_frac, max_horizontal_m_s2, observer_rad_s} | true
                (integral action, companion.control.estimation; absent/false: off),
    preview: {horizon_s} | true        (companion.control.preview; needs a reference source)}
 """
@@ -166,7 +166,7 @@ def make_controller_set(
         est = BiasEstimate()
         g = params.g_m_s2
         pose = IntegralController(pose, kp_u, kv_u, params.m_v_kg, g, est, opts.estimation)
-        load = IntegralController(load, kp_l, kv_l, params.m_total_kg, g, est, opts.estimation)
+        load = IntegralController(load, kp_l, kv_l, params.m_total_kg, g, est, opts.estimation, params.m_v_kg)
     return ControllerSet(name=kind, pose=pose, load=load)
 
 

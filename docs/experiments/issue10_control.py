@@ -111,7 +111,7 @@ def hover() -> None:
     vp = m.vehicle
     for scale in (1.0, 1.35, 0.65):
         plant = dataclasses.replace(vp, max_thrust_per_rotor_n=vp.max_thrust_per_rotor_n * scale)
-        for est in (False, True, {"ki_ratio": 0.1}):
+        for est in (False, True, {"observer_rad_s": 0.0}):
             mm = with_options(m, "dq", {"estimation": est})
             print(f"thrust x{scale:.2f} estimation={est}", track(simulate(mm, controller="dq", plant_params=plant, plots=False)))
 
@@ -133,14 +133,32 @@ def wind() -> None:
     plant = dataclasses.replace(vp, m_l_kg=vp.m_l_kg * 1.3)
     dist = ConstantDisturbance(force_enu_n=(0.3, 0.0, 0.0))
     for kind in ("dq", "geometric"):
-        for est in (False, True, {"ki_ratio": 0.1}):
+        for est in (False, True, {"observer_rad_s": 0.0}):
             mm = with_options(m, kind, {"estimation": est})
             res = simulate(mm, controller=kind, plant_params=plant, disturbance=dist, plots=False)
             print(f"{kind} wind 0.3 N + load x1.3 estimation={est}", track(res),
                   f"Hold err after 3 s max={hold_error(res, 3.0) * 1000:.1f} mm")
+            if est is True:  # and with preview over the plan this run flew
+                mp = with_options(m, kind, {"estimation": True, "preview": {"horizon_s": 0.4}})
+                rp = run_with_source(mp, kind, source_from_rows(res.rows), plant_params=plant, disturbance=dist)
+                print(f"{kind} wind 0.3 N + load x1.3 estimation=True preview 0.4 s", track(rp),
+                      f"Hold err after 3 s max={hold_error(rp, 3.0) * 1000:.1f} mm")
 
 
-if __name__ == "__main__":
+def mc(estimation: bool, out: str, runs: int = 100) -> None:
+    """Sim 2 (paired Monte Carlo, seed 1) with the fair baseline, estimation off or on for both."""
+    from companion.offline.montecarlo import montecarlo
+
+    m = load_mission(MISSION)
+    if estimation:
+        m = with_options(with_options(m, "dq", {"estimation": True}), "geometric", {"estimation": True})
+    res = montecarlo(m, runs=runs, controllers=("dq", "geometric"), seed=1, workers=1, out_dir=out, plots=True)
+    print(out, {k: res[k] for k in res if k not in ("runs",)})
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["mc"]:
+    mc(sys.argv[2] == "on", sys.argv[3])
+elif __name__ == "__main__":
     which = sys.argv[1] if len(sys.argv) > 1 else "all"
     for name, fn in (("sim1", sim1), ("preview", preview), ("hover", hover), ("wind", wind)):
         if which in (name, "all"):
