@@ -184,7 +184,9 @@ class IntegralController:
                 quat = (q_d[0], q_d[1], q_d[2], q_d[3])
                 thrust_raw = max(0.0, F2[0] * b3[0] + F2[1] * b3[1] + F2[2] * b3[2])
         thrust = thrust_raw * (1.0 + est.sigma)
-        self._force_xy_n = (thrust * b3[0], thrust * b3[1])
+        # what the thrust really is, as estimated: the plant's scale is 1/(1+σ), so the command
+        # scaled by (1+σ) delivers thrust_raw (the observer must not see σ's own correction)
+        self._force_xy_n = (thrust_raw * b3[0], thrust_raw * b3[1])
         # the thrust scale multiplies the whole collective (feedback included): a wrong hover
         # thrust scales every vertical gain too, an additive offset would not undo that
         return Command(quat, thrust, cmd.body_rate_ff_flu_rad_s,

@@ -26,9 +26,13 @@ Attitude (both, Lee 2010): b3_c = F/|F|, b1_c from the desired yaw ψ: b2_c = (b
 with b1_d = (cos ψ, sin ψ, 0), b1_c = b2_c × b3_c; e_R = ½ (R_cᵀR − RᵀR_c)^∨,
 e_Ω = Ω − RᵀR_c Ω_c, M = −k_R e_R − k_Ω e_Ω + Ω × JΩ − J (Ω̂ RᵀR_c Ω_c − RᵀR_c Ω̇_c).
 Thrust: `thrust_n` = F·R e3 (Lee's projection on the current body axis; equals |F| once the
-attitude has converged), floored at 0. Ω_c comes analytically from Ḟ of the nominal force:
-UAV alone Ḟ = m_v j_d (exact); taut Ḟ = m j_d + m_v l p⃛_d with p⃛_d from acceleration, jerk and
-snap with the 5th derivative of the load position taken as zero (the Reference stops at snap).
+attitude has converged), floored at 0. Ω_c comes analytically from Ḟ: UAV alone Ḟ = m_v j_d
+(exact); taut, by default (`feedforward="commanded"`, Lee 2010 and the DQ law) Ḟ ≈ Ȧ, the rate of
+the commanded force with the feedback in it, and the cable jerk in Ä is the designed one
+(e⃛ = Ȧ/m − j_d); with `feedforward="nominal"` (the earlier baseline) Ḟ = m j_d + m_v l p⃛_d of the
+flat reference (5th derivative of the load position taken as zero) and the cable jerk is the
+measured one. With the default the law equals DQ's except for the −m_v l |ṗ|² p term inside A
+(docs/control.md §8).
 Ω̇_c is taken as zero (it needs F̈, i.e. the 6th derivative). Outputs: attitude setpoint R_c as a
 quaternion, thrust, Ω_c as body-rate feed-forward, and M as torque_flu_nm.
 
