@@ -142,7 +142,8 @@ def test_integral_action_sign_rate_limit_and_clamp() -> None:
     """Below the reference the thrust grows, beside it the feed-forward pushes back; the rate is
     bounded by the clipped error and the state by its clamp (anti-windup)."""
     rec = _Recorder()
-    opts = EstimationOptions(ki_ratio=0.5, error_clip_m=0.05, max_thrust_frac=0.2, max_horizontal_m_s2=0.5)
+    opts = EstimationOptions(ki_ratio=0.5, error_clip_m=0.05, max_thrust_frac=0.2, max_horizontal_m_s2=0.5,
+                             observer_rad_s=0.0)
     est = BiasEstimate()
     ctl = IntegralController(rec, (4.0, 4.0, 4.0), (4.0, 4.0, 4.0), 0.75, 9.81, est, opts)
     ref = Reference(0.0, (0.0, 0.0, 1.0))
@@ -158,6 +159,89 @@ def test_integral_action_sign_rate_limit_and_clamp() -> None:
     assert est.sigma == pytest.approx(0.2)  # carried over the pose ↔ load hand-over
     est.reset()
     assert est.sigma == 0.0
+
+
+def test_momentum_observer_finds_a_constant_force() -> None:
+    """A UAV (0.7 kg, level thrust: no horizontal force commanded) accelerating at d/m from an
+    unknown 0.3 N: the estimate converges to d with the observer's time constant 1/L."""
+    rec = _Recorder()
+    est = BiasEstimate()
+    ctl = IntegralController(rec, (4.0, 4.0, 4.0), (4.0, 4.0, 4.0), 0.7, 9.81, est,
+                             EstimationOptions(observer_rad_s=2.0))
+    ref = Reference(0.0, (0.0, 0.0, 1.0), target="uav")
+    d, m, dt = 0.3, 0.7, 0.01
+    for k in range(301):
+        t = k * dt
+        v = d / m * t
+        st = CargoState(t, (0.0, 0.0, 1.0), (v, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                        (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        ctl.update(st, ref)
+        if k == 50:  # one time constant (0.5 s): 1 − 1/e of the way
+            assert -est.force_xy_n[0] == pytest.approx(d * (1 - math.exp(-1.0)), rel=0.05)
+    assert -est.force_xy_n[0] == pytest.approx(d, rel=0.01)  # 6 time constants
+    assert rec.refs[-1].acc_enu_m_s2[0] == pytest.approx(est.force_xy_n[0] / m)  # slack: cancelled at the UAV
+
+
+def _sim1(**kw):  # type: ignore[no-untyped-def]
+    import dataclasses
+    from pathlib import Path
+
+    from companion.mission.load import load_mission
+
+    m = load_mission(Path(__file__).resolve().parents[1] / "config" / "missions" / "paper_sim1.yaml")
+    if kw.pop("long_hold", False):
+        m = dataclasses.replace(m, phases=dataclasses.replace(
+            m.phases, hold=dataclasses.replace(m.phases.hold, duration_s=5.0)))
+    return m
+
+
+def _with_est(m, kind: str, est: object):  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    ctl = m.controller
+    gains = dict(ctl.gains_for(kind))
+    gains["options"] = {"estimation": est}
+    field = "dq_gains" if kind == "dq" else "geometric_gains"
+    return dataclasses.replace(m, controller=dataclasses.replace(ctl, **{field: gains}))
+
+
+@pytest.mark.parametrize("scale", [0.65, 1.35])
+def test_estimation_completes_with_the_hover_thrust_35_percent_off(scale: float) -> None:
+    """The plant's thrust ×scale against the companion's nominal curve (a wrong MPC_THR_HOVER):
+    without estimation Setup times out (measured 20.6 s / 17.5 s); with it the mission completes and
+    the Track error stays within 1.2× the nominal run's (measured 1.01–1.02×)."""
+    import dataclasses
+
+    from companion.offline.simulate import simulate
+
+    m = _sim1()
+    nominal = simulate(m, controller="dq", plots=False, stop_after_mode="Track").summary["track"]
+    plant = dataclasses.replace(m.vehicle, max_thrust_per_rotor_n=m.vehicle.max_thrust_per_rotor_n * scale)
+    res = simulate(_with_est(m, "dq", True), controller="dq", plant_params=plant, plots=False,
+                   stop_after_mode="Track")
+    assert res.completed
+    for k in ("load_pos_err_max_m", "load_pos_err_rms_m"):
+        assert res.summary["track"][k] <= 1.2 * nominal[k]
+
+
+@pytest.mark.parametrize("kind", ["dq", "geometric"])
+def test_estimation_holds_the_load_against_wind_and_a_heavier_load(kind: str) -> None:
+    """0.3 N constant wind on the UAV and a load 30 % heavier than the mission says: without
+    estimation Setup times out; with it the load error 3 s into Hold is below 5 mm (measured 3.3)."""
+    import dataclasses
+
+    from companion.offline.simulate import simulate
+    from sitl_sim.plant.disturbance import ConstantDisturbance
+
+    m = _sim1(long_hold=True)
+    plant = dataclasses.replace(m.vehicle, m_l_kg=m.vehicle.m_l_kg * 1.3)
+    res = simulate(_with_est(m, kind, True), controller=kind, plant_params=plant, plots=False,
+                   disturbance=ConstantDisturbance(force_enu_n=(0.3, 0.0, 0.0)))
+    assert res.completed
+    hold = [r for r in res.rows if r["mode"] == "Hold"]
+    t0 = float(hold[0]["t_s"])
+    late = [float(r["pos_err_norm_m"]) for r in hold if float(r["t_s"]) >= t0 + 3.0]
+    assert late and max(late) < 0.005
 
 
 def test_kernel_is_exact_on_polynomials() -> None:

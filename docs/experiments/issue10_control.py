@@ -80,7 +80,7 @@ def run_with_source(mission: Any, kind: str, src: Any, **kw: Any) -> Any:
 
     factory.make_controller_set = patched
     try:
-        return simulate(mission, controller=kind, plots=False, **kw)
+        return simulate(mission, controller=kind, **{"plots": False, **kw})
     finally:
         factory.make_controller_set = orig
 
@@ -104,6 +104,13 @@ def preview() -> None:
             res = run_with_source(with_options(m, kind, {"preview": {"horizon_s": h}}), kind, src)
             dev = max(abs(float(r["ref_pos_enu_m_x"]) - src(float(r["t_s"])).pos_enu_m[0]) for r in res.rows)
             print(kind, f"preview {h:.1f}s", track(res), f"(reference vs replayed plan: {dev:.1e} m)")
+
+
+def figure(out: str) -> None:
+    """The run behind figures/sim1_preview_dq_errors.png (dq, 0.4 s preview) into `out`."""
+    m = load_mission(MISSION)
+    src = source_from_rows(simulate(m, controller="dq", plots=False).rows)
+    run_with_source(with_options(m, "dq", {"preview": {"horizon_s": 0.4}}), "dq", src, out_dir=out, plots=True)
 
 
 def hover() -> None:
@@ -145,19 +152,22 @@ def wind() -> None:
                       f"Hold err after 3 s max={hold_error(rp, 3.0) * 1000:.1f} mm")
 
 
-def mc(estimation: bool, out: str, runs: int = 100) -> None:
+def mc(estimation: bool, out: str, attitude_path: str = "torque", runs: int = 100) -> None:
     """Sim 2 (paired Monte Carlo, seed 1) with the fair baseline, estimation off or on for both."""
     from companion.offline.montecarlo import montecarlo
 
     m = load_mission(MISSION)
     if estimation:
         m = with_options(with_options(m, "dq", {"estimation": True}), "geometric", {"estimation": True})
-    res = montecarlo(m, runs=runs, controllers=("dq", "geometric"), seed=1, workers=1, out_dir=out, plots=True)
+    res = montecarlo(m, runs=runs, controllers=("dq", "geometric"), seed=1, workers=1, out_dir=out, plots=True,
+                     attitude_path=attitude_path)
     print(out, {k: res[k] for k in res if k not in ("runs",)})
 
 
 if __name__ == "__main__" and sys.argv[1:2] == ["mc"]:
-    mc(sys.argv[2] == "on", sys.argv[3])
+    mc(sys.argv[2] == "on", sys.argv[3], *sys.argv[4:5])
+elif __name__ == "__main__" and sys.argv[1:2] == ["figure"]:
+    figure(sys.argv[2])
 elif __name__ == "__main__":
     which = sys.argv[1] if len(sys.argv) > 1 else "all"
     for name, fn in (("sim1", sim1), ("preview", preview), ("hover", hover), ("wind", wind)):
