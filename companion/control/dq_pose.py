@@ -24,17 +24,19 @@ is dropped, which breaks the loop F → q_v^d → ω_d → F.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from companion.algebra.quaternion import Quaternion
 from companion.control.attitude import attitude_torque, body_rates_from_force, force_to_attitude
 from companion.control.gains import DQGains
-from companion.model.state import CargoParams, CargoState, Command, Reference
+from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
 
 __all__ = ["DQPoseController"]
 
 _RAD2DEG = 180.0 / math.pi
 _new = tuple.__new__
-_rot = Quaternion.rotate  # only unpacks its receiver: works on plain (w, x, y, z) tuples
+# only unpacks its receiver: works on plain (w, x, y, z) tuples (typed as such; no allocation)
+_rot: Callable[[tuple[float, float, float, float], Vec3], Vec3] = Quaternion.rotate  # type: ignore[assignment]
 
 
 class DQPoseController:

@@ -146,7 +146,8 @@ class IntegralController:
                           self._mom_hat[1] + dt * (self._force_xy_n[1] + d_hat[1]))
                     self._mom_hat = mh
                     L = o.observer_rad_s
-                    est.force_xy_n = (_clip(-L * (mom[0] - mh[0]), lim_f), _clip(-L * (mom[1] - mh[1]), lim_f))
+                    est.force_xy_n = (_clip(-L * (mom[0] - mh[0]), lim_f),
+                                      _clip(-L * (mom[1] - mh[1]), lim_f))
             else:
                 est.force_xy_n = (_clip(est.force_xy_n[0] - dt * ki[0] * m * e[0], lim_f),
                                   _clip(est.force_xy_n[1] - dt * ki[1] * m * e[1], lim_f))

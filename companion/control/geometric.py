@@ -162,9 +162,9 @@ def lee_attitude(F: Vec3, dF: Vec3, ref: Reference, state: CargoState, J: Vec3, 
     R = _columns(state.uav_quat_wxyz)  # columns r1, r2, r3 of R (body axes in ENU)
     Rc, Om_c = _rotation_from_force(F, dF, ref.yaw_rad, ref.yaw_rate_rad_s, R)
     # RᵀR_c[i][j] = r_i · c_j
-    RtRc = [[_dot(R[0], Rc[0]), _dot(R[0], Rc[1]), _dot(R[0], Rc[2])],
-            [_dot(R[1], Rc[0]), _dot(R[1], Rc[1]), _dot(R[1], Rc[2])],
-            [_dot(R[2], Rc[0]), _dot(R[2], Rc[1]), _dot(R[2], Rc[2])]]
+    RtRc = ((_dot(R[0], Rc[0]), _dot(R[0], Rc[1]), _dot(R[0], Rc[2])),
+            (_dot(R[1], Rc[0]), _dot(R[1], Rc[1]), _dot(R[1], Rc[2])),
+            (_dot(R[2], Rc[0]), _dot(R[2], Rc[1]), _dot(R[2], Rc[2])))
     # e_R = ½ (R_cᵀR − RᵀR_c)^∨ with (R_cᵀR) = (RᵀR_c)ᵀ: vee of the antisymmetric part of −RᵀR_c
     e_R = (0.5 * (RtRc[1][2] - RtRc[2][1]), 0.5 * (RtRc[2][0] - RtRc[0][2]), 0.5 * (RtRc[0][1] - RtRc[1][0]))
     Om_d_body = (_dot(RtRc[0], Om_c), _dot(RtRc[1], Om_c), _dot(RtRc[2], Om_c))  # RᵀR_c Ω_c
