@@ -105,6 +105,16 @@ def test_nominal_feedforward_is_the_earlier_baseline() -> None:
     assert abs(com.update(moving, ref).body_rate_ff_flu_rad_s[1]) > 0.03
 
 
+@pytest.mark.parametrize("kind", ["dq", "geometric"])
+def test_uav_force_feedforward_adds_to_the_commanded_force(kind: str) -> None:
+    rng = np.random.default_rng(5)
+    ctl = make_controller_set(kind, P).load
+    s, r = _state(rng, 0.3, 0.5), _ref(rng)
+    f0 = _force(ctl.update(s, r))
+    ctl.set_uav_force_ff((0.2, -0.1, 0.0))  # type: ignore[attr-defined]
+    assert np.allclose(_force(ctl.update(s, r)) - f0, [0.2, -0.1, 0.0], atol=1e-12)
+
+
 def test_options_are_validated() -> None:
     with pytest.raises(GainsError, match=r"options\.feedforward"):
         parse_options({"options": {"feedforward": "bogus"}})

@@ -23,20 +23,25 @@ PARAMS = CargoParams()
 Z = (0.0, 0.0, 0.0)
 I = (1.0, 0.0, 0.0, 0.0)
 
-GAIN_SETS = {"default": None, "paper": dq_gains_to_mapping(paper_gains())}
+GAIN_SETS = {"default": None, "paper": dq_gains_to_mapping(paper_gains()),
+             # the wrappers (integral action, preview without a source) keep the contract
+             "estimation+preview": {"options": {"estimation": True, "preview": True}}}
 
 
 def _sets() -> list[tuple[str, ControllerSet]]:
     out = []
     for kind in KINDS:
         for label, gains in GAIN_SETS.items():
-            g = gains if kind == "dq" or gains is None else {"match_dq": gains}
+            g = gains if kind == "dq" or gains is None or "options" in gains else {"match_dq": gains}
             out.append((f"{kind}-{label}", make_controller_set(kind, PARAMS, g)))
     return out
 
 
+# fresh sets per test: the estimation wrappers carry state between calls (by design)
 CASES = [
-    pytest.param(cs, role, id=f"{label}-{role}") for label, cs in _sets() for role in ("pose", "load")
+    pytest.param(i, role, id=f"{label}-{role}")
+    for i, (label, _) in enumerate(_sets())
+    for role in ("pose", "load")
 ]
 
 
@@ -78,8 +83,8 @@ def _check(cmd: Command) -> None:
 
 
 @pytest.mark.parametrize(("cs", "role"), CASES)
-def test_contract_on_random_states(cs: ControllerSet, role: str) -> None:
-    ctl = getattr(cs, role)
+def test_contract_on_random_states(cs: int, role: str) -> None:
+    ctl = getattr(_sets()[cs][1], role)
     assert isinstance(ctl, Controller)
     assert isinstance(ctl.name, str) and ctl.name
     rng = np.random.default_rng(1234)
@@ -108,8 +113,8 @@ def test_fresh_instances_agree(kind: str, role: str) -> None:
 
 
 @pytest.mark.parametrize(("cs", "role"), CASES)
-def test_hover_equilibrium(cs: ControllerSet, role: str) -> None:
-    ctl = getattr(cs, role)
+def test_hover_equilibrium(cs: int, role: str) -> None:
+    ctl = getattr(_sets()[cs][1], role)
     l = PARAMS.cable_length_m
     g = PARAMS.g_m_s2
     if role == "pose":

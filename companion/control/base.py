@@ -24,6 +24,14 @@ class Controller(Protocol):
     def update(self, state: CargoState, ref: Reference) -> Command: ...
 
 
+@runtime_checkable
+class AcceptsForceFeedforward(Protocol):
+    """A load law that adds a given force to its commanded UAV force (before attitude, thrust
+    and torque): how an estimated external force on the UAV is cancelled."""
+
+    def set_uav_force_ff(self, force_enu_n: tuple[float, float, float]) -> None: ...
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerSet:
     """One controller family: `pose` flies the UAV alone (slack cable: Setup, Land),

@@ -68,6 +68,12 @@ class DQLoadController:
         self._mvl = params.m_v_kg * params.cable_length_m
         self._g = params.g_m_s2
         self._j = params.inertia_diag_kg_m2
+        self._force_ff = (0.0, 0.0, 0.0)
+
+    def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
+        """A force added to the commanded UAV force before attitude, thrust and torque (an
+        estimate of an external force on the UAV, cancelled; companion.control.estimation)."""
+        self._force_ff = force_enu_n
 
     def reset(self) -> None:
         return None
@@ -138,6 +144,8 @@ class DQLoadController:
         Fx = f_par * qx + mvl * (tx - tq * qx)
         Fy = f_par * qy + mvl * (ty - tq * qy)
         Fz = f_par * qz + mvl * (tz - tq * qz)
+        ff = self._force_ff
+        Fx, Fy, Fz = Fx + ff[0], Fy + ff[1], Fz + ff[2]
         force = (Fx, Fy, Fz)
 
         # --- attitude, thrust, rates, torque ----------------------------------------------------

@@ -14,7 +14,10 @@ controller (DQ or geometric) gets the same correction through the same input:
   horizontal: a_xy += f_xy / m,   ḟ_xy = −k_i m clip(e_xy)     (f: a force, N, so it carries over
                                                                    from m_v to m_v + m_l unchanged)
 with e the tracked body's position error (UAV in pose modes, load in taut ones) and m that mode's
-mass. The horizontal offset's derivatives (−k_i clip(e) and −k_i ė inside the clip) are added to the jerk and
+mass. With `observer_rad_s` > 0 (default) f_xy comes instead from a momentum observer,
+p̂̇ = F + d̂, d̂ = L (p − p̂), f = −d̂ (p: horizontal momentum of the UAV, or of UAV + load when taut;
+F: the horizontal thrust the scale estimate says is delivered), and on a taut cable it is
+cancelled inside the load law's UAV force (`set_uav_force_ff`), not through the reference. The horizontal offset's derivatives (−k_i clip(e) and −k_i ė inside the clip) are added to the jerk and
 snap so the laws that differentiate their commanded force see a consistent reference.
 
 Closed loop per axis: e⃛ + k_v ë + k_p ė + k_i e = 0, stable iff k_i < k_p k_v; k_i = ratio·k_p k_v
@@ -28,8 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from companion.control.attitude import force_to_attitude
-from companion.control.base import Controller
+from companion.control.base import AcceptsForceFeedforward, Controller
 from companion.model.state import CargoState, Command, Reference, Vec3
 
 __all__ = ["BiasEstimate", "EstimationOptions", "IntegralController"]
@@ -66,17 +68,6 @@ class BiasEstimate:
     def reset(self) -> None:
         self.sigma = 0.0
         self.force_xy_n = (0.0, 0.0)
-
-
-def _force_of(cmd: Command, b3_now: Vec3) -> Vec3 | None:
-    """The force a command stands for: its thrust is F·b3_now along b3_cmd = F/|F|."""
-    w, x, y, z = cmd.quat_wxyz
-    bc = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-    c = bc[0] * b3_now[0] + bc[1] * b3_now[1] + bc[2] * b3_now[2]
-    if c < 0.5:
-        return None
-    f = cmd.thrust_n / c
-    return (f * bc[0], f * bc[1], f * bc[2])
 
 
 def _clip(x: float, c: float) -> float:
@@ -151,7 +142,11 @@ class IntegralController:
             else:
                 est.force_xy_n = (_clip(est.force_xy_n[0] - dt * ki[0] * m * e[0], lim_f),
                                   _clip(est.force_xy_n[1] - dt * ki[1] * m * e[1], lim_f))
-        at_uav = o.observer_rad_s > 0.0 and ref.target != "uav"
+        # taut cable: the observed force acts on the UAV, so it is cancelled in the law's UAV force
+        # (before attitude, thrust and torque), not through the cable direction, which would tilt
+        # the cable and pull the load aside
+        at_uav = (o.observer_rad_s > 0.0 and ref.target != "uav"
+                  and isinstance(self.inner, AcceptsForceFeedforward))
         off = (0.0, 0.0, 0.0) if at_uav else (est.force_xy_n[0] / m, est.force_xy_n[1] / m, 0.0)
         if o.observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
             d_off: Vec3 = (0.0, 0.0, 0.0)
@@ -167,28 +162,21 @@ class IntegralController:
             (s[0] + dd_off[0], s[1] + dd_off[1], s[2] + dd_off[2]),
             ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
         )
+        if isinstance(self.inner, AcceptsForceFeedforward):
+            f_uav = (est.force_xy_n[0], est.force_xy_n[1], 0.0) if at_uav else (0.0, 0.0, 0.0)
+            self.inner.set_uav_force_ff(f_uav)
         cmd = self.inner.update(state, ref2)
         debug = dict(cmd.debug)
         debug.update({"est_thrust_frac": est.sigma, "est_force_x_n": est.force_xy_n[0],
                       "est_force_y_n": est.force_xy_n[1]})
         w, x, y, z = state.uav_quat_wxyz  # body z in ENU (the measured attitude)
         b3 = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-        quat = cmd.quat_wxyz
         thrust_raw = cmd.thrust_n
-        if at_uav:
-            # the observed force acts on the UAV: cancel it in the UAV's own force, not through
-            # the cable direction (which would pull the load aside); rates and torque unchanged
-            F = _force_of(cmd, b3)
-            if F is not None:
-                F2 = (F[0] + est.force_xy_n[0], F[1] + est.force_xy_n[1], F[2])
-                q_d, _q_t, _u = force_to_attitude(F2, ref.yaw_rad)
-                quat = (q_d[0], q_d[1], q_d[2], q_d[3])
-                thrust_raw = max(0.0, F2[0] * b3[0] + F2[1] * b3[1] + F2[2] * b3[2])
         thrust = thrust_raw * (1.0 + est.sigma)
         # what the thrust really is, as estimated: the plant's scale is 1/(1+σ), so the command
         # scaled by (1+σ) delivers thrust_raw (the observer must not see σ's own correction)
         self._force_xy_n = (thrust_raw * b3[0], thrust_raw * b3[1])
         # the thrust scale multiplies the whole collective (feedback included): a wrong hover
         # thrust scales every vertical gain too, an additive offset would not undo that
-        return Command(quat, thrust, cmd.body_rate_ff_flu_rad_s,
+        return Command(cmd.quat_wxyz, thrust, cmd.body_rate_ff_flu_rad_s,
                        cmd.torque_flu_nm, debug)

@@ -229,6 +229,12 @@ class GeometricLoadController:
         self.k_x, self.k_v = g["k_x"], g["k_v"]
         self.k_q, self.k_w = g["k_q"], g["k_w"]
         self.k_R, self.k_Om = g["k_R"], g["k_Omega"]
+        self._force_ff: Vec3 = (0.0, 0.0, 0.0)
+
+    def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
+        """A force added to the commanded UAV force before attitude, thrust and torque (an
+        estimate of an external force on the UAV, cancelled; companion.control.estimation)."""
+        self._force_ff = force_enu_n
 
     def reset(self) -> None:
         """Stateless."""
@@ -288,7 +294,7 @@ class GeometricLoadController:
         F_pd = _pd(self.k_q, e_p, self.k_w, e_pd)
         F_ff = _add(_sc(mv * l * _dot(p, w_d), _cross(p, pdot)),
                     _sc(mv * l, _cross(_cross(p_d, d2p_d), p)))
-        F = _add(F_n, F_pd, F_ff)
+        F = _add(F_n, F_pd, F_ff, self._force_ff)
         if self.feedforward == "commanded" and self.cable_ff == "closed_loop" and nA > 1e-9:
             # the rate of the commanded along-cable force, feedback included (Ḟ ≈ Ȧ)
             dF = dA

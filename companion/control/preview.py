@@ -20,8 +20,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from companion.control.base import Controller
-from companion.model.state import CargoState, Command, Reference
+from companion.control.base import AcceptsForceFeedforward, Controller
+from companion.model.state import CargoState, Command, Reference, Vec3
 
 __all__ = ["SOURCE_TOL_M", "PreviewController", "kernel_weights"]
 
@@ -62,6 +62,11 @@ class PreviewController:
         self.horizon_s = horizon_s
         self._offs, self._w0, self._w1, self._w2 = kernel_weights(0.5 * horizon_s, n_points)
         self._source: ReferenceSource | None = None
+
+    def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
+        """Forwarded to the wrapped law (companion.control.estimation)."""
+        if isinstance(self.inner, AcceptsForceFeedforward):
+            self.inner.set_uav_force_ff(force_enu_n)
 
     def set_source(self, source: ReferenceSource | None) -> None:
         self._source = source
