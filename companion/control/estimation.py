@@ -17,8 +17,10 @@ with e the tracked body's position error (UAV in pose modes, load in taut ones) 
 mass. With `observer_rad_s` > 0 (default) f_xy comes instead from a momentum observer,
 p̂̇ = F + d̂, d̂ = L (p − p̂), f = −d̂ (p: horizontal momentum of the UAV, or of UAV + load when taut;
 F: the horizontal thrust the scale estimate says is delivered), and on a taut cable it is
-cancelled inside the load law's UAV force (`set_uav_force_ff`), not through the reference. The horizontal offset's derivatives (−k_i clip(e) and −k_i ė inside the clip) are added to the jerk and
-snap so the laws that differentiate their commanded force see a consistent reference.
+cancelled inside the load law's UAV force (`set_uav_force_ff`), not through the reference. The
+integral's offset derivatives (−k_i clip(e) and −k_i ė inside the clip) are added to the jerk and
+snap so the laws that differentiate their commanded force see a consistent reference (the
+observer's filtered estimate is not differentiated).
 
 Closed loop per axis: e⃛ + k_v ë + k_p ė + k_i e = 0, stable iff k_i < k_p k_v; k_i = ratio·k_p k_v
 with 0 < ratio < 1 (default 0.1: measured on paper_sim1, 0.3 gives a 1.5× Track rms).
