@@ -1,6 +1,8 @@
 """Controller step time: median µs per `update` (control law + attitude extraction + rate
 feed-forward + attitude law), DQ and geometric side by side, on a set of realistic taut/slack
-states. Run: `python benchmarks/bench_control.py` (target: DQ ≤ 20 µs median).
+states. Run: `python benchmarks/bench_control.py` (target: DQ ≤ 20 µs median). It also times the
+DQ load law with estimation and preview on (companion.control.{estimation,preview}) as ratios to
+the plain law timed in the same loop.
 
 `python benchmarks/bench_control.py --closed-loop` also flies each controller family (default and
 Table I gains) on sitl_sim through both output paths and prints: the time after which the swing
@@ -99,6 +101,39 @@ def bench_pair(role: str, cases, options=None) -> dict[str, tuple[float, float]]
             t = timeit.timeit(fn, number=NUMBER)
             times[kind].append(t / (NUMBER * len(cases)) * 1e6)
     return {k: (statistics.median(v), min(v)) for k, v in times.items()}
+
+
+VARIANTS = {
+    "plain": None,
+    "+estimation": {"estimation": True},
+    "+preview (24 samples)": {"preview": True},
+    "+estimation+preview": {"estimation": True, "preview": True},
+}
+
+
+def bench_variants(cases):  # type: ignore[no-untyped-def]
+    """[(label, median ratio to plain, median µs)] for the DQ load law with each option set of
+    VARIANTS, all timed interleaved in one loop so the machine's load falls on each alike."""
+    pairs = [(st, rl) for st, _ru, rl in cases]
+    fns = {}
+    for label, opts in VARIANTS.items():
+        ctl = make_controller_set("dq", CargoParams(), None if opts is None else {"options": opts}).load
+        pv = _preview_of(ctl)
+        srcs = [(lambda t, r=ref: r) for _, ref in pairs]
+
+        def run(upd=ctl.update, pv=pv, srcs=srcs) -> None:  # type: ignore[no-untyped-def]
+            for (st, ref), src in zip(pairs, srcs, strict=True):
+                if pv is not None:
+                    pv.set_source(src)
+                upd(st, ref)
+
+        fns[label] = run
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(REPEAT):
+        for label, fn in fns.items():
+            times[label].append(timeit.timeit(fn, number=NUMBER) / (NUMBER * len(pairs)) * 1e6)
+    base = statistics.median(times["plain"])
+    return [(k, statistics.median(v) / base, statistics.median(v)) for k, v in times.items()]
 
 
 CONTROL_DT = 0.01
@@ -219,13 +254,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{role:<6} {dq[0]:10.2f} {dq[1]:8.2f} {geo[0]:11.2f} {geo[1]:8.2f} {geo[0] / dq[0]:7.2f}")
     ok = all(v[0][0] <= 20.0 for v in results.values())
     print(f"target DQ <= 20 µs median: {'met' if ok else 'NOT met'}")
-    base = results["load"][0][0]
-    for label, opts in (("+est", {"estimation": True}), ("+preview", {"preview": True}),
-                        ("+est+preview", {"estimation": True, "preview": True})):
-        r = bench_pair("load", cases, opts)
-        dq, geo = r["dq"], r.get("geometric", nan)
-        print(f"load{label:<13} dq median {dq[0]:7.2f} µs ({dq[0] / base:4.2f}x plain dq)"
-              f"  geometric median {geo[0]:7.2f} µs")
+    print("load law with the wrappers (DQ; timed interleaved with the plain law, ratio of medians):")
+    for label, ratio, med in bench_variants(cases):
+        print(f"  {label:<22} {med:8.2f} µs median  {ratio:5.2f}x plain")
     if "--closed-loop" in argv:
         closed_loop_figures()
     return 0

@@ -86,6 +86,8 @@ class IntegralController:
                  m_v_kg: float | None = None) -> None:
         self.inner = inner
         self.name = inner.name
+        # checked once: a runtime Protocol check costs more than the whole wrapper
+        self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
         self.options = options if options is not None else EstimationOptions()
         r = self.options.ki_ratio
         self.ki = (r * kp[0] * kv[0], r * kp[1] * kv[1], r * kp[2] * kv[2])
@@ -119,9 +121,11 @@ class IntegralController:
         else:
             pos, vel = state.load_pos_enu_m, state.load_vel_enu_m_s
         c = o.error_clip_m
-        e = tuple(_clip(pos[i] - ref.pos_enu_m[i], c) for i in range(3))
-        inside = tuple(abs(pos[i] - ref.pos_enu_m[i]) < c for i in range(3))
-        de = tuple(vel[i] - ref.vel_enu_m_s[i] for i in range(3))
+        rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
+        ex, ey, ez = pos[0] - rp[0], pos[1] - rp[1], pos[2] - rp[2]
+        e = (_clip(ex, c), _clip(ey, c), _clip(ez, c))
+        inside = (abs(ex) < c, abs(ey) < c)
+        de = (vel[0] - rv[0], vel[1] - rv[1])
         dt = 0.0 if self._t_last is None else max(0.0, state.t_s - self._t_last)
         self._t_last = state.t_s
         if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
@@ -147,8 +151,8 @@ class IntegralController:
         # taut cable: the observed force acts on the UAV, so it is cancelled in the law's UAV force
         # (before attitude, thrust and torque), not through the cable direction, which would tilt
         # the cable and pull the load aside
-        at_uav = (o.observer_rad_s > 0.0 and ref.target != "uav"
-                  and isinstance(self.inner, AcceptsForceFeedforward))
+        law_ff = self._law_ff
+        at_uav = o.observer_rad_s > 0.0 and ref.target != "uav" and law_ff is not None
         off = (0.0, 0.0, 0.0) if at_uav else (est.force_xy_n[0] / m, est.force_xy_n[1] / m, 0.0)
         if o.observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
             d_off: Vec3 = (0.0, 0.0, 0.0)
@@ -164,13 +168,14 @@ class IntegralController:
             (s[0] + dd_off[0], s[1] + dd_off[1], s[2] + dd_off[2]),
             ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
         )
-        if isinstance(self.inner, AcceptsForceFeedforward):
+        if law_ff is not None:
             f_uav = (est.force_xy_n[0], est.force_xy_n[1], 0.0) if at_uav else (0.0, 0.0, 0.0)
-            self.inner.set_uav_force_ff(f_uav)
+            law_ff.set_uav_force_ff(f_uav)
         cmd = self.inner.update(state, ref2)
-        debug = dict(cmd.debug)
-        debug.update({"est_thrust_frac": est.sigma, "est_force_x_n": est.force_xy_n[0],
-                      "est_force_y_n": est.force_xy_n[1]})
+        debug = cmd.debug  # a fresh dict of this call's command: extended, not copied
+        debug["est_thrust_frac"] = est.sigma
+        debug["est_force_x_n"] = est.force_xy_n[0]
+        debug["est_force_y_n"] = est.force_xy_n[1]
         w, x, y, z = state.uav_quat_wxyz  # body z in ENU (the measured attitude)
         b3 = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
         thrust_raw = cmd.thrust_n

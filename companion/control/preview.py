@@ -59,14 +59,15 @@ class PreviewController:
             raise ValueError(f"preview needs horizon_s > 0 and n_points ≥ 4, got {horizon_s}, {n_points}")
         self.inner = inner
         self.name = inner.name
+        self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
         self.horizon_s = horizon_s
         self._offs, self._w0, self._w1, self._w2 = kernel_weights(0.5 * horizon_s, n_points)
         self._source: ReferenceSource | None = None
 
     def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
         """Forwarded to the wrapped law (companion.control.estimation)."""
-        if isinstance(self.inner, AcceptsForceFeedforward):
-            self.inner.set_uav_force_ff(force_enu_n)
+        if self._law_ff is not None:
+            self._law_ff.set_uav_force_ff(force_enu_n)
 
     def set_source(self, source: ReferenceSource | None) -> None:
         self._source = source
@@ -104,6 +105,5 @@ class PreviewController:
     def update(self, state: CargoState, ref: Reference) -> Command:
         r = self.smoothed(ref)
         cmd = self.inner.update(state, ref if r is None else r)
-        debug = dict(cmd.debug)
-        debug["preview_on"] = 0.0 if r is None else 1.0
-        return Command(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm, debug)
+        cmd.debug["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
+        return cmd
