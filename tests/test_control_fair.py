@@ -10,7 +10,7 @@ import pytest
 
 from companion.algebra.quaternion import Quaternion
 from companion.control.estimation import BiasEstimate, EstimationOptions, IntegralController
-from companion.control.factory import GainsError, make_controller_set, parse_options
+from companion.control.factory import GainsError, make_controller_set, parse_options, set_preview_source
 from companion.control.geometric import GeometricLoadController
 from companion.control.preview import PreviewController, kernel_weights
 from companion.model.state import CargoParams, CargoState, Command, Reference
@@ -127,6 +127,8 @@ def test_options_are_validated() -> None:
     cs = make_controller_set("dq", P, {"options": {"estimation": True, "preview": True}})
     assert isinstance(cs.load, IntegralController) and isinstance(cs.load.inner, PreviewController)
     assert cs.pose.estimate is cs.load.estimate  # type: ignore[attr-defined]
+    assert set_preview_source(cs, lambda t: Reference(t, (0.0, 0.0, 0.0)))
+    assert not set_preview_source(make_controller_set("dq", P), None)
 
 
 class _Recorder:

@@ -18,7 +18,7 @@ Either mapping may carry an `options` entry (parsed by `parse_options`, not a ga
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,11 +36,11 @@ from companion.control.gains import (
     parse_dq_gains,
     parse_geometric_gains,
 )
-from companion.model.state import CargoParams, Vec3
+from companion.model.state import CargoParams, Reference, Vec3
 
 __all__ = [
     "KINDS", "ControlOptions", "GainsError", "default_gains", "make_controller_set", "paper_gains",
-    "parse_options", "resolve_gains",
+    "parse_options", "resolve_gains", "set_preview_source",
 ]
 
 KINDS = ("dq", "geometric")
@@ -168,6 +168,20 @@ def make_controller_set(
         pose = IntegralController(pose, kp_u, kv_u, params.m_v_kg, g, est, opts.estimation)
         load = IntegralController(load, kp_l, kv_l, params.m_total_kg, g, est, opts.estimation, params.m_v_kg)
     return ControllerSet(name=kind, pose=pose, load=load)
+
+
+def set_preview_source(cs: ControllerSet, source: Callable[[float], Reference] | None) -> bool:
+    """Hand the planned reference (absolute time → Reference) to the set's preview, wherever it
+    sits in the wrappers; False when the set has no preview."""
+    from companion.control.preview import PreviewController
+
+    ctl: object = cs.load
+    while not isinstance(ctl, PreviewController):
+        if not isinstance(ctl, IntegralController):
+            return False
+        ctl = ctl.inner
+    ctl.set_source(source)
+    return True
 
 
 def _per_mass(k: Any, mass_kg: float) -> Vec3:

@@ -16,7 +16,6 @@ from bisect import bisect_right
 from typing import Any
 
 import companion.control.factory as factory
-from companion.control.preview import PreviewController
 from companion.mission.load import load_mission
 from companion.model.state import Reference
 from companion.offline.simulate import simulate
@@ -72,10 +71,7 @@ def run_with_source(mission: Any, kind: str, src: Any, **kw: Any) -> Any:
 
     def patched(*a: Any, **k: Any) -> Any:
         cs = orig(*a, **k)
-        c = cs.load
-        while not isinstance(c, PreviewController):
-            c = c.inner
-        c.set_source(src)
+        assert factory.set_preview_source(cs, src)
         return cs
 
     factory.make_controller_set = patched
