@@ -26,9 +26,13 @@ Attitude (both, Lee 2010): b3_c = F/|F|, b1_c from the desired yaw ψ: b2_c = (b
 with b1_d = (cos ψ, sin ψ, 0), b1_c = b2_c × b3_c; e_R = ½ (R_cᵀR − RᵀR_c)^∨,
 e_Ω = Ω − RᵀR_c Ω_c, M = −k_R e_R − k_Ω e_Ω + Ω × JΩ − J (Ω̂ RᵀR_c Ω_c − RᵀR_c Ω̇_c).
 Thrust: `thrust_n` = F·R e3 (Lee's projection on the current body axis; equals |F| once the
-attitude has converged), floored at 0. Ω_c comes analytically from Ḟ of the nominal force:
-UAV alone Ḟ = m_v j_d (exact); taut Ḟ = m j_d + m_v l p⃛_d with p⃛_d from acceleration, jerk and
-snap with the 5th derivative of the load position taken as zero (the Reference stops at snap).
+attitude has converged), floored at 0. Ω_c comes analytically from Ḟ: UAV alone Ḟ = m_v j_d
+(exact); taut, by default (`feedforward="commanded"`, Lee 2010 and the DQ law) Ḟ ≈ Ȧ, the rate of
+the commanded force with the feedback in it, and the cable jerk in Ä is the designed one
+(e⃛ = Ȧ/m − j_d); with `feedforward="nominal"` (the earlier baseline) Ḟ = m j_d + m_v l p⃛_d of the
+flat reference (5th derivative of the load position taken as zero) and the cable jerk is the
+measured one. With the default the law equals DQ's except for the −m_v l |ṗ|² p term inside A
+(docs/control.md §8).
 Ω̇_c is taken as zero (it needs F̈, i.e. the 6th derivative). Outputs: attitude setpoint R_c as a
 quaternion, thrust, Ω_c as body-rate feed-forward, and M as torque_flu_nm.
 
@@ -54,6 +58,11 @@ from companion.model.vec3 import sub3 as _sub
 __all__ = ["GeometricLoadController", "GeometricPoseController", "lee_attitude", "unit_vector_derivatives"]
 
 CABLE_FF = ("closed_loop", "flat")
+# "commanded": the body-rate feed-forward differentiates the commanded force A (feedback
+# included, as Lee 2010 does) and the cable jerk in Ä is the designed one (error dynamics), the
+# same information the DQ law uses; "nominal": the rate feed-forward from the flat reference's
+# force m j_d + m_v l p⃛_d and the cable jerk from the measured cable (the earlier baseline).
+FEEDFORWARD = ("commanded", "nominal")
 GAIN_NAMES = ("k_x", "k_v", "k_q", "k_w", "k_R", "k_Omega", "k_x_uav", "k_v_uav")
 
 
@@ -153,9 +162,9 @@ def lee_attitude(F: Vec3, dF: Vec3, ref: Reference, state: CargoState, J: Vec3, 
     R = _columns(state.uav_quat_wxyz)  # columns r1, r2, r3 of R (body axes in ENU)
     Rc, Om_c = _rotation_from_force(F, dF, ref.yaw_rad, ref.yaw_rate_rad_s, R)
     # RᵀR_c[i][j] = r_i · c_j
-    RtRc = [[_dot(R[0], Rc[0]), _dot(R[0], Rc[1]), _dot(R[0], Rc[2])],
-            [_dot(R[1], Rc[0]), _dot(R[1], Rc[1]), _dot(R[1], Rc[2])],
-            [_dot(R[2], Rc[0]), _dot(R[2], Rc[1]), _dot(R[2], Rc[2])]]
+    RtRc = ((_dot(R[0], Rc[0]), _dot(R[0], Rc[1]), _dot(R[0], Rc[2])),
+            (_dot(R[1], Rc[0]), _dot(R[1], Rc[1]), _dot(R[1], Rc[2])),
+            (_dot(R[2], Rc[0]), _dot(R[2], Rc[1]), _dot(R[2], Rc[2])))
     # e_R = ½ (R_cᵀR − RᵀR_c)^∨ with (R_cᵀR) = (RᵀR_c)ᵀ: vee of the antisymmetric part of −RᵀR_c
     e_R = (0.5 * (RtRc[1][2] - RtRc[2][1]), 0.5 * (RtRc[2][0] - RtRc[0][2]), 0.5 * (RtRc[0][1] - RtRc[1][0]))
     Om_d_body = (_dot(RtRc[0], Om_c), _dot(RtRc[1], Om_c), _dot(RtRc[2], Om_c))  # RᵀR_c Ω_c
@@ -207,15 +216,25 @@ class GeometricLoadController:
 
     name = "geometric_load"
 
-    def __init__(self, params: CargoParams, gains: Any, cable_ff: str = "closed_loop") -> None:
+    def __init__(self, params: CargoParams, gains: Any, cable_ff: str = "closed_loop",
+                 feedforward: str = "commanded") -> None:
         if cable_ff not in CABLE_FF:
             raise ValueError(f"cable_ff must be one of {CABLE_FF}, got {cable_ff!r}")
+        if feedforward not in FEEDFORWARD:
+            raise ValueError(f"feedforward must be one of {FEEDFORWARD}, got {feedforward!r}")
         self.params = params
         self.cable_ff = cable_ff
+        self.feedforward = feedforward
         g = _gains(gains)
         self.k_x, self.k_v = g["k_x"], g["k_v"]
         self.k_q, self.k_w = g["k_q"], g["k_w"]
         self.k_R, self.k_Om = g["k_R"], g["k_Omega"]
+        self._force_ff: Vec3 = (0.0, 0.0, 0.0)
+
+    def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
+        """A force added to the commanded UAV force before attitude, thrust and torque (an
+        estimate of an external force on the UAV, cancelled; companion.control.estimation)."""
+        self._force_ff = force_enu_n
 
     def reset(self) -> None:
         """Stateless."""
@@ -253,11 +272,20 @@ class GeometricLoadController:
             # derivatives of p_cmd = A/|A| itself: Ȧ, Ä from the reference's jerk and snap and the
             # load acceleration this law realises at the measured cable direction,
             # ẍ_L = (A·p) p/m − g e3, and its rate (the |ṗ|² term of A is not differentiated)
-            acc_l = _add(_sc(_dot(A, p) / m, p), (0.0, 0.0, -grav))
+            if self.feedforward == "commanded":
+                # taut model: m ẍ_L = (p·F + m_v l |ṗ|²) p − m g e3 with p·F = A·p, i.e. the
+                # |ṗ|² term of A cancels in the realised acceleration
+                acc_l = _add(_sc((_dot(A, p) + mv * l * _dot(pdot, pdot)) / m, p), (0.0, 0.0, -grav))
+            else:
+                acc_l = _add(_sc(_dot(A, p) / m, p), (0.0, 0.0, -grav))
             e_a = _sub(acc_l, a)
             dA = _add(_pd(kx, e_v, kv, e_a), _sc(m, ref.jerk_enu_m_s3))
-            jerk_l = _sc(1.0 / m, _add(_sc(_dot(dA, p) + _dot(A, pdot), p), _sc(_dot(A, p), pdot)))
-            e_j = _sub(jerk_l, ref.jerk_enu_m_s3)
+            if self.feedforward == "commanded":
+                # designed error jerk: the rate of the commanded acceleration, not the measured one
+                e_j = _sub(_sc(1.0 / m, dA), ref.jerk_enu_m_s3)
+            else:
+                jerk_l = _sc(1.0 / m, _add(_sc(_dot(dA, p) + _dot(A, pdot), p), _sc(_dot(A, p), pdot)))
+                e_j = _sub(jerk_l, ref.jerk_enu_m_s3)
             d2A = _add(_pd(kx, e_a, kv, e_j), _sc(m, ref.snap_enu_m_s4))
             p_d, dp_d, d2p_d, _ = unit_vector_derivatives(A, dA, d2A)
         w_d = _cross(p_d, dp_d)
@@ -266,9 +294,13 @@ class GeometricLoadController:
         F_pd = _pd(self.k_q, e_p, self.k_w, e_pd)
         F_ff = _add(_sc(mv * l * _dot(p, w_d), _cross(p, pdot)),
                     _sc(mv * l, _cross(_cross(p_d, d2p_d), p)))
-        F = _add(F_n, F_pd, F_ff)
-        # nominal force rate for the body-rate feed-forward: F_nom = m(ẍ_d + g e3) + m_v l p̈_d
-        dF = _add(_sc(m, ref.jerk_enu_m_s3), _sc(mv * l, d3p_f))
+        F = _add(F_n, F_pd, F_ff, self._force_ff)
+        if self.feedforward == "commanded" and self.cable_ff == "closed_loop" and nA > 1e-9:
+            # the rate of the commanded along-cable force, feedback included (Ḟ ≈ Ȧ)
+            dF = dA
+        else:
+            # nominal force rate: F_nom = m(ẍ_d + g e3) + m_v l p̈_d
+            dF = _add(_sc(m, ref.jerk_enu_m_s3), _sc(mv * l, d3p_f))
         q, thrust, Om_c, M, eR = lee_attitude(F, dF, ref, state, P.inertia_diag_kg_m2, self.k_R, self.k_Om)
         cable_err = math.acos(max(-1.0, min(1.0, _dot(p, p_cmd))))
         return Command(q, thrust, Om_c, M, {
@@ -276,4 +308,5 @@ class GeometricLoadController:
             "cable_dir_err_rad": cable_err,
             "att_err_rad": eR,
             "p_c_x": p_cmd[0], "p_c_y": p_cmd[1], "p_c_z": p_cmd[2],
+            "force_x_n": F[0], "force_y_n": F[1], "force_z_n": F[2],
         })

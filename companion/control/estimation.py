@@ -1,0 +1,189 @@
+"""Integral action with anti-windup: an online estimate of the thrust scale (hover thrust) and of
+a constant horizontal force (wind, an unmodelled load mass), shared by a family's pose and load
+controllers.
+
+Pure core, plain floats. The estimate is a property of the vehicle, not of the flight mode, so one
+`BiasEstimate` is shared by the pose (slack cable) and load (taut cable) wrappers and survives the
+hand-over between them; each wrapper's `reset()` only restarts its integration clock.
+
+The estimate enters as an acceleration offset added to the reference's feed-forward, so every
+controller (DQ or geometric) gets the same correction through the same input:
+  vertical:   thrust ×= (1 + σ),   σ̇ = −k_i clip(e_z)/g        (σ: the thrust shortfall as a
+                                                                   fraction, i.e. the inverse thrust
+                                                                   scale − 1, the same in both modes)
+  horizontal: a_xy += f_xy / m,   ḟ_xy = −k_i m clip(e_xy)     (f: a force, N, so it carries over
+                                                                   from m_v to m_v + m_l unchanged)
+with e the tracked body's position error (UAV in pose modes, load in taut ones) and m that mode's
+mass. With `observer_rad_s` > 0 (default) f_xy comes instead from a momentum observer,
+p̂̇ = F + d̂, d̂ = L (p − p̂), f = −d̂ (p: horizontal momentum of the UAV, or of UAV + load when taut;
+F: the horizontal thrust the scale estimate says is delivered), and on a taut cable it is
+cancelled inside the load law's UAV force (`set_uav_force_ff`), not through the reference. The
+integral's offset derivatives (−k_i clip(e) and −k_i ė inside the clip) are added to the jerk and
+snap so the laws that differentiate their commanded force see a consistent reference (the
+observer's filtered estimate is not differentiated).
+
+Closed loop per axis: e⃛ + k_v ë + k_p ė + k_i e = 0, stable iff k_i < k_p k_v; k_i = ratio·k_p k_v
+with 0 < ratio < 1 (default 0.1: measured on paper_sim1, 0.3 gives a 1.5× Track rms).
+Anti-windup: the integrand is the error clipped to
+`error_clip_m` (bounded rate during large transients such as a Setup move) and the state is
+clamped (|σ| ≤ max_thrust_frac, |f_xy/m| ≤ max_horizontal_m_s2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from companion.control.base import AcceptsForceFeedforward, Controller
+from companion.model.state import CargoState, Command, Reference, Vec3
+
+__all__ = ["BiasEstimate", "EstimationOptions", "IntegralController"]
+
+
+@dataclass(frozen=True, slots=True)
+class EstimationOptions:
+    """Integral-action settings (see the module docstring)."""
+
+    ki_ratio: float = 0.1
+    error_clip_m: float = 0.05
+    max_thrust_frac: float = 0.6
+    max_horizontal_m_s2: float = 1.0
+    # > 0: the horizontal force comes from a momentum observer of this bandwidth instead of the
+    # integral (see the module docstring); 0: integral action on x, y as on z
+    observer_rad_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.ki_ratio < 1.0:
+            raise ValueError(f"ki_ratio must be in (0, 1) (stability: k_i < k_p k_v), got {self.ki_ratio}")
+        if self.observer_rad_s < 0.0:
+            raise ValueError(f"observer_rad_s must be ≥ 0, got {self.observer_rad_s}")
+        for name in ("error_clip_m", "max_thrust_frac", "max_horizontal_m_s2"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+
+
+class BiasEstimate:
+    """The shared estimate: σ (vertical, fraction of the weight) and f_xy (horizontal force, N)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.sigma = 0.0
+        self.force_xy_n = (0.0, 0.0)
+
+
+def _clip(x: float, c: float) -> float:
+    return c if x > c else (-c if x < -c else x)
+
+
+class IntegralController:
+    """Wraps a controller with the integral action above. `kp`, `kv` are the wrapped controller's
+    position-loop gains in acceleration units (ωn², 2ζωn per axis), `mass_kg` the mass it moves
+    (m_v for the pose controller, m_v + m_l for the load one)."""
+
+    def __init__(self, inner: Controller, kp: Vec3, kv: Vec3, mass_kg: float, g_m_s2: float,
+                 estimate: BiasEstimate, options: EstimationOptions | None = None,
+                 m_v_kg: float | None = None) -> None:
+        self.inner = inner
+        self.name = inner.name
+        # checked once: a runtime Protocol check costs more than the whole wrapper
+        self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
+        self.options = options if options is not None else EstimationOptions()
+        r = self.options.ki_ratio
+        self.ki = (r * kp[0] * kv[0], r * kp[1] * kv[1], r * kp[2] * kv[2])
+        self.mass_kg = mass_kg
+        self.m_v_kg = mass_kg if m_v_kg is None else m_v_kg
+        self.g = g_m_s2
+        self.estimate = estimate
+        self._t_last: float | None = None
+        self._force_xy_n = (0.0, 0.0)  # last commanded horizontal thrust (N, ENU)
+        self._mom_hat: tuple[float, float] | None = None
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self._t_last = None
+        self._mom_hat = None
+
+    def _momentum_xy(self, state: CargoState, target: str) -> tuple[float, float]:
+        """Horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV
+        and the load (mass_kg in total) on a taut one."""
+        vu = state.uav_vel_enu_m_s
+        if target == "uav":
+            return (self.mass_kg * vu[0], self.mass_kg * vu[1])
+        vl = state.load_vel_enu_m_s
+        m_l = self.mass_kg - self.m_v_kg
+        return (self.m_v_kg * vu[0] + m_l * vl[0], self.m_v_kg * vu[1] + m_l * vl[1])
+
+    def update(self, state: CargoState, ref: Reference) -> Command:
+        o, est, m, g, ki = self.options, self.estimate, self.mass_kg, self.g, self.ki
+        if ref.target == "uav":
+            pos, vel = state.uav_pos_enu_m, state.uav_vel_enu_m_s
+        else:
+            pos, vel = state.load_pos_enu_m, state.load_vel_enu_m_s
+        c = o.error_clip_m
+        rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
+        ex, ey, ez = pos[0] - rp[0], pos[1] - rp[1], pos[2] - rp[2]
+        e = (_clip(ex, c), _clip(ey, c), _clip(ez, c))
+        inside = (abs(ex) < c, abs(ey) < c)
+        de = (vel[0] - rv[0], vel[1] - rv[1])
+        dt = 0.0 if self._t_last is None else max(0.0, state.t_s - self._t_last)
+        self._t_last = state.t_s
+        if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
+            lim_s = o.max_thrust_frac
+            est.sigma = _clip(est.sigma - dt * ki[2] * e[2] / g, lim_s)
+            lim_f = o.max_horizontal_m_s2 * m
+            if o.observer_rad_s > 0.0:
+                mom = self._momentum_xy(state, ref.target)
+                if self._mom_hat is None:
+                    self._mom_hat = mom
+                else:
+                    # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂
+                    d_hat = (-est.force_xy_n[0], -est.force_xy_n[1])
+                    mh = (self._mom_hat[0] + dt * (self._force_xy_n[0] + d_hat[0]),
+                          self._mom_hat[1] + dt * (self._force_xy_n[1] + d_hat[1]))
+                    self._mom_hat = mh
+                    L = o.observer_rad_s
+                    est.force_xy_n = (_clip(-L * (mom[0] - mh[0]), lim_f),
+                                      _clip(-L * (mom[1] - mh[1]), lim_f))
+            else:
+                est.force_xy_n = (_clip(est.force_xy_n[0] - dt * ki[0] * m * e[0], lim_f),
+                                  _clip(est.force_xy_n[1] - dt * ki[1] * m * e[1], lim_f))
+        # taut cable: the observed force acts on the UAV, so it is cancelled in the law's UAV force
+        # (before attitude, thrust and torque), not through the cable direction, which would tilt
+        # the cable and pull the load aside
+        law_ff = self._law_ff
+        at_uav = o.observer_rad_s > 0.0 and ref.target != "uav" and law_ff is not None
+        off = (0.0, 0.0, 0.0) if at_uav else (est.force_xy_n[0] / m, est.force_xy_n[1] / m, 0.0)
+        if o.observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
+            d_off: Vec3 = (0.0, 0.0, 0.0)
+            dd_off: Vec3 = (0.0, 0.0, 0.0)
+        else:
+            d_off = (-ki[0] * e[0], -ki[1] * e[1], 0.0)
+            dd_off = (-ki[0] * de[0] if inside[0] else 0.0, -ki[1] * de[1] if inside[1] else 0.0, 0.0)
+        a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
+        ref2 = Reference(
+            ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
+            (a[0] + off[0], a[1] + off[1], a[2] + off[2]),
+            (j[0] + d_off[0], j[1] + d_off[1], j[2] + d_off[2]),
+            (s[0] + dd_off[0], s[1] + dd_off[1], s[2] + dd_off[2]),
+            ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
+        )
+        if law_ff is not None:
+            f_uav = (est.force_xy_n[0], est.force_xy_n[1], 0.0) if at_uav else (0.0, 0.0, 0.0)
+            law_ff.set_uav_force_ff(f_uav)
+        cmd = self.inner.update(state, ref2)
+        debug = cmd.debug  # a fresh dict of this call's command: extended, not copied
+        debug["est_thrust_frac"] = est.sigma
+        debug["est_force_x_n"] = est.force_xy_n[0]
+        debug["est_force_y_n"] = est.force_xy_n[1]
+        w, x, y, z = state.uav_quat_wxyz  # body z in ENU (the measured attitude)
+        b3 = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+        thrust_raw = cmd.thrust_n
+        thrust = thrust_raw * (1.0 + est.sigma)
+        # what the thrust really is, as estimated: the plant's scale is 1/(1+σ), so the command
+        # scaled by (1+σ) delivers thrust_raw (the observer must not see σ's own correction)
+        self._force_xy_n = (thrust_raw * b3[0], thrust_raw * b3[1])
+        # the thrust scale multiplies the whole collective (feedback included): a wrong hover
+        # thrust scales every vertical gain too, an additive offset would not undo that
+        return Command(cmd.quat_wxyz, thrust, cmd.body_rate_ff_flu_rad_s,
+                       cmd.torque_flu_nm, debug)
