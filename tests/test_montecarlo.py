@@ -100,7 +100,7 @@ def test_sample_block_equals_sample_calls(model: str) -> None:
 
 
 def test_ou_jit_kernel_matches_plain_python() -> None:
-    from companion.offline.montecarlo import _ou_run, _ou_run_py
+    from companion.offline.montecarlo.draws import _ou_run, _ou_run_py
 
     rng = np.random.default_rng(8)
     z = rng.standard_normal((64, 6))
@@ -152,12 +152,12 @@ def _strip(res: dict) -> dict:
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_montecarlo_is_deterministic_for_a_seed_and_worker_count(sim1, tmp_path: Path, workers: int) -> None:
-    ticks: list[int] = []
+    ticks: list[tuple[int, int]] = []
     a = montecarlo(sim1, runs=3, controllers=("dq",), seed=11, workers=workers, out_dir=tmp_path, plots=False,
-                   progress=ticks.append)
+                   progress=lambda done, total: ticks.append((done, total)))
     b = montecarlo(sim1, runs=3, controllers=("dq",), seed=11, workers=workers, out_dir=None, plots=False)
     assert _strip(a) == _strip(b)
-    assert sum(ticks) == 3
+    assert ticks == [(0, 3), (1, 3), (2, 3), (3, 3)]
     assert [r["run"] for r in a["runs_detail"]] == [0, 1, 2]
     # different runs draw different plants
     assert len({r["plant"]["m_v_kg"] for r in a["runs_detail"]}) == 3
@@ -172,8 +172,7 @@ def test_worker_count_does_not_change_results(sim1) -> None:
     a = montecarlo(sim1, runs=2, controllers=("dq",), seed=4, workers=1, plots=False)
     b = montecarlo(sim1, runs=2, controllers=("dq",), seed=4, workers=2, plots=False)
     sa, sb = _strip(a), _strip(b)
-    sa.pop("workers")
-    sb.pop("workers")
+    assert sa.pop("engine") != sb.pop("engine")
     assert sa == sb
 
 
@@ -226,12 +225,8 @@ def test_cli_montecarlo_bad_args_exit_2(args, capsys) -> None:
 def test_interrupt_keeps_the_finished_runs(sim1, tmp_path: Path) -> None:
     """Ctrl-C mid-study: the runs already finished are written (in run order) before the
     interrupt propagates, so no result is lost."""
-    finished = 0
-
-    def progress(n: int) -> None:
-        nonlocal finished
-        finished += n
-        if finished == 2:
+    def progress(done: int, total: int) -> None:
+        if done == 2:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):

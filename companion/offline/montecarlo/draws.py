@@ -1,0 +1,165 @@
+"""The random draws of one Monte Carlo run: its Generator, the perturbed plant, the input
+disturbance.
+
+Run i draws everything from `SeedSequence(seed, spawn_key=(i,))` (the i-th child of
+`SeedSequence(seed).spawn(...)`), so run i is the same whatever the number of workers, the
+engine, the order runs finish in, and whichever controller flies it.
+
+- parameter uncertainty: each perturbed plant parameter gets x' = x + N(0, σ²),
+  σ = |x|·10^(−snr_db/20) (≈ 1.8 % at 35 dB); the controllers keep the nominal values;
+- input disturbance on the UAV (force ENU N, torque FLU N·m): none | constant (one draw per run)
+  | white (sitl_sim's white noise, a new draw every control period, held) | ou
+  (Ornstein-Uhlenbeck, time constant tau_s), on the run's own Generator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from sitl_sim.plant.disturbance import ConstantDisturbance, DisturbanceSample, WhiteNoiseDisturbance
+
+DEFAULT_SNR_DB = 35.0
+PERTURBABLE = ("m_v", "m_l", "cable_length", "inertia")
+
+
+def snr_sigma(x: float, snr_db: float) -> float:
+    """σ of white noise at `snr_db` on a value x: |x|·10^(−snr_db/20)."""
+    return float(abs(x) * 10.0 ** (-snr_db / 20.0))
+
+
+def run_generator(seed: int, run_index: int, runs: int) -> np.random.Generator:
+    """The Generator of run `run_index` (of `runs`): the child `SeedSequence(seed).spawn(runs)
+    [run_index]`, built directly (spawn_key = (index,)); it does not depend on `runs`, which only
+    bounds the index (so a resumed study may ask for more runs)."""
+    if not 0 <= run_index < runs:
+        raise ValueError(f"run index {run_index} outside 0..{runs - 1}")
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run_index,))))
+
+
+def perturb_params(params: Any, rng: np.random.Generator, snr_db: float = DEFAULT_SNR_DB,
+                   perturb: Sequence[str] = PERTURBABLE) -> Any:
+    """`params` (a VehicleParams) with m_v, m_l, cable length and the J_v diagonal perturbed
+    (only those named in `perturb`; six normals are drawn either way, so the draws of the other
+    parameters do not depend on the selection)."""
+    z = rng.standard_normal(6)
+    j = params.inertia_diag_kg_m2
+    on = set(perturb)
+
+    def pert(x: float, k: int, name: str) -> float:
+        return x + snr_sigma(x, snr_db) * float(z[k]) if name in on else x
+
+    return replace(
+        params,
+        m_v_kg=pert(params.m_v_kg, 0, "m_v"),
+        m_l_kg=pert(params.m_l_kg, 1, "m_l"),
+        cable_length_m=pert(params.cable_length_m, 2, "cable_length"),
+        inertia_diag_kg_m2=tuple(pert(j[k], 3 + k, "inertia") for k in range(3)),
+    )
+
+
+def _ou_run_py(x: np.ndarray, a: float, c: np.ndarray, z: np.ndarray, out: np.ndarray) -> None:
+    """out[k, :6] = x_k; x_{k+1} = a x_k + c z_k, in place on x (the OU recursion, one IEEE
+    multiply-add per element, so the JIT and plain versions agree bit for bit)."""
+    for k in range(z.shape[0]):
+        for i in range(6):
+            out[k, i] = x[i]
+            x[i] = a * x[i] + c[i] * z[k, i]
+
+
+_ou_run: Callable[[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray], None] = _ou_run_py
+try:  # numba is a dependency (sitl_sim's kernels); plain Python is the fallback
+    from numba import njit as _njit
+
+    _ou_run = _njit(cache=True)(_ou_run_py)
+except ImportError:  # pragma: no cover
+    pass
+
+
+def _row(s: DisturbanceSample) -> np.ndarray:
+    return np.array([*s.force_enu_n, *s.torque_flu_nm, *s.load_force_enu_n], dtype=float)
+
+
+class HeldDisturbance:
+    """Another disturbance sampled once every `hold_s` (the control period) and held in between:
+    Monte Carlo's "white" model is sitl_sim's WhiteNoiseDisturbance held per control period.
+    `sample_block` gives exactly the values of the same `sample` calls."""
+
+    def __init__(self, inner: Any, hold_s: float, rng: np.random.Generator) -> None:
+        self.inner, self.hold_s, self.rng = inner, hold_s, rng
+        self._next_t = -math.inf
+        self._row = np.zeros(9)
+
+    def _at(self, t_s: float, dt_s: float) -> np.ndarray:
+        if t_s >= self._next_t - 1e-12:
+            self._row = _row(self.inner.sample(t_s, dt_s, self.rng))
+            self._next_t = (t_s if self._next_t == -math.inf else self._next_t) + self.hold_s
+        return self._row
+
+    def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
+        return np.stack([self._at(t0_s + k * dt_s, dt_s) for k in range(n)])
+
+    def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
+        r = self._at(t_s, dt_s).tolist()
+        return DisturbanceSample(force_enu_n=(r[0], r[1], r[2]), torque_flu_nm=(r[3], r[4], r[5]),
+                                 load_force_enu_n=(r[6], r[7], r[8]))
+
+
+class OUDisturbance:
+    """Ornstein-Uhlenbeck (first-order Gauss-Markov) force and torque on the UAV: per axis
+    x' = −x/τ + noise, stationary standard deviation σ, started from its stationary law and
+    propagated exactly per physics step (x ← a x + σ√(1−a²) n, a = e^(−dt/τ)). Each `sample`
+    call returns the current value, then advances one step; `sample_block` gives exactly the
+    values of the same calls. (sitl_sim.plant.disturbance has no coloured noise.)"""
+
+    def __init__(self, force_sigma_n: float, torque_sigma_nm: float, tau_s: float,
+                 rng: np.random.Generator) -> None:
+        self.sig = np.array([force_sigma_n] * 3 + [torque_sigma_nm] * 3, dtype=float)
+        self.tau_s = tau_s
+        self.rng = rng
+        self.x = self.sig * rng.standard_normal(6)
+        self._dt: float | None = None
+        self._a = 0.0
+        self._c = np.zeros(6)
+
+    def _coef(self, dt_s: float) -> None:
+        if dt_s != self._dt:
+            a = math.exp(-dt_s / self.tau_s)
+            self._dt = dt_s
+            self._a = a
+            self._c = self.sig * math.sqrt(1.0 - a * a)
+
+    def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
+        self._coef(dt_s)
+        z = self.rng.standard_normal((n, 6))
+        out = np.zeros((n, 9))
+        _ou_run(self.x, self._a, self._c, z, out)
+        return out
+
+    def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
+        r = self.sample_block(t_s, dt_s, 1, rng)[0].tolist()
+        return DisturbanceSample(force_enu_n=(r[0], r[1], r[2]), torque_flu_nm=(r[3], r[4], r[5]))
+
+
+def make_disturbance(model: str, force_sigma_n: float, torque_sigma_nm: float, tau_s: float,
+                     control_dt_s: float, rng: np.random.Generator) -> Any:
+    """The input disturbance of one run: `model` none | constant (one draw per run, held) |
+    white (a draw per control period) | ou (Ornstein-Uhlenbeck, time constant tau_s), with
+    per-axis standard deviations on the UAV force (N, ENU) and torque (N·m, FLU)."""
+    own = np.random.Generator(np.random.PCG64(int(rng.integers(0, 2**63))))
+    if model == "none":
+        return None
+    if model == "constant":
+        f = (force_sigma_n * own.standard_normal(3)).tolist()
+        tq = (torque_sigma_nm * own.standard_normal(3)).tolist()
+        return ConstantDisturbance(force_enu_n=(f[0], f[1], f[2]), torque_flu_nm=(tq[0], tq[1], tq[2]))
+    if model == "white":
+        white = WhiteNoiseDisturbance(force_std_n=(force_sigma_n,) * 3, torque_std_nm=(torque_sigma_nm,) * 3)
+        return HeldDisturbance(white, control_dt_s, own)
+    if model == "ou":
+        return OUDisturbance(force_sigma_n, torque_sigma_nm, tau_s, own)
+    raise ValueError(f"unknown disturbance model {model!r}")

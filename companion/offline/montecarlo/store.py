@@ -1,0 +1,146 @@
+"""The resume store: every finished run is appended to `DIR/runs.jsonl` as one JSON line the
+moment it arrives (flushed and fsync'ed), after a header line that fingerprints the study. A
+study that is interrupted, crashes or loses its machine resumes (`resume=True`) from the runs on
+disk and redoes only the missing ones; a torn last line (a crash mid-write) is dropped.
+
+Every run goes through the same encode → decode round trip whether it came from a worker or
+from the file (JSON floats round-trip exactly), so a resumed study aggregates bit for bit what a
+fresh one would.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from companion.errors import CargoDqError
+from companion.offline.montecarlo.runner import RunSpec
+
+RUNS_JSONL = "runs.jsonl"
+_SERIES = ("err_norm", "load_speed", "ref_speed")
+
+
+class MonteCarloError(CargoDqError):
+    """A Monte Carlo study that cannot start or go on (bad scheduler, missing extra, a resume
+    file from another study, a bad sweep key)."""
+
+
+def fingerprint(spec: RunSpec) -> dict[str, Any]:
+    """What must match for finished runs to be reused: everything but the number of runs (run i
+    draws the same whatever the total, so a resumed study may ask for more)."""
+    kw = {k: (v if isinstance(v, int | float | str | bool) or v is None
+              else getattr(v, "__qualname__", str(v))) for k, v in sorted(spec.sim_kwargs.items())}
+    return {
+        "mission": getattr(spec.mission, "name", None),
+        "mission_sha256": hashlib.sha256(repr(spec.mission).encode()).hexdigest(),
+        "controllers": list(spec.controllers),
+        "seed": spec.seed,
+        "snr_db": spec.snr_db,
+        "attitude_path": spec.attitude_path,
+        "sim_kwargs": kw,
+    }
+
+
+def _default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def encode(result: dict[str, Any]) -> str:
+    return json.dumps(result, default=_default, separators=(",", ":"))
+
+
+def decode(line: str) -> dict[str, Any]:
+    r: dict[str, Any] = json.loads(line)
+    for v in r.values():
+        if isinstance(v, dict) and "_series" in v:
+            s = v["_series"]
+            for k in _SERIES:
+                s[k] = np.array(s[k], dtype=float)
+    return r
+
+
+class RunStore:
+    """Finished runs by index, mirrored to `DIR/runs.jsonl` when `out_dir` is given."""
+
+    def __init__(self, out_dir: Path | None, spec: RunSpec, *, resume: bool = False) -> None:
+        self.done: dict[int, dict[str, Any]] = {}
+        self.restored = 0
+        self._fh: IO[str] | None = None
+        self.path = None if out_dir is None else Path(out_dir) / RUNS_JSONL
+        if self.path is None:
+            if resume:
+                raise MonteCarloError("--resume needs an output directory", field="--resume")
+            return
+        fp = fingerprint(spec)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if resume and self.path.exists():
+            self._restore(fp, spec.runs)
+            self._fh = self.path.open("a", encoding="utf-8")
+        else:
+            self._fh = self.path.open("w", encoding="utf-8")
+            self._write(json.dumps({"study": fp}, separators=(",", ":")))
+
+    def _restore(self, fp: dict[str, Any], runs: int) -> None:
+        assert self.path is not None
+        lines = self.path.read_text(encoding="utf-8").splitlines()
+        try:
+            head = json.loads(lines[0])["study"] if lines else None
+        except (ValueError, KeyError, TypeError):
+            head = None
+        if not isinstance(head, dict):
+            raise MonteCarloError("not a Monte Carlo run file (no study header); remove it or drop --resume",
+                                  file=str(self.path), line=1)
+        for key, now in fp.items():
+            if head.get(key) != now:
+                was = head.get(key)
+                what = "differs" if key == "mission_sha256" else f"was {was!r}, now {now!r}"
+                raise MonteCarloError(f"cannot resume a different study ({what}); use another --out or "
+                                      "drop --resume", file=str(self.path), line=1, field=key)
+        good = 1
+        for n, line in enumerate(lines[1:], start=2):
+            try:
+                r = decode(line)
+                i = int(r["run"])
+            except (ValueError, KeyError, TypeError):
+                break  # a torn line from a crash mid-write: it and anything after are redone
+            if 0 <= i < runs:
+                self.done[i] = r
+            good = n
+        if good < len(lines):  # cut the torn tail so the file stays one JSON document per line
+            self.path.write_text("\n".join(lines[:good]) + "\n", encoding="utf-8")
+        self.restored = len(self.done)
+
+    def _write(self, line: str) -> None:
+        assert self._fh is not None
+        self._fh.write(line + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def todo(self, runs: int) -> list[int]:
+        return [i for i in range(runs) if i not in self.done]
+
+    def add(self, result: dict[str, Any]) -> dict[str, Any]:
+        """Store a finished run; returns it as decoded from its line (what a resume would read)."""
+        line = encode(result)
+        if self._fh is not None:
+            self._write(line)
+        r = decode(line)
+        self.done[int(r["run"])] = r
+        return r
+
+    def ordered(self) -> list[dict[str, Any]]:
+        return [self.done[i] for i in sorted(self.done)]
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
