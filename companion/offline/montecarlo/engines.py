@@ -101,7 +101,8 @@ class DaskEngine:
         try:
             if m:
                 self._cluster = d.LocalCluster(n_workers=int(m.group(1)), threads_per_worker=1,
-                                               processes=True, host="127.0.0.1", dashboard_address=None)
+                                               processes=True, host="127.0.0.1",
+                                               dashboard_address="127.0.0.1:0")
                 self._client = d.Client(self._cluster, timeout=self.connect_timeout_s)
             else:
                 self._client = d.Client(self.scheduler, timeout=self.connect_timeout_s)
