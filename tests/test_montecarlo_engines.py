@@ -257,3 +257,19 @@ def test_figures_skipped_without_matplotlib(sim1, tmp_path: Path, monkeypatch) -
     res = montecarlo(sim1, runs=1, controllers=("dq",), seed=0, workers=1, out_dir=tmp_path)
     assert res["figures"] == [] and res["plots_skipped"] == PLOTS_EXTRA
     assert (tmp_path / MONTECARLO_JSON).exists()
+
+
+def test_the_same_mission_file_named_another_way_is_the_same_study(sim1, tmp_path: Path, monkeypatch) -> None:
+    from companion.mission.load import load_mission
+    from companion.offline.montecarlo.store import fingerprint
+    from companion.offline.montecarlo.study import study_spec
+
+    monkeypatch.chdir(MISSION.parent)
+    other = load_mission(MISSION.name)  # a relative path, from another working directory
+    assert other.source != sim1.source
+
+    def spec(m):
+        return study_spec(m, 3, ("dq",), 1, None, "torque", None, None)
+
+    assert fingerprint(spec(other)) == fingerprint(spec(sim1))
+    assert fingerprint(spec(other)) != fingerprint(study_spec(other, 3, ("dq",), 2, None, "torque", None, None))

@@ -214,8 +214,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"companion montecarlo: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        saved = [p for p in (out_dir / MONTECARLO_JSON, out_dir / RUNS_JSONL) if p.exists()]
-        where = f"; the finished runs are in {saved[0]} (rerun with --resume)" if saved else ""
+        saved = (out_dir / MONTECARLO_JSON).exists() or any(out_dir.glob(f"**/{RUNS_JSONL}"))
+        where = f"; the finished runs are in {out_dir} (rerun with --resume)" if saved else ""
         print(f"companion montecarlo: interrupted{where}", file=sys.stderr)
         return 130
     finally:

@@ -153,7 +153,13 @@ class DaskEngine:
                                  pure=False) for i in indices]
         try:
             for fut in d.as_completed(futures):
-                yield fut.result()
+                try:
+                    r = fut.result()
+                except Exception as exc:  # run_one catches the run's own errors: this is the cluster
+                    raise MonteCarloError(
+                        f"a run was lost by the cluster ({type(exc).__name__}: {exc}); the finished runs "
+                        "are kept: rerun with --resume", field="--scheduler") from None
+                yield r
                 fut.release()
         finally:
             client.cancel([f for f in futures if not f.done()])

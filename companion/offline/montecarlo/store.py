@@ -10,6 +10,7 @@ fresh one would.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -37,13 +38,21 @@ def fingerprint(spec: RunSpec) -> dict[str, Any]:
               else getattr(v, "__qualname__", str(v))) for k, v in sorted(spec.sim_kwargs.items())}
     return {
         "mission": getattr(spec.mission, "name", None),
-        "mission_sha256": hashlib.sha256(repr(spec.mission).encode()).hexdigest(),
+        "mission_sha256": hashlib.sha256(repr(_without_source(spec.mission)).encode()).hexdigest(),
         "controllers": list(spec.controllers),
         "seed": spec.seed,
         "snr_db": spec.snr_db,
         "attitude_path": spec.attitude_path,
         "sim_kwargs": kw,
     }
+
+
+def _without_source(mission: Any) -> Any:
+    """The mission without the path it was read from (the same file named from another working
+    directory is the same study)."""
+    if dataclasses.is_dataclass(mission) and not isinstance(mission, type) and hasattr(mission, "source"):
+        return dataclasses.replace(mission, source="")
+    return mission
 
 
 def _default(o: Any) -> Any:
