@@ -58,7 +58,8 @@ def _same_study(a: dict, b: dict) -> None:
 def test_dask_local_cluster_matches_the_process_pool(sim1) -> None:
     pytest.importorskip("distributed")
     pool = montecarlo(sim1, runs=4, controllers=("dq", "geometric"), seed=21, workers=2, plots=False)
-    dask = montecarlo(sim1, runs=4, controllers=("dq", "geometric"), seed=21, scheduler="local:2", plots=False)
+    dask = montecarlo(sim1, runs=4, controllers=("dq", "geometric"), seed=21, scheduler="local:2",
+                      plots=False)
     assert dask["engine"] == "Dask local:2" and pool["engine"].startswith("2 worker")
     assert [r["run"] for r in dask["runs_detail"]] == [0, 1, 2, 3]
     _same_study(pool, dask)
@@ -78,7 +79,8 @@ def test_dask_lost_worker_runs_are_redone_with_the_same_results(sim1) -> None:
                 killed.append(pids[sorted(pids)[0]])
                 os.kill(killed[0], signal.SIGKILL)
 
-        dask = montecarlo(sim1, runs=6, controllers=("dq",), seed=8, engine=eng, plots=False, progress=progress)
+        dask = montecarlo(sim1, runs=6, controllers=("dq",), seed=8, engine=eng, plots=False,
+                          progress=progress)
     assert killed
     _same_study(pool, dask)
 
@@ -199,7 +201,8 @@ def test_sweep_grid_on_the_same_draws(sim1, tmp_path: Path) -> None:
     assert len(cmp) == 1 and cmp[0]["n_pairs"] == 2 and cmp[0]["diff"] == "p0 - p1"
     on_disk = json.loads((tmp_path / SWEEP_JSON).read_text())
     assert len(on_disk["points"]) == 2
-    assert (tmp_path / "point-00" / MONTECARLO_JSON).exists() and (tmp_path / "point-01" / RUNS_JSONL).exists()
+    assert (tmp_path / "point-00" / MONTECARLO_JSON).exists()
+    assert (tmp_path / "point-01" / RUNS_JSONL).exists()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -272,4 +275,5 @@ def test_the_same_mission_file_named_another_way_is_the_same_study(sim1, tmp_pat
         return study_spec(m, 3, ("dq",), 1, None, "torque", None, None)
 
     assert fingerprint(spec(other)) == fingerprint(spec(sim1))
-    assert fingerprint(spec(other)) != fingerprint(study_spec(other, 3, ("dq",), 2, None, "torque", None, None))
+    seed_2 = study_spec(other, 3, ("dq",), 2, None, "torque", None, None)
+    assert fingerprint(spec(other)) != fingerprint(seed_2)

@@ -17,6 +17,7 @@ and points are compared run by run (statistics.compare_points).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 import re
 from collections.abc import Sequence
@@ -125,12 +126,12 @@ def mission_variant(mission: Any, point: Sequence[tuple[SweepAxis, Any]]) -> Any
     try:
         variant = mission_from_text(text, str(src), src.resolve().parent)
     except MissionError as exc:
-        key = next((a.key for a, _ in point if exc.field.startswith(a.key.split("[")[0])), None)
+        bad = exc.field  # the loader names the swept field, or a section around it
+        key = next((a.key for a, _ in point
+                    if bad.startswith(a.key.split("[")[0]) or a.key.split("[")[0].startswith(bad)), None)
         flag = f"--sweep {key}" if key else f"--sweep ({point_label(point)})"
         raise MonteCarloError(f"{exc.field}: {exc.message}", field=flag) from None
-    # keep what the command line set on the base mission (seed, attitude path, ...)
-    import dataclasses
-
+    # keep what the command line set on the base mission (seed, attitude path)
     return dataclasses.replace(variant, sim=dataclasses.replace(
         variant.sim, seed=mission.sim.seed, attitude_path=mission.sim.attitude_path))
 
