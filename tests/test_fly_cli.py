@@ -120,7 +120,7 @@ def test_precedence_defaults_file_cli(tmp_path):
     )
     # the mission handed on carries the overrides
     m = s["mission"]
-    assert (m.link.connect, m.link.rate_hz, m.link.backend, m.sim.seed) == ("udpin://127.0.0.1:14550", 200.0,
+    assert (m.link.connect, m.sim.control_rate_hz, m.link.backend, m.sim.seed) == ("udpin://127.0.0.1:14550", 200.0,
                                                                             "mavsdk", 5)
 
 
@@ -139,6 +139,6 @@ def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_pa
 
     monkeypatch.setattr(companion.app.offboard, "run_fly", fake_run_fly)
     assert main(["fly", SIM1, "--seed", "42", "--rate", "125", "--out", str(tmp_path)]) == 0
-    assert seen["mission"].sim.seed == 42 and seen["mission"].link.rate_hz == 125.0
+    assert seen["mission"].sim.seed == 42 and seen["mission"].sim.control_rate_hz == 125.0
     assert seen["kw"]["rate_hz"] == 125.0 and seen["kw"]["connect"] is None
     assert "completed: fake" in capsys.readouterr().out

@@ -114,7 +114,7 @@ def test_paper_literal_is_table1():
 
 def test_defaults_and_partial_gains():
     m = mission_from_text("name: minimal\n")
-    assert m.controller.type == "dq" and m.link.rate_hz == 100.0 and m.link.connect is None
+    assert m.controller.type == "dq" and m.sim.control_rate_hz == 100.0 and m.link.connect is None
     assert m.failsafes.telemetry_timeout_s == 0.3 and m.failsafes.load_timeout_s == 0.3
     assert m.phases.raise_.height_m == pytest.approx(0.9)  # H = 3 l
     assert m.sim.dt_s == 0.001 and m.sim.attitude_path == "inner_loop"
@@ -137,7 +137,7 @@ def test_overrides_precedence():
     o = apply_overrides(m, controller="geometric", connect="udpin://127.0.0.1:14540", backend="mavsdk",
                         rate_hz=250, attitude_path="torque")
     assert o.controller.type == "geometric" and o.link.connect == "udpin://127.0.0.1:14540"
-    assert o.link.backend == "mavsdk" and o.link.rate_hz == 250.0 and o.sim.attitude_path == "torque"
+    assert o.link.backend == "mavsdk" and o.sim.control_rate_hz == 250.0 and o.sim.attitude_path == "torque"
     assert m.controller.type == "dq"  # the original is untouched (frozen)
     for kw, field in ((dict(rate_hz=0), "--rate"), (dict(rate_hz=251), "--rate"),
                       (dict(controller="pid"), "--controller"), (dict(connect="tcp:1"), "--connect"),

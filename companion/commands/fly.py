@@ -85,7 +85,7 @@ def resolve(args: argparse.Namespace, mission: Any) -> dict[str, Any] | str:
     except MissionError as exc:
         return str(exc)
     link = mission.link
-    connect, backend, rate = link.connect, link.backend, float(link.rate_hz)
+    connect, backend, rate = link.connect, link.backend, float(mission.sim.control_rate_hz)
     if connect is None and backend == "pymavlink" and not args.realtime:
         period_ms = 1000.0 / rate
         if abs(period_ms - round(period_ms)) > 1e-9:
