@@ -104,6 +104,7 @@ def test_precedence_defaults_file_cli(tmp_path):
     )
     text = (ROOT / "config" / "missions" / "paper_sim1.yaml").read_text()
     text = text.replace("  rate_hz: 100", "  rate_hz: 125\n  connect: udpout://127.0.0.1:14600")
+    text = text.replace("  control_rate_hz: 100", "  control_rate_hz: 125")  # one rate, two keys
     text = text.replace("  duration_max_s: 40.0", "  duration_max_s: 40.0\n  seed: 11")
     filed = mission_from_text(text, str(tmp_path / "m.yaml"), ROOT / "config" / "missions")
     s = resolve(_fly_args(), filed)

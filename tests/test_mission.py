@@ -280,3 +280,12 @@ def test_montecarlo_cli_attitude_path_and_seed(tmp_path, capsys):
     b = json.loads((tmp_path / "b" / "montecarlo.json").read_text())
     assert (b["attitude_path"], b["seed"]) == ("inner_loop", 6)
     capsys.readouterr()
+
+
+def test_one_control_rate_link_rate_hz_is_an_alias() -> None:
+    """link.rate_hz and sim.control_rate_hz are the same field: either sets it, both must agree."""
+    assert mission_from_text("link:\n  rate_hz: 125\n").sim.control_rate_hz == 125.0
+    assert mission_from_text("sim:\n  control_rate_hz: 125\n").sim.control_rate_hz == 125.0
+    with pytest.raises(MissionError) as ei:
+        mission_from_text("sim:\n  control_rate_hz: 100\nlink:\n  rate_hz: 125\n")
+    assert ei.value.line == 4 and ei.value.field == "link.rate_hz" and "disagrees" in str(ei.value)
