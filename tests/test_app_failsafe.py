@@ -1,4 +1,5 @@
-"""Failsafe checks: timeouts per source, tilt, swing (taut phases only), speed, geofence."""
+"""The app's failsafes (stale telemetry per source) and the one flight envelope
+(companion.flight.limits: tilt, swing in the hanging phases only, speed, geofence)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import math
 import pytest
 
 from companion.algebra.quaternion import Quaternion
-from companion.app.failsafe import FailsafeConfig, FailsafeMonitor, Limits, tilt_deg
+from companion.app.failsafe import FailsafeMonitor
+from companion.flight.limits import limit_exceeded, tilt_deg
+from companion.mission.schema import Failsafes, Geofence, Limits
 from companion.model.state import CargoState
 
 
@@ -29,42 +32,39 @@ def test_tilt_of_known_rotations():
 
 
 def test_timeouts_per_source():
-    m = FailsafeMonitor(config=FailsafeConfig(telemetry_timeout_s=0.3, load_timeout_s=0.2, action="land"))
-    assert m.check(state(), FRESH, "track") is None
-    t = m.check(state(), {**FRESH, "position": 0.31}, "track")
-    assert t.kind == "telemetry_timeout" and t.action == "land"
-    t = m.check(state(), {**FRESH, "load": 0.25}, "track")
-    assert t.kind == "load_timeout"
-    assert m.check(state(), {**FRESH, "load": 0.19}, "track") is None
+    m = FailsafeMonitor(Failsafes(telemetry_timeout_s=0.3, load_timeout_s=0.2, action="land"))
+    assert m.check_staleness(FRESH) is None
+    t = m.check_staleness({**FRESH, "position": 0.31})
+    assert t is not None and t.kind == "telemetry_timeout" and t.action == "land"
+    t = m.check_staleness({**FRESH, "load": 0.25})
+    assert t is not None and t.kind == "load_timeout"
+    assert m.check_staleness({**FRESH, "load": 0.19}) is None
     # never received counts as stale
-    assert (
-        m.check(None, {"attitude": math.inf, "position": 0.0, "load": 0.0}, "setup").kind
-        == "telemetry_timeout"
-    )
+    t = m.check_staleness({"attitude": math.inf, "position": 0.0, "load": 0.0})
+    assert t is not None and t.kind == "telemetry_timeout"
 
 
 def test_limits():
-    m = FailsafeMonitor(
-        Limits(
-            tilt_max_deg=30,
-            swing_max_deg=20,
-            speed_max_m_s=2.0,
-            geofence_min_enu_m=(-1, -1, -0.5),
-            geofence_max_enu_m=(1, 1, 2),
-        )
-    )
+    lim = Limits(tilt_max_deg=30, swing_max_deg=20, speed_max_m_s=2.0,
+                 geofence=Geofence(min_enu_m=(-1, -1, -0.5), max_enu_m=(1, 1, 2)))
     q40 = Quaternion.from_axis_angle((1.0, 0.0, 0.0), math.radians(40)).as_tuple()
-    assert m.check(state(q=q40), FRESH, "track").kind == "tilt"
-    assert m.check(state(v=(0.0, 2.5, 0.0)), FRESH, "track").kind == "speed"
-    assert m.check(state(vl=(2.1, 0.0, 0.0)), FRESH, "track").kind == "speed"
-    assert m.check(state(uav=(1.2, 0.0, 1.0), load=(0.9, 0.0, 0.7)), FRESH, "track").kind == "geofence"
-    assert m.check(state(load=(0.0, 0.0, -0.6)), FRESH, "track").kind == "geofence"
-    # swing only in taut phases: sideways cable at the start of Setup is normal
-    assert m.check(state(), FRESH, "setup", swing_deg=90.0) is None
-    assert m.check(state(), FRESH, "Track", swing_deg=25.0).kind == "swing"
-    assert m.check(state(), FRESH, "track", swing_deg=15.0) is None
+    assert limit_exceeded(state(), "Track", lim) is None
+    assert "tilt" in (limit_exceeded(state(q=q40), "Track", lim) or "")
+    assert "UAV speed" in (limit_exceeded(state(v=(0.0, 2.5, 0.0)), "Track", lim) or "")
+    assert "load speed" in (limit_exceeded(state(vl=(2.1, 0.0, 0.0)), "Track", lim) or "")
+    assert "UAV at" in (limit_exceeded(state(uav=(1.2, 0.0, 1.0), load=(0.9, 0.0, 0.7)), "Track", lim) or "")
+    assert "load at" in (limit_exceeded(state(load=(0.0, 0.0, -0.6)), "Track", lim) or "")
+    # swing only while the load hangs: a sideways cable at the start of Setup is normal
+    side = state(uav=(0.3, 0.0, 0.7), load=(0.0, 0.0, 0.7))
+    assert limit_exceeded(side, "Setup", lim) is None
+    assert limit_exceeded(side, "Pull", lim) is None
+    assert "swing 90.0" in (limit_exceeded(side, "Track", lim) or "")
+    tilted25 = state(uav=(0.3 * math.sin(math.radians(25)), 0.0, 0.7 + 0.3 * math.cos(math.radians(25))))
+    assert "swing" in (limit_exceeded(tilted25, "Raise", lim) or "")
+    tilted15 = state(uav=(0.3 * math.sin(math.radians(15)), 0.0, 0.7 + 0.3 * math.cos(math.radians(15))))
+    assert limit_exceeded(tilted15, "Hold", lim) is None
 
 
 def test_bad_action_rejected():
     with pytest.raises(ValueError):
-        FailsafeMonitor(config=FailsafeConfig(action="explode"))
+        FailsafeMonitor(Failsafes(action="explode"))

@@ -9,6 +9,7 @@ returns a fixed thrust, so the machine is tested on its own.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -174,6 +175,11 @@ DELIVERY = (
 
 def machine(text: str = PAPER, load_thrust_n: float = 0.75 * 9.81):
     m = mission_from_text(text)
+    # the stand-in worlds are kinematic: the load snaps under the UAV when it lifts or the cable is
+    # cut, a velocity spike of several m/s that the envelope's load speed limit (rightly) rejects;
+    # these tests are about the guards, so the speed limit is out of their way (the envelope is
+    # tested in test_app_failsafe.py::test_limits and below with the geofence)
+    m = dataclasses.replace(m, limits=dataclasses.replace(m.limits, speed_max_m_s=100.0))
     cs, pose, load = controllers(load_thrust_n)
     return ModeMachine(m, cs, m.params), pose, load
 

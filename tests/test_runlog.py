@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from companion.flight.modes import Transition
 from companion.logs.runlog import (
     COLUMNS,
     CSV_NAME,
@@ -92,8 +93,8 @@ def _rows_for(modes_times):
 def test_compute_summary_phases_and_times() -> None:
     rows = _rows_for([(0.0, "Setup", 0.0), (4.0, "Pull", 0.0), (4.2, "Raise", 0.0),
                       (7.0, "Track", 0.01), (8.0, "Track", -0.03), (9.0, "Track", 0.02)])
-    trs = [(4.0, "Setup", "Pull", "cable straight"), (4.2, "Pull", "Raise", "tension"),
-           (7.0, "Raise", "Track", "at height")]
+    trs = [Transition(4.0, "Setup", "Pull", "cable straight"), Transition(4.2, "Pull", "Raise", "tension"),
+           Transition(7.0, "Raise", "Track", "at height")]
     s = compute_summary(rows, trs, completed=True, reason="done", controller="dq", mission_name="m", seed=3,
                         wall_time_s=0.09)
     assert set(s) >= CONTRACT_KEYS
@@ -112,7 +113,7 @@ def test_compute_summary_phases_and_times() -> None:
 
 def test_lift_time_absent_when_raise_never_finished() -> None:
     rows = _rows_for([(0.0, "Setup", 0.0), (4.0, "Pull", 0.0), (4.2, "Raise", 0.0), (5.0, "Raise", 0.0)])
-    trs = [(4.0, "Setup", "Pull", "x"), (4.2, "Pull", "Raise", "y")]
+    trs = [Transition(4.0, "Setup", "Pull", "x"), Transition(4.2, "Pull", "Raise", "y")]
     s = compute_summary(rows, trs, completed=False, reason="aborted: timeout")
     assert s["lift_time_s"] is None
     assert s["track"]["samples"] == 0
@@ -132,7 +133,7 @@ def test_runlog_writes_csv_and_summary(tmp_path) -> None:
         for row in _rows_for([(0.0, "Setup", 0.0), (1.0, "Track", 0.02)]):
             row["debug"] = {"k": 1.5}
             rl.write_row(row)
-        rl.transition(1.0, "Setup", "Track", "test")
+        rl.transition(Transition(1.0, "Setup", "Track", "test"))
         rl.close(rl.summarize(completed=True, reason="done"))
     cols = read_csv(tmp_path / "run" / CSV_NAME)
     assert list(cols["t_s"]) == [0.0, 1.0]
@@ -186,7 +187,8 @@ def test_summary_nan_becomes_null(tmp_path) -> None:
 
 def test_lift_time_absent_when_raise_aborted() -> None:
     rows = _rows_for([(0.0, "Setup", 0.0), (4.0, "Pull", 0.0), (4.2, "Raise", 0.0), (5.0, "Hover", 0.0)])
-    trs = [(4.0, "Setup", "Pull", "x"), (4.2, "Pull", "Raise", "y"), (5.0, "Raise", "Hover", "abort: tilt")]
+    trs = [Transition(4.0, "Setup", "Pull", "x"), Transition(4.2, "Pull", "Raise", "y"),
+           Transition(5.0, "Raise", "Hover", "abort: tilt")]
     s = compute_summary(rows, trs, completed=False, reason="aborted")
     assert s["lift_time_s"] is None
     assert s["raise_time_s"] == pytest.approx(0.8)
@@ -194,7 +196,7 @@ def test_lift_time_absent_when_raise_aborted() -> None:
 
 def test_idle_start_transition_is_not_a_phase() -> None:
     rows = _rows_for([(0.0, "Setup", 0.0), (1.0, "Setup", 0.0)])
-    s = compute_summary(rows, [(0.0, "Idle", "Setup", "start")], completed=False, reason="r")
+    s = compute_summary(rows, [Transition(0.0, "Idle", "Setup", "start")], completed=False, reason="r")
     assert s["phases"] == [{"mode": "Setup", "start_s": 0.0, "end_s": 1.0, "reason": "r"}]
 
 

@@ -12,7 +12,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from companion.flight.modes import ModeStep, Transition
+from companion.flight.step import StepOutput
+from companion.link.boundary import ThrustMapper, attitude_target_from_command
 from companion.logs.runlog import COLUMNS, CSV_NAME, SUMMARY_NAME, RunLog
+from companion.mission.load import mission_from_text
 from companion.model.state import CargoState, Command, Reference
 from companion.offline.simulate import (
     MeasurementNoise,
@@ -30,40 +34,34 @@ MISSIONS = REPO / "config" / "missions"
 
 
 # ------------------------------------------------------------------ stand-ins (tests only)
-@dataclass
-class _Step:
-    t_s: float
-    mode: str
-    reference: Reference
-    command: Command
-    done: bool = False
-    aborted: bool = False
-    reason: str = ""
+_MAPPER = ThrustMapper(0.7, 0.5)
 
 
 @dataclass
 class _HoverMachine:
-    """Stand-in mode machine: a PD altitude hold of the hanging load, 'Hold' then 'Track' after
-    `switch_s`, done at `done_s` (or never)."""
+    """Stand-in mission step: a PD altitude hold of the hanging load, 'Hold' then 'Track' after
+    `switch_s`, done at `done_s` (or never); its setpoint through the real boundary."""
 
     mass_kg: float
     switch_s: float = 0.5
     done_s: float | None = 1.0
     fail_at_s: float | None = None
-    transitions: list[tuple[float, str, str, str]] = field(default_factory=list)
+    transitions: list[Transition] = field(default_factory=list)
     mode: str = "Hold"
 
-    def step(self, s: CargoState) -> _Step:
+    def step(self, s: CargoState) -> StepOutput:
         if self.fail_at_s is not None and s.t_s >= self.fail_at_s:
             raise RuntimeError("stand-in failure")
+        new: tuple[Transition, ...] = ()
         if self.mode == "Hold" and s.t_s >= self.switch_s - 1e-9:
-            self.transitions.append((s.t_s, "Hold", "Track", "timer"))
+            new = (Transition(s.t_s, "Hold", "Track", "timer"),)
             self.mode = "Track"
         ref = Reference(t_s=s.t_s, pos_enu_m=(0.0, 0.0, 1.0))
         f = self.mass_kg * 9.81 + 2.0 * (1.0 - s.load_pos_enu_m[2]) - 1.5 * s.load_vel_enu_m_s[2]
         cmd = Command(quat_wxyz=(1.0, 0.0, 0.0, 0.0), thrust_n=f)
         done = self.done_s is not None and s.t_s >= self.done_s - 1e-9
-        return _Step(s.t_s, self.mode, ref, cmd, done=done, reason="done" if done else "")
+        ms = ModeStep(s.t_s, self.mode, ref, cmd, done, False, "done" if done else "")
+        return StepOutput(ms, attitude_target_from_command(cmd, _MAPPER), new)
 
 
 def _plant(dt: float = 0.002) -> Plant:
@@ -158,7 +156,7 @@ def test_bad_attitude_path_is_rejected() -> None:
     from companion.offline.simulate import simulate
 
     with pytest.raises(SimulationError, match="attitude_path"):
-        simulate(None, "dq", attitude_path="wrench")
+        simulate(mission_from_text("name: m\n"), "dq", attitude_path="wrench")
 
 
 # ------------------------------------------------------------------ simulate on the shipped missions

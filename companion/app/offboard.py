@@ -42,9 +42,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from companion.app.failsafe import FailsafeConfig, FailsafeMonitor, Limits, Trip, tilt_deg
+from companion.app.failsafe import FailsafeMonitor, Trip
+from companion.errors import CargoDqError
+from companion.flight.limits import tilt_deg
+from companion.flight.modes import ModeMachine
+from companion.flight.step import MissionStep, RateFeedForward, build_machine, thrust_mapper
 from companion.link import boundary
 from companion.link.backend import (
     MAV_RESULT_ACCEPTED,
@@ -60,7 +64,12 @@ from companion.link.backend import (
 )
 from companion.link.intake import StateIntake
 from companion.link.tlog import TlogWriter
-from companion.model.state import CargoParams, CargoState, Command
+from companion.mission.schema import Mission
+from companion.model.state import CargoParams, CargoState, Command, Vec3
+
+if TYPE_CHECKING:
+    from companion.logs.runlog import RunLog
+    from sitl_sim.server import SitlConfig
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +98,7 @@ EXTRA_COLUMNS = (
 )
 
 
-class FlyError(Exception):
+class FlyError(CargoDqError):
     """A one-line reason to stop before or during the flight, with the exit code to use."""
 
     def __init__(self, message: str, exit_code: int = EXIT_ERROR) -> None:
@@ -113,7 +122,7 @@ class FlyOptions:
     # how the controller's body-rate feed-forward reaches the autopilot: "lead" (folded into the
     # attitude with the autopilot's MC_*_P, see boundary.attitude_lead), "rates" (type_mask 0:
     # only for autopilots that honour rates beside a quaternion; PX4 does not), "none"
-    rate_ff: str = "lead"
+    rate_ff: RateFeedForward = "lead"
 
 
 @dataclass
@@ -126,113 +135,45 @@ class FlyResult:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
-# --- reading the mission (companion.mission.load, engineer C1) -------------------------------------
-
-
-def _get(obj: Any, path: str, default: Any = None) -> Any:
-    cur = obj
-    for part in path.split("."):
-        if cur is None:
-            return default
-        cur = cur.get(part) if isinstance(cur, dict) else getattr(cur, part, None)
-    return default if cur is None else cur
-
-
-def mission_limits(mission: Any) -> Limits:
-    d = Limits()
-    return Limits(
-        tilt_max_deg=float(_get(mission, "limits.tilt_max_deg", d.tilt_max_deg)),
-        swing_max_deg=float(_get(mission, "limits.swing_max_deg", d.swing_max_deg)),
-        speed_max_m_s=float(_get(mission, "limits.speed_max_m_s", d.speed_max_m_s)),
-        geofence_min_enu_m=tuple(_get(mission, "limits.geofence.min_enu_m", d.geofence_min_enu_m)),  # type: ignore[arg-type]
-        geofence_max_enu_m=tuple(_get(mission, "limits.geofence.max_enu_m", d.geofence_max_enu_m)),  # type: ignore[arg-type]
-    )
-
-
-def mission_failsafes(mission: Any) -> FailsafeConfig:
-    d = FailsafeConfig()
-    return FailsafeConfig(
-        telemetry_timeout_s=float(_get(mission, "failsafes.telemetry_timeout_s", d.telemetry_timeout_s)),
-        load_timeout_s=float(_get(mission, "failsafes.load_timeout_s", d.load_timeout_s)),
-        action=str(_get(mission, "failsafes.action", d.action)),
-        on_interrupt=str(_get(mission, "failsafes.on_interrupt", d.on_interrupt)),
-    )
-
-
-def mission_params(mission: Any) -> CargoParams:
-    p = _get(mission, "params")
-    if isinstance(p, CargoParams):
-        return p
-    v = _get(mission, "vehicle")
-    if v is not None and hasattr(v, "m_v_kg"):
-        from companion.mission.load import cargo_params_from_vehicle
-
-        return cargo_params_from_vehicle(v)
-    return CargoParams()
-
-
-def mission_vehicle(mission: Any) -> Any:
-    v = _get(mission, "vehicle")
-    if v is not None and hasattr(v, "max_thrust_per_rotor_n"):
-        return v
-    v = _get(mission, "vehicle_params")
-    return v if v is not None and hasattr(v, "max_thrust_per_rotor_n") else None
-
-
-def build_machine(mission: Any, params: CargoParams) -> Any:
-    from companion.control.factory import make_controller_set
-    from companion.flight.modes import ModeMachine
-
-    kind = str(_get(mission, "controller.type", "dq"))
-    gains_for = getattr(getattr(mission, "controller", None), "gains_for", None)
-    gains = gains_for(kind) if callable(gains_for) else (_get(mission, "controller.gains", {}) or {})
-    controllers = make_controller_set(kind, params, gains)
-    return ModeMachine(mission, controllers, params)
-
-
 # --- the app -----------------------------------------------------------------------------------
 
 
 class OffboardApp:
     def __init__(
         self,
-        mission: Any,
+        mission: Mission,
         backend: Backend,
         options: FlyOptions,
         *,
         progress: Callable[[str], None] | None = None,
-        machine: Any = None,
-        runlog: Any = None,
+        machine: ModeMachine | None = None,
+        runlog: RunLog | None = None,
         tlog: TlogWriter | None = None,
-        params: CargoParams | None = None,
     ) -> None:
         self.mission = mission
         self.backend = backend
         self.opts = options
         self.progress = progress or (lambda line: log.info("%s", line))
-        self.params = params or mission_params(mission)
-        self.machine = machine
+        self.params: CargoParams = mission.params
+        self.machine = machine  # built from the mission in run() when None
+        self.stepper: MissionStep | None = None  # the one mission step (companion.flight.step)
         self.runlog = runlog
         self.tlog = tlog
-        load_compid = _get(mission, "link.load_compid")
         self.intake = StateIntake(
             vehicle_sysid=backend.vehicle_sysid,
             vehicle_compid=backend.vehicle_compid,
-            load_compid=None if load_compid is None else int(load_compid),
+            load_compid=mission.link.load_compid,
         )
-        self.failsafe_cfg = mission_failsafes(mission)
-        self.monitor = FailsafeMonitor(mission_limits(mission), self.failsafe_cfg)
-        vehicle = mission_vehicle(mission)
-        hover = options.thr_hover_default
-        self.hover_source = "configuration"
+        self.failsafe_cfg = mission.failsafes
+        self.monitor = FailsafeMonitor(self.failsafe_cfg)
         self.lead_gains: tuple[float, float, float] | None = None
-        if hover is None:
-            hover = _get(mission, "link.mpc_thr_hover")
-            self.hover_source = "mission link.mpc_thr_hover"
-        if hover is None:
-            hover = vehicle.hover_thrust_norm if vehicle is not None else 0.5
-            self.hover_source = "vehicle model"
-        self.mapper = boundary.ThrustMapper(self.params.m_v_kg, float(hover), self.params.g_m_s2)
+        self.mapper = thrust_mapper(mission, options.thr_hover_default)
+        self.hover_source = (
+            "configuration" if options.thr_hover_default is not None
+            else "mission link.mpc_thr_hover" if mission.link.mpc_thr_hover is not None
+            else "vehicle model"
+        )
+        self._streamed = False  # setpoints have gone out: every exit commands the vehicle
         self.period_s = 1.0 / options.rate_hz
         # control-loop state
         self.phase = "idle"  # idle | prestream | mission | stopped
@@ -466,26 +407,24 @@ class OffboardApp:
     def _mission_step(self, state: CargoState, t_ms: int) -> None:
         from companion.logs.runlog import make_row
 
+        assert self.stepper is not None  # built in run() before any setpoint
         t_start = time.monotonic()
         if self._t0_mission_s is None:
             self._t0_mission_s = state.t_s
         rel = dataclasses.replace(state, t_s=state.t_s - self._t0_mission_s)
         stale = self.intake.staleness_s()
         cable = self.intake.cable
-        mode_before = self._mode_name()
-        trip = self.monitor.check(rel, stale, mode_before, cable.swing_deg if cable else None)
+        trip = self.monitor.check_staleness(stale)
         if trip is not None:
             self._on_trip(trip)
             return
         try:
-            step = self.machine.step(rel)
-            sp = boundary.attitude_target_from_command(
-                step.command, self.mapper, self.opts.rate_ff == "rates", self.lead_gains
-            )
+            out = self.stepper.step(rel)
         except Exception as exc:  # a controller bug must not leave the vehicle commanded blindly
             log.exception("controller step failed")
             self._on_trip(Trip("controller", f"controller error: {type(exc).__name__}: {exc}", "hold"))
             return
+        step, sp = out.mode_step, out.setpoint
         self._send(sp, t_ms)
         t_sent = time.monotonic()
         lat_us = (t_sent - self._trigger_t_rx) * 1e6
@@ -501,9 +440,12 @@ class OffboardApp:
             )
             log.warning("%s", msg)
             self.progress(msg)
-        self._record_transitions()
+        for tr in out.transitions:
+            if self.runlog is not None:
+                self.runlog.transition(tr)
+            self.progress(f"t={tr.t_s:6.2f} s  {tr.from_mode} -> {tr.to_mode}  ({tr.reason})")
         if self.runlog is not None:
-            extra = {
+            extra: dict[str, Any] = {
                 "thrust_norm": sp.thrust_norm,
                 "thrust_norm_raw": sp.thrust_norm_raw,
                 "thrust_saturated": int(sp.saturated),
@@ -534,29 +476,19 @@ class OffboardApp:
         # generations at once (O(1)): collections then scan only one step's young objects, never
         # the flight's growing history (which cost 1-3 ms of CPU per gen-1 pass, in mid-step)
         gc.freeze()
-        if step.aborted:
+        # an abort (a limit, tension lost, a guard's timeout) is flown by the mode machine's
+        # recovery (Hover → SetDown → Release → Land) as in simulate; the flight ends when it is done
+        if step.done:
             self.phase = "stopped"
-            self._finish(False, EXIT_ABORTED, f"mission aborted in {step.mode}: {step.reason}")
-        elif step.done:
-            self.phase = "stopped"
-            self._finish(True, EXIT_COMPLETED, step.reason or "mission completed")
+            if step.aborted:
+                self._finish(False, EXIT_ABORTED, f"mission aborted: {step.reason}")
+            else:
+                self._finish(True, EXIT_COMPLETED, step.reason or "mission completed")
         elif rel.t_s > self.opts.max_flight_s:
             self._on_trip(Trip("timeout", f"flight exceeded {self.opts.max_flight_s:.0f} s", "hold"))
 
     def _mode_name(self) -> str:
-        m = getattr(self.machine, "mode", "")
-        return str(getattr(m, "value", m))
-
-    def _record_transitions(self) -> None:
-        trs = getattr(self.machine, "transitions", [])
-        while self._n_transitions < len(trs):
-            tr = trs[self._n_transitions]
-            self._n_transitions += 1
-            frm = str(getattr(tr.from_mode, "value", tr.from_mode))
-            to = str(getattr(tr.to_mode, "value", tr.to_mode))
-            if self.runlog is not None:
-                self.runlog.transition(tr.t_s, frm, to, tr.reason)
-            self.progress(f"t={tr.t_s:6.2f} s  {frm} -> {to}  ({tr.reason})")
+        return self.machine.mode if self.machine is not None else ""
 
     def _on_trip(self, trip: Trip) -> None:
         if self.phase == "stopped":
@@ -640,6 +572,7 @@ class OffboardApp:
             await self._wait_finished_or(self._preflight())
             self.phase = "prestream"
             self._prestream_started = time.monotonic()
+            self._streamed = True
             self.progress(f"streaming setpoints for {PRESTREAM_S:.1f} s before OFFBOARD")
             await self._wait_finished_or(self._stream_for(PRESTREAM_S))
             ok = await self._wait_finished_or(self._command_mode(PX4_MAIN_OFFBOARD, 0, "offboard"))
@@ -714,13 +647,16 @@ class OffboardApp:
             names = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
             gains = [await b.read_param(n, self.opts.command_timeout_s) for n in names]
             if all(g is not None and g > 0.0 for g in gains):
-                self.lead_gains = (float(gains[0]), float(gains[1]), float(gains[2]))  # type: ignore[arg-type]
+                g0, g1, g2 = (float(g) for g in gains if g is not None)
+                self.lead_gains = (g0, g1, g2)
                 self.progress(
                     "body-rate feed-forward folded into the attitude setpoint (MC_ROLL_P/PITCH_P/YAW_P "
                     f"= {gains[0]:g}/{gains[1]:g}/{gains[2]:g})"
                 )
             else:
                 self.progress("attitude gains MC_*_P not readable: body-rate feed-forward not sent")
+        if self.stepper is not None:  # what the autopilot said reaches the one mission step
+            self.stepper.mapper, self.stepper.lead_gains = self.mapper, self.lead_gains
         sim_load = await b.read_param("SIM_LOAD_COMPID", self.opts.command_timeout_s) if is_sim else None
         if sim_load is not None and int(sim_load) != self.intake.load_compid:
             self.progress(
@@ -770,17 +706,17 @@ class OffboardApp:
         q = state.uav_quat_wxyz
         if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-3:
             problems.append("attitude estimate not a unit quaternion")
-        lim = self.monitor.limits
+        fence = self.mission.limits.geofence
         for who, p in (("UAV", state.uav_pos_enu_m), ("load", state.load_pos_enu_m)):
-            if not lim.contains(p):
+            if not fence.contains(p):
                 problems.append(f"{who} start {p} outside the geofence")
         path = mission_waypoints(self.mission, state.load_pos_enu_m, self.params.cable_length_m)
-        outside = [(who, p) for who, p in path if not lim.contains(p)]
+        outside = [(who, p) for who, p in path if not fence.contains(p)]
         if outside:
             who, p = outside[0]
             problems.append(
                 f"mission {who} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m ENU outside the geofence "
-                f"{lim.geofence_min_enu_m}..{lim.geofence_max_enu_m} ({len(outside)} of {len(path)} points)"
+                f"{fence.min_enu_m}..{fence.max_enu_m} ({len(outside)} of {len(path)} points)"
             )
         self._path_points = len(path)
         need = THRUST_MARGIN * (self.params.m_v_kg + self.params.m_l_kg) * self.params.g_m_s2
@@ -802,7 +738,6 @@ class OffboardApp:
 
     async def _wind_down(self) -> None:
         """After the mission, a failsafe, a mode loss or an interrupt: leave the vehicle safe."""
-        was_streaming = self.phase in ("prestream", "mission")
         self.phase = "stopped"
         if self._mode_lost is not None:
             self.progress(f"vehicle left OFFBOARD (now {self._mode_lost.mode_name}): stopped commanding")
@@ -818,19 +753,20 @@ class OffboardApp:
         st = self.backend.status
         if self._trip is not None:
             await self._safe_mode(self._trip.action)
-        elif res.completed and st is not None and st.armed:
+        elif self._streamed:
+            # the mission ended (completed, or aborted after the mode machine's recovery), or the
+            # sequence failed after setpoints went out: disarm on the ground, else PX4 Hold
+            armed = st is not None and st.armed
             state = self.intake.state()
             on_ground = (
                 state is not None and state.uav_pos_enu_m[2] < 0.15 and abs(state.uav_vel_enu_m_s[2]) < 0.2
             )
-            if on_ground:
+            if armed and on_ground:
                 await self.backend.arm(False, self.opts.command_timeout_s)
                 ok = await self.backend.wait_status(lambda s: not s.armed, self.opts.command_timeout_s * 2)
                 self.progress("landed: disarmed" if ok else "landed: disarm not confirmed")
-            else:
+            elif armed or not res.completed:
                 await self._safe_mode("hold")
-        elif was_streaming:
-            await self._safe_mode("hold")
 
     async def _safe_mode(self, action: str) -> bool:
         sub = PX4_SUB_AUTO_LAND if action == "land" else PX4_SUB_AUTO_LOITER
@@ -845,7 +781,7 @@ class OffboardApp:
 
     async def run(self) -> FlyResult:
         loop = asyncio.get_running_loop()
-        installed: list[int] = []
+        installed: list[signal.Signals] = []
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
                 loop.add_signal_handler(sig, self.request_interrupt, f"{signal.Signals(sig).name} received")
@@ -861,7 +797,10 @@ class OffboardApp:
         gc.freeze()
         try:
             if self.machine is None:
-                self.machine = build_machine(self.mission, self.params)
+                self.machine = build_machine(self.mission)
+            self.stepper = MissionStep(
+                self.machine, self.mapper, rate_ff=self.opts.rate_ff, lead_gains=self.lead_gains
+            )
             try:
                 async with asyncio.TaskGroup() as tg:
                     for name, coro in (
@@ -875,7 +814,8 @@ class OffboardApp:
                     self._tasks["sequence"] = seq
                     seq.add_done_callback(lambda _t: self._cancel_services())
             except* FlyError as eg:
-                error = eg.exceptions[0]  # type: ignore[assignment]
+                first = eg.exceptions[0]
+                error = first if isinstance(first, FlyError) else FlyError(str(first))
             except* BackendError as eg:
                 error = FlyError(str(eg.exceptions[0]))
         finally:
@@ -941,42 +881,33 @@ def _log_task_error(task: asyncio.Future[Any]) -> None:
 
 
 def mission_waypoints(
-    mission: Any, load_start_enu_m: tuple[float, float, float] | None = None, cable_length_m: float = 0.3
-) -> list[tuple[str, tuple[float, float, float]]]:
+    mission: Mission, load_start_enu_m: Vec3 | None = None, cable_length_m: float | None = None
+) -> list[tuple[str, Vec3]]:
     """The planned path to check against the geofence before take-off: the Setup target, the
     end of Raise and the Track trajectory sampled every 0.1 s (load, and the UAV one cable length
-    above it). Built with companion.flight.trajectories the way the mode machine builds it; returns
-    what could be built (an unknown phase layout simply yields fewer points)."""
-    pts: list[tuple[str, tuple[float, float, float]]] = []
-    load0 = load_start_enu_m or tuple(_get(mission, "scenario.load_pos_enu_m", (0.0, 0.0, 0.0)))
-    up = (0.0, 0.0, cable_length_m)
+    above it), built with companion.flight.trajectories the way the mode machine builds them."""
+    from companion.flight.trajectories import make_trajectory
 
-    def add(p: Any) -> tuple[float, float, float]:
-        return (float(load0[0]) + p[0], float(load0[1]) + p[1], float(load0[2]) + p[2])
+    l = mission.params.cable_length_m if cable_length_m is None else cable_length_m
+    load0 = load_start_enu_m or mission.scenario.load_pos_enu_m
+    ph = mission.phases
 
-    setup = _get(mission, "phases.setup.target_enu_m")
-    pts.append(("setup target", tuple(float(c) for c in setup) if setup is not None else add(up)))  # type: ignore[arg-type]
-    rp = _get(mission, "phases.raise_") or _get(mission, "phases.raise")
-    if rp is None:
-        return pts
-    if str(getattr(rp, "profile", "cosine")) == "literal":
-        h = 2.0 * float(rp.v_peak_m_s) * float(rp.duration_s) / math.pi
-    else:
-        h = float(getattr(rp, "height_m", 0.0))
-    raise_end = add((0.0, 0.0, h))
+    def above_load(dz: float) -> Vec3:
+        return (load0[0], load0[1], load0[2] + dz)
+
+    pts: list[tuple[str, Vec3]] = []
+    setup = ph.setup.target_enu_m
+    pts.append(("setup target", setup if setup is not None else above_load(l)))
+    rp = ph.raise_
+    h = 2.0 * rp.v_peak_m_s * rp.duration_s / math.pi if rp.profile == "literal" else rp.height_m
+    raise_end = above_load(h)
     pts.append(("raise end (load)", raise_end))
-    tp = _get(mission, "phases.track")
-    if tp is None:
-        return pts
-    with contextlib.suppress(Exception):
-        from companion.flight.trajectories import make_trajectory
-
-        traj = make_trajectory(tp.trajectory, tp.params, raise_end, 0.0, "load")
-        n = max(2, int(float(traj.duration_s) / 0.1) + 1)
-        for i in range(n):
-            p = traj.sample(i * float(traj.duration_s) / (n - 1)).pos_enu_m
-            pts.append(("track (load)", (p[0], p[1], p[2])))
-            pts.append(("track (UAV)", (p[0], p[1], p[2] + cable_length_m)))
+    traj = make_trajectory(ph.track.trajectory, ph.track.params, raise_end, 0.0, "load")
+    n = max(2, int(traj.duration_s / 0.1) + 1)
+    for i in range(n):
+        p = traj.sample(i * traj.duration_s / (n - 1)).pos_enu_m
+        pts.append(("track (load)", (p[0], p[1], p[2])))
+        pts.append(("track (UAV)", (p[0], p[1], p[2] + l)))
     return pts
 
 
@@ -984,11 +915,11 @@ def mission_waypoints(
 
 
 async def run_fly(
-    mission: Any,
+    mission: Mission,
     *,
     connect: str | None,
     backend: str = "pymavlink",
-    rate_hz: float = 100.0,
+    rate_hz: float | None = None,
     out_dir: Path,
     real_hardware: bool = False,
     realtime: bool = False,
@@ -1001,7 +932,7 @@ async def run_fly(
     The bundled simulator runs in this process on 127.0.0.1 with an ephemeral UDP port; with the
     pymavlink backend it runs in lockstep at the control rate (docs/fly.md), with MAVSDK (or
     `realtime=True`) in real time. `on_app` is called with the app once it exists (tests use it
-    to interrupt or inspect a flight)."""
+    to interrupt or inspect a flight). `rate_hz` None: the mission's `sim.control_rate_hz`."""
     from companion.link.backend import make_backend
     from companion.logs.runlog import RunLog
 
@@ -1009,13 +940,12 @@ async def run_fly(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tlog = TlogWriter(out_dir / "flight.tlog")
-    name = str(_get(mission, "name", "mission"))
-    params = mission_params(mission)
-    controller = str(_get(mission, "controller.type", _get(mission, "controller.kind", "dq")))
+    if rate_hz is None:
+        rate_hz = mission.sim.control_rate_hz
     runlog = RunLog(
         out_dir,
         extra_columns=EXTRA_COLUMNS,
-        meta={"controller": controller, "mission_name": name},
+        meta={"controller": mission.controller.type, "mission_name": mission.name},
     )
     result: FlyResult | None = None
     sim_cm: Any = None
@@ -1026,7 +956,7 @@ async def run_fly(
             rate_hz=rate_hz,
             real_hardware=real_hardware,
             bundled=connect is None,
-            max_flight_s=float(_get(mission, "sim.duration_max_s", 300.0)),
+            max_flight_s=mission.sim.duration_max_s,
         )
         if connect is None:
             from sitl_sim.server import SitlConfig, SitlServer
@@ -1048,7 +978,7 @@ async def run_fly(
         except BackendError as exc:
             raise FlyError(str(exc)) from exc
         try:
-            app = OffboardApp(mission, be, opts, progress=say, runlog=runlog, tlog=tlog, params=params)
+            app = OffboardApp(mission, be, opts, progress=say, runlog=runlog, tlog=tlog)
             if on_app is not None:
                 on_app(app)
             result = await app.run()
@@ -1083,43 +1013,18 @@ async def run_fly(
     return result
 
 
-def bundled_sim_config(mission: Any, *, rate_hz: float, lockstep: bool) -> Any:
+def bundled_sim_config(mission: Mission, *, rate_hz: float, lockstep: bool) -> SitlConfig:
     """The in-process simulator for `fly` without --connect: the mission's vehicle and scenario."""
     from sitl_sim.server import SitlConfig
 
-    kwargs: dict[str, Any] = {
-        "connect": "udpin://127.0.0.1:0",
-        "lockstep": lockstep,
-        "lockstep_rate_hz": rate_hz,
-        "seed": int(_get(mission, "sim.seed", 0) or 0),
-    }
-    vehicle = mission_vehicle(mission)
-    if vehicle is not None:
-        kwargs["vehicle"] = vehicle
-    scenario = _get(mission, "scenario")
-    if scenario is not None:
-        kwargs["scenario"] = to_sim_scenario(scenario, vehicle)
-    compid = _get(mission, "link.load_compid")
-    if compid is not None:
-        kwargs["load_compid"] = int(compid)
-    if lockstep:
-        kwargs["load_rate_hz"] = rate_hz
-    fields = {f.name for f in dataclasses.fields(SitlConfig)}
-    return SitlConfig(**{k: v for k, v in kwargs.items() if k in fields})
-
-
-def to_sim_scenario(scenario: Any, vehicle: Any) -> Any:
-    """The mission's scenario section as sitl_sim's Scenario (passed through if it already is)."""
-    from sitl_sim.plant.scenario import Scenario, default_scenario
-
-    if isinstance(scenario, Scenario):
-        return scenario
-    length = float(getattr(vehicle, "cable_length_m", 0.3))
-    base = default_scenario(length)
-    fields = {f.name for f in dataclasses.fields(Scenario)}
-    vals = {k: getattr(scenario, k) for k in fields if getattr(scenario, k, None) is not None}
-    yaw_deg = getattr(scenario, "uav_yaw_deg", None)
-    if yaw_deg is not None and "uav_yaw_rad" in fields:
-        vals["uav_yaw_rad"] = math.radians(float(yaw_deg))
-    vals = {k: (tuple(v) if isinstance(v, list) else v) for k, v in vals.items()}
-    return dataclasses.replace(base, **vals) if vals else base
+    cfg = SitlConfig(
+        connect="udpin://127.0.0.1:0",
+        lockstep=lockstep,
+        lockstep_rate_hz=rate_hz,
+        seed=mission.sim.seed,
+        vehicle=mission.vehicle,
+        scenario=mission.scenario,
+        load_compid=mission.link.load_compid,
+    )
+    # in lockstep the load state comes with every period, as the vehicle's does
+    return dataclasses.replace(cfg, load_rate_hz=rate_hz) if lockstep else cfg

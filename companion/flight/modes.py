@@ -54,8 +54,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from companion.control.base import Controller, ControllerSet
+from companion.flight.limits import limit_exceeded
 from companion.flight.trajectories import (
     MIN_SNAP_PEAK,
     Hold,
@@ -66,6 +68,9 @@ from companion.flight.trajectories import (
     make_trajectory,
 )
 from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
+
+if TYPE_CHECKING:
+    from companion.mission.schema import Mission
 
 __all__ = [
     "DONE",
@@ -216,9 +221,9 @@ def _level_quat(yaw: float) -> tuple[float, float, float, float]:
 
 
 class ModeMachine:
-    """See the module docstring. `mission` is a companion.mission.load.Mission."""
+    """See the module docstring."""
 
-    def __init__(self, mission: object, controllers: ControllerSet, params: CargoParams) -> None:
+    def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
         self.mission = mission
         self.controllers = controllers
         self.params = params
@@ -232,20 +237,20 @@ class ModeMachine:
         self._traj: Trajectory = Hold((0.0, 0.0, 0.0))
         self._controller: Controller = controllers.pose
         self._guard = DwellGuard(0.0)
-        self._slack = DwellGuard(mission.failsafes.cable_slack_dwell_s)  # type: ignore[attr-defined]
+        self._slack = DwellGuard(mission.failsafes.cable_slack_dwell_s)
         self._last_thrust_n = 0.0
         self._yaw = 0.0
         self._load_ground_z = 0.0
         self._uav_ground_z = 0.0
         self._load_max_z = -math.inf
         self._setup_target: Vec3 = (0.0, 0.0, 0.0)
-        win = mission.phases.setup.window_s  # type: ignore[attr-defined]
+        win = mission.phases.setup.window_s
         self._fl_pos = Fluctuation(win)  # the Setup position error after the move
         self._fl_vel = Fluctuation(win)  # the UAV velocity after the move
         self._pull_retries = 0
         self._retargets = 0
         self._setup_load: Vec3 = (0.0, 0.0, 0.0)  # where the load was when the Setup target was set
-        self._sink = DwellGuard(mission.phases.pull.dwell_s)  # type: ignore[attr-defined]
+        self._sink = DwellGuard(mission.phases.pull.dwell_s)
         self._landed = False
         self._handlers: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
@@ -357,7 +362,7 @@ class ModeMachine:
             self._aborted = True
 
     def _dwell_for(self, mode: str) -> float:
-        ph = self.mission.phases  # type: ignore[attr-defined]
+        ph = self.mission.phases
         return {
             SETUP: ph.setup.dwell_s,
             PULL: ph.pull.dwell_s,
@@ -373,7 +378,7 @@ class ModeMachine:
 
     def _start(self, s: CargoState) -> None:
         m = self.mission
-        ph = m.phases  # type: ignore[attr-defined]
+        ph = m.phases
         self._load_ground_z = s.load_pos_enu_m[2]
         self._uav_ground_z = (
             ph.land.touchdown_z_m if ph.land.touchdown_z_m is not None else s.uav_pos_enu_m[2]
@@ -401,7 +406,7 @@ class ModeMachine:
         target = _up(s.load_pos_enu_m, self._l)
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
-        speed = self.mission.phases.land.speed_m_s  # type: ignore[attr-defined]
+        speed = self.mission.phases.land.speed_m_s
         traj = Waypoints.from_speed(
             s.uav_pos_enu_m, [target], speed, "min_snap", min_duration_s=1.0, yaw_rad=self._yaw, target="uav"
         )
@@ -416,7 +421,7 @@ class ModeMachine:
         target = (old[0] + shift[0], old[1] + shift[1], old[2])
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
-        speed = self.mission.phases.land.speed_m_s  # type: ignore[attr-defined]
+        speed = self.mission.phases.land.speed_m_s
         start = self._ref_now(s.t_s).pos_enu_m
         self._traj = Waypoints.from_speed(
             start, [target], speed, "min_snap", min_duration_s=1.0, yaw_rad=self._yaw, target="uav"
@@ -430,7 +435,7 @@ class ModeMachine:
         self._enter(s.t_s, PULL, Hold(s.load_pos_enu_m, 0.0, self._yaw, "load"), reason)
 
     def _to_raise(self, s: CargoState, reason: str) -> None:
-        rp = self.mission.phases.raise_  # type: ignore[attr-defined]
+        rp = self.mission.phases.raise_
         start = self._ref_now(s.t_s).pos_enu_m
         if rp.profile == "literal":
             traj = PaperRaise.literal(start, rp.v_peak_m_s, rp.duration_s, self._yaw)
@@ -440,7 +445,7 @@ class ModeMachine:
         self._enter(s.t_s, RAISE, traj, reason)
 
     def _to_track(self, s: CargoState, reason: str) -> None:
-        tp = self.mission.phases.track  # type: ignore[attr-defined]
+        tp = self.mission.phases.track
         start = self._ref_end().pos_enu_m
         traj = make_trajectory(tp.trajectory, tp.params, start, self._yaw, "load")
         self._enter(s.t_s, TRACK, traj, reason)
@@ -448,18 +453,19 @@ class ModeMachine:
     def _to_hold(self, s: CargoState, reason: str) -> None:
         end = self._ref_end()
         self._yaw = end.yaw_rad
-        hp = self.mission.phases.hold  # type: ignore[attr-defined]
+        hp = self.mission.phases.hold
         self._enter(s.t_s, HOLD, Hold(end.pos_enu_m, hp.duration_s, self._yaw, "load"), reason)
 
     def _to_lower(self, s: CargoState, reason: str) -> None:
-        lp = self.mission.phases.lower  # type: ignore[attr-defined]
+        lp = self.mission.phases.lower
+        assert lp is not None  # Lower is entered only on a delivery mission
         p = self._ref_end().pos_enu_m
         goal = (p[0], p[1], self._load_ground_z + lp.height_m)
         traj = Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="load")
         self._enter(s.t_s, LOWER, traj, reason)
 
     def _to_set_down(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
-        ph = self.mission.phases  # type: ignore[attr-defined]
+        ph = self.mission.phases
         sp = ph.set_down
         # normally from the (load) reference + l e3; after an abort from where the UAV is
         start = s.uav_pos_enu_m if abort else self._uav_ref_pos(s.t_s)
@@ -485,11 +491,11 @@ class ModeMachine:
         self._enter(s.t_s, SETDOWN, traj, reason, abort=abort)
 
     def _to_release(self, s: CargoState, reason: str) -> None:
-        rp = self.mission.phases.release  # type: ignore[attr-defined]
+        rp = self.mission.phases.release
         self._enter(s.t_s, RELEASE, Hold(self._uav_ref_pos(s.t_s), rp.duration_s, self._yaw, "uav"), reason)
 
     def _to_land(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
-        lp = self.mission.phases.land  # type: ignore[attr-defined]
+        lp = self.mission.phases.land
         start = self._uav_ref_pos(s.t_s)
         off = lp.offset_enu_m if lp.offset_enu_m is not None else (0.5 * self._l, 0.0, 0.0)
         load = s.load_pos_enu_m
@@ -498,7 +504,7 @@ class ModeMachine:
         self._enter(s.t_s, LAND, traj, reason, abort=abort)
 
     def _to_hover(self, s: CargoState, reason: str) -> None:
-        hover_s = self.mission.failsafes.hover_s  # type: ignore[attr-defined]
+        hover_s = self.mission.failsafes.hover_s
         self._enter(s.t_s, HOVER, Hold(s.uav_pos_enu_m, hover_s, self._yaw, "uav"), reason, abort=True)
         self._abort_path = True
 
@@ -529,25 +535,11 @@ class ModeMachine:
         self._handlers[mode](s, t)
 
     def _check_limits(self, s: CargoState) -> bool:
+        """The flight envelope (companion.flight.limits), checked here once for fly and simulate;
+        a breach takes the abort path. Not on that path already, nor while landing."""
         if self._abort_path or self._mode in (LAND, DONE):
             return False
-        lim = self.mission.limits  # type: ignore[attr-defined]
-        tilt = _tilt_deg(s.uav_quat_wxyz)
-        speed = _norm(s.uav_vel_enu_m_s)
-        why = None
-        if tilt > lim.tilt_max_deg:
-            why = f"tilt {tilt:.1f}° > limit {lim.tilt_max_deg:g}°"
-        elif speed > lim.speed_max_m_s:
-            why = f"speed {speed:.2f} m/s > limit {lim.speed_max_m_s:g} m/s"
-        elif not _inside(s.uav_pos_enu_m, lim.geofence.min_enu_m, lim.geofence.max_enu_m):
-            why = f"UAV at {_fmt(s.uav_pos_enu_m)} left the geofence"
-        elif self._mode in (RAISE, TRACK, HOLD, LOWER):
-            d = _sub(s.uav_pos_enu_m, s.load_pos_enu_m)
-            n = _norm(d)
-            if n > 1e-9:
-                swing = math.degrees(math.acos(max(-1.0, min(1.0, d[2] / n))))
-                if swing > lim.swing_max_deg:
-                    why = f"swing {swing:.1f}° > limit {lim.swing_max_deg:g}°"
+        why = limit_exceeded(s, self._mode, self.mission.limits)
         if why is None:
             return False
         self._to_hover(s, f"abort: {why}")
@@ -556,7 +548,7 @@ class ModeMachine:
     def _slack_lost(self, s: CargoState, t: float) -> bool:
         """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an
         intact cable cannot be (it broke, or the load state is wrong) — for the dwell → hover."""
-        fs = self.mission.failsafes  # type: ignore[attr-defined]
+        fs = self.mission.failsafes
         d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
         tol = fs.cable_slack_tol_m
         off = abs(d - self._l)
@@ -578,11 +570,11 @@ class ModeMachine:
         """How far short of l the measured |T_v − T_l| may be and the cable still count as
         straight: the larger of setup.cable_tol_m and setup.cable_tol_rel·l (the plant's cable
         length is itself known only to a few per cent)."""
-        sp = self.mission.phases.setup  # type: ignore[attr-defined]
+        sp = self.mission.phases.setup
         return max(sp.cable_tol_m, sp.cable_tol_rel * self._l)
 
     def _guard_setup(self, s: CargoState, t: float) -> None:
-        sp = self.mission.phases.setup  # type: ignore[attr-defined]
+        sp = self.mission.phases.setup
         l = self._l
         e = _sub(s.uav_pos_enu_m, self._setup_target)
         err = _norm(e)
@@ -646,7 +638,7 @@ class ModeMachine:
             )
 
     def _guard_pull(self, s: CargoState, t: float) -> None:
-        ph = self.mission.phases  # type: ignore[attr-defined]
+        ph = self.mission.phases
         pp = ph.pull
         p = self.params
         d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
@@ -695,7 +687,7 @@ class ModeMachine:
             )
 
     def _guard_raise(self, s: CargoState, t: float) -> None:
-        rp = self.mission.phases.raise_  # type: ignore[attr-defined]
+        rp = self.mission.phases.raise_
         self._load_max_z = max(self._load_max_z, s.load_pos_enu_m[2])
         lifted = self._load_max_z - self._load_ground_z
         if lifted < rp.liftoff_m and (self._local(t) >= rp.liftoff_timeout_s or self._past_move(t) >= 0.0):
@@ -735,7 +727,7 @@ class ModeMachine:
             )
 
     def _guard_track(self, s: CargoState, t: float) -> None:
-        tp = self.mission.phases.track  # type: ignore[attr-defined]
+        tp = self.mission.phases.track
         if self._slack_lost(s, t):
             return
         self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
@@ -744,19 +736,20 @@ class ModeMachine:
         if self._slack_lost(s, t):
             return
         if self._past_move(t) >= 0.0:
-            if self.mission.phases.delivery:  # type: ignore[attr-defined]
+            if self.mission.phases.delivery:
                 self._to_lower(s, "hold done: lowering")
             else:
                 self._to_done(s, "hold done: mission complete (load held in hover)")
 
     def _guard_lower(self, s: CargoState, t: float) -> None:
-        lp = self.mission.phases.lower  # type: ignore[attr-defined]
+        lp = self.mission.phases.lower
+        assert lp is not None  # Lower is entered only on a delivery mission
         if self._slack_lost(s, t):
             return
         self._end_of_reference(s, t, lp.settle_tol_m, lp.timeout_s, self._to_set_down, "lowered")
 
     def _guard_set_down(self, s: CargoState, t: float) -> None:
-        sp = self.mission.phases.set_down  # type: ignore[attr-defined]
+        sp = self.mission.phases.set_down
         d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
         vload = _norm(s.load_vel_enu_m_s)
         h = s.load_pos_enu_m[2] - self._load_ground_z
@@ -784,7 +777,7 @@ class ModeMachine:
             self._to_land(s, "released: landing beside the load")
 
     def _guard_land(self, s: CargoState, t: float) -> None:
-        lp = self.mission.phases.land  # type: ignore[attr-defined]
+        lp = self.mission.phases.land
         h = s.uav_pos_enu_m[2] - self._uav_ground_z
         speed = _norm(s.uav_vel_enu_m_s)
         enter = h <= lp.touchdown_tol_m and speed <= lp.vel_tol_m_s
@@ -800,7 +793,7 @@ class ModeMachine:
         if self._past_move(t) < 0.0:
             return
         lifted = s.load_pos_enu_m[2] - self._load_ground_z
-        if lifted > self.mission.phases.pull.liftoff_m:  # type: ignore[attr-defined]
+        if lifted > self.mission.phases.pull.liftoff_m:
             # the load still hangs: set it down first, so the landing point is beside where it lies
             self._to_set_down(
                 s, f"hovered after abort: setting the load down (it is {lifted:.2f} m up)", abort=True

@@ -79,7 +79,8 @@ class TrajectoryError(ValueError):
 
 @runtime_checkable
 class Trajectory(Protocol):
-    duration_s: float
+    @property
+    def duration_s(self) -> float: ...  # read-only: implementations may compute it
 
     def sample(self, t_s: float) -> Reference: ...
 

@@ -37,12 +37,12 @@ import os
 import re
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from companion.flight.modes import Transition
 from companion.model.state import CargoState, Command, Reference
 
 log = logging.getLogger(__name__)
@@ -89,16 +89,6 @@ COLUMNS: list[str] = [
     *_vec_cols("cmd_torque_flu_nm"),
     "debug_json",
 ]
-
-
-@dataclass(frozen=True, slots=True)
-class TransitionRecord:
-    """A mode change: at `t_s` the run went from `from_mode` to `to_mode` because of `reason`."""
-
-    t_s: float
-    from_mode: str
-    to_mode: str
-    reason: str
 
 
 def _unit3(v: tuple[float, float, float]) -> tuple[tuple[float, float, float], float]:
@@ -227,40 +217,6 @@ def _clean_json(obj: Any) -> Any:
     return obj
 
 
-def _as_transition(tr: Any) -> TransitionRecord:
-    """Accept a TransitionRecord, any object with t_s/from_mode/to_mode/reason (or src/dst), a
-    mapping with those keys, or a (t_s, from, to, reason) tuple."""
-    if isinstance(tr, TransitionRecord):
-        return tr
-    if isinstance(tr, Mapping):
-        get = tr.get
-    elif isinstance(tr, tuple) and not hasattr(tr, "_fields"):
-        t, a, b, r = tr
-        return TransitionRecord(float(t), str(a), str(b), str(r))
-    else:
-
-        def get(k: str, default: Any = None) -> Any:
-            return getattr(tr, k, default)
-
-    t = get("t_s", get("t"))
-    a = get("from_mode", get("src", get("from")))
-    b = get("to_mode", get("dst", get("to")))
-    r = get("reason", "")
-    return TransitionRecord(float(t), _mode_name(a), _mode_name(b), str(r))
-
-
-def _mode_name(m: Any) -> str:
-    if m is None:
-        return ""
-    name = getattr(m, "value", None)
-    if isinstance(name, str):
-        return name
-    name = getattr(m, "name", None)
-    if isinstance(name, str):
-        return name
-    return str(m)
-
-
 def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
     out = np.empty(len(rows))
     for i, r in enumerate(rows):
@@ -327,7 +283,7 @@ def track_metrics(rows: Sequence[Mapping[str, Any]], mode: str = "track") -> dic
 
 def compute_summary(
     rows: Sequence[Mapping[str, Any]],
-    transitions: Iterable[Any],
+    transitions: Iterable[Transition],
     *,
     completed: bool,
     reason: str,
@@ -346,7 +302,7 @@ def compute_summary(
     track {...} (see `track_metrics`), sim_time_s, wall_time_s, real_time_factor, rows, plus
     `extra`.
     """
-    trs = [_as_transition(t) for t in transitions]
+    trs = list(transitions)
     if t_start_s is None:
         t_start_s = float(rows[0]["t_s"]) if rows else (trs[0].t_s if trs else 0.0)
     if t_end_s is None:
@@ -444,7 +400,7 @@ class RunLog:
         self.keep_rows = keep_rows
         self.meta = dict(meta or {})
         self.rows: list[dict[str, Any]] = []
-        self.transitions: list[TransitionRecord] = []
+        self.transitions: list[Transition] = []
         self.closed = False
         self._warned_keys: set[str] = set()
         self._t_wall0 = time.perf_counter()
@@ -503,8 +459,7 @@ class RunLog:
             self._fh.flush()
             self._last_flush = now
 
-    def transition(self, t_s: float, from_mode: Any, to_mode: Any, reason: str = "") -> None:
-        tr = TransitionRecord(float(t_s), _mode_name(from_mode), _mode_name(to_mode), str(reason))
+    def transition(self, tr: Transition) -> None:
         self.transitions.append(tr)
         log.info("t=%.2f s: %s -> %s (%s)", tr.t_s, tr.from_mode, tr.to_mode, tr.reason)
         if not self.closed:

@@ -798,14 +798,15 @@ def _check_url(ctx: _Ctx, node: yaml.Node | None, url: str) -> None:
 
 def _scenario(ctx: _Ctx, top: _Map, params: CargoParams) -> Scenario:
     l = params.cable_length_m
-    d = Scenario(uav_pos_enu_m=(0.5 * l, 0.0, 0.0))
+    d = Scenario(uav_pos_enu_m=(0.5 * l, 0.0, 0.0), load_pos_enu_m=(0.0, 0.0, 0.0))
     m = top.sub("scenario", ("uav_pos_enu_m", "load_pos_enu_m", "uav_yaw_deg"))
     if m is None:
         return d
     sc = Scenario(
         uav_pos_enu_m=m.vec3("uav_pos_enu_m", d.uav_pos_enu_m),
         load_pos_enu_m=m.vec3("load_pos_enu_m", d.load_pos_enu_m),
-        uav_yaw_deg=m.num("uav_yaw_deg", d.uav_yaw_deg, lo=-360.0, hi=360.0),
+        # the YAML says degrees; the one conversion to the scenario's radians
+        uav_yaw_rad=math.radians(m.num("uav_yaw_deg", 0.0, lo=-360.0, hi=360.0)),
     )
     if math.dist(sc.uav_pos_enu_m, sc.load_pos_enu_m) > l + 1e-9:
         at = m.raw("uav_pos_enu_m") or m.raw("load_pos_enu_m")

@@ -10,10 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from companion.control.factory import KINDS
 from companion.errors import CargoDqError
 from companion.model.state import CargoParams, Vec3
+from sitl_sim.plant.params import VehicleParams
+from sitl_sim.plant.scenario import Scenario  # the one start scenario (radians); YAML gives degrees
 
-CONTROLLER_TYPES = ("dq", "geometric")
+CONTROLLER_TYPES = KINDS  # the one list: companion.control.factory
 BACKENDS = ("pymavlink", "mavsdk")
 ACTIONS = ("hold", "land")
 ATTITUDE_PATHS = ("inner_loop", "torque")
@@ -248,13 +251,6 @@ class LinkConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class Scenario:
-    uav_pos_enu_m: Vec3
-    load_pos_enu_m: Vec3 = (0.0, 0.0, 0.0)
-    uav_yaw_deg: float = 0.0
-
-
-@dataclass(frozen=True, slots=True)
 class SimConfig:
     dt_s: float = 0.001
     # the one control rate of simulate and fly (the YAML key link.rate_hz is an alias of it)
@@ -287,7 +283,7 @@ class MonteCarloConfig:
 class Mission:
     name: str
     source: str  # the mission file ("<string>" for mission_from_text)
-    vehicle: Any  # sitl_sim.plant.params.VehicleParams (the plant's nominal parameters)
+    vehicle: VehicleParams  # the plant's nominal parameters
     params: CargoParams  # the controllers' nominal parameters, from the vehicle
     controller: ControllerConfig
     phases: Phases

@@ -1,15 +1,19 @@
-"""The offline closed loop: sitl_sim physics + mode machine + controller in one process.
+"""The offline closed loop: sitl_sim physics + the one mission step, in one process.
 
 `simulate(mission, controller, seed, attitude_path, ...)` flies a mission deterministically:
-the plant (`sitl_sim.plant.physics.Plant`) advances at its physics step; the mode machine
-(`companion.flight.modes.ModeMachine`) and the controller it picks run at the mission's control rate.
-The command reaches the plant the way it would in flight:
+the plant (`sitl_sim.plant.physics.Plant`) advances at its physics step; the mission step
+(`companion.flight.step.MissionStep`: mode machine → controller → MAVLink boundary), the very
+code `companion fly` runs, is taken at the mission's control rate (`sim.control_rate_hz`). Only
+where the state comes from (the plant, optionally with noise) and where the setpoint goes differ:
 
-- `attitude_path="inner_loop"` (default): attitude + collective thrust setpoint, newtons
-  normalised through the vehicle's thrust curve (`sitl_sim.plant.inner_loop.ThrustCurve`), into the
-  PX4-like inner loop (`InnerLoopSim`: attitude P → rate PID → mixer → motors) — the same
-  controller and mode code path as a real flight;
-- `attitude_path="torque"`: the paper's own torque-level law, `Plant.step_wrench(thrust, torque)`.
+- `attitude_path="inner_loop"` (default): the SET_ATTITUDE_TARGET fields the boundary made
+  (normalised thrust from `boundary.ThrustMapper`, the attitude with the rate feed-forward led
+  into it by `boundary.attitude_lead` with the stand-in's MC_*_P) go to a stand-in of PX4's
+  inner loop (`InnerLoopSim`: attitude P → rate PID → mixer → motors), converted back from
+  NED/FRD as the simulator's MAVLink handler does; as PX4, body rates beside a quaternion are
+  ignored;
+- `attitude_path="torque"`: the paper's own torque-level law, `Plant.step_wrench(thrust, torque)`
+  of the controller's Command (the boundary's setpoint is made and logged but not flown).
 
 Measurements: a `CargoState` built from the plant state, with optional white noise drawn from
 a Generator spawned from `seed`. Everything random comes from `numpy.random.SeedSequence(seed)`,
@@ -20,8 +24,8 @@ summary.json, and the PNG figures of `companion.logs.plots` unless `plots=False`
 in `finally`: an exception or Ctrl-C still leaves a closed CSV and a summary with
 `completed: false` and the reason. No printing (`logging` only).
 
-`run_loop(...)` is the loop itself, over small protocols (`ModeMachineLike`, `Actuator`,
-measure callable), so it can be exercised without the real plant.
+`run_loop(...)` is the loop itself, over small protocols (`Stepper`, `Actuator`, measure
+callable), so it can be exercised without the real plant.
 """
 
 from __future__ import annotations
@@ -29,16 +33,22 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from companion.algebra import frames
 from companion.algebra.quaternion import Quaternion
-from companion.logs.runlog import RunLog, TransitionRecord, compute_summary, make_row
-from companion.model.state import CargoState, Command
+from companion.errors import CargoDqError
+from companion.flight.modes import ModeStep, Transition
+from companion.flight.step import MissionStep, StepOutput, build_machine, thrust_mapper
+from companion.link.boundary import TYPEMASK_IGNORE_ATTITUDE
+from companion.logs.runlog import RunLog, compute_summary, make_row
+from companion.mission.schema import Mission, MissionError
+from companion.model.state import CargoState
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +60,7 @@ DIVERGED_DIST_M = 1000.0
 DIVERGED_SPEED_M_S = 200.0
 
 
-class SimulationError(Exception):
+class SimulationError(CargoDqError):
     """A simulation that cannot be set up (bad option, inconsistent mission); one line."""
 
 
@@ -75,7 +85,7 @@ class SimResult:
 
     summary: dict[str, Any]
     rows: list[dict[str, Any]] = field(repr=False)
-    transitions: list[TransitionRecord]
+    transitions: list[Transition]
     out_dir: Path | None = None
     figures: list[Path] = field(default_factory=list)
 
@@ -84,16 +94,16 @@ class SimResult:
         return bool(self.summary.get("completed"))
 
 
-class ModeMachineLike(Protocol):
-    transitions: Sequence[Any]
+class Stepper(Protocol):
+    """The mission step (`companion.flight.step.MissionStep`, or a stand-in in tests)."""
 
-    def step(self, state: CargoState) -> Any: ...
+    def step(self, state: CargoState) -> StepOutput: ...
 
 
 class Actuator(Protocol):
-    """Applies one command for one control period and advances the plant."""
+    """Applies one step's output for one control period and advances the plant."""
 
-    def apply(self, cmd: Command, duration_s: float) -> None: ...
+    def apply(self, out: StepOutput, duration_s: float) -> None: ...
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,15 +184,19 @@ def _diverged(s: CargoState) -> str | None:
 
 
 class InnerLoopActuator:
-    """Attitude + normalised thrust into the PX4-like inner loop (the flight path)."""
+    """The SET_ATTITUDE_TARGET fields into the stand-in of PX4's inner loop (the flight path),
+    read as sitl_sim's MAVLink handler reads them: NED/FRD → ENU/FLU, thrust as sent, no body
+    rates beside a quaternion (PX4 ignores them)."""
 
-    def __init__(self, inner: Any, newton_to_norm: Callable[[float], float]) -> None:
+    def __init__(self, inner: Any) -> None:
         self.inner = inner
-        self.newton_to_norm = newton_to_norm
 
-    def apply(self, cmd: Command, duration_s: float) -> None:
-        thrust_norm = min(1.0, max(0.0, float(self.newton_to_norm(cmd.thrust_n))))
-        self.inner.step_attitude(cmd.quat_wxyz, thrust_norm, duration_s, cmd.body_rate_ff_flu_rad_s)
+    def apply(self, out: StepOutput, duration_s: float) -> None:
+        sp = out.setpoint
+        if sp.type_mask & TYPEMASK_IGNORE_ATTITUDE:
+            raise SimulationError("the mission step sent a rates-only setpoint: not flown offline")
+        q_enu_flu = frames.quat_ned_frd_to_enu_flu(sp.quat_ned_frd_wxyz)
+        self.inner.step_attitude(q_enu_flu, sp.thrust_norm, duration_s)
 
 
 class TorqueActuator:
@@ -192,8 +206,9 @@ class TorqueActuator:
         self.plant = plant
         self.physics_dt_s = physics_dt_s
 
-    def apply(self, cmd: Command, duration_s: float) -> None:
+    def apply(self, out: StepOutput, duration_s: float) -> None:
         n = max(1, round(duration_s / self.physics_dt_s))
+        cmd = out.mode_step.command
         self.plant.step_wrench(cmd.thrust_n, cmd.torque_flu_nm, n)
 
 
@@ -206,20 +221,15 @@ class LoopOutcome:
     completed: bool
     reason: str
     rows: list[dict[str, Any]]
-    transitions: list[TransitionRecord]
+    transitions: list[Transition]
     t_end_s: float
 
 
-def _mode_str(m: Any) -> str:
-    v = getattr(m, "value", None)
-    if isinstance(v, str):
-        return v
-    v = getattr(m, "name", None)
-    return v if isinstance(v, str) else str(m)
+RowFn = Callable[[float, str, CargoState, ModeStep], dict[str, Any] | None]
 
 
 def run_loop(
-    machine: ModeMachineLike,
+    stepper: Stepper,
     actuator: Actuator,
     measure: Callable[[], CargoState],
     *,
@@ -230,10 +240,10 @@ def run_loop(
     row_extra: Callable[[], dict[str, Any]] | None = None,
     stop_after_mode: str | None = None,
     stop_on_abort: bool = False,
-    row_fn: Callable[[float, str, CargoState, Any], dict[str, Any] | None] | None = None,
+    row_fn: RowFn | None = None,
     stop_request: Callable[[], str | None] | None = None,
 ) -> LoopOutcome:
-    """Measure → mode machine → actuate, every `control_dt_s`, until the machine says done,
+    """Measure → mission step → actuate, every `control_dt_s`, until the machine says done,
     the state diverges or `max_time_s` of simulated time pass. With `stop_after_mode`, the run
     also ends (completed unless the machine has aborted) at the first step after that mode is
     left; with `stop_on_abort`, at the first step where the machine reports an abort (not
@@ -243,11 +253,8 @@ def run_loop(
     reason it returns ends the run there, not completed (how the CLI turns Ctrl-C / SIGTERM into
     a clean stop at a step boundary).
     Exceptions propagate; the caller closes the log."""
-    from companion.logs.runlog import _as_transition
-
     rows: list[dict[str, Any]] = runlog.rows if runlog is not None and runlog.keep_rows else []
-    transitions: list[TransitionRecord] = []
-    n_seen = 0
+    transitions: list[Transition] = []
     seen_stop_mode = False
     n_max = math.ceil(max_time_s / control_dt_s) + 1
     t_s = 0.0
@@ -261,16 +268,14 @@ def run_loop(
         div = _diverged(state)
         if div is not None:
             return LoopOutcome(False, f"{div} at t={t_s:.2f} s", rows, transitions, t_s)
-        step = machine.step(state)
-        trs = machine.transitions
-        while n_seen < len(trs):
-            tr = _as_transition(trs[n_seen])
-            n_seen += 1
+        out = stepper.step(state)
+        step = out.mode_step
+        for tr in out.transitions:
             transitions.append(tr)
             if runlog is not None:
-                runlog.transition(tr.t_s, tr.from_mode, tr.to_mode, tr.reason)
-        mode = _mode_str(step.mode)
-        if stop_on_abort and getattr(step, "aborted", False):
+                runlog.transition(tr)
+        mode = step.mode
+        if stop_on_abort and step.aborted:
             why = next((tr.reason for tr in reversed(transitions) if "abort" in tr.reason), "")
             why = why or str(step.reason)
             return LoopOutcome(False, f"aborted: {why}", rows, transitions, t_s)
@@ -278,7 +283,7 @@ def run_loop(
             if mode == stop_after_mode:
                 seen_stop_mode = True
             elif seen_stop_mode:
-                aborted = bool(getattr(step, "aborted", False))
+                aborted = step.aborted
                 reason = f"left {stop_after_mode} for {mode}" + (f" ({step.reason})" if aborted else "")
                 return LoopOutcome(not aborted, reason, rows, transitions, t_s)
         if row_fn is not None:
@@ -292,13 +297,10 @@ def run_loop(
             runlog.write_row(row)
         else:
             rows.append(row)
-        if getattr(step, "done", False):
-            aborted = bool(getattr(step, "aborted", False))
-            reason = str(getattr(step, "reason", "") or ("aborted" if aborted else "completed"))
-            return LoopOutcome(not aborted, reason, rows, transitions, t_s)
-        if step.command is None:
-            raise SimulationError(f"mode machine gave no command at t={t_s:.3f} s in mode {step.mode}")
-        actuator.apply(step.command, control_dt_s)
+        if step.done:
+            reason = step.reason or ("aborted" if step.aborted else "completed")
+            return LoopOutcome(not step.aborted, reason, rows, transitions, t_s)
+        actuator.apply(out, control_dt_s)
     return LoopOutcome(False, f"timeout: not done after {max_time_s:g} s", rows, transitions, t_s)
 
 
@@ -310,7 +312,7 @@ def run_loop(
 class ClosedLoop:
     """The real pieces of one offline run, built from a mission."""
 
-    machine: ModeMachineLike
+    stepper: MissionStep
     plant: Any
     actuator: Actuator
     control_dt_s: float
@@ -322,7 +324,7 @@ class ClosedLoop:
     plant_params_dict: dict[str, Any]
 
 
-def mission_vehicle(mission: Any) -> Any:
+def mission_vehicle(mission: Mission) -> Any:
     """The plant's nominal `VehicleParams` of a mission."""
     return mission.vehicle
 
@@ -337,7 +339,7 @@ def _vehicle_dict(vp: Any) -> dict[str, Any]:
 
 
 def build_closed_loop(
-    mission: Any,
+    mission: Mission,
     *,
     controller: str | None,
     plant_params: Any | None,
@@ -346,24 +348,18 @@ def build_closed_loop(
     attitude_path: str,
     physics_dt_s: float | None = None,
 ) -> ClosedLoop:
-    """Plant, inner loop, controllers and mode machine for `mission` (see `simulate`).
+    """Plant, the stand-in inner loop and the mission step for `mission` (see `simulate`).
 
-    The controllers and the mode machine get the mission's nominal `CargoParams`; the plant gets
-    `plant_params` (default: the mission's vehicle)."""
-    from companion.control.factory import GainsError, make_controller_set
-    from companion.flight.modes import ModeMachine
+    The mission step gets the mission's nominal `CargoParams` and thrust curve (as in flight);
+    the plant gets `plant_params` (default: the mission's vehicle)."""
+    from sitl_sim.plant.inner_loop import InnerLoopSim
     from sitl_sim.plant.physics import Plant
 
     kind = controller or mission.controller.type
-    if kind not in ("dq", "geometric"):
-        raise SimulationError(f"controller: expected dq or geometric, got {kind!r}")
-    nominal = mission.params
-    gains = mission.controller.gains_for(kind) or None
     try:
-        ctrls = make_controller_set(kind, nominal, gains)
-    except GainsError as exc:
-        raise SimulationError(f"{mission.source}: controller gains: {exc}") from None
-    machine = ModeMachine(mission, ctrls, nominal)
+        machine = build_machine(mission, kind)
+    except MissionError as exc:
+        raise SimulationError(exc.message, file=exc.file, field=exc.field) from None
     vp = plant_params if plant_params is not None else mission_vehicle(mission)
     dt = float(physics_dt_s if physics_dt_s is not None else mission.sim.dt_s)
     control_dt = 1.0 / float(mission.sim.control_rate_hz)
@@ -372,21 +368,21 @@ def build_closed_loop(
         raise SimulationError(f"physics step {dt:g} s does not divide the control period {control_dt:g} s")
     plant = Plant(vp, dt, rng, disturbance)
     sc = mission.scenario
-    h = 0.5 * math.radians(sc.uav_yaw_deg)
     plant.set_state(uav_pos_enu_m=sc.uav_pos_enu_m, load_pos_enu_m=sc.load_pos_enu_m,
-                    uav_quat_wxyz=(math.cos(h), 0.0, 0.0, math.sin(h)))
+                    uav_quat_wxyz=sc.uav_quat_wxyz)
     actuator: Actuator
+    # what fly reads from the autopilot by PARAM (MC_*_P), here from the stand-in it flies
+    lead_gains: tuple[float, float, float] | None = None
     if attitude_path == "torque":
         actuator = TorqueActuator(plant, dt)
     else:
-        from sitl_sim.plant.inner_loop import InnerLoopSim, ThrustCurve
-
         inner = InnerLoopSim(plant)
-        # the companion's newton→normalised map comes from the NOMINAL vehicle, as in flight
-        curve = ThrustCurve(mission_vehicle(mission))
-        actuator = InnerLoopActuator(inner, curve.newton_to_norm)
+        g = inner.gains
+        lead_gains = (float(g.MC_ROLL_P), float(g.MC_PITCH_P), float(g.MC_YAW_P))
+        actuator = InnerLoopActuator(inner)
+    stepper = MissionStep(machine, thrust_mapper(mission), rate_ff="lead", lead_gains=lead_gains)
     return ClosedLoop(
-        machine=machine,
+        stepper=stepper,
         plant=plant,
         actuator=actuator,
         control_dt_s=control_dt,
@@ -394,7 +390,7 @@ def build_closed_loop(
         max_time_s=float(mission.sim.duration_max_s),
         controller_name=kind,
         mission_name=mission.name,
-        g_m_s2=float(nominal.g_m_s2),
+        g_m_s2=float(mission.params.g_m_s2),
         plant_params_dict=_vehicle_dict(vp),
     )
 
@@ -406,7 +402,7 @@ def _rngs(seed: int) -> dict[str, np.random.Generator]:
 
 
 def simulate(
-    mission: Any,
+    mission: Mission,
     controller: str | None = None,
     seed: int | None = None,
     attitude_path: str | None = None,
@@ -420,7 +416,7 @@ def simulate(
     physics_dt_s: float | None = None,
     stop_after_mode: str | None = None,
     stop_on_abort: bool = False,
-    row_fn: Callable[[float, str, CargoState, Any], dict[str, Any] | None] | None = None,
+    row_fn: RowFn | None = None,
     stop_request: Callable[[], str | None] | None = None,
 ) -> SimResult:
     """Fly `mission` offline; see the module docstring. `controller` overrides the mission's
@@ -433,14 +429,14 @@ def simulate(
     stops after Track); `stop_on_abort` ends it at the first abort (Monte Carlo: a failed run
     need not fly its hover-and-land); `row_fn` replaces the standard row and `stop_request`
     can end the run cleanly (see `run_loop`)."""
-    if attitude_path is None:
-        attitude_path = getattr(getattr(mission, "sim", None), "attitude_path", "inner_loop")
-    if seed is None:  # the mission's sim.seed (0 when it has none)
-        seed = int(getattr(getattr(mission, "sim", None), "seed", 0))
-    if attitude_path not in ATTITUDE_PATHS:
+    if attitude_path is not None and attitude_path not in ATTITUDE_PATHS:
         raise SimulationError(
-            f"attitude_path: expected one of {', '.join(ATTITUDE_PATHS)}, got {attitude_path!r}"
+            f"expected one of {', '.join(ATTITUDE_PATHS)}, got {attitude_path!r}", field="attitude_path"
         )
+    if attitude_path is None:
+        attitude_path = mission.sim.attitude_path
+    if seed is None:
+        seed = int(mission.sim.seed)
     wall0 = time.perf_counter()
     rngs = _rngs(seed)
     built = build_closed_loop(mission, controller=controller, plant_params=plant_params,
@@ -470,7 +466,7 @@ def simulate(
     figures: list[Path] = []
     completed, reason = False, "not started"
     try:
-        outcome = run_loop(built.machine, built.actuator, measure, control_dt_s=built.control_dt_s,
+        outcome = run_loop(built.stepper, built.actuator, measure, control_dt_s=built.control_dt_s,
                            max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2,
                            stop_after_mode=stop_after_mode, stop_on_abort=stop_on_abort,
                            row_fn=row_fn, stop_request=stop_request)

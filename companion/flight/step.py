@@ -1,0 +1,99 @@
+"""The one mission step, shared by `companion fly` and `companion simulate` (and Monte Carlo).
+
+    measured CargoState → mode machine (guards, the flight envelope, the mode's reference)
+                        → the mode's controller (Command: attitude, newtons, rate feed-forward)
+                        → the MAVLink boundary (companion.link.boundary: thrust mapping,
+                          attitude lead, ENU/FLU → NED/FRD)
+                        → the SET_ATTITUDE_TARGET fields, exactly as they go on the wire.
+
+`fly` (companion.app.offboard) gets the state from the vehicle's telemetry and sends the setpoint
+over MAVLink; `simulate` (companion.offline.simulate) gets it from the plant and hands the same
+setpoint to a stand-in of PX4's inner loop. Nothing else differs between the two.
+
+`build_machine(mission)` is the one place that builds the mode machine and its controllers from a
+`Mission`; `thrust_mapper(mission)` the one place that picks the thrust curve's hover point
+before the autopilot has been asked (`link.mpc_thr_hover`, else the nominal vehicle's).
+
+Pure core: no I/O, no asyncio, no printing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from companion.control.factory import GainsError, make_controller_set
+from companion.flight.modes import ModeMachine, ModeStep, Transition
+from companion.link.boundary import AttitudeTargetNedFrd, ThrustMapper, attitude_target_from_command
+from companion.mission.schema import Mission, MissionError
+from companion.model.state import CargoState, Vec3
+
+# how the controller's body-rate feed-forward reaches the autopilot: "lead" folds it into the
+# attitude with the autopilot's attitude P gains (boundary.attitude_lead; without known gains it
+# is not sent); "rates" sends it beside the quaternion (type_mask 0: only for autopilots that
+# honour it, PX4 does not); "none" drops it
+RateFeedForward = Literal["lead", "rates", "none"]
+RATE_FF_CHOICES: tuple[RateFeedForward, ...] = ("lead", "rates", "none")
+
+
+def build_machine(mission: Mission, kind: str | None = None) -> ModeMachine:
+    """The mode machine and its controllers (`kind`, default the mission's controller.type),
+    both with the mission's nominal `CargoParams`. Bad gains raise MissionError."""
+    kind = kind or mission.controller.type
+    try:
+        controllers = make_controller_set(kind, mission.params, mission.controller.gains_for(kind) or None)
+    except (GainsError, ValueError) as exc:
+        raise MissionError(mission.source, None, "controller", str(exc)) from None
+    return ModeMachine(mission, controllers, mission.params)
+
+
+def thrust_mapper(mission: Mission, thr_hover: float | None = None) -> ThrustMapper:
+    """Newtons → normalised thrust anchored at `thr_hover`, else the mission's
+    `link.mpc_thr_hover`, else the nominal vehicle's hover thrust (fly re-anchors it at the
+    autopilot's MPC_THR_HOVER once read)."""
+    if thr_hover is None:
+        thr_hover = mission.link.mpc_thr_hover
+    if thr_hover is None:
+        thr_hover = float(mission.vehicle.hover_thrust_norm)
+    return ThrustMapper(mission.params.m_v_kg, float(thr_hover), mission.params.g_m_s2)
+
+
+@dataclass(frozen=True, slots=True)
+class StepOutput:
+    mode_step: ModeStep  # mode, reference, Command (ENU/FLU, newtons), done/aborted
+    setpoint: AttitudeTargetNedFrd  # what goes on the wire (NED/FRD, normalised thrust)
+    transitions: tuple[Transition, ...]  # the mode changes this step made
+
+
+class MissionStep:
+    """One control step of a mission; see the module docstring. `mapper` and `lead_gains` may
+    be replaced before the first step (fly reads MPC_THR_HOVER and MC_*_P from the autopilot)."""
+
+    def __init__(
+        self,
+        machine: ModeMachine,
+        mapper: ThrustMapper,
+        *,
+        rate_ff: RateFeedForward = "lead",
+        lead_gains: Vec3 | None = None,
+    ) -> None:
+        if rate_ff not in RATE_FF_CHOICES:
+            raise ValueError(f"rate_ff must be one of {RATE_FF_CHOICES}, got {rate_ff!r}")
+        self.machine = machine
+        self.mapper = mapper
+        self.rate_ff: RateFeedForward = rate_ff
+        self.lead_gains = lead_gains
+        self._n_transitions = 0
+
+    def step(self, state: CargoState) -> StepOutput:
+        ms = self.machine.step(state)
+        sp = attitude_target_from_command(
+            ms.command,
+            self.mapper,
+            send_body_rates=self.rate_ff == "rates",
+            lead_gains=self.lead_gains if self.rate_ff == "lead" else None,
+        )
+        trs = self.machine.transitions
+        new = tuple(trs[self._n_transitions:])
+        self._n_transitions = len(trs)
+        return StepOutput(ms, sp, new)
