@@ -89,6 +89,13 @@ def test_bundled_simulator_udp_pymavlink(tmp_path, run_async, simulate_sim1):
     check_completed(res, tmp_path, simulate_sim1)
     assert res.stats["lockstep"] is True
     assert res.summary["backend"] == "pymavlink"
+    # one mission step (companion.flight.step) in both: in lockstep on the same plant, fly and
+    # simulate differ only by the wire's float32 rounding and the simulator's telemetry
+    fly_tr, sim_tr = res.summary["track"], simulate_sim1["track"]
+    assert abs(fly_tr["load_pos_err_max_m"] - sim_tr["load_pos_err_max_m"]) < 1e-6, (fly_tr, sim_tr)
+    assert abs(fly_tr["load_pos_err_rms_m"] - sim_tr["load_pos_err_rms_m"]) < 1e-5, (fly_tr, sim_tr)
+    starts = [(p["mode"], round(p["start_s"], 2)) for p in res.summary["phases"]]
+    assert starts == [(p["mode"], round(p["start_s"], 2)) for p in simulate_sim1["phases"]]
 
 
 def test_serial_pty_pymavlink(tmp_path, run_async, pty_pair, simulate_sim1):
