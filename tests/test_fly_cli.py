@@ -121,8 +121,8 @@ def test_precedence_defaults_file_cli(tmp_path):
     )
     # the mission handed on carries the overrides
     m = s["mission"]
-    assert (m.link.connect, m.sim.control_rate_hz, m.link.backend, m.sim.seed) == ("udpin://127.0.0.1:14550", 200.0,
-                                                                            "mavsdk", 5)
+    assert (m.link.connect, m.sim.control_rate_hz, m.link.backend, m.sim.seed) == (
+        "udpin://127.0.0.1:14550", 200.0, "mavsdk", 5)
 
 
 def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_path):

@@ -21,7 +21,10 @@ from typing import Any
 import yaml
 from yaml.constructor import SafeConstructor
 
+from companion.control import gains as gains_mod
+from companion.control.factory import GainsError, make_controller_set
 from companion.flight.trajectories import TRAJECTORY_TYPES, TrajectoryError, make_trajectory
+from companion.link.url import UrlError, parse_url
 from companion.mission.schema import (
     ACTIONS,
     ATTITUDE_PATHS,
@@ -45,7 +48,6 @@ from companion.mission.schema import (
     Phases,
     PullPhase,
     RaisePhase,
-    Scenario,
     SetDownPhase,
     SetupPhase,
     SimConfig,
@@ -53,6 +55,7 @@ from companion.mission.schema import (
     TrackPhase,
 )
 from companion.model.state import CargoParams, Vec3
+from sitl_sim.plant.scenario import Scenario
 
 __all__ = [
     "ControllerConfig",
@@ -352,49 +355,15 @@ def cargo_params_from_vehicle(v: Any) -> CargoParams:
     )
 
 
-def _gains_module() -> Any:
-    try:
-        from companion.control import gains
-    except ImportError:  # pragma: no cover - during parallel development
-        return None
-    return gains
-
-
 def _validate_gains(
     ctx: _Ctx, kind: str, gains: dict[str, Any], node: yaml.Node, field: str, params: CargoParams
 ) -> None:
-    """Check a complete gains mapping with the controller factory (or the gains parser)."""
+    """Check a complete gains mapping with the controller factory; errors name the gain's line."""
     try:
-        from companion.control.factory import make_controller_set
-    except ImportError:
-        make_controller_set = None
-    gm = _gains_module()
-    err_types: tuple[type[BaseException], ...] = (gm.GainsError,) if gm is not None else ()
-    try:
-        if make_controller_set is not None:
-            make_controller_set(kind, params, gains)
-        elif gm is not None:
-            (gm.parse_dq_gains if kind == "dq" else gm.parse_geometric_gains)(gains)
-        else:
-            _check_plain_gains(ctx, gains, node, field)
-    except err_types as exc:
-        gfield = str(getattr(exc, "field", ""))
-        at = _node_at(node, _split_field(gfield)) if gfield else node
-        raise ctx.error(
-            at, _join(field, gfield) if gfield else field, getattr(exc, "message", str(exc))
-        ) from None
-
-
-def _check_plain_gains(ctx: _Ctx, gains: dict[str, Any], node: yaml.Node, field: str) -> None:
-    for k, v in gains.items():
-        at = _node_at(node, [k])
-        ok = (isinstance(v, int | float) and not isinstance(v, bool)) or (
-            isinstance(v, list)
-            and len(v) == 3
-            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-        )
-        if not ok:
-            raise ctx.error(at, _join(field, k), "expected a number or a list of 3 numbers")
+        make_controller_set(kind, params, gains)
+    except GainsError as exc:
+        at = _node_at(node, _split_field(exc.field)) if exc.field else node
+        raise ctx.error(at, _join(field, exc.field) if exc.field else field, exc.message) from None
 
 
 def _controller(ctx: _Ctx, top: _Map, params: CargoParams) -> ControllerConfig:
@@ -416,23 +385,22 @@ def _controller(ctx: _Ctx, top: _Map, params: CargoParams) -> ControllerConfig:
             if not isinstance(n, yaml.MappingNode):
                 raise ctx.error(n, f"controller.{key}", f"expected a mapping of gains, got {_kind(ctx, n)}")
             given[k] = (ctx.value(n, f"controller.{key}"), n, f"controller.{key}")
-    gm = _gains_module()
     resolved: dict[str, dict[str, Any]] = {}
     for k in CONTROLLER_TYPES:
-        if gm is not None:
-            if k == "dq":
-                base = gm.dq_gains_to_mapping(gm.default_gains("dq", params))
-            else:
-                dq_map = resolved["dq"]
-                base = gm.geometric_gains_to_mapping(
-                    gm.match_geometric_gains(gm.parse_dq_gains(dq_map), params)
-                )
+        base: dict[str, Any]
+        if k == "dq":
+            dq_default = gains_mod.default_gains("dq", params)
+            assert isinstance(dq_default, gains_mod.DQGains)
+            base = gains_mod.dq_gains_to_mapping(dq_default)
         else:
-            base = {}
+            # geometric gains not in the file: matched to the DQ gains (the fair-comparison rule)
+            base = gains_mod.geometric_gains_to_mapping(
+                gains_mod.match_geometric_gains(gains_mod.parse_dq_gains(resolved["dq"]), params)
+            )
         if k in given:
             data, node, field = given[k]
             # unknown names are reported before merging (a typo must not silently keep a default)
-            merged = {**base, **data} if gm is not None and set(data) <= set(base) else data
+            merged = {**base, **data} if set(data) <= set(base) else data
             _validate_gains(ctx, k, merged, node, field, params)
             resolved[k] = merged
         else:
@@ -782,18 +750,12 @@ def _link(ctx: _Ctx, top: _Map) -> LinkConfig:
     )
 
 
-_URL_RE = re.compile(r"^(udpin|udpout|tcpin|tcpout|serial)://\S+$")
-
-
 def _check_url(ctx: _Ctx, node: yaml.Node | None, url: str) -> None:
-    """The scheme check is shallow on purpose: companion.link.url is the full grammar."""
-    if not _URL_RE.match(url):
-        raise ctx.error(
-            node,
-            "link.connect",
-            f"{url!r} is not a link URL (udpin://HOST:PORT, "
-            "udpout://HOST:PORT, tcpin://HOST:PORT, serial:///dev/DEVICE:BAUD)",
-        )
+    """The link URL grammar is companion.link.url's (the one parser fly uses)."""
+    try:
+        parse_url(url)
+    except UrlError as exc:
+        raise ctx.error(node, "link.connect", exc.what + f" (got {url!r})") from None
 
 
 def _scenario(ctx: _Ctx, top: _Map, params: CargoParams) -> Scenario:
@@ -979,8 +941,9 @@ def apply_overrides(
 ) -> Mission:
     """The command line's layer of the precedence defaults → file → CLI: every argument that is
     not None replaces the mission's value (`controller` → controller.type, `connect`, `backend`,
-    `real_hardware` → link.*, `rate_hz` → sim.control_rate_hz, `attitude_path`, `seed` → sim.*). Bad values raise
-    MissionError with file "<command line>" and the option as the field, so str() is one line
+    `real_hardware` → link.*, `rate_hz` → sim.control_rate_hz, `attitude_path`, `seed` →
+    sim.*). Bad values raise MissionError with file "<command line>" and the option as the
+    field, so str() is one line
     `<command line>: --flag: what is wrong`."""
     cli = "<command line>"
     link, sim, ctl = mission.link, mission.sim, mission.controller
@@ -991,14 +954,10 @@ def apply_overrides(
             )
         ctl = dataclasses.replace(ctl, type=controller)
     if connect is not None:
-        if not _URL_RE.match(connect):
-            raise MissionError(
-                cli,
-                None,
-                "--connect",
-                f"{connect!r} is not a link URL (udpin://HOST:PORT, "
-                "udpout://HOST:PORT, tcpin://HOST:PORT, serial:///dev/DEVICE:BAUD)",
-            )
+        try:
+            parse_url(connect)
+        except UrlError as exc:
+            raise MissionError(cli, None, "--connect", exc.what + f" (got {connect!r})") from None
         link = dataclasses.replace(link, connect=connect)
     if backend is not None:
         if backend not in BACKENDS:
