@@ -12,6 +12,7 @@ import importlib
 import sys
 
 from companion import __version__
+from companion.errors import CargoDqError
 
 SUBCOMMANDS: dict[str, str] = {
     "demo": "run the dual-quaternion algebra demo",
@@ -53,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if args.command is None else 2
     try:
         return int(module.run(args) or 0)
+    except CargoDqError as exc:  # bad input or a refused run: one line, never a traceback
+        print(f"companion {args.command}: {exc}", file=sys.stderr)
+        return int(getattr(exc, "exit_code", 2))
     except KeyboardInterrupt:
         print("companion: interrupted", file=sys.stderr)
         return 130

@@ -289,3 +289,17 @@ def test_one_control_rate_link_rate_hz_is_an_alias() -> None:
     with pytest.raises(MissionError) as ei:
         mission_from_text("sim:\n  control_rate_hz: 100\nlink:\n  rate_hz: 125\n")
     assert ei.value.line == 4 and ei.value.field == "link.rate_hz" and "disagrees" in str(ei.value)
+
+
+def test_link_url_is_checked_by_the_link_parser() -> None:
+    """mission link.connect and --connect use companion.link.url's grammar: what fly would refuse
+    (tcpout, a missing port) is refused when the mission is read."""
+    from companion.mission.load import apply_overrides
+
+    with pytest.raises(MissionError) as ei:
+        mission_from_text("link:\n  connect: tcpout://127.0.0.1:5760\n")
+    assert ei.value.field == "link.connect" and ei.value.line == 2 and "tcpout" in str(ei.value)
+    with pytest.raises(MissionError, match="--connect"):
+        apply_overrides(mission_from_text("name: m\n"), connect="udpout://127.0.0.1")
+    ok = mission_from_text("link:\n  connect: udpout://127.0.0.1:14540\n")
+    assert ok.link.connect == "udpout://127.0.0.1:14540"

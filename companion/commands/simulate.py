@@ -64,7 +64,8 @@ def print_summary(summary: dict[str, Any], out_dir: Path | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.offline.simulate import SimulationError, simulate
+    from companion.errors import CargoDqError
+    from companion.offline.simulate import simulate
 
     mission = load_mission_with_overrides("simulate", args.mission, controller=args.controller,
                                           attitude_path=args.attitude_path, seed=args.seed)
@@ -88,9 +89,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = simulate(mission, controller, seed=mission.sim.seed, attitude_path=mission.sim.attitude_path,
                           out_dir=out_dir, plots=not args.no_plots, stop_request=lambda: stop["reason"])
-    except SimulationError as exc:
-        print(f"companion simulate: {exc}", file=sys.stderr)
-        return 2
+    except CargoDqError:
+        raise  # bad input: companion.cli prints its one line
     except KeyboardInterrupt:
         print(f"companion simulate: interrupted; partial log in {out_dir}", file=sys.stderr)
         return 130

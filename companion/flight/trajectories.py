@@ -45,6 +45,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from companion.errors import CargoDqError
 from companion.model.state import ZERO3, Reference, Vec3
 
 __all__ = [
@@ -68,13 +69,11 @@ MIN_JERK_PEAK = 15.0 / 8.0  # 1.875: max of 30τ²(1−τ)² at τ = 1/2
 MIN_SNAP_PEAK = 35.0 / 16.0  # 2.1875: max of 140τ³(1−τ)³ at τ = 1/2
 
 
-class TrajectoryError(ValueError):
-    """Bad trajectory parameters; `field` names the parameter."""
+class TrajectoryError(CargoDqError, ValueError):
+    """Bad trajectory parameters; `field` names the parameter (str: `field: message`)."""
 
     def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.message = message
+        super().__init__(message, field=field)
 
 
 @runtime_checkable

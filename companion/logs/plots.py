@@ -19,17 +19,18 @@ from typing import Any
 
 import numpy as np
 
+from companion.errors import CargoDqError
 from companion.logs.runlog import CSV_NAME, read_csv
 
 _XYZ = ("x", "y", "z")
 _COLORS = ("tab:red", "tab:green", "tab:blue", "tab:purple")
 
 
-class PlotError(Exception):
+class PlotError(CargoDqError):
     """A run directory that cannot be plotted; `str()` is one line."""
 
 
-def _plt():  # type: ignore[no-untyped-def]
+def _plt() -> Any:  # matplotlib.pyplot, imported only when drawing
     import matplotlib
 
     matplotlib.use("Agg")
@@ -86,7 +87,8 @@ def _quat_to_euler_deg(q: np.ndarray) -> np.ndarray:
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.degrees(np.stack([roll, pitch, yaw], axis=1))
+    deg: np.ndarray = np.degrees(np.stack([roll, pitch, yaw], axis=1))
+    return deg
 
 
 def _finish_run_figure(plt: Any, fig: Any, axs: Any, changes: list[tuple[float, str]], t: np.ndarray,

@@ -351,7 +351,8 @@ def compute_summary(
     }
     if extra:
         summary.update(extra)
-    return _clean_json(summary)
+    clean: dict[str, Any] = _clean_json(summary)
+    return clean
 
 
 def write_summary(path: Path, summary: Mapping[str, Any]) -> None:

@@ -664,7 +664,7 @@ def _track(ctx: _Ctx, phases: _Map, params: CargoParams) -> TrackPhase:
             try:
                 make_trajectory(kind, tparams, (0.0, 0.0, 1.0))
             except TrajectoryError as exc:
-                parts = _split_field(exc.field)
+                parts = _split_field(exc.field or "")
                 at = _node_at(pn, parts)
                 raise ctx.error(at, f"phases.track.trajectory.params.{exc.field}", exc.message) from None
     return TrackPhase(

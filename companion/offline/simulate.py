@@ -122,7 +122,8 @@ def cargo_state_from_plant(ps: Any, t_s: float | None = None) -> CargoState:
     """Exact `CargoState` from a plant state (fields uav_pos_enu_m, uav_vel_enu_m_s,
     uav_quat_wxyz, uav_omega_flu_rad_s, load_pos_enu_m, load_vel_enu_m_s, t_s)."""
     if t_s is None and hasattr(ps, "as_cargo_state"):
-        return ps.as_cargo_state()
+        exact: CargoState = ps.as_cargo_state()
+        return exact
     return CargoState(
         t_s=float(ps.t_s if t_s is None else t_s),
         uav_pos_enu_m=_vec3(ps.uav_pos_enu_m),
@@ -483,7 +484,9 @@ def simulate(
         wall = time.perf_counter() - wall0
         t_end = outcome.t_end_s if outcome is not None else None
         summary = compute_summary(rows, trs, completed=completed, reason=reason, wall_time_s=wall,
-                                  t_start_s=0.0 if rows else None, t_end_s=t_end, extra=extra, **meta)
+                                  t_start_s=0.0 if rows else None, t_end_s=t_end, extra=extra,
+                                  controller=built.controller_name, mission_name=built.mission_name,
+                                  seed=seed)
         if runlog is not None:
             runlog.close(summary)
             if plots and rows:
