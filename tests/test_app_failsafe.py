@@ -48,21 +48,21 @@ def test_limits():
     lim = Limits(tilt_max_deg=30, swing_max_deg=20, speed_max_m_s=2.0,
                  geofence=Geofence(min_enu_m=(-1, -1, -0.5), max_enu_m=(1, 1, 2)))
     q40 = Quaternion.from_axis_angle((1.0, 0.0, 0.0), math.radians(40)).as_tuple()
-    assert limit_exceeded(state(), "Track", lim) is None
-    assert "tilt" in (limit_exceeded(state(q=q40), "Track", lim) or "")
-    assert "UAV speed" in (limit_exceeded(state(v=(0.0, 2.5, 0.0)), "Track", lim) or "")
-    assert "load speed" in (limit_exceeded(state(vl=(2.1, 0.0, 0.0)), "Track", lim) or "")
-    assert "UAV at" in (limit_exceeded(state(uav=(1.2, 0.0, 1.0), load=(0.9, 0.0, 0.7)), "Track", lim) or "")
-    assert "load at" in (limit_exceeded(state(load=(0.0, 0.0, -0.6)), "Track", lim) or "")
+    assert limit_exceeded(state(), lim, load_hangs=True) is None
+    assert "tilt" in (limit_exceeded(state(q=q40), lim, load_hangs=True) or "")
+    assert "UAV speed" in (limit_exceeded(state(v=(0.0, 2.5, 0.0)), lim, load_hangs=True) or "")
+    assert "load speed" in (limit_exceeded(state(vl=(2.1, 0.0, 0.0)), lim, load_hangs=True) or "")
+    assert "UAV at" in (limit_exceeded(state(uav=(1.2, 0.0, 1.0), load=(0.9, 0.0, 0.7)), lim, load_hangs=True) or "")
+    assert "load at" in (limit_exceeded(state(load=(0.0, 0.0, -0.6)), lim, load_hangs=True) or "")
     # swing only while the load hangs: a sideways cable at the start of Setup is normal
     side = state(uav=(0.3, 0.0, 0.7), load=(0.0, 0.0, 0.7))
-    assert limit_exceeded(side, "Setup", lim) is None
-    assert limit_exceeded(side, "Pull", lim) is None
-    assert "swing 90.0" in (limit_exceeded(side, "Track", lim) or "")
+    assert limit_exceeded(side, lim, load_hangs=False) is None
+    assert "swing" not in (limit_exceeded(side, lim, load_hangs=False) or "")  # Pull: slanting is normal
+    assert "swing 90.0" in (limit_exceeded(side, lim, load_hangs=True) or "")
     tilted25 = state(uav=(0.3 * math.sin(math.radians(25)), 0.0, 0.7 + 0.3 * math.cos(math.radians(25))))
-    assert "swing" in (limit_exceeded(tilted25, "Raise", lim) or "")
+    assert "swing" in (limit_exceeded(tilted25, lim, load_hangs=True) or "")
     tilted15 = state(uav=(0.3 * math.sin(math.radians(15)), 0.0, 0.7 + 0.3 * math.cos(math.radians(15))))
-    assert limit_exceeded(tilted15, "Hold", lim) is None
+    assert limit_exceeded(tilted15, lim, load_hangs=True) is None
 
 
 def test_bad_action_rejected():

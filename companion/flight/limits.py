@@ -1,9 +1,10 @@
 """The flight envelope, checked once per control step for `fly` and `simulate` alike.
 
-`limit_exceeded(state, mode, limits)` names the first limit the measured state breaks, or None:
-tilt of the UAV, speed of the UAV or the load, either of them outside the geofence, and the
-cable's swing from vertical in the phases that hang the load from it (`SWING_MODES`; the cable
-starts slack and sideways). The mode machine acts on it with its one recovery policy (Hover →
+`limit_exceeded(state, limits, load_hangs=...)` names the first limit the measured state
+breaks, or None: tilt of the UAV, speed of the UAV or the load, either of them outside the
+geofence, and — only while the load hangs from the cable (`load_hangs`; the cable starts slack
+and sideways, and in Pull it still slants to the load on the ground) — the cable's swing from
+vertical. The mode machine acts on it with its one recovery policy (Hover →
 SetDown if the load hangs → Release → Land; companion.flight.modes); the app's own failsafes
 (companion.app.failsafe) cover only what the mode machine cannot see (stale telemetry, a lost
 mode, an interrupt).
@@ -21,10 +22,6 @@ from companion.model.vec3 import norm3, sub3
 
 if TYPE_CHECKING:
     from companion.mission.schema import Limits
-
-# the load hangs from a taut cable in these (Pull still has it on the ground, slanting)
-SWING_MODES = frozenset({"Raise", "Track", "Hold", "Lower"})
-
 
 def tilt_deg(quat_wxyz: QuatWXYZ) -> float:
     """Angle between body z (FLU) and inertial up (ENU) for a unit quaternion body → inertial."""
@@ -44,8 +41,8 @@ def _fmt(p: Vec3) -> str:
     return f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f})"
 
 
-def limit_exceeded(state: CargoState, mode: str, limits: Limits) -> str | None:
-    """The first limit `state` breaks in `mode` (one line saying by how much), or None."""
+def limit_exceeded(state: CargoState, limits: Limits, *, load_hangs: bool) -> str | None:
+    """The first limit `state` breaks (one line saying by how much), or None."""
     tilt = tilt_deg(state.uav_quat_wxyz)
     if tilt > limits.tilt_max_deg:
         return f"tilt {tilt:.1f}° > limit {limits.tilt_max_deg:g}°"
@@ -57,8 +54,8 @@ def limit_exceeded(state: CargoState, mode: str, limits: Limits) -> str | None:
     for who, p in (("UAV", state.uav_pos_enu_m), ("load", state.load_pos_enu_m)):
         if not fence.contains(p):
             return f"{who} at {_fmt(p)} m ENU left the geofence {fence.min_enu_m}..{fence.max_enu_m}"
-    if mode in SWING_MODES:
+    if load_hangs:
         swing = swing_deg(state.uav_pos_enu_m, state.load_pos_enu_m)
         if swing > limits.swing_max_deg:
-            return f"swing {swing:.1f}° > limit {limits.swing_max_deg:g}° in {mode}"
+            return f"swing {swing:.1f}° > limit {limits.swing_max_deg:g}°"
     return None

@@ -539,7 +539,9 @@ class ModeMachine:
         a breach takes the abort path. Not on that path already, nor while landing."""
         if self._abort_path or self._mode in (LAND, DONE):
             return False
-        why = limit_exceeded(s, self._mode, self.mission.limits)
+        # the load hangs in the taut modes but Pull (there it still rests on the ground)
+        hangs = self._mode in TAUT_MODES and self._mode != PULL
+        why = limit_exceeded(s, self.mission.limits, load_hangs=hangs)
         if why is None:
             return False
         self._to_hover(s, f"abort: {why}")
