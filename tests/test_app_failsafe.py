@@ -52,7 +52,8 @@ def test_limits():
     assert "tilt" in (limit_exceeded(state(q=q40), lim, load_hangs=True) or "")
     assert "UAV speed" in (limit_exceeded(state(v=(0.0, 2.5, 0.0)), lim, load_hangs=True) or "")
     assert "load speed" in (limit_exceeded(state(vl=(2.1, 0.0, 0.0)), lim, load_hangs=True) or "")
-    assert "UAV at" in (limit_exceeded(state(uav=(1.2, 0.0, 1.0), load=(0.9, 0.0, 0.7)), lim, load_hangs=True) or "")
+    out = state(uav=(1.2, 0.0, 1.0), load=(0.9, 0.0, 0.7))
+    assert "UAV at" in (limit_exceeded(out, lim, load_hangs=True) or "")
     assert "load at" in (limit_exceeded(state(load=(0.0, 0.0, -0.6)), lim, load_hangs=True) or "")
     # swing only while the load hangs: a sideways cable at the start of Setup is normal
     side = state(uav=(0.3, 0.0, 0.7), load=(0.0, 0.0, 0.7))
