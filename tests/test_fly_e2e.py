@@ -308,3 +308,25 @@ def test_start_yaw_90_deg_agrees_with_simulate(tmp_path, run_async):
     # facing north in ENU: the attitude is a +90 deg turn about up
     w, z = cols["uav_quat_w"][0], cols["uav_quat_z"][0]
     assert abs(abs(w) - abs(z)) < 0.01 and abs(z) > 0.7
+
+
+def test_a_limit_is_flown_by_the_same_recovery_in_fly_and_simulate(tmp_path, run_async):
+    """The flight envelope is checked once (the mode machine, companion.flight.limits) and both
+    paths fly its one recovery: Hover → SetDown → Release → Land, at the same times; fly then
+    disarms on the ground and exits 'aborted' (the vehicle is never left without a command)."""
+    import dataclasses
+
+    from companion.offline.simulate import simulate
+
+    mission = load_mission(SIM1)
+    mission = dataclasses.replace(mission, limits=dataclasses.replace(mission.limits, swing_max_deg=3.0))
+    sim = simulate(mission, plots=False).summary
+    lines: list[str] = []
+    res = run_async(appmod.run_fly(mission, connect=None, out_dir=tmp_path, progress=lines.append),
+                    timeout_s=120)
+    phases = [(p["mode"], round(p["start_s"], 2)) for p in res.summary["phases"]]
+    assert phases == [(p["mode"], round(p["start_s"], 2)) for p in sim["phases"]]
+    assert [m for m, _ in phases][3:] == ["Track", "Hover", "SetDown", "Release", "Land", "Done"]
+    assert "swing" in sim["phases"][3]["reason"] and sim["completed"] is False
+    assert res.exit_code == appmod.EXIT_ABORTED and not res.completed
+    assert "landed: disarmed" in lines
