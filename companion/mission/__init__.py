@@ -1,0 +1,3 @@
+"""The mission: its typed schema (`schema`), the YAML loader that fills it (`load`, with
+`yaml_nodes`, `vehicle`, `phases`) and nothing else. Core: no asyncio, sockets, pymavlink or
+printing; the only I/O is reading the mission file and the vehicle file it names."""
