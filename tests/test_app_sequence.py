@@ -434,7 +434,7 @@ def test_offboard_never_granted_gives_a_clear_error(tmp_path, run_async):
 
 
 def test_mission_path_outside_the_geofence_is_refused_before_arming(tmp_path, run_async):
-    from companion.mission.load import Geofence
+    from companion.mission.schema import Geofence
 
     mission = load_mission(MISSION)
     # the Table I track climbs the load to about 1.86 m: a 1.5 m ceiling must refuse the mission
