@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from companion.control.base import Controller, ControllerSet
+from companion.flight.guards import DwellGuard, Fluctuation
 from companion.flight.modes import (
     DONE,
     HOLD,
@@ -29,8 +30,6 @@ from companion.flight.modes import (
     SETDOWN,
     SETUP,
     TRACK,
-    DwellGuard,
-    Fluctuation,
     ModeMachine,
 )
 from companion.mission.load import mission_from_text

@@ -57,6 +57,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from companion.control.base import Controller, ControllerSet
+from companion.flight.guards import HYSTERESIS, DwellGuard, Fluctuation, angle_deg, level_quat, up_by, yaw_of
 from companion.flight.limits import limit_exceeded
 from companion.flight.trajectories import (
     MIN_SNAP_PEAK,
@@ -68,6 +69,7 @@ from companion.flight.trajectories import (
     make_trajectory,
 )
 from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
+from companion.model.vec3 import norm3, sub3
 
 if TYPE_CHECKING:
     from companion.mission.schema import Mission
@@ -76,7 +78,6 @@ __all__ = [
     "DONE",
     "HOLD",
     "HOVER",
-    "HYSTERESIS",
     "LAND",
     "LOWER",
     "MODES",
@@ -86,8 +87,6 @@ __all__ = [
     "SETDOWN",
     "SETUP",
     "TRACK",
-    "DwellGuard",
-    "Fluctuation",
     "ModeMachine",
     "ModeStep",
     "Transition",
@@ -107,7 +106,6 @@ HOVER = "Hover"
 DONE = "Done"
 MODES = (SETUP, PULL, RAISE, TRACK, HOLD, LOWER, SETDOWN, RELEASE, LAND, HOVER, DONE)
 TAUT_MODES = frozenset({PULL, RAISE, TRACK, HOLD, LOWER})
-HYSTERESIS = 1.5  # a started guard survives tolerances × this
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,97 +125,6 @@ class ModeStep:
     done: bool
     aborted: bool
     reason: str
-
-
-class DwellGuard:
-    """Fires once `enter` has held and `stay` (the looser condition) has not failed since, for
-    `dwell_s`. `stay` should be implied by `enter`."""
-
-    def __init__(self, dwell_s: float) -> None:
-        self.dwell_s = dwell_s
-        self.since: float | None = None
-
-    def reset(self) -> None:
-        self.since = None
-
-    def update(self, t_s: float, enter: bool, stay: bool) -> bool:
-        if self.since is None:
-            if enter:
-                self.since = t_s
-        elif not (stay or enter):
-            self.since = None
-        return self.since is not None and t_s - self.since >= self.dwell_s - 1e-9
-
-
-class Fluctuation:
-    """Exponentially weighted mean and σ of a vector signal (time constant `tau_s`): σ² is the
-    weighted mean of |x − mean|², the spread about the running mean, so a steady offset adds
-    nothing and a wandering (disturbed, noisy) signal adds its spread. Irregular steps are fine
-    (the weight of a step is 1 − e^(−dt/τ)); σ is 0 until the first update after `reset`."""
-
-    def __init__(self, tau_s: float) -> None:
-        self.tau_s = tau_s
-        self.reset()
-
-    def reset(self) -> None:
-        self._t: float | None = None
-        self.mean: Vec3 = (0.0, 0.0, 0.0)
-        self._var = 0.0
-
-    @property
-    def sigma(self) -> float:
-        return math.sqrt(self._var)
-
-    def update(self, t_s: float, x: Vec3) -> float:
-        if self._t is None:
-            self._t, self.mean, self._var = t_s, x, 0.0
-            return 0.0
-        dt = max(0.0, t_s - self._t)
-        self._t = t_s
-        a = 1.0 - math.exp(-dt / self.tau_s) if self.tau_s > 0.0 else 1.0
-        m = self.mean
-        dx = (x[0] - m[0], x[1] - m[1], x[2] - m[2])
-        self.mean = (m[0] + a * dx[0], m[1] + a * dx[1], m[2] + a * dx[2])
-        # West's weighted incremental variance: var ← (1 − a)(var + a |dx|²)
-        self._var = (1.0 - a) * (self._var + a * (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]))
-        return self.sigma
-
-
-def _sub(a: Vec3, b: Vec3) -> Vec3:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _norm(a: Vec3) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-def _up(p: Vec3, h: float) -> Vec3:
-    return (p[0], p[1], p[2] + h)
-
-
-def _yaw_of(q: tuple[float, float, float, float]) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _tilt_deg(q: tuple[float, float, float, float]) -> float:
-    _, x, y, _ = q
-    c = 1.0 - 2.0 * (x * x + y * y)  # body z · inertial z
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-
-def _angle_deg(q: tuple[float, float, float, float], r: tuple[float, float, float, float]) -> float:
-    """Rotation angle between two unit quaternions (either sign)."""
-    c = abs(q[0] * r[0] + q[1] * r[1] + q[2] * r[2] + q[3] * r[3])
-    return math.degrees(2.0 * math.acos(min(1.0, c)))
-
-
-def _inside(p: Vec3, lo: Vec3, hi: Vec3) -> bool:
-    return lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and lo[2] <= p[2] <= hi[2]
-
-
-def _level_quat(yaw: float) -> tuple[float, float, float, float]:
-    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
 
 
 class ModeMachine:
@@ -311,7 +218,7 @@ class ModeMachine:
             r.target,
         )
         if self._mode == DONE and self._landed:
-            cmd = Command(quat_wxyz=_level_quat(self._yaw), thrust_n=0.0)
+            cmd = Command(quat_wxyz=level_quat(self._yaw), thrust_n=0.0)
         else:
             cmd = self._controller.update(state, ref)
         self._last_thrust_n = cmd.thrust_n
@@ -336,7 +243,7 @@ class ModeMachine:
     def _uav_ref_pos(self, t: float) -> Vec3:
         """The current reference as a UAV position (a load reference + l e3)."""
         r = self._ref_now(t)
-        return r.pos_enu_m if r.target == "uav" else _up(r.pos_enu_m, self._l)
+        return r.pos_enu_m if r.target == "uav" else up_by(r.pos_enu_m, self._l)
 
     def _past_move(self, t: float) -> float:
         """Time since the mode's reference ended (negative while it is still moving)."""
@@ -384,10 +291,10 @@ class ModeMachine:
             ph.land.touchdown_z_m if ph.land.touchdown_z_m is not None else s.uav_pos_enu_m[2]
         )
         self._yaw = (
-            math.radians(ph.setup.yaw_deg) if ph.setup.yaw_deg is not None else _yaw_of(s.uav_quat_wxyz)
+            math.radians(ph.setup.yaw_deg) if ph.setup.yaw_deg is not None else yaw_of(s.uav_quat_wxyz)
         )
         target = (
-            ph.setup.target_enu_m if ph.setup.target_enu_m is not None else _up(s.load_pos_enu_m, self._l)
+            ph.setup.target_enu_m if ph.setup.target_enu_m is not None else up_by(s.load_pos_enu_m, self._l)
         )
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
@@ -403,7 +310,7 @@ class ModeMachine:
         """Back from Pull to Setup: fly from where the UAV is to one cable length above where the
         load now lies (it may have been dragged), at the landing speed."""
         self._pull_retries += 1
-        target = _up(s.load_pos_enu_m, self._l)
+        target = up_by(s.load_pos_enu_m, self._l)
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
         speed = self.mission.phases.land.speed_m_s
@@ -551,7 +458,7 @@ class ModeMachine:
         """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an
         intact cable cannot be (it broke, or the load state is wrong) — for the dwell → hover."""
         fs = self.mission.failsafes
-        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
         tol = fs.cable_slack_tol_m
         off = abs(d - self._l)
         if self._slack.update(t, off > tol, off > tol / HYSTERESIS):
@@ -578,14 +485,14 @@ class ModeMachine:
     def _guard_setup(self, s: CargoState, t: float) -> None:
         sp = self.mission.phases.setup
         l = self._l
-        e = _sub(s.uav_pos_enu_m, self._setup_target)
-        err = _norm(e)
-        speed = _norm(s.uav_vel_enu_m_s)
-        dv = _sub(s.uav_pos_enu_m, s.load_pos_enu_m)
-        d = _norm(dv)
+        e = sub3(s.uav_pos_enu_m, self._setup_target)
+        err = norm3(e)
+        speed = norm3(s.uav_vel_enu_m_s)
+        dv = sub3(s.uav_pos_enu_m, s.load_pos_enu_m)
+        d = norm3(dv)
         swing = math.degrees(math.acos(max(-1.0, min(1.0, dv[2] / d)))) if d > 1e-9 else 0.0
-        att = _angle_deg(s.uav_quat_wxyz, _level_quat(self._yaw))
-        rate = _norm(s.uav_omega_flu_rad_s)
+        att = angle_deg(s.uav_quat_wxyz, level_quat(self._yaw))
+        rate = norm3(s.uav_omega_flu_rad_s)
         moved = self._past_move(t) >= 0.0
         if moved and self._retargets < sp.retargets:
             lp, lp0 = s.load_pos_enu_m, self._setup_load
@@ -643,7 +550,7 @@ class ModeMachine:
         ph = self.mission.phases
         pp = ph.pull
         p = self.params
-        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
         need = pp.thrust_ratio * p.m_v_kg * p.g_m_s2
         f = self._last_thrust_n
         lifted = s.load_pos_enu_m[2] - self._load_ground_z
@@ -720,7 +627,7 @@ class ModeMachine:
         if settle_tol is None:
             nxt(s, f"{what}: reference finished")
             return
-        err = _norm(_sub(s.load_pos_enu_m, self._ref_end().pos_enu_m))
+        err = norm3(sub3(s.load_pos_enu_m, self._ref_end().pos_enu_m))
         if self._guard.update(t, err <= settle_tol, err <= HYSTERESIS * settle_tol):
             nxt(s, f"{what}: load within {settle_tol:g} m of the reference (error {err:.3f} m)")
         elif self._timeout(s, t, timeout_s):
@@ -752,8 +659,8 @@ class ModeMachine:
 
     def _guard_set_down(self, s: CargoState, t: float) -> None:
         sp = self.mission.phases.set_down
-        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
-        vload = _norm(s.load_vel_enu_m_s)
+        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
+        vload = norm3(s.load_vel_enu_m_s)
         h = s.load_pos_enu_m[2] - self._load_ground_z
         enter = d < self._l - sp.cable_tol_m and vload <= sp.vel_tol_m_s and h <= sp.ground_tol_m
         stay = (
@@ -781,7 +688,7 @@ class ModeMachine:
     def _guard_land(self, s: CargoState, t: float) -> None:
         lp = self.mission.phases.land
         h = s.uav_pos_enu_m[2] - self._uav_ground_z
-        speed = _norm(s.uav_vel_enu_m_s)
+        speed = norm3(s.uav_vel_enu_m_s)
         enter = h <= lp.touchdown_tol_m and speed <= lp.vel_tol_m_s
         stay = h <= HYSTERESIS * lp.touchdown_tol_m and speed <= HYSTERESIS * lp.vel_tol_m_s
         if self._guard.update(t, enter, stay):
