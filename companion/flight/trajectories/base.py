@@ -1,0 +1,102 @@
+"""What every trajectory shares: the `Trajectory` protocol, `TrajectoryError`, the
+derivative tuple, parameter checks, and `Hold` (a fixed point). Pure: no I/O."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+from companion.errors import CargoDqError
+from companion.model.state import ZERO3, Reference, Vec3
+
+# rest-to-rest peak speed of s(τ) per unit distance and unit time
+MIN_JERK_PEAK = 15.0 / 8.0  # 1.875: max of 30τ²(1−τ)² at τ = 1/2
+MIN_SNAP_PEAK = 35.0 / 16.0  # 2.1875: max of 140τ³(1−τ)³ at τ = 1/2
+
+
+class TrajectoryError(CargoDqError, ValueError):
+    """Bad trajectory parameters; `field` names the parameter (str: `field: message`)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message, field=field)
+
+
+@runtime_checkable
+class Trajectory(Protocol):
+    @property
+    def duration_s(self) -> float: ...  # read-only: implementations may compute it
+
+    def sample(self, t_s: float) -> Reference: ...
+
+
+Derivs = tuple[Vec3, Vec3, Vec3, Vec3, Vec3]  # position, velocity, acceleration, jerk, snap
+
+
+def add3(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def scale3(k: float, a: Vec3) -> Vec3:
+    return (k * a[0], k * a[1], k * a[2])
+
+
+def rest_derivs(p: Vec3) -> Derivs:
+    return (p, ZERO3, ZERO3, ZERO3, ZERO3)
+
+
+def make_reference(t_s: float, d: Derivs, yaw: float, yaw_rate: float, target: str) -> Reference:
+    return Reference(
+        t_s=t_s,
+        pos_enu_m=d[0],
+        vel_enu_m_s=d[1],
+        acc_enu_m_s2=d[2],
+        jerk_enu_m_s3=d[3],
+        snap_enu_m_s4=d[4],
+        yaw_rad=yaw,
+        yaw_rate_rad_s=yaw_rate,
+        target=target,
+    )
+
+
+def param_vec3(v: Any, field: str) -> Vec3:
+    if isinstance(v, str | bytes) or not isinstance(v, Sequence) or len(v) != 3:
+        raise TrajectoryError(field, f"expected a list of 3 numbers, got {v!r}")
+    out = []
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise TrajectoryError(field, f"expected a list of 3 finite numbers, got {v!r}")
+        out.append(float(x))
+    return (out[0], out[1], out[2])
+
+
+def param_positive(v: Any, field: str, *, allow_zero: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise TrajectoryError(field, f"expected a finite number, got {v!r}")
+    if v < 0 or (v == 0 and not allow_zero):
+        raise TrajectoryError(field, f"must be {'>= 0' if allow_zero else '> 0'}, got {v!r}")
+    return float(v)
+
+
+def param_number(v: Any, field: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise TrajectoryError(field, f"expected a finite number, got {v!r}")
+    return float(v)
+
+
+# ---------------------------------------------------------------------------------------------
+# Hold
+
+
+@dataclass(frozen=True, slots=True)
+class Hold:
+    """A fixed point held for `duration_s` (may be math.inf)."""
+
+    pos_enu_m: Vec3
+    duration_s: float = math.inf
+    yaw_rad: float = 0.0
+    target: str = "load"
+
+    def sample(self, t_s: float) -> Reference:
+        return make_reference(t_s, rest_derivs(self.pos_enu_m), self.yaw_rad, 0.0, self.target)

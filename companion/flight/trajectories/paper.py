@@ -1,0 +1,208 @@
+"""Table I's Raise and Track phases (`PaperRaise`, `PaperTrack`, literal or smoothed); see the
+package docstring and NOTES.md point 4. Pure: no I/O."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.flight.trajectories.base import Derivs, TrajectoryError, make_reference, rest_derivs
+from companion.model.state import Reference, Vec3
+
+# ---------------------------------------------------------------------------------------------
+# Table I
+
+
+@dataclass(frozen=True, slots=True)
+class PaperRaise:
+    """Table I's Raise phase, vertical only, from `start_pos_enu_m`.
+
+    profile "literal": ż = v_peak sin(πt/T) with v_peak = 0.5 m/s, T = 3 s (climbs 2 v_peak T/π);
+    profile "cosine": z = (H/2)(1 − cos(πt/T)), climbs exactly `height_m`.
+    Either way z(t) = z0 + (h/2)(1 − cos(πt/T)) with h the climb, so one formula serves both.
+    """
+
+    start_pos_enu_m: Vec3
+    climb_m: float
+    duration_s: float = 3.0
+    yaw_rad: float = 0.0
+    target: str = "load"
+
+    @staticmethod
+    def literal(
+        start_pos_enu_m: Vec3, v_peak_m_s: float = 0.5, duration_s: float = 3.0, yaw_rad: float = 0.0
+    ) -> PaperRaise:
+        return PaperRaise(start_pos_enu_m, 2.0 * v_peak_m_s * duration_s / math.pi, duration_s, yaw_rad)
+
+    @staticmethod
+    def cosine(
+        start_pos_enu_m: Vec3, height_m: float, duration_s: float = 3.0, yaw_rad: float = 0.0
+    ) -> PaperRaise:
+        return PaperRaise(start_pos_enu_m, height_m, duration_s, yaw_rad)
+
+    def _derivs(self, t: float) -> Derivs:
+        x0, y0, z0 = self.start_pos_enu_m
+        if t <= 0.0:
+            return rest_derivs(self.start_pos_enu_m)
+        if t >= self.duration_s:
+            return rest_derivs((x0, y0, z0 + self.climb_m))
+        w = math.pi / self.duration_s
+        a = 0.5 * self.climb_m
+        c, s = math.cos(w * t), math.sin(w * t)
+        return (
+            (x0, y0, z0 + a * (1.0 - c)),
+            (0.0, 0.0, a * w * s),
+            (0.0, 0.0, a * w * w * c),
+            (0.0, 0.0, -a * w**3 * s),
+            (0.0, 0.0, -a * w**4 * c),
+        )
+
+    def sample(self, t_s: float) -> Reference:
+        return make_reference(t_s, self._derivs(t_s), self.yaw_rad, 0.0, self.target)
+
+
+def _sin_vel_axis(t: float, v_peak: float, w: float, t_end: float) -> tuple[float, ...]:
+    """Axis with velocity v_peak sin(w t) on [0, t_end] (then rest): (p − p0, v, a, j, s)."""
+    if t <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0, 0.0)
+    if t >= t_end:
+        return (v_peak / w * (1.0 - math.cos(w * t_end)), 0.0, 0.0, 0.0, 0.0)
+    c, s = math.cos(w * t), math.sin(w * t)
+    return (v_peak / w * (1.0 - c), v_peak * s, v_peak * w * c, -v_peak * w * w * s, -v_peak * w**3 * c)
+
+
+# Gauss–Legendre nodes/weights on [0, 1] (16 points): exact for polynomials to degree 31, so for the
+# kernel (degree 6) times a sinusoid over a smooth piece it is exact to rounding for the blend lengths
+# allowed (phase span ≤ π per piece)
+_GL_X, _GL_WX = np.polynomial.legendre.leggauss(16)
+_GL_U = tuple(float(x) for x in (_GL_X + 1.0) / 2.0)
+_GL_W = tuple(float(x) for x in _GL_WX / 2.0)
+
+
+def _blend_kernel(s: float, tau: float) -> tuple[float, float]:
+    """k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ] (∫k = 1; k, k′, k″ vanish at both ends) and k′(s)."""
+    if s <= 0.0 or s >= tau:
+        return 0.0, 0.0
+    u = s / tau
+    v = 1.0 - u
+    return 140.0 / tau * u**3 * v**3, 140.0 / tau**2 * (3.0 * u * u * v**3 - 3.0 * u**3 * v * v)
+
+
+def _blend_cdf(s: float, tau: float) -> float:
+    """∫₀^s k: the septic smoothstep 35u⁴ − 84u⁵ + 70u⁶ − 20u⁷ of u = s/τ (0 before, 1 after)."""
+    u = min(1.0, max(0.0, s / tau))
+    return u**4 * (35.0 + u * (-84.0 + u * (70.0 - 20.0 * u)))
+
+
+def _blended_sin_axes(t: float, w: float, t_end: float, tau: float) -> tuple[float, float, float, float]:
+    """Kernel sums for an axis with velocity V sin(w t') on [0, t_end] (rest before and after):
+    K_on = ∫k, C = ∫k cos(w(t − σ)), S = ∫k sin(w(t − σ)) over the σ ∈ [0, τ] where 0 < t − σ < t_end
+    (one smooth piece: 16-point Gauss–Legendre, exact to rounding), and K_after = ∫k over the σ
+    where t − σ ≥ t_end (analytic)."""
+    lo, hi = max(0.0, t - t_end), min(tau, t)
+    k_on = c_sum = s_sum = 0.0
+    if hi > lo:
+        span = hi - lo
+        for u, wq in zip(_GL_U, _GL_W, strict=True):
+            sig = lo + u * span
+            x = sig / tau
+            kw = 140.0 * x**3 * (1.0 - x) ** 3 * wq * span / tau
+            ph = w * (t - sig)
+            k_on += kw
+            c_sum += kw * math.cos(ph)
+            s_sum += kw * math.sin(ph)
+    return k_on, c_sum, s_sum, _blend_cdf(t - t_end, tau)
+
+
+def _blended_axis(
+    t: float,
+    v_peak: float,
+    w: float,
+    t_end: float,
+    tau: float,
+    sums: tuple[float, float, float, float] | None = None,
+) -> tuple[float, ...]:
+    """`_sin_vel_axis` convolved with the blend kernel: (p − p0, v, a, j, s)(t) = ∫₀^τ k(σ) f(t − σ) dσ.
+
+    Position, velocity and acceleration are continuous in the Table I profile, so their blends are
+    the kernel integral of the profile's own analytic p, v, a: on the moving piece p − p0 =
+    (V/w)(1 − cos), v = V sin, a = V w cos, after it p − p0 = (V/w)(1 − cos(w t_end)). Jerk and snap:
+    the derivatives fall on the profile, whose acceleration jumps by Δa_b (and jerk by Δj_b) at its
+    kinks t_b ∈ {0, t_end}: d/dt ∫ k(σ) a(t − σ) dσ = ∫ k j + Σ_b k(t − t_b) Δa_b, and once more
+    ∫ k s + Σ_b (k Δj_b + k′ Δa_b). `sums` = `_blended_sin_axes(t, w, t_end, tau)` if already known
+    (x and y share it)."""
+    k_on, c_sum, s_sum, k_after = sums if sums is not None else _blended_sin_axes(t, w, t_end, tau)
+    c_end, s_end = math.cos(w * t_end), math.sin(w * t_end)
+    vw = v_peak / w
+    p = vw * (k_on - c_sum) + vw * (1.0 - c_end) * k_after
+    v = v_peak * s_sum
+    a = v_peak * w * c_sum
+    j = -v_peak * w * w * s_sum
+    sn = -v_peak * w**3 * c_sum
+    # jumps of the profile's acceleration and jerk at its two kinks
+    for t_b, da, dj in ((0.0, v_peak * w, 0.0), (t_end, -v_peak * w * c_end, v_peak * w * w * s_end)):
+        k, k1 = _blend_kernel(t - t_b, tau)
+        j += k * da
+        sn += k * dj + k1 * da
+    return (p, v, a, j, sn)
+
+
+@dataclass(frozen=True, slots=True)
+class PaperTrack:
+    """Table I's Track phase, velocities integrated from `start_pos_enu_m` (NOTES.md point 4).
+
+    ẋ = vx sin(πt/T), ẏ = vy sin(πt/T), ż = max(0, vz sin(2πt/T)) for T = 6 s, with
+    vx, vy, vz = 1, 0.5, 0.5 m/s: the carry is 2T/π·(vx, vy) ≈ (3.82, 1.91) m, up T vz/π ≈ 0.955 m.
+
+    `blend_s` = τ > 0 (default 0 = the literal Table I profile) gives a DIFFERENT trajectory: the
+    profile convolved with the jerk-limited kernel k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ]
+    (docs/sim1_tuning.md §4). Its acceleration steps at t = 0 and T and the ż kink at T/2 become
+    smooth ramps of length τ (snap continuous); everything else is the same profile delayed by τ/2
+    on average; the displacement (end point) is exactly the same (∫k = 1) and it ends at rest at
+    T + τ (`duration_s` here is T; the trajectory's own duration is `duration_s + blend_s`). Allowed
+    0 ≤ τ ≤ T/2.
+    """
+
+    start_pos_enu_m: Vec3
+    table_duration_s: float = 6.0
+    v_peak_m_s: Vec3 = (1.0, 0.5, 0.5)
+    yaw_rad: float = 0.0
+    target: str = "load"
+    blend_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.blend_s <= 0.5 * self.table_duration_s:
+            raise TrajectoryError(
+                "blend_s",
+                f"must be in [0, duration_s/2 = {0.5 * self.table_duration_s:g}], got {self.blend_s!r}",
+            )
+
+    @property
+    def duration_s(self) -> float:
+        return self.table_duration_s + self.blend_s
+
+    def sample(self, t_s: float) -> Reference:
+        T = self.table_duration_s
+        w = math.pi / T
+        vp = self.v_peak_m_s
+        # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
+        axes = ((vp[0], w, T), (vp[1], w, T), (vp[2], 2.0 * w, 0.5 * T))
+        if self.blend_s > 0.0:
+            tau = self.blend_s
+            sums_xy = _blended_sin_axes(t_s, w, T, tau)  # x and y share w and the end time
+            ax = _blended_axis(t_s, vp[0], w, T, tau, sums_xy)
+            ay = _blended_axis(t_s, vp[1], w, T, tau, sums_xy)
+            az = _blended_axis(t_s, vp[2], 2.0 * w, 0.5 * T, tau)
+        else:
+            ax, ay, az = (_sin_vel_axis(t_s, v, ww, te) for v, ww, te in axes)
+        p0 = self.start_pos_enu_m
+        d: Derivs = (
+            (p0[0] + ax[0], p0[1] + ay[0], p0[2] + az[0]),
+            (ax[1], ay[1], az[1]),
+            (ax[2], ay[2], az[2]),
+            (ax[3], ay[3], az[3]),
+            (ax[4], ay[4], az[4]),
+        )
+        return make_reference(t_s, d, self.yaw_rad, 0.0, self.target)

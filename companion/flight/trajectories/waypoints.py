@@ -1,0 +1,146 @@
+"""Rest-to-rest segments through points, minimum-jerk or minimum-snap (`Waypoints`). Pure."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from companion.flight.trajectories.base import (
+    MIN_JERK_PEAK,
+    MIN_SNAP_PEAK,
+    Derivs,
+    TrajectoryError,
+    add3,
+    make_reference,
+    rest_derivs,
+    scale3,
+)
+from companion.model.state import Reference, Vec3
+
+# ---------------------------------------------------------------------------------------------
+# Waypoints
+
+# s(τ) and its τ-derivatives for rest-to-rest blends on τ ∈ [0, 1]
+
+
+def min_jerk_profile(u: float) -> tuple[float, float, float, float, float]:
+    u2, u3 = u * u, u * u * u
+    return (
+        10 * u3 - 15 * u3 * u + 6 * u3 * u2,
+        30 * u2 - 60 * u3 + 30 * u2 * u2,
+        60 * u - 180 * u2 + 120 * u3,
+        60 - 360 * u + 360 * u2,
+        -360 + 720 * u,
+    )
+
+
+def min_snap_profile(u: float) -> tuple[float, float, float, float, float]:
+    u2, u3, u4 = u * u, u * u * u, u**4
+    return (
+        35 * u4 - 84 * u4 * u + 70 * u4 * u2 - 20 * u4 * u3,
+        140 * u3 - 420 * u4 + 420 * u4 * u - 140 * u4 * u2,
+        420 * u2 - 1680 * u3 + 2100 * u4 - 840 * u4 * u,
+        840 * u - 5040 * u2 + 8400 * u3 - 4200 * u4,
+        840 - 10080 * u + 25200 * u2 - 16800 * u3,
+    )
+
+
+_BLENDS: dict[str, tuple[Callable[[float], tuple[float, float, float, float, float]], float]] = {
+    "min_jerk": (min_jerk_profile, MIN_JERK_PEAK),
+    "min_snap": (min_snap_profile, MIN_SNAP_PEAK),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Waypoints:
+    """Rest-to-rest segments start → points[0] → points[1] → …, each a straight blend.
+
+    `kind` is "min_jerk" (quintic) or "min_snap" (septic). `durations_s[i]` is segment i's
+    duration; `dwell_s` is an optional rest at each reached point. Yaw: fixed `yaw_rad`, or
+    with `yaw_mode="segment"` the direction of each segment (constant within it; it jumps at
+    the joins while at rest).
+    """
+
+    start_pos_enu_m: Vec3
+    points_enu_m: tuple[Vec3, ...]
+    durations_s: tuple[float, ...]
+    kind: str = "min_snap"
+    dwell_s: float = 0.0
+    yaw_rad: float = 0.0
+    yaw_mode: str = "fixed"
+    target: str = "load"
+
+    def __post_init__(self) -> None:
+        if len(self.points_enu_m) != len(self.durations_s) or not self.points_enu_m:
+            raise TrajectoryError("durations_s", "need one positive duration per waypoint")
+        if self.kind not in _BLENDS:
+            raise TrajectoryError("kind", f"must be one of {sorted(_BLENDS)}, got {self.kind!r}")
+        if any(not d > 0 for d in self.durations_s):
+            raise TrajectoryError("durations_s", "every duration must be > 0")
+
+    @staticmethod
+    def from_speed(
+        start_pos_enu_m: Vec3,
+        points_enu_m: Sequence[Vec3],
+        speed_m_s: float,
+        kind: str = "min_snap",
+        min_duration_s: float = 0.5,
+        **kw: Any,
+    ) -> Waypoints:
+        """Durations so that each segment's peak speed is `speed_m_s` (not below `min_duration_s`)."""
+        if kind not in _BLENDS:
+            raise TrajectoryError("kind", f"must be one of {sorted(_BLENDS)}, got {kind!r}")
+        peak = _BLENDS[kind][1]
+        durs = []
+        prev = start_pos_enu_m
+        for p in points_enu_m:
+            dist = math.dist(prev, p)
+            durs.append(max(min_duration_s, peak * dist / speed_m_s))
+            prev = p
+        return Waypoints(start_pos_enu_m, tuple(points_enu_m), tuple(durs), kind, **kw)
+
+    @property
+    def duration_s(self) -> float:
+        return sum(self.durations_s) + self.dwell_s * len(self.durations_s)
+
+    def _segment_yaw(self, i: int) -> float:
+        if self.yaw_mode != "segment":
+            return self.yaw_rad
+        a = self.start_pos_enu_m if i == 0 else self.points_enu_m[i - 1]
+        b = self.points_enu_m[i]
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        if math.hypot(dx, dy) < 1e-9:
+            return self.yaw_rad if i == 0 else self._segment_yaw(i - 1)
+        return math.atan2(dy, dx)
+
+    def sample(self, t_s: float) -> Reference:
+        blend = _BLENDS[self.kind][0]
+        if t_s <= 0.0:
+            return make_reference(
+                t_s, rest_derivs(self.start_pos_enu_m), self._segment_yaw(0), 0.0, self.target
+            )
+        t = t_s
+        a = self.start_pos_enu_m
+        for i, (b, dur) in enumerate(zip(self.points_enu_m, self.durations_s)):
+            if t < dur:
+                u = t / dur
+                s = blend(u)
+                delta = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+                d: Derivs = (
+                    add3(a, scale3(s[0], delta)),
+                    scale3(s[1] / dur, delta),
+                    scale3(s[2] / dur**2, delta),
+                    scale3(s[3] / dur**3, delta),
+                    scale3(s[4] / dur**4, delta),
+                )
+                return make_reference(t_s, d, self._segment_yaw(i), 0.0, self.target)
+            t -= dur
+            if t < self.dwell_s:
+                return make_reference(t_s, rest_derivs(b), self._segment_yaw(i), 0.0, self.target)
+            t -= self.dwell_s
+            a = b
+        return make_reference(
+            t_s, rest_derivs(a), self._segment_yaw(len(self.points_enu_m) - 1), 0.0, self.target
+        )
