@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default="pymavlink", choices=("pymavlink", "mavsdk"))
     args = ap.parse_args(argv)
 
-    from companion.app.offboard import run_fly
+    from companion.app.run import run_fly
     from companion.mission.load import load_mission
 
     mission = load_mission(MISSION)

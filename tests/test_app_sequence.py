@@ -20,6 +20,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.app import offboard as appmod
+from companion.app import options
 from companion.link.pymavlink_backend import PymavlinkBackend
 from companion.link.tlog import TlogWriter, read_tlog
 from companion.link.transport import memory_pair
@@ -230,7 +231,7 @@ async def fly(tmp_path, mission=None, **fake_kw):
     tlog = TlogWriter(tmp_path / "flight.tlog")
     runlog = RunLog(tmp_path, extra_columns=appmod.EXTRA_COLUMNS)
     backend = PymavlinkBackend(transport=a, tlog=tlog)
-    opts = appmod.FlyOptions(
+    opts = options.FlyOptions(
         out_dir=tmp_path,
         rate_hz=100.0,
         bundled=True,
@@ -260,7 +261,7 @@ def sent_by_client(fake, kind):
 
 def test_full_sequence_completes(tmp_path, run_async):
     result, fake, app, machine, lines = run_async(fly(tmp_path), timeout_s=30)
-    assert result.exit_code == appmod.EXIT_COMPLETED, (result.reason, lines)
+    assert result.exit_code == options.EXIT_COMPLETED, (result.reason, lines)
     assert result.completed
     # ≥ 1 s of setpoints before the OFFBOARD request (100 periods of 10 ms in the fake's clock)
     cmds = sent_by_client(fake, "COMMAND_LONG")
@@ -293,7 +294,7 @@ def test_full_sequence_completes(tmp_path, run_async):
 def test_another_client_switching_mode_stops_commanding(tmp_path, run_async):
     # the mission lasts 100 periods from arming: switch to Hold 40 periods in
     result, fake, _app, machine, lines = run_async(fly(tmp_path, switch_mode_after=40), timeout_s=30)
-    assert result.exit_code == appmod.EXIT_MODE_LOST, (result.reason, lines)
+    assert result.exit_code == options.EXIT_MODE_LOST, (result.reason, lines)
     assert "another client" in result.reason
     sps = sent_by_client(fake, "SET_ATTITUDE_TARGET")
     k = fake.switch_k
@@ -307,7 +308,7 @@ def test_another_client_switching_mode_stops_commanding(tmp_path, run_async):
 
 def test_blackout_mid_mission_trips_within_timeout_and_commands_hold(tmp_path, run_async):
     result, fake, _app, _machine, lines = run_async(fly(tmp_path, blackout_after=40), timeout_s=30)
-    assert result.exit_code == appmod.EXIT_FAILSAFE, (result.reason, lines)
+    assert result.exit_code == options.EXIT_FAILSAFE, (result.reason, lines)
     assert "telemetry_timeout" in result.reason or "load_timeout" in result.reason
     rx = fake.rx
     kb = fake.blackout_at
@@ -336,7 +337,7 @@ def test_interrupt_mid_flight_holds_then_the_users_choice(tmp_path, run_async, o
         a, b = memory_pair()
         fake = FakePx4(b)
         backend = PymavlinkBackend(transport=a)
-        opts = appmod.FlyOptions(
+        opts = options.FlyOptions(
             out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0, command_timeout_s=0.3
         )
         machine = StandInMachine(mission.params.m_total_kg * 9.81)
@@ -358,7 +359,7 @@ def test_interrupt_mid_flight_holds_then_the_users_choice(tmp_path, run_async, o
         return res, fake
 
     result, fake = run_async(go(), timeout_s=30)
-    assert result.exit_code == appmod.EXIT_INTERRUPTED
+    assert result.exit_code == options.EXIT_INTERRUPTED
     modes = [
         (int(m.param2), int(m.param3)) for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176
     ]
@@ -382,7 +383,7 @@ def test_unknown_vehicle_needs_the_real_hardware_flag(tmp_path, run_async):
         a, b = memory_pair()
         fake = FakePx4(b, identifies_as_sim=False)
         backend = PymavlinkBackend(transport=a)
-        opts = appmod.FlyOptions(
+        opts = options.FlyOptions(
             out_dir=tmp_path,
             rate_hz=100.0,
             real_hardware=real_hardware,
@@ -399,19 +400,19 @@ def test_unknown_vehicle_needs_the_real_hardware_flag(tmp_path, run_async):
             await asyncio.gather(task, return_exceptions=True)
 
     res, fake = run_async(go(False), timeout_s=30)
-    assert res.exit_code == appmod.EXIT_USAGE
+    assert res.exit_code == options.EXIT_USAGE
     assert "--real-hardware" in res.reason
     assert not fake.armed and fake.setpoints == 0
     res, fake = run_async(go(True), timeout_s=30)
     # with the flag it flies (the stand-in is not in lockstep for an unknown vehicle: real-time path)
-    assert res.exit_code == appmod.EXIT_COMPLETED, res.reason
+    assert res.exit_code == options.EXIT_COMPLETED, res.reason
 
 
 def test_duplicate_acks_and_denials_are_judged_by_heartbeat_with_bounded_retries(tmp_path, run_async):
     result, fake, _app, _machine, lines = run_async(
         fly(tmp_path, offboard_refusals=1, arm_denials=1), timeout_s=30
     )
-    assert result.exit_code == appmod.EXIT_COMPLETED, (result.reason, lines)
+    assert result.exit_code == options.EXIT_COMPLETED, (result.reason, lines)
     # the ACCEPTED first ACK did not fool it: it retried OFFBOARD once, and arming once
     offboard_reqs = [
         m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176 and m.param2 == 6
@@ -427,7 +428,7 @@ def test_duplicate_acks_and_denials_are_judged_by_heartbeat_with_bounded_retries
 
 def test_offboard_never_granted_gives_a_clear_error(tmp_path, run_async):
     result, fake, _app, _machine, _lines = run_async(fly(tmp_path, offboard_refusals=99), timeout_s=30)
-    assert result.exit_code == appmod.EXIT_ERROR
+    assert result.exit_code == options.EXIT_ERROR
     assert "refused OFFBOARD after retries" in result.reason
     assert not fake.armed
     assert len([m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176]) == 3
@@ -441,7 +442,7 @@ def test_mission_path_outside_the_geofence_is_refused_before_arming(tmp_path, ru
     fence = Geofence(min_enu_m=(-5.0, -5.0, -0.5), max_enu_m=(10.0, 10.0, 1.5))
     mission = dataclasses.replace(mission, limits=dataclasses.replace(mission.limits, geofence=fence))
     result, fake, _app, machine, _lines = run_async(fly(tmp_path, mission=mission), timeout_s=30)
-    assert result.exit_code == appmod.EXIT_USAGE
+    assert result.exit_code == options.EXIT_USAGE
     assert "pre-flight check failed" in result.reason and "outside the geofence" in result.reason
     assert "track" in result.reason
     assert not fake.armed and not machine.times
@@ -454,7 +455,7 @@ def test_second_interrupt_leaves_without_waiting(tmp_path, run_async):
         a, b = memory_pair()
         fake = FakePx4(b)
         backend = PymavlinkBackend(transport=a)
-        opts = appmod.FlyOptions(
+        opts = options.FlyOptions(
             out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0, command_timeout_s=0.3
         )
         machine = StandInMachine(mission.params.m_total_kg * 9.81)
@@ -484,6 +485,6 @@ def test_second_interrupt_leaves_without_waiting(tmp_path, run_async):
         return res, loop.time() - t_second[0]
 
     res, after_second_s = run_async(go(), timeout_s=30)
-    assert res.exit_code == appmod.EXIT_INTERRUPTED
+    assert res.exit_code == options.EXIT_INTERRUPTED
     assert "twice" in res.reason
     assert after_second_s < 0.5  # it did not sit through 3 x 2 s of unconfirmed Hold retries

@@ -129,7 +129,7 @@ def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_pa
     """`--seed` reaches the app inside the mission (sim.seed: the bundled simulator's seed)."""
     import types
 
-    import companion.app.offboard
+    import companion.app.run
 
     seen = {}
 
@@ -138,7 +138,7 @@ def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_pa
         return types.SimpleNamespace(summary={}, stats={}, completed=True, reason="fake", exit_code=0,
                                      out_dir=kw["out_dir"])
 
-    monkeypatch.setattr(companion.app.offboard, "run_fly", fake_run_fly)
+    monkeypatch.setattr(companion.app.run, "run_fly", fake_run_fly)
     assert main(["fly", SIM1, "--seed", "42", "--rate", "125", "--out", str(tmp_path)]) == 0
     assert seen["mission"].sim.seed == 42 and seen["mission"].sim.control_rate_hz == 125.0
     assert seen["kw"]["rate_hz"] == 125.0 and seen["kw"]["connect"] is None

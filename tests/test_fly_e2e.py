@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from companion.app import offboard as appmod
+from companion.app import options, run
 from companion.link.transport import open_fd_transport
 from companion.logs.runlog import read_csv
 from companion.mission.load import load_mission
@@ -85,7 +85,7 @@ def check_completed(res, out: Path, simulate_summary: dict) -> None:
 
 def test_bundled_simulator_udp_pymavlink(tmp_path, run_async, simulate_sim1):
     mission = load_mission(SIM1)
-    res = run_async(appmod.run_fly(mission, connect=None, out_dir=tmp_path), timeout_s=90)
+    res = run_async(run.run_fly(mission, connect=None, out_dir=tmp_path), timeout_s=90)
     check_completed(res, tmp_path, simulate_sim1)
     assert res.stats["lockstep"] is True
     assert res.summary["backend"] == "pymavlink"
@@ -105,7 +105,7 @@ def test_serial_pty_pymavlink(tmp_path, run_async, pty_pair, simulate_sim1):
         cfg = SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_rate_hz=100.0, seed=0)
         transport = await open_fd_transport(master)
         async with SitlServer(cfg, transport=transport) as sim:
-            res = await appmod.run_fly(
+            res = await run.run_fly(
                 load_mission(SIM1), connect=f"serial://{slave}:921600", out_dir=tmp_path
             )
             return res, sim.lockstep_timeouts
@@ -118,14 +118,14 @@ def test_serial_pty_pymavlink(tmp_path, run_async, pty_pair, simulate_sim1):
 @pytest.mark.mavsdk
 def test_udp_mavsdk_backend_real_time(tmp_path, run_async, simulate_sim1):
     mission = load_mission(SIM1)
-    res = run_async(appmod.run_fly(mission, connect=None, backend="mavsdk", out_dir=tmp_path), timeout_s=120)
+    res = run_async(run.run_fly(mission, connect=None, backend="mavsdk", out_dir=tmp_path), timeout_s=120)
     check_completed(res, tmp_path, simulate_sim1)
     assert res.stats["lockstep"] is False
     assert res.summary["backend"] == "mavsdk"
 
 
 def test_delivery_mission_completes_and_disarms(tmp_path, run_async):
-    res = run_async(appmod.run_fly(load_mission(DELIVERY), connect=None, out_dir=tmp_path), timeout_s=90)
+    res = run_async(run.run_fly(load_mission(DELIVERY), connect=None, out_dir=tmp_path), timeout_s=90)
     assert res.exit_code == 0, res.reason
     modes = [p["mode"] for p in res.summary["phases"]]
     for m in ("Setup", "Raise", "Track", "Lower", "SetDown", "Release", "Land"):
@@ -149,7 +149,7 @@ def test_blackout_mid_track_trips_within_timeout_logs_intact(tmp_path, run_async
         cfg = _sim_with(faults=FaultConfig(blackout_s=(9.0, 11.0)))
         async with SitlServer(cfg) as sim:
             port = sim.local_address[1]
-            res = await appmod.run_fly(
+            res = await run.run_fly(
                 mission,
                 connect=f"udpout://127.0.0.1:{port}",
                 out_dir=tmp_path,
@@ -161,7 +161,7 @@ def test_blackout_mid_track_trips_within_timeout_logs_intact(tmp_path, run_async
 
     res, mode = run_async(go(), timeout_s=90)
     app = seen["app"]
-    assert res.exit_code == appmod.EXIT_FAILSAFE, res.reason
+    assert res.exit_code == options.EXIT_FAILSAFE, res.reason
     assert res.stats["failsafe"]["kind"] in ("telemetry_timeout", "load_timeout")
     assert res.stats["failsafe"]["action"] == "hold"
     # tripped within the 0.3 s timeout (+ one 30 ms staleness check) of the last message
@@ -204,7 +204,7 @@ def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
                 assert sim.set_mode_as_other_client(Mode.HOLD) == [0]  # MAV_RESULT_ACCEPTED
 
             task = asyncio.create_task(take_over())
-            res = await appmod.run_fly(
+            res = await run.run_fly(
                 mission,
                 connect=f"udpout://127.0.0.1:{port}",
                 out_dir=tmp_path,
@@ -214,7 +214,7 @@ def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
             return res
 
     res = run_async(go(), timeout_s=90)
-    assert res.exit_code == appmod.EXIT_MODE_LOST, res.reason
+    assert res.exit_code == options.EXIT_MODE_LOST, res.reason
     assert "HOLD" in res.reason
     msgs = tlog_messages(tmp_path / "flight.tlog")
     in_offboard = False
@@ -283,7 +283,7 @@ def test_lossy_link_real_time_still_completes(tmp_path, run_async, simulate_sim1
         )
         async with SitlServer(cfg) as sim:
             port = sim.local_address[1]
-            return await appmod.run_fly(
+            return await run.run_fly(
                 load_mission(SIM1), connect=f"udpout://127.0.0.1:{port}", out_dir=tmp_path
             )
 
@@ -302,7 +302,7 @@ def test_start_yaw_90_deg_agrees_with_simulate(tmp_path, run_async):
     path.write_text(text)
     mission = load_mission(path)
     sim = simulate(mission, plots=False).summary
-    res = run_async(appmod.run_fly(mission, connect=None, out_dir=tmp_path / "run"), timeout_s=90)
+    res = run_async(run.run_fly(mission, connect=None, out_dir=tmp_path / "run"), timeout_s=90)
     check_completed(res, tmp_path / "run", sim)
     cols = read_csv(tmp_path / "run" / "run.csv")
     # facing north in ENU: the attitude is a +90 deg turn about up
@@ -322,11 +322,11 @@ def test_a_limit_is_flown_by_the_same_recovery_in_fly_and_simulate(tmp_path, run
     mission = dataclasses.replace(mission, limits=dataclasses.replace(mission.limits, swing_max_deg=3.0))
     sim = simulate(mission, plots=False).summary
     lines: list[str] = []
-    res = run_async(appmod.run_fly(mission, connect=None, out_dir=tmp_path, progress=lines.append),
+    res = run_async(run.run_fly(mission, connect=None, out_dir=tmp_path, progress=lines.append),
                     timeout_s=120)
     phases = [(p["mode"], round(p["start_s"], 2)) for p in res.summary["phases"]]
     assert phases == [(p["mode"], round(p["start_s"], 2)) for p in sim["phases"]]
     assert [m for m, _ in phases][3:] == ["Track", "Hover", "SetDown", "Release", "Land", "Done"]
     assert "swing" in sim["phases"][3]["reason"] and sim["completed"] is False
-    assert res.exit_code == appmod.EXIT_ABORTED and not res.completed
+    assert res.exit_code == options.EXIT_ABORTED and not res.completed
     assert "landed: disarmed" in lines

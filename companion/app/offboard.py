@@ -40,15 +40,25 @@ import signal
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from companion.app.failsafe import FailsafeMonitor, Trip
-from companion.errors import CargoDqError
+from companion.app.options import (
+    EXIT_ABORTED,
+    EXIT_COMPLETED,
+    EXIT_ERROR,
+    EXIT_FAILSAFE,
+    EXIT_INTERRUPTED,
+    EXIT_MODE_LOST,
+    EXIT_USAGE,
+    FlyError,
+    FlyOptions,
+    FlyResult,
+)
+from companion.app.preflight import preflight_problems
 from companion.flight.limits import tilt_deg
 from companion.flight.modes import ModeMachine
-from companion.flight.step import MissionStep, RateFeedForward, build_machine, thrust_mapper
+from companion.flight.step import MissionStep, build_machine, thrust_mapper
 from companion.link import boundary
 from companion.link.backend import (
     MAV_RESULT_ACCEPTED,
@@ -65,24 +75,14 @@ from companion.link.backend import (
 from companion.link.intake import StateIntake
 from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
-from companion.model.state import CargoParams, CargoState, Command, Vec3
+from companion.model.state import CargoParams, CargoState, Command
 
 if TYPE_CHECKING:
     from companion.logs.runlog import RunLog
-    from sitl_sim.server import SitlConfig
 
 log = logging.getLogger(__name__)
 
-EXIT_COMPLETED = 0
-EXIT_ERROR = 1  # link, controller or setup failure
-EXIT_USAGE = 2  # bad mission / arguments / refused (real hardware without the flag)
-EXIT_FAILSAFE = 3  # a failsafe tripped (timeout, tilt, swing, speed, geofence)
-EXIT_MODE_LOST = 4  # the vehicle left OFFBOARD under another client's command
-EXIT_ABORTED = 5  # the mode machine aborted the mission
-EXIT_INTERRUPTED = 130
-
 PRESTREAM_S = 1.2  # PX4 wants ≥ 1 s of setpoints before OFFBOARD
-THRUST_MARGIN = 1.2  # max thrust must be ≥ 1.2 × the loaded weight
 EXTRA_COLUMNS = (
     "thrust_norm",
     "thrust_norm_raw",
@@ -96,43 +96,6 @@ EXTRA_COLUMNS = (
     "cable_rate_filt_z",
     "tilt_deg",
 )
-
-
-class FlyError(CargoDqError):
-    """A one-line reason to stop before or during the flight, with the exit code to use."""
-
-    def __init__(self, message: str, exit_code: int = EXIT_ERROR) -> None:
-        super().__init__(message)
-        self.exit_code = exit_code
-
-
-@dataclass
-class FlyOptions:
-    out_dir: Path
-    rate_hz: float = 100.0
-    real_hardware: bool = False
-    bundled: bool = False  # talking to the in-process simulator started by run_fly
-    heartbeat_timeout_s: float = 10.0
-    telemetry_wait_s: float = 5.0
-    command_timeout_s: float = 1.0
-    command_retries: int = 3
-    health_interval_s: float = 2.0
-    max_flight_s: float = 300.0
-    thr_hover_default: float | None = None  # else the vehicle model's
-    # how the controller's body-rate feed-forward reaches the autopilot: "lead" (folded into the
-    # attitude with the autopilot's MC_*_P, see boundary.attitude_lead), "rates" (type_mask 0:
-    # only for autopilots that honour rates beside a quaternion; PX4 does not), "none"
-    rate_ff: RateFeedForward = "lead"
-
-
-@dataclass
-class FlyResult:
-    completed: bool
-    exit_code: int
-    reason: str
-    summary: dict[str, Any] = field(default_factory=dict)
-    out_dir: Path | None = None
-    stats: dict[str, Any] = field(default_factory=dict)
 
 
 # --- the app -----------------------------------------------------------------------------------
@@ -702,38 +665,17 @@ class OffboardApp:
     def _checks(self) -> None:
         state = self.intake.state()
         assert state is not None
-        problems = []
-        q = state.uav_quat_wxyz
-        if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-3:
-            problems.append("attitude estimate not a unit quaternion")
-        fence = self.mission.limits.geofence
-        for who, p in (("UAV", state.uav_pos_enu_m), ("load", state.load_pos_enu_m)):
-            if not fence.contains(p):
-                problems.append(f"{who} start {p} outside the geofence")
-        path = mission_waypoints(self.mission, state.load_pos_enu_m, self.params.cable_length_m)
-        outside = [(who, p) for who, p in path if not fence.contains(p)]
-        if outside:
-            who, p = outside[0]
-            problems.append(
-                f"mission {who} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m ENU outside the geofence "
-                f"{fence.min_enu_m}..{fence.max_enu_m} ({len(outside)} of {len(path)} points)"
-            )
-        self._path_points = len(path)
-        need = THRUST_MARGIN * (self.params.m_v_kg + self.params.m_l_kg) * self.params.g_m_s2
-        if self.mapper.max_thrust_n < need:
-            problems.append(
-                f"thrust margin: max {self.mapper.max_thrust_n:.1f} N < "
-                f"{THRUST_MARGIN} x loaded weight {need:.1f} N"
-            )
+        problems, n_points = preflight_problems(state, self.mission, self.mapper)
         if problems:
             raise FlyError("pre-flight check failed: " + "; ".join(problems), EXIT_USAGE)
         cable = self.intake.cable
+        weight_n = (self.params.m_v_kg + self.params.m_l_kg) * self.params.g_m_s2
         self.progress(
             "pre-flight checks passed: estimates valid, load state present"
             + (f" (cable {cable.length_m:.2f} m)" if cable else "")
-            + f", mission path inside the geofence ({self._path_points} points)"
+            + f", mission path inside the geofence ({n_points} points)"
             f", max thrust {self.mapper.max_thrust_n:.1f} N"
-            f" = {self.mapper.max_thrust_n / (need / THRUST_MARGIN):.2f} x loaded weight"
+            f" = {self.mapper.max_thrust_n / weight_n:.2f} x loaded weight"
         )
 
     async def _wind_down(self) -> None:
@@ -878,153 +820,3 @@ class _Finished(Exception):
 def _log_task_error(task: asyncio.Future[Any]) -> None:
     if not task.cancelled() and task.exception() is not None:
         log.error("send failed: %s", task.exception())
-
-
-def mission_waypoints(
-    mission: Mission, load_start_enu_m: Vec3 | None = None, cable_length_m: float | None = None
-) -> list[tuple[str, Vec3]]:
-    """The planned path to check against the geofence before take-off: the Setup target, the
-    end of Raise and the Track trajectory sampled every 0.1 s (load, and the UAV one cable length
-    above it), built with companion.flight.trajectories the way the mode machine builds them."""
-    from companion.flight.trajectories import make_trajectory
-
-    l = mission.params.cable_length_m if cable_length_m is None else cable_length_m
-    load0 = load_start_enu_m or mission.scenario.load_pos_enu_m
-    ph = mission.phases
-
-    def above_load(dz: float) -> Vec3:
-        return (load0[0], load0[1], load0[2] + dz)
-
-    pts: list[tuple[str, Vec3]] = []
-    setup = ph.setup.target_enu_m
-    pts.append(("setup target", setup if setup is not None else above_load(l)))
-    rp = ph.raise_
-    h = 2.0 * rp.v_peak_m_s * rp.duration_s / math.pi if rp.profile == "literal" else rp.height_m
-    raise_end = above_load(h)
-    pts.append(("raise end (load)", raise_end))
-    traj = make_trajectory(ph.track.trajectory, ph.track.params, raise_end, 0.0, "load")
-    n = max(2, int(traj.duration_s / 0.1) + 1)
-    for i in range(n):
-        p = traj.sample(i * traj.duration_s / (n - 1)).pos_enu_m
-        pts.append(("track (load)", (p[0], p[1], p[2])))
-        pts.append(("track (UAV)", (p[0], p[1], p[2] + l)))
-    return pts
-
-
-# --- the whole `companion fly` run: bundled simulator, backend, logs -----------------------------
-
-
-async def run_fly(
-    mission: Mission,
-    *,
-    connect: str | None,
-    backend: str = "pymavlink",
-    rate_hz: float | None = None,
-    out_dir: Path,
-    real_hardware: bool = False,
-    realtime: bool = False,
-    progress: Callable[[str], None] | None = None,
-    sim_config: Any = None,
-    on_app: Callable[[OffboardApp], None] | None = None,
-) -> FlyResult:
-    """Fly `mission` at `connect` (or on the bundled simulator when None) and write the logs.
-
-    The bundled simulator runs in this process on 127.0.0.1 with an ephemeral UDP port; with the
-    pymavlink backend it runs in lockstep at the control rate (docs/fly.md), with MAVSDK (or
-    `realtime=True`) in real time. `on_app` is called with the app once it exists (tests use it
-    to interrupt or inspect a flight). `rate_hz` None: the mission's `sim.control_rate_hz`."""
-    from companion.link.backend import make_backend
-    from companion.logs.runlog import RunLog
-
-    say = progress or (lambda line: log.info("%s", line))
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tlog = TlogWriter(out_dir / "flight.tlog")
-    if rate_hz is None:
-        rate_hz = mission.sim.control_rate_hz
-    runlog = RunLog(
-        out_dir,
-        extra_columns=EXTRA_COLUMNS,
-        meta={"controller": mission.controller.type, "mission_name": mission.name},
-    )
-    result: FlyResult | None = None
-    sim_cm: Any = None
-    t_wall0 = time.perf_counter()
-    try:
-        opts = FlyOptions(
-            out_dir=out_dir,
-            rate_hz=rate_hz,
-            real_hardware=real_hardware,
-            bundled=connect is None,
-            max_flight_s=mission.sim.duration_max_s,
-        )
-        if connect is None:
-            from sitl_sim.server import SitlConfig, SitlServer
-
-            lockstep = backend == "pymavlink" and not realtime
-            cfg = sim_config or bundled_sim_config(mission, rate_hz=rate_hz, lockstep=lockstep)
-            sim_cm = SitlServer(cfg)
-            sim = await sim_cm.__aenter__()
-            host, port = sim.local_address
-            connect = f"udpout://127.0.0.1:{port}"
-            say(
-                f"bundled simulator on udp 127.0.0.1:{port} "
-                f"({'lockstep' if cfg.lockstep else 'real time'}, load compid {cfg.load_compid})"
-            )
-            del host, SitlConfig
-        be = make_backend(backend, connect, tlog=tlog)
-        try:
-            await be.open()
-        except BackendError as exc:
-            raise FlyError(str(exc)) from exc
-        try:
-            app = OffboardApp(mission, be, opts, progress=say, runlog=runlog, tlog=tlog)
-            if on_app is not None:
-                on_app(app)
-            result = await app.run()
-        finally:
-            await be.close()
-    except FlyError as exc:
-        result = FlyResult(False, exc.exit_code, str(exc))
-    except asyncio.CancelledError:
-        result = FlyResult(False, EXIT_INTERRUPTED, "cancelled")
-        raise
-    finally:
-        if sim_cm is not None:
-            with contextlib.suppress(Exception):
-                await sim_cm.__aexit__(None, None, None)
-        res = result or FlyResult(False, EXIT_ERROR, "fly ended by an unexpected error")
-        summary = runlog.summarize(
-            completed=res.completed,
-            reason=res.reason,
-            wall_time_s=time.perf_counter() - t_wall0,
-            extra={
-                "exit_code": res.exit_code,
-                "fly": res.stats,
-                "backend": backend,
-                "control_rate_hz": res.stats.get("control_rate_hz", rate_hz),
-                "connect": connect,
-            },
-        )
-        res.summary = runlog.close(summary)
-        res.out_dir = out_dir
-        tlog.close()
-        result = res
-    return result
-
-
-def bundled_sim_config(mission: Mission, *, rate_hz: float, lockstep: bool) -> SitlConfig:
-    """The in-process simulator for `fly` without --connect: the mission's vehicle and scenario."""
-    from sitl_sim.server import SitlConfig
-
-    cfg = SitlConfig(
-        connect="udpin://127.0.0.1:0",
-        lockstep=lockstep,
-        lockstep_rate_hz=rate_hz,
-        seed=mission.sim.seed,
-        vehicle=mission.vehicle,
-        scenario=mission.scenario,
-        load_compid=mission.link.load_compid,
-    )
-    # in lockstep the load state comes with every period, as the vehicle's does
-    return dataclasses.replace(cfg, load_rate_hz=rate_hz) if lockstep else cfg

@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
                 "--backend mavsdk: the mavsdk package is not installed (pip install 'mavsdk>=4.1,<5')"
             )
 
-    from companion.app.offboard import run_fly
+    from companion.app.run import run_fly
 
     t0 = time.monotonic()
 
