@@ -5,7 +5,10 @@ flags applied, reporting a bad file or flag in one line on stderr."""
 from __future__ import annotations
 
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from companion.mission.schema import Mission
 
 
 def integer_or_text(text: str) -> int | str:
@@ -24,7 +27,7 @@ def number_or_text(text: str) -> float | str:
         return text
 
 
-def load_mission_with_overrides(command: str, path: str, **overrides: Any) -> Any | None:
+def load_mission_with_overrides(command: str, path: str, **overrides: Any) -> Mission | None:
     """companion.mission.load.load_mission(path) with apply_overrides(**overrides); on a bad file or
     flag, print `companion COMMAND: file:line: field: what is wrong` (or the OS error) on stderr
     and return None (the caller exits 2)."""
