@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 
 from companion.algebra.dual_quaternion import DualQuaternion
 from companion.algebra.frames import enu_to_ned, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
@@ -29,7 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--digits", type=_digits, default=4, help="decimals to print (1..15, default 4)")
 
 
-def _fmt(v, d: int) -> str:  # type: ignore[no-untyped-def]
+def _fmt(v: Sequence[float], d: int) -> str:
     return "(" + ", ".join(f"{float(a):+.{d}f}" for a in v) + ")"
 
 
@@ -39,7 +40,10 @@ def _pose(X: DualQuaternion, d: int) -> str:
     return f"rotate {math.degrees(ang):.{min(d, 2)}f} deg about {_fmt(axis, d)}, then translate {t}"
 
 
-def _matmul(a, b):  # type: ignore[no-untyped-def]
+Mat4 = Sequence[Sequence[float]]
+
+
+def _matmul(a: Mat4, b: Mat4) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(sum(a[i][k] * b[k][j] for k in range(4)) for j in range(4)) for i in range(4))
 
 

@@ -85,9 +85,12 @@ def _rotate_path(path: PathFn, heading_rad: float) -> PathFn:
         return path
     c, s = math.cos(heading_rad), math.sin(heading_rad)
 
+    def rot(v: Vec3) -> Vec3:
+        return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
+
     def f(th: float) -> Derivs:
-        d = path(th)
-        return tuple((c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]) for v in d)  # type: ignore[return-value]
+        p0, p1, p2, p3, p4 = path(th)
+        return (rot(p0), rot(p1), rot(p2), rot(p3), rot(p4))
 
     return f
 
