@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from types import ModuleType
 
 from companion import __version__
+from companion.errors import CargoDqError
 
 SUBCOMMANDS: dict[str, str] = {
     "demo": "run the dual-quaternion algebra demo",
@@ -37,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _load(name: str):  # type: ignore[no-untyped-def]
+def _load(name: str) -> ModuleType | None:
     try:
         module = name.replace("-", "_")  # command names may have dashes, modules cannot
         return importlib.import_module(f"companion.commands.{module}")
@@ -56,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if args.command is None else 2
     try:
         return int(module.run(args) or 0)
+    except CargoDqError as exc:  # bad input or a refused run: one line, never a traceback
+        print(f"companion {args.command}: {exc}", file=sys.stderr)
+        return int(getattr(exc, "exit_code", 2))
     except KeyboardInterrupt:
         print("companion: interrupted", file=sys.stderr)
         return 130

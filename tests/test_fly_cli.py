@@ -104,6 +104,7 @@ def test_precedence_defaults_file_cli(tmp_path):
     )
     text = (ROOT / "config" / "missions" / "paper_sim1.yaml").read_text()
     text = text.replace("  rate_hz: 100", "  rate_hz: 125\n  connect: udpout://127.0.0.1:14600")
+    text = text.replace("  control_rate_hz: 100", "  control_rate_hz: 125")  # one rate, two keys
     text = text.replace("  duration_max_s: 40.0", "  duration_max_s: 40.0\n  seed: 11")
     filed = mission_from_text(text, str(tmp_path / "m.yaml"), ROOT / "config" / "missions")
     s = resolve(_fly_args(), filed)
@@ -120,15 +121,15 @@ def test_precedence_defaults_file_cli(tmp_path):
     )
     # the mission handed on carries the overrides
     m = s["mission"]
-    assert (m.link.connect, m.link.rate_hz, m.link.backend, m.sim.seed) == ("udpin://127.0.0.1:14550", 200.0,
-                                                                            "mavsdk", 5)
+    assert (m.link.connect, m.sim.control_rate_hz, m.link.backend, m.sim.seed) == (
+        "udpin://127.0.0.1:14550", 200.0, "mavsdk", 5)
 
 
 def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_path):
     """`--seed` reaches the app inside the mission (sim.seed: the bundled simulator's seed)."""
     import types
 
-    import companion.app.offboard
+    import companion.app.run
 
     seen = {}
 
@@ -137,8 +138,8 @@ def test_fly_hands_the_overridden_mission_to_the_app(monkeypatch, capsys, tmp_pa
         return types.SimpleNamespace(summary={}, stats={}, completed=True, reason="fake", exit_code=0,
                                      out_dir=kw["out_dir"])
 
-    monkeypatch.setattr(companion.app.offboard, "run_fly", fake_run_fly)
+    monkeypatch.setattr(companion.app.run, "run_fly", fake_run_fly)
     assert main(["fly", SIM1, "--seed", "42", "--rate", "125", "--out", str(tmp_path)]) == 0
-    assert seen["mission"].sim.seed == 42 and seen["mission"].link.rate_hz == 125.0
+    assert seen["mission"].sim.seed == 42 and seen["mission"].sim.control_rate_hz == 125.0
     assert seen["kw"]["rate_hz"] == 125.0 and seen["kw"]["connect"] is None
     assert "completed: fake" in capsys.readouterr().out

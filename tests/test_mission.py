@@ -114,7 +114,7 @@ def test_paper_literal_is_table1():
 
 def test_defaults_and_partial_gains():
     m = mission_from_text("name: minimal\n")
-    assert m.controller.type == "dq" and m.link.rate_hz == 100.0 and m.link.connect is None
+    assert m.controller.type == "dq" and m.sim.control_rate_hz == 100.0 and m.link.connect is None
     assert m.failsafes.telemetry_timeout_s == 0.3 and m.failsafes.load_timeout_s == 0.3
     assert m.phases.raise_.height_m == pytest.approx(0.9)  # H = 3 l
     assert m.sim.dt_s == 0.001 and m.sim.attitude_path == "inner_loop"
@@ -137,7 +137,7 @@ def test_overrides_precedence():
     o = apply_overrides(m, controller="geometric", connect="udpin://127.0.0.1:14540", backend="mavsdk",
                         rate_hz=250, attitude_path="torque")
     assert o.controller.type == "geometric" and o.link.connect == "udpin://127.0.0.1:14540"
-    assert o.link.backend == "mavsdk" and o.link.rate_hz == 250.0 and o.sim.attitude_path == "torque"
+    assert o.link.backend == "mavsdk" and o.sim.control_rate_hz == 250.0 and o.sim.attitude_path == "torque"
     assert m.controller.type == "dq"  # the original is untouched (frozen)
     for kw, field in ((dict(rate_hz=0), "--rate"), (dict(rate_hz=251), "--rate"),
                       (dict(controller="pid"), "--controller"), (dict(connect="tcp:1"), "--connect"),
@@ -280,3 +280,26 @@ def test_montecarlo_cli_attitude_path_and_seed(tmp_path, capsys):
     b = json.loads((tmp_path / "b" / "montecarlo.json").read_text())
     assert (b["attitude_path"], b["seed"]) == ("inner_loop", 6)
     capsys.readouterr()
+
+
+def test_one_control_rate_link_rate_hz_is_an_alias() -> None:
+    """link.rate_hz and sim.control_rate_hz are the same field: either sets it, both must agree."""
+    assert mission_from_text("link:\n  rate_hz: 125\n").sim.control_rate_hz == 125.0
+    assert mission_from_text("sim:\n  control_rate_hz: 125\n").sim.control_rate_hz == 125.0
+    with pytest.raises(MissionError) as ei:
+        mission_from_text("sim:\n  control_rate_hz: 100\nlink:\n  rate_hz: 125\n")
+    assert ei.value.line == 4 and ei.value.field == "link.rate_hz" and "disagrees" in str(ei.value)
+
+
+def test_link_url_is_checked_by_the_link_parser() -> None:
+    """mission link.connect and --connect use companion.link.url's grammar: what fly would refuse
+    (tcpout, a missing port) is refused when the mission is read."""
+    from companion.mission.load import apply_overrides
+
+    with pytest.raises(MissionError) as ei:
+        mission_from_text("link:\n  connect: tcpout://127.0.0.1:5760\n")
+    assert ei.value.field == "link.connect" and ei.value.line == 2 and "tcpout" in str(ei.value)
+    with pytest.raises(MissionError, match="--connect"):
+        apply_overrides(mission_from_text("name: m\n"), connect="udpout://127.0.0.1")
+    ok = mission_from_text("link:\n  connect: udpout://127.0.0.1:14540\n")
+    assert ok.link.connect == "udpout://127.0.0.1:14540"

@@ -54,8 +54,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from companion.control.base import Controller, ControllerSet
+from companion.flight.guards import HYSTERESIS, DwellGuard, Fluctuation, angle_deg, level_quat, up_by, yaw_of
+from companion.flight.limits import limit_exceeded
 from companion.flight.trajectories import (
     MIN_SNAP_PEAK,
     Hold,
@@ -66,12 +69,15 @@ from companion.flight.trajectories import (
     make_trajectory,
 )
 from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
+from companion.model.vec3 import norm3, sub3
+
+if TYPE_CHECKING:
+    from companion.mission.schema import Mission
 
 __all__ = [
     "DONE",
     "HOLD",
     "HOVER",
-    "HYSTERESIS",
     "LAND",
     "LOWER",
     "MODES",
@@ -81,8 +87,6 @@ __all__ = [
     "SETDOWN",
     "SETUP",
     "TRACK",
-    "DwellGuard",
-    "Fluctuation",
     "ModeMachine",
     "ModeStep",
     "Transition",
@@ -102,7 +106,6 @@ HOVER = "Hover"
 DONE = "Done"
 MODES = (SETUP, PULL, RAISE, TRACK, HOLD, LOWER, SETDOWN, RELEASE, LAND, HOVER, DONE)
 TAUT_MODES = frozenset({PULL, RAISE, TRACK, HOLD, LOWER})
-HYSTERESIS = 1.5  # a started guard survives tolerances × this
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,101 +127,10 @@ class ModeStep:
     reason: str
 
 
-class DwellGuard:
-    """Fires once `enter` has held and `stay` (the looser condition) has not failed since, for
-    `dwell_s`. `stay` should be implied by `enter`."""
-
-    def __init__(self, dwell_s: float) -> None:
-        self.dwell_s = dwell_s
-        self.since: float | None = None
-
-    def reset(self) -> None:
-        self.since = None
-
-    def update(self, t_s: float, enter: bool, stay: bool) -> bool:
-        if self.since is None:
-            if enter:
-                self.since = t_s
-        elif not (stay or enter):
-            self.since = None
-        return self.since is not None and t_s - self.since >= self.dwell_s - 1e-9
-
-
-class Fluctuation:
-    """Exponentially weighted mean and σ of a vector signal (time constant `tau_s`): σ² is the
-    weighted mean of |x − mean|², the spread about the running mean, so a steady offset adds
-    nothing and a wandering (disturbed, noisy) signal adds its spread. Irregular steps are fine
-    (the weight of a step is 1 − e^(−dt/τ)); σ is 0 until the first update after `reset`."""
-
-    def __init__(self, tau_s: float) -> None:
-        self.tau_s = tau_s
-        self.reset()
-
-    def reset(self) -> None:
-        self._t: float | None = None
-        self.mean: Vec3 = (0.0, 0.0, 0.0)
-        self._var = 0.0
-
-    @property
-    def sigma(self) -> float:
-        return math.sqrt(self._var)
-
-    def update(self, t_s: float, x: Vec3) -> float:
-        if self._t is None:
-            self._t, self.mean, self._var = t_s, x, 0.0
-            return 0.0
-        dt = max(0.0, t_s - self._t)
-        self._t = t_s
-        a = 1.0 - math.exp(-dt / self.tau_s) if self.tau_s > 0.0 else 1.0
-        m = self.mean
-        dx = (x[0] - m[0], x[1] - m[1], x[2] - m[2])
-        self.mean = (m[0] + a * dx[0], m[1] + a * dx[1], m[2] + a * dx[2])
-        # West's weighted incremental variance: var ← (1 − a)(var + a |dx|²)
-        self._var = (1.0 - a) * (self._var + a * (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]))
-        return self.sigma
-
-
-def _sub(a: Vec3, b: Vec3) -> Vec3:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _norm(a: Vec3) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-def _up(p: Vec3, h: float) -> Vec3:
-    return (p[0], p[1], p[2] + h)
-
-
-def _yaw_of(q: tuple[float, float, float, float]) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _tilt_deg(q: tuple[float, float, float, float]) -> float:
-    _, x, y, _ = q
-    c = 1.0 - 2.0 * (x * x + y * y)  # body z · inertial z
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-
-def _angle_deg(q: tuple[float, float, float, float], r: tuple[float, float, float, float]) -> float:
-    """Rotation angle between two unit quaternions (either sign)."""
-    c = abs(q[0] * r[0] + q[1] * r[1] + q[2] * r[2] + q[3] * r[3])
-    return math.degrees(2.0 * math.acos(min(1.0, c)))
-
-
-def _inside(p: Vec3, lo: Vec3, hi: Vec3) -> bool:
-    return lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and lo[2] <= p[2] <= hi[2]
-
-
-def _level_quat(yaw: float) -> tuple[float, float, float, float]:
-    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
-
-
 class ModeMachine:
-    """See the module docstring. `mission` is a companion.mission.load.Mission."""
+    """See the module docstring."""
 
-    def __init__(self, mission: object, controllers: ControllerSet, params: CargoParams) -> None:
+    def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
         self.mission = mission
         self.controllers = controllers
         self.params = params
@@ -232,20 +144,20 @@ class ModeMachine:
         self._traj: Trajectory = Hold((0.0, 0.0, 0.0))
         self._controller: Controller = controllers.pose
         self._guard = DwellGuard(0.0)
-        self._slack = DwellGuard(mission.failsafes.cable_slack_dwell_s)  # type: ignore[attr-defined]
+        self._slack = DwellGuard(mission.failsafes.cable_slack_dwell_s)
         self._last_thrust_n = 0.0
         self._yaw = 0.0
         self._load_ground_z = 0.0
         self._uav_ground_z = 0.0
         self._load_max_z = -math.inf
         self._setup_target: Vec3 = (0.0, 0.0, 0.0)
-        win = mission.phases.setup.window_s  # type: ignore[attr-defined]
+        win = mission.phases.setup.window_s
         self._fl_pos = Fluctuation(win)  # the Setup position error after the move
         self._fl_vel = Fluctuation(win)  # the UAV velocity after the move
         self._pull_retries = 0
         self._retargets = 0
         self._setup_load: Vec3 = (0.0, 0.0, 0.0)  # where the load was when the Setup target was set
-        self._sink = DwellGuard(mission.phases.pull.dwell_s)  # type: ignore[attr-defined]
+        self._sink = DwellGuard(mission.phases.pull.dwell_s)
         self._landed = False
         self._handlers: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
@@ -306,7 +218,7 @@ class ModeMachine:
             r.target,
         )
         if self._mode == DONE and self._landed:
-            cmd = Command(quat_wxyz=_level_quat(self._yaw), thrust_n=0.0)
+            cmd = Command(quat_wxyz=level_quat(self._yaw), thrust_n=0.0)
         else:
             cmd = self._controller.update(state, ref)
         self._last_thrust_n = cmd.thrust_n
@@ -331,7 +243,7 @@ class ModeMachine:
     def _uav_ref_pos(self, t: float) -> Vec3:
         """The current reference as a UAV position (a load reference + l e3)."""
         r = self._ref_now(t)
-        return r.pos_enu_m if r.target == "uav" else _up(r.pos_enu_m, self._l)
+        return r.pos_enu_m if r.target == "uav" else up_by(r.pos_enu_m, self._l)
 
     def _past_move(self, t: float) -> float:
         """Time since the mode's reference ended (negative while it is still moving)."""
@@ -357,7 +269,7 @@ class ModeMachine:
             self._aborted = True
 
     def _dwell_for(self, mode: str) -> float:
-        ph = self.mission.phases  # type: ignore[attr-defined]
+        ph = self.mission.phases
         return {
             SETUP: ph.setup.dwell_s,
             PULL: ph.pull.dwell_s,
@@ -373,16 +285,16 @@ class ModeMachine:
 
     def _start(self, s: CargoState) -> None:
         m = self.mission
-        ph = m.phases  # type: ignore[attr-defined]
+        ph = m.phases
         self._load_ground_z = s.load_pos_enu_m[2]
         self._uav_ground_z = (
             ph.land.touchdown_z_m if ph.land.touchdown_z_m is not None else s.uav_pos_enu_m[2]
         )
         self._yaw = (
-            math.radians(ph.setup.yaw_deg) if ph.setup.yaw_deg is not None else _yaw_of(s.uav_quat_wxyz)
+            math.radians(ph.setup.yaw_deg) if ph.setup.yaw_deg is not None else yaw_of(s.uav_quat_wxyz)
         )
         target = (
-            ph.setup.target_enu_m if ph.setup.target_enu_m is not None else _up(s.load_pos_enu_m, self._l)
+            ph.setup.target_enu_m if ph.setup.target_enu_m is not None else up_by(s.load_pos_enu_m, self._l)
         )
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
@@ -398,10 +310,10 @@ class ModeMachine:
         """Back from Pull to Setup: fly from where the UAV is to one cable length above where the
         load now lies (it may have been dragged), at the landing speed."""
         self._pull_retries += 1
-        target = _up(s.load_pos_enu_m, self._l)
+        target = up_by(s.load_pos_enu_m, self._l)
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
-        speed = self.mission.phases.land.speed_m_s  # type: ignore[attr-defined]
+        speed = self.mission.phases.land.speed_m_s
         traj = Waypoints.from_speed(
             s.uav_pos_enu_m, [target], speed, "min_snap", min_duration_s=1.0, yaw_rad=self._yaw, target="uav"
         )
@@ -416,7 +328,7 @@ class ModeMachine:
         target = (old[0] + shift[0], old[1] + shift[1], old[2])
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
-        speed = self.mission.phases.land.speed_m_s  # type: ignore[attr-defined]
+        speed = self.mission.phases.land.speed_m_s
         start = self._ref_now(s.t_s).pos_enu_m
         self._traj = Waypoints.from_speed(
             start, [target], speed, "min_snap", min_duration_s=1.0, yaw_rad=self._yaw, target="uav"
@@ -430,7 +342,7 @@ class ModeMachine:
         self._enter(s.t_s, PULL, Hold(s.load_pos_enu_m, 0.0, self._yaw, "load"), reason)
 
     def _to_raise(self, s: CargoState, reason: str) -> None:
-        rp = self.mission.phases.raise_  # type: ignore[attr-defined]
+        rp = self.mission.phases.raise_
         start = self._ref_now(s.t_s).pos_enu_m
         if rp.profile == "literal":
             traj = PaperRaise.literal(start, rp.v_peak_m_s, rp.duration_s, self._yaw)
@@ -440,7 +352,7 @@ class ModeMachine:
         self._enter(s.t_s, RAISE, traj, reason)
 
     def _to_track(self, s: CargoState, reason: str) -> None:
-        tp = self.mission.phases.track  # type: ignore[attr-defined]
+        tp = self.mission.phases.track
         start = self._ref_end().pos_enu_m
         traj = make_trajectory(tp.trajectory, tp.params, start, self._yaw, "load")
         self._enter(s.t_s, TRACK, traj, reason)
@@ -448,18 +360,19 @@ class ModeMachine:
     def _to_hold(self, s: CargoState, reason: str) -> None:
         end = self._ref_end()
         self._yaw = end.yaw_rad
-        hp = self.mission.phases.hold  # type: ignore[attr-defined]
+        hp = self.mission.phases.hold
         self._enter(s.t_s, HOLD, Hold(end.pos_enu_m, hp.duration_s, self._yaw, "load"), reason)
 
     def _to_lower(self, s: CargoState, reason: str) -> None:
-        lp = self.mission.phases.lower  # type: ignore[attr-defined]
+        lp = self.mission.phases.lower
+        assert lp is not None  # Lower is entered only on a delivery mission
         p = self._ref_end().pos_enu_m
         goal = (p[0], p[1], self._load_ground_z + lp.height_m)
         traj = Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="load")
         self._enter(s.t_s, LOWER, traj, reason)
 
     def _to_set_down(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
-        ph = self.mission.phases  # type: ignore[attr-defined]
+        ph = self.mission.phases
         sp = ph.set_down
         # normally from the (load) reference + l e3; after an abort from where the UAV is
         start = s.uav_pos_enu_m if abort else self._uav_ref_pos(s.t_s)
@@ -485,11 +398,11 @@ class ModeMachine:
         self._enter(s.t_s, SETDOWN, traj, reason, abort=abort)
 
     def _to_release(self, s: CargoState, reason: str) -> None:
-        rp = self.mission.phases.release  # type: ignore[attr-defined]
+        rp = self.mission.phases.release
         self._enter(s.t_s, RELEASE, Hold(self._uav_ref_pos(s.t_s), rp.duration_s, self._yaw, "uav"), reason)
 
     def _to_land(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
-        lp = self.mission.phases.land  # type: ignore[attr-defined]
+        lp = self.mission.phases.land
         start = self._uav_ref_pos(s.t_s)
         off = lp.offset_enu_m if lp.offset_enu_m is not None else (0.5 * self._l, 0.0, 0.0)
         load = s.load_pos_enu_m
@@ -498,7 +411,7 @@ class ModeMachine:
         self._enter(s.t_s, LAND, traj, reason, abort=abort)
 
     def _to_hover(self, s: CargoState, reason: str) -> None:
-        hover_s = self.mission.failsafes.hover_s  # type: ignore[attr-defined]
+        hover_s = self.mission.failsafes.hover_s
         self._enter(s.t_s, HOVER, Hold(s.uav_pos_enu_m, hover_s, self._yaw, "uav"), reason, abort=True)
         self._abort_path = True
 
@@ -529,25 +442,13 @@ class ModeMachine:
         self._handlers[mode](s, t)
 
     def _check_limits(self, s: CargoState) -> bool:
+        """The flight envelope (companion.flight.limits), checked here once for fly and simulate;
+        a breach takes the abort path. Not on that path already, nor while landing."""
         if self._abort_path or self._mode in (LAND, DONE):
             return False
-        lim = self.mission.limits  # type: ignore[attr-defined]
-        tilt = _tilt_deg(s.uav_quat_wxyz)
-        speed = _norm(s.uav_vel_enu_m_s)
-        why = None
-        if tilt > lim.tilt_max_deg:
-            why = f"tilt {tilt:.1f}° > limit {lim.tilt_max_deg:g}°"
-        elif speed > lim.speed_max_m_s:
-            why = f"speed {speed:.2f} m/s > limit {lim.speed_max_m_s:g} m/s"
-        elif not _inside(s.uav_pos_enu_m, lim.geofence.min_enu_m, lim.geofence.max_enu_m):
-            why = f"UAV at {_fmt(s.uav_pos_enu_m)} left the geofence"
-        elif self._mode in (RAISE, TRACK, HOLD, LOWER):
-            d = _sub(s.uav_pos_enu_m, s.load_pos_enu_m)
-            n = _norm(d)
-            if n > 1e-9:
-                swing = math.degrees(math.acos(max(-1.0, min(1.0, d[2] / n))))
-                if swing > lim.swing_max_deg:
-                    why = f"swing {swing:.1f}° > limit {lim.swing_max_deg:g}°"
+        # the load hangs in the taut modes but Pull (there it still rests on the ground)
+        hangs = self._mode in TAUT_MODES and self._mode != PULL
+        why = limit_exceeded(s, self.mission.limits, load_hangs=hangs)
         if why is None:
             return False
         self._to_hover(s, f"abort: {why}")
@@ -556,8 +457,8 @@ class ModeMachine:
     def _slack_lost(self, s: CargoState, t: float) -> bool:
         """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an
         intact cable cannot be (it broke, or the load state is wrong) — for the dwell → hover."""
-        fs = self.mission.failsafes  # type: ignore[attr-defined]
-        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        fs = self.mission.failsafes
+        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
         tol = fs.cable_slack_tol_m
         off = abs(d - self._l)
         if self._slack.update(t, off > tol, off > tol / HYSTERESIS):
@@ -578,20 +479,20 @@ class ModeMachine:
         """How far short of l the measured |T_v − T_l| may be and the cable still count as
         straight: the larger of setup.cable_tol_m and setup.cable_tol_rel·l (the plant's cable
         length is itself known only to a few per cent)."""
-        sp = self.mission.phases.setup  # type: ignore[attr-defined]
+        sp = self.mission.phases.setup
         return max(sp.cable_tol_m, sp.cable_tol_rel * self._l)
 
     def _guard_setup(self, s: CargoState, t: float) -> None:
-        sp = self.mission.phases.setup  # type: ignore[attr-defined]
+        sp = self.mission.phases.setup
         l = self._l
-        e = _sub(s.uav_pos_enu_m, self._setup_target)
-        err = _norm(e)
-        speed = _norm(s.uav_vel_enu_m_s)
-        dv = _sub(s.uav_pos_enu_m, s.load_pos_enu_m)
-        d = _norm(dv)
+        e = sub3(s.uav_pos_enu_m, self._setup_target)
+        err = norm3(e)
+        speed = norm3(s.uav_vel_enu_m_s)
+        dv = sub3(s.uav_pos_enu_m, s.load_pos_enu_m)
+        d = norm3(dv)
         swing = math.degrees(math.acos(max(-1.0, min(1.0, dv[2] / d)))) if d > 1e-9 else 0.0
-        att = _angle_deg(s.uav_quat_wxyz, _level_quat(self._yaw))
-        rate = _norm(s.uav_omega_flu_rad_s)
+        att = angle_deg(s.uav_quat_wxyz, level_quat(self._yaw))
+        rate = norm3(s.uav_omega_flu_rad_s)
         moved = self._past_move(t) >= 0.0
         if moved and self._retargets < sp.retargets:
             lp, lp0 = s.load_pos_enu_m, self._setup_load
@@ -646,10 +547,10 @@ class ModeMachine:
             )
 
     def _guard_pull(self, s: CargoState, t: float) -> None:
-        ph = self.mission.phases  # type: ignore[attr-defined]
+        ph = self.mission.phases
         pp = ph.pull
         p = self.params
-        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
+        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
         need = pp.thrust_ratio * p.m_v_kg * p.g_m_s2
         f = self._last_thrust_n
         lifted = s.load_pos_enu_m[2] - self._load_ground_z
@@ -695,7 +596,7 @@ class ModeMachine:
             )
 
     def _guard_raise(self, s: CargoState, t: float) -> None:
-        rp = self.mission.phases.raise_  # type: ignore[attr-defined]
+        rp = self.mission.phases.raise_
         self._load_max_z = max(self._load_max_z, s.load_pos_enu_m[2])
         lifted = self._load_max_z - self._load_ground_z
         if lifted < rp.liftoff_m and (self._local(t) >= rp.liftoff_timeout_s or self._past_move(t) >= 0.0):
@@ -726,7 +627,7 @@ class ModeMachine:
         if settle_tol is None:
             nxt(s, f"{what}: reference finished")
             return
-        err = _norm(_sub(s.load_pos_enu_m, self._ref_end().pos_enu_m))
+        err = norm3(sub3(s.load_pos_enu_m, self._ref_end().pos_enu_m))
         if self._guard.update(t, err <= settle_tol, err <= HYSTERESIS * settle_tol):
             nxt(s, f"{what}: load within {settle_tol:g} m of the reference (error {err:.3f} m)")
         elif self._timeout(s, t, timeout_s):
@@ -735,7 +636,7 @@ class ModeMachine:
             )
 
     def _guard_track(self, s: CargoState, t: float) -> None:
-        tp = self.mission.phases.track  # type: ignore[attr-defined]
+        tp = self.mission.phases.track
         if self._slack_lost(s, t):
             return
         self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
@@ -744,21 +645,22 @@ class ModeMachine:
         if self._slack_lost(s, t):
             return
         if self._past_move(t) >= 0.0:
-            if self.mission.phases.delivery:  # type: ignore[attr-defined]
+            if self.mission.phases.delivery:
                 self._to_lower(s, "hold done: lowering")
             else:
                 self._to_done(s, "hold done: mission complete (load held in hover)")
 
     def _guard_lower(self, s: CargoState, t: float) -> None:
-        lp = self.mission.phases.lower  # type: ignore[attr-defined]
+        lp = self.mission.phases.lower
+        assert lp is not None  # Lower is entered only on a delivery mission
         if self._slack_lost(s, t):
             return
         self._end_of_reference(s, t, lp.settle_tol_m, lp.timeout_s, self._to_set_down, "lowered")
 
     def _guard_set_down(self, s: CargoState, t: float) -> None:
-        sp = self.mission.phases.set_down  # type: ignore[attr-defined]
-        d = _norm(_sub(s.uav_pos_enu_m, s.load_pos_enu_m))
-        vload = _norm(s.load_vel_enu_m_s)
+        sp = self.mission.phases.set_down
+        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
+        vload = norm3(s.load_vel_enu_m_s)
         h = s.load_pos_enu_m[2] - self._load_ground_z
         enter = d < self._l - sp.cable_tol_m and vload <= sp.vel_tol_m_s and h <= sp.ground_tol_m
         stay = (
@@ -784,9 +686,9 @@ class ModeMachine:
             self._to_land(s, "released: landing beside the load")
 
     def _guard_land(self, s: CargoState, t: float) -> None:
-        lp = self.mission.phases.land  # type: ignore[attr-defined]
+        lp = self.mission.phases.land
         h = s.uav_pos_enu_m[2] - self._uav_ground_z
-        speed = _norm(s.uav_vel_enu_m_s)
+        speed = norm3(s.uav_vel_enu_m_s)
         enter = h <= lp.touchdown_tol_m and speed <= lp.vel_tol_m_s
         stay = h <= HYSTERESIS * lp.touchdown_tol_m and speed <= HYSTERESIS * lp.vel_tol_m_s
         if self._guard.update(t, enter, stay):
@@ -800,7 +702,7 @@ class ModeMachine:
         if self._past_move(t) < 0.0:
             return
         lifted = s.load_pos_enu_m[2] - self._load_ground_z
-        if lifted > self.mission.phases.pull.liftoff_m:  # type: ignore[attr-defined]
+        if lifted > self.mission.phases.pull.liftoff_m:
             # the load still hangs: set it down first, so the landing point is beside where it lies
             self._to_set_down(
                 s, f"hovered after abort: setting the load down (it is {lifted:.2f} m up)", abort=True
