@@ -36,7 +36,7 @@ __all__ = ["DQPoseController"]
 _RAD2DEG = 180.0 / math.pi
 _new = tuple.__new__
 # only unpacks its receiver: works on plain (w, x, y, z) tuples (typed as such; no allocation)
-_rot: Callable[[tuple[float, float, float, float], Vec3], Vec3] = Quaternion.rotate  # type: ignore[assignment]
+_rot: Callable[[tuple[float, float, float, float], Vec3], Vec3] = Quaternion.rotate
 
 
 class DQPoseController:

@@ -62,7 +62,7 @@ def vehicle_section(ctx: YamlContext, top: NodeMap, mission_dir: Path) -> Any:
             line = exc.line if exc.line is not None else (n.start_mark.line + 1 if n is not None else None)
             raise MissionError(ctx.file, line, f"vehicle.{exc.field}", exc.message) from None
         raise MissionError(
-            exc.source, exc.line, exc.field, f"{exc.message} (vehicle file of {ctx.file})"
+            exc.source, exc.line, exc.field or "vehicle", f"{exc.message} (vehicle file of {ctx.file})"
         ) from None
 
 

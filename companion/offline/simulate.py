@@ -36,7 +36,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 
@@ -49,7 +49,9 @@ from companion.link.boundary import TYPEMASK_IGNORE_ATTITUDE
 from companion.logs.runlog import RunLog, compute_summary, make_row
 from companion.mission.schema import Mission, MissionError
 from companion.model.state import CargoState
-from sitl_sim.plant.physics import PlantState
+
+if TYPE_CHECKING:  # the plant (numba) is imported only when a simulation runs
+    from sitl_sim.plant.physics import PlantState
 
 log = logging.getLogger(__name__)
 

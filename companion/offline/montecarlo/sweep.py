@@ -126,7 +126,7 @@ def mission_variant(mission: Any, point: Sequence[tuple[SweepAxis, Any]]) -> Any
     try:
         variant = mission_from_text(text, str(src), src.resolve().parent)
     except MissionError as exc:
-        bad = exc.field  # the loader names the swept field, or a section around it
+        bad = exc.field or ""  # the loader names the swept field, or a section around it
         key = next((a.key for a, _ in point
                     if bad.startswith(a.key.split("[")[0]) or a.key.split("[")[0].startswith(bad)), None)
         flag = f"--sweep {key}" if key else f"--sweep ({point_label(point)})"
