@@ -74,11 +74,14 @@ def run_with_source(mission: Any, kind: str, src: Any, **kw: Any) -> Any:
         assert factory.set_preview_source(cs, src)
         return cs
 
-    factory.make_controller_set = patched
+    # the one place that builds controllers from a mission (companion.flight.step) is patched
+    from companion.flight import step
+
+    step.make_controller_set = patched
     try:
         return simulate(mission, controller=kind, **{"plots": False, **kw})
     finally:
-        factory.make_controller_set = orig
+        step.make_controller_set = orig
 
 
 def sim1() -> None:
