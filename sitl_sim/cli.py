@@ -180,6 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="I:ETA[@T]",
         help="motor I (0..3) at efficiency ETA from sim time T",
     )
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key (32 bytes, companion keygen): sign everything, refuse unsigned "
+        "commands and setpoints as PX4 does with a key",
+    )
     p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of sim time")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
     return p
@@ -187,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> SitlConfig:
     """Build a SitlConfig; raises ValueError subclasses with one-line messages on bad input."""
+    from companion.link.signing import load_key
     from sitl_sim.plant.faults import FaultConfig
     from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, load_vehicle
     from sitl_sim.plant.scenario import default_scenario, load_scenario
@@ -211,8 +218,15 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         cable_snap_t_s=args.cable_snap,
         motor_faults=tuple(args.motor_efficiency),
     )
+    signing_key = None
+    if getattr(args, "signing_key", None) is not None:
+        key = load_key(args.signing_key)
+        for warning in key.warnings:
+            print(f"sitl-sim: warning: {warning}", file=sys.stderr)
+        signing_key = key.secret
     return SitlConfig(
         connect=args.connect,
+        signing_key=signing_key,
         vehicle=vehicle,
         scenario=scenario,
         speed=args.speed,
@@ -268,8 +282,16 @@ async def _serve(sim: SitlServer, duration_s: float | None) -> int:
             if t.get_name() == "sim" and t.exception() is not None:
                 print(f"sitl-sim: simulator failed: {t.exception()}", file=sys.stderr)
                 return 1
+        refused = ""
+        if cfg.signing_key is not None:
+            r = sim.signing_rejected
+            refused = (
+                f"; signing refused {r['unsigned']} unsigned, {r['bad_signature']} badly signed, "
+                f"{r['replay']} replayed"
+            )
         print(
-            f"sitl-sim: stopped at t={sim.t_s:.3f} s ({sim.rx_messages} messages in, {sim.tx_messages} out)",
+            f"sitl-sim: stopped at t={sim.t_s:.3f} s ({sim.rx_messages} messages in, "
+            f"{sim.tx_messages} out{refused})",
             flush=True,
         )
         return 0
@@ -288,11 +310,12 @@ def main(argv: list[str] | None = None) -> int:
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
         format="%(levelname)s %(name)s: %(message)s",
     )
+    from companion.errors import CargoDqError
     from sitl_sim.server import SitlServer
 
     try:
         sim = SitlServer(config_from_args(args))
-    except ValueError as exc:  # ParamsError, ScenarioError, UrlError and config checks: one line each
+    except (ValueError, CargoDqError) as exc:  # ParamsError, ScenarioError, UrlError, config, key: one line
         print(f"sitl-sim: {exc}", file=sys.stderr)
         return 2
     try:

@@ -40,6 +40,9 @@ class SitlConfig:
     params: Mapping[str, float] = field(default_factory=dict)
     battery_capacity_mah: float = 5000.0
     statustext_gcs_only: bool = True  # PX4 sends STATUSTEXT only after a GCS-type HEARTBEAT
+    # MAVLink 2 signing as PX4 with a provisioned key: everything sent is signed, unsigned
+    # commands and setpoints are refused (RADIO_STATUS and the like accepted), timestamps checked
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         parse_url(self.connect)
@@ -62,5 +65,7 @@ class SitlConfig:
             raise SitlConfigError(
                 f"load_compid: {self.load_compid} must be 1..255 and differ from the autopilot's"
             )
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise SitlConfigError(f"signing_key: must be 32 bytes, got {len(self.signing_key)}")
         if self.load_rate_hz < 0 or self.load_noise_m < 0 or self.load_latency_s < 0:
             raise SitlConfigError("load_rate_hz, load_noise_m, load_latency_s: must be >= 0")

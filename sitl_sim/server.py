@@ -23,6 +23,13 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.link.signing import (
+    SIG_OK,
+    SIG_UNSIGNED,
+    UNSIGNED_ALLOWED_MSG_IDS,
+    SignatureVerifier,
+    timestamp_now,
+)
 from companion.link.transport import Transport, TransportClosed, open_transport
 from sitl_sim.config import SitlConfig
 from sitl_sim.errors import SitlConfigError
@@ -145,6 +152,16 @@ class SitlServer:
         )
         self._parser = mavlink.MAVLink(None, srcSystem=cfg.sysid, srcComponent=cfg.compid)
         self._parser.robust_parsing = True
+        # signing (cfg.signing_key): frames refused per verdict (unsigned, bad_signature, replay)
+        self._verifier: SignatureVerifier | None = None
+        self.signing_rejected: dict[str, int] = {"unsigned": 0, "bad_signature": 0, "replay": 0}
+        if cfg.signing_key is not None:
+            for mav in (self._mav, self._mav_load):
+                mav.signing.secret_key = cfg.signing_key
+                mav.signing.sign_outgoing = True
+                mav.signing.link_id = 0
+                mav.signing.timestamp = timestamp_now()
+            self._verifier = SignatureVerifier(cfg.signing_key)
         self._pending: deque[Any] = deque()
         self._delayed: list[tuple[float, int, bytes]] = []
         self._rx_delayed: list[tuple[float, int, Any]] = []  # incoming messages held by latency
@@ -162,6 +179,7 @@ class SitlServer:
         self.rx_messages = 0
         self.rx_bad = 0
         self.tx_messages = 0
+        self.setpoints_received = 0  # setpoints taken (attitude or position), for a run summary
         # vehicle shell state
         self._sp: Setpoint | None = None
         self._last_thrust_norm = 0.0
@@ -393,6 +411,8 @@ class SitlServer:
         self._emit_telemetry(lockstep=False)
 
     def _step_physics_and_logic(self) -> None:
+        if self._verifier is not None:
+            self._refresh_signing_clock()
         h = self.tick_s
         t = self.t_s
         for text in self.faults.apply_vehicle_faults(t, self.plant):
@@ -563,6 +583,8 @@ class SitlServer:
             if isinstance(m, mavlink.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
                 bad += 1
                 continue
+            if self._verifier is not None and not self._signature_accepted(m):
+                continue
             if not self.config.lockstep:
                 delay = self.faults.rx_delay_s(self._rx_link_rng)
                 if delay > 0.0:
@@ -577,6 +599,26 @@ class SitlServer:
         self.rx_bad += min(bad, 1) if self._datagram else bad
         if not self._started_clock and self._pending:
             self._started_clock = True
+
+    def _signature_accepted(self, m: Any) -> bool:
+        """PX4 with a key: signed frames must verify and rise in time per stream; unsigned ones
+        are refused except the few a radio or a receiver cannot sign (RADIO_STATUS, ...)."""
+        assert self._verifier is not None
+        verdict = self._verifier.check(bytes(m.get_msgbuf()), m.get_srcSystem(), m.get_srcComponent())
+        if verdict == SIG_OK:
+            return True
+        if verdict == SIG_UNSIGNED and m.get_msgId() in UNSIGNED_ALLOWED_MSG_IDS:
+            return True
+        self.signing_rejected["unsigned" if verdict == SIG_UNSIGNED else verdict] += 1
+        return False
+
+    def _refresh_signing_clock(self) -> None:
+        """pymavlink adds 1 (10 µs) per signed frame: keep the streams on the wall clock, since a
+        receiver refuses a new stream more than a minute behind its own."""
+        now = timestamp_now()
+        for mav in (self._mav, self._mav_load):
+            if mav.signing.timestamp < now:
+                mav.signing.timestamp = now
 
     def _release_rx_delayed(self) -> None:
         """Incoming messages whose latency (sim time) has passed join the queue, in order."""
@@ -673,6 +715,7 @@ class SitlServer:
             self._reject(w.key, w.text)
         if sp is not None:
             self._sp = sp
+            self.setpoints_received += 1
             self.commander.on_setpoint(self.t_s)
         return release
 
@@ -687,6 +730,7 @@ class SitlServer:
         if self._sp is None or self._sp.kind != "pos":
             self.posctl.reset()
         self._sp = sp
+        self.setpoints_received += 1
         self.commander.on_setpoint(self.t_s)
         return release
 

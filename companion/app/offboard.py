@@ -43,6 +43,19 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from companion.app.failsafe import FailsafeMonitor, Trip
+from companion.app.link_setup import (
+    ATTITUDE_QUATERNION,
+    LOCAL_POSITION_NED,
+    ODOMETRY,
+    LinkSetupReport,
+    RateMeter,
+    StreamCheck,
+    assume,
+    failed_streams,
+    read_param_with_backoff,
+    sleep_bounded,
+    verify_telemetry_rates,
+)
 from companion.app.options import (
     EXIT_ABORTED,
     EXIT_COMPLETED,
@@ -122,14 +135,21 @@ class OffboardApp:
         self.stepper: MissionStep | None = None  # the one mission step (companion.flight.step)
         self.runlog = runlog
         self.tlog = tlog
+        sign = mission.link.signing
         self.intake = StateIntake(
             vehicle_sysid=backend.vehicle_sysid,
             vehicle_compid=backend.vehicle_compid,
             load_compid=mission.link.load_compid,
+            cable_length_m=mission.params.cable_length_m,
+            # with signing required the backend already dropped unsigned frames; the intake
+            # checks again for the load, whose source may be a read-only extra sender
+            require_signed_load=sign is not None and sign.require,
         )
         self.failsafe_cfg = mission.failsafes
         self.monitor = FailsafeMonitor(self.failsafe_cfg)
         self.lead_gains: tuple[float, float, float] | None = None
+        self.link_setup: LinkSetupReport | None = None  # telemetry rates and parameters read
+        self.rate_meter = RateMeter(backend.vehicle_sysid)
         self.mapper = thrust_mapper(mission, options.thr_hover_default)
         self.hover_source = (
             "configuration" if options.thr_hover_default is not None
@@ -151,6 +171,8 @@ class OffboardApp:
         self._last_sp: boundary.AttitudeTargetNedFrd | None = None
         self._last_sp_ms = 0
         self._t0_mission_s: float | None = None
+        self._t_last_mission_s = 0.0  # the vehicle time of the last mission step
+        self._mission_steps = 0
         self._prestream_started: float | None = None
         self._finished = asyncio.Event()
         self._result: FlyResult | None = None
@@ -180,6 +202,8 @@ class OffboardApp:
 
     def _on_message(self, msg: Any, t_rx: float) -> None:
         self.t_last_rx_mono = t_rx
+        if self.rate_meter.active:
+            self.rate_meter.feed(msg)
         src = self.intake.handle(msg, t_rx)
         kind = msg.get_type()
         if kind == "SYSTEM_TIME" and msg.get_srcComponent() == self.backend.vehicle_compid:
@@ -374,6 +398,8 @@ class OffboardApp:
         t_start = time.monotonic()
         if self._t0_mission_s is None:
             self._t0_mission_s = state.t_s
+        self._mission_steps += 1
+        self._t_last_mission_s = state.t_s
         rel = dataclasses.replace(state, t_s=state.t_s - self._t0_mission_s)
         stale = self.intake.staleness_s()
         cable = self.intake.cable
@@ -576,7 +602,9 @@ class OffboardApp:
             f"vehicle found: sysid {b.vehicle_sysid}, mode {st.mode_name}, autopilot {st.autopilot}"
         )
         # identity: the bundled simulator exposes SIM_LOCKSTEP; anything else is treated as real
-        lockstep = await b.read_param("SIM_LOCKSTEP", self.opts.command_timeout_s)
+        setup = self.link_setup = LinkSetupReport()
+        # identity (SIM_LOCKSTEP exists only on sitl-sim): fewer rounds, a real PX4 has none
+        lockstep = await read_param_with_backoff(b, "SIM_LOCKSTEP", setup, tries=4)
         is_sim = lockstep is not None
         if not is_sim and not self.opts.real_hardware and not self.opts.bundled:
             raise FlyError(
@@ -592,7 +620,7 @@ class OffboardApp:
                 EXIT_USAGE,
             )
         if self.lockstep:
-            hz = await b.read_param("SIM_LOCKSTEP_HZ", self.opts.command_timeout_s)
+            hz = await read_param_with_backoff(b, "SIM_LOCKSTEP_HZ", setup)
             if hz is not None and abs(hz - self.opts.rate_hz) > 1e-6:
                 self.progress(f"simulator lockstep at {hz:.0f} Hz; control rate follows it")
                 self.opts.rate_hz = hz
@@ -601,14 +629,16 @@ class OffboardApp:
             if self._system_time_ms is not None:
                 self._trigger_pending = True
                 self._trigger.set()  # release the period that is waiting for us
-        hover = await b.read_param("MPC_THR_HOVER", self.opts.command_timeout_s)
+        hover = await read_param_with_backoff(b, "MPC_THR_HOVER", setup)
         if hover is not None and 0.0 < hover < 1.0:
             self.mapper = self.mapper.with_hover(hover)
             self.hover_source = "MPC_THR_HOVER from the autopilot"
+        else:
+            assume(setup, "MPC_THR_HOVER", f"hover thrust {self.mapper.thr_hover:.3f} ({self.hover_source})")
         self.progress(f"thrust: hover {self.mapper.thr_hover:.3f} normalised ({self.hover_source})")
         if self.opts.rate_ff == "lead":
             names = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
-            gains = [await b.read_param(n, self.opts.command_timeout_s) for n in names]
+            gains = [await read_param_with_backoff(b, n, setup) for n in names]
             if all(g is not None and g > 0.0 for g in gains):
                 g0, g1, g2 = (float(g) for g in gains if g is not None)
                 self.lead_gains = (g0, g1, g2)
@@ -617,17 +647,23 @@ class OffboardApp:
                     f"= {gains[0]:g}/{gains[1]:g}/{gains[2]:g})"
                 )
             else:
-                self.progress("attitude gains MC_*_P not readable: body-rate feed-forward not sent")
+                for n, g in zip(names, gains, strict=True):
+                    if g is None:
+                        assume(setup, n, "body-rate feed-forward off")
+                self.progress(
+                    "attitude gains MC_*_P not read after "
+                    f"{max(setup.params[n].tries for n in names)} rounds: body-rate feed-forward OFF"
+                )
         if self.stepper is not None:  # what the autopilot said reaches the one mission step
             self.stepper.mapper, self.stepper.lead_gains = self.mapper, self.lead_gains
-        sim_load = await b.read_param("SIM_LOAD_COMPID", self.opts.command_timeout_s) if is_sim else None
+        sim_load = await read_param_with_backoff(b, "SIM_LOAD_COMPID", setup) if is_sim else None
         if sim_load is not None and int(sim_load) != self.intake.load_compid:
             self.progress(
                 f"load ODOMETRY: the simulator sends it from compid {int(sim_load)} "
                 f"(mission link.load_compid {self.intake.load_compid}): using {int(sim_load)}"
             )
             self.intake.load_compid = int(sim_load)
-        await b.request_telemetry(self.opts.rate_hz, self.intake.load_compid)
+        await self._verify_telemetry_rates()
         # in lockstep, bursts only start once the clock runs: our heartbeat started it
         if not await self._wait_telemetry(self.opts.telemetry_wait_s):
             stale = self.intake.staleness_s()
@@ -643,6 +679,27 @@ class OffboardApp:
                 + (f" (never received: {', '.join(missing)}{hint})" if missing else "")
             )
         self._checks()
+
+    async def _verify_telemetry_rates(self) -> None:
+        """Every state stream at the control rate, confirmed by what arrives (link_setup), or one
+        line and no flight: a control loop that silently runs slower is not flown."""
+        b, rate = self.backend, self.opts.rate_hz
+        assert self.link_setup is not None
+        state_ids = (ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY)
+        streams = [StreamCheck(b.vehicle_compid, m, rate) for m in state_ids]
+        if self.intake.load_compid is not None:
+            streams.append(StreamCheck(self.intake.load_compid, ODOMETRY, rate))
+        self.link_setup.streams = streams
+        await verify_telemetry_rates(
+            b, self.rate_meter, streams, wait_samples=lambda t: sleep_bounded(t, self._tick)
+        )
+        bad = failed_streams(streams)
+        if bad:
+            raise FlyError(f"telemetry rate not reached: {bad}")
+        self.progress(
+            "telemetry rates confirmed: "
+            + ", ".join(f"{s.name} {s.observed_hz:.0f} Hz (ACK {s.ack}, {s.tries} req)" for s in streams)
+        )
 
     async def _wait_telemetry(self, timeout_s: float) -> bool:
         loop = asyncio.get_running_loop()
@@ -788,7 +845,10 @@ class OffboardApp:
             "mpc_thr_hover": self.mapper.thr_hover,
             "thr_hover_source": self.hover_source,
             "intake_rejected": self.intake.rejected,
+            "load_rejected": dict(self.intake.load_rejected),
         }
+        if self.link_setup is not None:
+            out["telemetry_rates"] = self.link_setup.as_dict()
         if lat:
             out["latency_us_median"] = statistics.median(lat)
             out["latency_us_p99"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
@@ -804,6 +864,11 @@ class OffboardApp:
             out["achieved_rate_hz"] = (len(sp) - 1) / (sp[-1] - sp[0])  # wall clock, mission only
             gaps = [b - a for a, b in itertools.pairwise(sp)]
             out["max_gap_ms"] = max(gaps) * 1000
+        t0 = self._t0_mission_s
+        if t0 is not None and self._mission_steps > 10 and self._t_last_mission_s > t0:
+            # steps per second of the vehicle's clock: what the controller got, in real time
+            # and in lockstep alike (achieved_rate_hz above is per wall second)
+            out["control_rate_vehicle_hz"] = (self._mission_steps - 1) / (self._t_last_mission_s - t0)
         if self._trip is not None:
             out["failsafe"] = {
                 "kind": self._trip.kind,

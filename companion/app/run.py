@@ -13,7 +13,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from companion.app.offboard import EXTRA_COLUMNS, OffboardApp
-from companion.app.options import EXIT_ERROR, EXIT_INTERRUPTED, FlyError, FlyOptions, FlyResult
+from companion.app.options import (
+    EXIT_ERROR,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    FlyError,
+    FlyOptions,
+    FlyResult,
+)
 from companion.link.backend import BackendError
 from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
@@ -46,12 +53,19 @@ async def run_fly(
     pymavlink backend it runs in lockstep at the control rate (docs/fly.md), with MAVSDK (or
     `realtime=True`) in real time. `on_app` is called with the app once it exists (tests use it
     to interrupt or inspect a flight). `rate_hz` None: the mission's `sim.control_rate_hz`."""
-    from companion.link.backend_registry import make_backend
+    from companion.app.run_dir import RunDirError, keep_earlier_run
+    from companion.link.backend_registry import LinkSecurity, make_backend
+    from companion.link.signing import SigningError, load_key
     from companion.logs.runlog import RunLog
 
     say = progress or (lambda line: log.info("%s", line))
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        earlier = keep_earlier_run(out_dir)
+    except RunDirError as exc:  # nothing written yet: the earlier run stays where it was
+        return FlyResult(False, EXIT_ERROR, str(exc), out_dir=out_dir)
+    if earlier is not None:
+        say(f"the earlier run's logs in {out_dir} were moved to {earlier}")
     tlog = TlogWriter(out_dir / "flight.tlog")
     if rate_hz is None:
         rate_hz = mission.sim.control_rate_hz
@@ -62,6 +76,13 @@ async def run_fly(
     )
     result: FlyResult | None = None
     sim_cm: Any = None
+    sim_server: Any = None
+    be: Any = None
+    sign = mission.link.signing
+    security = LinkSecurity(
+        signing_key_path=sign.key_file if sign is not None else None,
+        require_signing=sign.require if sign is not None else False,
+    )
     t_wall0 = time.perf_counter()
     try:
         opts = FlyOptions(
@@ -76,8 +97,13 @@ async def run_fly(
 
             lockstep = backend == "pymavlink" and not realtime
             cfg = sim_config or bundled_sim_config(mission, rate_hz=rate_hz, lockstep=lockstep)
+            if sign is not None and sim_config is None:  # the bundled simulator shares the key
+                try:
+                    cfg = dataclasses.replace(cfg, signing_key=load_key(sign.key_file).secret)
+                except SigningError as exc:
+                    raise FlyError(f"link.signing: {exc}", EXIT_USAGE) from exc
             sim_cm = SitlServer(cfg)
-            sim = await sim_cm.__aenter__()
+            sim = sim_server = await sim_cm.__aenter__()
             host, port = sim.local_address
             connect = f"udpout://127.0.0.1:{port}"
             say(
@@ -85,7 +111,10 @@ async def run_fly(
                 f"({'lockstep' if cfg.lockstep else 'real time'}, load compid {cfg.load_compid})"
             )
             del host, SitlConfig
-        be = make_backend(backend, connect, tlog=tlog)
+        try:
+            be = make_backend(backend, connect, tlog=tlog, security=security)
+        except BackendError as exc:
+            raise FlyError(str(exc), EXIT_USAGE) from exc
         try:
             await be.open()
         except BackendError as exc:
@@ -117,6 +146,8 @@ async def run_fly(
                 "backend": backend,
                 "control_rate_hz": res.stats.get("control_rate_hz", rate_hz),
                 "connect": connect,
+                "link": link_summary(be, res.stats, security, sim_server),
+                **({"earlier_run_moved_to": str(earlier)} if earlier is not None else {}),
             },
         )
         res.summary = runlog.close(summary)
@@ -124,6 +155,29 @@ async def run_fly(
         tlog.close()
         result = res
     return result
+
+
+def link_summary(
+    backend: Any, stats: dict[str, Any], security: Any, sim: Any = None
+) -> dict[str, Any]:
+    """`summary.json`'s `link`: what went out and came in, what was refused and why, and the
+    rate the control loop achieved (companion.logs.runlog.link_section names the fields)."""
+    from companion.logs.runlog import link_section
+
+    counters = None
+    if backend is not None and hasattr(backend, "link_counters"):
+        counters = backend.link_counters()
+    return link_section(
+        counters,
+        setpoints_sent=stats.get("setpoints_sent", getattr(backend, "sent_setpoints", 0) if backend else 0),
+        setpoints_received=None if sim is None else sim.setpoints_received,
+        load_rejected=dict(stats.get("load_rejected", {}) or {}),
+        rate_requested_hz=stats.get("control_rate_hz"),
+        rate_achieved_hz=stats.get("control_rate_vehicle_hz"),
+        telemetry_rates=stats.get("telemetry_rates"),
+        signing=security.signing_key_path is not None,
+        require_signing=bool(security.require_signing),
+    )
 
 
 def bundled_sim_config(mission: Mission, *, rate_hz: float, lockstep: bool) -> SitlConfig:

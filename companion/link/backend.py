@@ -243,6 +243,16 @@ class Backend(ABC):
         """Ask for the state messages (and the load's ODOMETRY from `load_compid`) at the control
         rate with SET_MESSAGE_INTERVAL; optional (fire and forget)."""
 
+    async def set_message_interval(
+        self, compid: int, msg_id: int, interval_us: float, timeout_s: float = 1.0
+    ) -> int | None:
+        """SET_MESSAGE_INTERVAL for one message of component `compid`; the ACK's MAV_RESULT,
+        RESULT_TIMEOUT, or None when this backend cannot see ACKs (then only the observed rate
+        confirms the request; the default sends what `request_telemetry` sends)."""
+        del compid, msg_id, timeout_s
+        await self.request_telemetry(1e6 / interval_us)
+        return None
+
     async def __aenter__(self) -> Backend:
         await self.open()
         return self

@@ -314,10 +314,14 @@ class PymavlinkBackend(Backend):
         )
         self.sent_setpoints += 1
 
-    async def command_long(self, command: int, params: list[float], timeout_s: float = 1.0) -> int:
-        """Send COMMAND_LONG; return the first ACK's result or RESULT_TIMEOUT.
+    async def command_long(
+        self, command: int, params: list[float], timeout_s: float = 1.0, compid: int | None = None
+    ) -> int:
+        """Send COMMAND_LONG (to the autopilot, or component `compid` of the vehicle); return the
+        first ACK's result or RESULT_TIMEOUT.
 
         Resent (confirmation += 1) up to 3 times within the timeout when no ACK arrives."""
+        target = self.vehicle_compid if compid is None else compid
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
         loop = asyncio.get_running_loop()
         fut: asyncio.Future[int] = loop.create_future()
@@ -326,9 +330,7 @@ class PymavlinkBackend(Backend):
         try:
             for confirmation in range(tries):
                 self._send(
-                    self._mav.command_long_encode(
-                        self.vehicle_sysid, self.vehicle_compid, command, confirmation, *p
-                    )
+                    self._mav.command_long_encode(self.vehicle_sysid, target, command, confirmation, *p)
                 )
                 try:
                     async with asyncio.timeout(timeout_s / tries):
@@ -369,6 +371,13 @@ class PymavlinkBackend(Backend):
             return None
         finally:
             self._param_waiters.pop(name, None)
+
+    async def set_message_interval(
+        self, compid: int, msg_id: int, interval_us: float, timeout_s: float = 1.0
+    ) -> int | None:
+        return await self.command_long(
+            MAV_CMD_SET_MESSAGE_INTERVAL, [float(msg_id), float(interval_us)], timeout_s, compid
+        )
 
     async def request_telemetry(self, rate_hz: float, load_compid: int | None = None) -> None:
         interval_us = 1e6 / rate_hz

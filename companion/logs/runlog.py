@@ -355,6 +355,50 @@ def compute_summary(
     return clean
 
 
+def link_section(
+    counters: Any,
+    *,
+    setpoints_sent: int,
+    setpoints_received: int | None = None,
+    load_rejected: Mapping[str, int] | None = None,
+    rate_requested_hz: float | None = None,
+    rate_achieved_hz: float | None = None,
+    telemetry_rates: Mapping[str, Any] | None = None,
+    signing: bool = False,
+    require_signing: bool = False,
+) -> dict[str, Any]:
+    """`summary.json`'s `link` section of a fly run. `counters` is the backend's LinkCounters
+    (None: a backend that does not count); `setpoints_received` is what the vehicle accepted,
+    when it is known (the bundled simulator); `load_rejected` counts the load samples refused
+    per reason (foreign source, implausible, unsigned: companion.link.intake)."""
+    lr = dict(load_rejected or {})
+    implausible = sum(v for k, v in lr.items() if k != "unsigned")
+
+    def c(name: str) -> int | None:
+        return None if counters is None else int(getattr(counters, name))
+
+    return {
+        "messages_sent": c("sent"),
+        "messages_received": c("received"),
+        "setpoints_sent": int(setpoints_sent),
+        "setpoints_received": setpoints_received,
+        "rejected": {
+            "foreign": c("rejected_foreign"),
+            "implausible_load": implausible,
+            "load_by_reason": lr,
+            "bad_crc": c("bad_crc"),
+            "bad_signature": c("bad_signature"),
+            "unsigned": c("unsigned_rejected"),
+            "replay": c("replay_rejected"),
+        },
+        "dropped": {"rx": c("rx_dropped"), "tx": c("tx_dropped")},
+        "rate_requested_hz": rate_requested_hz,
+        "rate_achieved_hz": rate_achieved_hz,
+        "telemetry": dict(telemetry_rates) if telemetry_rates is not None else None,
+        "signing": {"enabled": signing, "required": require_signing},
+    }
+
+
 def write_summary(path: Path, summary: Mapping[str, Any]) -> None:
     """Write a summary atomically (temp file + rename), so a reader never sees half a file."""
     path = Path(path)

@@ -34,6 +34,7 @@ from companion.mission.schema import (
     LandPhase,
     Limits,
     LinkConfig,
+    LinkSigning,
     LowerPhase,
     Mission,
     MissionError,
@@ -58,6 +59,7 @@ __all__ = [
     "LandPhase",
     "Limits",
     "LinkConfig",
+    "LinkSigning",
     "LowerPhase",
     "Mission",
     "MissionError",
@@ -150,10 +152,29 @@ def _failsafes(ctx: YamlContext, top: NodeMap) -> Failsafes:
     )
 
 
-_LINK_KEYS = ("connect", "backend", "rate_hz", "load_compid", "mpc_thr_hover", "real_hardware")
+_LINK_KEYS = (
+    "connect", "backend", "rate_hz", "load_compid", "mpc_thr_hover", "real_hardware", "signing"
+)
 
 
-def _link(ctx: YamlContext, top: NodeMap) -> LinkConfig:
+def _signing(m: NodeMap, mission_dir: Path) -> LinkSigning | None:
+    """`link.signing: {key_file, require}`; the key file itself is read when the link opens
+    (companion.link.signing.load_key), so a mission can be checked on a machine without it."""
+    s = m.sub("signing", ("key_file", "require"))
+    if s is None:
+        return None
+    key_file = s.string("key_file", None)
+    if key_file is None:
+        raise m.ctx.error(
+            m.raw("signing"), s.f("key_file"), "required (the 32-byte key; companion keygen makes one)"
+        )
+    path = Path(key_file).expanduser()
+    if not path.is_absolute():
+        path = mission_dir / path
+    return LinkSigning(key_file=str(path), require=s.boolean("require", True))
+
+
+def _link(ctx: YamlContext, top: NodeMap, mission_dir: Path | None = None) -> LinkConfig:
     d = LinkConfig()
     m = top.sub("link", _LINK_KEYS)
     if m is None:
@@ -167,6 +188,7 @@ def _link(ctx: YamlContext, top: NodeMap) -> LinkConfig:
         load_compid=m.integer("load_compid", d.load_compid, 1, 255),
         mpc_thr_hover=m.num("mpc_thr_hover", None, lo=0.0, hi=1.0, lo_open=True, nullable=True),
         real_hardware=m.boolean("real_hardware", d.real_hardware),
+        signing=_signing(m, mission_dir if mission_dir is not None else Path.cwd()),
     )
 
 
@@ -327,7 +349,7 @@ def mission_from_text(text: str, source: str = "<string>", base_dir: str | Path 
         phases=phases,
         limits=limits,
         failsafes=_failsafes(ctx, top),
-        link=_link(ctx, top),
+        link=_link(ctx, top, mission_dir),
         scenario=scenario,
         sim=_sim(ctx, top),
         montecarlo=_montecarlo(ctx, top),
@@ -358,6 +380,7 @@ def apply_overrides(
     attitude_path: str | None = None,
     real_hardware: bool | None = None,
     seed: int | None = None,
+    signing_key: str | None = None,
 ) -> Mission:
     """The command line's layer of the precedence defaults → file → CLI: every argument that is
     not None replaces the mission's value (`controller` → controller.type, `connect`, `backend`,
@@ -401,6 +424,14 @@ def apply_overrides(
         sim = dataclasses.replace(sim, attitude_path=attitude_path)
     if real_hardware is not None:
         link = dataclasses.replace(link, real_hardware=bool(real_hardware))
+    if signing_key is not None:
+        if not signing_key:
+            raise MissionError(cli, None, "--signing-key", "expected a key file")
+        # the flag gives the key; `require` stays the mission's (true when the mission has none)
+        require = link.signing.require if link.signing is not None else True
+        link = dataclasses.replace(
+            link, signing=LinkSigning(str(Path(signing_key).expanduser()), require)
+        )
     if seed is not None:
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
             raise MissionError(cli, None, "--seed", f"must be an integer 0..2^63-1, got {seed!r}")

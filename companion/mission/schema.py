@@ -242,12 +242,23 @@ class Failsafes:
 
 
 @dataclass(frozen=True, slots=True)
+class LinkSigning:
+    """MAVLink 2 signing (docs/security.md): the 32-byte key file (a path relative to the
+    mission file is resolved against its folder) and whether unsigned vehicle/load messages
+    are dropped."""
+
+    key_file: str
+    require: bool = True
+
+
+@dataclass(frozen=True, slots=True)
 class LinkConfig:
     connect: str | None = None  # None: start the bundled simulator
     backend: str = "pymavlink"
     load_compid: int = 197  # component id whose ODOMETRY carries the load state
     mpc_thr_hover: float | None = None  # None: read PARAM MPC_THR_HOVER from the autopilot
     real_hardware: bool = False
+    signing: LinkSigning | None = None  # None: no signing
 
 
 @dataclass(frozen=True, slots=True)

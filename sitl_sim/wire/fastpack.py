@@ -51,7 +51,7 @@ class FastPack:
     def send(self, *args: Any) -> None:
         mav = self.mav
         crc16 = _mcrf4xx
-        if mav.signing.sign_outgoing or crc16 is None:  # pragma: no cover - not used here
+        if mav.signing.sign_outgoing or crc16 is None:  # signed frames: pymavlink signs them
             mav.send(self._cls(*args))
             return
         flat: list[Any] = []
