@@ -95,6 +95,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+# link_errors() entries that say why a vehicle's frames were dropped
+LINK_REFUSALS = ("bad signature", "unsigned rejected", "replays rejected", "foreign datagrams")
 PRESTREAM_S = 1.2  # PX4 wants ≥ 1 s of setpoints before OFFBOARD
 EXTRA_COLUMNS = (
     "thrust_norm",
@@ -595,7 +597,16 @@ class OffboardApp:
         b = self.backend
         self.progress("waiting for the vehicle's heartbeat")
         if not await b.wait_status(lambda s: True, self.opts.heartbeat_timeout_s):
-            raise FlyError(f"no heartbeat from the vehicle within {self.opts.heartbeat_timeout_s:.0f} s")
+            raise FlyError(
+                f"no heartbeat from the vehicle within {self.opts.heartbeat_timeout_s:.0f} s"
+                + _refusals(b.link_errors())
+            )
+        if getattr(b, "rx_signed_without_key", 0) and self.mission.link.signing is None:
+            raise FlyError(
+                "the vehicle signs its MAVLink messages and this run has no key, so it would "
+                "refuse our commands: pass --signing-key FILE (or link.signing in the mission)",
+                EXIT_USAGE,
+            )
         st = b.status
         assert st is not None
         self.progress(
@@ -876,6 +887,15 @@ class OffboardApp:
                 "action": self._trip.action,
             }
         return out
+
+
+def _refusals(errors: dict[str, int]) -> str:
+    """What the link dropped, for the no-heartbeat line: a wrong key shows as bad signatures."""
+    refused = {k: v for k, v in errors.items() if v and k in LINK_REFUSALS}
+    if not refused:
+        return ""
+    hint = "; a different signing key?" if refused.get("bad signature") else ""
+    return " (refused: " + ", ".join(f"{v} {k}" for k, v in refused.items()) + hint + ")"
 
 
 class _Finished(Exception):

@@ -1,5 +1,5 @@
 """`companion fly MISSION.yaml [--connect URL] [--backend pymavlink|mavsdk] [--rate HZ] [--out DIR]
-[--real-hardware] [--seed N] [--realtime] [-v]`.
+[--real-hardware] [--seed N] [--signing-key FILE] [--realtime] [-v]`.
 
 Without --connect it starts the bundled simulator on 127.0.0.1 (ephemeral port) and flies the
 mission there. Precedence: defaults → the mission's `link` / `sim` sections → these flags, applied
@@ -58,6 +58,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="seed of the bundled simulator's random draws (default: the mission's sim.seed, else 0)",
     )
     parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key (32 bytes, companion keygen; docs/security.md): sign all that "
+        "is sent and drop unsigned vehicle/load messages (default: the mission's link.signing)",
+    )
+    parser.add_argument(
         "--realtime", action="store_true", help="run the bundled simulator in real time instead of lockstep"
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
@@ -81,6 +87,7 @@ def resolve(args: argparse.Namespace, mission: Any) -> dict[str, Any] | str:
             rate_hz=args.rate,
             real_hardware=True if args.real_hardware else None,
             seed=getattr(args, "seed", None),
+            signing_key=getattr(args, "signing_key", None),
         )
     except MissionError as exc:
         return str(exc)
@@ -93,6 +100,16 @@ def resolve(args: argparse.Namespace, mission: Any) -> dict[str, Any] | str:
                 f"--rate: {rate:g} Hz: the bundled lockstep simulator needs a whole-millisecond "
                 "period (e.g. 100, 125, 200, 250)"
             )
+    if link.signing is not None:
+        from companion.link.signing import SigningError, load_key
+
+        if backend == "mavsdk":
+            return "--backend mavsdk: MAVSDK has no MAVLink 2 signing (use pymavlink with a key)"
+        try:
+            load_key(link.signing.key_file)
+        except SigningError as exc:
+            flag = "--signing-key" if getattr(args, "signing_key", None) else "link.signing.key_file"
+            return f"{flag}: {exc}"
     if connect is not None:
         from companion.link.url import UrlError, parse_url
 

@@ -51,6 +51,7 @@ from companion.link.signing import (
     SignatureVerifier,
     SigningError,
     SigningOptions,
+    frame_is_signed,
     mark_verified,
     signing_options,
     timestamp_now,
@@ -126,6 +127,7 @@ class PymavlinkBackend(Backend):
         self.rx_unsigned_rejected = 0
         self.rx_replay_rejected = 0
         self.rx_before_lock = 0  # frames ignored on udpin before the autopilot was found
+        self.rx_signed_without_key = 0  # signed frames received while we have no key
         self._t0_mono = time.monotonic()
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -229,6 +231,8 @@ class PymavlinkBackend(Backend):
                 self.rx_bad_crc += 1
             return False
         if self._verifier is None or self.signing is None:
+            if frame_is_signed(msg.get_msgbuf()):
+                self.rx_signed_without_key += 1  # the vehicle signs: it will refuse our frames
             return True
         verdict = self._verifier.check(bytes(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_srcComponent())
         if verdict == SIG_OK:
