@@ -332,7 +332,7 @@ def test_param_reads_back_off_and_say_what_they_got(run_async) -> None:
     v2.param_fail = 99
     rep2 = LinkSetupReport()
     assert run_async(read_param_with_backoff(v2, "MC_YAW_P", rep2, first_timeout_s=0.01), timeout_s=5) is None
-    assert rep2.as_dict()["params"]["MC_YAW_P"] == {"value": None, "tries": 6}
+    assert rep2.as_dict()["params"]["MC_YAW_P"] == {"value": None, "tries": 5}
 
 
 def test_fly_refuses_to_start_when_the_simulator_ignores_rate_requests(

@@ -34,7 +34,7 @@ STREAM_NAMES = {
 # (70 %), a stream left at PX4's 30 Hz default under a 100 Hz request does not
 MIN_RATE_FRACTION = 0.5
 RATE_TRIES = 5  # SET_MESSAGE_INTERVAL sent at most this often per stream
-PARAM_TRIES = 6  # PARAM_REQUEST_READ rounds, the timeout doubling from the first
+PARAM_TRIES = 5  # PARAM_REQUEST_READ rounds, the timeout doubling from the first
 PARAM_BACKOFF = 2.0
 
 
@@ -97,6 +97,9 @@ class StreamCheck:
     compid: int
     msg_id: int
     requested_hz: float
+    # a stream the vehicle may not send at all (PX4's ODOMETRY beside ATTITUDE_QUATERNION and
+    # LOCAL_POSITION_NED): absent is fine, present means the control loop runs on it
+    optional: bool = False
     tries: int = 0
     ack: str = "none"  # the last ACK's result name, "TIMEOUT", or "n/a" (backend sees no ACKs)
     observed_hz: float = 0.0
@@ -216,12 +219,15 @@ async def _ask_and_watch(
         meter.restart()
         window_s = max(min_window_s, window_periods / max(s.requested_hz for s in pending))
         deadline = time.monotonic() + wall_timeout_s
-        keys = [(s.compid, s.msg_id) for s in pending]
+        keys = [(s.compid, s.msg_id) for s in pending if not s.optional] or [
+            (s.compid, s.msg_id) for s in pending
+        ]
         while time.monotonic() < deadline and min(meter.span_s(k) for k in keys) < window_s:
             await wait_samples(min(0.1, max(0.0, deadline - time.monotonic())))
         for s in pending:
             s.observed_hz = meter.rate_hz((s.compid, s.msg_id))
-            s.holds = s.observed_hz >= MIN_RATE_FRACTION * s.requested_hz
+            absent = s.optional and meter.span_s((s.compid, s.msg_id)) == 0.0 and s.observed_hz == 0.0
+            s.holds = absent or s.observed_hz >= MIN_RATE_FRACTION * s.requested_hz
         pending = [s for s in pending if not s.holds]
 
 

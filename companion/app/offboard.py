@@ -47,6 +47,7 @@ from companion.app.link_setup import (
     ATTITUDE_QUATERNION,
     LOCAL_POSITION_NED,
     ODOMETRY,
+    PARAM_TRIES,
     LinkSetupReport,
     RateMeter,
     StreamCheck,
@@ -614,8 +615,13 @@ class OffboardApp:
         )
         # identity: the bundled simulator exposes SIM_LOCKSTEP; anything else is treated as real
         setup = self.link_setup = LinkSetupReport()
+        first_s = self.opts.command_timeout_s / 3.0  # then doubling, PARAM_TRIES rounds
+
+        async def read(name: str, tries: int = PARAM_TRIES) -> float | None:
+            return await read_param_with_backoff(b, name, setup, first_timeout_s=first_s, tries=tries)
+
         # identity (SIM_LOCKSTEP exists only on sitl-sim): fewer rounds, a real PX4 has none
-        lockstep = await read_param_with_backoff(b, "SIM_LOCKSTEP", setup, tries=4)
+        lockstep = await read("SIM_LOCKSTEP", tries=4)
         is_sim = lockstep is not None
         if not is_sim and not self.opts.real_hardware and not self.opts.bundled:
             raise FlyError(
@@ -631,7 +637,7 @@ class OffboardApp:
                 EXIT_USAGE,
             )
         if self.lockstep:
-            hz = await read_param_with_backoff(b, "SIM_LOCKSTEP_HZ", setup)
+            hz = await read("SIM_LOCKSTEP_HZ")
             if hz is not None and abs(hz - self.opts.rate_hz) > 1e-6:
                 self.progress(f"simulator lockstep at {hz:.0f} Hz; control rate follows it")
                 self.opts.rate_hz = hz
@@ -640,7 +646,7 @@ class OffboardApp:
             if self._system_time_ms is not None:
                 self._trigger_pending = True
                 self._trigger.set()  # release the period that is waiting for us
-        hover = await read_param_with_backoff(b, "MPC_THR_HOVER", setup)
+        hover = await read("MPC_THR_HOVER")
         if hover is not None and 0.0 < hover < 1.0:
             self.mapper = self.mapper.with_hover(hover)
             self.hover_source = "MPC_THR_HOVER from the autopilot"
@@ -649,7 +655,7 @@ class OffboardApp:
         self.progress(f"thrust: hover {self.mapper.thr_hover:.3f} normalised ({self.hover_source})")
         if self.opts.rate_ff == "lead":
             names = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
-            gains = [await read_param_with_backoff(b, n, setup) for n in names]
+            gains = list(await asyncio.gather(*(read(n) for n in names)))
             if all(g is not None and g > 0.0 for g in gains):
                 g0, g1, g2 = (float(g) for g in gains if g is not None)
                 self.lead_gains = (g0, g1, g2)
@@ -667,7 +673,7 @@ class OffboardApp:
                 )
         if self.stepper is not None:  # what the autopilot said reaches the one mission step
             self.stepper.mapper, self.stepper.lead_gains = self.mapper, self.lead_gains
-        sim_load = await read_param_with_backoff(b, "SIM_LOAD_COMPID", setup) if is_sim else None
+        sim_load = await read("SIM_LOAD_COMPID") if is_sim else None
         if sim_load is not None and int(sim_load) != self.intake.load_compid:
             self.progress(
                 f"load ODOMETRY: the simulator sends it from compid {int(sim_load)} "
@@ -697,7 +703,7 @@ class OffboardApp:
         b, rate = self.backend, self.opts.rate_hz
         assert self.link_setup is not None
         state_ids = (ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY)
-        streams = [StreamCheck(b.vehicle_compid, m, rate) for m in state_ids]
+        streams = [StreamCheck(b.vehicle_compid, m, rate, optional=m == ODOMETRY) for m in state_ids]
         if self.intake.load_compid is not None:
             streams.append(StreamCheck(self.intake.load_compid, ODOMETRY, rate))
         self.link_setup.streams = streams
