@@ -377,3 +377,48 @@ def test_keep_earlier_run_moves_only_run_files_and_never_overwrites(tmp_path) ->
         assert (dest / "flight.tlog").read_bytes() == bytes([k]) * 10
         assert not (out / "flight.tlog").exists() and (out / "notes.txt").read_text() == "mine"
     assert len(set(seen)) == 3 and seen[1].name == seen[0].name + "-2"
+
+
+# --- a bad radio: 30 % loss + 20 ms ± 5 ms, real time ------------------------------------------
+
+
+@pytest.mark.slow
+def test_thirty_percent_loss_ends_commanded_and_loses_nothing(tmp_path, run_async) -> None:
+    """Whatever the flight does on this link (it may abort or trip a failsafe), it ends with
+    the vehicle in Hold or Land or disarmed, the run's logs are all there and readable, and the
+    summary's link section shows the loss (setpoints the vehicle took < those sent) and the
+    rate the control loop got. Seeded; real time (lockstep does not model lost setpoints)."""
+    from sitl_sim.plant.faults import FaultConfig
+
+    from companion.logs.runlog import read_csv
+
+    mission = load_mission(SIM1)
+    cfg = dataclasses.replace(
+        _sim_config(mission, None),
+        lockstep=False,
+        load_rate_hz=50.0,
+        faults=FaultConfig(loss_pct=30.0, latency_ms=20.0, jitter_ms=5.0),
+    )
+
+    async def go() -> tuple[Any, str, bool]:
+        async with SitlServer(cfg) as sim:
+            port = sim.local_address[1]
+            res = await run.run_fly(mission, connect=f"udpout://127.0.0.1:{port}", out_dir=tmp_path)
+            return res, sim.flight_mode, sim.armed
+
+    res, mode, armed = run_async(go(), timeout_s=150)
+    assert mode in ("HOLD", "LAND") or not armed, (mode, armed, res.reason)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["exit_code"] == res.exit_code and summary["reason"] == res.reason
+    rows = read_csv(tmp_path / "run.csv")["t_s"]
+    assert len(rows) > 100
+    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    n = 0
+    while log.recv_match() is not None:
+        n += 1
+    log.close()
+    link = summary["link"]
+    assert n == link["messages_sent"] + link["messages_received"]  # every frame in and out
+    assert 0.5 * link["setpoints_sent"] < link["setpoints_received"] < 0.85 * link["setpoints_sent"]
+    assert 40.0 < link["rate_achieved_hz"] < 90.0
+    assert all(s["holds"] for s in link["telemetry"]["streams"].values())
