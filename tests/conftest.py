@@ -109,6 +109,14 @@ def _describe_child(pid: int) -> str:
     return f"pid {pid} {cmd or '(zombie: exited, never waited for)'}"
 
 
+def _is_resource_tracker(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return b"multiprocessing.resource_tracker" in f.read()
+    except OSError:
+        return False
+
+
 @pytest.fixture(autouse=True)
 def _no_leaks() -> Iterator[None]:
     sockets_before = _open_sockets()
@@ -119,7 +127,9 @@ def _no_leaks() -> Iterator[None]:
     new_sockets = {k: v for k, v in _open_sockets().items() if k not in sockets_before}
     if new_sockets:
         problems.append("open sockets: " + "; ".join(_describe_sockets(new_sockets)))
-    new_children = _children() - children_before
+    # multiprocessing's resource tracker is one helper per interpreter, started by the first pool
+    # or Dask cluster and kept for the interpreter's life by design: not a leak
+    new_children = {p for p in _children() - children_before if not _is_resource_tracker(p)}
     if new_children:
         problems.append("child processes: " + "; ".join(_describe_child(p) for p in sorted(new_children)))
     new_tasks = _live_tasks() - tasks_before

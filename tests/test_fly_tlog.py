@@ -33,11 +33,14 @@ def test_tlog_round_trip_and_mavutil_reads_it(tmp_path):
     # pymavlink's own log reader (what mavlogdump.py uses) sees every message with our stamps
     mlog = mavutil.mavlink_connection(str(path), dialect="common")
     got = []
-    while True:
-        m = mlog.recv_match()
-        if m is None:
-            break
-        got.append((m.get_type(), round(m._timestamp, 3)))
+    try:
+        while True:
+            m = mlog.recv_match()
+            if m is None:
+                break
+            got.append((m.get_type(), round(m._timestamp, 3)))
+    finally:
+        mlog.close()
     assert len(got) == 21
     assert got[0] == ("ATTITUDE_QUATERNION", 1_700_000_000.0)
     assert got[-1] == ("HEARTBEAT", 1_700_000_000.5)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import re
+import socket
 import uuid
 from collections.abc import Iterator, Sequence
 from types import TracebackType
@@ -84,6 +85,16 @@ def _distributed() -> Any:
     return distributed
 
 
+def _probe_tcp(address: str, timeout_s: float) -> None:
+    """Raise OSError unless something accepts TCP connections at `address` (tcp://HOST:PORT)."""
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise OSError(f"not a tcp://HOST:PORT address: {address!r}")
+    with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+        pass
+
+
 class DaskEngine:
     def __init__(self, scheduler: str, *, retries: int = 2, connect_timeout_s: float = 30.0) -> None:
         self.scheduler = check_scheduler(scheduler)
@@ -105,6 +116,8 @@ class DaskEngine:
                                                dashboard_address="127.0.0.1:0")
                 self._client = d.Client(self._cluster, timeout=self.connect_timeout_s)
             else:
+                # probe first: a Client that fails to connect leaves its IO loop thread running
+                _probe_tcp(self.scheduler, self.connect_timeout_s)
                 self._client = d.Client(self.scheduler, timeout=self.connect_timeout_s)
         except OSError as exc:
             self.__exit__(None, None, None)
