@@ -388,9 +388,8 @@ def test_thirty_percent_loss_ends_commanded_and_loses_nothing(tmp_path, run_asyn
     the vehicle in Hold or Land or disarmed, the run's logs are all there and readable, and the
     summary's link section shows the loss (setpoints the vehicle took < those sent) and the
     rate the control loop got. Seeded; real time (lockstep does not model lost setpoints)."""
-    from sitl_sim.plant.faults import FaultConfig
-
     from companion.logs.runlog import read_csv
+    from sitl_sim.plant.faults import FaultConfig
 
     mission = load_mission(SIM1)
     cfg = dataclasses.replace(
