@@ -253,8 +253,8 @@ class _Msg:
     def get_srcComponent(self) -> int:
         return self._comp
 
-    def get_msgId(self) -> int:
-        return self._id
+    def get_type(self) -> str:
+        return {ODOMETRY: "ODOMETRY"}[self._id]
 
 
 class _StubbornVehicle:

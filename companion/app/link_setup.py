@@ -30,6 +30,8 @@ STREAM_NAMES = {
     ODOMETRY: "ODOMETRY",
 }
 
+_IDS_BY_NAME = {name: msg_id for msg_id, name in STREAM_NAMES.items()}
+
 # a stream holds when at least this share of the asked rate arrives: a 30 % loss still holds
 # (70 %), a stream left at PX4's 30 Hz default under a 100 Hz request does not
 MIN_RATE_FRACTION = 0.5
@@ -66,9 +68,10 @@ class RateMeter:
     def feed(self, msg: Any) -> None:
         if not self.active or msg.get_srcSystem() != self.sysid:
             return
-        key = (msg.get_srcComponent(), msg.get_msgId())
-        if key[1] not in STREAM_NAMES:
+        msg_id = _IDS_BY_NAME.get(msg.get_type())  # by name: MAVSDK's messages carry no id
+        if msg_id is None:
             return
+        key = (msg.get_srcComponent(), msg_id)
         t = sample_time_s(msg)
         if t is None:
             return
