@@ -399,13 +399,13 @@ def test_thirty_percent_loss_ends_commanded_and_loses_nothing(tmp_path, run_asyn
         faults=FaultConfig(loss_pct=30.0, latency_ms=20.0, jitter_ms=5.0),
     )
 
-    async def go() -> tuple[Any, str, bool]:
+    async def go() -> tuple[Any, str, bool, int]:
         async with SitlServer(cfg) as sim:
             port = sim.local_address[1]
             res = await run.run_fly(mission, connect=f"udpout://127.0.0.1:{port}", out_dir=tmp_path)
-            return res, sim.flight_mode, sim.armed
+            return res, sim.flight_mode, sim.armed, sim.setpoints_received
 
-    res, mode, armed = run_async(go(), timeout_s=150)
+    res, mode, armed, taken = run_async(go(), timeout_s=150)
     assert mode in ("HOLD", "LAND") or not armed, (mode, armed, res.reason)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["exit_code"] == res.exit_code and summary["reason"] == res.reason
@@ -418,6 +418,7 @@ def test_thirty_percent_loss_ends_commanded_and_loses_nothing(tmp_path, run_asyn
     log.close()
     link = summary["link"]
     assert n == link["messages_sent"] + link["messages_received"]  # every frame in and out
-    assert 0.5 * link["setpoints_sent"] < link["setpoints_received"] < 0.85 * link["setpoints_sent"]
+    assert link["setpoints_received"] is None  # not known from an external simulator's link
+    assert 0.5 * link["setpoints_sent"] < taken < 0.85 * link["setpoints_sent"]
     assert 40.0 < link["rate_achieved_hz"] < 90.0
     assert all(s["holds"] for s in link["telemetry"]["streams"].values())
