@@ -79,6 +79,8 @@ def main() -> None:
     ap.add_argument("--conditions", default="nominal,l20,l30")
     ap.add_argument("--out", default="runs/issue12_bad_radio")
     ap.add_argument("--rate-ff", default="lead", choices=("lead", "none"))
+    ap.add_argument("--nominal-err-m", type=float, default=None,
+                    help="the nominal Track error to compare with when 'nominal' is not flown")
     args = ap.parse_args()
     rows: list[dict] = []
     for cond in args.conditions.split(","):
@@ -89,19 +91,25 @@ def main() -> None:
             rows.append(r)
             print(json.dumps(r), flush=True)
     nominal = [r["err_max_m"] for r in rows if r["cond"] == "nominal" and r["completed"] and r["err_max_m"]]
-    ref = statistics.median(nominal) if nominal else None
-    print("\ncondition | completed | Track err max median (m) | worst / nominal median | logs all there")
+    ref = statistics.median(nominal) if nominal else args.nominal_err_m
+    print("\ncondition | completed | Track err max, median / worst (m), every flight that tracked "
+          "| worst / nominal median | control rate (vehicle clock) | how they ended | logs all there")
     for cond in args.conditions.split(","):
         rs = [r for r in rows if r["cond"] == cond]
         done = [r for r in rs if r["completed"]]
-        errs = [r["err_max_m"] for r in done if r["err_max_m"] is not None]
+        errs = [r["err_max_m"] for r in rs if r["err_max_m"] is not None]
         med = statistics.median(errs) if errs else float("nan")
         worst = max(errs) / ref if errs and ref else float("nan")
+        rates = [r["rate_vehicle_hz"] for r in rs if r["rate_vehicle_hz"]]
+        ends: dict[str, int] = {}
+        for r in rs:
+            k = r["reason"].split(":")[0]
+            ends[k] = ends.get(k, 0) + 1
         print(
-            f"{cond} | {len(done)}/{len(rs)} | {med:.4f} | {worst:.2f} | "
+            f"{cond} | {len(done)}/{len(rs)} | {med:.3f} / {max(errs, default=float('nan')):.3f} | "
+            f"{worst:.1f} | {statistics.median(rates) if rates else float('nan'):.0f} Hz | {ends} | "
             f"{all(r['logs_ok'] for r in rs)}"
         )
-
 
 if __name__ == "__main__":
     main()
