@@ -37,6 +37,17 @@ def simulate_sim1() -> dict:
     return simulate(load_mission(SIM1), plots=False).summary
 
 
+def wall_tolerant(mission):
+    """The mission with its telemetry/load staleness limits (0.3 s of wall clock in the app) at
+    2 s: for flights whose subject is not that timeout, so a test process descheduled on a
+    loaded machine (0.44 s seen at load 8) does not trip it. The lockstep simulator's own clock
+    carries the flight; the timeout itself is tested by the blackout tests."""
+    import dataclasses
+
+    fs = dataclasses.replace(mission.failsafes, telemetry_timeout_s=2.0, load_timeout_s=2.0)
+    return dataclasses.replace(mission, failsafes=fs)
+
+
 def tlog_messages(path: Path) -> list:
     m = mavutil.mavlink_connection(str(path), dialect="common")
     out = []
@@ -87,7 +98,7 @@ def check_completed(res, out: Path, simulate_summary: dict) -> None:
 
 
 def test_bundled_simulator_udp_pymavlink(tmp_path, run_async, simulate_sim1):
-    mission = load_mission(SIM1)
+    mission = wall_tolerant(load_mission(SIM1))
     res = run_async(run.run_fly(mission, connect=None, out_dir=tmp_path), timeout_s=90)
     check_completed(res, tmp_path, simulate_sim1)
     assert res.stats["lockstep"] is True
@@ -109,7 +120,7 @@ def test_serial_pty_pymavlink(tmp_path, run_async, pty_pair, simulate_sim1):
         transport = await open_fd_transport(master)
         async with SitlServer(cfg, transport=transport) as sim:
             res = await run.run_fly(
-                load_mission(SIM1), connect=f"serial://{slave}:921600", out_dir=tmp_path
+                wall_tolerant(load_mission(SIM1)), connect=f"serial://{slave}:921600", out_dir=tmp_path
             )
             return res, sim.lockstep_timeouts
 
@@ -128,7 +139,8 @@ def test_udp_mavsdk_backend_real_time(tmp_path, run_async, simulate_sim1):
 
 
 def test_delivery_mission_completes_and_disarms(tmp_path, run_async):
-    res = run_async(run.run_fly(load_mission(DELIVERY), connect=None, out_dir=tmp_path), timeout_s=90)
+    mission = wall_tolerant(load_mission(DELIVERY))
+    res = run_async(run.run_fly(mission, connect=None, out_dir=tmp_path), timeout_s=90)
     assert res.exit_code == 0, res.reason
     modes = [p["mode"] for p in res.summary["phases"]]
     for m in ("Setup", "Raise", "Track", "Lower", "SetDown", "Release", "Land"):
@@ -303,7 +315,7 @@ def test_start_yaw_90_deg_agrees_with_simulate(tmp_path, run_async):
     assert "uav_yaw_deg: 90.0" in text
     path = tmp_path / "yaw90.yaml"
     path.write_text(text)
-    mission = load_mission(path)
+    mission = wall_tolerant(load_mission(path))
     sim = simulate(mission, plots=False).summary
     res = run_async(run.run_fly(mission, connect=None, out_dir=tmp_path / "run"), timeout_s=90)
     check_completed(res, tmp_path / "run", sim)
@@ -321,7 +333,7 @@ def test_a_limit_is_flown_by_the_same_recovery_in_fly_and_simulate(tmp_path, run
 
     from companion.offline.simulate import simulate
 
-    mission = load_mission(SIM1)
+    mission = wall_tolerant(load_mission(SIM1))
     mission = dataclasses.replace(mission, limits=dataclasses.replace(mission.limits, swing_max_deg=3.0))
     sim = simulate(mission, plots=False).summary
     lines: list[str] = []

@@ -21,10 +21,11 @@ NAN = float("nan")
 
 
 @contextlib.asynccontextmanager
-async def lockstep(mav_client, **cfg):
+async def lockstep(mav_client, lockstep_timeout_s: float = 5.0, **cfg):
     a, b = memory_pair()
     sim = SitlServer(
-        SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_timeout_s=5.0, seed=4, **cfg),
+        SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_timeout_s=lockstep_timeout_s, seed=4,
+                   **cfg),
         transport=a,
     )
     async with sim, mav_client(b) as c:  # the client's HEARTBEAT starts the clock
@@ -58,7 +59,9 @@ async def arm_offboard(c, sim) -> int:
 
 def test_position_setpoints_fly_to_a_point(run_async, mav_client) -> None:
     async def main() -> None:
-        async with lockstep(mav_client) as (sim, c):
+        # 10 s of flight on the simulator's clock: no wall-clock fallback to real time while
+        # the (possibly descheduled) test answers the bursts, so the flight is the same at any load
+        async with lockstep(mav_client, lockstep_timeout_s=60.0) as (sim, c):
             await arm_offboard(c, sim)
             target_enu = (0.5, -0.4, 1.5)
             x, y, z = enu_to_ned(target_enu)
@@ -78,6 +81,7 @@ def test_position_setpoints_fly_to_a_point(run_async, mav_client) -> None:
                 2 * (s.uav_quat_wxyz[0] * s.uav_quat_wxyz[3]), 1 - 2 * s.uav_quat_wxyz[3] ** 2
             )
             assert yaw_enu == pytest.approx(0.0, abs=0.05)  # NED yaw 90° = facing east
+            assert sim.lockstep_timeouts == 0
 
     run_async(main(), 120)
 

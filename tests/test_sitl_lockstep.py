@@ -110,9 +110,11 @@ def test_lockstep_waits_for_the_matching_setpoint(run_async, mav_client) -> None
 
 def test_lockstep_falls_back_to_real_time_and_resumes(run_async, mav_client) -> None:
     async def main() -> None:
-        async with lockstep_session(mav_client, lockstep_timeout_s=0.1) as (sim, c):
+        # the fallback is a wall-clock timeout by design; 1 s (not 0.1 s) so that a loaded
+        # machine answering the bursts below late never trips a second one
+        async with lockstep_session(mav_client, lockstep_timeout_s=1.0) as (sim, c):
             st = await c.wait(lambda m: m.get_type() == "SYSTEM_TIME", 5, start=0)
-            # silent client: after 0.1 s wall the sim free-runs in real time
+            # silent client: after 1 s wall the sim free-runs in real time
             await sim.run_until(0.2, timeout_s=5)
             assert sim.free_running and sim.lockstep_timeouts == 1
             # answering the current burst locks it again

@@ -254,20 +254,30 @@ def test_recv_until_returns_data_none_at_the_deadline_and_raises_when_closed(run
         assert loop.time() >= t0 + 0.05 - 1e-3
         assert await b.recv_until(loop.time() - 1.0) is None  # a past deadline does not wait
         # queued data is returned at once, even with a past deadline
+        arrived = asyncio.Event()
+        deliver = b.deliver
+
+        def deliver_and_signal(data: bytes, addr: object = None) -> None:
+            deliver(data, addr)
+            arrived.set()
+
+        b.deliver = deliver_and_signal  # type: ignore[method-assign]
         a.send_nowait(b"one")
-        async with asyncio.timeout(5):
-            while not b._rx:  # wait on the condition (the datagram reaching the queue)
-                await asyncio.sleep(0.001)
+        async with asyncio.timeout(5):  # the datagram reaching the queue: an event, not a poll
+            await arrived.wait()
         assert await b.recv_until(loop.time() - 1.0) == b"one"
-        # data arriving while waiting wakes the waiter before its deadline
-        loop.call_later(0.01, a.send_nowait, b"two")
-        t0 = loop.time()
-        assert await b.recv_until(t0 + 5.0) == b"two"
-        assert loop.time() - t0 < 2.0
-        # closing wakes a waiter with TransportClosed
-        loop.call_later(0.01, b.close)
+        # data arriving while waiting wakes the waiter before its deadline (sent once the
+        # waiter is parked; the deadline is far enough that no stall of the machine reaches it)
+        loop.call_soon(a.send_nowait, b"two")
+        deadline = loop.time() + 10.0
+        assert await b.recv_until(deadline) == b"two"
+        assert loop.time() < deadline
+        # closing wakes a waiter with TransportClosed, before its deadline
+        loop.call_soon(b.close)
+        deadline = loop.time() + 10.0
         with pytest.raises(TransportClosed):
-            await b.recv_until(loop.time() + 5.0)
+            await b.recv_until(deadline)
+        assert loop.time() < deadline
         a.close()
 
-    run_async(main(), 20)
+    run_async(main(), 30)

@@ -16,11 +16,14 @@ table (docs/px4_fidelity.md).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from sitl_sim.hil.bridge import HilBridge
 from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
@@ -75,6 +78,34 @@ class _Recorder:
             return [s for s in self.samples if s.t_s >= t0]
 
 
+def _quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """FRD→NED quaternion of roll/pitch/yaw (ZYX), as OffboardProbe.send_attitude builds it."""
+    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def _same_quat(a: Sequence[float], b: Sequence[float]) -> bool:
+    return abs(sum(x * y for x, y in zip(a, b, strict=True))) > 1.0 - 1e-5
+
+
+def _switch_setpoint_kind(probe: OffboardProbe, session: HilSession, send: Callable[[], None],
+                          taken: Callable[[Any], bool], what: str) -> None:
+    """Stream `send` until three ATTITUDE_TARGETs in a row satisfy `taken` (bounded), then 0.1 s more."""
+    seen: list[Any] = []
+
+    def ours() -> bool:
+        m = probe.last.get("ATTITUDE_TARGET")
+        if m is not None and (not seen or m is not seen[-1]):
+            seen.append(m)
+        return len(seen) >= 3 and all(taken(x) for x in seen[-3:])
+
+    probe.wait(ours, 10.0, what, send)
+    _hold(probe, 0.1, send)
+
+
 def _hold(probe: OffboardProbe, seconds: float, send: object) -> None:
     t_end = time.monotonic() + seconds
     probe.wait(lambda: time.monotonic() > t_end, seconds + 5.0, "holding", send)  # type: ignore[arg-type]
@@ -88,6 +119,7 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
         try:
             probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
             probe.set_interval(32, 30.0)
+            probe.set_interval(83, 50.0)  # ATTITUDE_TARGET: which setpoint PX4 is flying
             probe.wait(lambda: "LOCAL_POSITION_NED" in probe.last, 60.0, "a local position")
             lp = probe.last["LOCAL_POSITION_NED"]
             x0, y0, z0 = lp.x, lp.y, -2.0
@@ -110,20 +142,43 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             out["hover_thrust"] = thr
             for axis, idx in (("roll", 0), ("pitch", 1)):
                 step = math.radians(10.0)
-                t0 = session.truth().t_s
-                base = rec.since(t0 - 0.1)[0].rpy_rad[idx]
-                yaw_ned = math.pi / 2 + rec.since(t0 - 0.1)[0].rpy_rad[2]  # hold the heading
+                roll0, pitch0, yaw0 = rec.since(session.truth().t_s - 0.1)[0].rpy_rad
+                yaw_ned = math.pi / 2 + yaw0  # hold the heading
+                q_hold = _quat_ned(roll0, pitch0, yaw_ned)
 
-                def att(axis: str = axis, yaw_ned: float = yaw_ned, step: float = step) -> None:
-                    probe.send_attitude(step if axis == "roll" else 0.0, step if axis == "pitch" else 0.0,
-                                        yaw_ned, thr)
+                def hold_att(r: float = roll0, p: float = pitch0, y: float = yaw_ned) -> None:
+                    probe.send_attitude(r, p, y, thr)
+
+                # PX4 flies its position controller's attitude for up to ~0.6 s after the first
+                # SET_ATTITUDE_TARGET (until the commander switches the control mode): hold the
+                # present attitude until PX4's own ATTITUDE_TARGET is ours, then step from there
+                def taken(m: Any, q: tuple[float, float, float, float] = q_hold) -> bool:
+                    return _same_quat(m.q, q) and abs(m.thrust - thr) < 1e-6
+
+                _switch_setpoint_kind(probe, session, hold_att, taken, "PX4 to fly our attitude setpoint")
+                base = rec.since(session.truth().t_s - 0.02)[0].rpy_rad[idx]
+                t0 = session.truth().t_s
+
+                def att(axis: str = axis, r: float = roll0, p: float = pitch0, y: float = yaw_ned,
+                        step: float = step) -> None:
+                    dr, dp = (step, 0.0) if axis == "roll" else (0.0, step)
+                    probe.send_attitude(r + dr, p + dp, y, thr)
 
                 _hold(probe, 0.6, att)
                 ss = rec.since(t0)
                 out[f"{axis}_rise_s"], out[f"{axis}_overshoot"] = step_metrics(
                     [s.t_s - t0 for s in ss], [s.rpy_rad[idx] - base for s in ss], step)
                 _hold(probe, 5.0, pos)
+
+            def zero_rate() -> None:
+                probe.send_rates_frd(0.0, 0.0, 0.0, thr)
+
+            # the same switch for body rates: zero rates first. PX4 streams no ATTITUDE_TARGET
+            # while it flies rates (no attitude setpoint), so hold them for 1 s, above the ~0.6 s
+            # the attitude switch took
+            _hold(probe, 1.0, zero_rate)
             t0 = session.truth().t_s
+            base_rate = rec.since(t0 - 0.02)[0].rates_frd_rad_s[0]
 
             def rate() -> None:
                 probe.send_rates_frd(1.0, 0.0, 0.0, thr)
@@ -131,12 +186,26 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             _hold(probe, 0.25, rate)
             ss = rec.since(t0)
             out["rate_rise_s"], out["rate_overshoot"] = step_metrics(
-                [s.t_s - t0 for s in ss], [s.rates_frd_rad_s[0] for s in ss], 1.0)
+                [s.t_s - t0 for s in ss], [s.rates_frd_rad_s[0] - base_rate for s in ss], 1.0 - base_rate)
             out["rate_peak"] = max(s.rates_frd_rad_s[0] for s in ss)
             _hold(probe, 5.0, pos)
+            # HEARTBEAT at 50 Hz: at PX4's default 1 Hz the mode change is seen up to 1 s late
+            probe.set_interval(0, 50.0)
+            beats: list[Any] = []
+
+            def count_beats() -> bool:
+                if probe.heartbeat is not None and (not beats or probe.heartbeat is not beats[-1]):
+                    beats.append(probe.heartbeat)
+                return False
+
+            t_b = time.monotonic()
+            with contextlib.suppress(TimeoutError):
+                probe.wait(count_beats, 2.0, "heartbeats", pos)
+            out["heartbeat_hz"] = (len(beats) - 1) / (time.monotonic() - t_b)
             t_last = session.truth().t_s  # the last setpoint goes out now
             probe.wait(lambda: probe.custom_mode != PX4_MODE_OFFBOARD, 20.0, "PX4's offboard-loss failsafe")
             out["failsafe_s"] = session.truth().t_s - t_last
+            out["failsafe_mode"] = float(probe.custom_mode or 0)
         finally:
             probe.close()
     return out
@@ -194,6 +263,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fidelity: {exc}", file=sys.stderr)
         return 1
     print(table(standin, px4))
+    mode = int(px4["failsafe_mode"])
+    print(f"\nPX4's failsafe mode: main {(mode >> 16) & 0xFF} sub {(mode >> 24) & 0xFF}; "
+          f"PX4's HEARTBEAT rate while timing it: {px4['heartbeat_hz']:.1f} Hz (the resolution of that row)")
     return 0
 
 
