@@ -30,10 +30,11 @@ from companion.model.state import Command, Reference
 
 MISSION = Path(__file__).parent.parent / "config" / "missions" / "paper_sim1.yaml"
 P_MS = 10
-# COMMAND_ACK / heartbeat / PARAM waits of the app (wall clock, the app's own design): long enough
-# that a descheduled test process on a loaded machine never turns an answer into a timeout; the
-# tests that exercise a refusal or a silent link pay it once per attempt
-ACK_TIMEOUT_S = 2.0
+# COMMAND_ACK / heartbeat / PARAM waits of the app (wall clock, the app's own design; 1 s is its
+# default): 3x the 0.3 s these tests used and 2x the longest stall seen at load 8 (0.44 s), so
+# that a descheduled test process does not turn a prompt answer into a timeout (a wall-clock
+# bound still: the app has no other clock); tests of a refusal or a silent link pay it per attempt
+ACK_TIMEOUT_S = 1.0
 ARM_DENIED_TEXT = "Arming denied: Resolve system health failures first; this text is long enough to chunk"
 
 
@@ -343,7 +344,8 @@ def test_interrupt_mid_flight_holds_then_the_users_choice(tmp_path, run_async, o
         fake = FakePx4(b)
         backend = PymavlinkBackend(transport=a)
         opts = options.FlyOptions(
-            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0, command_timeout_s=ACK_TIMEOUT_S
+            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0,
+            command_timeout_s=ACK_TIMEOUT_S,
         )
         machine = StandInMachine(mission.params.m_total_kg * 9.81)
         machine_step = machine.step
@@ -461,7 +463,8 @@ def test_second_interrupt_leaves_without_waiting(tmp_path, run_async):
         fake = FakePx4(b)
         backend = PymavlinkBackend(transport=a)
         opts = options.FlyOptions(
-            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0, command_timeout_s=ACK_TIMEOUT_S
+            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0,
+            command_timeout_s=ACK_TIMEOUT_S,
         )
         machine = StandInMachine(mission.params.m_total_kg * 9.81)
         machine_step = machine.step

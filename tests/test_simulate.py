@@ -296,6 +296,7 @@ def test_cli_simulate_bad_input_is_one_line_exit_2(tmp_path: Path, capsys, args,
 
 
 def test_sigterm_mid_run_closes_the_log(tmp_path: Path) -> None:
+    import contextlib
     import os
     import signal
     import subprocess
@@ -318,10 +319,14 @@ def test_sigterm_mid_run_closes_the_log(tmp_path: Path) -> None:
         return float(lines[-2].split(",")[0]) if len(lines) > 2 else -1.0
 
     try:
-        deadline = time.monotonic() + 60.0
-        # wait (bounded) until the run is well into the mission: rows on disk past t = 15 s (Hold)
-        while time.monotonic() < deadline and proc.poll() is None and logged_t() < 15.0:
-            time.sleep(0.02)
+        # wait (bounded) until the run is well into the mission: rows on disk past t = 15 s (Hold),
+        # judged on the run's own clock (the logged t_s); between looks, wait on the process
+        # itself, so an early exit ends the wait at once. The bound only catches a hang.
+        deadline = time.monotonic() + 300.0
+        while time.monotonic() < deadline and logged_t() < 15.0:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=0.05)
+                break
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)

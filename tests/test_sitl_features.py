@@ -24,8 +24,8 @@ NAN = float("nan")
 async def lockstep(mav_client, lockstep_timeout_s: float = 5.0, **cfg):
     a, b = memory_pair()
     sim = SitlServer(
-        SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_timeout_s=lockstep_timeout_s, seed=4,
-                   **cfg),
+        SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_timeout_s=lockstep_timeout_s,
+                   seed=4, **cfg),
         transport=a,
     )
     async with sim, mav_client(b) as c:  # the client's HEARTBEAT starts the clock

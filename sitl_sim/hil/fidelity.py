@@ -6,8 +6,11 @@ Both fly the plant of `config/vehicles/paper_table1.yaml` (load hanging) with th
 vehicle file's `px4_params:` = the stand-in's InnerLoopGains). The stand-in's figures come from
 `sitl_sim.plant.step_response` (hover with the load at rest, steps commanded on the inner loop);
 the real PX4's from offboard setpoints sent to it while it hovers on `sitl_sim.hil` (attitude
-10 deg roll and pitch steps at the measured hover thrust, a 1 rad/s roll-rate step, the hover
-thrust it settles at, and the time from the last offboard setpoint to its failsafe mode change).
+10 deg roll and pitch steps from the present attitude at the measured hover thrust, a 1 rad/s
+roll-rate step, the hover thrust it settles at, and the time from the last offboard setpoint to
+its failsafe mode change, seen in its HEARTBEAT). PX4 keeps flying its position controller's
+attitude for up to ~0.6 s after the first SET_ATTITUDE_TARGET, so each step starts only once PX4
+flies our kind of setpoint (its own ATTITUDE_TARGET shows our attitude; for rates, 1 s of zero rates).
 Metrics on the true state: 10 → 90 % rise time and overshoot of the step. "Differ" means more
 than 20 % apart, or for overshoots (themselves fractions) more than 5 points. Prints a Markdown
 table (docs/px4_fidelity.md).
