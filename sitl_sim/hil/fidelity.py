@@ -19,7 +19,6 @@ table (docs/px4_fidelity.md).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import sys
 import threading
@@ -34,7 +33,7 @@ from sitl_sim.plant.inner_loop import InnerLoopGains, ThrustCurve
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 
-__all__ = ["Sample", "main", "step_metrics"]
+__all__ = ["Sample", "loss_window", "main", "step_metrics"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,6 +111,64 @@ def _switch_setpoint_kind(probe: OffboardProbe, session: HilSession, send: Calla
 def _hold(probe: OffboardProbe, seconds: float, send: object) -> None:
     t_end = time.monotonic() + seconds
     probe.wait(lambda: time.monotonic() > t_end, seconds + 5.0, "holding", send)  # type: ignore[arg-type]
+
+
+def loss_window(t_last_s: float, beats: Sequence[tuple[float, int]]) -> tuple[float, float]:
+    """(earliest, latest) time after the last setpoint (t_last_s) at which the mode left OFFBOARD,
+    from the heartbeats seen, (time, custom_mode) in order: between the last one still in OFFBOARD
+    (or t_last_s) and the first one out of it after t_last_s."""
+    t_out = next(t for t, m in beats if t >= t_last_s and m != PX4_MODE_OFFBOARD)
+    t_in = max((t for t, m in beats if t_last_s <= t < t_out and m == PX4_MODE_OFFBOARD), default=t_last_s)
+    return t_in - t_last_s, t_out - t_last_s
+
+
+def _failsafe_window(probe: OffboardProbe, session: HilSession, pos: Callable[[], None],
+                     phases: Sequence[float] = (0.05, 0.3, 0.55, 0.8)) -> tuple[float, float, int]:
+    """When PX4 leaves OFFBOARD after the last setpoint: (earliest, latest, its custom_mode).
+
+    PX4 shows its mode only in HEARTBEAT, 1 Hz on this link (it ignores SET_MESSAGE_INTERVAL for
+    it), so one loss is timed only to the second. Each trial stops the setpoints at another phase
+    of the heartbeat (0.05, 0.3, 0.55, 0.8 s after one) and gives the window between the last
+    heartbeat still in OFFBOARD and the first one out of it; the trials' windows intersect.
+    """
+    lo, hi, mode = 0.0, math.inf, 0
+    for phase in phases:
+        deadline = time.monotonic() + 30.0
+        while probe.custom_mode != PX4_MODE_OFFBOARD:  # back to OFFBOARD after the last trial
+            if time.monotonic() > deadline:
+                raise TimeoutError("PX4 did not return to OFFBOARD between failsafe trials")
+            _hold(probe, 1.2, pos)
+            probe.set_mode(PX4_MODE_OFFBOARD)
+        _hold(probe, 3.0, pos)
+        hb0 = probe.heartbeat
+
+        def new_beat(hb0: Any = hb0) -> bool:
+            return probe.heartbeat is not hb0
+
+        probe.wait(new_beat, 5.0, "a heartbeat", pos)
+        t_stop = session.truth().t_s + phase
+        sent: list[float] = []
+
+        def pos_until(t_stop: float = t_stop, sent: list[float] = sent) -> None:
+            if session.truth().t_s < t_stop:
+                pos()
+                sent.append(session.truth().t_s)
+
+        beats: list[tuple[float, int]] = []
+        seen: list[Any] = []
+
+        def out_of_offboard(beats: list[tuple[float, int]] = beats, seen: list[Any] = seen) -> bool:
+            hb = probe.heartbeat
+            if hb is not None and (not seen or hb is not seen[-1]):
+                seen.append(hb)
+                beats.append((session.truth().t_s, int(hb.custom_mode)))
+            return probe.custom_mode != PX4_MODE_OFFBOARD
+
+        probe.wait(out_of_offboard, 20.0, "PX4's offboard-loss failsafe", pos_until)
+        a, b = loss_window(sent[-1], beats)
+        lo, hi = max(lo, a), min(hi, b)
+        mode = int(probe.custom_mode or 0)
+    return lo, hi, mode
 
 
 def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
@@ -192,23 +249,10 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
                 [s.t_s - t0 for s in ss], [s.rates_frd_rad_s[0] - base_rate for s in ss], 1.0 - base_rate)
             out["rate_peak"] = max(s.rates_frd_rad_s[0] for s in ss)
             _hold(probe, 5.0, pos)
-            # HEARTBEAT at 50 Hz: at PX4's default 1 Hz the mode change is seen up to 1 s late
-            probe.set_interval(0, 50.0)
-            beats: list[Any] = []
-
-            def count_beats() -> bool:
-                if probe.heartbeat is not None and (not beats or probe.heartbeat is not beats[-1]):
-                    beats.append(probe.heartbeat)
-                return False
-
-            t_b = time.monotonic()
-            with contextlib.suppress(TimeoutError):
-                probe.wait(count_beats, 2.0, "heartbeats", pos)
-            out["heartbeat_hz"] = (len(beats) - 1) / (time.monotonic() - t_b)
-            t_last = session.truth().t_s  # the last setpoint goes out now
-            probe.wait(lambda: probe.custom_mode != PX4_MODE_OFFBOARD, 20.0, "PX4's offboard-loss failsafe")
-            out["failsafe_s"] = session.truth().t_s - t_last
-            out["failsafe_mode"] = float(probe.custom_mode or 0)
+            lo, hi, mode = _failsafe_window(probe, session, pos)
+            out["failsafe_lo_s"], out["failsafe_hi_s"] = lo, hi
+            out["failsafe_s"] = 0.5 * (lo + hi)
+            out["failsafe_mode"] = float(mode)
         finally:
             probe.close()
     return out
@@ -265,10 +309,15 @@ def main(argv: list[str] | None = None) -> int:
     except (TimeoutError, RuntimeError, ValueError) as exc:
         print(f"fidelity: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # PX4 and the bridge are already stopped by the session's exit
+        print("fidelity: interrupted", file=sys.stderr)
+        return 130
     print(table(standin, px4))
     mode = int(px4["failsafe_mode"])
-    print(f"\nPX4's failsafe mode: main {(mode >> 16) & 0xFF} sub {(mode >> 24) & 0xFF}; "
-          f"PX4's HEARTBEAT rate while timing it: {px4['heartbeat_hz']:.1f} Hz (the resolution of that row)")
+    lo, hi = px4["failsafe_lo_s"], px4["failsafe_hi_s"]
+    print(f"\nPX4's offboard-loss failsafe: between {lo:.2f} and {hi:.2f} s "
+          f"after the last setpoint (the row gives the middle), to main mode {(mode >> 16) & 0xFF} "
+          f"sub {(mode >> 24) & 0xFF}")
     return 0
 
 

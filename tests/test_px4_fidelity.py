@@ -1,0 +1,33 @@
+"""The fidelity script's pure parts (sitl_sim.hil.fidelity): step metrics and the window in
+which PX4's offboard-loss failsafe happened, read from its 1 Hz heartbeats."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sitl_sim.hil.fidelity import loss_window, step_metrics
+from sitl_sim.hil.session import PX4_MODE_OFFBOARD
+
+POSCTL = 3 << 16
+
+
+def test_step_metrics_rise_and_overshoot() -> None:
+    t = [0.01 * i for i in range(100)]
+    y = [min(1.2, 2.0 * ti) for ti in t]  # a ramp to 120 % of a unit step
+    rise, over = step_metrics(t, y, 1.0)
+    assert rise == pytest.approx(0.40, abs=0.011)  # 10 % at 0.05 s, 90 % at 0.45 s
+    assert over == pytest.approx(0.2)
+    rise, _ = step_metrics(t, [0.5] * 100, 1.0)
+    assert rise == math.inf  # never reaches 90 %
+
+
+def test_loss_window_is_between_the_last_offboard_beat_and_the_first_one_out() -> None:
+    # last setpoint at 10.3; heartbeats each second: 11.0 still OFFBOARD, 12.0 POSCTL
+    beats = [(9.0, PX4_MODE_OFFBOARD), (10.0, PX4_MODE_OFFBOARD), (11.0, PX4_MODE_OFFBOARD), (12.0, POSCTL)]
+    lo, hi = loss_window(10.3, beats)
+    assert lo == pytest.approx(0.7) and hi == pytest.approx(1.7)
+    # no OFFBOARD beat after the last setpoint: the window starts at the setpoint
+    lo, hi = loss_window(11.5, beats)
+    assert lo == 0.0 and hi == pytest.approx(0.5)
