@@ -84,7 +84,8 @@ def test_shipped_missions_load(name: str):
     assert m.name == name
     assert m.params == CargoParams(0.7, 0.05, 0.3, (0.005, 0.007, 0.006), 9.81)
     assert m.scenario.uav_pos_enu_m == (0.15, 0.0, 0.0) and m.scenario.load_pos_enu_m == (0.0, 0.0, 0.0)
-    assert set(m.controller.dq_gains) == {"k_pv", "k_vv", "k_pl", "k_vl"}
+    assert set(m.controller.dq_gains) == {"k_pv", "k_vv", "k_pl", "k_vl", "options"}
+    assert m.controller.dq_gains["options"]["estimation"] is True  # on by default
     assert set(m.controller.geometric_gains) >= {"k_x", "k_v", "k_q", "k_w", "k_R", "k_Omega"}
     assert m.phases.delivery == (name == "delivery")
     # the controllers it names can be built from it

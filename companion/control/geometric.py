@@ -308,5 +308,7 @@ class GeometricLoadController:
             "cable_dir_err_rad": cable_err,
             "att_err_rad": eR,
             "p_c_x": p_cmd[0], "p_c_y": p_cmd[1], "p_c_z": p_cmd[2],
+            # the desired cable direction under the DQ law's names (the mode machine's slack check)
+            "qcd_x": p_cmd[0], "qcd_y": p_cmd[1], "qcd_z": p_cmd[2],
             "force_x_n": F[0], "force_y_n": F[1], "force_z_n": F[2],
         })

@@ -57,6 +57,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from companion.control.base import Controller, ControllerSet
+from companion.control.factory import set_preview_source
 from companion.flight.guards import HYSTERESIS, DwellGuard, Fluctuation, angle_deg, level_quat, up_by, yaw_of
 from companion.flight.limits import limit_exceeded
 from companion.flight.trajectories import (
@@ -158,7 +159,15 @@ class ModeMachine:
         self._retargets = 0
         self._setup_load: Vec3 = (0.0, 0.0, 0.0)  # where the load was when the Setup target was set
         self._sink = DwellGuard(mission.phases.pull.dwell_s)
+        self._track_err = DwellGuard(mission.limits.track_error_dwell_s)
         self._landed = False
+        self._abort_cause: str | None = None  # the first abort's reason: what a run reports
+        self._slack_recoveries = 0  # load-law commands replaced by the slack recovery
+        # the planned reference the preview sees: (absolute start time, trajectory) segments of
+        # the previous, current and (once its start is fixed) next phase, one target
+        self._plan: list[tuple[float, Trajectory]] = []
+        self._next: tuple[str, float, Trajectory] | None = None
+        self._has_preview = set_preview_source(controllers, self.planned_reference)
         self._handlers: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
             PULL: self._guard_pull,
@@ -196,8 +205,32 @@ class ModeMachine:
         if self._abort_path or self._mode == LAND:
             self._aborted = True
             self._reason = f"abort requested while in {self._mode}: {reason}"
+            if self._abort_cause is None:
+                self._abort_cause = self._reason
             return
         self._pending_abort = reason
+
+    @property
+    def reason(self) -> str:
+        """What a run reports: the abort's cause once aborted, else the last transition's reason."""
+        return self._abort_cause if self._aborted and self._abort_cause else self._reason
+
+    @property
+    def slack_recoveries(self) -> int:
+        return self._slack_recoveries
+
+    def planned_reference(self, t_abs_s: float) -> Reference:
+        """The planned reference at an absolute time (the preview's source): the segment of the
+        plan that covers it — the previous phase, the current one, or the next once its start
+        time is fixed; beyond the plan, the last segment's end holds."""
+        plan = self._plan or [(self._t_enter, self._traj)]
+        t0, traj = plan[0]
+        for seg in plan[1:]:
+            if seg[0] <= t_abs_s:
+                t0, traj = seg
+        r = traj.sample(max(0.0, t_abs_s - t0))
+        return Reference(t_abs_s, r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3,
+                         r.snap_enu_m_s4, r.yaw_rad, r.yaw_rate_rad_s, r.target)
 
     def step(self, state: CargoState) -> ModeStep:
         t = state.t_s
@@ -219,10 +252,48 @@ class ModeMachine:
         )
         if self._mode == DONE and self._landed:
             cmd = Command(quat_wxyz=level_quat(self._yaw), thrust_n=0.0)
+        elif self._controller is self.controllers.pose:
+            cmd = self._controller.update(state, self._with_load_weight(state, ref))
         else:
             cmd = self._controller.update(state, ref)
+            if _tension_not_positive(state, cmd):
+                cmd = self._slack_recovery(state, ref)
         self._last_thrust_n = cmd.thrust_n
-        return ModeStep(t, self._mode, ref, cmd, self._mode == DONE, self._aborted, self._reason)
+        return ModeStep(t, self._mode, ref, cmd, self._mode == DONE, self._aborted, self.reason)
+
+    def _with_load_weight(self, state: CargoState, ref: Reference) -> Reference:
+        """The pose controller flies the UAV alone; when it takes over a hanging load (SetDown
+        after Lower, Hover after an abort), the load's weight is fed forward along the measured
+        cable, faded out as the cable slackens (the load touching down), so the hand-over from
+        the load law has no thrust step ((m_v + m_l) g → m_v g dropped the load at 2-3× the
+        set-down speed)."""
+        if self._mode not in (SETDOWN, HOVER) or ref.target != "uav":
+            return ref
+        p = self.params
+        dv = sub3(state.uav_pos_enu_m, state.load_pos_enu_m)
+        d = norm3(dv)
+        fade = self.mission.phases.set_down.cable_tol_m
+        w = (d - (self._l - fade)) / fade
+        if d < 1e-9 or w <= 0.0:
+            return ref
+        w = min(w, 1.0)
+        a = w * p.m_l_kg * p.g_m_s2 / (p.m_v_kg * d)  # m_l g along the cable unit vector, per m_v
+        acc = ref.acc_enu_m_s2
+        return Reference(ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
+                         (acc[0] + a * dv[0], acc[1] + a * dv[1], acc[2] + a * dv[2]),
+                         ref.jerk_enu_m_s3, ref.snap_enu_m_s4, ref.yaw_rad, ref.yaw_rate_rad_s, "uav")
+
+    def _slack_recovery(self, state: CargoState, ref: Reference) -> Command:
+        """The load law asks for a cable tension ≤ 0 or a downward cable (the load thrown up,
+        above its reference): that cannot be commanded through a cable. The UAV alone (pose
+        controller) follows the load reference one cable length up until the law asks for a
+        positive tension again; a cable that stays slack trips the tension-lost guard."""
+        self._slack_recoveries += 1
+        uav_ref = Reference(ref.t_s, up_by(ref.pos_enu_m, self._l), ref.vel_enu_m_s, ref.acc_enu_m_s2,
+                            ref.jerk_enu_m_s3, ref.snap_enu_m_s4, ref.yaw_rad, ref.yaw_rate_rad_s, "uav")
+        cmd = self.controllers.pose.update(state, uav_ref)
+        cmd.debug["slack_recovery"] = 1.0
+        return cmd
 
     # ----------------------------------------------------------------------------------------
     # helpers
@@ -250,23 +321,70 @@ class ModeMachine:
         return self._local(t) - self._traj.duration_s + 1e-9  # a step that lands on the end counts
 
     def _enter(self, t: float, mode: str, traj: Trajectory, reason: str, *, abort: bool = False) -> None:
+        planned = self._next
+        self._next = None
+        prev = (self._t_enter, self._traj) if self.transitions else None
+        if planned is not None and planned[0] == mode and planned[1] <= t + 1e-6 and not abort:
+            # the phase the preview has been shown: enter it as planned (the same trajectory,
+            # from its planned start, at most one control step ago)
+            t_start, traj_in = planned[1], planned[2]
+        else:
+            t_start = t
+            # a trajectory whose own yaw starts elsewhere (tangent yaw) joins the current yaw smoothly
+            traj_in = blend_yaw_from(traj, self._yaw) if self.transitions else traj
         self.transitions.append(Transition(t, self._mode, mode, reason))
         controller = self.controllers.load if mode in TAUT_MODES else self.controllers.pose
         if controller is not self._controller:
             controller.reset()
         self._controller = controller
         self._mode = mode
-        self._t_enter = t
-        # a trajectory whose own yaw starts elsewhere (tangent yaw) joins the current yaw smoothly
-        self._traj = blend_yaw_from(traj, self._yaw) if self.transitions[:-1] else traj
+        self._t_enter = t_start
+        self._traj = traj_in
         self._guard = DwellGuard(self._dwell_for(mode))
         self._slack.reset()
         self._sink.reset()
+        self._track_err.reset()
         self._fl_pos.reset()
         self._fl_vel.reset()
         self._reason = reason
         if abort:
             self._aborted = True
+            if self._abort_cause is None:
+                self._abort_cause = reason
+        self._update_plan(prev)
+
+    def _update_plan(self, prev: tuple[float, Trajectory] | None) -> None:
+        """Publish the plan to the preview: the phase just left if it flew the same body, this
+        one, and the next once its start time is fixed (the current reference's end, when the
+        guard that ends this phase is only the reference's end)."""
+        if not self._has_preview:
+            return
+        target = self._traj.sample(0.0).target
+        keep = prev is not None and prev[1].sample(prev[1].duration_s).target == target
+        self._plan = [prev] if keep and prev is not None else []
+        self._plan.append((self._t_enter, self._traj))
+        if self._abort_path:
+            return
+        nxt = self._plan_next()
+        if nxt is not None:
+            mode, traj = nxt
+            t_next = self._t_enter + self._traj.duration_s
+            self._next = (mode, t_next, traj)
+            self._plan.append((t_next, traj))
+
+    def _plan_next(self) -> tuple[str, Trajectory] | None:
+        """The next phase's trajectory when it starts at the end of the current reference."""
+        ph = self.mission.phases
+        end = self._ref_end()
+        if self._mode == RAISE and ph.raise_.settle_tol_m is None:
+            tp = ph.track
+            traj = make_trajectory(tp.trajectory, tp.params, end.pos_enu_m, end.yaw_rad, "load")
+            return TRACK, blend_yaw_from(traj, end.yaw_rad)
+        if self._mode == TRACK and ph.track.settle_tol_m is None:
+            return HOLD, Hold(end.pos_enu_m, ph.hold.duration_s, end.yaw_rad, "load")
+        if self._mode == HOLD and ph.delivery:
+            return LOWER, self._lower_traj(end.pos_enu_m, end.yaw_rad)
+        return None
 
     def _dwell_for(self, mode: str) -> float:
         ph = self.mission.phases
@@ -293,9 +411,13 @@ class ModeMachine:
         self._yaw = (
             math.radians(ph.setup.yaw_deg) if ph.setup.yaw_deg is not None else yaw_of(s.uav_quat_wxyz)
         )
-        target = (
-            ph.setup.target_enu_m if ph.setup.target_enu_m is not None else up_by(s.load_pos_enu_m, self._l)
-        )
+        # always one cable length above the MEASURED load: the one place where the cable is
+        # straight and vertical without pulling the load sideways (a target elsewhere drags it)
+        target = up_by(s.load_pos_enu_m, self._l)
+        mission_target = ph.setup.target_enu_m
+        note = ""
+        if mission_target is not None and math.dist(mission_target, target) > 1e-3:
+            note = f" (the mission's target {_fmt(mission_target)} is {math.dist(mission_target, target):.2f} m away)"
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
         if ph.setup.profile == "step":
@@ -304,7 +426,7 @@ class ModeMachine:
             traj = Waypoints(
                 s.uav_pos_enu_m, (target,), (ph.setup.duration_s,), "min_snap", 0.0, self._yaw, "fixed", "uav"
             )
-        self._enter(s.t_s, SETUP, traj, f"start: fly to {_fmt(target)} above the load, cable slack")
+        self._enter(s.t_s, SETUP, traj, f"start: fly to {_fmt(target)} above the measured load, cable slack{note}")
 
     def _to_setup_again(self, s: CargoState, reason: str) -> None:
         """Back from Pull to Setup: fly from where the UAV is to one cable length above where the
@@ -320,12 +442,13 @@ class ModeMachine:
         self._enter(s.t_s, SETUP, traj, reason)
 
     def _retarget_setup(self, s: CargoState, shift: Vec3) -> None:
-        """The load was dragged during Setup: move the Setup target by the same horizontal shift,
-        from where the reference is now, at the landing speed. Not a mode change (no transition);
-        the move's end restarts the timeout and the guard."""
+        """The load moved during Setup (pushed, or dragged by a disturbance): aim one cable length
+        above where it lies now — not the old target shifted by the drag, which pulled it on by as
+        much again — from where the reference is now, at the landing speed. Not a mode change (no
+        transition); the move's end restarts the timeout and the guard."""
         self._retargets += 1
-        old = self._setup_target
-        target = (old[0] + shift[0], old[1] + shift[1], old[2])
+        del shift
+        target = up_by(s.load_pos_enu_m, self._l)
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
         speed = self.mission.phases.land.speed_m_s
@@ -366,10 +489,13 @@ class ModeMachine:
     def _to_lower(self, s: CargoState, reason: str) -> None:
         lp = self.mission.phases.lower
         assert lp is not None  # Lower is entered only on a delivery mission
-        p = self._ref_end().pos_enu_m
+        self._enter(s.t_s, LOWER, self._lower_traj(self._ref_end().pos_enu_m, self._yaw), reason)
+
+    def _lower_traj(self, p: Vec3, yaw_rad: float) -> Trajectory:
+        lp = self.mission.phases.lower
+        assert lp is not None  # Lower is entered only on a delivery mission
         goal = (p[0], p[1], self._load_ground_z + lp.height_m)
-        traj = Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=self._yaw, target="load")
-        self._enter(s.t_s, LOWER, traj, reason)
+        return Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=yaw_rad, target="load")
 
     def _to_set_down(self, s: CargoState, reason: str, *, abort: bool = False) -> None:
         ph = self.mission.phases
@@ -635,14 +761,27 @@ class ModeMachine:
                 s, f"abort: {self._mode} did not settle within {timeout_s:g} s (error {err:.3f} m)"
             )
 
+    def _track_error_exceeded(self, s: CargoState, t: float) -> bool:
+        """The load farther than limits.track_error_max_m from its reference for the dwell: the
+        mission is not flying within its limits → the abort path (and not `completed`)."""
+        lim = self.mission.limits
+        err = norm3(sub3(s.load_pos_enu_m, self._ref_now(t).pos_enu_m))
+        if self._track_err.update(t, err > lim.track_error_max_m, err > lim.track_error_max_m / HYSTERESIS):
+            self._to_hover(
+                s, f"abort: {self._mode} error {err:.3f} m > limit {lim.track_error_max_m:g} m "
+                f"(limits.track_error_max_m) for {lim.track_error_dwell_s:g} s"
+            )
+            return True
+        return False
+
     def _guard_track(self, s: CargoState, t: float) -> None:
         tp = self.mission.phases.track
-        if self._slack_lost(s, t):
+        if self._slack_lost(s, t) or self._track_error_exceeded(s, t):
             return
         self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
 
     def _guard_hold(self, s: CargoState, t: float) -> None:
-        if self._slack_lost(s, t):
+        if self._slack_lost(s, t) or self._track_error_exceeded(s, t):
             return
         if self._past_move(t) >= 0.0:
             if self.mission.phases.delivery:
@@ -709,6 +848,19 @@ class ModeMachine:
             )
         else:
             self._to_land(s, "hovered after abort: landing")
+
+
+def _tension_not_positive(state: CargoState, cmd: Command) -> bool:
+    """The load law's command asks the cable to push: its desired cable direction q_c^d = A/|A|
+    points down, or the tension it commands, m_l (q_c·A) = m_l |A| (q_c·q_c^d), is ≤ 0 (q_c the
+    measured cable direction, load → UAV)."""
+    dbg = cmd.debug
+    if "qcd_z" not in dbg:
+        return False
+    if dbg["qcd_z"] <= 0.0:
+        return True
+    dv = sub3(state.uav_pos_enu_m, state.load_pos_enu_m)
+    return dv[0] * dbg["qcd_x"] + dv[1] * dbg["qcd_y"] + dv[2] * dbg["qcd_z"] <= 0.0
 
 
 def _fmt(p: Vec3) -> str:

@@ -98,7 +98,8 @@ _TOP = (
 
 def _limits(ctx: YamlContext, top: NodeMap) -> Limits:
     d = Limits()
-    m = top.sub("limits", ("tilt_max_deg", "swing_max_deg", "speed_max_m_s", "geofence"))
+    m = top.sub("limits", ("tilt_max_deg", "swing_max_deg", "speed_max_m_s", "geofence",
+                                  "track_error_max_m", "track_error_dwell_s"))
     if m is None:
         return d
     fence = d.geofence
@@ -120,6 +121,8 @@ def _limits(ctx: YamlContext, top: NodeMap) -> Limits:
         swing_max_deg=positive(m, "swing_max_deg", d.swing_max_deg, hi=90.0),
         speed_max_m_s=positive(m, "speed_max_m_s", d.speed_max_m_s, hi=100.0),
         geofence=fence,
+        track_error_max_m=positive(m, "track_error_max_m", d.track_error_max_m, hi=100.0),
+        track_error_dwell_s=nonneg(m, "track_error_dwell_s", d.track_error_dwell_s, hi=60.0),
     )
 
 

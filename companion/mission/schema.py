@@ -228,6 +228,10 @@ class Limits:
     swing_max_deg: float = 45.0
     speed_max_m_s: float = 5.0
     geofence: Geofence = Geofence()
+    # the load's error from its reference in Track and Hold above this for track_error_dwell_s:
+    # the abort path, and the run is not `completed` (a sequence that ran is not a success)
+    track_error_max_m: float = 0.25
+    track_error_dwell_s: float = 0.2
 
 
 @dataclass(frozen=True, slots=True)

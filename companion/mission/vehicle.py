@@ -88,12 +88,50 @@ def validate_gains(
         raise ctx.error(at, join_field(field, exc.field) if exc.field else field, exc.message) from None
 
 
+# estimation is on unless the mission says `controller.estimation: false` (measured in
+# docs/results.md: every robustness target met, Sim 1 ~1 % worse); preview is opt-in
+ESTIMATION_DEFAULT = True
+
+
+def _switch(ctx: YamlContext, m: NodeMap, key: str, allowed: tuple[str, ...], default: bool) -> Any:
+    """`controller.estimation` / `controller.preview`: a boolean or a mapping of its settings
+    (checked by the factory with the gains); returns what goes under the gains' `options`."""
+    n = m.raw(key)
+    if n is None or n.tag == "tag:yaml.org,2002:null":
+        return default
+    v = ctx.value(n, f"controller.{key}")
+    if isinstance(v, bool):
+        return v
+    if not isinstance(v, dict):
+        raise ctx.error(n, f"controller.{key}", f"expected true, false or a mapping, got {node_kind(ctx, n)}")
+    for k in v:
+        if k not in allowed:
+            raise ctx.error(node_at(n, [str(k)]) or n, f"controller.{key}.{k}",
+                            f"unknown setting (expected {', '.join(allowed)})")
+    return v
+
+
+_ESTIMATION_KEYS = ("ki_ratio", "error_clip_m", "max_thrust_frac", "max_horizontal_m_s2", "observer_rad_s")
+
+
 def controller_section(ctx: YamlContext, top: NodeMap, params: CargoParams) -> ControllerConfig:
-    m = top.sub("controller", ("type", "gains", "dq", "geometric"))
+    m = top.sub("controller", ("type", "gains", "dq", "geometric", "estimation", "preview"))
     kind = "dq"
     given: dict[str, tuple[dict[str, Any], yaml.Node, str]] = {}
+    options: dict[str, Any] = {"estimation": ESTIMATION_DEFAULT}
     if m is not None:
         kind = m.string("type", "dq", choices=CONTROLLER_TYPES)
+        options["estimation"] = _switch(ctx, m, "estimation", _ESTIMATION_KEYS, ESTIMATION_DEFAULT)
+        pv = _switch(ctx, m, "preview", ("horizon_s",), False)
+        if pv is not False:
+            options["preview"] = pv
+        for key in ("estimation", "preview"):
+            if key in options and options[key] is not False:
+                try:
+                    make_controller_set(kind, params, {"options": {key: options[key]}})
+                except (GainsError, ValueError) as exc:
+                    msg = exc.message if isinstance(exc, GainsError) else str(exc)
+                    raise ctx.error(m.raw(key), f"controller.{key}", msg) from None
         if "gains" in m and kind in m:
             raise ctx.error(
                 m.key_node("gains"),
@@ -119,12 +157,17 @@ def controller_section(ctx: YamlContext, top: NodeMap, params: CargoParams) -> C
         else:
             # geometric gains not in the file: matched to the DQ gains (the fair-comparison rule)
             base = gains_mod.geometric_gains_to_mapping(
-                gains_mod.match_geometric_gains(gains_mod.parse_dq_gains(resolved["dq"]), params)
+                gains_mod.match_geometric_gains(
+                    gains_mod.parse_dq_gains({g: v for g, v in resolved["dq"].items() if g != "options"}), params
+                )
             )
+        base["options"] = dict(options)
         if k in given:
             data, node, field = given[k]
             # unknown names are reported before merging (a typo must not silently keep a default)
             merged = {**base, **data} if set(data) <= set(base) else data
+            if isinstance(data.get("options"), dict):  # per-family options over the section's
+                merged["options"] = {**options, **data["options"]}
             validate_gains(ctx, k, merged, node, field, params)
             resolved[k] = merged
         else:
