@@ -701,3 +701,144 @@ def test_setup_follows_a_dragged_load():
     jumps = [math.dist(a.reference.pos_enu_m, b.reference.pos_enu_m)
              for a, b in itertools.pairwise(steps[:i])]  # Setup steps (Pull switches to a load reference)
     assert max(jumps) < 0.6 * DT  # below the Setup move's and the re-target's peak speeds
+
+
+# ---------------------------------------------------------------------------------------------
+# off-nominal lifts (issue 10): Setup over the measured load, the abort's cause as the reason,
+# the Track/Hold error limit, the load's weight at the hand-over, slack recovery, the plan the
+# preview sees
+
+
+def test_setup_aims_over_the_measured_load_and_never_drags_it():
+    # the mission expects the load at the origin (its Setup target is above it); it lies 0.3 m away
+    mm, _, _ = machine()
+    w = World()
+    w.load = np.array([0.3, 0.0, 0.0])
+    w.uav = np.array([0.45, 0.0, 0.0])
+    loads: list[np.ndarray] = []
+
+    def hook(world, m):
+        if m.mode in (SETUP, PULL):
+            loads.append(world.load.copy())
+
+    run(mm, w, 40.0, hook=hook)
+    assert modes_of(mm)[:4] == [SETUP, PULL, RAISE, TRACK]
+    assert max(np.linalg.norm(p - loads[0]) for p in loads) < 0.01
+    assert "above the measured load" in mm.transitions[0].reason and "0.30 m away" in mm.transitions[0].reason
+
+
+def test_an_aborted_run_reports_the_cause_not_the_landing():
+    mm, _, _ = machine()
+    w = World()
+
+    def hook(world, m):
+        if m.mode == TRACK and world.cable_cut_at is None:
+            world.cable_cut_at = world.t + 1.0
+
+    steps = run(mm, w, 60.0, hook=hook)
+    assert steps[-1].done and steps[-1].aborted
+    assert modes_of(mm)[-1] == DONE and "landed" in mm.transitions[-1].reason
+    assert steps[-1].reason.startswith("abort: tension lost in Track"), steps[-1].reason
+
+
+def test_track_error_over_the_mission_limit_is_not_completed():
+    text = PAPER + "limits: {track_error_max_m: 0.05}\n"
+    mm, _, _ = machine(text)
+    steps = run(mm, World(tau_s=0.2), 60.0)  # the slow world lags the Track reference by > 5 cm
+    assert steps[-1].done and steps[-1].aborted
+    assert HOVER in modes_of(mm) and HOLD not in modes_of(mm)
+    assert steps[-1].reason.startswith("abort: Track error") and "limits.track_error_max_m" in steps[-1].reason
+    # the default limit (0.25 m) lets the same lag through
+    mm2, _, _ = machine()
+    assert not run(mm2, World(tau_s=0.2), 60.0)[-1].aborted
+
+
+class RefRecorder(FixedThrust):
+    def __init__(self, name: str, thrust_n: float) -> None:
+        super().__init__(name, thrust_n)
+        self.refs: list[tuple[str, Reference]] = []
+
+    def update(self, state: CargoState, ref: Reference) -> Command:
+        self.refs.append((state.t_s, ref))
+        return super().update(state, ref)
+
+
+def test_set_down_feeds_the_hanging_load_weight_forward_until_the_cable_slackens():
+    m = mission_from_text(DELIVERY)
+    m = dataclasses.replace(m, limits=dataclasses.replace(m.limits, speed_max_m_s=100.0))
+    pose = RefRecorder("pose", 0.7 * 9.81)
+    cs = ControllerSet("trivial", pose, FixedThrust("load", 0.75 * 9.81))
+    mm = ModeMachine(m, cs, m.params)
+    steps = {round(st.t_s, 6): st for st in run(mm, World(), 80.0)}
+    assert SETDOWN in modes_of(mm)
+    p = m.params
+    weight_acc = p.m_l_kg * p.g_m_s2 / p.m_v_kg
+
+    def added(mode: str) -> list[float]:
+        """What the machine added to the mode's reference acceleration (z) for the pose law."""
+        return [r.acc_enu_m_s2[2] - steps[round(t, 6)].reference.acc_enu_m_s2[2]
+                for t, r in pose.refs if steps[round(t, 6)].mode == mode]
+
+    set_down = added(SETDOWN)
+    # the first SetDown step: the load hangs, its weight is fed forward
+    assert set_down[0] == pytest.approx(weight_acc, abs=1e-6)
+    # once the load is down and the cable slack: nothing added
+    assert set_down[-1] == 0.0
+    # Setup (the load on the ground, the cable straight at the end) never gets it
+    assert added(SETUP) and all(a == 0.0 for a in added(SETUP))
+
+
+def test_a_load_thrown_up_is_not_pushed_through_the_cable():
+    from companion.flight.limits import tilt_deg
+    from companion.flight.step import build_machine
+
+    m = mission_from_text(PAPER)
+    m = dataclasses.replace(m, limits=dataclasses.replace(m.limits, speed_max_m_s=100.0))
+    mm = build_machine(m)  # the mission's real controllers (DQ, estimation on)
+    w = World()
+    while mm.mode != TRACK and w.t < 40.0:
+        st = mm.step(w.state())
+        w.advance(st.reference)
+    assert mm.mode == TRACK
+    ref = st.reference
+    # the load 0.2 m above its reference and flying up at 3 m/s: the law would ask for a
+    # downward cable (its load acceleration below −g), which a cable cannot give
+    load = (ref.pos_enu_m[0], ref.pos_enu_m[1], ref.pos_enu_m[2] + 0.2)
+    uav = (load[0], load[1], load[2] + 0.25)
+    s = CargoState(w.t, uav, (0.0, 0.0, 3.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), load, (0.0, 0.0, 3.0))
+    raw = mm.controllers.load.update(s, mm.step(s).reference)
+    assert raw.debug["qcd_z"] <= 0.0  # what the load law alone would command
+    cmd = mm.step(dataclasses.replace(s, t_s=s.t_s + DT)).command
+    assert cmd.debug.get("slack_recovery") == 1.0 and mm.slack_recoveries >= 1
+    assert tilt_deg(cmd.quat_wxyz) < 30.0 and cmd.thrust_n >= 0.0
+
+
+def test_the_preview_sees_the_planned_reference_including_the_next_phase():
+    from companion.flight.step import build_machine
+
+    m = mission_from_text(PAPER.replace("name: t\n", "name: t\ncontroller: {preview: {horizon_s: 0.4}}\n"))
+    m = dataclasses.replace(m, limits=dataclasses.replace(m.limits, speed_max_m_s=100.0))
+    mm = build_machine(m)
+    w = World()
+    seen: list[tuple[str, float, Reference, float]] = []
+    raise_end: dict[str, object] = {}
+    while not mm.done and w.t < 40.0:
+        st = mm.step(w.state())
+        if st.mode == RAISE and "plan" not in raise_end:
+            # entering Raise, its end (and so Track's start) is fixed: the plan already holds Track
+            t_end = mm.transitions[-1].t_s + 3.0
+            raise_end["plan"] = [mm.planned_reference(t_end + dt) for dt in (0.1, 0.5, 1.0)]
+            raise_end["t"] = t_end
+        seen.append((st.mode, st.t_s, st.reference, st.command.debug.get("preview_on", -1.0)))
+        w.advance(st.reference)
+    assert modes_of(mm) == [SETUP, PULL, RAISE, TRACK, HOLD, DONE]
+    t_end = float(raise_end["t"])  # type: ignore[arg-type]
+    planned = raise_end["plan"]
+    assert isinstance(planned, list)
+    flown = {round(t, 6): r for mode, t, r, _ in seen if mode == TRACK}
+    for dt, p in zip((0.1, 0.5, 1.0), planned, strict=True):
+        r = flown[round(t_end + dt, 6)]
+        assert math.dist(p.pos_enu_m, r.pos_enu_m) < 1e-9 and math.dist(p.acc_enu_m_s2, r.acc_enu_m_s2) < 1e-9
+    # the preview was on through Raise, Track and Hold (away from the slack/taut hand-overs)
+    on = [p for mode, t, _, p in seen if mode in (RAISE, TRACK, HOLD)]
+    assert sum(1 for p in on if p == 1.0) >= 0.95 * len(on)

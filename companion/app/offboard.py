@@ -55,7 +55,7 @@ from companion.app.options import (
     FlyOptions,
     FlyResult,
 )
-from companion.app.preflight import preflight_problems
+from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.limits import tilt_deg
 from companion.flight.modes import ModeMachine
 from companion.flight.step import MissionStep, build_machine, thrust_mapper
@@ -667,7 +667,9 @@ class OffboardApp:
         assert state is not None
         problems, n_points = preflight_problems(state, self.mission, self.mapper)
         if problems:
-            raise FlyError("pre-flight check failed: " + "; ".join(problems), EXIT_USAGE)
+            raise FlyError(preflight_message(problems), EXIT_USAGE)
+        for warning in preflight_warnings(state, self.mission):
+            self.progress(f"pre-flight warning: {warning}")
         cable = self.intake.cable
         weight_n = (self.params.m_v_kg + self.params.m_l_kg) * self.params.g_m_s2
         self.progress(

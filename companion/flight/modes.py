@@ -59,7 +59,7 @@ from typing import TYPE_CHECKING
 from companion.control.base import Controller, ControllerSet
 from companion.control.factory import set_preview_source
 from companion.flight.guards import HYSTERESIS, DwellGuard, Fluctuation, angle_deg, level_quat, up_by, yaw_of
-from companion.flight.limits import limit_exceeded
+from companion.flight.limits import limit_exceeded, tilt_deg
 from companion.flight.trajectories import (
     MIN_SNAP_PEAK,
     Hold,
@@ -292,6 +292,10 @@ class ModeMachine:
         uav_ref = Reference(ref.t_s, up_by(ref.pos_enu_m, self._l), ref.vel_enu_m_s, ref.acc_enu_m_s2,
                             ref.jerk_enu_m_s3, ref.snap_enu_m_s4, ref.yaw_rad, ref.yaw_rate_rad_s, "uav")
         cmd = self.controllers.pose.update(state, uav_ref)
+        if tilt_deg(cmd.quat_wxyz) > self.mission.limits.tilt_max_deg:
+            # the UAV itself is above and rising faster than gravity can stop it: fall with the
+            # load (level, no thrust) rather than flip over to push down
+            cmd = Command(quat_wxyz=level_quat(self._yaw), thrust_n=0.0, debug=cmd.debug)
         cmd.debug["slack_recovery"] = 1.0
         return cmd
 

@@ -43,6 +43,7 @@ import numpy as np
 from companion.algebra import frames
 from companion.algebra.quaternion import Quaternion
 from companion.errors import CargoDqError
+from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.modes import ModeStep, Transition
 from companion.flight.step import MissionStep, StepOutput, build_machine, thrust_mapper
 from companion.link.boundary import TYPEMASK_IGNORE_ATTITUDE
@@ -401,6 +402,17 @@ def _rngs(seed: int) -> dict[str, np.random.Generator]:
     return {n: np.random.Generator(np.random.PCG64(s)) for n, s in zip(names, seqs)}
 
 
+def _preflight(mission: Mission, built: ClosedLoop) -> None:
+    """fly's pre-flight checks on the first state (companion.flight.preflight): a mission fly
+    refuses, simulate refuses with the same line."""
+    state = cargo_state_from_plant(built.plant.state)
+    problems, _ = preflight_problems(state, mission, built.stepper.mapper)
+    if problems:
+        raise SimulationError(preflight_message(problems))
+    for warning in preflight_warnings(state, mission):
+        log.warning("pre-flight warning: %s", warning)
+
+
 def simulate(
     mission: Mission,
     controller: str | None = None,
@@ -442,6 +454,7 @@ def simulate(
     built = build_closed_loop(mission, controller=controller, plant_params=plant_params,
                               disturbance=disturbance, rng=rngs["plant"], attitude_path=attitude_path,
                               physics_dt_s=physics_dt_s)
+    _preflight(mission, built)
     noise = measurement_noise or MeasurementNoise()
     noise_rng = rngs["noise"]
 

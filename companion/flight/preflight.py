@@ -1,7 +1,10 @@
-"""Pre-flight checks of `companion fly`, pure functions of the first measured state and the
-mission: the estimate is a unit quaternion, the start and the whole planned path (Setup target,
-end of Raise, the Track trajectory for the load and the UAV above it) lie inside the geofence,
-and the thrust curve leaves THRUST_MARGIN over the loaded weight. No I/O."""
+"""Pre-flight checks of `companion fly` and `companion simulate` (the same checks, the same
+one-line messages), pure functions of the first measured state and the mission: the estimate is
+a unit quaternion, the start and the whole planned path (Setup target over the measured load, end
+of Raise, the Track trajectory for the load and the UAV above it) lie inside the geofence, and the
+thrust curve leaves THRUST_MARGIN over the loaded weight. Warnings (`preflight_warnings`) do not
+stop the flight: a mission's explicit Setup target farther than l from the measured load (Setup
+flies over the measured load; the mission expected it elsewhere). No I/O."""
 
 from __future__ import annotations
 
@@ -12,6 +15,27 @@ from companion.mission.schema import Mission
 from companion.model.state import CargoState, Vec3
 
 THRUST_MARGIN = 1.2  # max thrust must be ≥ 1.2 × the loaded weight
+FAILED = "pre-flight check failed: "
+
+
+def preflight_message(problems: list[str]) -> str:
+    """The one line both `fly` and `simulate` refuse a mission with."""
+    return FAILED + "; ".join(problems)
+
+
+def preflight_warnings(state: CargoState, mission: Mission) -> list[str]:
+    """What the operator should know before arming, but does not stop the flight."""
+    out: list[str] = []
+    target = mission.phases.setup.target_enu_m
+    l = mission.params.cable_length_m
+    load = state.load_pos_enu_m
+    if target is not None and math.dist(target, load) > l + 1e-6:
+        out.append(
+            f"phases.setup.target_enu_m ({target[0]:.2f}, {target[1]:.2f}, {target[2]:.2f}) is "
+            f"{math.dist(target, load):.2f} m from the measured load at ({load[0]:.2f}, {load[1]:.2f}, "
+            f"{load[2]:.2f}), farther than the cable length {l:g} m: Setup flies over the measured load"
+        )
+    return out
 
 
 def preflight_problems(state: CargoState, mission: Mission, mapper: ThrustMapper) -> tuple[list[str], int]:
@@ -58,8 +82,8 @@ def mission_waypoints(
         return (load0[0], load0[1], load0[2] + dz)
 
     pts: list[tuple[str, Vec3]] = []
-    setup = ph.setup.target_enu_m
-    pts.append(("setup target", setup if setup is not None else above_load(l)))
+    # the mode machine aims Setup one cable length above the measured load (companion.flight.modes)
+    pts.append(("setup target", above_load(l)))
     rp = ph.raise_
     h = 2.0 * rp.v_peak_m_s * rp.duration_s / math.pi if rp.profile == "literal" else rp.height_m
     raise_end = above_load(h)
