@@ -304,3 +304,45 @@ def test_link_url_is_checked_by_the_link_parser() -> None:
         apply_overrides(mission_from_text("name: m\n"), connect="udpout://127.0.0.1")
     ok = mission_from_text("link:\n  connect: udpout://127.0.0.1:14540\n")
     assert ok.link.connect == "udpout://127.0.0.1:14540"
+
+
+def test_controller_estimation_and_preview_reach_the_controllers():
+    from companion.control.estimation import IntegralController
+    from companion.control.preview import PreviewController
+    from companion.flight.step import build_machine
+
+    base = "name: t\ncontroller: {type: %s%s}\n"
+    for kind in ("dq", "geometric"):
+        default = build_machine(mission_from_text(base % (kind, "")))
+        assert isinstance(default.controllers.pose, IntegralController)  # estimation on by default
+        assert isinstance(default.controllers.load, IntegralController)
+        assert not isinstance(default.controllers.load.inner, PreviewController)  # preview opt-in
+        off = build_machine(mission_from_text(base % (kind, ", estimation: false")))
+        assert not isinstance(off.controllers.load, IntegralController | PreviewController)  # paper-faithful
+        both = build_machine(mission_from_text(base % (kind, ", estimation: {ki_ratio: 0.2}, preview: {horizon_s: 0.5}")))
+        assert isinstance(both.controllers.load, IntegralController)
+        assert both.controllers.load.options.ki_ratio == 0.2
+        inner = both.controllers.load.inner
+        assert isinstance(inner, PreviewController) and inner.horizon_s == 0.5
+
+
+@pytest.mark.parametrize(
+    "section,field",
+    [
+        ("estimation: {ki_ratio: 2}", "controller.estimation"),
+        ("estimation: {ki: 0.1}", "controller.estimation.ki"),
+        ("estimation: maybe", "controller.estimation"),
+        ("preview: {horizon_s: -1}", "controller.preview"),
+        ("preview: {window: 1}", "controller.preview.window"),
+    ],
+)
+def test_bad_controller_switches_name_their_field(section: str, field: str):
+    with pytest.raises(MissionError) as ei:
+        mission_from_text(f"name: t\ncontroller:\n  {section}\n")
+    assert ei.value.field is not None and ei.value.field.startswith(field) and ei.value.line == 3, str(ei.value)
+
+
+def test_track_error_limit_default_and_file():
+    assert mission_from_text("name: t\n").limits.track_error_max_m == 0.25
+    m = mission_from_text("name: t\nlimits: {track_error_max_m: 0.1, track_error_dwell_s: 0.5}\n")
+    assert (m.limits.track_error_max_m, m.limits.track_error_dwell_s) == (0.1, 0.5)

@@ -1,0 +1,102 @@
+"""Off-nominal lifts on the physics (issue 10): a load where the mission does not expect it, the
+set-down hand-over for heavier loads, and `simulate` refusing what `fly` refuses before take-off.
+Offline runs of shipped missions with one thing changed (docs/experiments/issue10_modes.py
+prints the same figures for more cases)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
+from companion.flight.step import thrust_mapper
+from companion.mission.load import mission_from_text
+from companion.offline.simulate import SimulationError, cargo_state_from_plant, simulate
+
+MISSIONS = Path(__file__).resolve().parent.parent / "config" / "missions"
+
+
+def _mission(name: str, *swaps: tuple[str, str]) -> Any:
+    text = (MISSIONS / f"{name}.yaml").read_text()
+    for old, new in swaps:
+        assert old in text
+        text = text.replace(old, new)
+    return mission_from_text(text, f"{name} (test)", MISSIONS)
+
+
+def test_a_load_away_from_where_the_mission_expects_it_is_not_dragged():
+    # paper_sim1's Setup target is over the origin; the load lies 0.3 m away (the UAV beside it)
+    m = _mission("paper_sim1", ("load_pos_enu_m: [0.0, 0.0, 0.0]", "load_pos_enu_m: [0.3, 0.0, 0.0]"),
+                 ("uav_pos_enu_m: [0.15, 0.0, 0.0]", "uav_pos_enu_m: [0.45, 0.0, 0.0]"))
+    xy: list[tuple[float, float]] = []
+
+    def row(t, mode, state, step):  # type: ignore[no-untyped-def]
+        if mode in ("Setup", "Pull"):
+            xy.append((state.load_pos_enu_m[0], state.load_pos_enu_m[1]))
+
+    res = simulate(m, plots=False, row_fn=row, stop_after_mode="Track")
+    assert res.completed, res.summary["reason"]
+    assert max(math.dist(p, xy[0]) for p in xy) < 0.01  # moved < 1 cm in Setup and Pull
+    # and the operator is told before take-off (fly prints it, simulate logs it)
+    from companion.offline.simulate import build_closed_loop
+
+    state = cargo_state_from_plant(build_closed_loop(m, controller=None, plant_params=None, disturbance=None,
+                                                     rng=np.random.default_rng(0), attitude_path="inner_loop").plant.state)
+    (warning,) = preflight_warnings(state, m)
+    assert "phases.setup.target_enu_m" in warning and "0.42 m from the measured load" in warning
+
+
+@pytest.mark.parametrize("mass_ratio", [0.1, 0.4])
+def test_set_down_touches_down_at_the_commanded_speed(mass_ratio: float):
+    m = _mission("delivery", ("vehicle: ../vehicles/paper_table1.yaml",
+                              f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {mass_ratio * 0.7}}}"))
+    touch = {"v": 0.0, "down": False}
+
+    def row(t, mode, state, step):  # type: ignore[no-untyped-def]
+        z, vz = state.load_pos_enu_m[2], state.load_vel_enu_m_s[2]
+        if mode == "SetDown" and not touch["down"]:
+            if z <= 0.003:
+                touch["down"] = True
+            elif z < 0.02:
+                touch["v"] = max(touch["v"], -vz)
+
+    res = simulate(m, plots=False, row_fn=row)
+    assert res.completed, res.summary["reason"]
+    assert touch["down"]
+    assert touch["v"] <= 1.5 * m.phases.set_down.speed_m_s, touch
+
+
+def test_simulate_refuses_what_fly_refuses_with_the_same_line():
+    # a load too heavy for the thrust margin: fly stops before arming; simulate must too
+    m = _mission("paper_sim1", ("vehicle: ../vehicles/paper_table1.yaml",
+                                "vehicle: {file: ../vehicles/paper_table1.yaml, m_l_kg: 1.0}"))
+    with pytest.raises(SimulationError) as ei:
+        simulate(m, plots=False)
+    from companion.offline.simulate import build_closed_loop
+
+    built = build_closed_loop(m, controller=None, plant_params=None, disturbance=None, rng=np.random.default_rng(0),
+                              attitude_path="inner_loop")
+    problems, _ = preflight_problems(cargo_state_from_plant(built.plant.state), m, thrust_mapper(m))
+    assert str(ei.value) == preflight_message(problems)
+    assert str(ei.value).startswith("pre-flight check failed: thrust margin") and "\n" not in str(ei.value)
+
+
+def test_cli_simulate_refusal_is_one_line_exit_2(tmp_path: Path, capsys):
+    from companion.cli import main
+
+    text = (MISSIONS / "paper_sim1.yaml").read_text().replace(
+        "vehicle: ../vehicles/paper_table1.yaml", "vehicle: {file: ../vehicles/paper_table1.yaml, m_l_kg: 1.0}")
+    (tmp_path / "vehicles").mkdir()
+    (tmp_path / "vehicles" / "paper_table1.yaml").write_text(
+        (MISSIONS.parent / "vehicles" / "paper_table1.yaml").read_text())
+    (tmp_path / "missions").mkdir()
+    path = tmp_path / "missions" / "heavy.yaml"
+    path.write_text(text)
+    rc = main(["simulate", str(path), "--out", str(tmp_path / "run"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "pre-flight check failed: thrust margin" in err and len(err.strip().splitlines()) == 1
