@@ -319,7 +319,8 @@ def test_controller_estimation_and_preview_reach_the_controllers():
         assert not isinstance(default.controllers.load.inner, PreviewController)  # preview opt-in
         off = build_machine(mission_from_text(base % (kind, ", estimation: false")))
         assert not isinstance(off.controllers.load, IntegralController | PreviewController)  # paper-faithful
-        both = build_machine(mission_from_text(base % (kind, ", estimation: {ki_ratio: 0.2}, preview: {horizon_s: 0.5}")))
+        both_text = base % (kind, ", estimation: {ki_ratio: 0.2}, preview: {horizon_s: 0.5}")
+        both = build_machine(mission_from_text(both_text))
         assert isinstance(both.controllers.load, IntegralController)
         assert both.controllers.load.options.ki_ratio == 0.2
         inner = both.controllers.load.inner
@@ -339,7 +340,8 @@ def test_controller_estimation_and_preview_reach_the_controllers():
 def test_bad_controller_switches_name_their_field(section: str, field: str):
     with pytest.raises(MissionError) as ei:
         mission_from_text(f"name: t\ncontroller:\n  {section}\n")
-    assert ei.value.field is not None and ei.value.field.startswith(field) and ei.value.line == 3, str(ei.value)
+    err = ei.value
+    assert err.field is not None and err.field.startswith(field) and err.line == 3, str(err)
 
 
 def test_track_error_limit_default_and_file():

@@ -747,7 +747,8 @@ def test_track_error_over_the_mission_limit_is_not_completed():
     steps = run(mm, World(tau_s=0.2), 60.0)  # the slow world lags the Track reference by > 5 cm
     assert steps[-1].done and steps[-1].aborted
     assert HOVER in modes_of(mm) and HOLD not in modes_of(mm)
-    assert steps[-1].reason.startswith("abort: Track error") and "limits.track_error_max_m" in steps[-1].reason
+    why = steps[-1].reason
+    assert why.startswith("abort: Track error") and "limits.track_error_max_m" in why
     # the default limit (0.25 m) lets the same lag through
     mm2, _, _ = machine()
     assert not run(mm2, World(tau_s=0.2), 60.0)[-1].aborted
@@ -842,3 +843,26 @@ def test_the_preview_sees_the_planned_reference_including_the_next_phase():
     # the preview was on through Raise, Track and Hold (away from the slack/taut hand-overs)
     on = [p for mode, t, _, p in seen if mode in (RAISE, TRACK, HOLD)]
     assert sum(1 for p in on if p == 1.0) >= 0.95 * len(on)
+
+
+def test_the_shared_estimate_survives_every_hand_over_and_a_new_flight_starts_from_zero():
+    """reset() semantics: a controller's reset() (at each slack/taut hand-over) restarts its
+    integration clock only; the thrust-scale / force estimate is the vehicle's, carried from
+    Setup through Pull, Raise, ... A new machine (a new flight) starts from zero."""
+    from companion.flight.step import build_machine
+
+    m = mission_from_text(PAPER)
+    m = dataclasses.replace(m, limits=dataclasses.replace(m.limits, speed_max_m_s=100.0))
+    mm = build_machine(m)
+    w = World(tau_s=0.3)  # a lagging UAV: the Setup error feeds the thrust-scale estimate
+    sigma: list[tuple[str, float]] = []
+    while mm.mode not in (RAISE,) and w.t < 30.0:
+        st = mm.step(w.state())
+        sigma.append((st.mode, st.command.debug["est_thrust_frac"]))
+        w.advance(st.reference)
+    last_setup = [x for mode, x in sigma if mode == SETUP][-1]
+    first_pull = next(x for mode, x in sigma if mode == PULL)
+    assert abs(last_setup) > 1e-3  # something was learnt during Setup
+    assert abs(first_pull - last_setup) < 0.01 * abs(last_setup) + 1e-4  # carried, not reset
+    fresh = build_machine(m).step(World().state())
+    assert fresh.command.debug["est_thrust_frac"] == 0.0

@@ -15,7 +15,7 @@ import pytest
 from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.step import thrust_mapper
 from companion.mission.load import mission_from_text
-from companion.offline.simulate import SimulationError, cargo_state_from_plant, simulate
+from companion.offline.simulate import SimulationError, build_closed_loop, cargo_state_from_plant, simulate
 
 MISSIONS = Path(__file__).resolve().parent.parent / "config" / "missions"
 
@@ -28,9 +28,20 @@ def _mission(name: str, *swaps: tuple[str, str]) -> Any:
     return mission_from_text(text, f"{name} (test)", MISSIONS)
 
 
+def _first_state(m: Any) -> Any:
+    built = build_closed_loop(m, controller=None, plant_params=None, disturbance=None,
+                              rng=np.random.default_rng(0), attitude_path="inner_loop")
+    return cargo_state_from_plant(built.plant.state)
+
+
+VEHICLE = "vehicle: ../vehicles/paper_table1.yaml"
+HEAVY = (VEHICLE, "vehicle: {file: ../vehicles/paper_table1.yaml, m_l_kg: 1.0}")  # beyond the thrust margin
+
+
 def test_a_load_away_from_where_the_mission_expects_it_is_not_dragged():
     # paper_sim1's Setup target is over the origin; the load lies 0.3 m away (the UAV beside it)
-    m = _mission("paper_sim1", ("load_pos_enu_m: [0.0, 0.0, 0.0]", "load_pos_enu_m: [0.3, 0.0, 0.0]"),
+    m = _mission("paper_sim1",
+                 ("load_pos_enu_m: [0.0, 0.0, 0.0]", "load_pos_enu_m: [0.3, 0.0, 0.0]"),
                  ("uav_pos_enu_m: [0.15, 0.0, 0.0]", "uav_pos_enu_m: [0.45, 0.0, 0.0]"))
     xy: list[tuple[float, float]] = []
 
@@ -42,18 +53,15 @@ def test_a_load_away_from_where_the_mission_expects_it_is_not_dragged():
     assert res.completed, res.summary["reason"]
     assert max(math.dist(p, xy[0]) for p in xy) < 0.01  # moved < 1 cm in Setup and Pull
     # and the operator is told before take-off (fly prints it, simulate logs it)
-    from companion.offline.simulate import build_closed_loop
-
-    state = cargo_state_from_plant(build_closed_loop(m, controller=None, plant_params=None, disturbance=None,
-                                                     rng=np.random.default_rng(0), attitude_path="inner_loop").plant.state)
+    state = _first_state(m)
     (warning,) = preflight_warnings(state, m)
     assert "phases.setup.target_enu_m" in warning and "0.42 m from the measured load" in warning
 
 
 @pytest.mark.parametrize("mass_ratio", [0.1, 0.4])
 def test_set_down_touches_down_at_the_commanded_speed(mass_ratio: float):
-    m = _mission("delivery", ("vehicle: ../vehicles/paper_table1.yaml",
-                              f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {mass_ratio * 0.7}}}"))
+    m_l = mass_ratio * 0.7
+    m = _mission("delivery", (HEAVY[0], f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {m_l}}}"))
     touch = {"v": 0.0, "down": False}
 
     def row(t, mode, state, step):  # type: ignore[no-untyped-def]
@@ -72,15 +80,10 @@ def test_set_down_touches_down_at_the_commanded_speed(mass_ratio: float):
 
 def test_simulate_refuses_what_fly_refuses_with_the_same_line():
     # a load too heavy for the thrust margin: fly stops before arming; simulate must too
-    m = _mission("paper_sim1", ("vehicle: ../vehicles/paper_table1.yaml",
-                                "vehicle: {file: ../vehicles/paper_table1.yaml, m_l_kg: 1.0}"))
+    m = _mission("paper_sim1", HEAVY)
     with pytest.raises(SimulationError) as ei:
         simulate(m, plots=False)
-    from companion.offline.simulate import build_closed_loop
-
-    built = build_closed_loop(m, controller=None, plant_params=None, disturbance=None, rng=np.random.default_rng(0),
-                              attitude_path="inner_loop")
-    problems, _ = preflight_problems(cargo_state_from_plant(built.plant.state), m, thrust_mapper(m))
+    problems, _ = preflight_problems(_first_state(m), m, thrust_mapper(m))
     assert str(ei.value) == preflight_message(problems)
     assert str(ei.value).startswith("pre-flight check failed: thrust margin") and "\n" not in str(ei.value)
 
@@ -88,8 +91,7 @@ def test_simulate_refuses_what_fly_refuses_with_the_same_line():
 def test_cli_simulate_refusal_is_one_line_exit_2(tmp_path: Path, capsys):
     from companion.cli import main
 
-    text = (MISSIONS / "paper_sim1.yaml").read_text().replace(
-        "vehicle: ../vehicles/paper_table1.yaml", "vehicle: {file: ../vehicles/paper_table1.yaml, m_l_kg: 1.0}")
+    text = (MISSIONS / "paper_sim1.yaml").read_text().replace(*HEAVY)
     (tmp_path / "vehicles").mkdir()
     (tmp_path / "vehicles" / "paper_table1.yaml").write_text(
         (MISSIONS.parent / "vehicles" / "paper_table1.yaml").read_text())

@@ -55,9 +55,9 @@ from companion.app.options import (
     FlyOptions,
     FlyResult,
 )
-from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.limits import tilt_deg
 from companion.flight.modes import ModeMachine
+from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.step import MissionStep, build_machine, thrust_mapper
 from companion.link import boundary
 from companion.link.backend import (

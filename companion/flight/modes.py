@@ -163,6 +163,7 @@ class ModeMachine:
         self._landed = False
         self._abort_cause: str | None = None  # the first abort's reason: what a run reports
         self._slack_recoveries = 0  # load-law commands replaced by the slack recovery
+        self._recovering = False
         # the planned reference the preview sees: (absolute start time, trajectory) segments of
         # the previous, current and (once its start is fixed) next phase, one target
         self._plan: list[tuple[float, Trajectory]] = []
@@ -256,8 +257,10 @@ class ModeMachine:
             cmd = self._controller.update(state, self._with_load_weight(state, ref))
         else:
             cmd = self._controller.update(state, ref)
-            if _tension_not_positive(state, cmd):
-                cmd = self._slack_recovery(state, ref)
+            recovering = _tension_not_positive(state, cmd)
+            if recovering:
+                cmd = self._slack_recovery(state, ref, first=not self._recovering)
+            self._recovering = recovering
         self._last_thrust_n = cmd.thrust_n
         return ModeStep(t, self._mode, ref, cmd, self._mode == DONE, self._aborted, self.reason)
 
@@ -283,12 +286,14 @@ class ModeMachine:
                          (acc[0] + a * dv[0], acc[1] + a * dv[1], acc[2] + a * dv[2]),
                          ref.jerk_enu_m_s3, ref.snap_enu_m_s4, ref.yaw_rad, ref.yaw_rate_rad_s, "uav")
 
-    def _slack_recovery(self, state: CargoState, ref: Reference) -> Command:
+    def _slack_recovery(self, state: CargoState, ref: Reference, *, first: bool) -> Command:
         """The load law asks for a cable tension ≤ 0 or a downward cable (the load thrown up,
         above its reference): that cannot be commanded through a cable. The UAV alone (pose
         controller) follows the load reference one cable length up until the law asks for a
         positive tension again; a cable that stays slack trips the tension-lost guard."""
         self._slack_recoveries += 1
+        if first:  # the pose law last ran modes ago: a fresh integration clock, not one long step
+            self.controllers.pose.reset()
         uav_ref = Reference(ref.t_s, up_by(ref.pos_enu_m, self._l), ref.vel_enu_m_s, ref.acc_enu_m_s2,
                             ref.jerk_enu_m_s3, ref.snap_enu_m_s4, ref.yaw_rad, ref.yaw_rate_rad_s, "uav")
         cmd = self.controllers.pose.update(state, uav_ref)
@@ -421,7 +426,8 @@ class ModeMachine:
         mission_target = ph.setup.target_enu_m
         note = ""
         if mission_target is not None and math.dist(mission_target, target) > 1e-3:
-            note = f" (the mission's target {_fmt(mission_target)} is {math.dist(mission_target, target):.2f} m away)"
+            away = math.dist(mission_target, target)
+            note = f" (the mission's target {_fmt(mission_target)} is {away:.2f} m away)"
         self._setup_target = target
         self._setup_load = s.load_pos_enu_m
         if ph.setup.profile == "step":
@@ -430,7 +436,9 @@ class ModeMachine:
             traj = Waypoints(
                 s.uav_pos_enu_m, (target,), (ph.setup.duration_s,), "min_snap", 0.0, self._yaw, "fixed", "uav"
             )
-        self._enter(s.t_s, SETUP, traj, f"start: fly to {_fmt(target)} above the measured load, cable slack{note}")
+        self._enter(
+            s.t_s, SETUP, traj, f"start: fly to {_fmt(target)} above the measured load, cable slack{note}"
+        )
 
     def _to_setup_again(self, s: CargoState, reason: str) -> None:
         """Back from Pull to Setup: fly from where the UAV is to one cable length above where the

@@ -153,14 +153,13 @@ def controller_section(ctx: YamlContext, top: NodeMap, params: CargoParams) -> C
         if k == "dq":
             dq_default = gains_mod.default_gains("dq", params)
             assert isinstance(dq_default, gains_mod.DQGains)
-            base = gains_mod.dq_gains_to_mapping(dq_default)
+            base = dict(gains_mod.dq_gains_to_mapping(dq_default))
         else:
             # geometric gains not in the file: matched to the DQ gains (the fair-comparison rule)
-            base = gains_mod.geometric_gains_to_mapping(
-                gains_mod.match_geometric_gains(
-                    gains_mod.parse_dq_gains({g: v for g, v in resolved["dq"].items() if g != "options"}), params
-                )
-            )
+            dq_only = {g: v for g, v in resolved["dq"].items() if g != "options"}
+            base = dict(gains_mod.geometric_gains_to_mapping(
+                gains_mod.match_geometric_gains(gains_mod.parse_dq_gains(dq_only), params)
+            ))
         base["options"] = dict(options)
         if k in given:
             data, node, field = given[k]

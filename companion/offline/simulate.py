@@ -43,8 +43,8 @@ import numpy as np
 from companion.algebra import frames
 from companion.algebra.quaternion import Quaternion
 from companion.errors import CargoDqError
-from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.modes import ModeStep, Transition
+from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.step import MissionStep, StepOutput, build_machine, thrust_mapper
 from companion.link.boundary import TYPEMASK_IGNORE_ATTITUDE
 from companion.logs.runlog import RunLog, compute_summary, make_row

@@ -1,6 +1,7 @@
+# ruff: noqa: T201, E501  (a measuring script: it prints its figures)
 """Off-nominal lifts of issue 10 (part 2): the offset load, the set-down hand-over, `completed`.
 
-    .venv/bin/python docs/experiments/issue10_modes.py [offset|setdown|all]
+    .venv/bin/python docs/experiments/issue10_modes.py [offset|setdown|wind|sim1|all]
 
 Each figure is one offline run (`companion.offline.simulate.simulate`, the PX4-like inner-loop
 path) of a shipped mission with one thing changed. Prints one line per case.
@@ -61,7 +62,59 @@ def set_down(mass_ratio: float) -> tuple[float, float, bool, str]:
     return speed["v"], m.phases.set_down.speed_m_s, res.completed, str(res.summary.get("reason"))
 
 
+def _with_controller(name: str, line: str) -> object:
+    """A shipped mission with one line added to its controller section."""
+    text = (MISSIONS / f"{name}.yaml").read_text().replace("  type: dq\n", f"  type: dq\n  {line}\n", 1)
+    return mission_from_text(text, f"{name} ({line})", MISSIONS)
+
+
+def hold_error_after(rows: list[tuple[float, str, float]], after_s: float) -> float:
+    hold = [(t, e) for t, mode, e in rows if mode == "Hold"]
+    return max(e for t, e in hold if t >= hold[0][0] + after_s) if hold else float("nan")
+
+
+def wind() -> None:
+    """0.3 N wind on the UAV (+x) and a load 30 % heavier than the mission says, Hold 5 s."""
+    import dataclasses
+
+    from sitl_sim.plant.disturbance import ConstantDisturbance
+
+    for kind in ("dq", "geometric"):
+        for line in ("estimation: false", "estimation: true", "preview: {horizon_s: 0.4}"):
+            m = _with_controller("paper_sim1", line)
+            m = dataclasses.replace(m, phases=dataclasses.replace(  # type: ignore[attr-defined]
+                m.phases, hold=dataclasses.replace(m.phases.hold, duration_s=5.0)))  # type: ignore[attr-defined]
+            plant = dataclasses.replace(m.vehicle, m_l_kg=m.vehicle.m_l_kg * 1.3)  # type: ignore[attr-defined]
+            rows: list[tuple[float, str, float]] = []
+
+            def row(t, mode, state, step, rows=rows):  # type: ignore[no-untyped-def]
+                rows.append((t, mode, math.dist(state.load_pos_enu_m, step.reference.pos_enu_m)))
+
+            res = simulate(m, controller=kind, plant_params=plant, plots=False, row_fn=row,  # type: ignore[arg-type]
+                           disturbance=ConstantDisturbance(force_enu_n=(0.3, 0.0, 0.0)))
+            tr = res.summary.get("track") or {}
+            print(f"wind 0.3 N + load x1.3, {kind}, {line}: completed {res.completed} "
+                  f"({res.summary.get('reason')}); Track max {tr.get('load_pos_err_max_m', float('nan')):.4f} m; "
+                  f"Hold error from 3 s {1000 * hold_error_after(rows, 3.0):.1f} mm")
+
+
+def sim1() -> None:
+    """Sim 1 (paper_sim1: the Table I Track profile), inner-loop path, through the mission file."""
+    for kind in ("dq", "geometric"):
+        for line in ("estimation: false", "estimation: true", "preview: {horizon_s: 0.4}",
+                     "estimation: false\n  preview: {horizon_s: 0.4}"):
+            m = _with_controller("paper_sim1", line)
+            res = simulate(m, controller=kind, plots=False)  # type: ignore[arg-type]
+            tr = res.summary.get("track") or {}
+            print(f"sim1 {kind}, {line.replace(chr(10) + '  ', ', ')}: Track max "
+                  f"{tr.get('load_pos_err_max_m', float('nan')):.4f} rms {tr.get('load_pos_err_rms_m', float('nan')):.4f} m")
+
+
 def main(which: str) -> None:
+    if which in ("wind", "all"):
+        wind()
+    if which in ("sim1", "all"):
+        sim1()
     if which in ("offset", "all"):
         for dx in (0.0, 0.1, 0.3):
             moved, ok, why = offset_load(dx)
