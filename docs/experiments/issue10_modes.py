@@ -92,9 +92,9 @@ def wind() -> None:
 
             res = simulate(m, controller=kind, plant_params=plant, plots=False, row_fn=row,  # type: ignore[arg-type]
                            disturbance=ConstantDisturbance(force_enu_n=(0.3, 0.0, 0.0)))
-            tr = res.summary.get("track") or {}
+            track_max = max((e for _, mode, e in rows if mode == "Track"), default=float("nan"))
             print(f"wind 0.3 N + load x1.3, {kind}, {line}: completed {res.completed} "
-                  f"({res.summary.get('reason')}); Track max {tr.get('load_pos_err_max_m', float('nan')):.4f} m; "
+                  f"({res.summary.get('reason')}); Track max {track_max:.4f} m; "
                   f"Hold error from 3 s {1000 * hold_error_after(rows, 3.0):.1f} mm")
 
 
@@ -105,7 +105,7 @@ def sim1() -> None:
                      "estimation: false\n  preview: {horizon_s: 0.4}"):
             m = _with_controller("paper_sim1", line)
             res = simulate(m, controller=kind, plots=False)  # type: ignore[arg-type]
-            tr = res.summary.get("track") or {}
+            tr = {k: (v if v is not None else float("nan")) for k, v in (res.summary.get("track") or {}).items()}
             print(f"sim1 {kind}, {line.replace(chr(10) + '  ', ', ')}: Track max "
                   f"{tr.get('load_pos_err_max_m', float('nan')):.4f} rms {tr.get('load_pos_err_rms_m', float('nan')):.4f} m")
 
