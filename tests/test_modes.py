@@ -709,22 +709,28 @@ def test_setup_follows_a_dragged_load():
 # preview sees
 
 
-def test_setup_aims_over_the_measured_load_and_never_drags_it():
-    # the mission expects the load at the origin (its Setup target is above it); it lies 0.3 m away
+@pytest.mark.parametrize("load_xy", [(0.3, 0.0), (3.0, -2.0)])
+def test_setup_aims_over_the_measured_load_and_never_drags_it(load_xy):
+    # the mission expects the load at the origin (its Setup target is above it); it lies elsewhere
     mm, _, _ = machine()
     w = World()
-    w.load = np.array([0.3, 0.0, 0.0])
-    w.uav = np.array([0.45, 0.0, 0.0])
+    w.load = np.array([load_xy[0], load_xy[1], 0.0])
+    w.uav = w.load + np.array([0.15, 0.0, 0.0])
     loads: list[np.ndarray] = []
 
     def hook(world, m):
         if m.mode in (SETUP, PULL):
             loads.append(world.load.copy())
 
-    run(mm, w, 40.0, hook=hook)
+    steps = run(mm, w, 40.0, hook=hook)
     assert modes_of(mm)[:4] == [SETUP, PULL, RAISE, TRACK]
     assert max(np.linalg.norm(p - loads[0]) for p in loads) < 0.01
-    assert "above the measured load" in mm.transitions[0].reason and "0.30 m away" in mm.transitions[0].reason
+    away = math.hypot(*load_xy)
+    first = mm.transitions[0].reason
+    assert "above the measured load" in first and f"{away:.2f} m away" in first
+    # the lift starts over the load: the Raise reference begins at the load's measured position
+    raise_ref = next(st.reference for st in steps if st.mode == RAISE)
+    assert math.hypot(raise_ref.pos_enu_m[0] - load_xy[0], raise_ref.pos_enu_m[1] - load_xy[1]) < 0.01
 
 
 def test_an_aborted_run_reports_the_cause_not_the_landing():
