@@ -58,10 +58,12 @@ def test_a_load_away_from_where_the_mission_expects_it_is_not_dragged():
     assert "phases.setup.target_enu_m" in warning and "0.42 m from the measured load" in warning
 
 
-@pytest.mark.parametrize("mass_ratio", [0.1, 0.4])
-def test_set_down_touches_down_at_the_commanded_speed(mass_ratio: float):
+@pytest.mark.parametrize("mass_ratio,estimation", [(0.1, "true"), (0.4, "true"), (0.4, "false")])
+def test_set_down_touches_down_at_the_commanded_speed(mass_ratio: float, estimation: str):
+    # estimation off too: no integral to wind the fed-forward weight out once the load is down
     m_l = mass_ratio * 0.7
-    m = _mission("delivery", (HEAVY[0], f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {m_l}}}"))
+    m = _mission("delivery", (HEAVY[0], f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {m_l}}}"),
+                 ("  type: dq\n", f"  type: dq\n  estimation: {estimation}\n"))
     touch = {"v": 0.0, "down": False}
 
     def row(t, mode, state, step):  # type: ignore[no-untyped-def]

@@ -107,6 +107,10 @@ HOVER = "Hover"
 DONE = "Done"
 MODES = (SETUP, PULL, RAISE, TRACK, HOLD, LOWER, SETDOWN, RELEASE, LAND, HOVER, DONE)
 TAUT_MODES = frozenset({PULL, RAISE, TRACK, HOLD, LOWER})
+# the hanging load's weight fed forward to the pose law (SetDown, Hover) ramps out over this once
+# the load is within TOUCH_M of its ground height
+TOUCH_M = 0.01
+WEIGHT_RAMP_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,6 +168,7 @@ class ModeMachine:
         self._abort_cause: str | None = None  # the first abort's reason: what a run reports
         self._slack_recoveries = 0  # load-law commands replaced by the slack recovery
         self._recovering = False
+        self._weight_off_t: float | None = None  # when the load touched down (the weight ramps out)
         # the planned reference the preview sees: (absolute start time, trajectory) segments of
         # the previous, current and (once its start is fixed) next phase, one target
         self._plan: list[tuple[float, Trajectory]] = []
@@ -267,20 +272,25 @@ class ModeMachine:
     def _with_load_weight(self, state: CargoState, ref: Reference) -> Reference:
         """The pose controller flies the UAV alone; when it takes over a hanging load (SetDown
         after Lower, Hover after an abort), the load's weight is fed forward along the measured
-        cable, faded out as the cable slackens (the load touching down), so the hand-over from
-        the load law has no thrust step ((m_v + m_l) g → m_v g dropped the load at 2-3× the
-        set-down speed)."""
+        cable, so the hand-over from the load law has no thrust step ((m_v + m_l) g → m_v g
+        dropped the load at 2-3× the set-down speed). It fades out as the cable slackens, and
+        from the moment the load is within TOUCH_M of its ground height it ramps to zero over
+        WEIGHT_RAMP_S: a load resting on the ground weighs nothing on the cable, and a weight
+        still fed forward would hold the cable taut (no slack, SetDown times out)."""
         if self._mode not in (SETDOWN, HOVER) or ref.target != "uav":
             return ref
         p = self.params
+        t = state.t_s
+        if self._weight_off_t is None and state.load_pos_enu_m[2] - self._load_ground_z <= TOUCH_M:
+            self._weight_off_t = t
+        w_t = 1.0 if self._weight_off_t is None else 1.0 - (t - self._weight_off_t) / WEIGHT_RAMP_S
         dv = sub3(state.uav_pos_enu_m, state.load_pos_enu_m)
         d = norm3(dv)
         fade = self.mission.phases.set_down.cable_tol_m
-        w = (d - (self._l - fade)) / fade
-        if d < 1e-9 or w <= 0.0:
+        w_d = min((d - (self._l - fade)) / fade, 1.0)
+        if d < 1e-9 or w_d <= 0.0 or w_t <= 0.0:
             return ref
-        w = min(w, 1.0)
-        a = w * p.m_l_kg * p.g_m_s2 / (p.m_v_kg * d)  # m_l g along the cable unit vector, per m_v
+        a = w_d * w_t * p.m_l_kg * p.g_m_s2 / (p.m_v_kg * d)  # m_l g along the cable unit vector, per m_v
         acc = ref.acc_enu_m_s2
         return Reference(ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
                          (acc[0] + a * dv[0], acc[1] + a * dv[1], acc[2] + a * dv[2]),
@@ -355,6 +365,7 @@ class ModeMachine:
         self._track_err.reset()
         self._fl_pos.reset()
         self._fl_vel.reset()
+        self._weight_off_t = None
         self._reason = reason
         if abort:
             self._aborted = True

@@ -9,6 +9,7 @@ path) of a shipped mission with one thing changed. Prints one line per case.
 
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 from pathlib import Path
@@ -39,10 +40,12 @@ def offset_load(dx_m: float) -> tuple[float, bool, str]:
     return moved, res.completed, str(res.summary.get("reason"))
 
 
-def set_down(mass_ratio: float) -> tuple[float, float, bool, str]:
+def set_down(mass_ratio: float, controller_line: str = "") -> tuple[float, float, bool, str]:
     """delivery with m_l = mass_ratio·m_v: the load's speed as it touches the ground, against
     the commanded set-down speed."""
     text = (MISSIONS / "delivery.yaml").read_text()
+    if controller_line:
+        text = text.replace("  type: dq\n", f"  type: dq\n  {controller_line}\n", 1)
     m_l = mass_ratio * 0.7
     text = text.replace("vehicle: ../vehicles/paper_table1.yaml",
                         f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {m_l}}}")
@@ -120,9 +123,9 @@ def main(which: str) -> None:
             moved, ok, why = offset_load(dx)
             print(f"offset load {dx:.1f} m: moved {100 * moved:.2f} cm in Setup+Pull; completed {ok}: {why}")
     if which in ("setdown", "all"):
-        for r in (0.07, 0.2, 0.4):
-            v, cmd, ok, why = set_down(r)
-            print(f"set-down m_l/m_v = {r:.2f}: touchdown {v:.3f} m/s = {v / cmd:.2f}x commanded "
+        for r, line in itertools.product((0.07, 0.2, 0.4), ("", "estimation: false")):
+            v, cmd, ok, why = set_down(r, line)
+            print(f"set-down m_l/m_v = {r:.2f} {line or '(mission default)'}: touchdown {v:.3f} m/s = {v / cmd:.2f}x commanded "
                   f"{cmd:g} m/s; completed {ok}: {why}")
 
 
