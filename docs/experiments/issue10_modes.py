@@ -2,6 +2,8 @@
 """Off-nominal lifts of issue 10 (part 2): the offset load, the set-down hand-over, `completed`.
 
     .venv/bin/python docs/experiments/issue10_modes.py [offset|setdown|wind|sim1|all]
+    .venv/bin/python docs/experiments/issue10_modes.py paired RUNS_ON RUNS_OFF   (two Monte Carlo
+        output directories of the same study, estimation on and off: paired differences)
 
 Each figure is one offline run (`companion.offline.simulate.simulate`, the PX4-like inner-loop
 path) of a shipped mission with one thing changed. Prints one line per case.
@@ -13,6 +15,7 @@ import itertools
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 from companion.mission.load import mission_from_text
 from companion.offline.simulate import simulate
@@ -129,5 +132,36 @@ def main(which: str) -> None:
                   f"{cmd:g} m/s; completed {ok}: {why}")
 
 
-if __name__ == "__main__":
+def paired(dir_on: str, dir_off: str) -> None:
+    """Per-run paired L2 differences between two Monte Carlo studies of the same seed (the same
+    plants and disturbances: checked), and dq − geometric within each."""
+    import json
+    import statistics as st
+
+    def load(d: str) -> dict[int, dict[str, Any]]:
+        runs = (json.loads(line) for line in (Path(d) / "runs.jsonl").read_text().splitlines())
+        return {r["run"]: r for r in runs if "run" in r}
+
+    def ci(xs: list[float]) -> str:
+        m, h = st.mean(xs), 1.96 * st.stdev(xs) / math.sqrt(len(xs))
+        return f"mean {m:+.5f}, 95 % CI [{m - h:+.5f}, {m + h:+.5f}]"
+
+    on, off = load(dir_on), load(dir_off)
+    assert on.keys() == off.keys() and all(on[i]["plant"] == off[i]["plant"] for i in on), "not paired"
+    for name, runs in (("on", on), ("off", off)):
+        for c in ("dq", "geometric"):
+            ok = [r[c] for r in runs.values() if r[c]["completed"]]
+            l2 = [r["l2_err_m_s05"] for r in ok]
+            print(f"estimation {name}, {c}: completed {len(ok)}/{len(runs)}, L2 {st.mean(l2):.4f} ± "
+                  f"{st.stdev(l2):.4f}, max error mean {st.mean(r['err_max_m'] for r in ok):.4f} m")
+        d = [runs[i]["dq"]["l2_err_m_s05"] - runs[i]["geometric"]["l2_err_m_s05"] for i in runs]
+        print(f"estimation {name}, dq − geometric L2: dq lower in {sum(x < 0 for x in d)}/{len(d)}, {ci(d)}")
+    for c in ("dq", "geometric"):
+        d = [on[i][c]["l2_err_m_s05"] - off[i][c]["l2_err_m_s05"] for i in on]
+        print(f"{c}, on − off L2: on lower in {sum(x < 0 for x in d)}/{len(d)}, {ci(d)}")
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["paired"]:
+    paired(sys.argv[2], sys.argv[3])
+elif __name__ == "__main__":
     main(sys.argv[1] if len(sys.argv) > 1 else "all")
