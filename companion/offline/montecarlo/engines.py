@@ -2,8 +2,12 @@
 yield results as they finish (any order; the study sorts by run index), so the per-run results
 are the same bit for bit whichever engine, worker count or finishing order:
 
-- `PoolEngine(workers)`: this process (1 worker) or a `multiprocessing` pool (fork where
-  available, the numba kernels loaded once in the parent and inherited);
+- `PoolEngine(workers)`: this process (1 worker) or a pool of worker processes (fork where
+  available, the numba kernels loaded once in the parent and inherited). A worker that dies
+  (killed, out of memory, a crash in native code) breaks the pool: the runs not yet finished are
+  resubmitted to a fresh pool, at most `retries` times, then the study stops with one line
+  (the finished runs are kept: `--resume`). `multiprocessing.Pool` would wait forever there;
+  `concurrent.futures.ProcessPoolExecutor` reports it (`BrokenProcessPool`);
 - `DaskEngine(scheduler)`: Dask distributed (`pip install 'cargo-dq[cluster]'`), on an existing
   scheduler `tcp://HOST:PORT` or on `local:N`, a LocalCluster of N single-threaded worker
   processes bound to 127.0.0.1. Each worker warms numba up once (a worker plugin, so workers
@@ -13,10 +17,13 @@ are the same bit for bit whichever engine, worker count or finishing order:
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import re
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from types import TracebackType
 from typing import Any
 
@@ -26,6 +33,8 @@ from companion.offline.montecarlo.store import MonteCarloError
 CLUSTER_EXTRA = "pip install 'cargo-dq[cluster]'"
 _TCP = re.compile(r"^(tcp|tls)://[^\s:/]+:\d{1,5}$")
 _LOCAL = re.compile(r"^local:(\d+)$")
+
+log = logging.getLogger(__name__)
 
 _POOL_SPEC: dict[str, RunSpec] = {}
 
@@ -39,10 +48,13 @@ def _pool_run(i: int) -> dict[str, Any]:
 
 
 class PoolEngine:
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, *, retries: int = 2) -> None:
         if workers < 1:
             raise ValueError("workers must be >= 1")
+        if retries < 0:
+            raise ValueError("retries must be >= 0")
         self.workers = workers
+        self.retries = retries
         self.description = f"{workers} worker process{'es' if workers > 1 else ''}"
 
     def __enter__(self) -> PoolEngine:
@@ -61,8 +73,51 @@ class PoolEngine:
         warm_up(spec)  # forked workers inherit the loaded kernels
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else "spawn")
-        with ctx.Pool(min(self.workers, len(indices)), initializer=_pool_init, initargs=(spec,)) as pool:
-            yield from pool.imap_unordered(_pool_run, indices, chunksize=1)
+        todo = list(indices)
+        for attempt in range(self.retries + 1):
+            broken = yield from self._map_once(ctx, spec, todo)
+            if not broken:
+                return
+            todo = broken
+            if attempt < self.retries:
+                log.warning("a worker process died; resubmitting %d unfinished run(s) to a new pool "
+                            "(retry %d of %d)", len(todo), attempt + 1, self.retries)
+        raise MonteCarloError(
+            f"a worker process died {self.retries + 1} times (runs {_runs_text(todo)} not finished); "
+            "the finished runs are kept: rerun with --resume", field="--workers")
+
+    def _map_once(self, ctx: Any, spec: RunSpec,
+                  todo: list[int]) -> Generator[dict[str, Any], None, list[int]]:
+        """Run `todo` on one pool, yielding results as they finish; returns the runs left
+        unfinished when a worker died (empty when all finished)."""
+        pool = ProcessPoolExecutor(min(self.workers, len(todo)), mp_context=ctx, initializer=_pool_init,
+                                   initargs=(spec,))
+        pending: dict[Future[dict[str, Any]], int] = {}
+        try:
+            pending = {pool.submit(_pool_run, i): i for i in todo}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                lost = False
+                for fut in done:
+                    try:
+                        r = fut.result()
+                    except BrokenProcessPool:
+                        lost = True
+                        continue
+                    del pending[fut]
+                    yield r
+                if lost:
+                    return sorted(pending.values())
+            return []
+        finally:
+            for fut in pending:
+                fut.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _runs_text(indices: Sequence[int]) -> str:
+    shown = ", ".join(str(i) for i in indices[:5])
+    return shown + (f" and {len(indices) - 5} more" if len(indices) > 5 else "")
 
 
 def check_scheduler(text: str) -> str:
