@@ -77,7 +77,7 @@ def quat_enu_flu_to_ned_frd(q_enu_flu_wxyz: QuatWXYZ) -> QuatWXYZ:
 
 def normalize_quat(q: QuatWXYZ) -> QuatWXYZ:
     """Unit quaternion with w ≥ 0 (MAVLink consumers prefer the short form); raises on zero/NaN."""
-    n = math.sqrt(sum(c * c for c in q))
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])  # unrolled: per control step
     if not math.isfinite(n) or n < 1e-9:
         raise ValueError(f"quaternion {q} cannot be normalised")
     s = 1.0 / n if q[0] >= 0.0 else -1.0 / n
@@ -172,8 +172,9 @@ def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec
     autopilot receives the feed-forward without honouring rates. FLU in, FLU out (θ has the
     same components in FLU and FRD up to the axis flips, which frames handles at the wire).
     """
-    theta = tuple(w / k if k > 0.0 else 0.0 for w, k in zip(rate_ff_flu_rad_s, att_p_gains, strict=True))
-    if not any(theta):
+    (w0, w1, w2), (k0, k1, k2) = rate_ff_flu_rad_s, att_p_gains
+    theta = (w0 / k0 if k0 > 0.0 else 0.0, w1 / k1 if k1 > 0.0 else 0.0, w2 / k2 if k2 > 0.0 else 0.0)
+    if not (theta[0] or theta[1] or theta[2]):
         return quat_wxyz
     dq = Quaternion.from_rotation_vector(theta)
     return normalize_quat((Quaternion(*quat_wxyz) * dq).as_tuple())

@@ -91,18 +91,6 @@ COLUMNS: list[str] = [
 ]
 
 
-def _unit3(v: tuple[float, float, float]) -> tuple[tuple[float, float, float], float]:
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if n < 1e-12:
-        return (0.0, 0.0, 0.0), 0.0
-    return (v[0] / n, v[1] / n, v[2] / n), n
-
-
-def _angle_deg3(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
-    c = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
-
-
 def make_row(
     t_s: float,
     mode: str,
@@ -114,63 +102,93 @@ def make_row(
     extra: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One CSV row with the standard columns (see the module docstring for the definitions).
-    Plain floats (no numpy): this runs at the control rate."""
-    up, uv = state.uav_pos_enu_m, state.uav_vel_enu_m_s
-    uq, uw = state.uav_quat_wxyz, state.uav_omega_flu_rad_s
-    lp, lv = state.load_pos_enu_m, state.load_vel_enu_m_s
+    Plain floats (no numpy), written out component by component into dict literals: this runs
+    at the control rate."""
+    up0, up1, up2 = state.uav_pos_enu_m
+    uv0, uv1, uv2 = state.uav_vel_enu_m_s
+    uq = state.uav_quat_wxyz
+    uw = state.uav_omega_flu_rad_s
+    lp0, lp1, lp2 = state.load_pos_enu_m
+    lv0, lv1, lv2 = state.load_vel_enu_m_s
+    rp0, rp1, rp2 = up0 - lp0, up1 - lp1, up2 - lp2
+    rv0, rv1, rv2 = uv0 - lv0, uv1 - lv1, uv2 - lv2
+    dist = math.sqrt(rp0 * rp0 + rp1 * rp1 + rp2 * rp2)
+    if dist < 1e-12:
+        qc0 = qc1 = qc2 = 0.0
+        dist = 0.0
+    else:
+        qc0, qc1, qc2 = rp0 / dist, rp1 / dist, rp2 / dist
+    if dist > 1e-9:
+        radial = qc0 * rv0 + qc1 * rv1 + qc2 * rv2
+        qr0, qr1, qr2 = (rv0 - qc0 * radial) / dist, (rv1 - qc1 * radial) / dist, (rv2 - qc2 * radial) / dist
+        c = qc0 * 0.0 + qc1 * 0.0 + qc2 * 1.0  # qc · (0, 0, 1), as the earlier dot product
+        swing = math.degrees(math.acos(min(1.0, max(-1.0, c))))
+    else:
+        qr0 = qr1 = qr2 = 0.0
+        swing = math.nan
     row: dict[str, Any] = {
         "t_s": t_s, "mode": mode,
-        "uav_pos_enu_m_x": up[0], "uav_pos_enu_m_y": up[1], "uav_pos_enu_m_z": up[2],
-        "uav_vel_enu_m_s_x": uv[0], "uav_vel_enu_m_s_y": uv[1], "uav_vel_enu_m_s_z": uv[2],
+        "uav_pos_enu_m_x": up0, "uav_pos_enu_m_y": up1, "uav_pos_enu_m_z": up2,
+        "uav_vel_enu_m_s_x": uv0, "uav_vel_enu_m_s_y": uv1, "uav_vel_enu_m_s_z": uv2,
         "uav_quat_w": uq[0], "uav_quat_x": uq[1], "uav_quat_y": uq[2], "uav_quat_z": uq[3],
         "uav_omega_flu_rad_s_x": uw[0], "uav_omega_flu_rad_s_y": uw[1], "uav_omega_flu_rad_s_z": uw[2],
-        "load_pos_enu_m_x": lp[0], "load_pos_enu_m_y": lp[1], "load_pos_enu_m_z": lp[2],
-        "load_vel_enu_m_s_x": lv[0], "load_vel_enu_m_s_y": lv[1], "load_vel_enu_m_s_z": lv[2],
+        "load_pos_enu_m_x": lp0, "load_pos_enu_m_y": lp1, "load_pos_enu_m_z": lp2,
+        "load_vel_enu_m_s_x": lv0, "load_vel_enu_m_s_y": lv1, "load_vel_enu_m_s_z": lv2,
+        "swing_angle_deg": swing,
+        "cable_len_m": dist,
+        "cable_dir_x": qc0, "cable_dir_y": qc1, "cable_dir_z": qc2,
+        "cable_dir_rate_1_s_x": qr0, "cable_dir_rate_1_s_y": qr1, "cable_dir_rate_1_s_z": qr2,
     }
-    rel_p = (up[0] - lp[0], up[1] - lp[1], up[2] - lp[2])
-    rel_v = (uv[0] - lv[0], uv[1] - lv[1], uv[2] - lv[2])
-    qc, dist = _unit3(rel_p)
-    if dist > 1e-9:
-        radial = qc[0] * rel_v[0] + qc[1] * rel_v[1] + qc[2] * rel_v[2]
-        qc_rate = tuple((rel_v[i] - qc[i] * radial) / dist for i in range(3))
-        row["swing_angle_deg"] = _angle_deg3(qc, (0.0, 0.0, 1.0))
-    else:
-        qc_rate = (0.0, 0.0, 0.0)
-        row["swing_angle_deg"] = math.nan
-    row["cable_len_m"] = dist
-    row["cable_dir_x"], row["cable_dir_y"], row["cable_dir_z"] = qc
-    row["cable_dir_rate_1_s_x"], row["cable_dir_rate_1_s_y"], row["cable_dir_rate_1_s_z"] = qc_rate
-
     if ref is not None:
-        row["ref_target"] = ref.target
         rp, rv, ra, rj = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3
-        mp_, mv = (up, uv) if ref.target == "uav" else (lp, lv)
-        ep = (mp_[0] - rp[0], mp_[1] - rp[1], mp_[2] - rp[2])
-        ev = (mv[0] - rv[0], mv[1] - rv[1], mv[2] - rv[2])
-        qd, fn = _unit3((ra[0], ra[1], ra[2] + g_m_s2))
-        if fn > 1e-9:
-            along = qd[0] * rj[0] + qd[1] * rj[1] + qd[2] * rj[2]
-            qd_rate = tuple((rj[i] - qd[i] * along) / fn for i in range(3))
+        if ref.target == "uav":
+            e0, e1, e2 = up0 - rp[0], up1 - rp[1], up2 - rp[2]
+            f0, f1, f2 = uv0 - rv[0], uv1 - rv[1], uv2 - rv[2]
         else:
-            qd_rate = (0.0, 0.0, 0.0)
-        row["ref_pos_enu_m_x"], row["ref_pos_enu_m_y"], row["ref_pos_enu_m_z"] = rp
-        row["ref_vel_enu_m_s_x"], row["ref_vel_enu_m_s_y"], row["ref_vel_enu_m_s_z"] = rv
-        row["ref_acc_enu_m_s2_x"], row["ref_acc_enu_m_s2_y"], row["ref_acc_enu_m_s2_z"] = ra
-        row["ref_yaw_rad"] = ref.yaw_rad
-        row["pos_err_enu_m_x"], row["pos_err_enu_m_y"], row["pos_err_enu_m_z"] = ep
-        row["vel_err_enu_m_s_x"], row["vel_err_enu_m_s_y"], row["vel_err_enu_m_s_z"] = ev
-        row["pos_err_norm_m"] = math.sqrt(ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2])
-        row["cable_dir_des_x"], row["cable_dir_des_y"], row["cable_dir_des_z"] = qd
-        (row["cable_dir_rate_des_1_s_x"], row["cable_dir_rate_des_1_s_y"],
-         row["cable_dir_rate_des_1_s_z"]) = qd_rate
-        row["cable_dir_err_deg"] = _angle_deg3(qc, qd) if dist > 1e-9 and fn > 1e-9 else math.nan
-
+            e0, e1, e2 = lp0 - rp[0], lp1 - rp[1], lp2 - rp[2]
+            f0, f1, f2 = lv0 - rv[0], lv1 - rv[1], lv2 - rv[2]
+        a0, a1, a2 = ra[0], ra[1], ra[2] + g_m_s2
+        fn = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        if fn < 1e-12:
+            qd0 = qd1 = qd2 = 0.0
+            fn = 0.0
+        else:
+            qd0, qd1, qd2 = a0 / fn, a1 / fn, a2 / fn
+        if fn > 1e-9:
+            along = qd0 * rj[0] + qd1 * rj[1] + qd2 * rj[2]
+            qdr0 = (rj[0] - qd0 * along) / fn
+            qdr1 = (rj[1] - qd1 * along) / fn
+            qdr2 = (rj[2] - qd2 * along) / fn
+        else:
+            qdr0 = qdr1 = qdr2 = 0.0
+        if dist > 1e-9 and fn > 1e-9:
+            c = qc0 * qd0 + qc1 * qd1 + qc2 * qd2
+            dir_err = math.degrees(math.acos(min(1.0, max(-1.0, c))))
+        else:
+            dir_err = math.nan
+        row.update({
+            "ref_target": ref.target,
+            "ref_pos_enu_m_x": rp[0], "ref_pos_enu_m_y": rp[1], "ref_pos_enu_m_z": rp[2],
+            "ref_vel_enu_m_s_x": rv[0], "ref_vel_enu_m_s_y": rv[1], "ref_vel_enu_m_s_z": rv[2],
+            "ref_acc_enu_m_s2_x": ra[0], "ref_acc_enu_m_s2_y": ra[1], "ref_acc_enu_m_s2_z": ra[2],
+            "ref_yaw_rad": ref.yaw_rad,
+            "pos_err_enu_m_x": e0, "pos_err_enu_m_y": e1, "pos_err_enu_m_z": e2,
+            "vel_err_enu_m_s_x": f0, "vel_err_enu_m_s_y": f1, "vel_err_enu_m_s_z": f2,
+            "pos_err_norm_m": math.sqrt(e0 * e0 + e1 * e1 + e2 * e2),
+            "cable_dir_des_x": qd0, "cable_dir_des_y": qd1, "cable_dir_des_z": qd2,
+            "cable_dir_rate_des_1_s_x": qdr0, "cable_dir_rate_des_1_s_y": qdr1,
+            "cable_dir_rate_des_1_s_z": qdr2,
+            "cable_dir_err_deg": dir_err,
+        })
     if cmd is not None:
         cq, rf, tq = cmd.quat_wxyz, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm
-        row["cmd_quat_w"], row["cmd_quat_x"], row["cmd_quat_y"], row["cmd_quat_z"] = cq
-        row["cmd_thrust_n"] = cmd.thrust_n
-        row["cmd_rate_ff_flu_rad_s_x"], row["cmd_rate_ff_flu_rad_s_y"], row["cmd_rate_ff_flu_rad_s_z"] = rf
-        row["cmd_torque_flu_nm_x"], row["cmd_torque_flu_nm_y"], row["cmd_torque_flu_nm_z"] = tq
+        row.update({
+            "cmd_quat_w": cq[0], "cmd_quat_x": cq[1], "cmd_quat_y": cq[2], "cmd_quat_z": cq[3],
+            "cmd_thrust_n": cmd.thrust_n,
+            "cmd_rate_ff_flu_rad_s_x": rf[0], "cmd_rate_ff_flu_rad_s_y": rf[1],
+            "cmd_rate_ff_flu_rad_s_z": rf[2],
+            "cmd_torque_flu_nm_x": tq[0], "cmd_torque_flu_nm_y": tq[1], "cmd_torque_flu_nm_z": tq[2],
+        })
         if cmd.debug:
             row["debug"] = cmd.debug
     if extra:

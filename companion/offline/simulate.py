@@ -134,6 +134,20 @@ def cargo_state_from_plant(ps: PlantState, t_s: float | None = None) -> CargoSta
     )
 
 
+def cargo_state_from_kinematics(k: tuple[float, ...]) -> CargoState:
+    """The exact `CargoState` of `Plant.kinematics` (the same numbers as `cargo_state_from_plant`
+    of `Plant.state`, without the plant's derivative evaluation: the per-step measurement)."""
+    return CargoState(
+        t_s=k[0],
+        uav_pos_enu_m=(k[1], k[2], k[3]),
+        uav_vel_enu_m_s=(k[4], k[5], k[6]),
+        uav_quat_wxyz=(k[7], k[8], k[9], k[10]),
+        uav_omega_flu_rad_s=(k[11], k[12], k[13]),
+        load_pos_enu_m=(k[14], k[15], k[16]),
+        load_vel_enu_m_s=(k[17], k[18], k[19]),
+    )
+
+
 def add_noise(s: CargoState, noise: MeasurementNoise, rng: np.random.Generator) -> CargoState:
     """`s` with white Gaussian noise; the attitude is perturbed by a small random rotation."""
     if not noise.enabled:
@@ -445,8 +459,13 @@ def simulate(
     noise = measurement_noise or MeasurementNoise()
     noise_rng = rngs["noise"]
 
-    def measure() -> CargoState:
-        return add_noise(cargo_state_from_plant(built.plant.state), noise, noise_rng)
+    plant = built.plant
+    if noise.enabled:
+        def measure() -> CargoState:
+            return add_noise(cargo_state_from_kinematics(plant.kinematics), noise, noise_rng)
+    else:
+        def measure() -> CargoState:
+            return cargo_state_from_kinematics(plant.kinematics)
 
     meta = {
         "controller": built.controller_name,

@@ -251,6 +251,13 @@ class Plant:
         return self._t
 
     @property
+    def kinematics(self) -> tuple[float, ...]:
+        """(t_s, UAV pos ENU 3, vel ENU 3, quat wxyz 4, omega FLU 3, load pos ENU 3, vel ENU 3) as
+        plain floats, the values of `state` without its accelerations and forces (those cost a
+        derivative evaluation; a measurement at the control rate needs none of them)."""
+        return (self._t, *self._x[:19].tolist())
+
+    @property
     def state(self) -> PlantState:
         t, nrm = K.deriv(self._x, self._P, self._M, self._U, self._dx)
         x = self._x.tolist()
