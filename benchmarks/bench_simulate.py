@@ -15,7 +15,11 @@ given as a ratio against a baseline measured right beside it):
 3. `montecarlo(mission, runs, ("dq", "geometric"), workers)` wall time (target ≤ 10 s for
    100 runs × 2 controllers on 2 cores) in its default setup (torque path, the mission's
    physics step, stopped after Track, Track rows only), and its ratio to runs × (one nominal
-   run of each controller in that setup) / workers, the ideal parallel time.
+   run of each controller in that setup) / workers, the ideal parallel time;
+4. where the time of one closed-loop run goes (`--breakdown`, on by default): the loop of
+   `run_loop` taken apart (measurement, mode machine with its controller, the controller alone,
+   the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
+   of the loop (the clock calls add a little to every part; the shares are what to compare).
 
 Everything is warmed up first (the plant's numba kernels compile on first use).
 """
@@ -55,12 +59,65 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
     return time.perf_counter() - t0
 
 
+def _breakdown(mission, path: str) -> dict[str, float]:
+    """Seconds spent in each part of one nominal dq run (see the module docstring, item 4)."""
+    from companion.link.boundary import attitude_target_from_command
+    from companion.logs.runlog import make_row
+    from companion.offline.simulate import (
+        StepOutput,
+        build_closed_loop,
+        cargo_state_from_kinematics,
+        run_generators,
+    )
+
+    built = build_closed_loop(mission, controller="dq", plant_params=None, disturbance=None,
+                              rng=run_generators(0)["plant"], attitude_path=path)
+    stepper, plant, act = built.stepper, built.plant, built.actuator
+    machine = stepper.machine
+    pc = time.perf_counter
+    ctrl_s = [0.0]
+    for c in {id(c): c for c in (machine.controllers.pose, machine.controllers.load)}.values():
+        update = c.update
+
+        def timed(state, ref, _update=update):
+            t0 = pc()
+            out = _update(state, ref)
+            ctrl_s[0] += pc() - t0
+            return out
+
+        c.update = timed
+    parts = dict.fromkeys(("measurement", "mode machine", "boundary", "row", "physics"), 0.0)
+    n_max = round(built.max_time_s / built.control_dt_s)
+    for _ in range(n_max):
+        t0 = pc()
+        s = cargo_state_from_kinematics(plant.kinematics)
+        t1 = pc()
+        ms = machine.step(s)
+        t2 = pc()
+        sp = attitude_target_from_command(ms.command, stepper.mapper, lead_gains=stepper.lead_gains)
+        t3 = pc()
+        make_row(s.t_s, ms.mode, s, ms.reference, ms.command, g_m_s2=built.g_m_s2)
+        t4 = pc()
+        if ms.done:
+            break
+        act.apply(StepOutput(ms, sp, ()), built.control_dt_s)
+        t5 = pc()
+        parts["measurement"] += t1 - t0
+        parts["mode machine"] += t2 - t1
+        parts["boundary"] += t3 - t2
+        parts["row"] += t4 - t3
+        parts["physics"] += t5 - t4
+    parts["controller (in the mode machine)"] = ctrl_s[0]
+    return parts
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
     ap.add_argument("--mc-runs", type=int, default=100)
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--skip-mc", action="store_true")
+    ap.add_argument("--no-breakdown", action="store_true")
     args = ap.parse_args(argv if argv is not None else [])
 
     from companion.mission.load import load_mission
@@ -95,6 +152,12 @@ def main(argv: list[str] | None = None) -> int:
         ratio = single[mission.sim.attitude_path] / wall
         print(f"simulate dq {mission.sim.attitude_path} with run log (run.csv + summary.json, no plots): "
               f"{sim_t / wall:6.1f}x real time; with / without log = {ratio:.2f}")
+    if not args.no_breakdown:
+        for path in ("inner_loop", "torque"):
+            parts = min((_breakdown(mission, path) for _ in range(3)), key=lambda p: p["physics"])
+            loop = sum(v for k, v in parts.items() if not k.startswith("controller"))
+            print(f"where one dq run's loop goes ({path}, {loop:.3f} s, best of 3): " + ", ".join(
+                f"{k} {100 * v / loop:.0f} %" for k, v in parts.items()))
     if not args.skip_mc:
         from companion.offline.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
 

@@ -21,7 +21,7 @@ from companion.model.state import CargoState, QuatWXYZ, Vec3
 from companion.model.vec3 import norm3, sub3
 
 if TYPE_CHECKING:
-    from companion.mission.schema import Limits
+    from companion.mission.schema import Geofence, Limits
 
 def tilt_deg(quat_wxyz: QuatWXYZ) -> float:
     """Angle between body z (FLU) and inertial up (ENU) for a unit quaternion body → inertial."""
@@ -41,19 +41,28 @@ def _fmt(p: Vec3) -> str:
     return f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f})"
 
 
+def _left_fence(who: str, p: Vec3, fence: Geofence) -> str:
+    return f"{who} at {_fmt(p)} m ENU left the geofence {fence.min_enu_m}..{fence.max_enu_m}"
+
+
 def limit_exceeded(state: CargoState, limits: Limits, *, load_hangs: bool) -> str | None:
     """The first limit `state` breaks (one line saying by how much), or None."""
     tilt = tilt_deg(state.uav_quat_wxyz)
     if tilt > limits.tilt_max_deg:
         return f"tilt {tilt:.1f}° > limit {limits.tilt_max_deg:g}°"
-    for who, v in (("UAV", state.uav_vel_enu_m_s), ("load", state.load_vel_enu_m_s)):
-        speed = norm3(v)
-        if speed > limits.speed_max_m_s:
-            return f"{who} speed {speed:.2f} m/s > limit {limits.speed_max_m_s:g} m/s"
+    # unrolled over UAV and load (no per-step tuples of pairs): this runs at the control rate
+    vmax = limits.speed_max_m_s
+    speed = norm3(state.uav_vel_enu_m_s)
+    if speed > vmax:
+        return f"UAV speed {speed:.2f} m/s > limit {vmax:g} m/s"
+    speed = norm3(state.load_vel_enu_m_s)
+    if speed > vmax:
+        return f"load speed {speed:.2f} m/s > limit {vmax:g} m/s"
     fence = limits.geofence
-    for who, p in (("UAV", state.uav_pos_enu_m), ("load", state.load_pos_enu_m)):
-        if not fence.contains(p):
-            return f"{who} at {_fmt(p)} m ENU left the geofence {fence.min_enu_m}..{fence.max_enu_m}"
+    if not fence.contains(state.uav_pos_enu_m):
+        return _left_fence("UAV", state.uav_pos_enu_m, fence)
+    if not fence.contains(state.load_pos_enu_m):
+        return _left_fence("load", state.load_pos_enu_m, fence)
     if load_hangs:
         swing = swing_deg(state.uav_pos_enu_m, state.load_pos_enu_m)
         if swing > limits.swing_max_deg:

@@ -142,6 +142,7 @@ class ModeMachine:
         self._abort_path = False  # Hover and what follows it: no further aborts or limit checks
         self._t_enter = 0.0
         self._traj: Trajectory = Hold((0.0, 0.0, 0.0))
+        self._ref_memo: tuple[Trajectory, float, Reference] | None = None
         self._controller: Controller = controllers.pose
         self._guard = DwellGuard(0.0)
         self._slack = DwellGuard(mission.failsafes.cable_slack_dwell_s)
@@ -205,7 +206,7 @@ class ModeMachine:
             self._start(state)
         else:
             self._update(state)
-        r = self._traj.sample(t - self._t_enter)
+        r = self._ref_now(t)
         ref = Reference(
             t,
             r.pos_enu_m,
@@ -238,7 +239,15 @@ class ModeMachine:
         return self._traj.sample(self._traj.duration_s)
 
     def _ref_now(self, t: float) -> Reference:
-        return self._traj.sample(self._local(t))
+        # trajectories are pure functions of time: the guards' sample is reused by `step` when
+        # the step stayed in its mode (one sample per control step instead of two)
+        traj, local = self._traj, self._local(t)
+        memo = self._ref_memo
+        if memo is not None and memo[0] is traj and memo[1] == local:
+            return memo[2]
+        r = traj.sample(local)
+        self._ref_memo = (traj, local, r)
+        return r
 
     def _uav_ref_pos(self, t: float) -> Vec3:
         """The current reference as a UAV position (a load reference + l e3)."""

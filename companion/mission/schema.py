@@ -219,7 +219,8 @@ class Geofence:
     max_enu_m: Vec3 = (20.0, 20.0, 15.0)
 
     def contains(self, p: Vec3) -> bool:
-        return all(self.min_enu_m[i] <= p[i] <= self.max_enu_m[i] for i in range(3))
+        lo, hi = self.min_enu_m, self.max_enu_m
+        return lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and lo[2] <= p[2] <= hi[2]
 
 
 @dataclass(frozen=True, slots=True)

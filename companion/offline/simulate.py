@@ -409,7 +409,8 @@ def build_closed_loop(
     )
 
 
-def _rngs(seed: int) -> dict[str, np.random.Generator]:
+def run_generators(seed: int) -> dict[str, np.random.Generator]:
+    """The named generators of one run (plant, noise, disturbance, spare), all from `seed`."""
     names = ("plant", "noise", "disturbance", "spare")
     seqs = np.random.SeedSequence(seed).spawn(len(names))
     return {n: np.random.Generator(np.random.PCG64(s)) for n, s in zip(names, seqs)}
@@ -452,7 +453,7 @@ def simulate(
     if seed is None:
         seed = int(mission.sim.seed)
     wall0 = time.perf_counter()
-    rngs = _rngs(seed)
+    rngs = run_generators(seed)
     built = build_closed_loop(mission, controller=controller, plant_params=plant_params,
                               disturbance=disturbance, rng=rngs["plant"], attitude_path=attitude_path,
                               physics_dt_s=physics_dt_s)

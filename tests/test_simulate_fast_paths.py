@@ -1,0 +1,37 @@
+"""The closed loop's per-step measurement shortcut gives the numbers of the plain version: the
+`CargoState` from `Plant.kinematics` equals the one from `Plant.state`, on a plant that moves."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from companion.mission.load import load_mission
+from companion.offline.simulate import (
+    build_closed_loop,
+    cargo_state_from_kinematics,
+    cargo_state_from_plant,
+    run_generators,
+)
+
+MISSION = Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml"
+
+
+@pytest.fixture(scope="module")
+def sim1():
+    return load_mission(MISSION)
+
+
+def test_the_measurement_from_kinematics_is_the_measurement_from_state(sim1) -> None:
+    built = build_closed_loop(sim1, controller="dq", plant_params=None, disturbance=None,
+                              rng=run_generators(0)["plant"], attitude_path="torque")
+    plant, seen = built.plant, 0
+    for _ in range(400):  # 4 s: lift-off, the cable goes taut, the load leaves the ground
+        s = cargo_state_from_kinematics(plant.kinematics)
+        assert s == cargo_state_from_plant(plant.state)
+        out = built.stepper.step(s)
+        seen += out.mode_step.mode != "Setup"
+        built.actuator.apply(out, built.control_dt_s)
+    assert seen > 0  # the check ran past the first mode, on a moving plant
+    assert abs(plant.state.uav_pos_enu_m[2] - sim1.scenario.uav_pos_enu_m[2]) > 0.05
