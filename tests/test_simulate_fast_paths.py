@@ -35,3 +35,22 @@ def test_the_measurement_from_kinematics_is_the_measurement_from_state(sim1) -> 
         built.actuator.apply(out, built.control_dt_s)
     assert seen > 0  # the check ran past the first mode, on a moving plant
     assert abs(plant.state.uav_pos_enu_m[2] - sim1.scenario.uav_pos_enu_m[2]) > 0.05
+
+
+def test_the_cached_debug_format_writes_the_text_of_the_per_item_one() -> None:
+    import random
+
+    from companion.logs.runlog import _debug_json, _debug_json_items
+
+    rnd = random.Random(7)
+    specials = [0.0, -0.0, 1e-320, -5e-324, 1e300, -1e300, 1.0 / 3.0, 123456789.123, 2.5e-10]
+    for _ in range(2000):
+        n = rnd.randint(1, 6)
+        vals = [rnd.choice(specials) if rnd.random() < 0.3
+                else rnd.uniform(-1e3, 1e3) * 10 ** rnd.randint(-12, 12) for _ in range(n)]
+        dbg = {f"k{i}_x.y-z": v for i, v in enumerate(vals)}
+        assert _debug_json(dbg) == _debug_json_items(dbg)
+    # non-finite, an int, a key needing quotes, a list, a sum that overflows
+    for odd in ({"a": float("nan"), "b": 1.0}, {"a": 1, "b": 2.0}, {"a b": 1.0}, {"a": [1.0, 2.0]},
+                {"a": 1e308, "b": 1e308}):
+        assert _debug_json(odd) == _debug_json_items(odd)

@@ -37,6 +37,7 @@ import os
 import re
 import time
 from collections.abc import Iterable, Mapping, Sequence
+from itertools import repeat
 from pathlib import Path
 from typing import Any
 
@@ -210,9 +211,28 @@ def _jsonable(v: Any) -> Any:
 _PLAIN_KEY = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
+_DEBUG_FMT: dict[tuple[Any, ...], str | None] = {}  # debug keys → one %-format (None: not plain)
+
+
 def _debug_json(dbg: Mapping[str, Any]) -> str:
     """Compact JSON of a controller's debug dict (floats with 10 significant digits, non-finite
-    as null); a hand-rolled fast path for the usual plain-name → float dict."""
+    as null); a hand-rolled fast path for the usual plain-name → float dict: one cached
+    %-format per key set when every value is a finite float (the text `_debug_json_items`
+    writes, character for character)."""
+    vals = tuple(dbg.values())
+    if vals and set(map(type, vals)) == {float} and math.isfinite(sum(vals)):
+        keys = tuple(dbg)
+        fmt = _DEBUG_FMT.get(keys, "")
+        if fmt == "":
+            plain = all(type(k) is str and _PLAIN_KEY.match(k) for k in keys)
+            fmt = "{" + ",".join(f'"{k}":%.10g' for k in keys) + "}" if plain else None
+            _DEBUG_FMT[keys] = fmt
+        if fmt is not None:
+            return fmt % vals
+    return _debug_json_items(dbg)
+
+
+def _debug_json_items(dbg: Mapping[str, Any]) -> str:
     parts = []
     for k, v in dbg.items():
         if type(v) is float and type(k) is str and _PLAIN_KEY.match(k):
@@ -415,6 +435,7 @@ class RunLog:
             c for c in extra_columns if c not in (columns or COLUMNS)
         ]
         self._colset = set(self.columns)
+        self._known = self._colset | {"debug"}
         self.flush_interval_s = flush_interval_s
         self.keep_rows = keep_rows
         self.meta = dict(meta or {})
@@ -447,8 +468,8 @@ class RunLog:
     def write_row(self, row: Mapping[str, Any]) -> None:
         if self.closed:
             raise ValueError("RunLog is closed")
-        unknown = [k for k in row if k not in self._colset and k not in self._warned_keys and k != "debug"]
-        if unknown:
+        unknown = row.keys() - self._known  # a set difference in C: this runs at the control rate
+        if unknown and (unknown := unknown - self._warned_keys):
             self._warned_keys.update(unknown)
             log.warning("run log: dropping columns not in the header: %s", ", ".join(sorted(unknown)))
         dbg = row.get("debug")
@@ -458,7 +479,7 @@ class RunLog:
         # floats with 10 significant digits (sub-µm at km scale; repr's 17 double the file), one
         # %-format per row shape (cached), strings quoted as csv does: ~4x faster than csv.writer
         get = row.get
-        vals = [get(c, "") for c in self.columns]
+        vals = list(map(get, self.columns, repeat("")))
         sig = tuple(map(type, vals))
         cached = self._fmt_cache.get(sig)
         if cached is None:
