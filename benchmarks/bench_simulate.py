@@ -21,7 +21,8 @@ given as a ratio against a baseline measured right beside it):
    the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
    of the loop (the clock calls add a little to every part; the shares are what to compare).
 
-Everything is warmed up first (the plant's numba kernels compile on first use).
+Everything is warmed up first (the plant's numba kernels compile on first use); each single-run
+figure is the best of `--repeat` (default 3) runs, the least disturbed by the machine's other jobs.
 """
 
 from __future__ import annotations
@@ -29,10 +30,26 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_MISSION = REPO / "config" / "missions" / "paper_sim1.yaml"
+T = TypeVar("T")
+
+
+def _best(n: int, run: Callable[[], T]) -> tuple[T, float]:
+    """The result and the least wall time of `n` calls."""
+    best: tuple[T, float] | None = None
+    for _ in range(max(1, n)):
+        t0 = time.perf_counter()
+        r = run()
+        wall = time.perf_counter() - t0
+        if best is None or wall < best[1]:
+            best = (r, wall)
+    assert best is not None
+    return best
 
 
 def _physics_alone(mission, sim_time_s: float, path: str) -> float:
@@ -118,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--skip-mc", action="store_true")
     ap.add_argument("--no-breakdown", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3, help="best of N for each single-run figure")
     args = ap.parse_args(argv if argv is not None else [])
 
     from companion.mission.load import load_mission
@@ -132,11 +150,10 @@ def main(argv: list[str] | None = None) -> int:
         # warm-up (numba kernels of the plant compile on first use; imports)
         simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None, max_time_s=0.5)
         _physics_alone(mission, 0.5, path)
-        t0 = time.perf_counter()
-        res = simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None)
-        wall = time.perf_counter() - t0
+        res, wall = _best(args.repeat, lambda path=path: simulate(mission, "dq", seed=0, attitude_path=path,
+                                                                   out_dir=None))
         sim_t = res.summary["sim_time_s"] or 0.0
-        base = _physics_alone(mission, sim_t, path)
+        base = min(_physics_alone(mission, sim_t, path) for _ in range(args.repeat))
         rtf, rtf_base = sim_t / wall, sim_t / base
         single[path] = wall
         print(f"simulate dq {path:<10}: {sim_t:5.1f} s simulated in {wall:6.3f} s = {rtf:6.1f}x "
@@ -145,18 +162,18 @@ def main(argv: list[str] | None = None) -> int:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        res = simulate(mission, "dq", seed=0, out_dir=Path(tmp) / "run", plots=False)
-        wall = time.perf_counter() - t0
+        res, wall = _best(args.repeat, lambda: simulate(mission, "dq", seed=0, out_dir=Path(tmp) / "run",
+                                                        plots=False))
         sim_t = res.summary["sim_time_s"] or 0.0
         ratio = single[mission.sim.attitude_path] / wall
         print(f"simulate dq {mission.sim.attitude_path} with run log (run.csv + summary.json, no plots): "
               f"{sim_t / wall:6.1f}x real time; with / without log = {ratio:.2f}")
     if not args.no_breakdown:
         for path in ("inner_loop", "torque"):
-            parts = min((_breakdown(mission, path) for _ in range(3)), key=lambda p: p["physics"])
+            parts = min((_breakdown(mission, path) for _ in range(args.repeat)),
+                        key=lambda p: sum(v for k, v in p.items() if not k.startswith("controller")))
             loop = sum(v for k, v in parts.items() if not k.startswith("controller"))
-            print(f"where one dq run's loop goes ({path}, {loop:.3f} s, best of 3): " + ", ".join(
+            print(f"where one dq run's loop goes ({path}, {loop:.3f} s, best of {args.repeat}): " + ", ".join(
                 f"{k} {100 * v / loop:.0f} %" for k, v in parts.items()))
     if not args.skip_mc:
         from companion.offline.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
@@ -166,10 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         one = []
         for ctrl in ("dq", "geometric"):
             simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc, max_time_s=0.5)
-            t0 = time.perf_counter()
-            simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc,
-                     stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, row_fn=mc_row)
-            one.append(time.perf_counter() - t0)
+            one.append(_best(args.repeat, lambda ctrl=ctrl: simulate(
+                mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc,
+                stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, row_fn=mc_row))[1])
         print(f"one Monte Carlo run (torque path, dt {dt_mc:g} s, stop after {MC_STOP_AFTER}): "
               f"dq {one[0]:.3f} s, geometric {one[1]:.3f} s")
         t0 = time.perf_counter()
