@@ -16,6 +16,10 @@ given as a ratio against a baseline measured right beside it):
    100 runs × 2 controllers on 2 cores) in its default setup (torque path, the mission's
    physics step, stopped after Track, Track rows only), and its ratio to runs × (one nominal
    run of each controller in that setup) / workers, the ideal parallel time;
+5. with `--dask-runs N`: the same study of N runs × 2 controllers on the process pool and on a
+   2-worker Dask LocalCluster, back to back: the study walls, each engine's use of its workers
+   (Σ per-run wall / workers / study wall: robust to the machine's load, which back-to-back walls
+   are not), and whether the per-run metrics of the two `runs.jsonl` are identical;
 4. where the time of one closed-loop run goes (`--breakdown`, on by default): the loop of
    `run_loop` taken apart (measurement, mode machine with its controller, the controller alone,
    the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
@@ -128,6 +132,38 @@ def _breakdown(mission, path: str) -> dict[str, float]:
     return parts
 
 
+def _dask_vs_pool(mission, runs: int, workers: int) -> None:
+    """Item 5 of the module docstring."""
+    import importlib.util
+    import json
+    import tempfile
+
+    from companion.offline.montecarlo import RUNS_JSONL, montecarlo
+    from companion.offline.montecarlo.study import make_engine
+
+    if importlib.util.find_spec("distributed") is None:
+        print("dask vs pool: skipped (Dask distributed not installed: pip install -e '.[cluster]')")
+        return
+    per_run: dict[str, list[dict]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, kw in (("pool", {"workers": workers}), ("dask", {"scheduler": f"local:{workers}"})):
+            t0 = time.perf_counter()
+            with make_engine(**kw) as eng:
+                t1 = time.perf_counter()
+                montecarlo(mission, runs=runs, controllers=("dq", "geometric"), seed=1,
+                           out_dir=Path(tmp) / name, plots=False, engine=eng)
+                wall = time.perf_counter() - t1
+            lines = (Path(tmp) / name / RUNS_JSONL).read_text().splitlines()
+            rows = sorted((r for r in map(json.loads, lines) if "run" in r), key=lambda r: r["run"])
+            busy = sum(r[c]["wall_s"] for r in rows for c in ("dq", "geometric"))
+            per_run[name] = [{k: ({kk: vv for kk, vv in v.items() if kk != "wall_s"} if isinstance(v, dict)
+                                  else v) for k, v in r.items()} for r in rows]
+            print(f"{name:<4} {runs} runs x 2, {workers} workers: study {wall:.2f} s wall (engine start "
+                  f"{t1 - t0:.2f} s); workers busy {busy / workers / wall:.2f} of the wall")
+    same = per_run["pool"] == per_run["dask"]
+    print(f"dask vs pool: per-run metrics identical for all {len(per_run['pool'])} runs: {same}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
@@ -135,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--skip-mc", action="store_true")
     ap.add_argument("--no-breakdown", action="store_true")
+    ap.add_argument("--dask-runs", type=int, default=0, help="also compare the pool with Dask local:2")
     ap.add_argument("--repeat", type=int, default=3, help="best of N for each single-run figure")
     args = ap.parse_args(argv if argv is not None else [])
 
@@ -197,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"montecarlo {args.mc_runs} runs x 2 controllers, {args.workers} workers, {path}: "
               f"{wall:.2f} s wall (target <= 10 s for 100 runs); ideal {ideal:.2f} s from one "
               f"nominal run per controller; ratio {wall / ideal:.2f}; completed {done}")
+    if args.dask_runs > 0:
+        _dask_vs_pool(mission, args.dask_runs, args.workers)
     return 0
 
 
