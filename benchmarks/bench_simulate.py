@@ -2,6 +2,7 @@
 
     python benchmarks/bench_simulate.py [--mission config/missions/paper_sim1.yaml]
                                         [--mc-runs 100] [--workers 2] [--skip-mc]
+                                        [--no-breakdown] [--repeat 3] [--dask-runs N]
 
 Figures, all measured in the same run (these machines are shared and noisy, so each is also
 given as a ratio against a baseline measured right beside it):
@@ -16,14 +17,14 @@ given as a ratio against a baseline measured right beside it):
    100 runs × 2 controllers on 2 cores) in its default setup (torque path, the mission's
    physics step, stopped after Track, Track rows only), and its ratio to runs × (one nominal
    run of each controller in that setup) / workers, the ideal parallel time;
+4. where the time of one closed-loop run goes (off with `--no-breakdown`): the loop of
+   `run_loop` taken apart (measurement, mode machine with its controller, the controller alone,
+   the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
+   of the loop (the clock calls add a little to every part; the shares are what to compare);
 5. with `--dask-runs N`: the same study of N runs × 2 controllers on the process pool and on a
    2-worker Dask LocalCluster, back to back: the study walls, each engine's use of its workers
    (Σ per-run wall / workers / study wall: robust to the machine's load, which back-to-back walls
-   are not), and whether the per-run metrics of the two `runs.jsonl` are identical;
-4. where the time of one closed-loop run goes (`--breakdown`, on by default): the loop of
-   `run_loop` taken apart (measurement, mode machine with its controller, the controller alone,
-   the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
-   of the loop (the clock calls add a little to every part; the shares are what to compare).
+   are not), and whether the per-run metrics of the two `runs.jsonl` are identical.
 
 Everything is warmed up first (the plant's numba kernels compile on first use); each single-run
 figure is the best of `--repeat` (default 3) runs, the least disturbed by the machine's other jobs.
