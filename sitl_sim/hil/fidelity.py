@@ -6,8 +6,11 @@ Both fly the plant of `config/vehicles/paper_table1.yaml` (load hanging) with th
 vehicle file's `px4_params:` = the stand-in's InnerLoopGains). The stand-in's figures come from
 `sitl_sim.plant.step_response` (hover with the load at rest, steps commanded on the inner loop);
 the real PX4's from offboard setpoints sent to it while it hovers on `sitl_sim.hil` (attitude
-10 deg roll and pitch steps at the measured hover thrust, a 1 rad/s roll-rate step, the hover
-thrust it settles at, and the time from the last offboard setpoint to its failsafe mode change).
+10 deg roll and pitch steps from the present attitude at the measured hover thrust, a 1 rad/s
+roll-rate step, the hover thrust it settles at, and the time from the last offboard setpoint to
+its failsafe mode change, seen in its HEARTBEAT). PX4 keeps flying its position controller's
+attitude for up to ~0.6 s after the first SET_ATTITUDE_TARGET, so each step starts only once PX4
+flies our kind of setpoint (its own ATTITUDE_TARGET shows our attitude; for rates, 1 s of zero rates).
 Metrics on the true state: 10 → 90 % rise time and overshoot of the step. "Differ" means more
 than 20 % apart, or for overshoots (themselves fractions) more than 5 points. Prints a Markdown
 table (docs/px4_fidelity.md).
@@ -20,7 +23,9 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from sitl_sim.hil.bridge import HilBridge
 from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
@@ -28,7 +33,7 @@ from sitl_sim.plant.inner_loop import InnerLoopGains, ThrustCurve
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 
-__all__ = ["Sample", "main", "step_metrics"]
+__all__ = ["Sample", "loss_window", "main", "step_metrics"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,9 +80,95 @@ class _Recorder:
             return [s for s in self.samples if s.t_s >= t0]
 
 
+def _quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """FRD→NED quaternion of roll/pitch/yaw (ZYX), as OffboardProbe.send_attitude builds it."""
+    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def _same_quat(a: Sequence[float], b: Sequence[float]) -> bool:
+    return abs(sum(x * y for x, y in zip(a, b, strict=True))) > 1.0 - 1e-5
+
+
+def _switch_setpoint_kind(probe: OffboardProbe, session: HilSession, send: Callable[[], None],
+                          taken: Callable[[Any], bool], what: str) -> None:
+    """Stream `send` until three ATTITUDE_TARGETs in a row satisfy `taken` (bounded), then 0.1 s more."""
+    seen: list[Any] = []
+
+    def ours() -> bool:
+        m = probe.last.get("ATTITUDE_TARGET")
+        if m is not None and (not seen or m is not seen[-1]):
+            seen.append(m)
+        return len(seen) >= 3 and all(taken(x) for x in seen[-3:])
+
+    probe.wait(ours, 10.0, what, send)
+    _hold(probe, 0.1, send)
+
+
 def _hold(probe: OffboardProbe, seconds: float, send: object) -> None:
     t_end = time.monotonic() + seconds
     probe.wait(lambda: time.monotonic() > t_end, seconds + 5.0, "holding", send)  # type: ignore[arg-type]
+
+
+def loss_window(t_last_s: float, beats: Sequence[tuple[float, int]]) -> tuple[float, float]:
+    """(earliest, latest) time after the last setpoint (t_last_s) at which the mode left OFFBOARD,
+    from the heartbeats seen, (time, custom_mode) in order: between the last one still in OFFBOARD
+    (or t_last_s) and the first one out of it after t_last_s."""
+    t_out = next(t for t, m in beats if t >= t_last_s and m != PX4_MODE_OFFBOARD)
+    t_in = max((t for t, m in beats if t_last_s <= t < t_out and m == PX4_MODE_OFFBOARD), default=t_last_s)
+    return t_in - t_last_s, t_out - t_last_s
+
+
+def _failsafe_window(probe: OffboardProbe, session: HilSession, pos: Callable[[], None],
+                     phases: Sequence[float] = (0.05, 0.3, 0.55, 0.8)) -> tuple[float, float, int]:
+    """When PX4 leaves OFFBOARD after the last setpoint: (earliest, latest, its custom_mode).
+
+    PX4 shows its mode only in HEARTBEAT, 1 Hz on this link (it ignores SET_MESSAGE_INTERVAL for
+    it), so one loss is timed only to the second. Each trial stops the setpoints at another phase
+    of the heartbeat (0.05, 0.3, 0.55, 0.8 s after one) and gives the window between the last
+    heartbeat still in OFFBOARD and the first one out of it; the trials' windows intersect.
+    """
+    lo, hi, mode = 0.0, math.inf, 0
+    for phase in phases:
+        deadline = time.monotonic() + 30.0
+        while probe.custom_mode != PX4_MODE_OFFBOARD:  # back to OFFBOARD after the last trial
+            if time.monotonic() > deadline:
+                raise TimeoutError("PX4 did not return to OFFBOARD between failsafe trials")
+            _hold(probe, 1.2, pos)
+            probe.set_mode(PX4_MODE_OFFBOARD)
+        _hold(probe, 3.0, pos)
+        hb0 = probe.heartbeat
+
+        def new_beat(hb0: Any = hb0) -> bool:
+            return probe.heartbeat is not hb0
+
+        probe.wait(new_beat, 5.0, "a heartbeat", pos)
+        t_stop = session.truth().t_s + phase
+        sent: list[float] = []
+
+        def pos_until(t_stop: float = t_stop, sent: list[float] = sent) -> None:
+            if session.truth().t_s < t_stop:
+                pos()
+                sent.append(session.truth().t_s)
+
+        beats: list[tuple[float, int]] = []
+        seen: list[Any] = []
+
+        def out_of_offboard(beats: list[tuple[float, int]] = beats, seen: list[Any] = seen) -> bool:
+            hb = probe.heartbeat
+            if hb is not None and (not seen or hb is not seen[-1]):
+                seen.append(hb)
+                beats.append((session.truth().t_s, int(hb.custom_mode)))
+            return probe.custom_mode != PX4_MODE_OFFBOARD
+
+        probe.wait(out_of_offboard, 20.0, "PX4's offboard-loss failsafe", pos_until)
+        a, b = loss_window(sent[-1], beats)
+        lo, hi = max(lo, a), min(hi, b)
+        mode = int(probe.custom_mode or 0)
+    return lo, hi, mode
 
 
 def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
@@ -88,6 +179,7 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
         try:
             probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
             probe.set_interval(32, 30.0)
+            probe.set_interval(83, 50.0)  # ATTITUDE_TARGET: which setpoint PX4 is flying
             probe.wait(lambda: "LOCAL_POSITION_NED" in probe.last, 60.0, "a local position")
             lp = probe.last["LOCAL_POSITION_NED"]
             x0, y0, z0 = lp.x, lp.y, -2.0
@@ -110,20 +202,43 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             out["hover_thrust"] = thr
             for axis, idx in (("roll", 0), ("pitch", 1)):
                 step = math.radians(10.0)
-                t0 = session.truth().t_s
-                base = rec.since(t0 - 0.1)[0].rpy_rad[idx]
-                yaw_ned = math.pi / 2 + rec.since(t0 - 0.1)[0].rpy_rad[2]  # hold the heading
+                roll0, pitch0, yaw0 = rec.since(session.truth().t_s - 0.1)[0].rpy_rad
+                yaw_ned = math.pi / 2 + yaw0  # hold the heading
+                q_hold = _quat_ned(roll0, pitch0, yaw_ned)
 
-                def att(axis: str = axis, yaw_ned: float = yaw_ned, step: float = step) -> None:
-                    probe.send_attitude(step if axis == "roll" else 0.0, step if axis == "pitch" else 0.0,
-                                        yaw_ned, thr)
+                def hold_att(r: float = roll0, p: float = pitch0, y: float = yaw_ned) -> None:
+                    probe.send_attitude(r, p, y, thr)
+
+                # PX4 flies its position controller's attitude for up to ~0.6 s after the first
+                # SET_ATTITUDE_TARGET (until the commander switches the control mode): hold the
+                # present attitude until PX4's own ATTITUDE_TARGET is ours, then step from there
+                def taken(m: Any, q: tuple[float, float, float, float] = q_hold) -> bool:
+                    return _same_quat(m.q, q) and abs(m.thrust - thr) < 1e-6
+
+                _switch_setpoint_kind(probe, session, hold_att, taken, "PX4 to fly our attitude setpoint")
+                base = rec.since(session.truth().t_s - 0.02)[0].rpy_rad[idx]
+                t0 = session.truth().t_s
+
+                def att(axis: str = axis, r: float = roll0, p: float = pitch0, y: float = yaw_ned,
+                        step: float = step) -> None:
+                    dr, dp = (step, 0.0) if axis == "roll" else (0.0, step)
+                    probe.send_attitude(r + dr, p + dp, y, thr)
 
                 _hold(probe, 0.6, att)
                 ss = rec.since(t0)
                 out[f"{axis}_rise_s"], out[f"{axis}_overshoot"] = step_metrics(
                     [s.t_s - t0 for s in ss], [s.rpy_rad[idx] - base for s in ss], step)
                 _hold(probe, 5.0, pos)
+
+            def zero_rate() -> None:
+                probe.send_rates_frd(0.0, 0.0, 0.0, thr)
+
+            # the same switch for body rates: zero rates first. PX4 streams no ATTITUDE_TARGET
+            # while it flies rates (no attitude setpoint), so hold them for 1 s, above the ~0.6 s
+            # the attitude switch took
+            _hold(probe, 1.0, zero_rate)
             t0 = session.truth().t_s
+            base_rate = rec.since(t0 - 0.02)[0].rates_frd_rad_s[0]
 
             def rate() -> None:
                 probe.send_rates_frd(1.0, 0.0, 0.0, thr)
@@ -131,12 +246,13 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             _hold(probe, 0.25, rate)
             ss = rec.since(t0)
             out["rate_rise_s"], out["rate_overshoot"] = step_metrics(
-                [s.t_s - t0 for s in ss], [s.rates_frd_rad_s[0] for s in ss], 1.0)
+                [s.t_s - t0 for s in ss], [s.rates_frd_rad_s[0] - base_rate for s in ss], 1.0 - base_rate)
             out["rate_peak"] = max(s.rates_frd_rad_s[0] for s in ss)
             _hold(probe, 5.0, pos)
-            t_last = session.truth().t_s  # the last setpoint goes out now
-            probe.wait(lambda: probe.custom_mode != PX4_MODE_OFFBOARD, 20.0, "PX4's offboard-loss failsafe")
-            out["failsafe_s"] = session.truth().t_s - t_last
+            lo, hi, mode = _failsafe_window(probe, session, pos)
+            out["failsafe_lo_s"], out["failsafe_hi_s"] = lo, hi
+            out["failsafe_s"] = 0.5 * (lo + hi)
+            out["failsafe_mode"] = float(mode)
         finally:
             probe.close()
     return out
@@ -193,7 +309,15 @@ def main(argv: list[str] | None = None) -> int:
     except (TimeoutError, RuntimeError, ValueError) as exc:
         print(f"fidelity: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # PX4 and the bridge are already stopped by the session's exit
+        print("fidelity: interrupted", file=sys.stderr)
+        return 130
     print(table(standin, px4))
+    mode = int(px4["failsafe_mode"])
+    lo, hi = px4["failsafe_lo_s"], px4["failsafe_hi_s"]
+    print(f"\nPX4's offboard-loss failsafe: between {lo:.2f} and {hi:.2f} s "
+          f"after the last setpoint (the row gives the middle), to main mode {(mode >> 16) & 0xFF} "
+          f"sub {(mode >> 24) & 0xFF}")
     return 0
 
 
