@@ -2,6 +2,7 @@
 
     python benchmarks/bench_simulate.py [--mission config/missions/paper_sim1.yaml]
                                         [--mc-runs 100] [--workers 2] [--skip-mc]
+                                        [--no-breakdown] [--repeat 3] [--dask-runs N]
 
 Figures, all measured in the same run (these machines are shared and noisy, so each is also
 given as a ratio against a baseline measured right beside it):
@@ -15,9 +16,18 @@ given as a ratio against a baseline measured right beside it):
 3. `montecarlo(mission, runs, ("dq", "geometric"), workers)` wall time (target ≤ 10 s for
    100 runs × 2 controllers on 2 cores) in its default setup (torque path, the mission's
    physics step, stopped after Track, Track rows only), and its ratio to runs × (one nominal
-   run of each controller in that setup) / workers, the ideal parallel time.
+   run of each controller in that setup) / workers, the ideal parallel time;
+4. where the time of one closed-loop run goes (off with `--no-breakdown`): the loop of
+   `run_loop` taken apart (measurement, mode machine with its controller, the controller alone,
+   the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
+   of the loop (the clock calls add a little to every part; the shares are what to compare);
+5. with `--dask-runs N`: the same study of N runs × 2 controllers on the process pool and on a
+   2-worker Dask LocalCluster, back to back: the study walls, each engine's use of its workers
+   (Σ per-run wall / workers / study wall: robust to the machine's load, which back-to-back walls
+   are not), and whether the per-run metrics of the two `runs.jsonl` are identical.
 
-Everything is warmed up first (the plant's numba kernels compile on first use).
+Everything is warmed up first (the plant's numba kernels compile on first use); each single-run
+figure is the best of `--repeat` (default 3) runs, the least disturbed by the machine's other jobs.
 """
 
 from __future__ import annotations
@@ -25,10 +35,26 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_MISSION = REPO / "config" / "missions" / "paper_sim1.yaml"
+T = TypeVar("T")
+
+
+def _best(n: int, run: Callable[[], T]) -> tuple[T, float]:
+    """The result and the least wall time of `n` calls."""
+    best: tuple[T, float] | None = None
+    for _ in range(max(1, n)):
+        t0 = time.perf_counter()
+        r = run()
+        wall = time.perf_counter() - t0
+        if best is None or wall < best[1]:
+            best = (r, wall)
+    assert best is not None
+    return best
 
 
 def _physics_alone(mission, sim_time_s: float, path: str) -> float:
@@ -55,12 +81,99 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
     return time.perf_counter() - t0
 
 
+def _breakdown(mission, path: str) -> dict[str, float]:
+    """Seconds spent in each part of one nominal dq run (see the module docstring, item 4)."""
+    from companion.link.boundary import attitude_target_from_command
+    from companion.logs.runlog import make_row
+    from companion.offline.simulate import (
+        StepOutput,
+        build_closed_loop,
+        cargo_state_from_kinematics,
+        run_generators,
+    )
+
+    built = build_closed_loop(mission, controller="dq", plant_params=None, disturbance=None,
+                              rng=run_generators(0)["plant"], attitude_path=path)
+    stepper, plant, act = built.stepper, built.plant, built.actuator
+    machine = stepper.machine
+    pc = time.perf_counter
+    ctrl_s = [0.0]
+    for c in {id(c): c for c in (machine.controllers.pose, machine.controllers.load)}.values():
+        update = c.update
+
+        def timed(state, ref, _update=update):
+            t0 = pc()
+            out = _update(state, ref)
+            ctrl_s[0] += pc() - t0
+            return out
+
+        c.update = timed
+    parts = dict.fromkeys(("measurement", "mode machine", "boundary", "row", "physics"), 0.0)
+    n_max = round(built.max_time_s / built.control_dt_s)
+    for _ in range(n_max):
+        t0 = pc()
+        s = cargo_state_from_kinematics(plant.kinematics)
+        t1 = pc()
+        ms = machine.step(s)
+        t2 = pc()
+        sp = attitude_target_from_command(ms.command, stepper.mapper, lead_gains=stepper.lead_gains)
+        t3 = pc()
+        make_row(s.t_s, ms.mode, s, ms.reference, ms.command, g_m_s2=built.g_m_s2)
+        t4 = pc()
+        if ms.done:
+            break
+        act.apply(StepOutput(ms, sp, ()), built.control_dt_s)
+        t5 = pc()
+        parts["measurement"] += t1 - t0
+        parts["mode machine"] += t2 - t1
+        parts["boundary"] += t3 - t2
+        parts["row"] += t4 - t3
+        parts["physics"] += t5 - t4
+    parts["controller (in the mode machine)"] = ctrl_s[0]
+    return parts
+
+
+def _dask_vs_pool(mission, runs: int, workers: int) -> None:
+    """Item 5 of the module docstring."""
+    import importlib.util
+    import json
+    import tempfile
+
+    from companion.offline.montecarlo import RUNS_JSONL, montecarlo
+    from companion.offline.montecarlo.study import make_engine
+
+    if importlib.util.find_spec("distributed") is None:
+        print("dask vs pool: skipped (Dask distributed not installed: pip install -e '.[cluster]')")
+        return
+    per_run: dict[str, list[dict]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, kw in (("pool", {"workers": workers}), ("dask", {"scheduler": f"local:{workers}"})):
+            t0 = time.perf_counter()
+            with make_engine(**kw) as eng:
+                t1 = time.perf_counter()
+                montecarlo(mission, runs=runs, controllers=("dq", "geometric"), seed=1,
+                           out_dir=Path(tmp) / name, plots=False, engine=eng)
+                wall = time.perf_counter() - t1
+            lines = (Path(tmp) / name / RUNS_JSONL).read_text().splitlines()
+            rows = sorted((r for r in map(json.loads, lines) if "run" in r), key=lambda r: r["run"])
+            busy = sum(r[c]["wall_s"] for r in rows for c in ("dq", "geometric"))
+            per_run[name] = [{k: ({kk: vv for kk, vv in v.items() if kk != "wall_s"} if isinstance(v, dict)
+                                  else v) for k, v in r.items()} for r in rows]
+            print(f"{name:<4} {runs} runs x 2, {workers} workers: study {wall:.2f} s wall (engine start "
+                  f"{t1 - t0:.2f} s); workers busy {busy / workers / wall:.2f} of the wall")
+    same = per_run["pool"] == per_run["dask"]
+    print(f"dask vs pool: per-run metrics identical for all {len(per_run['pool'])} runs: {same}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
     ap.add_argument("--mc-runs", type=int, default=100)
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--skip-mc", action="store_true")
+    ap.add_argument("--no-breakdown", action="store_true")
+    ap.add_argument("--dask-runs", type=int, default=0, help="also compare the pool with Dask local:2")
+    ap.add_argument("--repeat", type=int, default=3, help="best of N for each single-run figure")
     args = ap.parse_args(argv if argv is not None else [])
 
     from companion.mission.load import load_mission
@@ -75,11 +188,10 @@ def main(argv: list[str] | None = None) -> int:
         # warm-up (numba kernels of the plant compile on first use; imports)
         simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None, max_time_s=0.5)
         _physics_alone(mission, 0.5, path)
-        t0 = time.perf_counter()
-        res = simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None)
-        wall = time.perf_counter() - t0
+        res, wall = _best(args.repeat, lambda path=path: simulate(mission, "dq", seed=0, attitude_path=path,
+                                                                   out_dir=None))
         sim_t = res.summary["sim_time_s"] or 0.0
-        base = _physics_alone(mission, sim_t, path)
+        base = min(_physics_alone(mission, sim_t, path) for _ in range(args.repeat))
         rtf, rtf_base = sim_t / wall, sim_t / base
         single[path] = wall
         print(f"simulate dq {path:<10}: {sim_t:5.1f} s simulated in {wall:6.3f} s = {rtf:6.1f}x "
@@ -88,13 +200,19 @@ def main(argv: list[str] | None = None) -> int:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        res = simulate(mission, "dq", seed=0, out_dir=Path(tmp) / "run", plots=False)
-        wall = time.perf_counter() - t0
+        res, wall = _best(args.repeat, lambda: simulate(mission, "dq", seed=0, out_dir=Path(tmp) / "run",
+                                                        plots=False))
         sim_t = res.summary["sim_time_s"] or 0.0
         ratio = single[mission.sim.attitude_path] / wall
         print(f"simulate dq {mission.sim.attitude_path} with run log (run.csv + summary.json, no plots): "
               f"{sim_t / wall:6.1f}x real time; with / without log = {ratio:.2f}")
+    if not args.no_breakdown:
+        for path in ("inner_loop", "torque"):
+            parts = min((_breakdown(mission, path) for _ in range(args.repeat)),
+                        key=lambda p: sum(v for k, v in p.items() if not k.startswith("controller")))
+            loop = sum(v for k, v in parts.items() if not k.startswith("controller"))
+            print(f"where one dq run's loop goes ({path}, {loop:.3f} s, best of {args.repeat}): " + ", ".join(
+                f"{k} {100 * v / loop:.0f} %" for k, v in parts.items()))
     if not args.skip_mc:
         from companion.offline.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
 
@@ -103,10 +221,9 @@ def main(argv: list[str] | None = None) -> int:
         one = []
         for ctrl in ("dq", "geometric"):
             simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc, max_time_s=0.5)
-            t0 = time.perf_counter()
-            simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc,
-                     stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, row_fn=mc_row)
-            one.append(time.perf_counter() - t0)
+            one.append(_best(args.repeat, lambda ctrl=ctrl: simulate(
+                mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc,
+                stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, row_fn=mc_row))[1])
         print(f"one Monte Carlo run (torque path, dt {dt_mc:g} s, stop after {MC_STOP_AFTER}): "
               f"dq {one[0]:.3f} s, geometric {one[1]:.3f} s")
         t0 = time.perf_counter()
@@ -118,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"montecarlo {args.mc_runs} runs x 2 controllers, {args.workers} workers, {path}: "
               f"{wall:.2f} s wall (target <= 10 s for 100 runs); ideal {ideal:.2f} s from one "
               f"nominal run per controller; ratio {wall / ideal:.2f}; completed {done}")
+    if args.dask_runs > 0:
+        _dask_vs_pool(mission, args.dask_runs, args.workers)
     return 0
 
 

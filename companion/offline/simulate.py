@@ -135,6 +135,20 @@ def cargo_state_from_plant(ps: PlantState, t_s: float | None = None) -> CargoSta
     )
 
 
+def cargo_state_from_kinematics(k: tuple[float, ...]) -> CargoState:
+    """The exact `CargoState` of `Plant.kinematics` (the same numbers as `cargo_state_from_plant`
+    of `Plant.state`, without the plant's derivative evaluation: the per-step measurement)."""
+    return CargoState(
+        t_s=k[0],
+        uav_pos_enu_m=(k[1], k[2], k[3]),
+        uav_vel_enu_m_s=(k[4], k[5], k[6]),
+        uav_quat_wxyz=(k[7], k[8], k[9], k[10]),
+        uav_omega_flu_rad_s=(k[11], k[12], k[13]),
+        load_pos_enu_m=(k[14], k[15], k[16]),
+        load_vel_enu_m_s=(k[17], k[18], k[19]),
+    )
+
+
 def add_noise(s: CargoState, noise: MeasurementNoise, rng: np.random.Generator) -> CargoState:
     """`s` with white Gaussian noise; the attitude is perturbed by a small random rotation."""
     if not noise.enabled:
@@ -396,7 +410,8 @@ def build_closed_loop(
     )
 
 
-def _rngs(seed: int) -> dict[str, np.random.Generator]:
+def run_generators(seed: int) -> dict[str, np.random.Generator]:
+    """The named generators of one run (plant, noise, disturbance, spare), all from `seed`."""
     names = ("plant", "noise", "disturbance", "spare")
     seqs = np.random.SeedSequence(seed).spawn(len(names))
     return {n: np.random.Generator(np.random.PCG64(s)) for n, s in zip(names, seqs)}
@@ -450,7 +465,7 @@ def simulate(
     if seed is None:
         seed = int(mission.sim.seed)
     wall0 = time.perf_counter()
-    rngs = _rngs(seed)
+    rngs = run_generators(seed)
     built = build_closed_loop(mission, controller=controller, plant_params=plant_params,
                               disturbance=disturbance, rng=rngs["plant"], attitude_path=attitude_path,
                               physics_dt_s=physics_dt_s)
@@ -458,8 +473,13 @@ def simulate(
     noise = measurement_noise or MeasurementNoise()
     noise_rng = rngs["noise"]
 
-    def measure() -> CargoState:
-        return add_noise(cargo_state_from_plant(built.plant.state), noise, noise_rng)
+    plant = built.plant
+    if noise.enabled:
+        def measure() -> CargoState:
+            return add_noise(cargo_state_from_kinematics(plant.kinematics), noise, noise_rng)
+    else:
+        def measure() -> CargoState:
+            return cargo_state_from_kinematics(plant.kinematics)
 
     meta = {
         "controller": built.controller_name,
