@@ -41,7 +41,7 @@ class FlyOptions:
     max_flight_s: float = 300.0
     thr_hover_default: float | None = None  # else the vehicle model's
     # how the controller's body-rate feed-forward reaches the autopilot: "lead" (folded into the
-    # attitude with the autopilot's MC_*_P, see boundary.attitude_lead), "rates" (type_mask 0:
+    # attitude with the autopilot's MC_*_P, see boundary.SetpointRateLead), "rates" (type_mask 0:
     # only for autopilots that honour rates beside a quaternion; PX4 does not), "none"
     rate_ff: RateFeedForward = "lead"
 

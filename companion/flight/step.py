@@ -19,19 +19,24 @@ Pure core: no I/O, no asyncio, no printing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 from companion.control.factory import GainsError, make_controller_set
 from companion.flight.modes import ModeMachine, ModeStep, Transition
-from companion.link.boundary import AttitudeTargetNedFrd, ThrustMapper, attitude_target_from_command
+from companion.link.boundary import (
+    AttitudeTargetNedFrd,
+    SetpointRateLead,
+    ThrustMapper,
+    attitude_target_from_command,
+)
 from companion.mission.schema import Mission, MissionError
 from companion.model.state import CargoState, Vec3
 
-# how the controller's body-rate feed-forward reaches the autopilot: "lead" folds it into the
-# attitude with the autopilot's attitude P gains (boundary.attitude_lead; without known gains it
-# is not sent); "rates" sends it beside the quaternion (type_mask 0: only for autopilots that
-# honour it, PX4 does not); "none" drops it
+# how the attitude setpoint's rate reaches the autopilot: "lead" rotates the setpoint ahead by
+# its measured rate of change through the autopilot's attitude P gains (boundary.SetpointRateLead;
+# without known gains no lead); "rates" sends the controller's feed-forward beside the quaternion
+# (type_mask 0: only for autopilots that honour it, PX4 does not); "none" drops it
 RateFeedForward = Literal["lead", "rates", "none"]
 RATE_FF_CHOICES: tuple[RateFeedForward, ...] = ("lead", "rates", "none")
 
@@ -83,16 +88,17 @@ class MissionStep:
         self.mapper = mapper
         self.rate_ff: RateFeedForward = rate_ff
         self.lead_gains = lead_gains
+        self._lead: SetpointRateLead | None = None
         self._n_transitions = 0
 
     def step(self, state: CargoState) -> StepOutput:
         ms = self.machine.step(state)
-        sp = attitude_target_from_command(
-            ms.command,
-            self.mapper,
-            send_body_rates=self.rate_ff == "rates",
-            lead_gains=self.lead_gains if self.rate_ff == "lead" else None,
-        )
+        cmd = ms.command
+        if self.rate_ff == "lead" and self.lead_gains is not None:
+            if self._lead is None or self._lead.att_p_gains != self.lead_gains:
+                self._lead = SetpointRateLead(self.lead_gains)
+            cmd = replace(cmd, quat_wxyz=self._lead.lead(cmd.quat_wxyz, state.t_s))
+        sp = attitude_target_from_command(cmd, self.mapper, send_body_rates=self.rate_ff == "rates")
         trs = self.machine.transitions
         new = tuple(trs[self._n_transitions:])
         self._n_transitions = len(trs)

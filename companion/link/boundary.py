@@ -179,22 +179,94 @@ def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec
     return normalize_quat((Quaternion(*quat_wxyz) * dq).as_tuple())
 
 
+def body_rotation_vector(q_from_wxyz: QuatWXYZ, q_to_wxyz: QuatWXYZ) -> Vec3:
+    """θ (rad, body axes of `q_from`) with q_to = q_from ⊗ exp(θ/2), the short way round."""
+    w, x, y, z = (Quaternion(*q_from_wxyz).conj() * Quaternion(*q_to_wxyz)).as_tuple()
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return (2.0 * x, 2.0 * y, 2.0 * z)
+    k = 2.0 * math.atan2(s, w) / s
+    return (k * x, k * y, k * z)
+
+
+# The lead's defaults. The low-pass takes the measurement noise out of the differenced setpoint
+# (a 50 ms constant passes the attitude motion the mission asks for, < 2 Hz); the cap bounds
+# how far ahead a setpoint is ever rotated (0.12 rad ≈ 7°: a 1 rad/s setpoint motion through
+# MC_*_P = 8; beyond it a late or lost sample would steer more than it predicts); a gap longer
+# than `max_gap_s` between samples (a lossy link, a blackout) restarts the estimate at zero.
+LEAD_TAU_S = 0.05
+LEAD_MAX_RAD = 0.12
+LEAD_MAX_GAP_S = 0.2
+
+
+class SetpointRateLead:
+    """The attitude lead from the setpoint's *measured* rate of change.
+
+    The controllers' own `body_rate_ff_flu_rad_s` is the derivative of the attitude setpoint
+    along the *designed* closed loop (Ḟ from the designed error dynamics). When the vehicle does
+    not follow that design (a softer autopilot, MC_*_P = 4 on a stock PX4, or a late link) the
+    designed Ḟ stays non-zero while the setpoint stands still, and folded into the attitude
+    by θ = ω/K_p it rotates the setpoint back against the feedback: on a real PX4 23.6° of
+    pitch asked for, 0.9° sent, and Setup never converged. Here ω is instead the rate at which
+    the setpoint really moves (the body-frame rotation between successive setpoints over the
+    sample time, low-passed with `tau_s`), so a setpoint that stands still gets no lead for any
+    K_p, and one that moves at ω reaches PX4's P law as K_p e + ω (`attitude_lead`), with the
+    lead angle capped at `max_lead_rad`. Stateful: one per flight, fed every control step.
+    """
+
+    def __init__(
+        self,
+        att_p_gains: Vec3,
+        *,
+        tau_s: float = LEAD_TAU_S,
+        max_lead_rad: float = LEAD_MAX_RAD,
+        max_gap_s: float = LEAD_MAX_GAP_S,
+    ) -> None:
+        if not all(math.isfinite(k) and k > 0.0 for k in att_p_gains):
+            raise ValueError(f"attitude P gains must be positive, got {att_p_gains}")
+        self.att_p_gains = att_p_gains
+        self.tau_s = tau_s
+        self.max_lead_rad = max_lead_rad
+        self.max_gap_s = max_gap_s
+        self.rate_flu_rad_s: Vec3 = (0.0, 0.0, 0.0)
+        self._prev: tuple[QuatWXYZ, float] | None = None
+
+    def lead(self, quat_wxyz: QuatWXYZ, t_s: float) -> QuatWXYZ:
+        """The setpoint `quat_wxyz` of time `t_s` (s), rotated ahead by the lead."""
+        quat_wxyz = normalize_quat(quat_wxyz)
+        prev, self._prev = self._prev, (quat_wxyz, t_s)
+        dt = t_s - prev[1] if prev is not None else 0.0
+        if prev is None or not (0.0 < dt <= self.max_gap_s):
+            self.rate_flu_rad_s = (0.0, 0.0, 0.0)
+            return quat_wxyz
+        d = body_rotation_vector(prev[0], quat_wxyz)
+        a = dt / (self.tau_s + dt)
+        r = self.rate_flu_rad_s
+        self.rate_flu_rad_s = (r[0] + a * (d[0] / dt - r[0]), r[1] + a * (d[1] / dt - r[1]),
+                               r[2] + a * (d[2] / dt - r[2]))
+        theta = [w / k for w, k in zip(self.rate_flu_rad_s, self.att_p_gains, strict=True)]
+        n = math.sqrt(theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2)
+        if n > self.max_lead_rad:
+            theta = [c * self.max_lead_rad / n for c in theta]
+        if n == 0.0:
+            return quat_wxyz
+        return normalize_quat((Quaternion(*quat_wxyz) * Quaternion.from_rotation_vector(theta)).as_tuple())
+
+
 def attitude_target_from_command(
     cmd: Command,
     mapper: ThrustMapper,
     send_body_rates: bool = False,
-    lead_gains: Vec3 | None = None,
 ) -> AttitudeTargetNedFrd:
     """Convert a controller Command (ENU/FLU, newtons) to a SET_ATTITUDE_TARGET (NED/FRD, 0..1).
 
     With `send_body_rates` the body-rate feed-forward is sent too (type_mask 0); by default only
-    attitude + thrust (type_mask 7), which is what PX4 honours when a quaternion is given. With
-    `lead_gains` (the autopilot's attitude P gains) the feed-forward is folded into the
-    attitude instead (`attitude_lead`).
+    attitude + thrust (type_mask 7), which is what PX4 honours when a quaternion is given (a
+    lead, `SetpointRateLead`, is applied to `cmd.quat_wxyz` before this).
     """
     q_flu = normalize_quat(cmd.quat_wxyz)
-    if lead_gains is not None:
-        q_flu = attitude_lead(q_flu, cmd.body_rate_ff_flu_rad_s, lead_gains)
     q = quat_enu_flu_to_ned_frd(q_flu)
     q = normalize_quat(q)
     rates = rates_flu_to_frd(cmd.body_rate_ff_flu_rad_s) if send_body_rates else (0.0, 0.0, 0.0)

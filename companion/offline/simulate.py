@@ -8,7 +8,7 @@ where the state comes from (the plant, optionally with noise) and where the setp
 
 - `attitude_path="inner_loop"` (default): the SET_ATTITUDE_TARGET fields the boundary made
   (normalised thrust from `boundary.ThrustMapper`, the attitude with the rate feed-forward led
-  into it by `boundary.attitude_lead` with the stand-in's MC_*_P) go to a stand-in of PX4's
+  into it by `boundary.SetpointRateLead` with the stand-in's MC_*_P) go to a stand-in of PX4's
   inner loop (`InnerLoopSim`: attitude P → rate PID → mixer → motors), converted back from
   NED/FRD as the simulator's MAVLink handler does; as PX4, body rates beside a quaternion are
   ignored;
