@@ -223,11 +223,11 @@ class StandInMachine:
         return Step(t, self.mode, ref, cmd, done, False, "track finished" if done else "")
 
 
-async def fly(tmp_path, mission=None, **fake_kw):
+async def fly(tmp_path, mission=None, fake_cls=FakePx4, **fake_kw):
     mission = mission or load_mission(MISSION)
     mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
     a, b = memory_pair()
-    fake = FakePx4(b, **fake_kw)
+    fake = fake_cls(b, **fake_kw)
     tlog = TlogWriter(tmp_path / "flight.tlog")
     runlog = RunLog(tmp_path, extra_columns=appmod.EXTRA_COLUMNS)
     backend = PymavlinkBackend(transport=a, tlog=tlog)
@@ -238,6 +238,8 @@ async def fly(tmp_path, mission=None, **fake_kw):
         heartbeat_timeout_s=5.0,
         health_interval_s=60.0,
         command_timeout_s=0.3,
+        safe_mode_budget_s=3.0,
+        failsafe_watch_s=3.0,
     )
     machine = StandInMachine(mission.params.m_total_kg * mission.params.g_m_s2)
     lines: list[str] = []

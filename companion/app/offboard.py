@@ -172,6 +172,7 @@ class OffboardApp:
         self.t_trip_mono: float | None = None
         self.trip_silence_s: float | None = None
         self.t_last_rx_mono = 0.0
+        self.vehicle_after_exit: list[dict[str, Any]] = []  # what the vehicle did after we stopped
         backend.on_message = self._on_message
         backend.on_statustext = self._on_statustext
         backend.on_batch_end = self._on_batch_end
@@ -551,6 +552,14 @@ class OffboardApp:
             await self._finished.wait()
         except _Finished:
             pass
+        except FlyError:
+            # the sequence failed after setpoints went out (OFFBOARD granted, arming refused...):
+            # never leave the vehicle in OFFBOARD with the stream stopped
+            self.phase = "stopped"
+            st = self.backend.status
+            if self._streamed and st is not None and (st.offboard or st.armed):
+                await self._safe_mode("hold")
+            raise
         await self._wind_down()
 
     async def _stream_for(self, duration_s: float) -> None:
@@ -695,6 +704,7 @@ class OffboardApp:
         st = self.backend.status
         if self._trip is not None:
             await self._safe_mode(self._trip.action)
+            await self._watch_vehicle(self.opts.failsafe_watch_s)
         elif self._streamed:
             # the mission ended (completed, or aborted after the mode machine's recovery), or the
             # sequence failed after setpoints went out: disarm on the ground, else PX4 Hold
@@ -711,13 +721,86 @@ class OffboardApp:
                 await self._safe_mode("hold")
 
     async def _safe_mode(self, action: str) -> bool:
+        """Command Hold or Land and confirm it by heartbeat, re-sending until it holds or
+        `safe_mode_budget_s` passes (a lost command, a blackout, is sent again). Land or
+        disarmed also counts as safe when Hold was asked for (PX4's own failsafe may be ahead)."""
         sub = PX4_SUB_AUTO_LAND if action == "land" else PX4_SUB_AUTO_LOITER
         name = "Land" if action == "land" else "Hold"
         if self.backend.status is None:
             return False
-        ok = await self._command_mode(PX4_MAIN_AUTO, sub, name)
-        self.progress(f"vehicle in {name}" if ok else f"{name} not confirmed by the vehicle's heartbeat")
+
+        def safe(s: VehicleStatus) -> bool:
+            if not s.armed and not s.offboard:
+                return True
+            return s.main_mode == PX4_MAIN_AUTO and s.sub_mode in (sub, PX4_SUB_AUTO_LAND)
+
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.opts.safe_mode_budget_s
+        attempt = 0
+        ok = False
+        while not ok and loop.time() < deadline:
+            attempt += 1
+            st = self.backend.status
+            if st is not None and safe(st):
+                ok = True
+                break
+            await self.backend.set_mode(PX4_MAIN_AUTO, sub, self.opts.command_timeout_s)
+            remaining = max(0.0, deadline - loop.time())
+            ok = await self.backend.wait_status(safe, min(self.opts.command_timeout_s, remaining))
+        st = self.backend.status
+        now = f"{st.mode_name}, {'armed' if st.armed else 'disarmed'}" if st is not None else "?"
+        self._record_vehicle(st, f"{name} requested")
+        if ok:
+            self.progress(f"vehicle in {name} (heartbeat: {now}; {attempt} request(s))")
+        else:
+            self.progress(
+                f"{name} not confirmed by the vehicle's heartbeat within "
+                f"{self.opts.safe_mode_budget_s:.0f} s ({attempt} requests; last heartbeat: {now})"
+            )
         return ok
+
+    def _record_vehicle(self, st: VehicleStatus | None, why: str) -> None:
+        """What the vehicle did after the companion stopped commanding (for summary.json)."""
+        t0 = self.t_trip_mono if self.t_trip_mono is not None else time.monotonic()
+        self.vehicle_after_exit.append({
+            "t_s": round(time.monotonic() - t0, 3),
+            "mode": st.mode_name if st is not None else None,
+            "armed": st.armed if st is not None else None,
+            "event": why,
+        })
+
+    async def _watch_vehicle(self, watch_s: float) -> None:
+        """After a failsafe: keep listening for `watch_s` (bounded), logging every mode or arming
+        change the vehicle makes on its own, until it is disarmed."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + watch_s
+        st = self.backend.status
+        if st is None:
+            return
+        last = (st.main_mode, st.sub_mode, st.armed)
+        self.progress(f"listening to the vehicle for up to {watch_s:.0f} s (PX4's own failsafe may act)")
+        while st is not None and st.armed:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                break
+            seen = last
+
+            def changed(s: VehicleStatus, seen: tuple[int, int, bool] = seen) -> bool:
+                return (s.main_mode, s.sub_mode, s.armed) != seen
+
+            if not await self.backend.wait_status(changed, remaining):
+                break
+            st = self.backend.status
+            if st is None:
+                break
+            last = (st.main_mode, st.sub_mode, st.armed)
+            self._record_vehicle(st, "vehicle changed")
+            self.progress(f"vehicle on its own: now {st.mode_name}, {'armed' if st.armed else 'disarmed'}")
+        st = self.backend.status
+        if st is not None:
+            self._record_vehicle(st, "stopped listening")
+            armed = "armed" if st.armed else "disarmed"
+            self.progress(f"vehicle when the companion left: {st.mode_name}, {armed}")
 
     # --- entry ---------------------------------------------------------------------------------
 
@@ -804,6 +887,8 @@ class OffboardApp:
             out["achieved_rate_hz"] = (len(sp) - 1) / (sp[-1] - sp[0])  # wall clock, mission only
             gaps = [b - a for a, b in itertools.pairwise(sp)]
             out["max_gap_ms"] = max(gaps) * 1000
+        if self.vehicle_after_exit:
+            out["vehicle_after_exit"] = list(self.vehicle_after_exit)
         if self._trip is not None:
             out["failsafe"] = {
                 "kind": self._trip.kind,

@@ -44,6 +44,12 @@ class FlyOptions:
     # attitude with the autopilot's MC_*_P, see boundary.SetpointRateLead), "rates" (type_mask 0:
     # only for autopilots that honour rates beside a quaternion; PX4 does not), "none"
     rate_ff: RateFeedForward = "lead"
+    # exit paths: Hold/Land is re-sent until the heartbeat confirms it, for at most this long (a
+    # blackout can swallow the first commands); after a failsafe the companion keeps listening
+    # this long (PX4's own failsafe lands 5 s after its Hold), logging every mode change, until
+    # the vehicle is disarmed
+    safe_mode_budget_s: float = 10.0
+    failsafe_watch_s: float = 8.0
 
 
 @dataclass
