@@ -26,6 +26,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import math
@@ -108,6 +109,7 @@ class MavsdkBackend(Backend):
         vehicle_sysid: int = 1,
         vehicle_compid: int = 1,
         discovery_timeout_s: float = 10.0,
+        param_budget_s: float = 10.0,
         signing_key_path: str | None = None,
         require_signing: bool = False,
     ) -> None:
@@ -125,6 +127,11 @@ class MavsdkBackend(Backend):
         self._offboard: Any = None
         self._action: Any = None
         self._param: Any = None
+        # the parameter list, read once (see read_param)
+        self.param_budget_s = param_budget_s
+        self._params: dict[str, float] | None = None
+        self._params_task: asyncio.Future[dict[str, float] | None] | None = None
+        self._params_deadline = 0.0
         self._direct: Any = None
         self._encoders: dict[tuple[int, int], Any] = {}
         self._tx = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)  # MAVSDK's GCS identity
@@ -157,6 +164,8 @@ class MavsdkBackend(Backend):
         self._direct = MavlinkDirectAsync(system)
 
     async def close(self) -> None:
+        if self._params_task is not None and not self._params_task.done():
+            self._params_task.cancel()
         m, self._mavsdk = self._mavsdk, None
         if m is not None:
             try:
@@ -289,6 +298,36 @@ class MavsdkBackend(Backend):
                 log.info("mavsdk: SET_MESSAGE_INTERVAL %d to %d failed: %s", msg_id, compid, exc)
 
     async def read_param(self, name: str, timeout_s: float = 1.0) -> float | None:
+        """One parameter from the autopilot's whole list, fetched once (PARAM_REQUEST_LIST)
+        within one overall budget, `param_budget_s` from the first read: MAVSDK queues single
+        reads, and one missing name (SIM_LOCKSTEP on a real PX4: 6 s of MAVSDK's retries)
+        starved every read behind it. A name absent from a complete list is None at once.
+        Without a list (the autopilot did not send it in the budget) single reads follow, each
+        capped at `timeout_s`."""
+        if self._params is None:
+            if self._params_task is None:
+                self._params_task = asyncio.ensure_future(self._fetch_all_params())
+                self._params_deadline = asyncio.get_running_loop().time() + self.param_budget_s
+            remaining = self._params_deadline - asyncio.get_running_loop().time()
+            if remaining > 0 and not self._params_task.done():
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(asyncio.shield(self._params_task), remaining)
+            if self._params_task.done() and not self._params_task.cancelled():
+                self._params = self._params_task.result()
+        if self._params is not None:
+            return self._params.get(name)
+        return await self._read_one_param(name, timeout_s)
+
+    async def _fetch_all_params(self) -> dict[str, float] | None:
+        try:
+            allp = await self._param.get_all_params()
+        except Exception as exc:
+            log.info("mavsdk: the parameter list could not be read: %s", exc)
+            return None
+        out = {p.name: float(p.value) for p in (*allp.int_params, *allp.float_params)}
+        return out or None  # an empty list is no list
+
+    async def _read_one_param(self, name: str, timeout_s: float) -> float | None:
         for getter in (self._param.get_param_float, self._param.get_param_int):
             try:
                 async with asyncio.timeout(timeout_s):
@@ -299,4 +338,5 @@ class MavsdkBackend(Backend):
                 if "WRONG_TYPE" in str(getattr(exc, "_result", exc)) or "WRONG_TYPE" in repr(exc):
                     continue
                 return None
+        return None
         return None
