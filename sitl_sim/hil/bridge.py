@@ -46,6 +46,9 @@ __all__ = ["HilBridge", "HilConfig", "HilError", "gps_px4_params", "mocap_px4_pa
 log = logging.getLogger(__name__)
 
 STEP_S = 0.004
+# mocap mode: the EKF origin (home) goes to PX4 every second for the first 20 s of sim time
+ORIGIN_EVERY_STEPS = 250
+ORIGIN_UNTIL_S = 20.0
 SIM_PORT_BASE = 4560
 OFFBOARD_PORT_BASE = 14540  # the companion listens here (PX4 sends to it)
 PX4_OFFBOARD_RX_BASE = 14580  # PX4's own socket of that link
@@ -289,6 +292,16 @@ class HilBridge:
                                     mavlink.MAV_FRAME_BODY_FRD, *mc.pos_ned_m,
                                     mc.quat_ned_frd, NAN, NAN, NAN, NAN, NAN, NAN, cov, cov, 0,
                                     mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
+            self._sendto(bytes(self._tx.buf), px4_addr)
+            self._tx.buf.clear()
+        if cfg.mocap and self.steps % ORIGIN_EVERY_STEPS == 0 and s.t_s < ORIGIN_UNTIL_S:
+            # mocap only: without an EKF origin PX4 has no global position, and then refuses
+            # Hold (AUTO_LOITER needs one) -- the companion's Hold was ACKed and never taken.
+            # A lab sets the origin (QGroundControl does); here: home, once a second at first
+            sc = self.scenario
+            self._mav.set_gps_global_origin_send(self.px4_sysid, round(sc.home_lat_deg * 1e7),
+                                                 round(sc.home_lon_deg * 1e7), round(sc.home_alt_m * 1000),
+                                                 self._time_us())
             self._sendto(bytes(self._tx.buf), px4_addr)
             self._tx.buf.clear()
         self._load_hist.append((s.t_s, s.load_pos_enu_m, s.load_vel_enu_m_s))
