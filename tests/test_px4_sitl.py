@@ -196,47 +196,114 @@ def test_px4_arms_and_hovers_our_vehicle_with_the_load() -> None:
             probe.close()
 
 
-_STREAMER = """
-import sys, time
-from pymavlink import mavutil
-inst, x, y, z = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
-c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{14580 + inst}", source_system=246, source_component=191)
-end = time.monotonic() + 300
-while time.monotonic() < end:
-    c.mav.set_position_target_local_ned_send(0, inst + 1, 1, 1, 0b100111111000, x, y, z,
-                                             0, 0, 0, 0, 0, 0, 0, 0)
-    time.sleep(0.05)
-"""
+# The companion needs the autopilot at sysid 1 (it has no setting for another), which is PX4
+# instance 0: the companion tests share that instance, one after the other.
+COMPANION_INSTANCE = 0
+
+
+def _companion(mission: str, out_dir: Path) -> subprocess.Popen[str]:
+    """`companion fly MISSION` against PX4 instance 0, as a user runs it (its own process)."""
+    cmd = [sys.executable, "-m", "companion.cli", "fly", str(ROOT / "config" / "missions" / mission),
+           "--connect", f"udpin://127.0.0.1:{14540 + COMPANION_INSTANCE}", "--real-hardware",
+           "--out", str(out_dir)]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _wait_ready(session) -> None:  # type: ignore[no-untyped-def]
+    """PX4 booted on our physics and ready to arm (its log says so), bounded."""
+    deadline = time.monotonic() + 90.0
+    while "Ready for takeoff" not in session.px4.log_text():
+        session.check()
+        assert time.monotonic() < deadline, "PX4 not ready for takeoff within 90 s"
+        time.sleep(0.2)  # polling PX4's console log, a file: nothing to wait on
+
+
+def _finish(child: subprocess.Popen[str], timeout_s: float) -> tuple[int, str]:
+    try:
+        out, _ = child.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        out, _ = child.communicate(timeout=10)
+        raise AssertionError(f"companion fly did not finish within {timeout_s:g} s:\n{out[-3000:]}") from None
+    return child.returncode, out
+
+
+def _stand_in_track_max_m(mission: str) -> float:
+    """The same mission on the bundled stand-in: `simulate`, which gives `companion fly`'s
+    bundled-lockstep Track error to 1e-6 m (tests/test_fly_e2e.py) without its wall clock."""
+    from companion.mission.load import load_mission
+    from companion.offline.simulate import simulate
+
+    res = simulate(load_mission(ROOT / "config" / "missions" / mission), plots=False)
+    assert res.summary["completed"], res.summary["reason"]
+    return float(res.summary["track"]["load_pos_err_max_m"])
 
 
 @pytest.mark.px4
 @needs_px4
-def test_kill_9_of_the_offboard_client_triggers_px4s_own_failsafe() -> None:
+@pytest.mark.parametrize("mission", ["paper_sim1.yaml", "delivery.yaml"])
+def test_the_companion_flies_the_mission_to_the_end_on_real_px4(mission: str, tmp_path: Path) -> None:
+    import json
+
+    from sitl_sim.hil.session import HilSession
+
+    with HilSession(PX4_DIR, COMPANION_INSTANCE) as session:  # type: ignore[arg-type]
+        _wait_ready(session)
+        t0 = time.monotonic()
+        rc, out = _finish(_companion(mission, tmp_path / "px4"), 180.0)
+        wall_s = time.monotonic() - t0
+        session.check()
+        summary = json.loads((tmp_path / "px4" / "summary.json").read_text())
+        assert rc == 0 and summary["completed"], out[-3000:]
+        truth = session.truth()
+        if mission == "delivery.yaml":
+            # set down, released, landed beside the load and disarmed on the ground
+            assert "landed: disarmed" in out, out[-3000:]
+            assert truth.uav_on_ground and not session.bridge.armed
+            assert truth.load_on_ground
+        else:
+            # ends holding the load in the air: PX4 confirmed Hold (it needs the EKF origin)
+            assert "vehicle in Hold" in out, out[-3000:]
+            assert not truth.load_on_ground and session.bridge.armed
+    px4_max = float(summary["track"]["load_pos_err_max_m"])
+    bundled_max = _stand_in_track_max_m(mission)
+    print(f"{mission}: real PX4 track max {px4_max:.4f} m, stand-in {bundled_max:.4f} m, "
+          f"ratio {px4_max / bundled_max:.2f}, companion wall {wall_s:.1f} s")
+    if mission == "paper_sim1.yaml":  # issue 9's bar; delivery's stand-in error is 2.5 mm, see docs
+        assert px4_max <= 1.5 * bundled_max, (px4_max, bundled_max)
+
+
+@pytest.mark.px4
+@needs_px4
+def test_kill_9_of_the_companion_triggers_px4s_own_failsafe(tmp_path: Path) -> None:
     from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
 
-    with HilSession(PX4_DIR, 8) as session:  # type: ignore[arg-type]
-        probe = OffboardProbe(8, session)
-        child: subprocess.Popen[bytes] | None = None
+    with HilSession(PX4_DIR, COMPANION_INSTANCE) as session:  # type: ignore[arg-type]
+        _wait_ready(session)
+        child = _companion("paper_sim1.yaml", tmp_path / "fly")
+        probe: OffboardProbe | None = None
         try:
-            _arm_offboard_hover(probe, session, -1.5)
-            lp = probe.last["LOCAL_POSITION_NED"]
-            child = subprocess.Popen([sys.executable, "-c", _STREAMER, "8", str(lp.x), str(lp.y), "-1.5"])
-            t_end = time.monotonic() + 3.0  # the child streams alone from here on
-            probe.wait(lambda: time.monotonic() > t_end, 5.0, "child streaming")
-            assert probe.custom_mode == PX4_MODE_OFFBOARD
+            assert child.stdout is not None
+            deadline = time.monotonic() + 60.0
+            for line in child.stdout:  # bounded: the companion's own timeouts end the stream
+                if "Raise -> Track" in line:
+                    break
+                assert time.monotonic() < deadline, "the companion did not reach Track within 60 s"
+            else:
+                raise AssertionError("the companion ended before Track")
             t_kill_sim = session.truth().t_s
-            z_kill = session.truth().uav_pos_enu_m[2]
             child.kill()  # SIGKILL: no goodbye on the wire
             child.wait(timeout=10)
-            probe.wait(lambda: probe.custom_mode != PX4_MODE_OFFBOARD, 20.0, "PX4 leaving OFFBOARD")
+            probe = OffboardProbe(COMPANION_INSTANCE, session)  # the companion's port is free now
+            probe.wait(lambda: probe.heartbeat is not None and probe.custom_mode != PX4_MODE_OFFBOARD,
+                       20.0, "PX4 leaving OFFBOARD")
             dt_sim = session.truth().t_s - t_kill_sim
             assert 0.5 < dt_sim < 3.0  # COM_OF_LOSS_T = 1 s, plus PX4's failsafe hold-off
             mode = probe.custom_mode
+            assert mode is not None
             main, sub = (mode >> 16) & 0xFF, (mode >> 24) & 0xFF
             # PX4's failsafe picks Position, Hold (AUTO 3), Land (AUTO 6) or Descend (AUTO 10)
             assert (main, sub) in ((3, 0), (4, 3), (4, 6), (4, 10)), (main, sub)
-            # Seen on this PX4: POSCTL, and with no manual control input it descends at ~0.75 m/s
-            # and lands. Either way the descent is controlled and the vehicle stays upright.
             descent: list[float] = []
             tilt: list[float] = []
             t_end = time.monotonic() + 3.0
@@ -249,13 +316,18 @@ def test_kill_9_of_the_offboard_client_triggers_px4s_own_failsafe() -> None:
                 return s.uav_on_ground or time.monotonic() > t_end
 
             probe.wait(watch, 30.0, "the failsafe action (landed, or 3 s)")
-            assert max(descent) < 1.5, (main, sub, z_kill, descent[::50])  # not a drop
+            assert max(descent) < 1.5, (main, sub, descent[::50])  # not a drop
             assert max(tilt) < 20.0
+            # what the companion logged is intact after kill -9
+            assert (tmp_path / "fly" / "flight.tlog").stat().st_size > 0
         finally:
-            if child is not None and child.poll() is None:
+            if child.poll() is None:
                 child.kill()
                 child.wait(timeout=10)
-            probe.close()
+            if child.stdout is not None:
+                child.stdout.close()
+            if probe is not None:
+                probe.close()
 
 
 @pytest.mark.px4

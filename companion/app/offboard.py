@@ -714,11 +714,31 @@ class OffboardApp:
                 state is not None and state.uav_pos_enu_m[2] < 0.15 and abs(state.uav_vel_enu_m_s[2]) < 0.2
             )
             if armed and on_ground:
-                await self.backend.arm(False, self.opts.command_timeout_s)
-                ok = await self.backend.wait_status(lambda s: not s.armed, self.opts.command_timeout_s * 2)
-                self.progress("landed: disarmed" if ok else "landed: disarm not confirmed")
+                await self._disarm_on_ground()
             elif armed or not res.completed:
                 await self._safe_mode("hold")
+
+    async def _disarm_on_ground(self) -> bool:
+        """Disarm after landing, re-sent until the heartbeat shows it (bounded by
+        `safe_mode_budget_s`): PX4 denies it until its land detector agrees ("Disarming denied:
+        not landed", ~1 s). Meanwhile the stream has stopped, so the vehicle is put in Land
+        (never OFFBOARD without setpoints), where PX4 also disarms by itself once landed."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.opts.safe_mode_budget_s
+        ok, attempts, land_sent = False, 0, False
+        while not ok and loop.time() < deadline:
+            attempts += 1
+            await self.backend.arm(False, self.opts.command_timeout_s)
+            ok = await self.backend.wait_status(lambda s: not s.armed, self.opts.command_timeout_s)
+            st = self.backend.status
+            if not ok and not land_sent and st is not None and st.offboard:
+                land_sent = True
+                await self.backend.set_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND, self.opts.command_timeout_s)
+        self._record_vehicle(self.backend.status, "disarm requested")
+        log.info("disarm: %d request(s), confirmed %s", attempts, ok)
+        self.progress("landed: disarmed" if ok
+                      else f"landed: disarm not confirmed within {self.opts.safe_mode_budget_s:.0f} s")
+        return ok
 
     async def _safe_mode(self, action: str) -> bool:
         """Command Hold or Land and confirm it by heartbeat, re-sending until it holds or
