@@ -68,7 +68,8 @@ def test_a_setpoint_that_stands_still_goes_out_as_asked_for_any_gain(gains):
 
 
 @pytest.mark.parametrize("gains", GAINS)
-@pytest.mark.parametrize("omega", [(0.3, 0.0, 0.0), (0.0, -0.4, 0.0), (0.2, 0.2, 0.1)])
+# rates whose lead ω/K stays under the cap (0.05 rad) down to K = 4
+@pytest.mark.parametrize("omega", [(0.15, 0.0, 0.0), (0.0, -0.18, 0.0), (0.1, 0.1, 0.05)])
 def test_a_moving_setpoint_reaches_px4s_p_law_as_its_rate(gains, omega):
     """Setpoint turning at ω (body axes): PX4 fed the lead setpoint commands K e + ω."""
     lead = b.SetpointRateLead(gains)

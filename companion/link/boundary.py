@@ -192,12 +192,14 @@ def body_rotation_vector(q_from_wxyz: QuatWXYZ, q_to_wxyz: QuatWXYZ) -> Vec3:
 
 
 # The lead's defaults. The low-pass takes the measurement noise out of the differenced setpoint
-# (a 50 ms constant passes the attitude motion the mission asks for, < 2 Hz); the cap bounds
-# how far ahead a setpoint is ever rotated (0.12 rad ≈ 7°: a 1 rad/s setpoint motion through
-# MC_*_P = 8; beyond it a late or lost sample would steer more than it predicts); a gap longer
-# than `max_gap_s` between samples (a lossy link, a blackout) restarts the estimate at zero.
+# (a 50 ms constant passes the attitude motion the mission asks for, < 2 Hz). The cap bounds how
+# far ahead a setpoint is ever rotated: 0.05 rad ≈ 3°. On paper_sim1 the lead is 0.004 rad at
+# the 90th percentile and 0.03 at the 99th (0.11 at the mode changes), so the cap leaves a good
+# link alone; over 20 % loss + 20 ms ± 5 ms it is what lets the flights finish (4/4 against 3/4
+# at 0.12 rad, docs/experiments/lead_lossy_link.py, docs/fly.md). A gap longer than
+# `max_gap_s` between samples (a blackout) restarts the estimate at zero.
 LEAD_TAU_S = 0.05
-LEAD_MAX_RAD = 0.12
+LEAD_MAX_RAD = 0.05
 LEAD_MAX_GAP_S = 0.2
 
 
