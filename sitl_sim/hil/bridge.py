@@ -152,6 +152,9 @@ class HilBridge:
         self._load_mav = mavlink.MAVLink(self._load_tx, srcSystem=self.px4_sysid,
                                          srcComponent=config.load_compid)
         self._load_hist: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = []
+        self.load_rate_hz = config.load_rate_hz  # SET_MESSAGE_INTERVAL to the load's compid sets it
+        self._companion_rx = mavlink.MAVLink(None)  # reads the companion's datagrams for that only
+        self._companion_rx.robust_parsing = True
         self._conn: socket.socket | None = None
         self._server: socket.socket | None = None
         self._udp: socket.socket | None = None
@@ -282,7 +285,10 @@ class HilBridge:
                 data, addr = udp.recvfrom(65536)
             except (BlockingIOError, ConnectionRefusedError):
                 break
-            self._sendto(data, companion_addr if addr[1] == px4_addr[1] else px4_addr)
+            if addr[1] == px4_addr[1]:
+                self._sendto(data, companion_addr)
+            elif not self._answer_load_rate_request(data, companion_addr):
+                self._sendto(data, px4_addr)
         s = self.state
         nz = cfg.noise
         if cfg.mocap and self.steps % max(1, round(1.0 / (nz.mocap_rate_hz * STEP_S))) == 0:
@@ -307,7 +313,7 @@ class HilBridge:
         self._load_hist.append((s.t_s, s.load_pos_enu_m, s.load_vel_enu_m_s))
         while len(self._load_hist) > 2 and self._load_hist[1][0] < s.t_s - cfg.load_latency_s - 0.05:
             self._load_hist.pop(0)
-        if cfg.load_rate_hz <= 0 or self.steps % max(1, round(1.0 / (cfg.load_rate_hz * STEP_S))) != 0:
+        if self.load_rate_hz <= 0 or self.steps % max(1, round(1.0 / (self.load_rate_hz * STEP_S))) != 0:
             return
         t_meas, pos, vel = self._load_hist[0]
         for item in self._load_hist:
@@ -324,6 +330,36 @@ class HilBridge:
                                      mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100)
         self._sendto(bytes(self._load_tx.buf), companion_addr)
         self._load_tx.buf.clear()
+
+    def _answer_load_rate_request(self, data: bytes, companion_addr: tuple[str, int]) -> bool:
+        """The load's ODOMETRY is ours, not PX4's: a SET_MESSAGE_INTERVAL for it (to the load's
+        compid, as the companion asks and checks) sets its rate (bounded to one per physics step)
+        and is ACKed from that compid, as the bundled stand-in does. True when it was that
+        request (not relayed: PX4 ignores commands to another component)."""
+        if b"\xfd" not in data[:1] and b"\xfe" not in data[:1]:
+            return False
+        self._companion_rx.buf = bytearray()  # parser state never crosses a datagram
+        self._companion_rx.buf_index = 0
+        try:
+            msgs = self._companion_rx.parse_buffer(data) or []
+        except Exception:  # a bad datagram is relayed untouched; PX4 judges it
+            return False
+        if len(msgs) != 1:
+            return False
+        m = msgs[0]
+        if not (m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+                and m.target_system == self.px4_sysid and m.target_component == self.config.load_compid
+                and int(m.param1) == mavlink.MAVLINK_MSG_ID_ODOMETRY):
+            return False
+        interval_us = m.param2
+        ok = math.isfinite(interval_us) and interval_us > 0
+        if ok:
+            self.load_rate_hz = min(1.0 / STEP_S, 1e6 / interval_us)
+        result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        self._load_mav.command_ack_send(m.command, result)
+        self._sendto(bytes(self._load_tx.buf), companion_addr)
+        self._load_tx.buf.clear()
+        return True
 
     def _sendto(self, data: bytes, addr: tuple[str, int]) -> None:
         assert self._udp is not None
