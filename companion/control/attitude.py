@@ -23,7 +23,7 @@ import math
 from companion.algebra.quaternion import Quaternion
 from companion.model.state import QuatWXYZ, Vec3
 
-__all__ = ["attitude_error", "attitude_torque", "body_rates_from_force", "force_to_attitude"]
+__all__ = ["attitude_error", "attitude_torque", "body_rates_from_force", "force_command", "force_to_attitude"]
 
 _new = tuple.__new__
 
@@ -157,3 +157,32 @@ def attitude_torque(
         jz * (-k_p[2] * th[2] - k_v[2] * (wz - wdz) - cz + az) + gz,
     )
     return tau, th
+
+
+def force_command(
+    inertia_diag_kg_m2: Vec3,
+    quat_wxyz: QuatWXYZ,
+    omega_flu_rad_s: Vec3,
+    force_enu_n: Vec3,
+    dforce_enu_n_s: Vec3,
+    yaw_rad: float,
+    yaw_rate_rad_s: float,
+    k_p: Vec3,
+    k_v: Vec3,
+) -> tuple[QuatWXYZ, float, Vec3, Vec3, Vec3]:
+    """(q_d, thrust [N], ω_d [rad/s, FLU], τ [N m, FLU], θ_e [rad]) for a desired UAV force: the
+    attitude that points the thrust along it, the thrust F·R(q) e3 along the current body z axis
+    (clipped at zero), the rate feed-forward from Ḟ, and the attitude law's torque."""
+    q_d, _q_t, _u = force_to_attitude(force_enu_n, yaw_rad)
+    w, x, y, z = quat_wxyz
+    # body z in ENU: third column of R(q)
+    b3x = 2.0 * (x * z + w * y)
+    b3y = 2.0 * (y * z - w * x)
+    b3z = 1.0 - 2.0 * (x * x + y * y)
+    fx, fy, fz = force_enu_n
+    thrust = fx * b3x + fy * b3y + fz * b3z
+    if thrust < 0.0:
+        thrust = 0.0
+    rates = body_rates_from_force(force_enu_n, dforce_enu_n_s, yaw_rad, yaw_rate_rad_s)
+    tau, th = attitude_torque(inertia_diag_kg_m2, quat_wxyz, omega_flu_rad_s, q_d, rates, k_p, k_v)
+    return (q_d[0], q_d[1], q_d[2], q_d[3]), thrust, rates, tau, th

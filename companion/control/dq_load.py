@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 
-from companion.control.attitude import attitude_torque, body_rates_from_force, force_to_attitude
+from companion.control.attitude import force_command
 from companion.control.gains import DQGains
 from companion.model.cargo import cable_state
 from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
@@ -149,24 +149,15 @@ class DQLoadController:
         force = (Fx, Fy, Fz)
 
         # --- attitude, thrust, rates, torque ----------------------------------------------------
-        q_d, _q_t, _u = force_to_attitude(force, ref.yaw_rad)
-        quat = state.uav_quat_wxyz
-        w, x, y, z = quat
-        # body z in ENU: third column of R(q)
-        b3x = 2.0 * (x * z + w * y)
-        b3y = 2.0 * (y * z - w * x)
-        b3z = 1.0 - 2.0 * (x * x + y * y)
-        thrust = Fx * b3x + Fy * b3y + Fz * b3z
-        if thrust < 0.0:
-            thrust = 0.0
         # Ḟ ≈ m Ȧ: the along-cable part's rate; the cable loop's own rate is left to feedback
-        rates = body_rates_from_force(force, (m * dAx, m * dAy, m * dAz), ref.yaw_rad, ref.yaw_rate_rad_s)
-        tau, th = attitude_torque(
+        q_d, thrust, rates, tau, th = force_command(
             self._j,
-            quat,
+            state.uav_quat_wxyz,
             state.uav_omega_flu_rad_s,
-            q_d,
-            rates,
+            force,
+            (m * dAx, m * dAy, m * dAz),
+            ref.yaw_rad,
+            ref.yaw_rate_rad_s,
             self.gains.k_pv.real,
             self.gains.k_vv.real,
         )
@@ -184,7 +175,7 @@ class DQLoadController:
             "force_z_n": Fz,
         }
         return Command(
-            quat_wxyz=(q_d[0], q_d[1], q_d[2], q_d[3]),
+            quat_wxyz=q_d,
             thrust_n=thrust,
             body_rate_ff_flu_rad_s=rates,
             torque_flu_nm=tau,

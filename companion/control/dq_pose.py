@@ -27,7 +27,7 @@ import math
 from collections.abc import Callable
 
 from companion.algebra.quaternion import Quaternion
-from companion.control.attitude import attitude_torque, body_rates_from_force, force_to_attitude
+from companion.control.attitude import force_command
 from companion.control.gains import DQGains
 from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
 
@@ -99,16 +99,16 @@ class DQPoseController:
             mv * (jd[1] - kp[1] * vy - kv[1] * e2y),
             mv * (jd[2] - kp[2] * vz - kv[2] * e2z),
         )
-        q_d, _q_t, _u = force_to_attitude(force, ref.yaw_rad)
-        b3x = 2.0 * (x * z + w * y)
-        b3y = 2.0 * (y * z - w * x)
-        b3z = 1.0 - 2.0 * (x * x + y * y)
-        thrust = Fx * b3x + Fy * b3y + Fz * b3z
-        if thrust < 0.0:
-            thrust = 0.0
-        rates = body_rates_from_force(force, dF, ref.yaw_rad, ref.yaw_rate_rad_s)
-        tau, th = attitude_torque(
-            self._j, quat, (wx, wy, wz), q_d, rates, self.gains.k_pv.real, self.gains.k_vv.real
+        q_d, thrust, rates, tau, th = force_command(
+            self._j,
+            quat,
+            (wx, wy, wz),
+            force,
+            dF,
+            ref.yaw_rad,
+            ref.yaw_rate_rad_s,
+            self.gains.k_pv.real,
+            self.gains.k_vv.real,
         )
         debug = {
             "uav_pos_err_m": math.sqrt(ex * ex + ey * ey + ez * ez),
@@ -119,7 +119,7 @@ class DQPoseController:
             "force_z_n": Fz,
         }
         return Command(
-            quat_wxyz=(q_d[0], q_d[1], q_d[2], q_d[3]),
+            quat_wxyz=q_d,
             thrust_n=thrust,
             body_rate_ff_flu_rad_s=rates,
             torque_flu_nm=tau,
