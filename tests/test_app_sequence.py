@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.app import offboard as appmod
 from companion.app import options
+from companion.flight.modes import ModeStep, Transition
 from companion.link.pymavlink_backend import PymavlinkBackend
 from companion.link.tlog import TlogWriter, read_tlog
 from companion.link.transport import memory_pair
@@ -184,31 +185,12 @@ class FakePx4:
             return False
 
 
-@dataclass(frozen=True)
-class Tr:
-    t_s: float
-    from_mode: str
-    to_mode: str
-    reason: str
-
-
-@dataclass(frozen=True)
-class Step:
-    t_s: float
-    mode: str
-    reference: Reference
-    command: Command
-    done: bool
-    aborted: bool
-    reason: str
-
-
 class StandInMachine:
     """Setup for 0.5 s, Track for 0.5 s, then done; hover thrust throughout."""
 
     def __init__(self, weight_n: float) -> None:
         self.mode = "setup"
-        self.transitions: list[Tr] = [Tr(0.0, "", "setup", "start")]
+        self.transitions: list[Transition] = [Transition(0.0, "", "setup", "start")]
         self.weight_n = weight_n
         self.abort_reason: str | None = None
         self.times: list[float] = []
@@ -220,12 +202,12 @@ class StandInMachine:
         t = state.t_s
         self.times.append(t)
         if self.mode == "setup" and t >= 0.5:
-            self.transitions.append(Tr(t, "setup", "track", "converged"))
+            self.transitions.append(Transition(t, "setup", "track", "converged"))
             self.mode = "track"
         done = self.mode == "track" and t >= 1.0
         ref = Reference(t, (0.0, 0.0, 0.7), target="load")
         cmd = Command((1.0, 0.0, 0.0, 0.0), self.weight_n)
-        return Step(t, self.mode, ref, cmd, done, False, "track finished" if done else "")
+        return ModeStep(t, self.mode, ref, cmd, done, False, "track finished" if done else "")
 
 
 async def fly(tmp_path, mission=None, **fake_kw):
@@ -258,6 +240,40 @@ async def fly(tmp_path, mission=None, **fake_kw):
         runlog.close(runlog.summarize(completed=result.completed, reason=result.reason))
         tlog.close()
     return result, fake, app, machine, lines
+
+
+async def fly_bare(tmp_path, mission, before_step=None, *, fake_kw=None, bundled=True, real_hardware=False):
+    """Fly the stand-in machine on a bare link (no logs); before_step(state, app, fake), if given,
+    runs before each step."""
+    mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
+    a, b = memory_pair()
+    fake = FakePx4(b, **(fake_kw or {}))
+    backend = PymavlinkBackend(transport=a)
+    opts = options.FlyOptions(
+        out_dir=tmp_path,
+        rate_hz=100.0,
+        bundled=bundled,
+        real_hardware=real_hardware,
+        health_interval_s=60.0,
+        command_timeout_s=ACK_TIMEOUT_S,
+    )
+    machine = StandInMachine(mission.params.m_total_kg * 9.81)
+    machine_step = machine.step
+
+    def step(state):
+        before_step(state, app, fake)
+        return machine_step(state)
+
+    if before_step is not None:
+        machine.step = step
+    app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
+    fake_task = asyncio.create_task(fake.run())
+    try:
+        res = await app.run()
+    finally:
+        fake_task.cancel()
+        await asyncio.gather(fake_task, return_exceptions=True)
+    return res, fake
 
 
 def sent_by_client(fake, kind):
@@ -333,39 +349,16 @@ def test_blackout_mid_mission_trips_within_timeout_and_commands_hold(tmp_path, r
 
 @pytest.mark.parametrize("on_interrupt", ["hold", "land"])
 def test_interrupt_mid_flight_holds_then_the_users_choice(tmp_path, run_async, on_interrupt):
-    async def go():
-        mission = load_mission(MISSION)
-        mission = dataclasses.replace(
-            mission,
-            link=dataclasses.replace(mission.link, load_compid=197),
-            failsafes=dataclasses.replace(mission.failsafes, on_interrupt=on_interrupt),
-        )
-        a, b = memory_pair()
-        fake = FakePx4(b)
-        backend = PymavlinkBackend(transport=a)
-        opts = options.FlyOptions(
-            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0,
-            command_timeout_s=ACK_TIMEOUT_S,
-        )
-        machine = StandInMachine(mission.params.m_total_kg * 9.81)
-        machine_step = machine.step
+    def interrupt(state, app, fake):
+        if state.t_s >= 0.3:
+            app.request_interrupt("SIGINT received")
 
-        def step(state):
-            if state.t_s >= 0.3:
-                app.request_interrupt("SIGINT received")
-            return machine_step(state)
+    mission = load_mission(MISSION)
+    mission = dataclasses.replace(
+        mission, failsafes=dataclasses.replace(mission.failsafes, on_interrupt=on_interrupt)
+    )
 
-        machine.step = step
-        app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
-        task = asyncio.create_task(fake.run())
-        try:
-            res = await app.run()
-        finally:
-            task.cancel()
-            await asyncio.gather(task, return_exceptions=True)
-        return res, fake
-
-    result, fake = run_async(go(), timeout_s=30)
+    result, fake = run_async(fly_bare(tmp_path, mission, interrupt), timeout_s=30)
     assert result.exit_code == options.EXIT_INTERRUPTED
     modes = [
         (int(m.param2), int(m.param3)) for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176
@@ -384,27 +377,14 @@ def test_interrupt_mid_flight_holds_then_the_users_choice(tmp_path, run_async, o
 
 
 def test_unknown_vehicle_needs_the_real_hardware_flag(tmp_path, run_async):
-    async def go(real_hardware: bool):
-        mission = load_mission(MISSION)
-        mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
-        a, b = memory_pair()
-        fake = FakePx4(b, identifies_as_sim=False)
-        backend = PymavlinkBackend(transport=a)
-        opts = options.FlyOptions(
-            out_dir=tmp_path,
-            rate_hz=100.0,
+    def go(real_hardware: bool):
+        return fly_bare(
+            tmp_path,
+            load_mission(MISSION),
+            fake_kw={"identifies_as_sim": False},
+            bundled=False,
             real_hardware=real_hardware,
-            health_interval_s=60.0,
-            command_timeout_s=ACK_TIMEOUT_S,
         )
-        machine = StandInMachine(mission.params.m_total_kg * 9.81)
-        app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
-        task = asyncio.create_task(fake.run())
-        try:
-            return await app.run(), fake
-        finally:
-            task.cancel()
-            await asyncio.gather(task, return_exceptions=True)
 
     res, fake = run_async(go(False), timeout_s=30)
     assert res.exit_code == options.EXIT_USAGE
@@ -457,39 +437,20 @@ def test_mission_path_outside_the_geofence_is_refused_before_arming(tmp_path, ru
 
 def test_second_interrupt_leaves_without_waiting(tmp_path, run_async):
     async def go():
-        mission = load_mission(MISSION)
-        mission = dataclasses.replace(mission, link=dataclasses.replace(mission.link, load_compid=197))
-        a, b = memory_pair()
-        fake = FakePx4(b)
-        backend = PymavlinkBackend(transport=a)
-        opts = options.FlyOptions(
-            out_dir=tmp_path, rate_hz=100.0, bundled=True, health_interval_s=60.0,
-            command_timeout_s=ACK_TIMEOUT_S,
-        )
-        machine = StandInMachine(mission.params.m_total_kg * 9.81)
-        machine_step = machine.step
         loop = asyncio.get_running_loop()
         t_second: list[float] = []
 
-        def second() -> None:
-            t_second.append(loop.time())
-            app.request_interrupt("SIGINT received")
+        def interrupt_twice(state, app, fake):
+            def second() -> None:
+                t_second.append(loop.time())
+                app.request_interrupt("SIGINT received")
 
-        def step(state):
             if state.t_s >= 0.3 and not t_second and app._interrupt_reason is None:
                 fake.blackout_after = 0  # the vehicle falls silent: Hold will never be confirmed
                 app.request_interrupt("SIGINT received")
                 loop.call_later(0.05, second)
-            return machine_step(state)
 
-        machine.step = step
-        app = appmod.OffboardApp(mission, backend, opts, progress=lambda s: None, machine=machine)
-        fake_task = asyncio.create_task(fake.run())
-        try:
-            res = await app.run()
-        finally:
-            fake_task.cancel()
-            await asyncio.gather(fake_task, return_exceptions=True)
+        res, _fake = await fly_bare(tmp_path, load_mission(MISSION), interrupt_twice)
         return res, loop.time() - t_second[0]
 
     res, after_second_s = run_async(go(), timeout_s=30)
