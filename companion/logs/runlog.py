@@ -92,6 +92,23 @@ COLUMNS: list[str] = [
 ]
 
 
+def _unit_and_rate(
+    x0: float, x1: float, x2: float, d0: float, d1: float, d2: float
+) -> tuple[float, float, float, float, float, float, float]:
+    """(|x|, x/|x|, d/dt of x/|x|) for a vector x and its rate d: the rate is the part of d
+    across x over |x|. A vector shorter than 1e-12 gives zeros; one up to 1e-9 a zero rate."""
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if n < 1e-12:
+        u0 = u1 = u2 = 0.0
+        n = 0.0
+    else:
+        u0, u1, u2 = x0 / n, x1 / n, x2 / n
+    if n > 1e-9:
+        along = u0 * d0 + u1 * d1 + u2 * d2
+        return n, u0, u1, u2, (d0 - u0 * along) / n, (d1 - u1 * along) / n, (d2 - u2 * along) / n
+    return n, u0, u1, u2, 0.0, 0.0, 0.0
+
+
 def make_row(
     t_s: float,
     mode: str,
@@ -113,19 +130,11 @@ def make_row(
     lv0, lv1, lv2 = state.load_vel_enu_m_s
     rp0, rp1, rp2 = up0 - lp0, up1 - lp1, up2 - lp2
     rv0, rv1, rv2 = uv0 - lv0, uv1 - lv1, uv2 - lv2
-    dist = math.sqrt(rp0 * rp0 + rp1 * rp1 + rp2 * rp2)
-    if dist < 1e-12:
-        qc0 = qc1 = qc2 = 0.0
-        dist = 0.0
-    else:
-        qc0, qc1, qc2 = rp0 / dist, rp1 / dist, rp2 / dist
+    dist, qc0, qc1, qc2, qr0, qr1, qr2 = _unit_and_rate(rp0, rp1, rp2, rv0, rv1, rv2)
     if dist > 1e-9:
-        radial = qc0 * rv0 + qc1 * rv1 + qc2 * rv2
-        qr0, qr1, qr2 = (rv0 - qc0 * radial) / dist, (rv1 - qc1 * radial) / dist, (rv2 - qc2 * radial) / dist
         c = qc0 * 0.0 + qc1 * 0.0 + qc2 * 1.0  # qc · (0, 0, 1), as the earlier dot product
         swing = math.degrees(math.acos(min(1.0, max(-1.0, c))))
     else:
-        qr0 = qr1 = qr2 = 0.0
         swing = math.nan
     row: dict[str, Any] = {
         "t_s": t_s, "mode": mode,
@@ -149,19 +158,7 @@ def make_row(
             e0, e1, e2 = lp0 - rp[0], lp1 - rp[1], lp2 - rp[2]
             f0, f1, f2 = lv0 - rv[0], lv1 - rv[1], lv2 - rv[2]
         a0, a1, a2 = ra[0], ra[1], ra[2] + g_m_s2
-        fn = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        if fn < 1e-12:
-            qd0 = qd1 = qd2 = 0.0
-            fn = 0.0
-        else:
-            qd0, qd1, qd2 = a0 / fn, a1 / fn, a2 / fn
-        if fn > 1e-9:
-            along = qd0 * rj[0] + qd1 * rj[1] + qd2 * rj[2]
-            qdr0 = (rj[0] - qd0 * along) / fn
-            qdr1 = (rj[1] - qd1 * along) / fn
-            qdr2 = (rj[2] - qd2 * along) / fn
-        else:
-            qdr0 = qdr1 = qdr2 = 0.0
+        fn, qd0, qd1, qd2, qdr0, qdr1, qdr2 = _unit_and_rate(a0, a1, a2, rj[0], rj[1], rj[2])
         if dist > 1e-9 and fn > 1e-9:
             c = qc0 * qd0 + qc1 * qd1 + qc2 * qd2
             dir_err = math.degrees(math.acos(min(1.0, max(-1.0, c))))
