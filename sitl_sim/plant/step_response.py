@@ -58,44 +58,42 @@ def _metrics(axis: str, step: float, t: list[float], y: list[list[float]], idx: 
     return StepResponse(axis, step, t90 - t10, max(0.0, peak - 1.0), settle, abs(v[-1] - 1.0), cross)
 
 
-def attitude_step_response(params: VehicleParams, axis: str = "roll", step_rad: float = math.radians(10.0),
-                           gains: InnerLoopGains | None = None, duration_s: float = 1.5,
-                           dt_s: float = 0.001) -> StepResponse:
-    idx = {"roll": 0, "pitch": 1, "yaw": 2}[axis]
-    plant = _hover_plant(params, dt_s)
-    loop = InnerLoopSim(plant, gains)
-    thr = loop.thrust_curve.hover_thrust_norm_with_load(params.m_l_kg)
-    eul = [0.0, 0.0, 0.0]
-    eul[idx] = step_rad
-    r, p, y = eul
-    cr, sr, cp, sp, cy, sy = (math.cos(r / 2), math.sin(r / 2), math.cos(p / 2), math.sin(p / 2),
-                              math.cos(y / 2), math.sin(y / 2))
-    qd = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-          cr * cp * sy - sr * sp * cy)
-    t: list[float] = []
-    out: list[list[float]] = []
-    for _ in range(round(duration_s / dt_s)):
-        loop.step_attitude(qd, thr, dt_s)
-        s = plant.state
-        t.append(s.t_s)
-        out.append(list(_euler_zyx(s.uav_quat_wxyz)))
-    return _metrics(axis, step_rad, t, out, idx)
-
-
-def rate_step_response(params: VehicleParams, axis: str = "roll", step_rad_s: float = 1.0,
-                       gains: InnerLoopGains | None = None, duration_s: float = 0.5,
-                       dt_s: float = 0.001) -> StepResponse:
+def _step_response(params: VehicleParams, axis: str, step: float, gains: InnerLoopGains | None,
+                   duration_s: float, dt_s: float, rates: bool) -> StepResponse:
+    """Hover, then step the attitude (rad) or body-rate (rad/s) setpoint of one axis and measure
+    the Euler angles or the body rates."""
     idx = {"roll": 0, "pitch": 1, "yaw": 2}[axis]
     plant = _hover_plant(params, dt_s)
     loop = InnerLoopSim(plant, gains)
     thr = loop.thrust_curve.hover_thrust_norm_with_load(params.m_l_kg)
     sp = [0.0, 0.0, 0.0]
-    sp[idx] = step_rad_s
+    sp[idx] = step
+    if not rates:
+        r, p, y = sp
+        cr, sr, cp, spp, cy, sy = (math.cos(r / 2), math.sin(r / 2), math.cos(p / 2), math.sin(p / 2),
+                                   math.cos(y / 2), math.sin(y / 2))
+        qd = (cr * cp * cy + sr * spp * sy, sr * cp * cy - cr * spp * sy, cr * spp * cy + sr * cp * sy,
+              cr * cp * sy - sr * spp * cy)
     t: list[float] = []
     out: list[list[float]] = []
     for _ in range(round(duration_s / dt_s)):
-        loop.step_rates(sp, thr, dt_s)
+        if rates:
+            loop.step_rates(sp, thr, dt_s)
+        else:
+            loop.step_attitude(qd, thr, dt_s)
         s = plant.state
         t.append(s.t_s)
-        out.append(list(s.uav_omega_flu_rad_s))
-    return _metrics(axis, step_rad_s, t, out, idx)
+        out.append(list(s.uav_omega_flu_rad_s) if rates else list(_euler_zyx(s.uav_quat_wxyz)))
+    return _metrics(axis, step, t, out, idx)
+
+
+def attitude_step_response(params: VehicleParams, axis: str = "roll", step_rad: float = math.radians(10.0),
+                           gains: InnerLoopGains | None = None, duration_s: float = 1.5,
+                           dt_s: float = 0.001) -> StepResponse:
+    return _step_response(params, axis, step_rad, gains, duration_s, dt_s, rates=False)
+
+
+def rate_step_response(params: VehicleParams, axis: str = "roll", step_rad_s: float = 1.0,
+                       gains: InnerLoopGains | None = None, duration_s: float = 0.5,
+                       dt_s: float = 0.001) -> StepResponse:
+    return _step_response(params, axis, step_rad_s, gains, duration_s, dt_s, rates=True)
