@@ -19,10 +19,12 @@ import math
 import statistics
 import sys
 import timeit
+from collections.abc import Callable
 
 import numpy as np
 
 from companion.algebra.quaternion import Quaternion
+from companion.control.base import Controller
 from companion.control.factory import make_controller_set
 from companion.model.state import CargoParams, CargoState, Reference
 from companion.offline.simulate import cargo_state_from_plant
@@ -71,6 +73,31 @@ def _preview_of(ctl):  # type: ignore[no-untyped-def]
     return ctl
 
 
+def _updates(ctl: Controller, pairs: list[tuple[CargoState, Reference]]) -> Callable[[], None]:
+    """A callable that runs ctl.update over the (state, reference) pairs once."""
+    pv = _preview_of(ctl)
+    # preview: a source that plans exactly the case's (constant) reference, so the window is
+    # evaluated every step (the worst case: n_points samples of the source)
+    srcs = [(lambda t, r=ref: r) for _, ref in pairs]
+
+    def run(upd=ctl.update, pairs=pairs, pv=pv, srcs=srcs) -> None:  # type: ignore[no-untyped-def]
+        for (st, ref), src in zip(pairs, srcs, strict=True):
+            if pv is not None:
+                pv.set_source(src)
+            upd(st, ref)
+
+    return run
+
+
+def _interleaved_us(fns: dict[str, Callable[[], None]], n_updates: int) -> dict[str, list[float]]:
+    """{name: [µs per update]}: REPEAT rounds, each timing every callable NUMBER times in turn."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(REPEAT):
+        for name, fn in fns.items():
+            times[name].append(timeit.timeit(fn, number=NUMBER) / (NUMBER * n_updates) * 1e6)
+    return times
+
+
 def bench_pair(role: str, cases, options=None) -> dict[str, tuple[float, float]]:  # type: ignore[no-untyped-def]
     """{kind: (median, min)} µs per update over REPEAT interleaved timings (dq, geometric, dq, …)
     of NUMBER passes over the states. The median is the figure of merit; the min shows the cost on
@@ -83,24 +110,8 @@ def bench_pair(role: str, cases, options=None) -> dict[str, tuple[float, float]]
             ctl = getattr(make_controller_set(kind, CargoParams(), gains), role)
         except ImportError:
             continue
-        pairs = [(st, ru if role == "pose" else rl) for st, ru, rl in cases]
-        pv = _preview_of(ctl)
-        # preview: a source that plans exactly the case's (constant) reference, so the window is
-        # evaluated every step (the worst case: n_points samples of the source)
-        srcs = [(lambda t, r=ref: r) for _, ref in pairs]
-
-        def run(upd=ctl.update, pairs=pairs, pv=pv, srcs=srcs) -> None:  # type: ignore[no-untyped-def]
-            for (st, ref), src in zip(pairs, srcs, strict=True):
-                if pv is not None:
-                    pv.set_source(src)
-                upd(st, ref)
-
-        fns[kind] = run
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(REPEAT):
-        for kind, fn in fns.items():
-            t = timeit.timeit(fn, number=NUMBER)
-            times[kind].append(t / (NUMBER * len(cases)) * 1e6)
+        fns[kind] = _updates(ctl, [(st, ru if role == "pose" else rl) for st, ru, rl in cases])
+    times = _interleaved_us(fns, len(cases))
     return {k: (statistics.median(v), min(v)) for k, v in times.items()}
 
 
@@ -119,20 +130,8 @@ def bench_variants(cases):  # type: ignore[no-untyped-def]
     fns = {}
     for label, opts in VARIANTS.items():
         ctl = make_controller_set("dq", CargoParams(), None if opts is None else {"options": opts}).load
-        pv = _preview_of(ctl)
-        srcs = [(lambda t, r=ref: r) for _, ref in pairs]
-
-        def run(upd=ctl.update, pv=pv, srcs=srcs) -> None:  # type: ignore[no-untyped-def]
-            for (st, ref), src in zip(pairs, srcs, strict=True):
-                if pv is not None:
-                    pv.set_source(src)
-                upd(st, ref)
-
-        fns[label] = run
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(REPEAT):
-        for label, fn in fns.items():
-            times[label].append(timeit.timeit(fn, number=NUMBER) / (NUMBER * len(pairs)) * 1e6)
+        fns[label] = _updates(ctl, pairs)
+    times = _interleaved_us(fns, len(pairs))
     base = statistics.median(times["plain"])
     return [(k, statistics.median(v) / base, statistics.median(v)) for k, v in times.items()]
 
