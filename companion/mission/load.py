@@ -373,6 +373,13 @@ def load_mission(path: str | Path) -> Mission:
     return mission_from_text(text, str(p), p.resolve().parent)
 
 
+def _check_choice(flag: str, value: str, choices: tuple[str, ...]) -> None:
+    """A command-line option that must be one of `choices`: MissionError on "<command line>"."""
+    if value not in choices:
+        what = f"must be one of {', '.join(choices)}, got {value!r}"
+        raise MissionError("<command line>", None, flag, what)
+
+
 def apply_overrides(
     mission: Mission,
     *,
@@ -394,10 +401,7 @@ def apply_overrides(
     cli = "<command line>"
     link, sim, ctl = mission.link, mission.sim, mission.controller
     if controller is not None:
-        if controller not in CONTROLLER_TYPES:
-            raise MissionError(
-                cli, None, "--controller", f"must be one of {', '.join(CONTROLLER_TYPES)}, got {controller!r}"
-            )
+        _check_choice("--controller", controller, CONTROLLER_TYPES)
         ctl = dataclasses.replace(ctl, type=controller)
     if connect is not None:
         try:
@@ -406,10 +410,7 @@ def apply_overrides(
             raise MissionError(cli, None, "--connect", exc.what + f" (got {connect!r})") from None
         link = dataclasses.replace(link, connect=connect)
     if backend is not None:
-        if backend not in BACKENDS:
-            raise MissionError(
-                cli, None, "--backend", f"must be one of {', '.join(BACKENDS)}, got {backend!r}"
-            )
+        _check_choice("--backend", backend, BACKENDS)
         link = dataclasses.replace(link, backend=backend)
     if rate_hz is not None:
         if (isinstance(rate_hz, bool) or not isinstance(rate_hz, int | float)
@@ -417,13 +418,7 @@ def apply_overrides(
             raise MissionError(cli, None, "--rate", f"must be between 1 and 250 Hz, got {rate_hz!r}")
         sim = dataclasses.replace(sim, control_rate_hz=float(rate_hz))
     if attitude_path is not None:
-        if attitude_path not in ATTITUDE_PATHS:
-            raise MissionError(
-                cli,
-                None,
-                "--attitude-path",
-                f"must be one of {', '.join(ATTITUDE_PATHS)}, got {attitude_path!r}",
-            )
+        _check_choice("--attitude-path", attitude_path, ATTITUDE_PATHS)
         sim = dataclasses.replace(sim, attitude_path=attitude_path)
     if real_hardware is not None:
         link = dataclasses.replace(link, real_hardware=bool(real_hardware))
