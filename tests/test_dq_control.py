@@ -367,9 +367,8 @@ def test_factory_round_trip_and_errors() -> None:
 
 # --- closed loops on the independent simulator ----------------------------------------------------
 
-sim_params = pytest.importorskip("sitl_sim.plant.params")
-physics = pytest.importorskip("sitl_sim.plant.physics")
-inner_loop = pytest.importorskip("sitl_sim.plant.inner_loop")
+from sitl_sim.plant import inner_loop, physics  # noqa: E402
+from sitl_sim.plant import params as sim_params  # noqa: E402
 
 VEHICLE = sim_params.load_vehicle(sim_params.DEFAULT_VEHICLE_PATH)
 NOMINAL = CargoParams(VEHICLE.m_v_kg, VEHICLE.m_l_kg, VEHICLE.cable_length_m, VEHICLE.inertia_diag_kg_m2,

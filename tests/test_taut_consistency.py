@@ -104,7 +104,7 @@ def test_a_pushing_input_makes_the_cable_slack() -> None:
 
 
 def test_companion_model_agrees_with_the_plant() -> None:
-    model = pytest.importorskip("companion.model.cargo")
+    from companion.model import cargo as model
     params = CargoParams(m_v_kg=M_V, m_l_kg=M_L, cable_length_m=L, inertia_diag_kg_m2=P.inertia_diag_kg_m2,
                          g_m_s2=G)
     for q_c, dq_c, quat, omega, thrust, torque, f_ui, load, vel_l in _random_cases(40, seed=12):
