@@ -12,8 +12,6 @@ import ast
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("companion", "sitl_sim")
 CORE = (
@@ -179,11 +177,9 @@ def test_the_core_imports_no_io_event_loop_or_wire_library():
     assert not offences, "the core must stay pure:\n" + "\n".join(offences)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sitl_sim.plant.{disturbance,faults,inner_loop,physics,scenario} still import "
-    "companion.model.state until the simulator-independence work merges; remove this mark then",
-)
-def test_the_simulator_plant_imports_nothing_from_companion():
-    offences = _offences(("sitl_sim.plant",), None, "companion")
+def test_the_simulator_plant_imports_nothing_from_companion_but_the_error_root():
+    # the plant is derived independently of companion's model, so agreement between the two is
+    # evidence; the one shared piece is the exception root (companion.errors, no imports of its own)
+    offences = [o for o in _offences(("sitl_sim.plant",), None, "companion")
+                if not o.endswith(" imports companion.errors")]
     assert not offences, "sitl_sim.plant must be independent of companion:\n" + "\n".join(offences)
