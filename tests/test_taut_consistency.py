@@ -1,7 +1,7 @@
 """The simulator's taut-cable accelerations against the corrected taut equations.
 
 The plant (sitl_sim.plant.physics) is written from Newton's laws for two bodies with a constraint
-force. Here the corrected equations of /work/shared/paper/NOTES.md point 1 are written out
+force. Here the corrected equations of the paper notes (NOTES.md) point 1 are written out
 independently, with q_c the unit vector from the load to the UAV and F_uI the UAV's thrust force
 in ENU:
 
