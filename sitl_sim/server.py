@@ -31,6 +31,8 @@ from companion.link.signing import (
     timestamp_now,
 )
 from companion.link.transport import Transport, TransportClosed, open_transport
+from sitl_sim.clock import Clock, ClockHooks
+from sitl_sim.commands import CommandHandler, CommandHooks
 from sitl_sim.config import SitlConfig
 from sitl_sim.errors import SitlConfigError
 from sitl_sim.plant.faults import FaultInjector, GustForce
@@ -40,22 +42,18 @@ from sitl_sim.plant.physics import Plant, PlantState
 from sitl_sim.plant.scenario import default_scenario
 from sitl_sim.px4.battery import Battery
 from sitl_sim.px4.commander import (
-    ACCEPTED,
-    DENIED,
     LANDED_IN_AIR,
     LANDED_LANDING,
     LANDED_ON_GROUND,
     LANDED_TAKEOFF,
     SEV_INFO,
     SEV_WARNING,
-    UNSUPPORTED,
     Commander,
     Decision,
     Mode,
     ParamSpec,
     PositionController,
     commander_param_specs,
-    mode_from_px4,
     yaw_of,
 )
 from sitl_sim.wire.fastpack import Writer
@@ -66,7 +64,6 @@ from sitl_sim.wire.messages import (
     BATTERY_STATUS,
     DEFAULT_RATES_HZ,
     EXTENDED_SYS_STATE,
-    FORCE_MAGIC,
     GLOBAL_POSITION_INT,
     GPS_RAW_INT,
     HEARTBEAT,
@@ -84,14 +81,11 @@ from sitl_sim.wire.messages import (
 )
 from sitl_sim.wire.params import ParamTable, param_id
 from sitl_sim.wire.setpoints import Rejection, Setpoint, decode_attitude_target, decode_position_target
-from sitl_sim.wire.telemetry import Telemetry, time_ms
+from sitl_sim.wire.telemetry import Telemetry
 
 __all__ = ["SitlConfig", "SitlServer"]  # SitlConfig lives in sitl_sim.config
 
 log = logging.getLogger(__name__)
-
-def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
 
 
 class SitlServer:
@@ -196,7 +190,38 @@ class SitlServer:
         self._task: asyncio.Task[None] | None = None
         self._stopping = False
         self._started_clock = not cfg.lockstep
-        self._release_stamp: int | None = None
+        self._clock = Clock(
+            self,
+            ClockHooks(
+                stopping=lambda: self._stopping,
+                ticks=lambda: self._k,
+                pending=self._pending,
+                drain_transport=self._drain_transport,
+                release_rx_delayed=self._release_rx_delayed,
+                process_pending=self._process_pending,
+                parse=self._parse,
+                handle=self._handle,
+                tick=self._tick,
+                step=self._step_physics_and_logic,
+                emit_lockstep_burst=lambda: self._emit_telemetry(lockstep=True),
+                repeat_heartbeat=self._repeat_heartbeat,
+                flush_tx=self._flush_tx,
+            ),
+        )
+        self._commands = CommandHandler(
+            self,
+            CommandHooks(
+                state=lambda: self._state,
+                apply=self._apply,
+                set_interval=self._set_interval,
+                send_one=self._send_one,
+                send_home=self._send_home,
+                send_load_odometry=self._send_load_odometry,
+                send_autopilot_version=self._send_autopilot_version,
+            ),
+            self._mav,
+            self._mav_load,
+        )
         self._datagram = True
         self._marker = False
         self._txbuf = bytearray()
@@ -314,97 +339,12 @@ class SitlServer:
             self._send_home()
             self._flush_tx()
             if self.config.lockstep:
-                await self._run_lockstep(loop)
+                assert self.transport is not None  # start() opened it
+                await self._clock.run_lockstep(loop, self.transport)
             else:
-                await self._run_realtime(loop)
+                await self._clock.run_realtime(loop, self.config.speed)
         except TransportClosed:
             log.info("sitl-sim: transport closed, stopping")
-
-    async def _run_realtime(self, loop: asyncio.AbstractEventLoop) -> None:
-        wall_per_tick = self.tick_s / self.config.speed
-        t0 = loop.time()
-        k0 = self._k
-        while not self._stopping:
-            self._drain_transport()
-            self._release_rx_delayed()
-            self._process_pending(limit=5000)
-            self._tick()
-            self._flush_tx()
-            target = t0 + (self._k - k0) * wall_per_tick
-            delay = target - loop.time()
-            if delay < -0.25:  # far behind: do not try to catch up, restart the schedule
-                self.overruns += 1
-                t0, k0 = loop.time(), self._k
-                delay = 0.0
-            await asyncio.sleep(max(0.0, delay))
-
-    async def _run_lockstep(self, loop: asyncio.AbstractEventLoop) -> None:
-        # the clock starts with the first message from a client; until then the HEARTBEAT is
-        # repeated every wall second (same sequence number, so runs stay byte-identical)
-        tr = self.transport
-        assert tr is not None  # start() opened it
-        while not self._stopping and not self._pending:
-            try:
-                async with asyncio.timeout(1.0):
-                    data = await tr.recv()
-            except TimeoutError:
-                seq = self._mav.seq
-                self._mav.seq = (seq - 1) % 256
-                self._send_heartbeat()
-                self._mav.seq = seq
-                self._flush_tx()
-                continue
-            self._parse(data)
-        wall_per_tick = self.tick_s
-        while not self._stopping:
-            stamp = time_ms(self.t_s)
-            self._emit_telemetry(lockstep=True)
-            self._flush_tx()
-            deadline = loop.time() + (wall_per_tick if self.free_running else self.lockstep_timeout_s)
-            released = await self._wait_release(stamp, deadline)
-            if released and self.free_running:
-                self.free_running = False
-                log.info("sitl-sim: lockstep resumed at t=%.3f s", self.t_s)
-            elif not released and not self.free_running:
-                self.free_running = True
-                self.lockstep_timeouts += 1
-                log.warning(
-                    "sitl-sim: no setpoint for t=%.3f s within %.2f s: running in real time",
-                    self.t_s,
-                    self.lockstep_timeout_s,
-                )
-            if not released:
-                # real-time pacing while free-running
-                delay = deadline - loop.time()
-                if delay > 0:
-                    await asyncio.sleep(delay)
-            self._step_physics_and_logic()
-
-    async def _wait_release(self, stamp: int, deadline: float) -> bool:
-        self._release_stamp = stamp
-        tr = self.transport
-        assert tr is not None
-        # right after the burst the client's answer cannot be in yet: wait on the event loop
-        # first (no failing non-blocking read); afterwards drain what the kernel holds
-        waited = False
-        try:
-            while not self._stopping:
-                while self._pending:
-                    msg = self._pending.popleft()
-                    if self._handle(msg):
-                        self._flush_tx()
-                        return True
-                data = tr.recv_nowait() if waited else None
-                if data is None:
-                    self._flush_tx()  # answers (ACKs, PARAM_VALUE) before waiting
-                    data = await tr.recv_until(deadline)
-                    waited = True
-                    if data is None:
-                        return False
-                self._parse(data)
-            return False
-        finally:
-            self._release_stamp = None
 
     def _tick(self) -> None:
         self._step_physics_and_logic()
@@ -669,12 +609,12 @@ class SitlServer:
                 self._gcs_seen = True
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
             if self._targets_us(m, allow_load=True):
-                self._on_command(
+                self._commands.handle(
                     m, m.command, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
                 )
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_INT:
             if self._targets_us(m, allow_load=True):
-                self._on_command(
+                self._commands.handle(
                     m, m.command, [m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z]
                 )
         elif mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
@@ -702,7 +642,8 @@ class SitlServer:
             self._statustext(SEV_WARNING, text)
 
     def _releases(self, m: Any) -> bool:
-        return self._release_stamp is not None and m.time_boot_ms == self._release_stamp
+        stamp = self._clock.release_stamp
+        return stamp is not None and m.time_boot_ms == stamp
 
     def _on_set_attitude_target(self, m: Any) -> bool:
         if not self._targets_us(m):
@@ -735,10 +676,6 @@ class SitlServer:
         return release
 
     # -- commands -------------------------------------------------------------------------
-    def _ack(self, m: Any, command: int, result: int, comp: int | None = None) -> None:
-        mav = self._mav_load if comp == self.config.load_compid else self._mav
-        mav.send(mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
-
     def _apply(self, d: Decision, m: Any = None, command: int = 0) -> None:
         for sev, text in d.texts:
             self._statustext(sev, text)
@@ -747,80 +684,7 @@ class SitlServer:
             self._send_heartbeat()
         if m is not None:
             for r in d.acks:
-                self._ack(m, command, r)
-
-    def _on_command(self, m: Any, cmd: int, p: list[float]) -> None:
-        t = self.t_s
-        to_load = m.target_component == self.config.load_compid
-        if to_load:
-            if (
-                cmd in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE)
-                and p[0] == ODOMETRY
-            ):
-                if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                    ok = self._set_interval(p[1], load=True)
-                    self._ack(m, cmd, ACCEPTED if ok else DENIED, self.config.load_compid)
-                else:
-                    self._send_load_odometry()
-                    self._ack(m, cmd, ACCEPTED, self.config.load_compid)
-            else:
-                self._ack(m, cmd, UNSUPPORTED, self.config.load_compid)
-            return
-        s = self._state
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
-                self._ack(m, cmd, DENIED)
-                return
-            force = math.isfinite(p[1]) and int(p[1]) == FORCE_MAGIC
-            was_armed = self.armed
-            d = self.commander.request_arm(
-                t,
-                p[0] == 1.0,
-                force,
-                landed=s.uav_on_ground or s.uav_pos_enu_m[2] < 0.05,
-                battery_ok=self.battery.ok,
-            )
-            self._apply(d, m, cmd)
-            if self.armed and not was_armed:
-                # as PX4: home is set where the vehicle arms, and announced (the local origin stays)
-                self.home_enu_m = s.uav_pos_enu_m
-                self._send_home()
-        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            if not _finite(p[0], p[1]) or not int(p[0]) & 1:
-                self._ack(m, cmd, DENIED)
-                return
-            sub = int(p[2]) if math.isfinite(p[2]) else 0
-            self._apply(self.commander.request_mode(t, mode_from_px4(int(p[1]), sub)), m, cmd)
-        elif cmd == mavlink.MAV_CMD_NAV_LAND:
-            self._apply(self.commander.request_mode(t, Mode.LAND), m, cmd)
-        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            self._apply(self.commander.request_mode(t, Mode.TAKEOFF), m, cmd)
-        elif cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
-            self._apply(self.commander.request_mode(t, Mode.HOLD), m, cmd)
-        elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._apply(self.commander.request_mode(t, Mode.RTL), m, cmd)
-        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = _finite(p[0], p[1]) and self._set_interval(p[1], msg_id=int(p[0]))
-            self._ack(m, cmd, ACCEPTED if ok else DENIED)
-        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0]) if math.isfinite(p[0]) else -1
-            if mid in self.intervals_s:
-                iv = self.intervals_s[mid]
-                self._mav.send(self._mav.message_interval_encode(mid, int(iv * 1e6) if iv > 0 else -1))
-                self._ack(m, cmd, ACCEPTED)
-            else:
-                self._ack(m, cmd, DENIED)
-        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0]) if math.isfinite(p[0]) else -1
-            if self._send_one(mid):
-                self._ack(m, cmd, ACCEPTED)
-            else:
-                self._ack(m, cmd, DENIED)
-        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._ack(m, cmd, ACCEPTED)
-            self._send_autopilot_version()
-        else:
-            self._ack(m, cmd, UNSUPPORTED)
+                self._commands.ack(m, command, r)
 
     def _set_interval(self, interval_us: float, msg_id: int = ODOMETRY, load: bool = False) -> bool:
         if not math.isfinite(interval_us):
@@ -1003,6 +867,12 @@ class SitlServer:
     def _send_heartbeat(self) -> None:
         c = self.commander
         self.telemetry.heartbeat(c.armed, c.failsafe_t is not None, c.mode.custom_mode)
+
+    def _repeat_heartbeat(self) -> None:
+        seq = self._mav.seq
+        self._mav.seq = (seq - 1) % 256
+        self._send_heartbeat()
+        self._mav.seq = seq
 
     def _send_home(self) -> None:
         self.telemetry.home(self.t_s, self.home_enu_m)
