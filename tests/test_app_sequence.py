@@ -21,7 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.app import offboard as appmod
 from companion.app import options
-from companion.flight.modes import ModeStep, Transition
+from companion.flight.mode_state import Transition
+from companion.flight.modes import ModeStep
 from companion.link.pymavlink_backend import PymavlinkBackend
 from companion.link.tlog import TlogWriter, read_tlog
 from companion.link.transport import memory_pair

@@ -18,7 +18,7 @@ import pytest
 
 from companion.control.base import Controller, ControllerSet
 from companion.flight.guards import DwellGuard, Fluctuation
-from companion.flight.modes import (
+from companion.flight.mode_state import (
     DONE,
     HOLD,
     HOVER,
@@ -30,8 +30,8 @@ from companion.flight.modes import (
     SETDOWN,
     SETUP,
     TRACK,
-    ModeMachine,
 )
+from companion.flight.modes import ModeMachine
 from companion.mission.load import mission_from_text
 from companion.model.state import CargoState, Command, Reference
 from companion.offline.simulate import cargo_state_from_plant

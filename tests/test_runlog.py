@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.flight.modes import Transition
+from companion.flight.mode_state import Transition
 from companion.logs.runlog import (
     COLUMNS,
     CSV_NAME,

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from companion.flight.modes import ModeStep, Transition
+from companion.flight.mode_state import Transition
+from companion.flight.modes import ModeStep
 from companion.flight.step import StepOutput
 from companion.link.boundary import ThrustMapper, attitude_target_from_command
 from companion.logs.runlog import COLUMNS, CSV_NAME, SUMMARY_NAME, RunLog

@@ -23,7 +23,8 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 from companion.control.factory import GainsError, make_controller_set
-from companion.flight.modes import ModeMachine, ModeStep, Transition
+from companion.flight.mode_state import Transition
+from companion.flight.modes import ModeMachine, ModeStep
 from companion.link.boundary import (
     AttitudeTargetNedFrd,
     SetpointRateLead,

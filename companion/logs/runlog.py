@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.flight.modes import Transition
+from companion.flight.mode_state import Transition
 from companion.model.state import CargoState, Command, Reference
 
 log = logging.getLogger(__name__)

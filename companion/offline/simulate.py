@@ -43,7 +43,8 @@ import numpy as np
 from companion.algebra import frames
 from companion.algebra.quaternion import Quaternion
 from companion.errors import CargoDqError
-from companion.flight.modes import ModeStep, Transition
+from companion.flight.mode_state import Transition
+from companion.flight.modes import ModeStep
 from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.step import MissionStep, StepOutput, build_machine, thrust_mapper
 from companion.link.boundary import TYPEMASK_IGNORE_ATTITUDE

@@ -1,0 +1,80 @@
+"""The planned reference the preview sees: the previous, current and (once its start time is
+fixed) next phase's trajectories as absolute-time segments. Part of
+`companion.flight.modes.ModeMachine`."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from companion.control.base import ControllerSet
+from companion.control.factory import set_preview_source
+from companion.flight.mode_state import HOLD, LOWER, RAISE, TRACK, ModeState
+from companion.flight.trajectories import Hold, Trajectory, Waypoints, blend_yaw_from, make_trajectory
+from companion.model.state import CargoParams, Reference, Vec3
+
+if TYPE_CHECKING:
+    from companion.mission.schema import Mission
+
+
+class ModePlan(ModeState):
+    """The planned reference for the preview (see the module docstring)."""
+
+    def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
+        super().__init__(mission, controllers, params)
+        # the planned reference the preview sees: (absolute start time, trajectory) segments of
+        # the previous, current and (once its start is fixed) next phase, one target
+        self._plan: list[tuple[float, Trajectory]] = []
+        self._next: tuple[str, float, Trajectory] | None = None
+        self._has_preview = set_preview_source(controllers, self.planned_reference)
+
+    def planned_reference(self, t_abs_s: float) -> Reference:
+        """The planned reference at an absolute time (the preview's source): the segment of the
+        plan that covers it — the previous phase, the current one, or the next once its start
+        time is fixed; beyond the plan, the last segment's end holds."""
+        plan = self._plan or [(self._t_enter, self._traj)]
+        t0, traj = plan[0]
+        for seg in plan[1:]:
+            if seg[0] <= t_abs_s:
+                t0, traj = seg
+        r = traj.sample(max(0.0, t_abs_s - t0))
+        return Reference(t_abs_s, r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3,
+                         r.snap_enu_m_s4, r.yaw_rad, r.yaw_rate_rad_s, r.target)
+
+    def _update_plan(self, prev: tuple[float, Trajectory] | None) -> None:
+        """Publish the plan to the preview: the phase just left if it flew the same body, this
+        one, and the next once its start time is fixed (the current reference's end, when the
+        guard that ends this phase is only the reference's end)."""
+        if not self._has_preview:
+            return
+        target = self._traj.sample(0.0).target
+        keep = prev is not None and prev[1].sample(prev[1].duration_s).target == target
+        self._plan = [prev] if keep and prev is not None else []
+        self._plan.append((self._t_enter, self._traj))
+        if self._abort_path:
+            return
+        nxt = self._plan_next()
+        if nxt is not None:
+            mode, traj = nxt
+            t_next = self._t_enter + self._traj.duration_s
+            self._next = (mode, t_next, traj)
+            self._plan.append((t_next, traj))
+
+    def _plan_next(self) -> tuple[str, Trajectory] | None:
+        """The next phase's trajectory when it starts at the end of the current reference."""
+        ph = self.mission.phases
+        end = self._ref_end()
+        if self._mode == RAISE and ph.raise_.settle_tol_m is None:
+            tp = ph.track
+            traj = make_trajectory(tp.trajectory, tp.params, end.pos_enu_m, end.yaw_rad, "load")
+            return TRACK, blend_yaw_from(traj, end.yaw_rad)
+        if self._mode == TRACK and ph.track.settle_tol_m is None:
+            return HOLD, Hold(end.pos_enu_m, ph.hold.duration_s, end.yaw_rad, "load")
+        if self._mode == HOLD and ph.delivery:
+            return LOWER, self._lower_traj(end.pos_enu_m, end.yaw_rad)
+        return None
+
+    def _lower_traj(self, p: Vec3, yaw_rad: float) -> Trajectory:
+        lp = self.mission.phases.lower
+        assert lp is not None  # Lower is entered only on a delivery mission
+        goal = (p[0], p[1], self._load_ground_z + lp.height_m)
+        return Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=yaw_rad, target="load")
