@@ -83,10 +83,8 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
 
 def _breakdown(mission, path: str) -> dict[str, float]:
     """Seconds spent in each part of one nominal dq run (see the module docstring, item 4)."""
-    from companion.link.boundary import attitude_target_from_command
     from companion.logs.runlog import make_row
     from companion.offline.simulate import (
-        StepOutput,
         build_closed_loop,
         cargo_state_from_kinematics,
         run_generators,
@@ -108,25 +106,36 @@ def _breakdown(mission, path: str) -> dict[str, float]:
             return out
 
         c.update = timed
+    machine_s = [0.0]
+    machine_step = machine.step
+
+    def timed_machine(state, _step=machine_step):
+        t0 = pc()
+        out = _step(state)
+        machine_s[0] += pc() - t0
+        return out
+
+    machine.step = timed_machine
     parts = dict.fromkeys(("measurement", "mode machine", "boundary", "row", "physics"), 0.0)
     n_max = round(built.max_time_s / built.control_dt_s)
     for _ in range(n_max):
         t0 = pc()
         s = cargo_state_from_kinematics(plant.kinematics)
         t1 = pc()
-        ms = machine.step(s)
-        t2 = pc()
-        sp = attitude_target_from_command(ms.command, stepper.mapper, lead_gains=stepper.lead_gains)
+        m0 = machine_s[0]
+        out = stepper.step(s)  # the mode machine (timed inside) + the boundary
+        ms = out.mode_step
         t3 = pc()
         make_row(s.t_s, ms.mode, s, ms.reference, ms.command, g_m_s2=built.g_m_s2)
         t4 = pc()
         if ms.done:
             break
-        act.apply(StepOutput(ms, sp, ()), built.control_dt_s)
+        act.apply(out, built.control_dt_s)
         t5 = pc()
+        dm = machine_s[0] - m0
         parts["measurement"] += t1 - t0
-        parts["mode machine"] += t2 - t1
-        parts["boundary"] += t3 - t2
+        parts["mode machine"] += dm
+        parts["boundary"] += (t3 - t1) - dm
         parts["row"] += t4 - t3
         parts["physics"] += t5 - t4
     parts["controller (in the mode machine)"] = ctrl_s[0]
