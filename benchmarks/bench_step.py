@@ -142,8 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     _physics_once(mission, 10)
     phys_s = min(_physics_once(mission, n) for _ in range(args.repeat))
     us = 1e6 / n
+    modes = " → ".join([trs[0].from_mode] + [t.to_mode for t in trs]) if trs else "-"
     print(f"mission {mission.name}, {kind}, inner-loop path with the lead: {n} control steps, "
-          f"{len(trs)} transitions ({' → '.join([trs[0].from_mode] + [t.to_mode for t in trs]) if trs else '-'})")
+          f"{len(trs)} transitions ({modes})")
     print(f"mission step without its controller: {step_s * us:6.1f} µs/step; controllers' update "
           f"{ctrl_s * us:6.1f} µs/step; physics alone (plant + inner loop) {phys_s * us:6.1f} µs/step")
     print(f"ratios: step / physics = {step_s / phys_s:.3f}, step / controller = {step_s / ctrl_s:.3f}")

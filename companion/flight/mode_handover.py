@@ -27,7 +27,7 @@ class ModeHandover(ModeState):
         from the moment the load is within TOUCH_M of its ground height it ramps to zero over
         WEIGHT_RAMP_S: a load resting on the ground weighs nothing on the cable, and a weight
         still fed forward would hold the cable taut (no slack, SetDown times out)."""
-        if self._mode not in (SETDOWN, HOVER) or ref.target != "uav":
+        if ref.target != "uav" or self._mode not in (SETDOWN, HOVER):
             return ref
         p = self.params
         t = state.t_s

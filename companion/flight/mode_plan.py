@@ -36,9 +36,7 @@ class ModePlan(ModeState):
         for seg in plan[1:]:
             if seg[0] <= t_abs_s:
                 t0, traj = seg
-        r = traj.sample(max(0.0, t_abs_s - t0))
-        return Reference(t_abs_s, r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3,
-                         r.snap_enu_m_s4, r.yaw_rad, r.yaw_rate_rad_s, r.target)
+        return traj.sample(max(0.0, t_abs_s - t0), t_abs_s)
 
     def _update_plan(self, prev: tuple[float, Trajectory] | None) -> None:
         """Publish the plan to the preview: the phase just left if it flew the same body, this

@@ -55,7 +55,11 @@ class ModeState:
         self._abort_path = False  # Hover and what follows it: no further aborts or limit checks
         self._t_enter = 0.0
         self._traj: Trajectory = Hold((0.0, 0.0, 0.0))
-        self._ref_memo: tuple[Trajectory, float, Reference] | None = None
+        # the last sample of the current reference: trajectory, its start, the time, the sample
+        self._memo_traj: Trajectory | None = None
+        self._memo_t_enter = 0.0
+        self._memo_t = 0.0
+        self._memo_ref = Reference(0.0, (0.0, 0.0, 0.0))
         self._controller: Controller = controllers.pose
         self._guard = DwellGuard(0.0)
         self._slack = DwellGuard(mission.failsafes.cable_slack_dwell_s)
@@ -90,14 +94,14 @@ class ModeState:
         return self._traj.sample(self._traj.duration_s)
 
     def _ref_now(self, t: float) -> Reference:
+        """The current reference at `t` on the machine's clock (`Reference.t_s` = t)."""
         # trajectories are pure functions of time: the guards' sample is reused by `step` when
         # the step stayed in its mode (one sample per control step instead of two)
-        traj, local = self._traj, self._local(t)
-        memo = self._ref_memo
-        if memo is not None and memo[0] is traj and memo[1] == local:
-            return memo[2]
-        r = traj.sample(local)
-        self._ref_memo = (traj, local, r)
+        traj, t_enter = self._traj, self._t_enter
+        if traj is self._memo_traj and t == self._memo_t and t_enter == self._memo_t_enter:
+            return self._memo_ref
+        r = traj.sample(t - t_enter, t)
+        self._memo_traj, self._memo_t_enter, self._memo_t, self._memo_ref = traj, t_enter, t, r
         return r
 
     def _uav_ref_pos(self, t: float) -> Vec3:

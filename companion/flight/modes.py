@@ -164,30 +164,26 @@ class ModeMachine(ModeGuards, ModeHandover):
             self._start(state)
         else:
             self._update(state)
-        r = self._ref_now(t)
-        ref = Reference(
-            t,
-            r.pos_enu_m,
-            r.vel_enu_m_s,
-            r.acc_enu_m_s2,
-            r.jerk_enu_m_s3,
-            r.snap_enu_m_s4,
-            r.yaw_rad,
-            r.yaw_rate_rad_s,
-            r.target,
-        )
-        if self._mode == DONE and self._landed:
+        ref = self._ref_now(t)  # stamped at t: the guards' sample when the mode did not change
+        mode = self._mode
+        controller = self._controller
+        if mode == DONE and self._landed:
             cmd = Command(quat_wxyz=level_quat(self._yaw), thrust_n=0.0)
-        elif self._controller is self.controllers.pose:
-            cmd = self._controller.update(state, self._with_load_weight(state, ref))
+        elif controller is self.controllers.pose:
+            if mode in (SETDOWN, HOVER):
+                cmd = controller.update(state, self._with_load_weight(state, ref))
+            else:
+                cmd = controller.update(state, ref)
         else:
-            cmd = self._controller.update(state, ref)
+            cmd = controller.update(state, ref)
             recovering = tension_not_positive(state, cmd)
             if recovering:
                 cmd = self._slack_recovery(state, ref, first=not self._recovering)
             self._recovering = recovering
         self._last_thrust_n = cmd.thrust_n
-        return ModeStep(t, self._mode, ref, cmd, self._mode == DONE, self._aborted, self.reason)
+        aborted = self._aborted
+        reason = self._abort_cause if aborted and self._abort_cause else self._reason
+        return ModeStep(t, mode, ref, cmd, mode == DONE, aborted, reason)
 
     # ----------------------------------------------------------------------------------------
     # guards

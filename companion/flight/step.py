@@ -19,7 +19,7 @@ Pure core: no I/O, no asyncio, no printing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal
 
 from companion.control.factory import GainsError, make_controller_set
@@ -29,7 +29,7 @@ from companion.link.boundary import (
     AttitudeTargetNedFrd,
     SetpointRateLead,
     ThrustMapper,
-    attitude_target_from_command,
+    attitude_target,
 )
 from companion.mission.schema import Mission, MissionError
 from companion.model.state import CargoState, Vec3
@@ -93,14 +93,21 @@ class MissionStep:
         self._n_transitions = 0
 
     def step(self, state: CargoState) -> StepOutput:
-        ms = self.machine.step(state)
+        machine = self.machine
+        ms = machine.step(state)
         cmd = ms.command
+        quat = cmd.quat_wxyz
         if self.rate_ff == "lead" and self.lead_gains is not None:
-            if self._lead is None or self._lead.att_p_gains != self.lead_gains:
-                self._lead = SetpointRateLead(self.lead_gains)
-            cmd = replace(cmd, quat_wxyz=self._lead.lead(cmd.quat_wxyz, state.t_s))
-        sp = attitude_target_from_command(cmd, self.mapper, send_body_rates=self.rate_ff == "rates")
-        trs = self.machine.transitions
-        new = tuple(trs[self._n_transitions:])
-        self._n_transitions = len(trs)
+            lead = self._lead
+            if lead is None or lead.att_p_gains != self.lead_gains:
+                lead = self._lead = SetpointRateLead(self.lead_gains)
+            quat = lead.lead(quat, state.t_s)
+        sp = attitude_target(quat, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, self.mapper,
+                             self.rate_ff == "rates")
+        # the transitions list only grows: slice it only when it did
+        n = len(machine.transitions)
+        if n == self._n_transitions:
+            return StepOutput(ms, sp, ())
+        new = tuple(machine.transitions[self._n_transitions:])
+        self._n_transitions = n
         return StepOutput(ms, sp, new)

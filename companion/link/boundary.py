@@ -24,8 +24,7 @@ import math
 from dataclasses import dataclass
 
 from companion.algebra import frames
-from companion.algebra.quaternion import Quaternion
-from companion.model.state import Command, QuatWXYZ, Vec3
+from companion.model.state import ZERO3, Command, QuatWXYZ, Vec3
 
 log = logging.getLogger(__name__)
 
@@ -129,15 +128,20 @@ class ThrustMapper:
         return self.max_norm * self._n_per_norm
 
     def newton_to_norm(self, thrust_n: float) -> ThrustSetpoint:
-        raw = thrust_n / self._n_per_norm if math.isfinite(thrust_n) else float("nan")
+        return ThrustSetpoint(*self.map_newton(thrust_n))
+
+    def map_newton(self, thrust_n: float) -> tuple[float, float, bool]:
+        """`newton_to_norm`'s (thrust_norm, thrust_norm_raw, saturated) as a plain tuple, for the
+        per-step boundary (no ThrustSetpoint built); counts a saturation the same way."""
+        raw = thrust_n / self._n_per_norm if math.isfinite(thrust_n) else math.nan
         if not math.isfinite(raw):
             self.saturation_count += 1
-            return ThrustSetpoint(self.min_norm, raw, True)
+            return (self.min_norm, raw, True)
         clamped = min(self.max_norm, max(self.min_norm, raw))
-        saturated = clamped != raw
-        if saturated:
+        if clamped != raw:
             self.saturation_count += 1
-        return ThrustSetpoint(clamped, raw, saturated)
+            return (clamped, raw, True)
+        return (clamped, raw, False)
 
     def norm_to_newton(self, thrust_norm: float) -> float:
         return thrust_norm * self._n_per_norm
@@ -162,6 +166,25 @@ class AttitudeTargetNedFrd:
     thrust_norm_raw: float
 
 
+def rotated_ahead(quat_wxyz: QuatWXYZ, theta_flu_rad: Vec3) -> QuatWXYZ:
+    """q ⊗ exp(θ/2), normalised (w ≥ 0): `quat_wxyz` rotated by θ (rad) about its own body axes.
+
+    Plain floats, once per control step: the same operations in the same order as
+    `Quaternion(*q) * Quaternion.from_rotation_vector(θ)` (bit for bit; tests/test_boundary.py
+    checks it against companion.algebra), without building the Quaternion objects."""
+    hx, hy, hz = 0.5 * theta_flu_rad[0], 0.5 * theta_flu_rad[1], 0.5 * theta_flu_rad[2]
+    th = math.hypot(hx, hy, hz)
+    f = 1.0 - th * th / 6.0 if th < 1e-4 else math.sin(th) / th  # sinc, exact at 0 (th ≥ 0)
+    b0, b1, b2, b3 = math.cos(th), hx * f, hy * f, hz * f
+    a0, a1, a2, a3 = quat_wxyz
+    return normalize_quat((
+        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+    ))
+
+
 def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec3) -> QuatWXYZ:
     """Carry a body-rate feed-forward through an attitude-only setpoint.
 
@@ -176,13 +199,19 @@ def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec
     theta = (w0 / k0 if k0 > 0.0 else 0.0, w1 / k1 if k1 > 0.0 else 0.0, w2 / k2 if k2 > 0.0 else 0.0)
     if not (theta[0] or theta[1] or theta[2]):
         return quat_wxyz
-    dq = Quaternion.from_rotation_vector(theta)
-    return normalize_quat((Quaternion(*quat_wxyz) * dq).as_tuple())
+    return rotated_ahead(quat_wxyz, theta)
 
 
 def body_rotation_vector(q_from_wxyz: QuatWXYZ, q_to_wxyz: QuatWXYZ) -> Vec3:
     """θ (rad, body axes of `q_from`) with q_to = q_from ⊗ exp(θ/2), the short way round."""
-    w, x, y, z = (Quaternion(*q_from_wxyz).conj() * Quaternion(*q_to_wxyz)).as_tuple()
+    # q_from* ⊗ q_to in plain floats (per control step), the operations of Quaternion.__mul__
+    a0, a1, a2, a3 = q_from_wxyz
+    a1, a2, a3 = -a1, -a2, -a3
+    b0, b1, b2, b3 = q_to_wxyz
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    x = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    y = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    z = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
@@ -240,22 +269,27 @@ class SetpointRateLead:
         """The setpoint `quat_wxyz` of time `t_s` (s), rotated ahead by the lead."""
         quat_wxyz = normalize_quat(quat_wxyz)
         prev, self._prev = self._prev, (quat_wxyz, t_s)
-        dt = t_s - prev[1] if prev is not None else 0.0
-        if prev is None or not (0.0 < dt <= self.max_gap_s):
-            self.rate_flu_rad_s = (0.0, 0.0, 0.0)
+        if prev is None:
+            self.rate_flu_rad_s = ZERO3
             return quat_wxyz
-        d = body_rotation_vector(prev[0], quat_wxyz)
+        dt = t_s - prev[1]
+        if not (0.0 < dt <= self.max_gap_s):
+            self.rate_flu_rad_s = ZERO3
+            return quat_wxyz
+        d0, d1, d2 = body_rotation_vector(prev[0], quat_wxyz)
         a = dt / (self.tau_s + dt)
-        r = self.rate_flu_rad_s
-        self.rate_flu_rad_s = (r[0] + a * (d[0] / dt - r[0]), r[1] + a * (d[1] / dt - r[1]),
-                               r[2] + a * (d[2] / dt - r[2]))
-        theta = [w / k for w, k in zip(self.rate_flu_rad_s, self.att_p_gains, strict=True)]
-        n = math.sqrt(theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2)
-        if n > self.max_lead_rad:
-            theta = [c * self.max_lead_rad / n for c in theta]
+        r0, r1, r2 = self.rate_flu_rad_s
+        r0, r1, r2 = r0 + a * (d0 / dt - r0), r1 + a * (d1 / dt - r1), r2 + a * (d2 / dt - r2)
+        self.rate_flu_rad_s = (r0, r1, r2)
+        k0, k1, k2 = self.att_p_gains
+        t0, t1, t2 = r0 / k0, r1 / k1, r2 / k2
+        n = math.sqrt(t0 ** 2 + t1 ** 2 + t2 ** 2)
         if n == 0.0:
             return quat_wxyz
-        return normalize_quat((Quaternion(*quat_wxyz) * Quaternion.from_rotation_vector(theta)).as_tuple())
+        cap = self.max_lead_rad
+        if n > cap:
+            t0, t1, t2 = t0 * cap / n, t1 * cap / n, t2 * cap / n
+        return rotated_ahead(quat_wxyz, (t0, t1, t2))
 
 
 def attitude_target_from_command(
@@ -267,15 +301,25 @@ def attitude_target_from_command(
 
     With `send_body_rates` the body-rate feed-forward is sent too (type_mask 0); by default only
     attitude + thrust (type_mask 7), which is what PX4 honours when a quaternion is given (a
-    lead, `SetpointRateLead`, is applied to `cmd.quat_wxyz` before this).
+    lead, `SetpointRateLead`, is applied to the attitude first: `attitude_target`).
     """
-    q_flu = normalize_quat(cmd.quat_wxyz)
-    q = quat_enu_flu_to_ned_frd(q_flu)
-    q = normalize_quat(q)
-    rates = rates_flu_to_frd(cmd.body_rate_ff_flu_rad_s) if send_body_rates else (0.0, 0.0, 0.0)
-    sp = mapper.newton_to_norm(cmd.thrust_n)
-    mask = 0 if send_body_rates else TYPEMASK_ATTITUDE_AND_THRUST
-    return AttitudeTargetNedFrd(q, rates, sp.thrust_norm, mask, sp.saturated, sp.thrust_norm_raw)
+    return attitude_target(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, mapper, send_body_rates)
+
+
+def attitude_target(
+    quat_flu_wxyz: QuatWXYZ,
+    thrust_n: float,
+    body_rate_ff_flu_rad_s: Vec3,
+    mapper: ThrustMapper,
+    send_body_rates: bool = False,
+) -> AttitudeTargetNedFrd:
+    """`attitude_target_from_command` from a Command's fields (the mission step passes the led
+    attitude here without building a second Command)."""
+    q = normalize_quat(frames.quat_enu_flu_to_ned_frd(normalize_quat(quat_flu_wxyz)))
+    norm, raw, saturated = mapper.map_newton(thrust_n)
+    if send_body_rates:
+        return AttitudeTargetNedFrd(q, rates_flu_to_frd(body_rate_ff_flu_rad_s), norm, 0, saturated, raw)
+    return AttitudeTargetNedFrd(q, ZERO3, norm, TYPEMASK_ATTITUDE_AND_THRUST, saturated, raw)
 
 
 def command_from_attitude_target(

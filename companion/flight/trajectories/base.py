@@ -28,7 +28,9 @@ class Trajectory(Protocol):
     @property
     def duration_s(self) -> float: ...  # read-only: implementations may compute it
 
-    def sample(self, t_s: float) -> Reference: ...
+    def sample(self, t_s: float, stamp_s: float | None = None) -> Reference: ...
+    # `t_s` is the trajectory's own (local) time; `stamp_s` the `Reference.t_s` to give the sample
+    # (the mode machine's clock; default `t_s`), so a caller on another clock builds one Reference
 
 
 Derivs = tuple[Vec3, Vec3, Vec3, Vec3, Vec3]  # position, velocity, acceleration, jerk, snap
@@ -47,17 +49,8 @@ def rest_derivs(p: Vec3) -> Derivs:
 
 
 def make_reference(t_s: float, d: Derivs, yaw: float, yaw_rate: float, target: str) -> Reference:
-    return Reference(
-        t_s=t_s,
-        pos_enu_m=d[0],
-        vel_enu_m_s=d[1],
-        acc_enu_m_s2=d[2],
-        jerk_enu_m_s3=d[3],
-        snap_enu_m_s4=d[4],
-        yaw_rad=yaw,
-        yaw_rate_rad_s=yaw_rate,
-        target=target,
-    )
+    # positional: a sample per control step, and keyword arguments cost a little more
+    return Reference(t_s, d[0], d[1], d[2], d[3], d[4], yaw, yaw_rate, target)
 
 
 def param_vec3(v: Any, field: str) -> Vec3:
@@ -98,5 +91,6 @@ class Hold:
     yaw_rad: float = 0.0
     target: str = "load"
 
-    def sample(self, t_s: float) -> Reference:
-        return make_reference(t_s, rest_derivs(self.pos_enu_m), self.yaw_rad, 0.0, self.target)
+    def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
+        return Reference(t_s if stamp_s is None else stamp_s, self.pos_enu_m, ZERO3, ZERO3, ZERO3, ZERO3,
+                         self.yaw_rad, 0.0, self.target)

@@ -3,7 +3,6 @@ yaw blend that joins phases (`YawBlend`, `blend_yaw_from`). Pure."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -43,17 +42,15 @@ class YawBlend:
     def duration_s(self) -> float:
         return self.inner.duration_s
 
-    def sample(self, t_s: float) -> Reference:
-        r = self.inner.sample(t_s)
+    def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
+        r = self.inner.sample(t_s, stamp_s)
         if t_s >= self.blend_s:
             return r
         u = max(0.0, t_s / self.blend_s)
         s0, s1, _, _, _ = min_snap_profile(u)
-        return dataclasses.replace(
-            r,
-            yaw_rad=r.yaw_rad + self.delta_rad * (1.0 - s0),
-            yaw_rate_rad_s=r.yaw_rate_rad_s - self.delta_rad * s1 / self.blend_s,
-        )
+        return Reference(r.t_s, r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3, r.snap_enu_m_s4,
+                         r.yaw_rad + self.delta_rad * (1.0 - s0),
+                         r.yaw_rate_rad_s - self.delta_rad * s1 / self.blend_s, r.target)
 
 
 def blend_yaw_from(traj: Trajectory, yaw_rad: float, max_rate_rad_s: float = 1.0) -> Trajectory:

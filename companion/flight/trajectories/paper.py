@@ -59,8 +59,9 @@ class PaperRaise:
             (0.0, 0.0, -a * w**4 * c),
         )
 
-    def sample(self, t_s: float) -> Reference:
-        return make_reference(t_s, self._derivs(t_s), self.yaw_rad, 0.0, self.target)
+    def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
+        return make_reference(t_s if stamp_s is None else stamp_s, self._derivs(t_s), self.yaw_rad, 0.0,
+                              self.target)
 
 
 def _sin_vel_axis(t: float, v_peak: float, w: float, t_end: float) -> tuple[float, ...]:
@@ -183,12 +184,11 @@ class PaperTrack:
     def duration_s(self) -> float:
         return self.table_duration_s + self.blend_s
 
-    def sample(self, t_s: float) -> Reference:
+    def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         T = self.table_duration_s
         w = math.pi / T
         vp = self.v_peak_m_s
         # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
-        axes = ((vp[0], w, T), (vp[1], w, T), (vp[2], 2.0 * w, 0.5 * T))
         if self.blend_s > 0.0:
             tau = self.blend_s
             sums_xy = _blended_sin_axes(t_s, w, T, tau)  # x and y share w and the end time
@@ -196,7 +196,9 @@ class PaperTrack:
             ay = _blended_axis(t_s, vp[1], w, T, tau, sums_xy)
             az = _blended_axis(t_s, vp[2], 2.0 * w, 0.5 * T, tau)
         else:
-            ax, ay, az = (_sin_vel_axis(t_s, v, ww, te) for v, ww, te in axes)
+            ax = _sin_vel_axis(t_s, vp[0], w, T)
+            ay = _sin_vel_axis(t_s, vp[1], w, T)
+            az = _sin_vel_axis(t_s, vp[2], 2.0 * w, 0.5 * T)
         p0 = self.start_pos_enu_m
         d: Derivs = (
             (p0[0] + ax[0], p0[1] + ay[0], p0[2] + az[0]),
@@ -205,4 +207,4 @@ class PaperTrack:
             (ax[3], ay[3], az[3]),
             (ax[4], ay[4], az[4]),
         )
-        return make_reference(t_s, d, self.yaw_rad, 0.0, self.target)
+        return make_reference(t_s if stamp_s is None else stamp_s, d, self.yaw_rad, 0.0, self.target)

@@ -116,7 +116,7 @@ class PathTrajectory:
             return (w * (T - tr) - w * tr * H, w * h, -w * h1 / tr, w * h2 / tr**2, -w * h3 / tr**3)
         return (w * (t - 0.5 * tr), w, 0.0, 0.0, 0.0)
 
-    def sample(self, t_s: float) -> Reference:
+    def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         th, s1, s2, s3, s4 = self._theta(t_s)
         f0, f1, f2, f3, f4 = self.path(th)
         p0 = self.start_pos_enu_m
@@ -135,4 +135,5 @@ class PathTrajectory:
             if n2 > 1e-18:
                 yaw = math.atan2(f1[1], f1[0])
                 yaw_rate = (f1[0] * f2[1] - f1[1] * f2[0]) / n2 * s1
-        return make_reference(t_s, (pos, vel, acc, jerk, snap), yaw, yaw_rate, self.target)
+        return make_reference(t_s if stamp_s is None else stamp_s, (pos, vel, acc, jerk, snap), yaw, yaw_rate,
+                              self.target)

@@ -12,10 +12,8 @@ from companion.flight.trajectories.base import (
     MIN_SNAP_PEAK,
     Derivs,
     TrajectoryError,
-    add3,
     make_reference,
     rest_derivs,
-    scale3,
 )
 from companion.model.state import Reference, Vec3
 
@@ -115,32 +113,31 @@ class Waypoints:
             return self.yaw_rad if i == 0 else self._segment_yaw(i - 1)
         return math.atan2(dy, dx)
 
-    def sample(self, t_s: float) -> Reference:
-        blend = _BLENDS[self.kind][0]
+    def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
+        st = t_s if stamp_s is None else stamp_s
         if t_s <= 0.0:
-            return make_reference(
-                t_s, rest_derivs(self.start_pos_enu_m), self._segment_yaw(0), 0.0, self.target
-            )
+            return make_reference(st, rest_derivs(self.start_pos_enu_m), self._segment_yaw(0), 0.0,
+                                  self.target)
         t = t_s
         a = self.start_pos_enu_m
         for i, (b, dur) in enumerate(zip(self.points_enu_m, self.durations_s)):
             if t < dur:
-                u = t / dur
-                s = blend(u)
-                delta = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+                s0, s1, s2, s3, s4 = _BLENDS[self.kind][0](t / dur)
+                dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+                # a + s·δ and (s^(k) / dur^k)·δ, unrolled (once per control step)
+                k1, k2, k3, k4 = s1 / dur, s2 / dur**2, s3 / dur**3, s4 / dur**4
                 d: Derivs = (
-                    add3(a, scale3(s[0], delta)),
-                    scale3(s[1] / dur, delta),
-                    scale3(s[2] / dur**2, delta),
-                    scale3(s[3] / dur**3, delta),
-                    scale3(s[4] / dur**4, delta),
+                    (a[0] + s0 * dx, a[1] + s0 * dy, a[2] + s0 * dz),
+                    (k1 * dx, k1 * dy, k1 * dz),
+                    (k2 * dx, k2 * dy, k2 * dz),
+                    (k3 * dx, k3 * dy, k3 * dz),
+                    (k4 * dx, k4 * dy, k4 * dz),
                 )
-                return make_reference(t_s, d, self._segment_yaw(i), 0.0, self.target)
+                return make_reference(st, d, self._segment_yaw(i), 0.0, self.target)
             t -= dur
             if t < self.dwell_s:
-                return make_reference(t_s, rest_derivs(b), self._segment_yaw(i), 0.0, self.target)
+                return make_reference(st, rest_derivs(b), self._segment_yaw(i), 0.0, self.target)
             t -= self.dwell_s
             a = b
-        return make_reference(
-            t_s, rest_derivs(a), self._segment_yaw(len(self.points_enu_m) - 1), 0.0, self.target
-        )
+        last = len(self.points_enu_m) - 1
+        return make_reference(st, rest_derivs(a), self._segment_yaw(last), 0.0, self.target)
