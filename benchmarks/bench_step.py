@@ -11,7 +11,7 @@ own `update`: guards, limits, trajectory sampling, Reference/ModeStep constructi
 the thrust mapping and ENU/FLU → NED/FRD. Beside it, in the same run, the baseline: the physics
 alone (plant + PX4-like inner loop held at hover) for the same number of control steps, and the
 real controllers' `update` over the same recorded inputs. Figures: µs per control step (best of
-`--repeat`) and the ratios step / physics and step / controller.
+`--repeat` interleaved rounds) and the ratios step / physics and step / controller.
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
     ap.add_argument("--controller", default="dq")
-    ap.add_argument("--repeat", type=int, default=5, help="best of N for each figure")
+    ap.add_argument("--repeat", type=int, default=7, help="best of N for each figure")
     args = ap.parse_args(argv if argv is not None else [])
 
     from companion.mission.load import load_mission
@@ -136,11 +136,15 @@ def main(argv: list[str] | None = None) -> int:
     _record(mission, kind)  # warm-up: numba kernels, imports
     states, inputs, outputs, gains = _record(mission, kind)
     n = len(states)
-    step_s, trs = min((_replay_once(mission, kind, states, outputs, gains) for _ in range(args.repeat)),
-                      key=lambda r: r[0])
-    ctrl_s = min(_controllers_once(mission, kind, inputs) for _ in range(args.repeat))
     _physics_once(mission, 10)
-    phys_s = min(_physics_once(mission, n) for _ in range(args.repeat))
+    # interleaved rounds, the least disturbed of each figure: the machine's load changes by the second
+    step_s = ctrl_s = phys_s = float("inf")
+    trs: list[Any] = []
+    for _ in range(args.repeat):
+        wall, trs = _replay_once(mission, kind, states, outputs, gains)
+        step_s = min(step_s, wall)
+        ctrl_s = min(ctrl_s, _controllers_once(mission, kind, inputs))
+        phys_s = min(phys_s, _physics_once(mission, n))
     us = 1e6 / n
     modes = " → ".join([trs[0].from_mode] + [t.to_mode for t in trs]) if trs else "-"
     print(f"mission {mission.name}, {kind}, inner-loop path with the lead: {n} control steps, "

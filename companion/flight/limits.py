@@ -47,24 +47,59 @@ def _left_fence(who: str, p: Vec3, fence: Geofence) -> str:
 
 def limit_exceeded(state: CargoState, limits: Limits, *, load_hangs: bool) -> str | None:
     """The first limit `state` breaks (one line saying by how much), or None."""
-    tilt = tilt_deg(state.uav_quat_wxyz)
-    if tilt > limits.tilt_max_deg:
-        return f"tilt {tilt:.1f}° > limit {limits.tilt_max_deg:g}°"
-    # unrolled over UAV and load (no per-step tuples of pairs): this runs at the control rate
-    vmax = limits.speed_max_m_s
-    speed = norm3(state.uav_vel_enu_m_s)
-    if speed > vmax:
-        return f"UAV speed {speed:.2f} m/s > limit {vmax:g} m/s"
-    speed = norm3(state.load_vel_enu_m_s)
-    if speed > vmax:
-        return f"load speed {speed:.2f} m/s > limit {vmax:g} m/s"
-    fence = limits.geofence
-    if not fence.contains(state.uav_pos_enu_m):
-        return _left_fence("UAV", state.uav_pos_enu_m, fence)
-    if not fence.contains(state.load_pos_enu_m):
-        return _left_fence("load", state.load_pos_enu_m, fence)
-    if load_hangs:
-        swing = swing_deg(state.uav_pos_enu_m, state.load_pos_enu_m)
-        if swing > limits.swing_max_deg:
-            return f"swing {swing:.1f}° > limit {limits.swing_max_deg:g}°"
-    return None
+    return Envelope(limits).exceeded(state, load_hangs=load_hangs)
+
+
+# how far inside a limit a squared speed or a cosine must be for the exact test to be skipped:
+# far above the rounding of sqrt/acos/degrees, far below anything a limit could mean
+_MARGIN = 1e-9
+
+
+class Envelope:
+    """`limits` checked once per control step. `exceeded` decides exactly as the plain tests
+    (tilt_deg(q) > tilt_max_deg, |v| > speed_max_m_s, the geofence, swing_deg > swing_max_deg)
+    but skips the acos/sqrt of a test whose cheap form (squared speed, cosine) is clearly inside
+    the limit: the step that breaks a limit computes, and reports, the same number."""
+
+    __slots__ = ("_cos_swing_ok", "_cos_tilt_ok", "_speed2_ok", "limits")
+
+    def __init__(self, limits: Limits) -> None:
+        self.limits = limits
+        # (a limit ≤ 0 never skips: cos 0 + margin > 1, and a squared speed is ≥ 0)
+        self._cos_tilt_ok = math.cos(math.radians(min(max(limits.tilt_max_deg, 0.0), 180.0))) + _MARGIN
+        self._cos_swing_ok = math.cos(math.radians(min(max(limits.swing_max_deg, 0.0), 180.0))) + _MARGIN
+        vmax = max(limits.speed_max_m_s, 0.0)
+        self._speed2_ok = vmax * vmax * (1.0 - _MARGIN)
+
+    def exceeded(self, state: CargoState, *, load_hangs: bool) -> str | None:
+        lim = self.limits
+        q = state.uav_quat_wxyz
+        x, y = q[1], q[2]
+        if 1.0 - 2.0 * (x * x + y * y) < self._cos_tilt_ok:  # the cosine of tilt_deg(q)
+            tilt = tilt_deg(q)
+            if tilt > lim.tilt_max_deg:
+                return f"tilt {tilt:.1f}° > limit {lim.tilt_max_deg:g}°"
+        # unrolled over UAV and load (no per-step tuples of pairs): this runs at the control rate
+        vmax = lim.speed_max_m_s
+        v = state.uav_vel_enu_m_s
+        s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        if s2 >= self._speed2_ok and math.sqrt(s2) > vmax:  # math.sqrt(s2) is norm3(v)
+            return f"UAV speed {math.sqrt(s2):.2f} m/s > limit {vmax:g} m/s"
+        v = state.load_vel_enu_m_s
+        s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        if s2 >= self._speed2_ok and math.sqrt(s2) > vmax:
+            return f"load speed {math.sqrt(s2):.2f} m/s > limit {vmax:g} m/s"
+        fence = lim.geofence
+        if not fence.contains(state.uav_pos_enu_m):
+            return _left_fence("UAV", state.uav_pos_enu_m, fence)
+        if not fence.contains(state.load_pos_enu_m):
+            return _left_fence("load", state.load_pos_enu_m, fence)
+        if load_hangs:
+            pu, pl = state.uav_pos_enu_m, state.load_pos_enu_m
+            dx, dy, dz = pu[0] - pl[0], pu[1] - pl[1], pu[2] - pl[2]
+            n = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if not (n > 1e-9 and dz / n >= self._cos_swing_ok):  # the cosine of swing_deg
+                swing = swing_deg(pu, pl)
+                if swing > lim.swing_max_deg:
+                    return f"swing {swing:.1f}° > limit {lim.swing_max_deg:g}°"
+        return None

@@ -61,7 +61,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from companion.flight.guards import level_quat
-from companion.flight.limits import limit_exceeded
+from companion.flight.limits import Envelope
 from companion.flight.mode_guards import ModeGuards
 from companion.flight.mode_handover import ModeHandover, tension_not_positive
 from companion.flight.mode_state import (
@@ -107,6 +107,7 @@ class ModeMachine(ModeGuards, ModeHandover):
 
     def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
         super().__init__(mission, controllers, params)
+        self._envelope = Envelope(mission.limits)
         self._handlers: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
             PULL: self._guard_pull,
@@ -210,7 +211,7 @@ class ModeMachine(ModeGuards, ModeHandover):
             return False
         # the load hangs in the taut modes but Pull (there it still rests on the ground)
         hangs = self._mode in TAUT_MODES and self._mode != PULL
-        why = limit_exceeded(s, self.mission.limits, load_hangs=hangs)
+        why = self._envelope.exceeded(s, load_hangs=hangs)
         if why is None:
             return False
         self._to_hover(s, f"abort: {why}")
