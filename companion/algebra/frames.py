@@ -64,8 +64,8 @@ def quat_enu_flu_to_ned_frd(q_wxyz: Sequence[float]) -> QuatWXYZ:
 
     Example: identity (facing east in ENU) → (√½, 0, 0, √½), i.e. yaw +90° in NED.
     Exact inverse of quat_ned_frd_to_enu_flu (no sign flips)."""
-    q = tuple(float(a) for a in q_wxyz)
-    return _mul(_mul(Q_NED_FROM_ENU, q), Q_FLU_FROM_FRD)
+    w, x, y, z = q_wxyz  # unpacked, not a generator: the MAVLink boundary calls this every control step
+    return _mul(_mul(Q_NED_FROM_ENU, (float(w), float(x), float(y), float(z))), Q_FLU_FROM_FRD)
 
 
 def quat_ned_frd_to_enu_flu(q_wxyz: Sequence[float]) -> QuatWXYZ:

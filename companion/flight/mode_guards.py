@@ -5,15 +5,37 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from companion.flight.guards import HYSTERESIS, angle_deg, level_quat
 from companion.flight.mode_entries import ModeEntries
-from companion.model.state import CargoState
+from companion.flight.mode_state import HOLD, HOVER, LAND, LOWER, PULL, RAISE, RELEASE, SETDOWN, SETUP, TRACK
+from companion.model.state import CargoParams, CargoState
 from companion.model.vec3 import norm3, sub3
+
+if TYPE_CHECKING:
+    from companion.control.base import ControllerSet
+    from companion.mission.schema import Mission
 
 
 class ModeGuards(ModeEntries):
     """The per-mode guards (see the module docstring)."""
+
+    def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
+        super().__init__(mission, controllers, params)
+        # each mode's guard (Done has none)
+        self._guards: dict[str, Callable[[CargoState, float], None]] = {
+            SETUP: self._guard_setup,
+            PULL: self._guard_pull,
+            RAISE: self._guard_raise,
+            TRACK: self._guard_track,
+            HOLD: self._guard_hold,
+            LOWER: self._guard_lower,
+            SETDOWN: self._guard_set_down,
+            RELEASE: self._guard_release,
+            LAND: self._guard_land,
+            HOVER: self._guard_hover,
+        }
 
     def _slack_lost(self, s: CargoState, t: float) -> bool:
         """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an

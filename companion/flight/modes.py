@@ -56,7 +56,6 @@ module joins them into `ModeMachine` and runs one step.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -64,21 +63,7 @@ from companion.flight.guards import level_quat
 from companion.flight.limits import Envelope
 from companion.flight.mode_guards import ModeGuards
 from companion.flight.mode_handover import ModeHandover, tension_not_positive
-from companion.flight.mode_state import (
-    DONE,
-    HOLD,
-    HOVER,
-    IDLE,
-    LAND,
-    LOWER,
-    PULL,
-    RAISE,
-    RELEASE,
-    SETDOWN,
-    SETUP,
-    TAUT_MODES,
-    TRACK,
-)
+from companion.flight.mode_state import DONE, HOVER, IDLE, LAND, PULL, SETDOWN, TAUT_MODES
 from companion.model.state import CargoParams, CargoState, Command, Reference
 
 if TYPE_CHECKING:
@@ -108,18 +93,6 @@ class ModeMachine(ModeGuards, ModeHandover):
     def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
         super().__init__(mission, controllers, params)
         self._envelope = Envelope(mission.limits)
-        self._handlers: dict[str, Callable[[CargoState, float], None]] = {
-            SETUP: self._guard_setup,
-            PULL: self._guard_pull,
-            RAISE: self._guard_raise,
-            TRACK: self._guard_track,
-            HOLD: self._guard_hold,
-            LOWER: self._guard_lower,
-            SETDOWN: self._guard_set_down,
-            RELEASE: self._guard_release,
-            LAND: self._guard_land,
-            HOVER: self._guard_hover,
-        }
 
     # ----------------------------------------------------------------------------------------
     # public API
@@ -202,7 +175,7 @@ class ModeMachine(ModeGuards, ModeHandover):
             return
         if self._check_limits(s):
             return
-        self._handlers[mode](s, t)
+        self._guards[mode](s, t)
 
     def _check_limits(self, s: CargoState) -> bool:
         """The flight envelope (companion.flight.limits), checked here once for fly and simulate;
