@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from companion.flight.trajectories.base import (
@@ -45,6 +45,9 @@ def min_snap_profile(u: float) -> tuple[float, float, float, float, float]:
     )
 
 
+# a segment, derived once: end point, duration, its square, cube and fourth power, displacement, yaw
+_Segment = tuple[Vec3, float, float, float, float, Vec3, float]
+
 _BLENDS: dict[str, tuple[Callable[[float], tuple[float, float, float, float, float]], float]] = {
     "min_jerk": (min_jerk_profile, MIN_JERK_PEAK),
     "min_snap": (min_snap_profile, MIN_SNAP_PEAK),
@@ -69,6 +72,13 @@ class Waypoints:
     yaw_rad: float = 0.0
     yaw_mode: str = "fixed"
     target: str = "load"
+    # derived once (a sample per control step): per segment its end point, duration, duration²,
+    # ³, ⁴, displacement and yaw; the total duration; the blend profile
+    _segments: tuple[_Segment, ...] = field(init=False, repr=False, compare=False)
+    _duration_s: float = field(init=False, repr=False, compare=False)
+    _profile: Callable[[float], tuple[float, float, float, float, float]] = field(
+        init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         if len(self.points_enu_m) != len(self.durations_s) or not self.points_enu_m:
@@ -77,6 +87,15 @@ class Waypoints:
             raise TrajectoryError("kind", f"must be one of {sorted(_BLENDS)}, got {self.kind!r}")
         if any(not d > 0 for d in self.durations_s):
             raise TrajectoryError("durations_s", "every duration must be > 0")
+        segs = []
+        a = self.start_pos_enu_m
+        for i, (b, dur) in enumerate(zip(self.points_enu_m, self.durations_s, strict=True)):
+            delta = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+            segs.append((b, dur, dur**2, dur**3, dur**4, delta, self._segment_yaw(i)))
+            a = b
+        object.__setattr__(self, "_segments", tuple(segs))
+        object.__setattr__(self, "_duration_s", sum(self.durations_s) + self.dwell_s * len(self.durations_s))
+        object.__setattr__(self, "_profile", _BLENDS[self.kind][0])
 
     @staticmethod
     def from_speed(
@@ -101,7 +120,7 @@ class Waypoints:
 
     @property
     def duration_s(self) -> float:
-        return sum(self.durations_s) + self.dwell_s * len(self.durations_s)
+        return self._duration_s
 
     def _segment_yaw(self, i: int) -> float:
         if self.yaw_mode != "segment":
@@ -115,17 +134,16 @@ class Waypoints:
 
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         st = t_s if stamp_s is None else stamp_s
+        segs = self._segments
         if t_s <= 0.0:
-            return make_reference(st, rest_derivs(self.start_pos_enu_m), self._segment_yaw(0), 0.0,
-                                  self.target)
+            return make_reference(st, rest_derivs(self.start_pos_enu_m), segs[0][6], 0.0, self.target)
         t = t_s
         a = self.start_pos_enu_m
-        for i, (b, dur) in enumerate(zip(self.points_enu_m, self.durations_s)):
+        for b, dur, dur2, dur3, dur4, (dx, dy, dz), yaw in segs:
             if t < dur:
-                s0, s1, s2, s3, s4 = _BLENDS[self.kind][0](t / dur)
-                dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-                # a + s·δ and (s^(k) / dur^k)·δ, unrolled (once per control step)
-                k1, k2, k3, k4 = s1 / dur, s2 / dur**2, s3 / dur**3, s4 / dur**4
+                s0, s1, s2, s3, s4 = self._profile(t / dur)
+                # a + s·δ and (s^(k) / dur^k)·δ, unrolled
+                k1, k2, k3, k4 = s1 / dur, s2 / dur2, s3 / dur3, s4 / dur4
                 d: Derivs = (
                     (a[0] + s0 * dx, a[1] + s0 * dy, a[2] + s0 * dz),
                     (k1 * dx, k1 * dy, k1 * dz),
@@ -133,11 +151,10 @@ class Waypoints:
                     (k3 * dx, k3 * dy, k3 * dz),
                     (k4 * dx, k4 * dy, k4 * dz),
                 )
-                return make_reference(st, d, self._segment_yaw(i), 0.0, self.target)
+                return make_reference(st, d, yaw, 0.0, self.target)
             t -= dur
             if t < self.dwell_s:
-                return make_reference(st, rest_derivs(b), self._segment_yaw(i), 0.0, self.target)
+                return make_reference(st, rest_derivs(b), yaw, 0.0, self.target)
             t -= self.dwell_s
             a = b
-        last = len(self.points_enu_m) - 1
-        return make_reference(st, rest_derivs(a), self._segment_yaw(last), 0.0, self.target)
+        return make_reference(st, rest_derivs(a), segs[-1][6], 0.0, self.target)
