@@ -172,3 +172,42 @@ def test_attitude_lead_is_identity_without_feed_forward():
     rel = (Quaternion(*q).conj() * Quaternion(*lead)).as_tuple()
     assert 2 * math.atan2(math.hypot(*rel[1:]), rel[0]) == pytest.approx(0.1)
     assert rel[1] > 0 and abs(rel[2]) < 1e-12 and abs(rel[3]) < 1e-12
+
+
+small_theta = st.tuples(*(st.floats(-0.2, 0.2, allow_nan=False),) * 3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(unit_quat, small_theta)
+def test_rotated_ahead_is_the_quaternion_product_bit_for_bit(q, theta):
+    """The per-step plain-float q ⊗ exp(θ/2) gives the very floats of companion.algebra's
+    Quaternion product and exponential (then normalised), including θ within the sinc's series."""
+    expected = b.normalize_quat((Quaternion(*q) * Quaternion.from_rotation_vector(theta)).as_tuple())
+    assert b.rotated_ahead(q, theta) == expected
+    tiny = tuple(1e-5 * c for c in theta)  # |θ/2| < 1e-4: the series branch of sinc
+    assert b.rotated_ahead(q, tiny) == b.normalize_quat(
+        (Quaternion(*q) * Quaternion.from_rotation_vector(tiny)).as_tuple())
+
+
+@settings(max_examples=300, deadline=None)
+@given(unit_quat, unit_quat)
+def test_body_rotation_vector_takes_one_to_the_other(q1, q2):
+    """Independent check from the definition: q1 ⊗ exp(θ/2) is q2 (either sign), |θ| ≤ π."""
+    theta = b.body_rotation_vector(q1, q2)
+    assert math.hypot(*theta) <= math.pi + 1e-9
+    assert same_rotation((Quaternion(*q1) * Quaternion.from_rotation_vector(theta)).as_tuple(), q2, 1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(unit_quat, st.floats(-50.0, 50.0, allow_nan=False), vec3)
+def test_attitude_target_is_attitude_target_from_command(q, thrust_n, rates):
+    m = b.ThrustMapper(0.7, 0.45, 9.81)
+    for send in (False, True):
+        cmd = Command(quat_wxyz=q, thrust_n=thrust_n, body_rate_ff_flu_rad_s=rates)
+        a = b.attitude_target_from_command(cmd, m, send_body_rates=send)
+        assert a == b.attitude_target(q, thrust_n, rates, m, send)
+        sp = m.newton_to_norm(thrust_n)
+        assert (a.thrust_norm, a.thrust_norm_raw, a.saturated) == (sp.thrust_norm, sp.thrust_norm_raw,
+                                                                   sp.saturated)
+        assert a.type_mask == (0 if send else b.TYPEMASK_ATTITUDE_AND_THRUST)
+        assert a.body_rate_frd_rad_s == (b.rates_flu_to_frd(rates) if send else (0.0, 0.0, 0.0))
