@@ -340,3 +340,40 @@ def test_yaw_blend():
     ]
     assert max(extra) == pytest.approx(1.0, rel=1e-3)
     assert blend_yaw_from(tr, math.pi / 4) is tr
+
+
+def _every_kind():
+    from companion.flight.trajectories import Hold, blend_yaw_from
+
+    return [
+        Hold(P0, 2.0, 0.4, "uav"),
+        PaperRaise.cosine(P0, 0.9, 3.0, 0.2),
+        PaperTrack(P0),
+        PaperTrack(P0, blend_s=1.0),
+        Waypoints(P0, ((1.0, 0.0, 1.0), (1.0, 2.0, 1.5)), (2.0, 3.0), "min_jerk", 0.5, 0.0, "segment"),
+        Waypoints.from_speed(P0, [(0.0, 0.0, 0.3)], 0.5, "min_snap", yaw_rad=0.1, target="uav"),
+        make_trajectory("circle", {"radius_m": 1.0, "period_s": 8.0, "yaw_mode": "tangent"}, P0, 0.0),
+        blend_yaw_from(make_trajectory("lemniscate", {"half_width_m": 1.0, "period_s": 10.0,
+                                                      "yaw_mode": "tangent"}, P0, 0.0), 1.0),
+    ]
+
+
+@pytest.mark.parametrize("traj", _every_kind(), ids=lambda t: type(t).__name__)
+def test_a_stamped_sample_is_the_sample_on_another_clock(traj):
+    """sample(t, stamp_s) is sample(t) with Reference.t_s = stamp_s, nothing else changed (the
+    mode machine stamps its references on its own clock that way)."""
+    import dataclasses
+    import pickle
+
+    for t in (-0.5, 0.0, 0.37, 1.9, 2.5, 4.2, traj.duration_s, traj.duration_s + 1.0):
+        r = traj.sample(t)
+        assert r.t_s == t
+        assert traj.sample(t, 100.0 + t) == dataclasses.replace(r, t_s=100.0 + t)
+        assert traj.sample(t, None) == r
+    # the constants Waypoints derives once survive a copy and a pickle (Monte Carlo workers)
+    copies = [dataclasses.replace(traj)]
+    if isinstance(traj, Waypoints):
+        copies.append(pickle.loads(pickle.dumps(traj)))
+    for other in copies:
+        assert other.duration_s == traj.duration_s
+        assert all(other.sample(t) == traj.sample(t) for t in (0.0, 0.8, 2.2, 3.9))
