@@ -67,6 +67,12 @@ class ModeGuards(ModeEntries):
 
     def _guard_setup(self, s: CargoState, t: float) -> None:
         sp = self.mission.phases.setup
+        past = self._past_move(t)
+        if past < 0.0 and not past > sp.timeout_s:
+            # still moving: nothing below can fire (entering and staying need the move done, the
+            # timeout counts from its end), so only the dwell timer is cleared, as it would be
+            self._guard.update(t, False, False)
+            return
         l = self._l
         e = sub3(s.uav_pos_enu_m, self._setup_target)
         err = norm3(e)
@@ -76,7 +82,7 @@ class ModeGuards(ModeEntries):
         swing = math.degrees(math.acos(max(-1.0, min(1.0, dv[2] / d)))) if d > 1e-9 else 0.0
         att = angle_deg(s.uav_quat_wxyz, level_quat(self._yaw))
         rate = norm3(s.uav_omega_flu_rad_s)
-        moved = self._past_move(t) >= 0.0
+        moved = past >= 0.0
         if moved and self._retargets < sp.retargets:
             lp, lp0 = s.load_pos_enu_m, self._setup_load
             shift = (lp[0] - lp0[0], lp[1] - lp0[1], 0.0)
