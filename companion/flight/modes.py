@@ -56,8 +56,7 @@ module joins them into `ModeMachine` and runs one step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from companion.flight.guards import level_quat
 from companion.flight.limits import Envelope
@@ -76,8 +75,10 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True, slots=True)
-class ModeStep:
+class ModeStep(NamedTuple):
+    """One step of the machine. A typed NamedTuple rather than a frozen dataclass: one is built
+    every control step, and a frozen dataclass's __init__ costs twice as much."""
+
     t_s: float
     mode: str
     reference: Reference

@@ -19,8 +19,7 @@ Pure core: no I/O, no asyncio, no printing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from companion.control.factory import GainsError, make_controller_set
 from companion.flight.mode_state import Transition
@@ -64,8 +63,9 @@ def thrust_mapper(mission: Mission, thr_hover: float | None = None) -> ThrustMap
     return ThrustMapper(mission.params.m_v_kg, float(thr_hover), mission.params.g_m_s2)
 
 
-@dataclass(frozen=True, slots=True)
-class StepOutput:
+class StepOutput(NamedTuple):
+    """One mission step's output (a NamedTuple, built every control step: see ModeStep)."""
+
     mode_step: ModeStep  # mode, reference, Command (ENU/FLU, newtons), done/aborted
     setpoint: AttitudeTargetNedFrd  # what goes on the wire (NED/FRD, normalised thrust)
     transitions: tuple[Transition, ...]  # the mode changes this step made

@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from companion.algebra import frames
 from companion.model.state import ZERO3, Command, QuatWXYZ, Vec3
@@ -154,9 +155,9 @@ class ThrustMapper:
 # --- a whole setpoint -----------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class AttitudeTargetNedFrd:
-    """The fields of SET_ATTITUDE_TARGET in MAVLink's frames."""
+class AttitudeTargetNedFrd(NamedTuple):
+    """The fields of SET_ATTITUDE_TARGET in MAVLink's frames (a typed NamedTuple: one is built
+    every control step, and a frozen dataclass's __init__ costs twice as much)."""
 
     quat_ned_frd_wxyz: QuatWXYZ
     body_rate_frd_rad_s: Vec3
