@@ -3,8 +3,9 @@
 Every trajectory here is a `Trajectory`: `sample(t_s)` takes the time since the trajectory
 began (local time) and returns position, velocity, acceleration, jerk and snap — all
 analytic, never differenced — plus a yaw and yaw rate. Before 0 it returns its start point,
-after `duration_s` its end point, both at rest (all derivatives zero). The caller (the mode
-machine) shifts `Reference.t_s` to its own clock.
+after `duration_s` its end point, both at rest (all derivatives zero). `sample(t_s, stamp_s)`
+gives the sample `Reference.t_s = stamp_s` instead: the mode machine stamps it on its own clock
+without building the Reference twice.
 
 Contents:
 - `Hold`: a fixed point.
