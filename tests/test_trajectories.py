@@ -377,3 +377,12 @@ def test_a_stamped_sample_is_the_sample_on_another_clock(traj):
     for other in copies:
         assert other.duration_s == traj.duration_s
         assert all(other.sample(t) == traj.sample(t) for t in (0.0, 0.8, 2.2, 3.9))
+
+
+def test_waypoints_with_an_absurd_duration_build_and_fail_only_where_they_sample():
+    """Duration powers derived at construction must not raise there (a mission loader builds the
+    trajectory to check it): as before, only a sample inside the segment overflows."""
+    w = Waypoints(P0, ((1.0, 0.0, 1.0),), (1e80,))
+    assert w.sample(-1.0).pos_enu_m == P0 and w.duration_s == 1e80
+    with pytest.raises(OverflowError):
+        w.sample(1.0)

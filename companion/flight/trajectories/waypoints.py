@@ -45,8 +45,9 @@ def min_snap_profile(u: float) -> tuple[float, float, float, float, float]:
     )
 
 
-# a segment, derived once: end point, duration, its square, cube and fourth power, displacement, yaw
-_Segment = tuple[Vec3, float, float, float, float, Vec3, float]
+# a segment, derived once: end point, duration, its square, cube and fourth power (None if they
+# overflow), displacement, yaw
+_Segment = tuple[Vec3, float, tuple[float, float, float] | None, Vec3, float]
 
 _BLENDS: dict[str, tuple[Callable[[float], tuple[float, float, float, float, float]], float]] = {
     "min_jerk": (min_jerk_profile, MIN_JERK_PEAK),
@@ -73,7 +74,7 @@ class Waypoints:
     yaw_mode: str = "fixed"
     target: str = "load"
     # derived once (a sample per control step): per segment its end point, duration, duration²,
-    # ³, ⁴, displacement and yaw; the total duration; the blend profile
+    # ³ and ⁴, displacement and yaw; the total duration; the blend profile
     _segments: tuple[_Segment, ...] = field(init=False, repr=False, compare=False)
     _duration_s: float = field(init=False, repr=False, compare=False)
     _profile: Callable[[float], tuple[float, float, float, float, float]] = field(
@@ -91,7 +92,12 @@ class Waypoints:
         a = self.start_pos_enu_m
         for i, (b, dur) in enumerate(zip(self.points_enu_m, self.durations_s, strict=True)):
             delta = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
-            segs.append((b, dur, dur**2, dur**3, dur**4, delta, self._segment_yaw(i)))
+            pw: tuple[float, float, float] | None
+            try:
+                pw = (dur**2, dur**3, dur**4)
+            except OverflowError:  # an absurd duration: a sample computes (and raises) as it always did
+                pw = None
+            segs.append((b, dur, pw, delta, self._segment_yaw(i)))
             a = b
         object.__setattr__(self, "_segments", tuple(segs))
         object.__setattr__(self, "_duration_s", sum(self.durations_s) + self.dwell_s * len(self.durations_s))
@@ -136,12 +142,13 @@ class Waypoints:
         st = t_s if stamp_s is None else stamp_s
         segs = self._segments
         if t_s <= 0.0:
-            return make_reference(st, rest_derivs(self.start_pos_enu_m), segs[0][6], 0.0, self.target)
+            return make_reference(st, rest_derivs(self.start_pos_enu_m), segs[0][4], 0.0, self.target)
         t = t_s
         a = self.start_pos_enu_m
-        for b, dur, dur2, dur3, dur4, (dx, dy, dz), yaw in segs:
+        for b, dur, pw, (dx, dy, dz), yaw in segs:
             if t < dur:
                 s0, s1, s2, s3, s4 = self._profile(t / dur)
+                dur2, dur3, dur4 = pw if pw is not None else (dur**2, dur**3, dur**4)
                 # a + s·δ and (s^(k) / dur^k)·δ, unrolled
                 k1, k2, k3, k4 = s1 / dur, s2 / dur2, s3 / dur3, s4 / dur4
                 d: Derivs = (
@@ -157,4 +164,4 @@ class Waypoints:
                 return make_reference(st, rest_derivs(b), yaw, 0.0, self.target)
             t -= self.dwell_s
             a = b
-        return make_reference(st, rest_derivs(a), segs[-1][6], 0.0, self.target)
+        return make_reference(st, rest_derivs(a), segs[-1][4], 0.0, self.target)
