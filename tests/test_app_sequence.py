@@ -298,7 +298,7 @@ def test_full_sequence_completes(tmp_path, run_async):
     # the mission was stepped once per period, from t = 0, with the hover thrust from PARAM
     dts = [b_ - a_ for a_, b_ in zip(machine.times, machine.times[1:])]
     assert machine.times[0] == 0.0 and all(abs(d - 0.01) < 1e-9 for d in dts)
-    assert app.mapper.thr_hover == pytest.approx(0.37)
+    assert app.state.mapper.thr_hover == pytest.approx(0.37)
     # after completion in the air: Hold requested and seen in the heartbeat
     assert (fake.main_mode, fake.sub_mode) == (4, 3)
     assert any("setup -> track" in ln for ln in lines)
@@ -448,7 +448,7 @@ def test_second_interrupt_leaves_without_waiting(tmp_path, run_async):
                 t_second.append(loop.time())
                 app.request_interrupt("SIGINT received")
 
-            if state.t_s >= 0.3 and not t_second and app._interrupt_reason is None:
+            if state.t_s >= 0.3 and not t_second and app.state.outcome.interrupt_reason is None:
                 fake.blackout_after = 0  # the vehicle falls silent: Hold will never be confirmed
                 app.request_interrupt("SIGINT received")
                 loop.call_later(0.05, second)

@@ -180,7 +180,7 @@ def test_blackout_mid_track_trips_within_timeout_logs_intact(tmp_path, run_async
     assert res.stats["failsafe"]["kind"] in ("telemetry_timeout", "load_timeout")
     assert res.stats["failsafe"]["action"] == "hold"
     # tripped within the 0.3 s timeout (+ one 30 ms staleness check) of the last message
-    assert 0.3 <= app.trip_silence_s <= 0.35
+    assert 0.3 <= app.state.outcome.trip_silence_s <= 0.35
     assert mode in ("HOLD", "LAND")
     # the log is intact: rows up to the trip, closed CSV, summary says why
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -211,7 +211,9 @@ def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
             async def take_over():
                 await sim.wait_for(
                     lambda s: (
-                        "app" in box and box["app"].machine is not None and box["app"]._mode_name() == "Track"
+                        "app" in box
+                        and box["app"].state.machine is not None
+                        and box["app"].state.machine.mode == "Track"
                     ),
                     timeout_s=60,
                 )

@@ -1,120 +1,173 @@
-"""The state one `OffboardApp` carries through a flight (companion.app.offboard), in one base
-class so that the parts of the app (control_loop, flight_sequence, exit_paths, flight_stats) see
-the same attributes: the backend, intake, failsafe monitor, mapper, control-loop state, the
-result and the stats samples, and `_finish` (the one way a result is set).
+"""The state one flight of `companion fly` carries, passed explicitly to the parts of the app
+(companion.app.offboard builds it; control_loop, flight_sequence, exit_paths and flight_stats
+read and write it): typed dataclasses with public fields, grouped by who writes them.
+
+- `ControlTrigger`: what the receive loop tells the control loop (a step is due, and when);
+- `FlightOutcome`: how the flight ends (`finish`, the one way a result is set), why, and what
+  the vehicle did after the companion stopped commanding;
+- `StepSamples`: what the control loop measured, for the summary's statistics;
+- `AppState`: the above with the mission, the backend, the intake, the failsafe monitor, the
+  thrust mapping and the mission step, and the flight's phase.
+
+No behaviour beyond `finish` and `ControlTrigger.due`; no I/O.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal
 
 from companion.app.failsafe import FailsafeMonitor, Trip
 from companion.app.link_setup import LinkSetupReport, RateMeter
 from companion.app.options import FlyOptions, FlyResult
 from companion.flight.modes import ModeMachine
 from companion.flight.step import MissionStep, thrust_mapper
-from companion.link import boundary
 from companion.link.backend import Backend, VehicleStatus
+from companion.link.boundary import ThrustMapper
 from companion.link.intake import StateIntake
 from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
-from companion.model.state import CargoParams
 
 if TYPE_CHECKING:
     from companion.logs.runlog import RunLog
 
-# the app's one logger, as before the split (`companion fly` quiets it without --verbose)
+# the app's one logger, shared by its parts (`companion fly` quiets it without --verbose)
 log = logging.getLogger("companion.app.offboard")
 
+# idle → prestream (neutral setpoints) → mission (the mission step) → stopped (nothing goes out)
+Phase = Literal["idle", "prestream", "mission", "stopped"]
+STREAMING: tuple[Phase, ...] = ("prestream", "mission")
 
+
+@dataclass(slots=True)
+class ControlTrigger:
+    """Written by the receive loop, read by the control loop: a control step is due."""
+
+    lockstep: bool = False  # the simulator's clock waits for our setpoints (set by the sequence)
+    event: asyncio.Event = field(default_factory=asyncio.Event)  # wakes the control task
+    pending: bool = False  # a control step is due (run at the end of the datagram)
+    tick: asyncio.Event = field(default_factory=asyncio.Event)  # set (and replaced) on every step
+    t_rx: float = 0.0  # receive time of the message that triggered the step (latency's start)
+    src: str = "attitude"  # becomes "vehicle_odometry" once the vehicle sends ODOMETRY
+    system_time_ms: int | None = None  # the vehicle's last SYSTEM_TIME (the lockstep period)
+
+    def due(self) -> None:
+        self.pending = True
+        self.event.set()
+
+
+@dataclass(slots=True)
+class FlightOutcome:
+    """How the flight ends. `finish` sets the result once; `finished` wakes the sequence."""
+
+    finished: asyncio.Event = field(default_factory=asyncio.Event)
+    result: FlyResult | None = None
+    interrupt_reason: str | None = None
+    trip: Trip | None = None
+    mode_lost: VehicleStatus | None = None
+    t_trip_mono: float | None = None  # when the companion stopped commanding
+    trip_silence_s: float | None = None  # since the last message in, at the trip
+    vehicle_after_exit: list[dict[str, Any]] = field(default_factory=list)  # for summary.json
+
+    def finish(self, completed: bool, code: int, reason: str) -> None:
+        if self.result is None:
+            self.result = FlyResult(completed, code, reason)
+            self.finished.set()
+
+
+@dataclass(slots=True)
+class StepSamples:
+    """What the control loop measured (companion.app.flight_stats summarises it)."""
+
+    latencies_us: list[float] = field(default_factory=list)  # trigger → setpoint sent
+    setpoint_times: list[float] = field(default_factory=list)
+    mission_sp_times: list[float] = field(default_factory=list)
+    send_done_us: list[float] = field(default_factory=list)  # async backends: trigger → call returned
+    compute_us: list[float] = field(default_factory=list)  # step start → setpoint sent
+    missed_cycles: int = 0
+    steps: int = 0  # mission steps whose setpoint went out
+    mission_steps: int = 0  # mission steps begun (the vehicle-clock rate counts these)
+    t0_mission_s: float | None = None  # the vehicle time of the first mission step
+    t_last_mission_s: float = 0.0  # the vehicle time of the last mission step
+
+
+@dataclass(slots=True)
 class AppState:
-    def __init__(
-        self,
-        mission: Mission,
-        backend: Backend,
-        options: FlyOptions,
-        *,
-        progress: Callable[[str], None] | None = None,
-        machine: ModeMachine | None = None,
-        runlog: RunLog | None = None,
-        tlog: TlogWriter | None = None,
-    ) -> None:
-        self.mission = mission
-        self.backend = backend
-        self.opts = options
-        self.progress = progress or (lambda line: log.info("%s", line))
-        self.params: CargoParams = mission.params
-        self.machine = machine  # built from the mission in run() when None
-        self.stepper: MissionStep | None = None  # the one mission step (companion.flight.step)
-        self.runlog = runlog
-        self.tlog = tlog
-        sign = mission.link.signing
-        self.intake = StateIntake(
-            vehicle_sysid=backend.vehicle_sysid,
-            vehicle_compid=backend.vehicle_compid,
-            load_compid=mission.link.load_compid,
-            cable_length_m=mission.params.cable_length_m,
-            # with signing required the backend already dropped unsigned frames; the intake
-            # checks again for the load, whose source may be a read-only extra sender
-            require_signed_load=sign is not None and sign.require,
-        )
-        self.failsafe_cfg = mission.failsafes
-        self.monitor = FailsafeMonitor(self.failsafe_cfg)
-        self.lead_gains: tuple[float, float, float] | None = None
-        self.link_setup: LinkSetupReport | None = None  # telemetry rates and parameters read
-        self.rate_meter = RateMeter(backend.vehicle_sysid)
-        self.mapper = thrust_mapper(mission, options.thr_hover_default)
-        self.hover_source = (
-            "configuration" if options.thr_hover_default is not None
-            else "mission link.mpc_thr_hover" if mission.link.mpc_thr_hover is not None
-            else "vehicle model"
-        )
-        self._streamed = False  # setpoints have gone out: every exit commands the vehicle
-        self.period_s = 1.0 / options.rate_hz
-        # control-loop state
-        self.phase = "idle"  # idle | prestream | mission | stopped
-        self.lockstep = False
-        self._trigger = asyncio.Event()
-        self._trigger_pending = False  # a control step is due (run at the end of the datagram)
-        self._tick = asyncio.Event()  # set (and replaced) on every control trigger
-        self._trigger_t_rx = 0.0
-        self._trigger_src = "attitude"  # becomes "vehicle_odometry" once the vehicle sends ODOMETRY
-        self._system_time_ms: int | None = None
-        self._last_step_t_s = -math.inf
-        self._last_sp: boundary.AttitudeTargetNedFrd | None = None
-        self._last_sp_ms = 0
-        self._t0_mission_s: float | None = None
-        self._t_last_mission_s = 0.0  # the vehicle time of the last mission step
-        self._mission_steps = 0
-        self._prestream_started: float | None = None
-        self._finished = asyncio.Event()
-        self._result: FlyResult | None = None
-        self._interrupt_reason: str | None = None
-        self._trip: Trip | None = None
-        self._mode_lost: VehicleStatus | None = None
-        self._last_mode = ""
-        self._n_transitions = 0
-        self._sat_warn_t = -math.inf
-        self._tasks: dict[str, asyncio.Task[Any]] = {}
-        # stats
-        self.latencies_us: list[float] = []
-        self.setpoint_times: list[float] = []
-        self.mission_sp_times: list[float] = []
-        self.send_done_us: list[float] = []  # async backends: trigger → the library call returned
-        self.compute_us: list[float] = []  # step start → setpoint sent (mode machine + controller + encode)
-        self.missed_cycles = 0
-        self.steps = 0
-        self.t_trip_mono: float | None = None
-        self.trip_silence_s: float | None = None
-        self.t_last_rx_mono = 0.0
-        self.vehicle_after_exit: list[dict[str, Any]] = []  # what the vehicle did after we stopped
+    mission: Mission
+    backend: Backend
+    opts: FlyOptions
+    progress: Callable[[str], None]
+    intake: StateIntake
+    monitor: FailsafeMonitor
+    rate_meter: RateMeter
+    mapper: ThrustMapper  # re-anchored at the autopilot's MPC_THR_HOVER by the sequence
+    hover_source: str
+    period_s: float
+    machine: ModeMachine | None = None  # built from the mission in OffboardApp.run when None
+    stepper: MissionStep | None = None  # the one mission step (companion.flight.step)
+    runlog: RunLog | None = None
+    tlog: TlogWriter | None = None
+    lead_gains: tuple[float, float, float] | None = None  # MC_ROLL_P/PITCH_P/YAW_P, when read
+    link_setup: LinkSetupReport | None = None  # telemetry rates and parameters read
+    phase: Phase = "idle"
+    streamed: bool = False  # setpoints have gone out: every exit commands the vehicle
+    t_last_rx_mono: float = 0.0
+    trigger: ControlTrigger = field(default_factory=ControlTrigger)
+    outcome: FlightOutcome = field(default_factory=FlightOutcome)
+    samples: StepSamples = field(default_factory=StepSamples)
+    tasks: dict[str, asyncio.Task[Any]] = field(default_factory=dict)
 
-    def _finish(self, completed: bool, code: int, reason: str) -> None:
-        if self._result is None:
-            self._result = FlyResult(completed, code, reason)
-            self._finished.set()
+    @property
+    def streaming(self) -> bool:
+        return self.phase in STREAMING
 
+    def stop(self) -> None:
+        """No further setpoint leaves."""
+        self.phase = "stopped"
+
+
+def new_app_state(
+    mission: Mission,
+    backend: Backend,
+    options: FlyOptions,
+    *,
+    progress: Callable[[str], None] | None = None,
+    machine: ModeMachine | None = None,
+    runlog: RunLog | None = None,
+    tlog: TlogWriter | None = None,
+) -> AppState:
+    """The state before the flight: the intake on the mission's link, the thrust mapping from
+    the configuration, the mission link or the vehicle model (in that order)."""
+    sign = mission.link.signing
+    intake = StateIntake(
+        vehicle_sysid=backend.vehicle_sysid,
+        vehicle_compid=backend.vehicle_compid,
+        load_compid=mission.link.load_compid,
+        cable_length_m=mission.params.cable_length_m,
+        # with signing required the backend already dropped unsigned frames; the intake
+        # checks again for the load, whose source may be a read-only extra sender
+        require_signed_load=sign is not None and sign.require,
+    )
+    hover_source = (
+        "configuration" if options.thr_hover_default is not None
+        else "mission link.mpc_thr_hover" if mission.link.mpc_thr_hover is not None
+        else "vehicle model"
+    )
+    return AppState(
+        mission=mission,
+        backend=backend,
+        opts=options,
+        progress=progress or (lambda line: log.info("%s", line)),
+        intake=intake,
+        monitor=FailsafeMonitor(mission.failsafes),
+        rate_meter=RateMeter(backend.vehicle_sysid),
+        mapper=thrust_mapper(mission, options.thr_hover_default),
+        hover_source=hover_source,
+        period_s=1.0 / options.rate_hz,
+        machine=machine,
+        runlog=runlog,
+        tlog=tlog,
+    )

@@ -27,26 +27,26 @@ mission's `on_interrupt` choice. Logs are flushed every ≤ 0.1 s and closed on 
 No printing: progress lines go to the `progress` callback (the CLI prints them) and `logging`.
 
 `OffboardApp` (here: the receive-loop callbacks, heartbeat and link-health tasks, interrupts,
-`run`) is assembled from its parts: `app_state` (the state and `_finish`), `control_loop` (the
-control task and the mission step), `flight_sequence` (the sequence task, pre-flight),
-`exit_paths` (Hold/Land/disarm confirmed, the vehicle watched after a failsafe), `flight_stats`
-(the summary's statistics).
+`run`) owns one `AppState` (companion.app.app_state) and passes it explicitly to its parts:
+`ControlLoop` (companion.app.control_loop: the control task and the mission step),
+`run_sequence` (companion.app.flight_sequence: the sequence task, pre-flight), the exit paths
+(companion.app.exit_paths: Hold/Land/disarm confirmed, the vehicle watched after a failsafe)
+and `flight_stats` (companion.app.flight_stats: the summary's statistics).
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import gc
-import logging
 import signal
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from companion.app.control_loop import ControlLoop
-from companion.app.flight_sequence import FlightSequence
-from companion.app.flight_stats import FlightStats
+from companion.app.app_state import log, new_app_state
+from companion.app.control_loop import ControlLoop, abort_machine
+from companion.app.flight_sequence import run_sequence
+from companion.app.flight_stats import flight_stats
 from companion.app.options import (
     EXIT_ERROR,
     EXIT_INTERRUPTED,
@@ -63,8 +63,6 @@ from companion.mission.schema import Mission
 
 if TYPE_CHECKING:
     from companion.logs.runlog import RunLog
-
-log = logging.getLogger(__name__)
 
 EXTRA_COLUMNS = (
     "thrust_norm",
@@ -84,7 +82,7 @@ EXTRA_COLUMNS = (
 # --- the app -----------------------------------------------------------------------------------
 
 
-class OffboardApp(ControlLoop, FlightSequence, FlightStats):
+class OffboardApp:
     def __init__(
         self,
         mission: Mission,
@@ -96,52 +94,51 @@ class OffboardApp(ControlLoop, FlightSequence, FlightStats):
         runlog: RunLog | None = None,
         tlog: TlogWriter | None = None,
     ) -> None:
-        super().__init__(
+        self.state = new_app_state(
             mission, backend, options, progress=progress, machine=machine, runlog=runlog, tlog=tlog
         )
+        self.control = ControlLoop(self.state)
         backend.on_message = self._on_message
         backend.on_statustext = self._on_statustext
-        backend.on_batch_end = self._on_batch_end
+        backend.on_batch_end = self.control.on_batch_end
 
     # --- callbacks from the receive loop -----------------------------------------------------
 
     def _on_message(self, msg: Any, t_rx: float) -> None:
-        self.t_last_rx_mono = t_rx
-        if self.rate_meter.active:
-            self.rate_meter.feed(msg)
-        src = self.intake.handle(msg, t_rx)
+        app, trig = self.state, self.state.trigger
+        app.t_last_rx_mono = t_rx
+        if app.rate_meter.active:
+            app.rate_meter.feed(msg)
+        src = app.intake.handle(msg, t_rx)
         kind = msg.get_type()
-        if kind == "SYSTEM_TIME" and msg.get_srcComponent() == self.backend.vehicle_compid:
-            self._system_time_ms = int(msg.time_boot_ms)
-            if self.lockstep:
-                self._trigger_t_rx = t_rx
-                self._trigger_pending = True
-                self._trigger.set()
-        elif not self.lockstep and src in ("vehicle_odometry", "attitude"):
+        if kind == "SYSTEM_TIME" and msg.get_srcComponent() == app.backend.vehicle_compid:
+            trig.system_time_ms = int(msg.time_boot_ms)
+            if trig.lockstep:
+                trig.t_rx = t_rx
+                trig.due()
+        elif not trig.lockstep and src in ("vehicle_odometry", "attitude"):
             if src == "vehicle_odometry":
-                self._trigger_src = src
-            if src == self._trigger_src:
-                self._trigger_t_rx = t_rx
-                self._trigger_pending = True
-                self._trigger.set()
-        if kind == "HEARTBEAT" and self.phase == "mission":
-            st = self.backend.status
-            if st is not None and not st.offboard and self._mode_lost is None:
+                trig.src = src
+            if src == trig.src:
+                trig.t_rx = t_rx
+                trig.due()
+        if kind == "HEARTBEAT" and app.phase == "mission":
+            st = app.backend.status
+            if st is not None and not st.offboard and app.outcome.mode_lost is None:
                 self._on_mode_lost(st)
 
     def _on_statustext(self, severity: int, text: str) -> None:
-        self.progress(f"vehicle: {text}")
+        self.state.progress(f"vehicle: {text}")
 
     def _on_mode_lost(self, st: VehicleStatus) -> None:
         # stop commanding *now*: no further setpoint leaves after this heartbeat
-        self.phase = "stopped"
-        self._mode_lost = st
+        app = self.state
+        app.stop()
+        app.outcome.mode_lost = st
         log.warning("vehicle left OFFBOARD (now %s): stopped commanding", st.mode_name)
-        self.t_trip_mono = time.monotonic()
-        if self.machine is not None:
-            with contextlib.suppress(Exception):
-                self.machine.request_abort(f"vehicle left OFFBOARD (now {st.mode_name})")
-        self._finish(
+        app.outcome.t_trip_mono = time.monotonic()
+        abort_machine(app, f"vehicle left OFFBOARD (now {st.mode_name})")
+        app.outcome.finish(
             False,
             EXIT_MODE_LOST,
             f"vehicle switched to {st.mode_name} by another client or the pilot: stopped commanding",
@@ -149,17 +146,18 @@ class OffboardApp(ControlLoop, FlightSequence, FlightStats):
 
     def request_interrupt(self, reason: str = "interrupted") -> None:
         """SIGINT/SIGTERM: graceful stop (Hold, then the mission's on_interrupt choice)."""
-        if self._interrupt_reason is None:
-            self._interrupt_reason = reason
-            self.progress(f"{reason}: stopping the controller, commanding Hold (again to leave at once)")
-            self._finished.set()
+        app, outcome = self.state, self.state.outcome
+        if outcome.interrupt_reason is None:
+            outcome.interrupt_reason = reason
+            app.progress(f"{reason}: stopping the controller, commanding Hold (again to leave at once)")
+            outcome.finished.set()
             return
         # a second interrupt: do not wait for the vehicle to confirm Hold/Land
-        self.phase = "stopped"
-        self._result = FlyResult(False, EXIT_INTERRUPTED, f"{reason} twice: left without waiting for Hold")
-        self._finished.set()
-        self.progress("second interrupt: leaving without waiting for the vehicle")
-        seq = self._tasks.get("sequence")
+        app.stop()
+        outcome.result = FlyResult(False, EXIT_INTERRUPTED, f"{reason} twice: left without waiting for Hold")
+        outcome.finished.set()
+        app.progress("second interrupt: leaving without waiting for the vehicle")
+        seq = app.tasks.get("sequence")
         if seq is not None and not seq.done():
             seq.cancel()
 
@@ -169,37 +167,39 @@ class OffboardApp(ControlLoop, FlightSequence, FlightStats):
         loop = asyncio.get_running_loop()
         t_next = loop.time()
         while True:
-            await self.backend.send_heartbeat()
+            await self.state.backend.send_heartbeat()
             t_next += 1.0
             await asyncio.sleep(max(0.0, t_next - loop.time()))  # a 1 Hz timer, not a wait
 
     async def _health_loop(self) -> None:
+        app, b = self.state, self.state.backend
         loop = asyncio.get_running_loop()
-        t_next = loop.time() + self.opts.health_interval_s
-        last_counts = dict(self.intake.counts)
-        last_sp = self.backend.sent_setpoints
+        dt = app.opts.health_interval_s
+        t_next = loop.time() + dt
+        last_counts = dict(app.intake.counts)
+        last_sp = b.sent_setpoints
         while True:
             await asyncio.sleep(max(0.0, t_next - loop.time()))
-            t_next += self.opts.health_interval_s
-            dt = self.opts.health_interval_s
-            counts = dict(self.intake.counts)
+            t_next += dt
+            counts = dict(app.intake.counts)
             rates = {k: (counts[k] - last_counts.get(k, 0)) / dt for k in counts}
-            sp_rate = (self.backend.sent_setpoints - last_sp) / dt
-            last_counts, last_sp = counts, self.backend.sent_setpoints
-            st = self.backend.status
+            sp_rate = (b.sent_setpoints - last_sp) / dt
+            last_counts, last_sp = counts, b.sent_setpoints
+            st = b.status
             mode = st.mode_name if st is not None else "?"
             armed = "armed" if st is not None and st.armed else "disarmed"
-            self.progress(
+            app.progress(
                 f"link: state updates attitude {rates['attitude']:.0f}/s, "
                 f"position {rates['position']:.0f}/s, load {rates['load']:.0f}/s, "
-                f"setpoints {sp_rate:.0f} Hz, heartbeat age {self.backend.heartbeat_age_s():.1f} s, "
+                f"setpoints {sp_rate:.0f} Hz, heartbeat age {b.heartbeat_age_s():.1f} s, "
                 f"vehicle {mode} {armed}"
-                + "".join(f", {k} {v}" for k, v in self.backend.link_errors().items() if v)
+                + "".join(f", {k} {v}" for k, v in b.link_errors().items() if v)
             )
 
     # --- entry ---------------------------------------------------------------------------------
 
     async def run(self) -> FlyResult:
+        app = self.state
         loop = asyncio.get_running_loop()
         installed: list[signal.Signals] = []
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -216,22 +216,22 @@ class OffboardApp(ControlLoop, FlightSequence, FlightStats):
         gc.collect()
         gc.freeze()
         try:
-            if self.machine is None:
-                self.machine = build_machine(self.mission)
-            self.stepper = MissionStep(
-                self.machine, self.mapper, rate_ff=self.opts.rate_ff, lead_gains=self.lead_gains
+            if app.machine is None:
+                app.machine = build_machine(app.mission)
+            app.stepper = MissionStep(
+                app.machine, app.mapper, rate_ff=app.opts.rate_ff, lead_gains=app.lead_gains
             )
             try:
                 async with asyncio.TaskGroup() as tg:
                     for name, coro in (
-                        ("mavlink-rx", self.backend.run()),
+                        ("mavlink-rx", app.backend.run()),
                         ("gcs-heartbeat", self._heartbeat_loop()),
-                        ("control", self._control_loop()),
+                        ("control", self.control.run()),
                         ("link-health", self._health_loop()),
                     ):
-                        self._tasks[name] = tg.create_task(coro, name=name)
-                    seq = tg.create_task(self._sequence(), name="sequence")
-                    self._tasks["sequence"] = seq
+                        app.tasks[name] = tg.create_task(coro, name=name)
+                    seq = tg.create_task(run_sequence(app), name="sequence")
+                    app.tasks["sequence"] = seq
                     seq.add_done_callback(lambda _t: self._cancel_services())
             except* FlyError as eg:
                 first = eg.exceptions[0]
@@ -243,13 +243,13 @@ class OffboardApp(ControlLoop, FlightSequence, FlightStats):
             for sig in installed:
                 loop.remove_signal_handler(sig)
         if error is not None:
-            self.phase = "stopped"
-            self._result = FlyResult(False, error.exit_code, str(error))
-        res = self._result or FlyResult(False, EXIT_ERROR, "flight ended without a result")
-        res.stats = self.stats()
+            app.stop()
+            app.outcome.result = FlyResult(False, error.exit_code, str(error))
+        res = app.outcome.result or FlyResult(False, EXIT_ERROR, "flight ended without a result")
+        res.stats = flight_stats(app)
         return res
 
     def _cancel_services(self) -> None:
-        for name, t in self._tasks.items():
+        for name, t in self.state.tasks.items():
             if name != "sequence":
                 t.cancel()

@@ -47,7 +47,7 @@ async def one(seed: int, mode: str, out: Path) -> str:
     offboard.MissionStep = DesignedLeadStep if mode == "designed" else MissionStep  # type: ignore[misc]
 
     def on_app(app: offboard.OffboardApp) -> None:
-        app.opts.rate_ff = "none" if mode == "none" else "lead"
+        app.state.opts.rate_ff = "none" if mode == "none" else "lead"
 
     async with SitlServer(cfg) as sim:
         port = sim.local_address[1]
