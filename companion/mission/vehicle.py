@@ -15,7 +15,15 @@ import yaml
 from companion.control import gains as gains_mod
 from companion.control.factory import GainsError, make_controller_set
 from companion.mission.schema import CONTROLLER_TYPES, ControllerConfig, MissionError
-from companion.mission.yaml_nodes import NodeMap, YamlContext, join_field, node_at, node_kind, split_field
+from companion.mission.yaml_nodes import (
+    NULL_TAG,
+    NodeMap,
+    YamlContext,
+    join_field,
+    node_at,
+    node_kind,
+    split_field,
+)
 from companion.model.state import CargoParams
 
 
@@ -24,7 +32,7 @@ def vehicle_section(ctx: YamlContext, top: NodeMap, mission_dir: Path) -> Any:
 
     n = top.raw("vehicle")
     try:
-        if n is None or n.tag == "tag:yaml.org,2002:null":
+        if n is None or n.tag == NULL_TAG:
             return load_vehicle(DEFAULT_VEHICLE_PATH)
         if isinstance(n, yaml.ScalarNode) and n.tag == "tag:yaml.org,2002:str":
             path = (mission_dir / n.value).resolve()
@@ -97,7 +105,7 @@ def _switch(ctx: YamlContext, m: NodeMap, key: str, allowed: tuple[str, ...], de
     """`controller.estimation` / `controller.preview`: a boolean or a mapping of its settings
     (checked by the factory with the gains); returns what goes under the gains' `options`."""
     n = m.raw(key)
-    if n is None or n.tag == "tag:yaml.org,2002:null":
+    if n is None or n.tag == NULL_TAG:
         return default
     v = ctx.value(n, f"controller.{key}")
     if isinstance(v, bool):
@@ -140,7 +148,7 @@ def controller_section(ctx: YamlContext, top: NodeMap, params: CargoParams) -> C
             )
         for key, k in (("gains", kind), ("dq", "dq"), ("geometric", "geometric")):
             n = m.raw(key)
-            if n is None or n.tag == "tag:yaml.org,2002:null":
+            if n is None or n.tag == NULL_TAG:
                 continue
             if not isinstance(n, yaml.MappingNode):
                 raise ctx.error(

@@ -17,6 +17,7 @@ from yaml.constructor import SafeConstructor
 from companion.mission.schema import MissionError
 from companion.model.state import Vec3
 
+NULL_TAG = "tag:yaml.org,2002:null"
 NUM_RE = re.compile(r"^[-+]?(\d[\d_]*)?\.?\d*([eE][-+]?\d+)?$")
 
 
@@ -73,6 +74,16 @@ class NodeMap:
     def raw(self, key: str) -> yaml.Node | None:
         return self.items[key][1] if key in self.items else None
 
+    def given(self, key: str, nullable: bool) -> tuple[bool, yaml.Node | None]:
+        """(given, node): an absent key is (False, None), an explicit null where null is
+        allowed (True, None), anything else (True, its node) for the caller to check."""
+        n = self.raw(key)
+        if n is None:
+            return False, None
+        if nullable and n.tag == NULL_TAG:
+            return True, None
+        return True, n
+
     def f(self, key: str) -> str:
         return join_field(self.path, key)
 
@@ -86,11 +97,9 @@ class NodeMap:
         lo_open: bool = False,
         nullable: bool = False,
     ) -> Any:
-        n = self.raw(key)
+        given, n = self.given(key, nullable)
         if n is None:
-            return default
-        if nullable and n.tag == "tag:yaml.org,2002:null":
-            return None
+            return None if given else default
         x = as_number(self.ctx, n, self.f(key))
         check_range(self.ctx, n, self.f(key), x, lo, hi, lo_open)
         return x
@@ -107,11 +116,9 @@ class NodeMap:
         return v
 
     def vec3(self, key: str, default: Vec3 | None, *, nullable: bool = False) -> Any:
-        n = self.raw(key)
+        given, n = self.given(key, nullable)
         if n is None:
-            return default
-        if nullable and n.tag == "tag:yaml.org,2002:null":
-            return None
+            return None if given else default
         return as_vec3(self.ctx, n, self.f(key))
 
     def boolean(self, key: str, default: bool) -> bool:
@@ -126,11 +133,9 @@ class NodeMap:
     def string(
         self, key: str, default: str | None, *, choices: tuple[str, ...] | None = None, nullable: bool = False
     ) -> Any:
-        n = self.raw(key)
+        given, n = self.given(key, nullable)
         if n is None:
-            return default
-        if nullable and n.tag == "tag:yaml.org,2002:null":
-            return None
+            return None if given else default
         if not isinstance(n, yaml.ScalarNode) or n.tag != "tag:yaml.org,2002:str" or not n.value:
             raise self.ctx.error(n, self.f(key), f"expected a non-empty string, got {show_node(n)}")
         if choices is not None and n.value not in choices:
@@ -139,7 +144,7 @@ class NodeMap:
 
     def sub(self, key: str, allowed: tuple[str, ...] | frozenset[str]) -> NodeMap | None:
         n = self.raw(key)
-        if n is None or n.tag == "tag:yaml.org,2002:null":
+        if n is None or n.tag == NULL_TAG:
             return None
         return NodeMap(self.ctx, n, self.f(key), allowed)
 
@@ -154,7 +159,7 @@ def node_kind(ctx: YamlContext, node: yaml.Node) -> str:
 
 def show_node(node: yaml.Node) -> str:
     if isinstance(node, yaml.ScalarNode):
-        if node.tag == "tag:yaml.org,2002:null":
+        if node.tag == NULL_TAG:
             return "null"
         return repr(node.value) if node.tag == "tag:yaml.org,2002:str" else str(node.value)
     return "a mapping" if isinstance(node, yaml.MappingNode) else "a list"
