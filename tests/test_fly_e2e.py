@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import DELIVERY, REPO, SIM1
 from pymavlink import mavutil
 
 from companion.app import options, run
@@ -24,10 +25,6 @@ from companion.logs.runlog import read_csv
 from companion.mission.load import load_mission
 from sitl_sim.plant.faults import FaultConfig
 from sitl_sim.server import SitlConfig, SitlServer
-
-ROOT = Path(__file__).resolve().parent.parent
-SIM1 = ROOT / "config" / "missions" / "paper_sim1.yaml"
-DELIVERY = ROOT / "config" / "missions" / "delivery.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -313,7 +310,7 @@ def test_start_yaw_90_deg_agrees_with_simulate(tmp_path, run_async):
     from companion.offline.simulate import simulate
 
     text = SIM1.read_text().replace("uav_yaw_deg: 0.0", "uav_yaw_deg: 90.0")
-    text = text.replace("vehicle: ../vehicles/", f"vehicle: {ROOT / 'config' / 'vehicles'}/")
+    text = text.replace("vehicle: ../vehicles/", f"vehicle: {REPO / 'config' / 'vehicles'}/")
     assert "uav_yaw_deg: 90.0" in text
     path = tmp_path / "yaw90.yaml"
     path.write_text(text)

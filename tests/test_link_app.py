@@ -16,19 +16,11 @@ from typing import Any
 
 import pytest
 from _linkpeers import until
+from helpers import REPO, SIM1
 from pymavlink import mavutil
 
 from companion import cli
-from companion.app import run
-from companion.app.link_setup import (
-    ODOMETRY,
-    LinkSetupReport,
-    RateMeter,
-    StreamCheck,
-    failed_streams,
-    read_param_with_backoff,
-    verify_telemetry_rates,
-)
+from companion.app import link_setup, run
 from companion.app.run_dir import keep_earlier_run
 from companion.link.backend import COMPANION_SYSID, MAV_RESULT_ACCEPTED, RESULT_TIMEOUT
 from companion.mission.load import MissionError, apply_overrides, load_mission, mission_from_text
@@ -36,8 +28,6 @@ from companion.mission.schema import LinkSigning
 from sitl_sim import cli as sitl_cli
 from sitl_sim.server import SitlServer
 
-ROOT = Path(__file__).resolve().parent.parent
-SIM1 = ROOT / "config" / "missions" / "paper_sim1.yaml"
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
 
@@ -62,7 +52,7 @@ def _sim_config(mission: Any, key: bytes | None) -> Any:
 
 
 def test_mission_link_signing_parsed_and_relative_to_the_mission(tmp_path) -> None:
-    base = SIM1.read_text().replace("vehicle: ../vehicles/", f"vehicle: {ROOT / 'config' / 'vehicles'}/")
+    base = SIM1.read_text().replace("vehicle: ../vehicles/", f"vehicle: {REPO / 'config' / 'vehicles'}/")
     assert "\nlink:\n  backend: pymavlink\n" in base
 
     def with_signing(sub: str) -> str:
@@ -254,7 +244,7 @@ class _Msg:
         return self._comp
 
     def get_type(self) -> str:
-        return {ODOMETRY: "ODOMETRY"}[self._id]
+        return {link_setup.ODOMETRY: "ODOMETRY"}[self._id]
 
 
 class _StubbornVehicle:
@@ -286,7 +276,7 @@ class _StubbornVehicle:
         return 12.0
 
 
-def _feed_at(vehicle: _StubbornVehicle, meter: RateMeter, loss: float = 0.0):
+def _feed_at(vehicle: _StubbornVehicle, meter: link_setup.RateMeter, loss: float = 0.0):
     import random
 
     rng = random.Random(7)
@@ -295,7 +285,7 @@ def _feed_at(vehicle: _StubbornVehicle, meter: RateMeter, loss: float = 0.0):
         for _ in range(10):  # 10 samples of the vehicle's clock per call
             vehicle.t_s += 1.0 / vehicle.rate_hz
             if rng.random() >= loss:
-                meter.feed(_Msg(1, ODOMETRY, vehicle.t_s))
+                meter.feed(_Msg(1, link_setup.ODOMETRY, vehicle.t_s))
         await asyncio.sleep(0)
 
     return wait_samples
@@ -303,20 +293,21 @@ def _feed_at(vehicle: _StubbornVehicle, meter: RateMeter, loss: float = 0.0):
 
 def test_a_rate_request_is_repeated_until_the_stream_holds(run_async) -> None:
     v = _StubbornVehicle(applies_on=3, acks_lost=1)
-    meter = RateMeter(1)
-    s = StreamCheck(1, ODOMETRY, 100.0)
-    run_async(verify_telemetry_rates(v, meter, [s], wait_samples=_feed_at(v, meter, loss=0.2)), timeout_s=10)
+    meter = link_setup.RateMeter(1)
+    s = link_setup.StreamCheck(1, link_setup.ODOMETRY, 100.0)
+    wait = _feed_at(v, meter, loss=0.2)
+    run_async(link_setup.verify_telemetry_rates(v, meter, [s], wait_samples=wait), timeout_s=10)
     assert s.holds and s.tries == 3 and s.ack == "ACCEPTED"
     assert 70.0 < s.observed_hz < 90.0  # 100 Hz asked, 20 % lost on the way
-    assert failed_streams([s]) == "" and not meter.active
+    assert link_setup.failed_streams([s]) == "" and not meter.active
 
 
 def test_a_rate_that_never_holds_is_one_line_naming_the_stream(run_async) -> None:
     v = _StubbornVehicle(applies_on=None)
-    meter = RateMeter(1)
-    s = StreamCheck(1, ODOMETRY, 100.0)
-    run_async(verify_telemetry_rates(v, meter, [s], wait_samples=_feed_at(v, meter)), timeout_s=10)
-    line = failed_streams([s])
+    meter = link_setup.RateMeter(1)
+    s = link_setup.StreamCheck(1, link_setup.ODOMETRY, 100.0)
+    run_async(link_setup.verify_telemetry_rates(v, meter, [s], wait_samples=_feed_at(v, meter)), timeout_s=10)
+    line = link_setup.failed_streams([s])
     assert not s.holds and s.tries == 5 and v.requests == 5
     assert "ODOMETRY@1 at 30 Hz of the 100 Hz asked after 5 requests" in line and "\n" not in line
 
@@ -324,14 +315,15 @@ def test_a_rate_that_never_holds_is_one_line_naming_the_stream(run_async) -> Non
 def test_param_reads_back_off_and_say_what_they_got(run_async) -> None:
     v = _StubbornVehicle(applies_on=None)
     v.param_fail = 3
-    rep = LinkSetupReport()
-    got = run_async(read_param_with_backoff(v, "MC_ROLL_P", rep, first_timeout_s=0.1), timeout_s=5)
+    rep = link_setup.LinkSetupReport()
+    got = run_async(link_setup.read_param_with_backoff(v, "MC_ROLL_P", rep, first_timeout_s=0.1), timeout_s=5)
     assert got == 12.0 and rep.params["MC_ROLL_P"].tries == 4
     assert v.param_timeouts == pytest.approx([0.1, 0.2, 0.4, 0.8])
     v2 = _StubbornVehicle(applies_on=None)
     v2.param_fail = 99
-    rep2 = LinkSetupReport()
-    assert run_async(read_param_with_backoff(v2, "MC_YAW_P", rep2, first_timeout_s=0.01), timeout_s=5) is None
+    rep2 = link_setup.LinkSetupReport()
+    read = link_setup.read_param_with_backoff(v2, "MC_YAW_P", rep2, first_timeout_s=0.01)
+    assert run_async(read, timeout_s=5) is None
     assert rep2.as_dict()["params"]["MC_YAW_P"] == {"value": None, "tries": 5}
 
 

@@ -11,13 +11,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import MISSIONS, experiment
 
 from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.step import thrust_mapper
 from companion.mission.load import mission_from_text
 from companion.offline.simulate import SimulationError, build_closed_loop, cargo_state_from_plant, simulate
-
-MISSIONS = Path(__file__).resolve().parent.parent / "config" / "missions"
 
 
 def _mission(name: str, *swaps: tuple[str, str]) -> Any:
@@ -61,23 +60,10 @@ def test_a_load_away_from_where_the_mission_expects_it_is_not_dragged():
 @pytest.mark.parametrize("mass_ratio,estimation", [(0.1, "true"), (0.4, "true"), (0.4, "false")])
 def test_set_down_touches_down_at_the_commanded_speed(mass_ratio: float, estimation: str):
     # estimation off too: no integral to wind the fed-forward weight out once the load is down
-    m_l = mass_ratio * 0.7
-    m = _mission("delivery", (HEAVY[0], f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {m_l}}}"),
-                 ("  type: dq\n", f"  type: dq\n  estimation: {estimation}\n"))
-    touch = {"v": 0.0, "down": False}
-
-    def row(t, mode, state, step):  # type: ignore[no-untyped-def]
-        z, vz = state.load_pos_enu_m[2], state.load_vel_enu_m_s[2]
-        if mode == "SetDown" and not touch["down"]:
-            if z <= 0.003:
-                touch["down"] = True
-            elif z < 0.02:
-                touch["v"] = max(touch["v"], -vz)
-
-    res = simulate(m, plots=False, row_fn=row)
-    assert res.completed, res.summary["reason"]
-    assert touch["down"]
-    assert touch["v"] <= 1.5 * m.phases.set_down.speed_m_s, touch
+    touch = experiment("issue10_modes").set_down(mass_ratio, f"estimation: {estimation}")
+    assert touch.completed, touch.reason
+    assert touch.down
+    assert touch.speed_m_s <= 1.5 * touch.commanded_m_s, touch
 
 
 def test_simulate_refuses_what_fly_refuses_with_the_same_line():

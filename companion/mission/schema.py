@@ -310,10 +310,6 @@ class Mission:
     sim: SimConfig
     montecarlo: MonteCarloConfig
 
-    @property
-    def controller_type(self) -> str:
-        return self.controller.type
-
 
 # ---------------------------------------------------------------------------------------------
 # Node walking with line numbers

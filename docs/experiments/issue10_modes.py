@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,29 +44,42 @@ def offset_load(dx_m: float) -> tuple[float, bool, str]:
     return moved, res.completed, str(res.summary.get("reason"))
 
 
-def set_down(mass_ratio: float, controller_line: str = "") -> tuple[float, float, bool, str]:
-    """delivery with m_l = mass_ratio·m_v: the load's speed as it touches the ground, against
-    the commanded set-down speed."""
+@dataclass(frozen=True, slots=True)
+class Touchdown:
+    """How the load met the ground in SetDown: its peak downward speed in the last 2 cm, whether
+    it got down (≤ 3 mm), against the commanded set-down speed; and how the run ended."""
+
+    speed_m_s: float
+    down: bool
+    commanded_m_s: float
+    completed: bool
+    reason: str
+
+
+def set_down(mass_ratio: float, controller_line: str = "") -> Touchdown:
+    """delivery with m_l = mass_ratio·m_v (and `controller_line` added to its controller
+    section): the load's speed as it touches the ground (tests/test_offnominal.py bounds it)."""
     text = (MISSIONS / "delivery.yaml").read_text()
+    assert "  type: dq\n" in text and "vehicle: ../vehicles/paper_table1.yaml" in text  # what is swapped
     if controller_line:
         text = text.replace("  type: dq\n", f"  type: dq\n  {controller_line}\n", 1)
     m_l = mass_ratio * 0.7
     text = text.replace("vehicle: ../vehicles/paper_table1.yaml",
                         f"vehicle: {{file: ../vehicles/paper_table1.yaml, m_l_kg: {m_l}}}")
     m = mission_from_text(text, "delivery (load mass)", MISSIONS)
-    speed = {"v": 0.0, "down": False}
+    touch = {"v": 0.0, "down": False}
 
     def row(t, mode, state, step):  # type: ignore[no-untyped-def]
         z, vz = state.load_pos_enu_m[2], state.load_vel_enu_m_s[2]
-        if mode == "SetDown" and not speed["down"]:
+        if mode == "SetDown" and not touch["down"]:
             if z <= 0.003:
-                speed["down"] = True
-            else:
-                speed["v"] = max(speed["v"], -vz) if z < 0.02 else speed["v"]
-        return None
+                touch["down"] = True
+            elif z < 0.02:
+                touch["v"] = max(touch["v"], -vz)
 
     res = simulate(m, out_dir=None, plots=False, row_fn=row)
-    return speed["v"], m.phases.set_down.speed_m_s, res.completed, str(res.summary.get("reason"))
+    return Touchdown(float(touch["v"]), bool(touch["down"]), m.phases.set_down.speed_m_s, res.completed,
+                     str(res.summary.get("reason")))
 
 
 def _with_controller(name: str, line: str) -> object:
@@ -127,9 +141,10 @@ def main(which: str) -> None:
             print(f"offset load {dx:.1f} m: moved {100 * moved:.2f} cm in Setup+Pull; completed {ok}: {why}")
     if which in ("setdown", "all"):
         for r, line in itertools.product((0.07, 0.2, 0.4), ("", "estimation: false")):
-            v, cmd, ok, why = set_down(r, line)
+            td = set_down(r, line)
+            v, cmd = td.speed_m_s, td.commanded_m_s
             print(f"set-down m_l/m_v = {r:.2f} {line or '(mission default)'}: touchdown {v:.3f} m/s = {v / cmd:.2f}x commanded "
-                  f"{cmd:g} m/s; completed {ok}: {why}")
+                  f"{cmd:g} m/s; completed {td.completed}: {td.reason}")
 
 
 def paired(dir_on: str, dir_off: str) -> None:
