@@ -162,32 +162,24 @@ def test_missing_key_on_the_sender_is_dropped_when_required(run_async, tmp_path)
     run_async(main(), 30)
 
 
-def test_unsigned_accepted_when_not_required_but_wrong_key_never(run_async, tmp_path) -> None:
+@pytest.mark.parametrize("required", [True, False], ids=["required", "not-required"])
+def test_wrong_key_is_dropped_counted_and_locks_nothing(run_async, tmp_path, required: bool) -> None:
+    """A wrong key is never heard, required or not, and does not take the udpin link: the next
+    good sender (signed when signing is required, else unsigned too) is heard."""
+    good_key = KEY if required else None
+
     async def main() -> None:
-        async with companion(signing_key_path=_key_file(tmp_path), require_signing=False) as be:
+        async with companion(signing_key_path=_key_file(tmp_path), require_signing=required) as be:
             port = port_of(be)
             async with peer(port, 1, 1, key=OTHER) as wrong:
-                for _ in range(5):
+                for _ in range(8):
                     wrong.heartbeat()
-                assert await until(lambda: _counts(be)[0] == 5)
-                assert be.status is None
-            async with peer(port, 1, 1) as plain:
-                plain.heartbeat()
+                assert await until(lambda: _counts(be)[0] == 8)
+                assert be.status is None and be.rx_messages == 0
+            async with peer(port, 1, 1, key=good_key) as good:
+                good.heartbeat()
                 assert await until(lambda: be.status is not None)
-
-    run_async(main(), 30)
-
-
-def test_wrong_key_is_dropped_and_counted(run_async, tmp_path) -> None:
-    async def main() -> None:
-        async with (
-            companion(signing_key_path=_key_file(tmp_path), require_signing=True) as be,
-            peer(port_of(be), 1, 1, key=OTHER) as vehicle,
-        ):
-            for _ in range(8):
-                vehicle.heartbeat()
-            assert await until(lambda: _counts(be)[0] == 8)
-            assert be.status is None and be.rx_messages == 0
+            assert _counts(be) == (8, 0, 0)
 
     run_async(main(), 30)
 
