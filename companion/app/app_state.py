@@ -9,7 +9,7 @@ read and write it): typed dataclasses with public fields, grouped by who writes 
 - `AppState`: the above with the mission, the backend, the intake, the failsafe monitor, the
   thrust mapping and the mission step, and the flight's phase.
 
-No behaviour beyond `finish` and `ControlTrigger.due`; no I/O.
+No behaviour beyond `finish`, `due` and `stop`; no I/O. `OffboardApp.__init__` builds it.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from companion.app.failsafe import FailsafeMonitor, Trip
 from companion.app.link_setup import LinkSetupReport, RateMeter
 from companion.app.options import FlyOptions, FlyResult
 from companion.flight.modes import ModeMachine
-from companion.flight.step import MissionStep, thrust_mapper
+from companion.flight.step import MissionStep
 from companion.link.backend import Backend, VehicleStatus
 from companion.link.boundary import ThrustMapper
 from companion.link.intake import StateIntake
@@ -128,46 +128,3 @@ class AppState:
         """No further setpoint leaves."""
         self.phase = "stopped"
 
-
-def new_app_state(
-    mission: Mission,
-    backend: Backend,
-    options: FlyOptions,
-    *,
-    progress: Callable[[str], None] | None = None,
-    machine: ModeMachine | None = None,
-    runlog: RunLog | None = None,
-    tlog: TlogWriter | None = None,
-) -> AppState:
-    """The state before the flight: the intake on the mission's link, the thrust mapping from
-    the configuration, the mission link or the vehicle model (in that order)."""
-    sign = mission.link.signing
-    intake = StateIntake(
-        vehicle_sysid=backend.vehicle_sysid,
-        vehicle_compid=backend.vehicle_compid,
-        load_compid=mission.link.load_compid,
-        cable_length_m=mission.params.cable_length_m,
-        # with signing required the backend already dropped unsigned frames; the intake
-        # checks again for the load, whose source may be a read-only extra sender
-        require_signed_load=sign is not None and sign.require,
-    )
-    hover_source = (
-        "configuration" if options.thr_hover_default is not None
-        else "mission link.mpc_thr_hover" if mission.link.mpc_thr_hover is not None
-        else "vehicle model"
-    )
-    return AppState(
-        mission=mission,
-        backend=backend,
-        opts=options,
-        progress=progress or (lambda line: log.info("%s", line)),
-        intake=intake,
-        monitor=FailsafeMonitor(mission.failsafes),
-        rate_meter=RateMeter(backend.vehicle_sysid),
-        mapper=thrust_mapper(mission, options.thr_hover_default),
-        hover_source=hover_source,
-        period_s=1.0 / options.rate_hz,
-        machine=machine,
-        runlog=runlog,
-        tlog=tlog,
-    )

@@ -29,14 +29,14 @@ def flight_stats(app: AppState) -> dict[str, Any]:
         out["telemetry_rates"] = app.link_setup.as_dict()
     if lat:
         out["latency_us_median"] = statistics.median(lat)
-        out["latency_us_p99"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+        out["latency_us_p99"] = _p99(lat)
         if app.samples.send_done_us:
             sd = sorted(app.samples.send_done_us)
             out["send_done_us_median"] = statistics.median(sd)
-            out["send_done_us_p99"] = sd[min(len(sd) - 1, int(0.99 * len(sd)))]
+            out["send_done_us_p99"] = _p99(sd)
         comp = sorted(app.samples.compute_us)
         out["compute_us_median"] = statistics.median(comp)
-        out["compute_us_p99"] = comp[min(len(comp) - 1, int(0.99 * len(comp)))]
+        out["compute_us_p99"] = _p99(comp)
     sp = app.samples.mission_sp_times
     if len(sp) > 10 and sp[-1] > sp[0]:
         out["achieved_rate_hz"] = (len(sp) - 1) / (sp[-1] - sp[0])  # wall clock, mission only
@@ -56,3 +56,7 @@ def flight_stats(app: AppState) -> dict[str, Any]:
             "action": app.outcome.trip.action,
         }
     return out
+
+
+def _p99(ascending: list[float]) -> float:
+    return ascending[min(len(ascending) - 1, int(0.99 * len(ascending)))]

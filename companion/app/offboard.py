@@ -43,10 +43,12 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from companion.app.app_state import log, new_app_state
+from companion.app.app_state import AppState, log
 from companion.app.control_loop import ControlLoop, abort_machine
+from companion.app.failsafe import FailsafeMonitor
 from companion.app.flight_sequence import run_sequence
 from companion.app.flight_stats import flight_stats
+from companion.app.link_setup import RateMeter
 from companion.app.options import (
     EXIT_ERROR,
     EXIT_INTERRUPTED,
@@ -56,8 +58,9 @@ from companion.app.options import (
     FlyResult,
 )
 from companion.flight.modes import ModeMachine
-from companion.flight.step import MissionStep, build_machine
+from companion.flight.step import MissionStep, build_machine, thrust_mapper
 from companion.link.backend import Backend, BackendError, VehicleStatus
+from companion.link.intake import StateIntake
 from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
 
@@ -94,8 +97,36 @@ class OffboardApp:
         runlog: RunLog | None = None,
         tlog: TlogWriter | None = None,
     ) -> None:
-        self.state = new_app_state(
-            mission, backend, options, progress=progress, machine=machine, runlog=runlog, tlog=tlog
+        sign = mission.link.signing
+        intake = StateIntake(
+            vehicle_sysid=backend.vehicle_sysid,
+            vehicle_compid=backend.vehicle_compid,
+            load_compid=mission.link.load_compid,
+            cable_length_m=mission.params.cable_length_m,
+            # with signing required the backend already dropped unsigned frames; the intake
+            # checks again for the load, whose source may be a read-only extra sender
+            require_signed_load=sign is not None and sign.require,
+        )
+        # the thrust curve's anchor until the autopilot's MPC_THR_HOVER is read
+        hover_source = (
+            "configuration" if options.thr_hover_default is not None
+            else "mission link.mpc_thr_hover" if mission.link.mpc_thr_hover is not None
+            else "vehicle model"
+        )
+        self.state = AppState(
+            mission=mission,
+            backend=backend,
+            opts=options,
+            progress=progress or (lambda line: log.info("%s", line)),
+            intake=intake,
+            monitor=FailsafeMonitor(mission.failsafes),
+            rate_meter=RateMeter(backend.vehicle_sysid),
+            mapper=thrust_mapper(mission, options.thr_hover_default),
+            hover_source=hover_source,
+            period_s=1.0 / options.rate_hz,
+            machine=machine,
+            runlog=runlog,
+            tlog=tlog,
         )
         self.control = ControlLoop(self.state)
         backend.on_message = self._on_message
