@@ -224,7 +224,7 @@ def track_section(ctx: YamlContext, phases: NodeMap, params: CargoParams) -> Tra
                 "phases.track.trajectory.type",
                 f"missing (one of {', '.join(sorted(TRAJECTORY_TYPES))})",
             )
-        kind = tr.string("type", None, choices=tuple(sorted(TRAJECTORY_TYPES)))
+        kind = tr.string("type", kind, choices=tuple(sorted(TRAJECTORY_TYPES)))  # given: checked above
         pn = tr.raw("params")
         tparams = {}
         if pn is not None and pn.tag != NULL_TAG:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any
+from typing import Any, Literal, overload
 
 import yaml
 from yaml.constructor import SafeConstructor
@@ -87,6 +87,16 @@ class NodeMap:
     def f(self, key: str) -> str:
         return join_field(self.path, key)
 
+    @overload
+    def num(
+        self, key: str, default: float, *, lo: float | None = None, hi: float | None = None,
+        lo_open: bool = False, nullable: Literal[False] = False,
+    ) -> float: ...
+    @overload
+    def num(
+        self, key: str, default: float | None, *, lo: float | None = None, hi: float | None = None,
+        lo_open: bool = False, nullable: bool = False,
+    ) -> float | None: ...
     def num(
         self,
         key: str,
@@ -96,7 +106,7 @@ class NodeMap:
         hi: float | None = None,
         lo_open: bool = False,
         nullable: bool = False,
-    ) -> Any:
+    ) -> float | None:
         given, n = self.given(key, nullable)
         if n is None:
             return None if given else default
@@ -115,7 +125,11 @@ class NodeMap:
             raise self.ctx.error(n, self.f(key), f"{v} is out of range ({lo}..{hi})")
         return v
 
-    def vec3(self, key: str, default: Vec3 | None, *, nullable: bool = False) -> Any:
+    @overload
+    def vec3(self, key: str, default: Vec3, *, nullable: Literal[False] = False) -> Vec3: ...
+    @overload
+    def vec3(self, key: str, default: Vec3 | None, *, nullable: bool = False) -> Vec3 | None: ...
+    def vec3(self, key: str, default: Vec3 | None, *, nullable: bool = False) -> Vec3 | None:
         given, n = self.given(key, nullable)
         if n is None:
             return None if given else default
@@ -130,9 +144,18 @@ class NodeMap:
             raise self.ctx.error(n, self.f(key), f"expected true or false, got {show_node(n)}")
         return v
 
+    @overload
+    def string(
+        self, key: str, default: str, *, choices: tuple[str, ...] | None = None,
+        nullable: Literal[False] = False,
+    ) -> str: ...
+    @overload
     def string(
         self, key: str, default: str | None, *, choices: tuple[str, ...] | None = None, nullable: bool = False
-    ) -> Any:
+    ) -> str | None: ...
+    def string(
+        self, key: str, default: str | None, *, choices: tuple[str, ...] | None = None, nullable: bool = False
+    ) -> str | None:
         given, n = self.given(key, nullable)
         if n is None:
             return None if given else default
@@ -222,9 +245,31 @@ def split_field(f: str) -> list[str | int]:
     return out
 
 
-def positive(m: NodeMap, key: str, default: float | None, **kw: Any) -> Any:
-    return m.num(key, default, lo=0.0, lo_open=True, **kw)
+@overload
+def positive(
+    m: NodeMap, key: str, default: float, *, hi: float | None = None, nullable: Literal[False] = False
+) -> float: ...
+@overload
+def positive(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None: ...
+def positive(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None:
+    """A number > 0 (at most `hi`)."""
+    return m.num(key, default, lo=0.0, lo_open=True, hi=hi, nullable=nullable)
 
 
-def nonneg(m: NodeMap, key: str, default: float | None, **kw: Any) -> Any:
-    return m.num(key, default, lo=0.0, **kw)
+@overload
+def nonneg(
+    m: NodeMap, key: str, default: float, *, hi: float | None = None, nullable: Literal[False] = False
+) -> float: ...
+@overload
+def nonneg(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None: ...
+def nonneg(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None:
+    """A number ≥ 0 (at most `hi`)."""
+    return m.num(key, default, lo=0.0, hi=hi, nullable=nullable)
