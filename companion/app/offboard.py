@@ -86,6 +86,9 @@ EXTRA_COLUMNS = (
 
 
 class OffboardApp:
+    """One flight. `state` (an `AppState`) is everything the parts share, and what a caller of
+    `run_fly(on_app=...)` or a test inspects; `control` is the control loop."""
+
     def __init__(
         self,
         mission: Mission,
