@@ -41,7 +41,9 @@ class CommandHost(Protocol):
     commander: Commander
     battery: Battery
     home_enu_m: tuple[float, float, float]
-    intervals_s: dict[int, float]
+
+    @property
+    def intervals_s(self) -> dict[int, float]: ...
 
     @property
     def t_s(self) -> float: ...

@@ -111,10 +111,10 @@ def test_thrust_clamp_nan_and_type_mask(run_async, mav_client) -> None:
             await arm_offboard(c, sim)
             start = len(c.messages)
             await periods(c, 3, att(c, thrust=1.7))
-            assert sim._sp.thrust_norm == 1.0
+            assert sim.vehicle_control.setpoint.thrust_norm == 1.0
             await c.wait(lambda m: m.get_type() == "STATUSTEXT" and "clamped" in m.text, 5, start)
             await periods(c, 3, att(c, thrust=NAN))
-            assert sim._sp.thrust_norm == 1.0  # the NaN setpoint was rejected
+            assert sim.vehicle_control.setpoint.thrust_norm == 1.0  # the NaN setpoint was rejected
             await c.wait(lambda m: m.get_type() == "STATUSTEXT" and "NaN" in m.text, 5, start)
             # rates only (mask 128): body rates in FRD reach the inner loop as FLU
             await periods(
@@ -122,18 +122,21 @@ def test_thrust_clamp_nan_and_type_mask(run_async, mav_client) -> None:
                 2,
                 lambda k, st: c.attitude_target(st.time_boot_ms, (1, 0, 0, 0), 0.5, 128, (0.1, 0.2, 0.3)),
             )
-            assert sim._sp.kind == "rates" and sim._sp.rates_flu == pytest.approx((0.1, -0.2, -0.3))
+            sp = sim.vehicle_control.setpoint
+            assert sp.kind == "rates" and sp.rates_flu == pytest.approx((0.1, -0.2, -0.3))
             # attitude + rates (mask 0): the rates are ignored, as PX4 does
             await periods(
                 c, 2, lambda k, st: c.attitude_target(st.time_boot_ms, Q_LEVEL_EAST, 0.5, 0, (0.1, 0.2, 0.3))
             )
-            assert sim._sp.kind == "att" and sim._sp.rates_flu == (0.0, 0.0, 0.0)
+            sp = sim.vehicle_control.setpoint
+            assert sp.kind == "att" and sp.rates_flu == (0.0, 0.0, 0.0)
             # ...unless the non-PX4 SIM_ATT_RATE_FF = 1 asks for them as feed-forward
             sim.params["SIM_ATT_RATE_FF"] = 1.0
             await periods(
                 c, 2, lambda k, st: c.attitude_target(st.time_boot_ms, Q_LEVEL_EAST, 0.5, 0, (0.1, 0.2, 0.3))
             )
-            assert sim._sp.kind == "att" and sim._sp.rates_flu == pytest.approx((0.1, -0.2, -0.3))
+            sp = sim.vehicle_control.setpoint
+            assert sp.kind == "att" and sp.rates_flu == pytest.approx((0.1, -0.2, -0.3))
             assert sim.armed and sim.flight_mode == "OFFBOARD"
 
     run_async(main(), 60)
@@ -152,10 +155,10 @@ def test_timesync_ping_and_long_statustext(run_async, mav_client) -> None:
             ping = await c.wait(lambda m: m.get_type() == "PING", 5, start)
             assert (ping.seq, ping.time_usec, ping.target_system) == (7, 42, 255)
             st = await c.wait(lambda m: m.get_type() == "SYSTEM_TIME", 5, start)
-            assert st.time_unix_usec - st.time_boot_ms * 1000 == sim._epoch_us
+            assert st.time_unix_usec - st.time_boot_ms * 1000 == sim.telemetry.epoch_us
             start = len(c.messages)
-            sim._statustext(6, "x" * 120)
-            sim._flush_tx()
+            sim.texts.send(6, "x" * 120)
+            sim.outbox.flush()
             await c.wait(lambda m: m.get_type() == "STATUSTEXT" and m.chunk_seq == 2, 5, start)
             chunks = [m for m in c.messages[start:] if m.get_type() == "STATUSTEXT"]
             assert [m.chunk_seq for m in chunks] == [0, 1, 2] and len({m.id for m in chunks}) == 1

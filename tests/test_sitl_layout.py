@@ -23,6 +23,7 @@ RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "px4": (("asyncio", "socket", "pymavlink", "companion", "sitl_sim.server", "sitl_sim.wire"),
             ("companion.algebra", "companion.errors")),
     "wire": (("asyncio", "socket", "sitl_sim.server"), ()),
+    "shell": (("asyncio", "socket", "sitl_sim.server", "sitl_sim.clock", "sitl_sim.cli"), ()),
 }
 
 
