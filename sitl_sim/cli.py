@@ -19,8 +19,9 @@ import math
 import signal
 import sys
 from collections.abc import Callable
-from typing import TYPE_CHECKING, NoReturn, TypeVar
+from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
+from companion.commands.argtypes import non_negative_number, positive_number
 from sitl_sim import __version__
 
 if TYPE_CHECKING:  # for annotations only: the server is imported when a command runs
@@ -30,26 +31,6 @@ if TYPE_CHECKING:  # for annotations only: the server is imported when a command
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, no usage dump
         self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _positive(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (x > 0 and math.isfinite(x)):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
-    return x
-
-
-def _non_negative(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (x >= 0 and math.isfinite(x)):
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return x
 
 
 _T = TypeVar("_T")
@@ -89,6 +70,19 @@ def _home(text: str) -> tuple[float, float, float]:
     return lat, lon, alt
 
 
+# a numeric option: flag, checker (float or int), default, metavar, help
+_NumberOption = tuple[str, Callable[[str], float], float, str, str]
+
+
+class _ArgumentContainer(Protocol):  # a parser or an argument group
+    def add_argument(self, *names: str, **how: Any) -> Any: ...
+
+
+def _add_numbers(group: _ArgumentContainer, *options: _NumberOption) -> None:
+    for flag, check, default, metavar, text in options:
+        group.add_argument(flag, type=check, default=default, metavar=metavar, help=text)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from sitl_sim.plant.faults import parse_blackout, parse_gust, parse_motor
 
@@ -107,38 +101,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     clock = p.add_mutually_exclusive_group()
     clock.add_argument(
-        "--speed", type=_positive, default=1.0, metavar="X", help="X times real time (default 1)"
+        "--speed", type=positive_number, default=1.0, metavar="X", help="X times real time (default 1)"
     )
     clock.add_argument(
         "--lockstep", action="store_true", help="advance one period per client setpoint (docs/lockstep.md)"
     )
-    p.add_argument(
-        "--lockstep-rate", type=_positive, default=100.0, metavar="HZ", help="lockstep period rate (100)"
-    )
-    p.add_argument(
-        "--lockstep-timeout",
-        type=_positive,
-        default=1.0,
-        metavar="S",
-        help="wall seconds without a setpoint before falling back to real time (1.0)",
-    )
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
-    p.add_argument(
-        "--tick-rate", type=_positive, default=250.0, metavar="HZ", help="real-time control tick (250)"
-    )
-    p.add_argument("--physics-dt", type=_positive, default=0.001, metavar="S", help="physics step (0.001 s)")
-    p.add_argument(
-        "--load-compid", type=int, default=197, metavar="ID", help="component id of the load's ODOMETRY"
-    )
-    p.add_argument(
-        "--load-rate", type=_non_negative, default=50.0, metavar="HZ", help="load ODOMETRY rate (50)"
-    )
-    p.add_argument(
-        "--load-noise", type=_non_negative, default=0.0, metavar="M", help="load position noise sigma"
-    )
-    p.add_argument(
-        "--load-latency", type=_non_negative, default=0.0, metavar="S", help="load measurement latency"
-    )
+    _add_numbers(
+        p,
+        ("--lockstep-rate", positive_number, 100.0, "HZ", "lockstep period rate (100)"),
+        (
+            "--lockstep-timeout", positive_number, 1.0, "S",
+            "wall seconds without a setpoint before falling back to real time (1.0)",
+        ),
+        ("--seed", int, 0, "N", "random seed (default 0)"),
+        ("--tick-rate", positive_number, 250.0, "HZ", "real-time control tick (250)"),
+        ("--physics-dt", positive_number, 0.001, "S", "physics step (0.001 s)"),
+        ("--load-compid", int, 197, "ID", "component id of the load's ODOMETRY"),
+        ("--load-rate", non_negative_number, 50.0, "HZ", "load ODOMETRY rate (50)"),
+        ("--load-noise", non_negative_number, 0.0, "M", "load position noise sigma"),
+        ("--load-latency", non_negative_number, 0.0, "S", "load measurement latency"),
+    )  # fmt: skip
     p.add_argument(
         "--home", type=_wrap(_home), metavar="LAT,LON,ALT", help="home position (deg, deg, m AMSL)"
     )
@@ -151,14 +133,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="initial PX4 parameter (repeatable), e.g. COM_OF_LOSS_T=0.5",
     )
     f = p.add_argument_group("faults")
-    f.add_argument(
-        "--loss", type=_non_negative, default=0.0, metavar="PCT", help="packet loss, both ways (%%)"
-    )
-    f.add_argument(
-        "--latency", type=_non_negative, default=0.0, metavar="MS", help="outgoing latency (ms, sim time)"
-    )
-    f.add_argument(
-        "--jitter", type=_non_negative, default=0.0, metavar="MS", help="uniform ± jitter on the latency"
+    _add_numbers(
+        f,
+        ("--loss", non_negative_number, 0.0, "PCT", "packet loss, both ways (%%)"),
+        ("--latency", non_negative_number, 0.0, "MS", "outgoing latency (ms, sim time)"),
+        ("--jitter", non_negative_number, 0.0, "MS", "uniform ± jitter on the latency"),
     )
     f.add_argument(
         "--blackout", type=_wrap(parse_blackout), metavar="T0:T1", help="link blackout in sim seconds"
@@ -171,7 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="T0:DUR:FX,FY,FZ",
         help="1-cos force pulse on the UAV (ENU N at the peak), repeatable",
     )
-    f.add_argument("--cable-snap", type=_non_negative, metavar="T", help="the cable snaps at sim time T")
+    f.add_argument(
+        "--cable-snap", type=non_negative_number, metavar="T", help="the cable snaps at sim time T"
+    )
     f.add_argument(
         "--motor-efficiency",
         type=_wrap(parse_motor),
@@ -186,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="MAVLink 2 signing key (32 bytes, companion keygen): sign everything, refuse unsigned "
         "commands and setpoints as PX4 does with a key",
     )
-    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of sim time")
+    p.add_argument("--duration", type=positive_number, metavar="S", help="stop after S seconds of sim time")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
     return p
 

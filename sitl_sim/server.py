@@ -169,7 +169,9 @@ class SitlServer:
         )
         self.dispatcher = Dispatcher(
             time=self,
-            ids=(cfg.sysid, cfg.compid, cfg.load_compid),
+            sysid=cfg.sysid,
+            compid=cfg.compid,
+            load_compid=cfg.load_compid,
             mav=self._mav,
             counters=self.counters,
             commander=self.commander,

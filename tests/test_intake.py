@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.algebra.quaternion import Quaternion
 from companion.link import boundary
-from companion.link.intake import MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_NED, StateIntake
+from companion.link.intake import MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_NED, LoadChecks, StateIntake
 
 NAN = float("nan")
 
@@ -195,7 +195,7 @@ def test_spoofed_load_is_rejected_and_cannot_refresh_or_poison_the_genuine_strea
     rng = random.Random(seed)
     clk = Clock()
     length, dt = 1.0, 0.01
-    it = StateIntake(load_compid=197, clock=clk, cable_length_m=length)
+    it = StateIntake(load_compid=197, clock=clk, load_checks=LoadChecks(cable_length_m=length))
     spoofs = {"far": 0, "swung": 0, "future": 0, "replay": 0}
     rejected_before = 0
     history = []
@@ -248,7 +248,7 @@ def test_spoofed_load_is_rejected_and_cannot_refresh_or_poison_the_genuine_strea
 
 
 def test_load_from_another_system_or_compid_is_not_the_load():
-    it = StateIntake(load_compid=197, clock=Clock(), cable_length_m=1.0)
+    it = StateIntake(load_compid=197, clock=Clock(), load_checks=LoadChecks(cable_length_m=1.0))
     it.handle(att((1.0, 0.0, 0.0, 0.0)))
     it.handle(lpos((0.0, 0.0, -1.0), (0.0, 0.0, 0.0)))
     other_sys = wire(
@@ -266,7 +266,7 @@ def test_load_from_another_system_or_compid_is_not_the_load():
 
 
 def test_signed_load_required_refuses_unverified_samples():
-    it = StateIntake(load_compid=197, clock=Clock(), require_signed_load=True)
+    it = StateIntake(load_compid=197, clock=Clock(), load_checks=LoadChecks(require_signed=True))
     msg = odom((0.0, 0.0, -0.1), (0.0, 0.0, 0.0), t_us=1000)
     assert it.handle(msg) is None and it.load_rejected["unsigned"] == 1
     from companion.link.signing import mark_verified
@@ -276,7 +276,7 @@ def test_signed_load_required_refuses_unverified_samples():
 
 
 def test_acquisition_needs_consistent_samples_when_asked():
-    it = StateIntake(load_compid=197, clock=Clock(), load_acquire_samples=3)
+    it = StateIntake(load_compid=197, clock=Clock(), load_checks=LoadChecks(acquire_samples=3))
     it.handle(att((1.0, 0.0, 0.0, 0.0)))
     it.handle(lpos((0.0, 0.0, -1.0), (0.0, 0.0, 0.0)))
     # alternating genuine / spoofed samples never agree three times in a row

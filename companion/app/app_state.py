@@ -19,7 +19,7 @@ from companion.flight.modes import ModeMachine
 from companion.flight.step import MissionStep, thrust_mapper
 from companion.link import boundary
 from companion.link.backend import Backend, VehicleStatus
-from companion.link.intake import StateIntake
+from companion.link.intake import LoadChecks, StateIntake
 from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
 from companion.model.state import CargoParams
@@ -57,10 +57,11 @@ class AppState:
             vehicle_sysid=backend.vehicle_sysid,
             vehicle_compid=backend.vehicle_compid,
             load_compid=mission.link.load_compid,
-            cable_length_m=mission.params.cable_length_m,
             # with signing required the backend already dropped unsigned frames; the intake
             # checks again for the load, whose source may be a read-only extra sender
-            require_signed_load=sign is not None and sign.require,
+            load_checks=LoadChecks(
+                cable_length_m=mission.params.cable_length_m, require_signed=sign is not None and sign.require
+            ),
         )
         self.failsafe_cfg = mission.failsafes
         self.monitor = FailsafeMonitor(self.failsafe_cfg)

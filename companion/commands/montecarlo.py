@@ -31,6 +31,7 @@ from typing import Any
 
 from companion.commands._common import integer_or_text as _integer
 from companion.commands._common import load_mission_with_overrides
+from companion.commands.argtypes import positive_integer
 
 KINDS = ("dq", "geometric")
 
@@ -47,24 +48,14 @@ def _controllers(text: str) -> list[str]:
     return items
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mission", metavar="MISSION.yaml", help="mission file (config/missions/...)")
-    parser.add_argument("--runs", type=_positive_int, default=100, help="number of runs (default 100)")
+    parser.add_argument("--runs", type=positive_integer, default=100, help="number of runs (default 100)")
     parser.add_argument("--controllers", type=_controllers, default=["dq", "geometric"],
                         help="comma-separated controller families (default dq,geometric)")
     parser.add_argument("--seed", type=_integer, default=None, metavar="N",
                         help="seed of every draw (default: the mission's sim.seed)")
-    parser.add_argument("--workers", type=_positive_int, default=min(2, os.cpu_count() or 1),
+    parser.add_argument("--workers", type=positive_integer, default=min(2, os.cpu_count() or 1),
                         help="worker processes of the local pool (default min(2, cores))")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT|local:N", default=None,
                         help="run on Dask: an existing scheduler, or a LocalCluster of N single-threaded "

@@ -9,17 +9,18 @@ Sources (all from the vehicle's system id):
   is None, the first component other than the autopilot's that sends an accepted ODOMETRY
   becomes the load's source, and stays it.
 
-Load samples are trusted only when plausible (docs/security.md), each test against the last
+Load samples are trusted only when plausible (docs/security.md; the thresholds are the fields of
+`LoadChecks`), each test against the last
 *accepted* sample so that rejected ones neither refresh the stream's staleness nor move its
 reference (a spoofer cannot keep a dead stream alive, nor poison a live one):
-- signed, when `require_signed_load` (the backend verified its signature:
+- signed, when `LoadChecks.require_signed` (the backend verified its signature:
   `companion.link.signing.signature_verified`);
 - the sample time rises, and by no more than the vehicle's own sample clock advanced since the
-  last accepted load sample plus `load_max_clock_lead_s` (no jumping ahead into the future);
-- within `cable_length_m` + `load_distance_tol_m` of the UAV (when the cable length is given);
-- within `load_max_jump_m` + ½·`load_max_accel_m_s2`·dt² of where the last accepted sample's
+  last accepted load sample plus `max_clock_lead_s` (no jumping ahead into the future);
+- within `cable_length_m` + `distance_tol_m` of the UAV (when the cable length is given);
+- within `max_jump_m` + ½·`max_accel_m_s2`·dt² of where the last accepted sample's
   velocity predicts it (dt = sample-time step);
-- the first accepted sample needs `load_acquire_samples` consecutive samples that agree with
+- the first accepted sample needs `acquire_samples` consecutive samples that agree with
   each other under the same jump test.
 Rejections are counted per reason in `load_rejected`.
 ODOMETRY velocities are honoured in the frame its `child_frame_id` names (MAV_FRAME_BODY_FRD:
@@ -99,6 +100,20 @@ def _extrap(s: _Sample, t_s: float, max_dt_s: float) -> Vec3:
     return (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)
 
 
+@dataclass(frozen=True, slots=True)
+class LoadChecks:
+    """When a load sample is plausible (module docstring); `cable_length_m` None skips the
+    distance test. `acquire_samples` below 1 counts as 1."""
+
+    cable_length_m: float | None = None
+    distance_tol_m: float = 0.5
+    max_jump_m: float = 0.5
+    max_accel_m_s2: float = 30.0
+    max_clock_lead_s: float = 0.25
+    acquire_samples: int = 1
+    require_signed: bool = False
+
+
 class StateIntake:
     def __init__(
         self,
@@ -110,25 +125,13 @@ class StateIntake:
         clock: Callable[[], float] = time.monotonic,
         *,
         load_sysid: int | None = None,
-        cable_length_m: float | None = None,
-        load_distance_tol_m: float = 0.5,
-        load_max_jump_m: float = 0.5,
-        load_max_accel_m_s2: float = 30.0,
-        load_max_clock_lead_s: float = 0.25,
-        load_acquire_samples: int = 1,
-        require_signed_load: bool = False,
+        load_checks: LoadChecks | None = None,
     ) -> None:
         self.vehicle_sysid = vehicle_sysid
         self.vehicle_compid = vehicle_compid
         self.load_compid = load_compid
         self.load_sysid = vehicle_sysid if load_sysid is None else load_sysid
-        self.cable_length_m = cable_length_m
-        self.load_distance_tol_m = load_distance_tol_m
-        self.load_max_jump_m = load_max_jump_m
-        self.load_max_accel_m_s2 = load_max_accel_m_s2
-        self.load_max_clock_lead_s = load_max_clock_lead_s
-        self.load_acquire_samples = max(1, load_acquire_samples)
-        self.require_signed_load = require_signed_load
+        self.load_checks = load_checks or LoadChecks()
         self.load_rejected: dict[str, int] = {r: 0 for r in LOAD_REJECT_REASONS}
         self._load_candidate: tuple[_Sample, int] | None = None  # before the first acceptance
         self._vehicle_t_at_load_s: float | None = None  # vehicle sample time at the last load
@@ -244,7 +247,7 @@ class StateIntake:
         return "vehicle_odometry"
 
     def _load_odometry(self, msg: Any, t_rx: float) -> str | None:
-        if self.require_signed_load and not signature_verified(msg):
+        if self.load_checks.require_signed and not signature_verified(msg):
             self.load_rejected["unsigned"] += 1
             return None
         pv = self._odometry_pos_vel(msg)
@@ -261,7 +264,7 @@ class StateIntake:
             n = 1
             if cand is not None and self._jump_reason(cand[0], sample) is None:
                 n = cand[1] + 1
-            if n < self.load_acquire_samples:
+            if n < self.load_checks.acquire_samples:
                 self._load_candidate = (sample, n)
                 return None
             self._load_candidate = None
@@ -276,19 +279,19 @@ class StateIntake:
     def _implausible_load(self, s: _Sample) -> str | None:
         """Why sample `s` cannot be the load (None when it can), judged against the UAV and the
         last accepted load sample only."""
-        last = self._load
+        last, checks = self._load, self.load_checks
         if last is not None:
             if s.t_sample_s <= last.t_sample_s:
                 return "stale_time"
             if self._vehicle is not None and self._vehicle_t_at_load_s is not None:
                 vehicle_advance = self._vehicle.t_sample_s - self._vehicle_t_at_load_s
-                if s.t_sample_s - last.t_sample_s > vehicle_advance + self.load_max_clock_lead_s:
+                if s.t_sample_s - last.t_sample_s > vehicle_advance + checks.max_clock_lead_s:
                     return "clock_jump"
-        if self.cable_length_m is not None:
+        if checks.cable_length_m is not None:
             if self._vehicle is None:
                 return "no_vehicle"
             pv = _extrap(self._vehicle, s.t_sample_s, self.max_extrapolation_s)
-            if norm3(sub3(pv, s.pos_enu_m)) > self.cable_length_m + self.load_distance_tol_m:
+            if norm3(sub3(pv, s.pos_enu_m)) > checks.cable_length_m + checks.distance_tol_m:
                 return "too_far"
         return None if last is None else self._jump_reason(last, s)
 
@@ -296,7 +299,8 @@ class StateIntake:
         dt = max(0.0, s.t_sample_s - ref.t_sample_s)
         p, v = ref.pos_enu_m, ref.vel_enu_m_s
         predicted = (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)
-        allowed = self.load_max_jump_m + 0.5 * self.load_max_accel_m_s2 * dt * dt
+        checks = self.load_checks
+        allowed = checks.max_jump_m + 0.5 * checks.max_accel_m_s2 * dt * dt
         return "jump" if norm3(sub3(s.pos_enu_m, predicted)) > allowed else None
 
     # --- cable -----------------------------------------------------------------------------

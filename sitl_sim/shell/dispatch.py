@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -23,36 +24,24 @@ from sitl_sim.wire.setpoints import Rejection, decode_attitude_target, decode_po
 log = logging.getLogger("sitl_sim.server")
 
 
+@dataclass(eq=False)
 class Dispatcher:
     """Routes each message; ``release_stamp()`` is the time_boot_ms a setpoint must carry to
     release the current lockstep period (None outside a lockstep wait)."""
 
-    def __init__(
-        self,
-        *,
-        time: SimTime,
-        ids: tuple[int, int, int],  # (sysid, compid, load_compid)
-        mav: Any,
-        counters: WireCounters,
-        commander: Commander,
-        params: Mapping[str, float],
-        vehicle: VehicleControl,
-        commands: CommandHandler,
-        param_protocol: ParamProtocol,
-        texts: StatusTexts,
-        release_stamp: Callable[[], int | None],
-    ) -> None:
-        self.time = time
-        self.sysid, self.compid, self.load_compid = ids
-        self.mav = mav
-        self.counters = counters
-        self.commander = commander
-        self.params = params
-        self.vehicle = vehicle
-        self.commands = commands
-        self.param_protocol = param_protocol
-        self.texts = texts
-        self.release_stamp = release_stamp
+    time: SimTime
+    sysid: int
+    compid: int
+    load_compid: int
+    mav: Any  # the autopilot component's sender (TIMESYNC, PING answers)
+    counters: WireCounters
+    commander: Commander
+    params: Mapping[str, float]
+    vehicle: VehicleControl
+    commands: CommandHandler
+    param_protocol: ParamProtocol
+    texts: StatusTexts
+    release_stamp: Callable[[], int | None]
 
     def handle(self, m: Any) -> bool:
         """Handle one message; True if it releases the current lockstep period."""

@@ -12,6 +12,7 @@ import heapq
 import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -42,27 +43,21 @@ def refresh_signing_clock(mavs: tuple[Any, ...]) -> None:
             mav.signing.timestamp = now
 
 
+@dataclass(eq=False)
 class Outbox:
-    """Packets out: faults, coalescing, flushing to ``transport()`` (None before start)."""
+    """Packets out: faults, coalescing, flushing to ``transport()`` (None before start).
+    ``link_rng`` is shared with the intake's loss draws: one stream for both directions."""
 
-    def __init__(
-        self,
-        time: SimTime,
-        faults: FaultInjector,
-        link_rng: np.random.Generator,
-        counters: WireCounters,
-        transport: Callable[[], Transport | None],
-    ) -> None:
-        self.time = time
-        self.faults = faults
-        self.link_rng = link_rng  # shared with the intake's loss draws: one stream, as before
-        self.counters = counters
-        self.transport = transport
-        self.tx_limit = 1200
-        self._txbuf = bytearray()
-        self._delayed: list[tuple[float, int, bytes]] = []
-        self._delay_seq = 0
-        self._marker = False
+    time: SimTime
+    faults: FaultInjector
+    link_rng: np.random.Generator
+    counters: WireCounters
+    transport: Callable[[], Transport | None]
+    tx_limit: int = 1200
+    _txbuf: bytearray = field(init=False, default_factory=bytearray)
+    _delayed: list[tuple[float, int, bytes]] = field(init=False, default_factory=list)
+    _delay_seq: int = field(init=False, default=0)
+    _marker: bool = field(init=False, default=False)
 
     def set_datagram(self, datagram: bool) -> None:
         """Coalesce up to ~1200 bytes per UDP datagram, 4096 on a byte stream."""

@@ -7,6 +7,7 @@ the takeoff target and MAVLink's landed state are here too."""
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 from sitl_sim.plant.inner_loop import InnerLoopSim
 from sitl_sim.plant.physics import Plant, PlantState
@@ -27,33 +28,27 @@ Quat = tuple[float, float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
+@dataclass(eq=False)
 class VehicleControl:
     """The vehicle side of a tick over the plant, its inner loop and PX4's position controller;
     ``state()`` is the plant state the server last measured, ``params`` the live parameters."""
 
-    def __init__(
-        self,
-        plant: Plant,
-        inner: InnerLoopSim,
-        commander: Commander,
-        posctl: PositionController,
-        params: Mapping[str, float],
-        g_m_s2: float,
-        state: Callable[[], PlantState],
-    ) -> None:
-        self.plant = plant
-        self.inner = inner
-        self.commander = commander
-        self.posctl = posctl
-        self.params = params
-        self.g_m_s2 = g_m_s2
-        self.state = state
-        self.setpoint: Setpoint | None = None  # the last offboard setpoint taken
-        self.last_thrust_norm = 0.0
-        self._mode_seen = commander.mode
-        self.hold_pos: Vec3 | None = None  # where the current mode was entered
-        self.hold_yaw = 0.0
-        self.takeoff_z = 0.0
+    plant: Plant
+    inner: InnerLoopSim
+    commander: Commander
+    posctl: PositionController
+    params: Mapping[str, float]
+    g_m_s2: float
+    state: Callable[[], PlantState]
+    setpoint: Setpoint | None = None  # the last offboard setpoint taken
+    last_thrust_norm: float = 0.0
+    hold_pos: Vec3 | None = None  # where the current mode was entered
+    hold_yaw: float = 0.0
+    takeoff_z: float = 0.0
+    _mode_seen: Mode = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._mode_seen = self.commander.mode
 
     # -- setpoints ------------------------------------------------------------------------
     def held_thrust_norm(self) -> float:
