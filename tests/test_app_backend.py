@@ -75,7 +75,10 @@ def test_backend_registry_imports_an_implementation_only_when_asked():
 
     code = (
         "import sys\n"
-        "from companion.link.backend_registry import make_backend\n"
+        "from companion.mission.schema import BACKENDS as KINDS\n"  # the mission's list is the registry's
+        "assert 'asyncio' not in sys.modules and 'companion.link.backend' not in sys.modules\n"
+        "from companion.link.backend_registry import BACKENDS, make_backend\n"
+        "assert KINDS == tuple(BACKENDS)\n"
         "assert 'companion.link.pymavlink_backend' not in sys.modules\n"
         "assert 'companion.link.mavsdk_backend' not in sys.modules\n"
         "make_backend('pymavlink', 'udpout://127.0.0.1:14540')\n"

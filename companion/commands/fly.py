@@ -23,8 +23,7 @@ from typing import Any
 
 from companion.commands._common import integer_or_text as _integer
 from companion.commands._common import number_or_text as _number
-
-BACKENDS = ("pymavlink", "mavsdk")
+from companion.link.backend_registry import BACKENDS
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

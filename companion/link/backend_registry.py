@@ -3,7 +3,8 @@
 `companion.link.backend` holds the abstract `Backend` and the MAVLink/PX4 constants; the
 implementations (`pymavlink_backend`, `mavsdk_backend`) import it. This module sits above
 both, so nothing imports in a circle, and a flight with one backend never imports the other's
-library (MAVSDK's binding is optional).
+library (MAVSDK's binding is optional). At import it needs only the standard library, so the
+mission schema takes its list of kinds from here (`companion.mission.schema.BACKENDS`).
 """
 
 from __future__ import annotations
@@ -11,9 +12,12 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import TYPE_CHECKING
 
-from companion.link.backend import Backend, BackendError
-from companion.link.tlog import TlogWriter
+if TYPE_CHECKING:  # imported where a backend is made: the mission schema reads BACKENDS's
+    # kinds without pulling in asyncio and the MAVLink libraries
+    from companion.link.backend import Backend
+    from companion.link.tlog import TlogWriter
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +43,7 @@ def _pymavlink(url: str, tlog: TlogWriter | None, sec: LinkSecurity) -> Backend:
 
 
 def _mavsdk(url: str, tlog: TlogWriter | None, sec: LinkSecurity) -> Backend:
+    from companion.link.backend import BackendError
     from companion.link.mavsdk_backend import MavsdkBackend
 
     if sec.extra_sources:
@@ -62,6 +67,7 @@ def make_backend(
     security: LinkSecurity = LinkSecurity(),
 ) -> Backend:
     """A new, unopened backend of `kind` ("pymavlink" or "mavsdk") for the link at `url`."""
+    from companion.link.backend import BackendError
     factory = BACKENDS.get(kind)
     if factory is None:
         choices = " or ".join(BACKENDS)

@@ -12,12 +12,13 @@ from typing import Any
 
 from companion.control.factory import KINDS
 from companion.errors import CargoDqError
+from companion.link.backend_registry import BACKENDS as _BACKEND_FACTORIES
 from companion.model.state import CargoParams, Vec3
 from sitl_sim.plant.params import VehicleParams
 from sitl_sim.plant.scenario import Scenario  # the one start scenario (radians); YAML gives degrees
 
 CONTROLLER_TYPES = KINDS  # the one list: companion.control.factory
-BACKENDS = ("pymavlink", "mavsdk")
+BACKENDS = tuple(_BACKEND_FACTORIES)  # the one list: companion.link.backend_registry
 ACTIONS = ("hold", "land")
 ATTITUDE_PATHS = ("inner_loop", "torque")
 RAISE_PROFILES = ("cosine", "literal")
