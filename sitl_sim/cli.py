@@ -83,6 +83,13 @@ def _add_numbers(group: _ArgumentContainer, *options: _NumberOption) -> None:
         group.add_argument(flag, type=check, default=default, metavar=metavar, help=text)
 
 
+def _add_repeatable(
+    group: _ArgumentContainer, flag: str, parse: Callable[[str], object], metavar: str, text: str
+) -> None:
+    """An option that may be given several times, each value checked by ``parse``."""
+    group.add_argument(flag, type=_wrap(parse), action="append", default=[], metavar=metavar, help=text)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from sitl_sim.plant.faults import parse_blackout, parse_gust, parse_motor
 
@@ -124,13 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--home", type=_wrap(_home), metavar="LAT,LON,ALT", help="home position (deg, deg, m AMSL)"
     )
-    p.add_argument(
-        "--param",
-        type=_wrap(_param),
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="initial PX4 parameter (repeatable), e.g. COM_OF_LOSS_T=0.5",
+    _add_repeatable(
+        p, "--param", _param, "NAME=VALUE", "initial PX4 parameter (repeatable), e.g. COM_OF_LOSS_T=0.5"
     )
     f = p.add_argument_group("faults")
     _add_numbers(
@@ -142,24 +144,18 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument(
         "--blackout", type=_wrap(parse_blackout), metavar="T0:T1", help="link blackout in sim seconds"
     )
-    f.add_argument(
+    _add_repeatable(
+        f,
         "--gust",
-        type=_wrap(parse_gust),
-        action="append",
-        default=[],
-        metavar="T0:DUR:FX,FY,FZ",
-        help="1-cos force pulse on the UAV (ENU N at the peak), repeatable",
+        parse_gust,
+        "T0:DUR:FX,FY,FZ",
+        "1-cos force pulse on the UAV (ENU N at the peak), repeatable",
     )
     f.add_argument(
         "--cable-snap", type=non_negative_number, metavar="T", help="the cable snaps at sim time T"
     )
-    f.add_argument(
-        "--motor-efficiency",
-        type=_wrap(parse_motor),
-        action="append",
-        default=[],
-        metavar="I:ETA[@T]",
-        help="motor I (0..3) at efficiency ETA from sim time T",
+    _add_repeatable(
+        f, "--motor-efficiency", parse_motor, "I:ETA[@T]", "motor I (0..3) at efficiency ETA from sim time T"
     )
     p.add_argument(
         "--signing-key",
