@@ -1,8 +1,9 @@
 """The simulator's clock: real time (``speed`` × real time) or lockstep (docs/lockstep.md).
 
-`Clock` owns only the pacing; what a tick does (intake, handling, physics, telemetry) stays in
-`sitl_sim.server.SitlServer`, reached through `ClockHost` (its public counters) and `ClockHooks`
-(the server's steps, passed as bound methods). Logging only; never prints.
+`Clock` owns only the pacing; what a tick does (intake, handling, physics, telemetry) is done by
+the parts `sitl_sim.server.SitlServer` wires (`sitl_sim.shell`), reached through `ClockHost` (the
+server's public counters) and `ClockHooks` (the steps, passed as bound methods). Logging only;
+never prints.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class ClockHooks:
 
     stopping: Callable[[], bool]
     ticks: Callable[[], int]  # ticks done
-    pending: deque[Any]  # parsed messages not yet handled (shared with the server's intake)
+    pending: deque[Any]  # parsed messages not yet handled (the intake's queue)
     drain_transport: Callable[[], None]
     release_rx_delayed: Callable[[], None]
     process_pending: Callable[[int], None]

@@ -1,9 +1,9 @@
 """MAVLink commands (COMMAND_LONG / COMMAND_INT) as PX4 answers them: arming, mode changes,
 message intervals and requests, each acknowledged with a COMMAND_ACK (docs/sitl.md).
 
-`CommandHandler` decides and acknowledges; the vehicle state it reads and the telemetry it sends
-stay in `sitl_sim.server.SitlServer`, reached through `CommandHost` (public state) and
-`CommandHooks` (the server's steps, passed as bound methods). Logging only; never prints.
+`CommandHandler` decides and acknowledges; the vehicle state it reads is the server's
+(`CommandHost`, public state) and the telemetry it sends is `sitl_sim.shell.telemetry_schedule`'s
+(`CommandHooks`, passed as bound methods). Logging only; never prints.
 """
 
 from __future__ import annotations
