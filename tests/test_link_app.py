@@ -35,6 +35,7 @@ from companion.mission.load import MissionError, apply_overrides, load_mission, 
 from companion.mission.schema import LinkSigning
 from sitl_sim import cli as sitl_cli
 from sitl_sim.server import SitlServer
+from sitl_sim.shell.telemetry_schedule import TelemetrySchedule
 
 ROOT = Path(__file__).resolve().parent.parent
 SIM1 = ROOT / "config" / "missions" / "paper_sim1.yaml"
@@ -341,7 +342,7 @@ def test_fly_refuses_to_start_when_the_simulator_ignores_rate_requests(
     """The issue's case: ODOMETRY stays at its 30 Hz default. fly says so in one line and does
     not arm; the summary records what was asked and seen."""
     mission = load_mission(SIM1)
-    monkeypatch.setattr(SitlServer, "_set_interval", lambda self, *a, **k: True)  # ACK, change nothing
+    monkeypatch.setattr(TelemetrySchedule, "set_interval", lambda self, *a, **k: True)  # ACK, change nothing
     cfg = dataclasses.replace(_sim_config(mission, None), lockstep=False)
 
     async def go() -> tuple[Any, bool]:
