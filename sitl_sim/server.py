@@ -117,7 +117,6 @@ class SitlServer:
             lockstep=cfg.lockstep,
             signing_key=cfg.signing_key,
         )
-        # vehicle
         # HOME_POSITION: the local origin until the first arming, then where the vehicle armed
         self.home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.battery = Battery(cfg.battery_capacity_mah)
