@@ -60,7 +60,7 @@ from companion.app.options import (
 from companion.flight.modes import ModeMachine
 from companion.flight.step import MissionStep, build_machine, thrust_mapper
 from companion.link.backend import Backend, BackendError, VehicleStatus
-from companion.link.intake import StateIntake
+from companion.link.intake import LoadChecks, StateIntake
 from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
 
@@ -105,10 +105,11 @@ class OffboardApp:
             vehicle_sysid=backend.vehicle_sysid,
             vehicle_compid=backend.vehicle_compid,
             load_compid=mission.link.load_compid,
-            cable_length_m=mission.params.cable_length_m,
             # with signing required the backend already dropped unsigned frames; the intake
             # checks again for the load, whose source may be a read-only extra sender
-            require_signed_load=sign is not None and sign.require,
+            load_checks=LoadChecks(
+                cable_length_m=mission.params.cable_length_m, require_signed=sign is not None and sign.require
+            ),
         )
         # the thrust curve's anchor until the autopilot's MPC_THR_HOVER is read
         hover_source = (
