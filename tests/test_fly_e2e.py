@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import DELIVERY, REPO, SIM1
 from pymavlink import mavutil
 
 from companion.app import options, run
@@ -24,10 +25,6 @@ from companion.logs.runlog import read_csv
 from companion.mission.load import load_mission
 from sitl_sim.plant.faults import FaultConfig
 from sitl_sim.server import SitlConfig, SitlServer
-
-ROOT = Path(__file__).resolve().parent.parent
-SIM1 = ROOT / "config" / "missions" / "paper_sim1.yaml"
-DELIVERY = ROOT / "config" / "missions" / "delivery.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -180,7 +177,7 @@ def test_blackout_mid_track_trips_within_timeout_logs_intact(tmp_path, run_async
     assert res.stats["failsafe"]["kind"] in ("telemetry_timeout", "load_timeout")
     assert res.stats["failsafe"]["action"] == "hold"
     # tripped within the 0.3 s timeout (+ one 30 ms staleness check) of the last message
-    assert 0.3 <= app.trip_silence_s <= 0.35
+    assert 0.3 <= app.state.outcome.trip_silence_s <= 0.35
     assert mode in ("HOLD", "LAND")
     # the log is intact: rows up to the trip, closed CSV, summary says why
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -211,7 +208,9 @@ def test_mode_switched_by_another_client_stops_commanding(tmp_path, run_async):
             async def take_over():
                 await sim.wait_for(
                     lambda s: (
-                        "app" in box and box["app"].machine is not None and box["app"]._mode_name() == "Track"
+                        "app" in box
+                        and box["app"].state.machine is not None
+                        and box["app"].state.machine.mode == "Track"
                     ),
                     timeout_s=60,
                 )
@@ -311,7 +310,7 @@ def test_start_yaw_90_deg_agrees_with_simulate(tmp_path, run_async):
     from companion.offline.simulate import simulate
 
     text = SIM1.read_text().replace("uav_yaw_deg: 0.0", "uav_yaw_deg: 90.0")
-    text = text.replace("vehicle: ../vehicles/", f"vehicle: {ROOT / 'config' / 'vehicles'}/")
+    text = text.replace("vehicle: ../vehicles/", f"vehicle: {REPO / 'config' / 'vehicles'}/")
     assert "uav_yaw_deg: 90.0" in text
     path = tmp_path / "yaw90.yaml"
     path.write_text(text)
