@@ -20,6 +20,7 @@ from companion.algebra.quaternion import (
     _dsinc_over_x,
     _new,
     _sinc,
+    hamilton_product,
 )
 
 _hypot = math.hypot
@@ -141,19 +142,10 @@ class DualQuaternion(tuple[float, float, float, float, float, float, float, floa
             a0, a1, a2, a3, a4, a5, a6, a7 = self
             b0, b1, b2, b3, b4, b5, b6, b7 = other
             # real = ar br ; dual = ar bd + ad br
-            return _new(
-                DualQuaternion,
-                (
-                    a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-                    a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-                    a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-                    a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-                    a0 * b4 - a1 * b5 - a2 * b6 - a3 * b7 + a4 * b0 - a5 * b1 - a6 * b2 - a7 * b3,
-                    a0 * b5 + a1 * b4 + a2 * b7 - a3 * b6 + a4 * b1 + a5 * b0 + a6 * b3 - a7 * b2,
-                    a0 * b6 - a1 * b7 + a2 * b4 + a3 * b5 + a4 * b2 - a5 * b3 + a6 * b0 + a7 * b1,
-                    a0 * b7 + a1 * b6 - a2 * b5 + a3 * b4 + a4 * b3 + a5 * b2 - a6 * b1 + a7 * b0,
-                ),
-            )
+            r0, r1, r2, r3 = hamilton_product(a0, a1, a2, a3, b0, b1, b2, b3)
+            p0, p1, p2, p3 = hamilton_product(a0, a1, a2, a3, b4, b5, b6, b7)
+            s0, s1, s2, s3 = hamilton_product(a4, a5, a6, a7, b0, b1, b2, b3)
+            return _new(DualQuaternion, (r0, r1, r2, r3, p0 + s0, p1 + s1, p2 + s2, p3 + s3))
         if isinstance(other, _SCALAR):
             s = float(other)
             return _new(DualQuaternion, tuple(a * s for a in self))

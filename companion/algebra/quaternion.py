@@ -70,6 +70,19 @@ def rotate_wxyz(q: Sequence[float], v: Sequence[float]) -> Vec3:
     )
 
 
+def hamilton_product(
+    a0: float, a1: float, a2: float, a3: float, b0: float, b1: float, b2: float, b3: float
+) -> tuple[float, float, float, float]:
+    """a ⊗ b on flat floats (w-first): the one quaternion product of the project. Quaternion,
+    DualQuaternion and the compiled control kernels (companion.control.kernels) all use it."""
+    return (
+        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+    )
+
+
 class Quaternion(tuple[float, float, float, float]):
     """A quaternion (w, x, y, z), Hamilton product. Immutable."""
 
@@ -244,15 +257,7 @@ class Quaternion(tuple[float, float, float, float]):
         if isinstance(other, Quaternion):
             a0, a1, a2, a3 = self
             b0, b1, b2, b3 = other
-            return _new(
-                Quaternion,
-                (
-                    a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-                    a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-                    a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-                    a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-                ),
-            )
+            return _new(Quaternion, hamilton_product(a0, a1, a2, a3, b0, b1, b2, b3))
         if isinstance(other, _SCALAR):
             s = float(other)
             return _new(Quaternion, (self[0] * s, self[1] * s, self[2] * s, self[3] * s))

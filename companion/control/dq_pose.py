@@ -23,20 +23,22 @@ is dropped, which breaks the loop F → q_v^d → ω_d → F.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
+import numpy as np
 
 from companion.algebra.quaternion import Quaternion
-from companion.control.attitude import force_command
 from companion.control.gains import DQGains
-from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
+from companion.control.kernels import dq_pose_k
+from companion.model.state import CargoParams, CargoState, Command, Reference
 
-__all__ = ["DQPoseController"]
+__all__ = ["DEBUG_KEYS", "DQPoseController"]
 
-_RAD2DEG = 180.0 / math.pi
+# The law is the compiled kernel companion.control.kernels.dq_pose_k; this class holds its
+# constants and turns the kernel's flat floats into a Command.
+
+# Command.debug keys, in the order of the kernel's outputs after the command (docs/control.md §4)
+DEBUG_KEYS = ("uav_pos_err_m", "uav_vel_err_m_s", "att_err_deg", "force_x_n", "force_y_n", "force_z_n")
+
 _new = tuple.__new__
-# only unpacks its receiver: works on plain (w, x, y, z) tuples (typed as such; no allocation)
-_rot: Callable[[tuple[float, float, float, float], Vec3], Vec3] = Quaternion.rotate
 
 
 class DQPoseController:
@@ -47,9 +49,13 @@ class DQPoseController:
     def __init__(self, params: CargoParams, gains: DQGains) -> None:
         self.params = params
         self.gains = gains
-        self._mv = params.m_v_kg
-        self._g = params.g_m_s2
-        self._j = params.inertia_diag_kg_m2
+        g = gains
+        # the kernel's constants (layout: companion.control.kernels docstring)
+        self._c = np.array(
+            (params.m_v_kg, params.g_m_s2, *params.inertia_diag_kg_m2, *g.k_pv.dual, *g.k_vv.dual,
+             *g.k_pv.real, *g.k_vv.real),
+            dtype=np.float64,
+        )
 
     def reset(self) -> None:
         return None
@@ -68,60 +74,8 @@ class DQPoseController:
     def update(self, state: CargoState, ref: Reference) -> Command:
         if ref.target != "uav":
             raise ValueError(f"DQPoseController needs a UAV reference, got target {ref.target!r}")
-        mv = self._mv
-        g = self._g
-        kp = self.gains.k_pv.dual
-        kv = self.gains.k_vv.dual
-        quat = state.uav_quat_wxyz
-        w, x, y, z = quat
-        qc = (w, -x, -y, -z)
-        p, v = state.uav_pos_enu_m, state.uav_vel_enu_m_s
-        pd, vd, ad, jd = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3
-        ex, ey, ez = p[0] - pd[0], p[1] - pd[1], p[2] - pd[2]
-        vx, vy, vz = v[0] - vd[0], v[1] - vd[1], v[2] - vd[2]
-        tex, tey, tez = _rot(qc, (ex, ey, ez))  # Rᵀ e
-        sex, sey, sez = _rot(qc, (vx, vy, vz))
-        wx, wy, wz = state.uav_omega_flu_rad_s
-        # body-frame commanded change of the dual twist + cancellation of ω × v^b (−F̂ term)
-        bx = (wy * sez - wz * sey) - kp[0] * tex - kv[0] * sex
-        by = (wz * sex - wx * sez) - kp[1] * tey - kv[1] * sey
-        bz = (wx * sey - wy * sex) - kp[2] * tez - kv[2] * sez
-        cx, cy, cz = _rot(quat, (bx, by, bz))
-        Fx = mv * (ad[0] + cx)
-        Fy = mv * (ad[1] + cy)
-        Fz = mv * (ad[2] + cz + g)
-        force = (Fx, Fy, Fz)
-
-        # analytic Ḟ for the rate feed-forward (designed error dynamics, inertial axes)
-        e2x, e2y, e2z = -kp[0] * ex - kv[0] * vx, -kp[1] * ey - kv[1] * vy, -kp[2] * ez - kv[2] * vz
-        dF = (
-            mv * (jd[0] - kp[0] * vx - kv[0] * e2x),
-            mv * (jd[1] - kp[1] * vy - kv[1] * e2y),
-            mv * (jd[2] - kp[2] * vz - kv[2] * e2z),
-        )
-        q_d, thrust, rates, tau, th = force_command(
-            self._j,
-            quat,
-            (wx, wy, wz),
-            force,
-            dF,
-            ref.yaw_rad,
-            ref.yaw_rate_rad_s,
-            self.gains.k_pv.real,
-            self.gains.k_vv.real,
-        )
-        debug = {
-            "uav_pos_err_m": math.sqrt(ex * ex + ey * ey + ez * ez),
-            "uav_vel_err_m_s": math.sqrt(vx * vx + vy * vy + vz * vz),
-            "att_err_deg": math.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2]) * _RAD2DEG,
-            "force_x_n": Fx,
-            "force_y_n": Fy,
-            "force_z_n": Fz,
-        }
-        return Command(
-            quat_wxyz=q_d,
-            thrust_n=thrust,
-            body_rate_ff_flu_rad_s=rates,
-            torque_flu_nm=tau,
-            debug=debug,
-        )
+        o = dq_pose_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz,
+                      *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2,
+                      *ref.jerk_enu_m_s3, ref.yaw_rad, ref.yaw_rate_rad_s)
+        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]),
+                       dict(zip(DEBUG_KEYS, o[11:], strict=True)))
