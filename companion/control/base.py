@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from companion.model.state import CargoState, Command, Reference
+from companion.model.state import CargoState, Command, Reference, Vec3
 
 
 @runtime_checkable
@@ -30,6 +30,17 @@ class AcceptsForceFeedforward(Protocol):
     and torque): how an estimated external force on the UAV is cancelled."""
 
     def set_uav_force_ff(self, force_enu_n: tuple[float, float, float]) -> None: ...
+
+
+@runtime_checkable
+class AcceptsReferenceOffset(Protocol):
+    """A law that takes offsets to add to the reference's acceleration, jerk and snap beside the
+    reference: `update_offset(state, ref, a, j, s)` is `update(state, ref')` with ref' = ref plus
+    those offsets (how integral action corrects a law, companion.control.estimation), without
+    building ref'."""
+
+    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> Command: ...
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,15 +28,12 @@ import numpy as np
 from companion.algebra.quaternion import Quaternion
 from companion.control.gains import DQGains
 from companion.control.kernels import dq_pose_k
-from companion.model.state import CargoParams, CargoState, Command, Reference
+from companion.model.state import ZERO3, CargoParams, CargoState, Command, Reference, Vec3
 
-__all__ = ["DEBUG_KEYS", "DQPoseController"]
+__all__ = ["DQPoseController"]
 
 # The law is the compiled kernel companion.control.kernels.dq_pose_k; this class holds its
 # constants and turns the kernel's flat floats into a Command.
-
-# Command.debug keys, in the order of the kernel's outputs after the command (docs/control.md §4)
-DEBUG_KEYS = ("uav_pos_err_m", "uav_vel_err_m_s", "att_err_deg", "force_x_n", "force_y_n", "force_z_n")
 
 _new = tuple.__new__
 
@@ -72,10 +69,18 @@ class DQPoseController:
         return te, se
 
     def update(self, state: CargoState, ref: Reference) -> Command:
+        return self.update_offset(state, ref, ZERO3, ZERO3, ZERO3)
+
+    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> Command:
+        """`update` with the offsets added to the reference's acceleration and jerk (the law does
+        not use the snap)."""
         if ref.target != "uav":
             raise ValueError(f"DQPoseController needs a UAV reference, got target {ref.target!r}")
         o = dq_pose_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz,
                       *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2,
-                      *ref.jerk_enu_m_s3, ref.yaw_rad, ref.yaw_rate_rad_s)
-        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]),
-                       dict(zip(DEBUG_KEYS, o[11:], strict=True)))
+                      *ref.jerk_enu_m_s3, ref.yaw_rad, ref.yaw_rate_rad_s, *acc_off, *jerk_off)
+        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), {
+            "uav_pos_err_m": o[11], "uav_vel_err_m_s": o[12], "att_err_deg": o[13],
+            "force_x_n": o[14], "force_y_n": o[15], "force_z_n": o[16],
+        })

@@ -33,8 +33,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from companion.control.base import AcceptsForceFeedforward, Controller
-from companion.model.state import CargoState, Command, Reference, Vec3
+from companion.control.base import AcceptsForceFeedforward, AcceptsReferenceOffset, Controller
+from companion.control.kernels import estimate_k
+from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
 
 __all__ = ["BiasEstimate", "EstimationOptions", "IntegralController"]
 
@@ -72,10 +73,6 @@ class BiasEstimate:
         self.force_xy_n = (0.0, 0.0)
 
 
-def _clip(x: float, c: float) -> float:
-    return c if x > c else (-c if x < -c else x)
-
-
 class IntegralController:
     """Wraps a controller with the integral action above. `kp`, `kv` are the wrapped controller's
     position-loop gains in acceleration units (ωn², 2ζωn per axis), `mass_kg` the mass it moves
@@ -88,6 +85,8 @@ class IntegralController:
         self.name = inner.name
         # checked once: a runtime Protocol check costs more than the whole wrapper
         self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
+        # a law that takes the reference offsets directly (no Reference built per step)
+        self._offset = inner if isinstance(inner, AcceptsReferenceOffset) else None
         self.options = options if options is not None else EstimationOptions()
         r = self.options.ki_ratio
         self.ki = (r * kp[0] * kv[0], r * kp[1] * kv[1], r * kp[2] * kv[2])
@@ -115,75 +114,56 @@ class IntegralController:
         return (self.m_v_kg * vu[0] + m_l * vl[0], self.m_v_kg * vu[1] + m_l * vl[1])
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        o, est, m, g, ki = self.options, self.estimate, self.mass_kg, self.g, self.ki
-        if ref.target == "uav":
+        o, est, m = self.options, self.estimate, self.mass_kg
+        uav = ref.target == "uav"
+        if uav:
             pos, vel = state.uav_pos_enu_m, state.uav_vel_enu_m_s
         else:
             pos, vel = state.load_pos_enu_m, state.load_vel_enu_m_s
-        c = o.error_clip_m
-        rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
-        ex, ey, ez = pos[0] - rp[0], pos[1] - rp[1], pos[2] - rp[2]
-        e = (_clip(ex, c), _clip(ey, c), _clip(ez, c))
-        inside = (abs(ex) < c, abs(ey) < c)
-        de = (vel[0] - rv[0], vel[1] - rv[1])
-        dt = 0.0 if self._t_last is None else max(0.0, state.t_s - self._t_last)
-        self._t_last = state.t_s
-        if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
-            lim_s = o.max_thrust_frac
-            est.sigma = _clip(est.sigma - dt * ki[2] * e[2] / g, lim_s)
-            lim_f = o.max_horizontal_m_s2 * m
-            if o.observer_rad_s > 0.0:
-                mom = self._momentum_xy(state, ref.target)
-                if self._mom_hat is None:
-                    self._mom_hat = mom
-                else:
-                    # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂
-                    d_hat = (-est.force_xy_n[0], -est.force_xy_n[1])
-                    mh = (self._mom_hat[0] + dt * (self._force_xy_n[0] + d_hat[0]),
-                          self._mom_hat[1] + dt * (self._force_xy_n[1] + d_hat[1]))
-                    self._mom_hat = mh
-                    L = o.observer_rad_s
-                    est.force_xy_n = (_clip(-L * (mom[0] - mh[0]), lim_f),
-                                      _clip(-L * (mom[1] - mh[1]), lim_f))
-            else:
-                est.force_xy_n = (_clip(est.force_xy_n[0] - dt * ki[0] * m * e[0], lim_f),
-                                  _clip(est.force_xy_n[1] - dt * ki[1] * m * e[1], lim_f))
+        observer = o.observer_rad_s > 0.0
+        mom = self._momentum_xy(state, ref.target) if observer else (0.0, 0.0)
+        law_ff = self._law_ff
         # taut cable: the observed force acts on the UAV, so it is cancelled in the law's UAV force
         # (before attitude, thrust and torque), not through the cable direction, which would tilt
         # the cable and pull the load aside
-        law_ff = self._law_ff
-        at_uav = o.observer_rad_s > 0.0 and ref.target != "uav" and law_ff is not None
-        off = (0.0, 0.0, 0.0) if at_uav else (est.force_xy_n[0] / m, est.force_xy_n[1] / m, 0.0)
-        if o.observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
-            d_off: Vec3 = (0.0, 0.0, 0.0)
-            dd_off: Vec3 = (0.0, 0.0, 0.0)
-        else:
-            d_off = (-ki[0] * e[0], -ki[1] * e[1], 0.0)
-            dd_off = (-ki[0] * de[0] if inside[0] else 0.0, -ki[1] * de[1] if inside[1] else 0.0, 0.0)
-        a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
-        ref2 = Reference(
-            ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
-            (a[0] + off[0], a[1] + off[1], a[2] + off[2]),
-            (j[0] + d_off[0], j[1] + d_off[1], j[2] + d_off[2]),
-            (s[0] + dd_off[0], s[1] + dd_off[1], s[2] + dd_off[2]),
-            ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
+        at_uav = observer and not uav and law_ff is not None
+        t_last, mh, fc, f = self._t_last, self._mom_hat, self._force_xy_n, est.force_xy_n
+        rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
+        k = estimate_k(
+            state.t_s, 0.0 if t_last is None else t_last, t_last is not None, pos[0], pos[1], pos[2],
+            rp[0], rp[1], rp[2], vel[0], vel[1], rv[0], rv[1], mom[0], mom[1], est.sigma, f[0], f[1],
+            *((0.0, 0.0) if mh is None else mh), mh is not None, fc[0], fc[1], at_uav,
+            o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2, m, self.g,
+            *self.ki,
         )
+        self._t_last = state.t_s
+        sigma = est.sigma = k[0]
+        est.force_xy_n = (k[1], k[2])
+        self._mom_hat = (k[3], k[4]) if k[5] else None
         if law_ff is not None:
-            f_uav = (est.force_xy_n[0], est.force_xy_n[1], 0.0) if at_uav else (0.0, 0.0, 0.0)
-            law_ff.set_uav_force_ff(f_uav)
-        cmd = self.inner.update(state, ref2)
+            law_ff.set_uav_force_ff((k[1], k[2], 0.0) if at_uav else ZERO3)
+        acc_off, jerk_off, snap_off = (k[6], k[7], 0.0), (k[8], k[9], 0.0), (k[10], k[11], 0.0)
+        if self._offset is not None:
+            cmd = self._offset.update_offset(state, ref, acc_off, jerk_off, snap_off)
+        else:
+            a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
+            cmd = self.inner.update(state, Reference(
+                ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
+                (a[0] + acc_off[0], a[1] + acc_off[1], a[2] + acc_off[2]),
+                (j[0] + jerk_off[0], j[1] + jerk_off[1], j[2] + jerk_off[2]),
+                (s[0] + snap_off[0], s[1] + snap_off[1], s[2] + snap_off[2]),
+                ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
+            ))
         debug = cmd.debug  # a fresh dict of this call's command: extended, not copied
-        debug["est_thrust_frac"] = est.sigma
-        debug["est_force_x_n"] = est.force_xy_n[0]
-        debug["est_force_y_n"] = est.force_xy_n[1]
+        debug["est_thrust_frac"] = sigma
+        debug["est_force_x_n"] = k[1]
+        debug["est_force_y_n"] = k[2]
         w, x, y, z = state.uav_quat_wxyz  # body z in ENU (the measured attitude)
-        b3 = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
         thrust_raw = cmd.thrust_n
-        thrust = thrust_raw * (1.0 + est.sigma)
         # what the thrust really is, as estimated: the plant's scale is 1/(1+σ), so the command
         # scaled by (1+σ) delivers thrust_raw (the observer must not see σ's own correction)
-        self._force_xy_n = (thrust_raw * b3[0], thrust_raw * b3[1])
+        self._force_xy_n = (thrust_raw * (2.0 * (x * z + w * y)), thrust_raw * (2.0 * (y * z - w * x)))
         # the thrust scale multiplies the whole collective (feedback included): a wrong hover
         # thrust scales every vertical gain too, an additive offset would not undo that
-        return Command(cmd.quat_wxyz, thrust, cmd.body_rate_ff_flu_rad_s,
+        return Command(cmd.quat_wxyz, thrust_raw * (1.0 + sigma), cmd.body_rate_ff_flu_rad_s,
                        cmd.torque_flu_nm, debug)

@@ -23,12 +23,13 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from typing import TypeVar
+from typing import TypeVar, cast
 
 from companion.algebra.quaternion import hamilton_product
 
 __all__ = ["JIT", "attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k", "dq_pose_k",
-           "force_command_k", "force_to_attitude_k", "unit_vector_derivatives_k"]
+           "estimate_k", "force_command_k", "force_to_attitude_k",
+           "unit_vector_derivatives_k"]
 
 _F = TypeVar("_F", bound=Callable[..., object])
 _RAD2DEG = 180.0 / math.pi
@@ -47,7 +48,7 @@ if not os.environ.get("CARGO_DQ_NO_JIT"):
 
         def _compiled(fn: _F) -> _F:
             # no fastmath: no reassociation, no fused multiply-add, IEEE rounding as in CPython
-            return _njit(cache=True, fastmath=False)(fn)  # type: ignore[no-any-return]
+            return cast(_F, _njit(cache=True, fastmath=False)(fn))
 
         _jit = _compiled
         JIT = True
@@ -71,8 +72,7 @@ def rotate_k(w: float, x: float, y: float, z: float, vx: float, vy: float, vz: f
 
 
 @_jit
-def force_to_attitude_k(fx: float, fy: float, fz: float, yaw_rad: float
-                        ) -> tuple[float, float, float, float, float, float, float, float, float, float, float]:
+def force_to_attitude_k(fx: float, fy: float, fz: float, yaw_rad: float) -> tuple[float, ...]:
     """(q_v^d(4), q_t(4), u(3)): companion.control.attitude.force_to_attitude."""
     c = math.cos(yaw_rad)
     s = math.sin(yaw_rad)
@@ -224,11 +224,16 @@ def dq_load_k(c, qx: float, qy: float, qz: float, dqx: float, dqy: float, dqz: f
               pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
               adx: float, ady: float, adz: float, jdx: float, jdy: float, jdz: float,
               sdx: float, sdy: float, sdz: float, yaw_rad: float, yaw_rate_rad_s: float,
-              ffx: float, ffy: float, ffz: float):
+              aox: float, aoy: float, aoz: float, jox: float, joy: float, joz: float,
+              sox: float, soy: float, soz: float, ffx: float, ffy: float, ffz: float):
     """The DQ load law (companion.control.dq_load) for the measured cable q_c, q̇_c, load
-    position/velocity, UAV attitude/rate, the load reference and the force feed-forward; `c` the
-    DQ-load constants (module docstring). Returns (q_d(4), thrust, ω_d(3), τ(3), then the debug
-    values: |e_load|, cable-direction error [deg], swing [deg], |θ_e| [deg], q_c^d(3), F(3))."""
+    position/velocity, UAV attitude/rate, the load reference, offsets added to its acceleration,
+    jerk and snap (integral action) and the force feed-forward; `c` the DQ-load constants (module
+    docstring). Returns (q_d(4), thrust, ω_d(3), τ(3), then the debug values: |e_load|,
+    cable-direction error [deg], swing [deg], |θ_e| [deg], q_c^d(3), F(3))."""
+    adx, ady, adz = adx + aox, ady + aoy, adz + aoz
+    jdx, jdy, jdz = jdx + jox, jdy + joy, jdz + joz
+    sdx, sdy, sdz = sdx + sox, sdy + soy, sdz + soz
     m, mvl, g = c[0], c[1], c[2]
     kpd0, kpd1, kpd2 = c[6], c[7], c[8]
     kvd0, kvd1, kvd2 = c[9], c[10], c[11]
@@ -302,10 +307,14 @@ def dq_pose_k(c, px: float, py: float, pz: float, vx_: float, vy_: float, vz_: f
               w: float, x: float, y: float, z: float, wx: float, wy: float, wz: float,
               pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
               adx: float, ady: float, adz: float, jdx: float, jdy: float, jdz: float,
-              yaw_rad: float, yaw_rate_rad_s: float):
-    """The DQ pose law (companion.control.dq_pose) for the UAV's pose and twist and a UAV
-    reference; `c` the DQ-pose constants (module docstring). Returns (q_d(4), thrust, ω_d(3),
-    τ(3), then the debug values: |e_pos|, |e_vel|, |θ_e| [deg], F(3))."""
+              yaw_rad: float, yaw_rate_rad_s: float, aox: float, aoy: float, aoz: float,
+              jox: float, joy: float, joz: float):
+    """The DQ pose law (companion.control.dq_pose) for the UAV's pose and twist, a UAV reference
+    and offsets added to its acceleration and jerk (integral action); `c` the DQ-pose constants
+    (module docstring). Returns (q_d(4), thrust, ω_d(3), τ(3), then the debug values: |e_pos|,
+    |e_vel|, |θ_e| [deg], F(3))."""
+    adx, ady, adz = adx + aox, ady + aoy, adz + aoz
+    jdx, jdy, jdz = jdx + jox, jdy + joy, jdz + joz
     mv, g = c[0], c[1]
     kp0, kp1, kp2 = c[5], c[6], c[7]
     kv0, kv1, kv2 = c[8], c[9], c[10]
@@ -334,3 +343,50 @@ def dq_pose_k(c, px: float, py: float, pz: float, vx_: float, vy_: float, vz_: f
             math.sqrt(vx * vx + vy * vy + vz * vz),
             math.sqrt(t0 * t0 + t1 * t1 + t2 * t2) * _RAD2DEG,
             Fx, Fy, Fz)
+
+
+@_jit
+def _clip(x: float, c: float) -> float:
+    return c if x > c else (-c if x < -c else x)
+
+
+@_jit
+def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, px: float, py: float, pz: float,
+               rpx: float, rpy: float, rpz: float, vx: float, vy: float, rvx: float, rvy: float,
+               mom_x: float, mom_y: float, sigma: float, fx: float, fy: float, mhx: float, mhy: float,
+               has_mom_hat: bool, fcx: float, fcy: float, at_uav: bool, observer_rad_s: float,
+               clip_m: float, max_thrust_frac: float, max_horizontal_m_s2: float, m: float, g: float,
+               ki0: float, ki1: float, ki2: float) -> tuple[float, ...]:
+    """One step of the integral action / momentum observer of companion.control.estimation for
+    the tracked body's position/velocity and its reference, the horizontal momentum, the estimate
+    (σ, f_xy), the observer state p̂ and the last commanded horizontal thrust. Returns (σ, f_x,
+    f_y, p̂_x, p̂_y, p̂ set (0/1), and the reference offsets a_x, a_y, j_x, j_y, s_x, s_y)."""
+    ex, ey, ez = px - rpx, py - rpy, pz - rpz
+    e0, e1, e2 = _clip(ex, clip_m), _clip(ey, clip_m), _clip(ez, clip_m)
+    in0, in1 = abs(ex) < clip_m, abs(ey) < clip_m
+    de0, de1 = vx - rvx, vy - rvy
+    dt = 0.0 if not has_t_last else max(0.0, t_s - t_last_s)
+    if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
+        sigma = _clip(sigma - dt * ki2 * e2 / g, max_thrust_frac)
+        lim_f = max_horizontal_m_s2 * m
+        if observer_rad_s > 0.0:
+            if not has_mom_hat:
+                mhx, mhy = mom_x, mom_y
+                has_mom_hat = True
+            else:
+                # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂
+                dhx, dhy = -fx, -fy
+                mhx, mhy = mhx + dt * (fcx + dhx), mhy + dt * (fcy + dhy)
+                fx = _clip(-observer_rad_s * (mom_x - mhx), lim_f)
+                fy = _clip(-observer_rad_s * (mom_y - mhy), lim_f)
+        else:
+            fx = _clip(fx - dt * ki0 * m * e0, lim_f)
+            fy = _clip(fy - dt * ki1 * m * e1, lim_f)
+    aox, aoy = (0.0, 0.0) if at_uav else (fx / m, fy / m)
+    if observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
+        jox = joy = sox = soy = 0.0
+    else:
+        jox, joy = -ki0 * e0, -ki1 * e1
+        sox = -ki0 * de0 if in0 else 0.0
+        soy = -ki1 * de1 if in1 else 0.0
+    return (sigma, fx, fy, mhx, mhy, 1.0 if has_mom_hat else 0.0, aox, aoy, jox, joy, sox, soy)
