@@ -83,6 +83,44 @@ def hamilton_product(
     )
 
 
+def quat_from_rotation_matrix(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
+) -> tuple[float, float, float, float]:
+    """The unit quaternion (w ≥ 0) of a proper rotation matrix R[i][j] on flat floats: Shepperd's
+    method (largest diagonal pivot), accurate for every angle incl. π. Quaternion.from_rotation_matrix
+    and the compiled geometric kernel (companion.control.kernels) use it."""
+    tr = r00 + r11 + r22
+    if tr >= r00 and tr >= r11 and tr >= r22:
+        s = 2.0 * math.sqrt(max(1.0 + tr, 0.0))
+        w = 0.25 * s
+        x = (r21 - r12) / s
+        y = (r02 - r20) / s
+        z = (r10 - r01) / s
+    elif r00 >= r11 and r00 >= r22:
+        s = 2.0 * math.sqrt(max(1.0 + r00 - r11 - r22, 0.0))
+        w = (r21 - r12) / s
+        x = 0.25 * s
+        y = (r01 + r10) / s
+        z = (r02 + r20) / s
+    elif r11 >= r22:
+        s = 2.0 * math.sqrt(max(1.0 + r11 - r00 - r22, 0.0))
+        w = (r02 - r20) / s
+        x = (r01 + r10) / s
+        y = 0.25 * s
+        z = (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + r22 - r00 - r11, 0.0))
+        w = (r10 - r01) / s
+        x = (r02 + r20) / s
+        y = (r12 + r21) / s
+        z = 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if n == 0.0:
+        raise ValueError("cannot normalise a zero quaternion")
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return (w, x, y, z) if w >= 0.0 else (-w, -x, -y, -z)
+
+
 class Quaternion(tuple[float, float, float, float]):
     """A quaternion (w, x, y, z), Hamilton product. Immutable."""
 
@@ -171,36 +209,11 @@ class Quaternion(tuple[float, float, float, float]):
         Shepperd's method (largest diagonal pivot), so it is accurate for every angle incl. π.
         The result has w ≥ 0.
         """
-        r00, r01, r02 = float(R[0][0]), float(R[0][1]), float(R[0][2])
-        r10, r11, r12 = float(R[1][0]), float(R[1][1]), float(R[1][2])
-        r20, r21, r22 = float(R[2][0]), float(R[2][1]), float(R[2][2])
-        tr = r00 + r11 + r22
-        if tr >= r00 and tr >= r11 and tr >= r22:
-            s = 2.0 * _sqrt(max(1.0 + tr, 0.0))
-            w = 0.25 * s
-            x = (r21 - r12) / s
-            y = (r02 - r20) / s
-            z = (r10 - r01) / s
-        elif r00 >= r11 and r00 >= r22:
-            s = 2.0 * _sqrt(max(1.0 + r00 - r11 - r22, 0.0))
-            w = (r21 - r12) / s
-            x = 0.25 * s
-            y = (r01 + r10) / s
-            z = (r02 + r20) / s
-        elif r11 >= r22:
-            s = 2.0 * _sqrt(max(1.0 + r11 - r00 - r22, 0.0))
-            w = (r02 - r20) / s
-            x = (r01 + r10) / s
-            y = 0.25 * s
-            z = (r12 + r21) / s
-        else:
-            s = 2.0 * _sqrt(max(1.0 + r22 - r00 - r11, 0.0))
-            w = (r10 - r01) / s
-            x = (r02 + r20) / s
-            y = (r12 + r21) / s
-            z = 0.25 * s
-        q = _new(cls, (w, x, y, z)).normalized()
-        return q if q[0] >= 0.0 else -q
+        return _new(cls, quat_from_rotation_matrix(
+            float(R[0][0]), float(R[0][1]), float(R[0][2]),
+            float(R[1][0]), float(R[1][1]), float(R[1][2]),
+            float(R[2][0]), float(R[2][1]), float(R[2][2]),
+        ))
 
     @classmethod
     def from_euler_zyx(cls, roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quaternion:

@@ -43,19 +43,19 @@ k_x_uav, k_v_uav for the pose controller. Pure core, plain floats, no I/O.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
-from companion.algebra.quaternion import Quaternion
-from companion.model.state import CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
-from companion.model.vec3 import cross3 as _cross
-from companion.model.vec3 import dot3 as _dot
-from companion.model.vec3 import norm3 as _norm
-from companion.model.vec3 import scale3 as _sc
-from companion.model.vec3 import sub3 as _sub
+import numpy as np
+
+from companion.control.kernels import geo_load_k, geo_pose_k, geo_unit_vector_derivatives_k, lee_attitude_k
+from companion.model.state import ZERO3, CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
 
 __all__ = ["GeometricLoadController", "GeometricPoseController", "lee_attitude", "unit_vector_derivatives"]
+
+# The laws are the compiled kernels companion.control.kernels.geo_load_k / geo_pose_k (with
+# lee_attitude_k and geo_unit_vector_derivatives_k); the classes hold gains and options and turn
+# the kernels' tuples into a Command.
 
 CABLE_FF = ("closed_loop", "flat")
 # "commanded": the body-rate feed-forward differentiates the commanded force A (feedback
@@ -81,21 +81,8 @@ def _gains(g: Any) -> dict[str, Vec3]:
     return out
 
 
-def _add(a: Vec3, b: Vec3, c: Vec3 | None = None, d: Vec3 | None = None) -> Vec3:
-    if c is None:
-        return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-    if d is None:
-        return (a[0] + b[0] + c[0], a[1] + b[1] + c[1], a[2] + b[2] + c[2])
-    return (a[0] + b[0] + c[0] + d[0], a[1] + b[1] + c[1] + d[1], a[2] + b[2] + c[2] + d[2])
-
-
-def _pd(k1: Vec3, e1: Vec3, k2: Vec3, e2: Vec3) -> Vec3:
-    """−k1 e1 − k2 e2 (per axis)."""
-    return (-k1[0] * e1[0] - k2[0] * e2[0], -k1[1] * e1[1] - k2[1] * e2[1], -k1[2] * e1[2] - k2[2] * e2[2])
-
-
-def _mul(k: Vec3, a: Vec3) -> Vec3:
-    return (k[0] * a[0], k[1] * a[1], k[2] * a[2])
+def _f3(v: Vec3) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def unit_vector_derivatives(v: Vec3, dv: Vec3, d2v: Vec3, d3v: Vec3 = (0.0, 0.0, 0.0)
@@ -105,83 +92,16 @@ def unit_vector_derivatives(v: Vec3, dv: Vec3, d2v: Vec3, d3v: Vec3 = (0.0, 0.0,
     With n = |v|: v = n u, so v̇ = ṅu + n u̇, v̈ = n̈u + 2ṅu̇ + n ü, v⃛ = n⃛u + 3n̈u̇ + 3ṅü + n u⃛,
     and ṅ = u·v̇, n̈ = (v̇·v̇ + v·v̈ − ṅ²)/n, n⃛ = (3 v̇·v̈ + v·v⃛ − 3ṅn̈)/n.
     """
-    n = _norm(v)
-    if n < 1e-9:  # undefined direction (a free-fall reference): no feed-forward
-        return (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    u = _sc(1.0 / n, v)
-    n1 = _dot(u, dv)
-    n2 = (_dot(dv, dv) + _dot(v, d2v) - n1 * n1) / n
-    n3 = (3.0 * _dot(dv, d2v) + _dot(v, d3v) - 3.0 * n1 * n2) / n
-    u1 = _sc(1.0 / n, _add(dv, _sc(-n1, u)))
-    u2 = _sc(1.0 / n, _add(d2v, _sc(-n2, u), _sc(-2.0 * n1, u1)))
-    u3 = _sc(1.0 / n, _add(d3v, _sc(-n3, u), _sc(-3.0 * n2, u1), _sc(-3.0 * n1, u2)))
-    return u, u1, u2, u3
-
-
-def _rotation_from_force(F: Vec3, dF: Vec3, yaw: float, yaw_rate: float, R_now: tuple[Vec3, Vec3, Vec3]
-                         ) -> tuple[tuple[Vec3, Vec3, Vec3], Vec3]:
-    """(R_c as columns (b1, b2, b3), Ω_c body) from the force, its rate, the yaw and its rate."""
-    n = _norm(F)
-    if n < 1e-9:
-        b3, db3 = (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)
-    else:
-        b3 = _sc(1.0 / n, F)
-        db3 = _sc(1.0 / n, _add(dF, _sc(-_dot(b3, dF), b3)))
-    c, s = math.cos(yaw), math.sin(yaw)
-    b1d = (c, s, 0.0)
-    db1d = (-s * yaw_rate, c * yaw_rate, 0.0)
-    C = _cross(b3, b1d)
-    nc = _norm(C)
-    if nc < 1e-6:
-        # thrust along the heading: keep the current b1 projected (no rate feed-forward)
-        b1n = R_now[0]
-        b2 = _cross(b3, b1n)
-        b2 = _sc(1.0 / max(_norm(b2), 1e-12), b2)
-        return (_cross(b2, b3), b2, b3), (0.0, 0.0, 0.0)
-    dC = _add(_cross(db3, b1d), _cross(b3, db1d))
-    b2 = _sc(1.0 / nc, C)
-    db2 = _sc(1.0 / nc, _add(dC, _sc(-_dot(b2, dC), b2)))
-    b1 = _cross(b2, b3)
-    db1 = _add(_cross(db2, b3), _cross(b2, db3))
-    # Ω^ = R_cᵀ Ṙ_c: Ω_x = b3·ḃ2, Ω_y = b1·ḃ3, Ω_z = b2·ḃ1
-    return (b1, b2, b3), (_dot(b3, db2), _dot(b1, db3), _dot(b2, db1))
-
-
-def _columns(q: QuatWXYZ) -> tuple[Vec3, Vec3, Vec3]:
-    w, x, y, z = q
-    return (
-        (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)),
-        (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)),
-        (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)),
-    )
+    return geo_unit_vector_derivatives_k(_f3(v), _f3(dv), _f3(d2v), _f3(d3v))
 
 
 def lee_attitude(F: Vec3, dF: Vec3, ref: Reference, state: CargoState, J: Vec3, k_R: Vec3, k_Om: Vec3
                  ) -> tuple[QuatWXYZ, float, Vec3, Vec3, float]:
     """Lee 2010 attitude law: (q_c, thrust F·R e3, Ω_c, M, |e_R|)."""
-    R = _columns(state.uav_quat_wxyz)  # columns r1, r2, r3 of R (body axes in ENU)
-    Rc, Om_c = _rotation_from_force(F, dF, ref.yaw_rad, ref.yaw_rate_rad_s, R)
-    # RᵀR_c[i][j] = r_i · c_j
-    RtRc = ((_dot(R[0], Rc[0]), _dot(R[0], Rc[1]), _dot(R[0], Rc[2])),
-            (_dot(R[1], Rc[0]), _dot(R[1], Rc[1]), _dot(R[1], Rc[2])),
-            (_dot(R[2], Rc[0]), _dot(R[2], Rc[1]), _dot(R[2], Rc[2])))
-    # e_R = ½ (R_cᵀR − RᵀR_c)^∨ with (R_cᵀR) = (RᵀR_c)ᵀ: vee of the antisymmetric part of −RᵀR_c
-    e_R = (0.5 * (RtRc[1][2] - RtRc[2][1]), 0.5 * (RtRc[2][0] - RtRc[0][2]), 0.5 * (RtRc[0][1] - RtRc[1][0]))
-    Om_d_body = (_dot(RtRc[0], Om_c), _dot(RtRc[1], Om_c), _dot(RtRc[2], Om_c))  # RᵀR_c Ω_c
-    Om = state.uav_omega_flu_rad_s
-    e_Om = (Om[0] - Om_d_body[0], Om[1] - Om_d_body[1], Om[2] - Om_d_body[2])
-    JOm = (J[0] * Om[0], J[1] * Om[1], J[2] * Om[2])
-    gyro = _cross(Om, JOm)
-    hat = _cross(Om, Om_d_body)  # Ω̂ RᵀR_c Ω_c   (Ω̇_c = 0)
-    M = (
-        -k_R[0] * e_R[0] - k_Om[0] * e_Om[0] + gyro[0] - J[0] * hat[0],
-        -k_R[1] * e_R[1] - k_Om[1] * e_Om[1] + gyro[1] - J[1] * hat[1],
-        -k_R[2] * e_R[2] - k_Om[2] * e_Om[2] + gyro[2] - J[2] * hat[2],
-    )
-    thrust = max(0.0, _dot(F, R[2]))
-    b1, b2, b3 = Rc
-    q = Quaternion.from_rotation_matrix(((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2])))
-    return q.as_tuple(), thrust, Om_c, M, _norm(e_R)
+    q = state.uav_quat_wxyz
+    return lee_attitude_k(_f3(F), _f3(dF), float(ref.yaw_rad), float(ref.yaw_rate_rad_s),
+                          (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+                          _f3(state.uav_omega_flu_rad_s), _f3(J), _f3(k_R), _f3(k_Om))
 
 
 class GeometricPoseController:
@@ -194,21 +114,24 @@ class GeometricPoseController:
         g = _gains(gains)
         self.k_x, self.k_v = g["k_x_uav"], g["k_v_uav"]
         self.k_R, self.k_Om = g["k_R"], g["k_Omega"]
+        self._c = np.array((params.m_v_kg, params.g_m_s2, *params.inertia_diag_kg_m2, *self.k_x, *self.k_v,
+                            *self.k_R, *self.k_Om), dtype=np.float64)
 
     def reset(self) -> None:
         """Stateless."""
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        p = self.params
-        mv, grav = p.m_v_kg, p.g_m_s2
-        e_x = _sub(state.uav_pos_enu_m, ref.pos_enu_m)
-        e_v = _sub(state.uav_vel_enu_m_s, ref.vel_enu_m_s)
-        a = ref.acc_enu_m_s2
-        F = _add(_pd(self.k_x, e_x, self.k_v, e_v),
-                 (mv * a[0], mv * a[1], mv * (a[2] + grav)))
-        dF = _sc(mv, ref.jerk_enu_m_s3)
-        q, thrust, Om_c, M, eR = lee_attitude(F, dF, ref, state, p.inertia_diag_kg_m2, self.k_R, self.k_Om)
-        return Command(q, thrust, Om_c, M, {"uav_pos_err_m": _norm(e_x), "att_err_rad": eR})
+        return self.update_offset(state, ref, ZERO3, ZERO3, ZERO3)
+
+    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> Command:
+        """`update` with the offsets added to the reference's acceleration and jerk (the law does
+        not use the snap)."""
+        q, thrust, om_c, m, ex, er = geo_pose_k(
+            self._c, state.uav_pos_enu_m, state.uav_vel_enu_m_s, state.uav_quat_wxyz,
+            state.uav_omega_flu_rad_s, ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3,
+            ref.yaw_rad, ref.yaw_rate_rad_s, acc_off, jerk_off)
+        return Command(q, thrust, om_c, m, {"uav_pos_err_m": ex, "att_err_rad": er})
 
 
 class GeometricLoadController:
@@ -229,6 +152,12 @@ class GeometricLoadController:
         self.k_x, self.k_v = g["k_x"], g["k_v"]
         self.k_q, self.k_w = g["k_q"], g["k_w"]
         self.k_R, self.k_Om = g["k_R"], g["k_Omega"]
+        P = params
+        self._c = np.array((P.m_v_kg, P.m_total_kg, P.cable_length_m, P.g_m_s2, *P.inertia_diag_kg_m2,
+                            *self.k_x, *self.k_v, *self.k_q, *self.k_w, *self.k_R, *self.k_Om),
+                           dtype=np.float64)
+        self._flat = cable_ff == "flat"
+        self._commanded = feedforward == "commanded"
         self._force_ff: Vec3 = (0.0, 0.0, 0.0)
 
     def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
@@ -241,74 +170,27 @@ class GeometricLoadController:
 
     def desired_cable(self, ref: Reference) -> tuple[Vec3, Vec3, Vec3, Vec3]:
         """p_d, ṗ_d, p̈_d, p⃛_d of the flat reference (5th derivative of the load position = 0)."""
-        grav = self.params.g_m_s2
         a = ref.acc_enu_m_s2
-        return unit_vector_derivatives((a[0], a[1], a[2] + grav), ref.jerk_enu_m_s3, ref.snap_enu_m_s4)
+        return unit_vector_derivatives((a[0], a[1], a[2] + self.params.g_m_s2), ref.jerk_enu_m_s3,
+                                       ref.snap_enu_m_s4)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        P = self.params
-        mv, m, l, grav = P.m_v_kg, P.m_total_kg, P.cable_length_m, P.g_m_s2
-        xq, xl = state.uav_pos_enu_m, state.load_pos_enu_m
-        d = _sub(xq, xl)
-        nd = _norm(d)
-        p = _sc(1.0 / nd, d) if nd > 1e-9 else (0.0, 0.0, 1.0)
-        # ṗ from the velocities, projected on the tangent plane (exact for a taut cable)
-        dv = _sub(state.uav_vel_enu_m_s, state.load_vel_enu_m_s)
-        pdot = _sc(1.0 / l, _add(dv, _sc(-_dot(dv, p), p)))
-        e_x = _sub(xl, ref.pos_enu_m)
-        e_v = _sub(state.load_vel_enu_m_s, ref.vel_enu_m_s)
-        a = ref.acc_enu_m_s2
-        kx, kv = self.k_x, self.k_v
-        A = _add(_pd(kx, e_x, kv, e_v),
-                 (m * a[0], m * a[1], m * (a[2] + grav)), _sc(-mv * l * _dot(pdot, pdot), p))
-        nA = _norm(A)
-        p_cmd = _sc(1.0 / nA, A) if nA > 1e-9 else p
-        F_n = _sc(_dot(A, p), p)
-        # flat-reference cable direction and its derivatives (analytic, from acc, jerk, snap)
-        p_f, dp_f, d2p_f, d3p_f = self.desired_cable(ref)
-        if self.cable_ff == "flat" or nA <= 1e-9:
-            p_d, dp_d, d2p_d = p_f, dp_f, d2p_f
-        else:
-            # derivatives of p_cmd = A/|A| itself: Ȧ, Ä from the reference's jerk and snap and the
-            # load acceleration this law realises at the measured cable direction,
-            # ẍ_L = (A·p) p/m − g e3, and its rate (the |ṗ|² term of A is not differentiated)
-            if self.feedforward == "commanded":
-                # taut model: m ẍ_L = (p·F + m_v l |ṗ|²) p − m g e3 with p·F = A·p, i.e. the
-                # |ṗ|² term of A cancels in the realised acceleration
-                acc_l = _add(_sc((_dot(A, p) + mv * l * _dot(pdot, pdot)) / m, p), (0.0, 0.0, -grav))
-            else:
-                acc_l = _add(_sc(_dot(A, p) / m, p), (0.0, 0.0, -grav))
-            e_a = _sub(acc_l, a)
-            dA = _add(_pd(kx, e_v, kv, e_a), _sc(m, ref.jerk_enu_m_s3))
-            if self.feedforward == "commanded":
-                # designed error jerk: the rate of the commanded acceleration, not the measured one
-                e_j = _sub(_sc(1.0 / m, dA), ref.jerk_enu_m_s3)
-            else:
-                jerk_l = _sc(1.0 / m, _add(_sc(_dot(dA, p) + _dot(A, pdot), p), _sc(_dot(A, p), pdot)))
-                e_j = _sub(jerk_l, ref.jerk_enu_m_s3)
-            d2A = _add(_pd(kx, e_a, kv, e_j), _sc(m, ref.snap_enu_m_s4))
-            p_d, dp_d, d2p_d, _ = unit_vector_derivatives(A, dA, d2A)
-        w_d = _cross(p_d, dp_d)
-        e_p = _cross(p, _cross(p, p_cmd))
-        e_pd = _sub(pdot, _cross(w_d, p))
-        F_pd = _pd(self.k_q, e_p, self.k_w, e_pd)
-        F_ff = _add(_sc(mv * l * _dot(p, w_d), _cross(p, pdot)),
-                    _sc(mv * l, _cross(_cross(p_d, d2p_d), p)))
-        F = _add(F_n, F_pd, F_ff, self._force_ff)
-        if self.feedforward == "commanded" and self.cable_ff == "closed_loop" and nA > 1e-9:
-            # the rate of the commanded along-cable force, feedback included (Ḟ ≈ Ȧ)
-            dF = dA
-        else:
-            # nominal force rate: F_nom = m(ẍ_d + g e3) + m_v l p̈_d
-            dF = _add(_sc(m, ref.jerk_enu_m_s3), _sc(mv * l, d3p_f))
-        q, thrust, Om_c, M, eR = lee_attitude(F, dF, ref, state, P.inertia_diag_kg_m2, self.k_R, self.k_Om)
-        cable_err = math.acos(max(-1.0, min(1.0, _dot(p, p_cmd))))
-        return Command(q, thrust, Om_c, M, {
-            "load_pos_err_m": _norm(e_x),
+        return self.update_offset(state, ref, ZERO3, ZERO3, ZERO3)
+
+    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> Command:
+        """`update` with the offsets added to the reference's acceleration, jerk and snap."""
+        q, thrust, om_c, m, ex, cable_err, er, p_c, F = geo_load_k(
+            self._c, self._flat, self._commanded, state.uav_pos_enu_m, state.uav_vel_enu_m_s,
+            state.uav_quat_wxyz, state.uav_omega_flu_rad_s, state.load_pos_enu_m, state.load_vel_enu_m_s,
+            ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4,
+            ref.yaw_rad, ref.yaw_rate_rad_s, acc_off, jerk_off, snap_off, self._force_ff)
+        return Command(q, thrust, om_c, m, {
+            "load_pos_err_m": ex,
             "cable_dir_err_rad": cable_err,
-            "att_err_rad": eR,
-            "p_c_x": p_cmd[0], "p_c_y": p_cmd[1], "p_c_z": p_cmd[2],
+            "att_err_rad": er,
+            "p_c_x": p_c[0], "p_c_y": p_c[1], "p_c_z": p_c[2],
             # the desired cable direction under the DQ law's names (the mode machine's slack check)
-            "qcd_x": p_cmd[0], "qcd_y": p_cmd[1], "qcd_z": p_cmd[2],
+            "qcd_x": p_c[0], "qcd_y": p_c[1], "qcd_z": p_c[2],
             "force_x_n": F[0], "force_y_n": F[1], "force_z_n": F[2],
         })
