@@ -48,7 +48,12 @@ from typing import Any
 
 import numpy as np
 
-from companion.control.kernels import geo_load_k, geo_pose_k, geo_unit_vector_derivatives_k, lee_attitude_k
+from companion.control.geometric_kernels import (
+    geo_load_k,
+    geo_pose_k,
+    geo_unit_vector_derivatives_k,
+    lee_attitude_k,
+)
 from companion.model.state import ZERO3, CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
 
 __all__ = ["GeometricLoadController", "GeometricPoseController", "lee_attitude", "unit_vector_derivatives"]

@@ -1,16 +1,16 @@
-"""Compiled numeric kernels of the control laws, on flat floats: the laws themselves.
+"""Compiled numeric kernels of the DQ laws, the attitude chain and the integral action, on flat
+floats: the laws themselves (the geometric baseline's are in companion.control.geometric_kernels).
 
-Each controller class (dq_load, dq_pose, geometric) and the attitude functions of
+The controller classes (dq_load, dq_pose, estimation) and the attitude functions of
 companion.control.attitude call these; there is no second Python copy of the formulas (the tests
 check them against independent derivations). Derivations: docs/control.md and the docstrings of
-the modules that call them. Compiled with numba (`njit(cache=True)`, no fastmath, so every float
-operation rounds as in CPython: results are bit-identical to the plain-Python run); with
-CARGO_DQ_NO_JIT=1 in the environment the same functions run as plain Python (for debugging).
+the modules that call them. Compiled by companion.control.jit (numba, cache=True,
+no fastmath: results bit-identical to the plain-Python run).
 
-All kernels live in this one file on purpose: numba's on-disk cache is invalidated by a change of
-the caller's source file only, not of a compiled callee in another module. The one outside callee
-is the Hamilton product (companion.algebra.quaternion.hamilton_product, compiled here): after
-changing it, touch this file.
+A kernel calls only kernels of its own file on purpose: numba's on-disk cache is invalidated by a
+change of the caller's source file only, not of a compiled callee in another module. The one
+outside callee is the Hamilton product (companion.algebra.quaternion.hamilton_product, compiled
+here): after changing it, touch this file.
 
 Constant layouts (float64 arrays built once by the controller):
   DQ load  (24): m, m_v l, g, J(3), k_pl.dual(3), k_vl.dual(3), k_pl.real(3), k_vl.real(3),
@@ -21,48 +21,22 @@ Constant layouts (float64 arrays built once by the controller):
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
-from typing import TypeVar, cast
 
-from companion.algebra.quaternion import hamilton_product, quat_from_rotation_matrix
+from companion.algebra.quaternion import hamilton_product
+from companion.control.jit import JIT, jit
 
-__all__ = ["JIT", "attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k", "dq_pose_k",
-           "estimate_k", "force_command_k", "force_to_attitude_k", "geo_load_k", "geo_pose_k",
-           "geo_unit_vector_derivatives_k", "lee_attitude_k",
-           "unit_vector_derivatives_k"]
+__all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k", "dq_pose_k", "estimate_k",
+           "force_command_k", "force_to_attitude_k", "unit_vector_derivatives_k", "warm_up"]
 
-_F = TypeVar("_F", bound=Callable[..., object])
 _RAD2DEG = 180.0 / math.pi
 
-JIT = False
-
-
-def _plain(fn: _F) -> _F:
-    return fn
-
-
-_jit: Callable[[_F], _F] = _plain
-if not os.environ.get("CARGO_DQ_NO_JIT"):
-    try:
-        from numba import njit as _njit
-
-        def _compiled(fn: _F) -> _F:
-            # no fastmath: no reassociation, no fused multiply-add, IEEE rounding as in CPython
-            return cast(_F, _njit(cache=True, fastmath=False)(fn))
-
-        _jit = _compiled
-        JIT = True
-    except ImportError:  # pragma: no cover - numba is a core dependency
-        pass
-
-_qmul = _jit(hamilton_product)
+_qmul = jit(hamilton_product)
 
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
 
 
-@_jit
+@jit
 def rotate_k(w: float, x: float, y: float, z: float, vx: float, vy: float, vz: float,
              inv_norm2: float) -> V3:
     """R(q/|q|) v for a quaternion given unnormalised, with 1/|q|² supplied."""
@@ -72,7 +46,7 @@ def rotate_k(w: float, x: float, y: float, z: float, vx: float, vy: float, vz: f
     return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
 
 
-@_jit
+@jit
 def force_to_attitude_k(fx: float, fy: float, fz: float, yaw_rad: float) -> tuple[float, ...]:
     """(q_v^d(4), q_t(4), u(3)): companion.control.attitude.force_to_attitude."""
     c = math.cos(yaw_rad)
@@ -101,7 +75,7 @@ def force_to_attitude_k(fx: float, fy: float, fz: float, yaw_rad: float) -> tupl
     return (q0, q1, q2, q3, tw, tx, ty, 0.0, ux, uy, uz)
 
 
-@_jit
+@jit
 def body_rates_k(fx: float, fy: float, fz: float, dfx: float, dfy: float, dfz: float,
                  yaw_rad: float, yaw_rate_rad_s: float) -> V3:
     """Body rate of q_v^d(t): companion.control.attitude.body_rates_from_force."""
@@ -136,7 +110,7 @@ def body_rates_k(fx: float, fy: float, fz: float, dfx: float, dfy: float, dfz: f
     return rotate_k(w, uy, -ux, 0.0, wx, wy, wz, 1.0 / k2)
 
 
-@_jit
+@jit
 def attitude_error_k(qw: float, qx: float, qy: float, qz: float, dw: float, dx: float, dy: float,
                      dz: float) -> tuple[float, float, float, float, float, float, float]:
     """(θ_e(3), q_e(4)): q_e = q_d* ⊗ q on the w ≥ 0 hemisphere and its rotation vector."""
@@ -148,7 +122,7 @@ def attitude_error_k(qw: float, qx: float, qy: float, qz: float, dw: float, dx: 
     return (e1 * f, e2 * f, e3 * f, e0, e1, e2, e3)
 
 
-@_jit
+@jit
 def attitude_torque_k(jx: float, jy: float, jz: float, qw: float, qx: float, qy: float, qz: float,
                       wx: float, wy: float, wz: float, dw: float, dx: float, dy: float, dz: float,
                       odx: float, ody: float, odz: float, kpx: float, kpy: float, kpz: float,
@@ -177,7 +151,7 @@ def attitude_torque_k(jx: float, jy: float, jz: float, qw: float, qx: float, qy:
     )
 
 
-@_jit
+@jit
 def force_command_k(jx: float, jy: float, jz: float, qw: float, qx: float, qy: float, qz: float,
                     wx: float, wy: float, wz: float, fx: float, fy: float, fz: float, dfx: float,
                     dfy: float, dfz: float, yaw_rad: float, yaw_rate_rad_s: float, kpx: float,
@@ -200,7 +174,7 @@ def force_command_k(jx: float, jy: float, jz: float, qw: float, qx: float, qy: f
     return (d0, d1, d2, d3, thrust, rx, ry, rz, tx, ty, tz, t0, t1, t2)
 
 
-@_jit
+@jit
 def unit_vector_derivatives_k(Ax: float, Ay: float, Az: float, dAx: float, dAy: float, dAz: float,
                               ddAx: float, ddAy: float, ddAz: float
                               ) -> tuple[float, float, float, float, float, float, float, float, float]:
@@ -218,7 +192,7 @@ def unit_vector_derivatives_k(Ax: float, Ay: float, Az: float, dAx: float, dAy: 
     return (ux, uy, uz, dux, duy, duz, ddux, dduy, dduz)
 
 
-@_jit
+@jit
 def dq_load_k(c, qx: float, qy: float, qz: float, dqx: float, dqy: float, dqz: float,  # type: ignore[no-untyped-def]
               plx: float, ply: float, plz: float, vlx: float, vly: float, vlz: float,
               qw_: float, qx_: float, qy_: float, qz_: float, wx: float, wy: float, wz: float,
@@ -303,7 +277,7 @@ def dq_load_k(c, qx: float, qy: float, qz: float, dqx: float, dqy: float, dqz: f
             ux, uy, uz, Fx, Fy, Fz)
 
 
-@_jit
+@jit
 def dq_pose_k(c, px: float, py: float, pz: float, vx_: float, vy_: float, vz_: float,  # type: ignore[no-untyped-def]
               w: float, x: float, y: float, z: float, wx: float, wy: float, wz: float,
               pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
@@ -346,12 +320,12 @@ def dq_pose_k(c, px: float, py: float, pz: float, vx_: float, vy_: float, vz_: f
             Fx, Fy, Fz)
 
 
-@_jit
+@jit
 def _clip(x: float, c: float) -> float:
     return c if x > c else (-c if x < -c else x)
 
 
-@_jit
+@jit
 def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, px: float, py: float, pz: float,
                rpx: float, rpy: float, rpz: float, vx: float, vy: float, rvx: float, rvy: float,
                mom_x: float, mom_y: float, sigma: float, fx: float, fy: float, mhx: float, mhy: float,
@@ -393,212 +367,29 @@ def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, px: float, py: flo
     return (sigma, fx, fy, mhx, mhy, 1.0 if has_mom_hat else 0.0, aox, aoy, jox, joy, sox, soy)
 
 
-# --- the geometric baseline (companion.control.geometric), on 3-tuples --------------------------
-# The helpers keep the Python law's association order (a + b + c left to right, −k1 e1 − k2 e2),
-# so the compiled law rounds exactly as the plain one did.
+_warmed = False
 
 
-@_jit
-def _add(a: V3, b: V3) -> V3:
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+def warm_up() -> None:
+    """Compile (or load from numba's on-disk cache) every law's kernel, once per process: the
+    first call of a kernel otherwise costs its compilation (seconds) or its cache load (ms) inside
+    the control loop. companion.control.factory.make_controller_set calls it, so a flight has
+    its kernels ready before it arms."""
+    global _warmed
+    if _warmed or not JIT:
+        return
+    import numpy as np
 
+    z3 = (0.0, 0.0, 0.0)
+    q1 = (1.0, 0.0, 0.0, 0.0)
+    up = (0.0, 0.0, 1.0)
+    from companion.control.geometric_kernels import geo_load_k, geo_pose_k
 
-@_jit
-def _add3(a: V3, b: V3, c: V3) -> V3:
-    return (a[0] + b[0] + c[0], a[1] + b[1] + c[1], a[2] + b[2] + c[2])
-
-
-@_jit
-def _add4(a: V3, b: V3, c: V3, d: V3) -> V3:
-    return (a[0] + b[0] + c[0] + d[0], a[1] + b[1] + c[1] + d[1], a[2] + b[2] + c[2] + d[2])
-
-
-@_jit
-def _sub(a: V3, b: V3) -> V3:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-@_jit
-def _sc(s: float, a: V3) -> V3:
-    return (s * a[0], s * a[1], s * a[2])
-
-
-@_jit
-def _dot(a: V3, b: V3) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-@_jit
-def _cross(a: V3, b: V3) -> V3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-@_jit
-def _norm(a: V3) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-@_jit
-def _pd(k1: V3, e1: V3, k2: V3, e2: V3) -> V3:
-    """−k1 e1 − k2 e2 (per axis)."""
-    return (-k1[0] * e1[0] - k2[0] * e2[0], -k1[1] * e1[1] - k2[1] * e2[1], -k1[2] * e1[2] - k2[2] * e2[2])
-
-
-_quat_from_matrix = _jit(quat_from_rotation_matrix)
-
-
-@_jit
-def geo_unit_vector_derivatives_k(v: V3, dv: V3, d2v: V3, d3v: V3) -> tuple[V3, V3, V3, V3]:
-    """u = v/|v| and its first three derivatives: companion.control.geometric.unit_vector_derivatives."""
-    n = _norm(v)
-    if n < 1e-9:  # undefined direction (a free-fall reference): no feed-forward
-        return (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    u = _sc(1.0 / n, v)
-    n1 = _dot(u, dv)
-    n2 = (_dot(dv, dv) + _dot(v, d2v) - n1 * n1) / n
-    n3 = (3.0 * _dot(dv, d2v) + _dot(v, d3v) - 3.0 * n1 * n2) / n
-    u1 = _sc(1.0 / n, _add(dv, _sc(-n1, u)))
-    u2 = _sc(1.0 / n, _add3(d2v, _sc(-n2, u), _sc(-2.0 * n1, u1)))
-    u3 = _sc(1.0 / n, _add4(d3v, _sc(-n3, u), _sc(-3.0 * n2, u1), _sc(-3.0 * n1, u2)))
-    return u, u1, u2, u3
-
-
-@_jit
-def _rotation_from_force(F: V3, dF: V3, yaw: float, yaw_rate: float, b1_now: V3
-                         ) -> tuple[V3, V3, V3, V3]:
-    """(b1, b2, b3 of R_c, Ω_c body) from the force, its rate, the yaw and its rate."""
-    n = _norm(F)
-    if n < 1e-9:
-        b3, db3 = (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)
-    else:
-        b3 = _sc(1.0 / n, F)
-        db3 = _sc(1.0 / n, _add(dF, _sc(-_dot(b3, dF), b3)))
-    c, s = math.cos(yaw), math.sin(yaw)
-    b1d = (c, s, 0.0)
-    db1d = (-s * yaw_rate, c * yaw_rate, 0.0)
-    C = _cross(b3, b1d)
-    nc = _norm(C)
-    if nc < 1e-6:
-        # thrust along the heading: keep the current b1 projected (no rate feed-forward)
-        b2 = _cross(b3, b1_now)
-        b2 = _sc(1.0 / max(_norm(b2), 1e-12), b2)
-        return _cross(b2, b3), b2, b3, (0.0, 0.0, 0.0)
-    dC = _add(_cross(db3, b1d), _cross(b3, db1d))
-    b2 = _sc(1.0 / nc, C)
-    db2 = _sc(1.0 / nc, _add(dC, _sc(-_dot(b2, dC), b2)))
-    b1 = _cross(b2, b3)
-    db1 = _add(_cross(db2, b3), _cross(b2, db3))
-    # Ω^ = R_cᵀ Ṙ_c: Ω_x = b3·ḃ2, Ω_y = b1·ḃ3, Ω_z = b2·ḃ1
-    return b1, b2, b3, (_dot(b3, db2), _dot(b1, db3), _dot(b2, db1))
-
-
-@_jit
-def lee_attitude_k(F: V3, dF: V3, yaw: float, yaw_rate: float, q: Q4, Om: V3, J: V3, k_R: V3,
-                   k_Om: V3) -> tuple[Q4, float, V3, V3, float]:
-    """Lee 2010 attitude law: (q_c, thrust F·R e3, Ω_c, M, |e_R|) (companion.control.geometric)."""
-    w, x, y, z = q
-    # columns r1, r2, r3 of R (body axes in ENU)
-    r0 = (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y))
-    r1 = (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x))
-    r2 = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-    c0, c1, c2, Om_c = _rotation_from_force(F, dF, yaw, yaw_rate, r0)
-    # RᵀR_c[i][j] = r_i · c_j
-    m0 = (_dot(r0, c0), _dot(r0, c1), _dot(r0, c2))
-    m1 = (_dot(r1, c0), _dot(r1, c1), _dot(r1, c2))
-    m2 = (_dot(r2, c0), _dot(r2, c1), _dot(r2, c2))
-    # e_R = ½ (R_cᵀR − RᵀR_c)^∨ with (R_cᵀR) = (RᵀR_c)ᵀ: vee of the antisymmetric part of −RᵀR_c
-    e_R = (0.5 * (m1[2] - m2[1]), 0.5 * (m2[0] - m0[2]), 0.5 * (m0[1] - m1[0]))
-    Om_d = (_dot(m0, Om_c), _dot(m1, Om_c), _dot(m2, Om_c))  # RᵀR_c Ω_c
-    e_Om = (Om[0] - Om_d[0], Om[1] - Om_d[1], Om[2] - Om_d[2])
-    JOm = (J[0] * Om[0], J[1] * Om[1], J[2] * Om[2])
-    gyro = _cross(Om, JOm)
-    hat = _cross(Om, Om_d)  # Ω̂ RᵀR_c Ω_c   (Ω̇_c = 0)
-    M = (
-        -k_R[0] * e_R[0] - k_Om[0] * e_Om[0] + gyro[0] - J[0] * hat[0],
-        -k_R[1] * e_R[1] - k_Om[1] * e_Om[1] + gyro[1] - J[1] * hat[1],
-        -k_R[2] * e_R[2] - k_Om[2] * e_Om[2] + gyro[2] - J[2] * hat[2],
-    )
-    thrust = max(0.0, _dot(F, r2))
-    qc = _quat_from_matrix(c0[0], c1[0], c2[0], c0[1], c1[1], c2[1], c0[2], c1[2], c2[2])
-    return qc, thrust, Om_c, M, _norm(e_R)
-
-
-@_jit
-def geo_pose_k(c, p: V3, v: V3, q: Q4, Om: V3, pd: V3, vd: V3, a: V3, j: V3,  # type: ignore[no-untyped-def]
-               yaw: float, yaw_rate: float, a_off: V3, j_off: V3):
-    """Lee 2010 SE(3) tracking of the UAV alone (companion.control.geometric.GeometricPoseController);
-    `c` its constants (m_v, g, J(3), k_x_uav(3), k_v_uav(3), k_R(3), k_Omega(3)). Returns (q_c, thrust,
-    Ω_c, M, |e_x|, |e_R|)."""
-    a, j = _add(a, a_off), _add(j, j_off)
-    mv, grav = c[0], c[1]
-    J = (c[2], c[3], c[4])
-    e_x = _sub(p, pd)
-    e_v = _sub(v, vd)
-    F = _add(_pd((c[5], c[6], c[7]), e_x, (c[8], c[9], c[10]), e_v),
-             (mv * a[0], mv * a[1], mv * (a[2] + grav)))
-    dF = _sc(mv, j)
-    qc, thrust, Om_c, M, eR = lee_attitude_k(F, dF, yaw, yaw_rate, q, Om, J, (c[11], c[12], c[13]),
-                                             (c[14], c[15], c[16]))
-    return qc, thrust, Om_c, M, _norm(e_x), eR
-
-
-@_jit
-def geo_load_k(c, flat: bool, commanded: bool, xq: V3, vq: V3, q: Q4, Om: V3, xl: V3, vl: V3,  # type: ignore[no-untyped-def]
-               pd: V3, vd: V3, a: V3, jerk: V3, snap: V3, yaw: float, yaw_rate: float, a_off: V3,
-               j_off: V3, s_off: V3, force_ff: V3):
-    """Sreenath 2013 load law (companion.control.geometric.GeometricLoadController); `c` its constants
-    (m_v, m, l, g, J(3), k_x(3), k_v(3), k_q(3), k_w(3), k_R(3), k_Omega(3)), `flat` the cable_ff
-    "flat" option, `commanded` the feedforward "commanded" option. Returns (q_c, thrust, Ω_c, M,
-    |e_x|, cable error [rad], |e_R|, p_c, F)."""
-    a, jerk, snap = _add(a, a_off), _add(jerk, j_off), _add(snap, s_off)
-    mv, m, l, grav = c[0], c[1], c[2], c[3]
-    J = (c[4], c[5], c[6])
-    kx, kv = (c[7], c[8], c[9]), (c[10], c[11], c[12])
-    d = _sub(xq, xl)
-    nd = _norm(d)
-    p = _sc(1.0 / nd, d) if nd > 1e-9 else (0.0, 0.0, 1.0)
-    # ṗ from the velocities, projected on the tangent plane (exact for a taut cable)
-    dv = _sub(vq, vl)
-    pdot = _sc(1.0 / l, _add(dv, _sc(-_dot(dv, p), p)))
-    e_x = _sub(xl, pd)
-    e_v = _sub(vl, vd)
-    A = _add3(_pd(kx, e_x, kv, e_v), (m * a[0], m * a[1], m * (a[2] + grav)),
-              _sc(-mv * l * _dot(pdot, pdot), p))
-    nA = _norm(A)
-    p_cmd = _sc(1.0 / nA, A) if nA > 1e-9 else p
-    F_n = _sc(_dot(A, p), p)
-    # flat-reference cable direction and its derivatives (analytic, from acc, jerk, snap)
-    p_f, dp_f, d2p_f, d3p_f = geo_unit_vector_derivatives_k((a[0], a[1], a[2] + grav), jerk, snap,
-                                                            (0.0, 0.0, 0.0))
-    dA = (0.0, 0.0, 0.0)
-    if flat or nA <= 1e-9:
-        p_d, dp_d, d2p_d = p_f, dp_f, d2p_f
-    else:
-        # derivatives of p_cmd = A/|A| itself (companion.control.geometric.update)
-        if commanded:
-            acc_l = _add(_sc((_dot(A, p) + mv * l * _dot(pdot, pdot)) / m, p), (0.0, 0.0, -grav))
-        else:
-            acc_l = _add(_sc(_dot(A, p) / m, p), (0.0, 0.0, -grav))
-        e_a = _sub(acc_l, a)
-        dA = _add(_pd(kx, e_v, kv, e_a), _sc(m, jerk))
-        if commanded:
-            e_j = _sub(_sc(1.0 / m, dA), jerk)
-        else:
-            jerk_l = _sc(1.0 / m, _add(_sc(_dot(dA, p) + _dot(A, pdot), p), _sc(_dot(A, p), pdot)))
-            e_j = _sub(jerk_l, jerk)
-        d2A = _add(_pd(kx, e_a, kv, e_j), _sc(m, snap))
-        p_d, dp_d, d2p_d, _u3 = geo_unit_vector_derivatives_k(A, dA, d2A, (0.0, 0.0, 0.0))
-    w_d = _cross(p_d, dp_d)
-    e_p = _cross(p, _cross(p, p_cmd))
-    e_pd = _sub(pdot, _cross(w_d, p))
-    F_pd = _pd((c[13], c[14], c[15]), e_p, (c[16], c[17], c[18]), e_pd)
-    F_ff = _add(_sc(mv * l * _dot(p, w_d), _cross(p, pdot)), _sc(mv * l, _cross(_cross(p_d, d2p_d), p)))
-    F = _add4(F_n, F_pd, F_ff, force_ff)
-    if commanded and not flat and nA > 1e-9:
-        dF = dA  # the rate of the commanded along-cable force, feedback included (Ḟ ≈ Ȧ)
-    else:
-        dF = _add(_sc(m, jerk), _sc(mv * l, d3p_f))  # nominal: F_nom = m(ẍ_d + g e3) + m_v l p̈_d
-    qc, thrust, Om_c, M, eR = lee_attitude_k(F, dF, yaw, yaw_rate, q, Om, J, (c[19], c[20], c[21]),
-                                             (c[22], c[23], c[24]))
-    cable_err = math.acos(max(-1.0, min(1.0, _dot(p, p_cmd))))
-    return qc, thrust, Om_c, M, _norm(e_x), cable_err, eR, p_cmd, F
+    dq_load_k(np.ones(24), *up, *z3, *z3, *z3, *q1, *z3, *z3, *z3, *z3, *z3, *z3, 0.0, 0.0, *z3, *z3, *z3,
+              *z3)
+    dq_pose_k(np.ones(19), *z3, *z3, *q1, *z3, *z3, *z3, *z3, *z3, 0.0, 0.0, *z3, *z3)
+    geo_load_k(np.ones(25), False, True, up, z3, q1, z3, z3, z3, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3, z3, z3)
+    geo_pose_k(np.ones(17), z3, z3, q1, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3)
+    estimate_k(0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+               0.0, 0.0, 0.0, False, 0.0, 0.0, False, 2.0, 0.05, 0.6, 1.0, 1.0, 9.81, 0.1, 0.1, 0.1)
+    _warmed = True
