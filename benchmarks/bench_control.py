@@ -23,9 +23,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from companion.algebra.quaternion import Quaternion
 from companion.control.base import Controller
 from companion.control.factory import make_controller_set
+from companion.control.samples import random_inputs
 from companion.model.state import CargoParams, CargoState, Reference
 from companion.offline.simulate import cargo_state_from_plant
 
@@ -36,31 +36,7 @@ REPEAT = 101
 
 def _cases(seed: int = 0) -> list[tuple[CargoState, Reference, Reference]]:
     rng = np.random.default_rng(seed)
-    p = CargoParams()
-    out = []
-    for _ in range(N_STATES):
-        tl = rng.normal(size=3) + np.array([0, 0, 2.0])
-        q = rng.normal(size=3) * 0.2 + np.array([0, 0, 1.0])
-        q /= np.linalg.norm(q)
-        dq = rng.normal(size=3) * 0.3
-        dq -= (dq @ q) * q
-        vl = rng.normal(size=3) * 0.5
-        axis = rng.normal(size=3)
-        att = Quaternion.from_axis_angle(tuple(axis / np.linalg.norm(axis)), float(rng.uniform(0, 0.4)))
-        tv = tl + p.cable_length_m * q
-        st = CargoState(
-            0.0, tuple(map(float, tv)), tuple(map(float, vl + p.cable_length_m * dq)), tuple(att),
-            tuple(map(float, rng.normal(size=3) * 0.3)), tuple(map(float, tl)), tuple(map(float, vl)),
-        )
-
-        def ref(target: str, base: np.ndarray) -> Reference:
-            r = [tuple(map(float, rng.normal(size=3) * s)) for s in (0.1, 0.5, 0.5, 1.0, 1.0)]
-            pos = tuple(float(base[i] + r[0][i]) for i in range(3))
-            return Reference(0.0, pos, r[1], r[2], r[3], r[4], yaw_rad=float(rng.uniform(-math.pi, math.pi)),
-                             yaw_rate_rad_s=0.1, target=target)
-
-        out.append((st, ref("uav", tv), ref("load", tl)))
-    return out
+    return [random_inputs(rng, CargoParams()) for _ in range(N_STATES)]
 
 
 def _preview_of(ctl):  # type: ignore[no-untyped-def]
@@ -139,7 +115,11 @@ def bench_variants(cases):  # type: ignore[no-untyped-def]
 CONTROL_DT = 0.01
 
 
-def _fly(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
+def fly_controller(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
+    """Fly one controller (no mode machine) on the plant at 100 Hz for duration_s, through the
+    torque path (Plant.step_wrench) or the autopilot path ("autopilot": InnerLoopSim.step_attitude
+    with the rate feed-forward); [(t, plant state, command)] per step. tests/test_dq_control.py
+    flies its closed loops with it too."""
     from sitl_sim.plant.inner_loop import InnerLoopSim
 
     il = InnerLoopSim(plant) if path == "autopilot" else None
@@ -152,7 +132,7 @@ def _fly(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-u
         else:
             il.step_attitude(cmd.quat_wxyz, il.thrust_curve.newton_to_norm(cmd.thrust_n), CONTROL_DT,
                              cmd.body_rate_ff_flu_rad_s)
-        out.append((s.t_s, s))
+        out.append((s.t_s, s, cmd))
     return out
 
 
@@ -189,9 +169,9 @@ def closed_loop_figures() -> None:
                 lp = (0.1, -0.1, 1.0)
                 plant.set_state(uav_pos_enu_m=(lp[0] + l * math.sin(a), lp[1], lp[2] + l * math.cos(a)),
                                 load_pos_enu_m=lp, load_vel_enu_m_s=(0.3, 0, 0), uav_vel_enu_m_s=(0.3, 0, 0))
-                log = _fly(ctl, plant, lambda t: Reference(t, (0.0, 0.0, 1.0)), 8.0, path)
+                log = fly_controller(ctl, plant, lambda t: Reference(t, (0.0, 0.0, 1.0)), 8.0, path)
                 swing = []
-                for t, s in log:
+                for t, s, _ in log:
                     q, _, _ = cable_state(
                         s.uav_pos_enu_m, s.uav_vel_enu_m_s, s.load_pos_enu_m, s.load_vel_enu_m_s
                     )
@@ -205,8 +185,8 @@ def closed_loop_figures() -> None:
                 plant = Plant(vp, dt_s=0.001)
                 p0 = _circle_ref(0.0).pos_enu_m
                 plant.set_state(uav_pos_enu_m=(p0[0], p0[1], p0[2] + l), load_pos_enu_m=p0)
-                log = _fly(ctl, plant, _circle_ref, 12.0, path)
-                errs = [math.dist(s.load_pos_enu_m, _circle_ref(t).pos_enu_m) for t, s in log if t >= 4.0]
+                log = fly_controller(ctl, plant, _circle_ref, 12.0, path)
+                errs = [math.dist(s.load_pos_enu_m, _circle_ref(t).pos_enu_m) for t, s, _ in log if t >= 4.0]
                 rms = math.sqrt(sum(e * e for e in errs) / len(errs))
                 print(f"{kind:<10} {label:<8} {path:<10} {settle:>17} {hover_err:12.4f} "
                       f"{max(errs):13.4f} {rms:13.4f}")

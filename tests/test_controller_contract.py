@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from companion.algebra.quaternion import Quaternion
 from companion.control.base import Controller, ControllerSet
 from companion.control.factory import KINDS, make_controller_set
 from companion.control.gains import dq_gains_to_mapping, paper_gains
+from companion.control.samples import random_inputs
 from companion.model.state import CargoParams, CargoState, Command, Reference
 
 PARAMS = CargoParams()
@@ -46,29 +46,7 @@ CASES = [
 
 
 def _random_state(rng: np.random.Generator) -> tuple[CargoState, Reference, Reference]:
-    l = PARAMS.cable_length_m
-    tl = rng.normal(size=3) + np.array([0, 0, 2.0])
-    q = rng.normal(size=3) * 0.3 + np.array([0, 0, 1.0])
-    q /= np.linalg.norm(q)
-    dq = rng.normal(size=3) * 0.5
-    dq -= (dq @ q) * q
-    vl = rng.normal(size=3) * 0.5
-    axis = rng.normal(size=3)
-    att = Quaternion.from_axis_angle(tuple(axis / np.linalg.norm(axis)), rng.uniform(0, 0.6))
-    st = CargoState(
-        float(rng.uniform(0, 10)), tuple(tl + l * q), tuple(vl + l * dq), tuple(att),
-        tuple(rng.normal(size=3) * 0.5), tuple(tl), tuple(vl),
-    )
-
-    def ref(target: str, base: np.ndarray) -> Reference:
-        return Reference(
-            st.t_s, tuple(base + rng.normal(size=3) * 0.2), tuple(rng.normal(size=3) * 0.5),
-            tuple(rng.normal(size=3) * 0.5), tuple(rng.normal(size=3)), tuple(rng.normal(size=3)),
-            yaw_rad=float(rng.uniform(-math.pi, math.pi)), yaw_rate_rad_s=float(rng.normal() * 0.3),
-            target=target,
-        )
-
-    return st, ref("uav", np.array(st.uav_pos_enu_m)), ref("load", tl)
+    return random_inputs(rng, PARAMS)
 
 
 def _check(cmd: Command) -> None:

@@ -37,7 +37,6 @@ from companion.control.gains import (
 )
 from companion.model.cargo import cable_state, swing_angle_rad, taut_accelerations
 from companion.model.state import CargoParams, CargoState, Reference
-from companion.offline.simulate import cargo_state_from_plant
 
 PARAMS = CargoParams()
 E3 = np.array([0.0, 0.0, 1.0])
@@ -367,8 +366,9 @@ def test_factory_round_trip_and_errors() -> None:
 
 # --- closed loops on the independent simulator ----------------------------------------------------
 
-from sitl_sim.plant import inner_loop, physics  # noqa: E402
+from benchmarks.bench_control import fly_controller  # noqa: E402
 from sitl_sim.plant import params as sim_params  # noqa: E402
+from sitl_sim.plant import physics  # noqa: E402
 
 VEHICLE = sim_params.load_vehicle(sim_params.DEFAULT_VEHICLE_PATH)
 NOMINAL = CargoParams(VEHICLE.m_v_kg, VEHICLE.m_l_kg, VEHICLE.cable_length_m, VEHICLE.inertia_diag_kg_m2,
@@ -376,20 +376,7 @@ NOMINAL = CargoParams(VEHICLE.m_v_kg, VEHICLE.m_l_kg, VEHICLE.cable_length_m, VE
 CONTROL_DT = 0.01
 
 
-def _fly(controller, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
-    """Run controller + plant at 100 Hz for duration_s; yields (t, plant_state, command) per step."""
-    il = inner_loop.InnerLoopSim(plant) if path == "autopilot" else None
-    out = []
-    for _ in range(round(duration_s / CONTROL_DT)):
-        s = plant.state
-        cmd = controller.update(cargo_state_from_plant(s), ref_fn(s.t_s))
-        if il is None:
-            plant.step_wrench(cmd.thrust_n, cmd.torque_flu_nm, round(CONTROL_DT / plant.dt_s))
-        else:
-            il.step_attitude(cmd.quat_wxyz, il.thrust_curve.newton_to_norm(cmd.thrust_n), CONTROL_DT,
-                             cmd.body_rate_ff_flu_rad_s)
-        out.append((s.t_s, s, cmd))
-    return out
+_fly = fly_controller  # the loop of benchmarks/bench_control.py (100 Hz, both output paths)
 
 
 def _swing_deg(s) -> float:  # type: ignore[no-untyped-def]
