@@ -2,7 +2,9 @@
 feed-forward + attitude law), DQ and geometric side by side, on a set of realistic taut/slack
 states. Run: `python benchmarks/bench_control.py` (target: DQ ≤ 20 µs median). It also times the
 DQ load law with estimation and preview on (companion.control.{estimation,preview}) as ratios to
-the plain law timed in the same loop.
+the plain law timed in the same loop, and the cost of every law (with and without the integral
+action) in units of a fixed plain-Python call timed in the same loop (`cable_state`), the figure to
+compare before/after a change: run the bench on both trees and compare the units.
 
 `python benchmarks/bench_control.py --closed-loop` also flies each controller family (default and
 Table I gains) on sitl_sim through both output paths and prints: the time after which the swing
@@ -110,6 +112,50 @@ def bench_variants(cases):  # type: ignore[no-untyped-def]
     times = _interleaved_us(fns, len(pairs))
     base = statistics.median(times["plain"])
     return [(k, statistics.median(v) / base, statistics.median(v)) for k, v in times.items()]
+
+
+COST_LAWS = {
+    "dq load": ("dq", "load", None),
+    "dq pose": ("dq", "pose", None),
+    "geometric load": ("geometric", "load", None),
+    "geometric pose": ("geometric", "pose", None),
+    "dq load +estimation": ("dq", "load", {"estimation": True}),
+    "geometric load +estimation": ("geometric", "load", {"estimation": True}),
+}
+
+
+Case = tuple[CargoState, Reference, Reference]
+
+
+def _baseline(cases: list[Case]) -> Callable[[], None]:
+    """The unit of cost: one call of companion.model.cargo.cable_state per case (a small
+    plain-Python model function, unchanged by the controller work), so figures from two runs
+    (branches, machines, loads) compare as ratios."""
+    from companion.model.cargo import cable_state
+
+    args = [(st.uav_pos_enu_m, st.uav_vel_enu_m_s, st.load_pos_enu_m, st.load_vel_enu_m_s)
+            for st, _, _ in cases]
+
+    def run() -> None:
+        for a in args:
+            cable_state(*a)
+
+    return run
+
+
+def bench_cost_units(cases: list[Case]) -> list[tuple[str, float, float]]:
+    """[(label, µs median, median ratio to the baseline)] for each law of COST_LAWS: every round
+    times the baseline and then each law, so they all see the same machine load; the ratio is the
+    median over rounds of law time / baseline time."""
+    fns: dict[str, Callable[[], None]] = {"baseline": _baseline(cases)}
+    for label, (kind, role, opts) in COST_LAWS.items():
+        gains = None if opts is None else {"options": opts}
+        ctl = getattr(make_controller_set(kind, CargoParams(), gains), role)
+        fns[label] = _updates(ctl, [(st, ru if role == "pose" else rl) for st, ru, rl in cases])
+    times = _interleaved_us(fns, len(cases))
+    base = times.pop("baseline")
+    return [(k, statistics.median(v), statistics.median(b / a for a, b in zip(base, v, strict=True)))
+            for k, v in times.items()]
 
 
 CONTROL_DT = 0.01
@@ -237,6 +283,10 @@ def main(argv: list[str] | None = None) -> int:
     print("load law with the wrappers (DQ; timed interleaved with the plain law, ratio of medians):")
     for label, ratio, med in bench_variants(cases):
         print(f"  {label:<22} {med:8.2f} µs median  {ratio:5.2f}x plain")
+    print("cost in units of one cable_state call (model.cargo, plain Python; interleaved per round):")
+    print("  compare these units between two runs (e.g. main and a branch): they absorb the machine's load")
+    for label, med, units in bench_cost_units(cases):
+        print(f"  {label:<28} {med:8.2f} µs median  {units:6.2f} units")
     if "--closed-loop" in argv:
         closed_loop_figures()
     return 0

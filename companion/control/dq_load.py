@@ -29,7 +29,6 @@ import numpy as np
 
 from companion.control.gains import DQGains
 from companion.control.kernels import dq_load_k, unit_vector_derivatives_k
-from companion.model.cargo import cable_state
 from companion.model.state import ZERO3, CargoParams, CargoState, Command, Reference, Vec3
 
 __all__ = ["DQLoadController", "unit_vector_derivatives"]
@@ -80,10 +79,8 @@ class DQLoadController:
         """`update` with the offsets added to the reference's acceleration, jerk and snap."""
         if ref.target != "load":
             raise ValueError(f"DQLoadController needs a load reference, got target {ref.target!r}")
-        q, dq, _dist = cable_state(
-            state.uav_pos_enu_m, state.uav_vel_enu_m_s, state.load_pos_enu_m, state.load_vel_enu_m_s
-        )
-        o = dq_load_k(self._c, *q, *dq, *state.load_pos_enu_m, *state.load_vel_enu_m_s,
+        o = dq_load_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.load_pos_enu_m,
+                      *state.load_vel_enu_m_s,
                       *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s,
                       *ref.acc_enu_m_s2, *ref.jerk_enu_m_s3, *ref.snap_enu_m_s4, ref.yaw_rad,
                       ref.yaw_rate_rad_s, *acc_off, *jerk_off, *snap_off, *self._force_ff)

@@ -8,9 +8,10 @@ the modules that call them. Compiled by companion.control.jit (numba, cache=True
 no fastmath: results bit-identical to the plain-Python run).
 
 A kernel calls only kernels of its own file on purpose: numba's on-disk cache is invalidated by a
-change of the caller's source file only, not of a compiled callee in another module. The one
-outside callee is the Hamilton product (companion.algebra.quaternion.hamilton_product, compiled
-here): after changing it, touch this file.
+change of the caller's source file only, not of a compiled callee in another module. The outside
+callees are the Hamilton product (companion.algebra.quaternion.hamilton_product) and the cable
+state (companion.model.cargo.cable_state_flat), compiled here: after changing either, touch this
+file.
 
 Constant layouts (float64 arrays built once by the controller):
   DQ load  (24): m, m_v l, g, J(3), k_pl.dual(3), k_vl.dual(3), k_pl.real(3), k_vl.real(3),
@@ -24,6 +25,7 @@ import math
 
 from companion.algebra.quaternion import hamilton_product
 from companion.control.jit import JIT, jit
+from companion.model.cargo import cable_state_flat
 
 __all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k", "dq_pose_k", "estimate_k",
            "force_command_k", "force_to_attitude_k", "unit_vector_derivatives_k", "warm_up"]
@@ -31,6 +33,7 @@ __all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k",
 _RAD2DEG = 180.0 / math.pi
 
 _qmul = jit(hamilton_product)
+_cable = jit(cable_state_flat)
 
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
@@ -193,7 +196,7 @@ def unit_vector_derivatives_k(Ax: float, Ay: float, Az: float, dAx: float, dAy: 
 
 
 @jit
-def dq_load_k(c, qx: float, qy: float, qz: float, dqx: float, dqy: float, dqz: float,  # type: ignore[no-untyped-def]
+def dq_load_k(c, pux: float, puy: float, puz: float, vux: float, vuy: float, vuz: float,  # type: ignore[no-untyped-def]
               plx: float, ply: float, plz: float, vlx: float, vly: float, vlz: float,
               qw_: float, qx_: float, qy_: float, qz_: float, wx: float, wy: float, wz: float,
               pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
@@ -201,14 +204,16 @@ def dq_load_k(c, qx: float, qy: float, qz: float, dqx: float, dqy: float, dqz: f
               sdx: float, sdy: float, sdz: float, yaw_rad: float, yaw_rate_rad_s: float,
               aox: float, aoy: float, aoz: float, jox: float, joy: float, joz: float,
               sox: float, soy: float, soz: float, ffx: float, ffy: float, ffz: float):
-    """The DQ load law (companion.control.dq_load) for the measured cable q_c, q̇_c, load
-    position/velocity, UAV attitude/rate, the load reference, offsets added to its acceleration,
-    jerk and snap (integral action) and the force feed-forward; `c` the DQ-load constants (module
-    docstring). Returns (q_d(4), thrust, ω_d(3), τ(3), then the debug values: |e_load|,
-    cable-direction error [deg], swing [deg], |θ_e| [deg], q_c^d(3), F(3))."""
+    """The DQ load law (companion.control.dq_load) for the measured UAV and load positions and
+    velocities (cable q_c, q̇_c from model.cargo.cable_state_flat), UAV attitude/rate, the load
+    reference, offsets added to its acceleration, jerk and snap (integral action) and the force
+    feed-forward; `c` the DQ-load constants (module docstring). Returns (q_d(4), thrust, ω_d(3),
+    τ(3), then the debug values: |e_load|, cable-direction error [deg], swing [deg], |θ_e| [deg],
+    q_c^d(3), F(3))."""
     adx, ady, adz = adx + aox, ady + aoy, adz + aoz
     jdx, jdy, jdz = jdx + jox, jdy + joy, jdz + joz
     sdx, sdy, sdz = sdx + sox, sdy + soy, sdz + soz
+    qx, qy, qz, dqx, dqy, dqz, _dist = _cable(pux, puy, puz, vux, vuy, vuz, plx, ply, plz, vlx, vly, vlz)
     m, mvl, g = c[0], c[1], c[2]
     kpd0, kpd1, kpd2 = c[6], c[7], c[8]
     kvd0, kvd1, kvd2 = c[9], c[10], c[11]

@@ -41,6 +41,7 @@ __all__ = [
     "add3",
     "body_twist",
     "cable_state",
+    "cable_state_flat",
     "cross3",
     "dot3",
     "hover_thrust_n",
@@ -75,6 +76,23 @@ def rotate_inverse(q: QuatWXYZ, v: Vec3) -> Vec3:
 # --- cable geometry ------------------------------------------------------------------------------
 
 
+def cable_state_flat(
+    px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+    lx: float, ly: float, lz: float, lvx: float, lvy: float, lvz: float,
+) -> tuple[float, float, float, float, float, float, float]:
+    """`cable_state` on flat floats (UAV position, velocity, load position, velocity): (q_c(3),
+    q̇_c(3), distance). The one implementation: cable_state calls it and the DQ load kernel
+    (companion.control.kernels) compiles it."""
+    dx, dy, dz = px - lx, py - ly, pz - lz
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if n < 1e-9:
+        return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, n
+    qx, qy, qz = dx / n, dy / n, dz / n
+    ux, uy, uz = vx - lvx, vy - lvy, vz - lvz
+    r = qx * ux + qy * uy + qz * uz
+    return qx, qy, qz, (ux - r * qx) / n, (uy - r * qy) / n, (uz - r * qz) / n, n
+
+
 def cable_state(
     uav_pos_enu_m: Vec3, uav_vel_enu_m_s: Vec3, load_pos_enu_m: Vec3, load_vel_enu_m_s: Vec3
 ) -> tuple[Vec3, Vec3, float]:
@@ -83,15 +101,10 @@ def cable_state(
     q̇_c is the tangential part of the relative velocity divided by the distance (exact for a
     taut cable; for a slack one it is the rate of the unit direction). Degenerate distance
     (< 1e-9 m) gives q_c = e3, q̇_c = 0."""
-    d = sub3(uav_pos_enu_m, load_pos_enu_m)
-    n = norm3(d)
-    if n < 1e-9:
-        return E3, (0.0, 0.0, 0.0), n
-    q = (d[0] / n, d[1] / n, d[2] / n)
-    dv = sub3(uav_vel_enu_m_s, load_vel_enu_m_s)
-    r = dot3(q, dv)
-    dq = ((dv[0] - r * q[0]) / n, (dv[1] - r * q[1]) / n, (dv[2] - r * q[2]) / n)
-    return q, dq, n
+    p, v, lp, lv = uav_pos_enu_m, uav_vel_enu_m_s, load_pos_enu_m, load_vel_enu_m_s
+    qx, qy, qz, dqx, dqy, dqz, n = cable_state_flat(p[0], p[1], p[2], v[0], v[1], v[2],
+                                                    lp[0], lp[1], lp[2], lv[0], lv[1], lv[2])
+    return (qx, qy, qz), (dqx, dqy, dqz), n
 
 
 def swing_angle_rad(q_c: Vec3) -> float:
