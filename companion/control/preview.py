@@ -81,26 +81,35 @@ class PreviewController:
         if src is None:
             return None
         now = src(ref.t_s)
-        gap = max(abs(now.pos_enu_m[i] - ref.pos_enu_m[i]) for i in range(3))
+        np_, rp_ = now.pos_enu_m, ref.pos_enu_m
+        gap = max(abs(np_[0] - rp_[0]), abs(np_[1] - rp_[1]), abs(np_[2] - rp_[2]))
         if now.target != ref.target or gap > SOURCE_TOL_M:
             return None
-        p = [0.0, 0.0, 0.0]
-        v = [0.0, 0.0, 0.0]
-        a = [0.0, 0.0, 0.0]
-        j = [0.0, 0.0, 0.0]
-        s = [0.0, 0.0, 0.0]
+        # unrolled per axis (plain locals, not lists): the same sums in the same order, cheaper
+        p0 = p1 = p2 = v0 = v1 = v2 = a0 = a1 = a2 = j0 = j1 = j2 = s0 = s1 = s2 = 0.0
+        t, target = ref.t_s, ref.target
         for off, w0, w1, w2 in zip(self._offs, self._w0, self._w1, self._w2, strict=True):
-            r = src(ref.t_s + off)
-            if r.target != ref.target:
+            r = src(t + off)
+            if r.target != target:
                 return None
-            for i in range(3):
-                p[i] += w0 * r.pos_enu_m[i]
-                v[i] += w0 * r.vel_enu_m_s[i]
-                a[i] += w0 * r.acc_enu_m_s2[i]
-                j[i] += w1 * r.acc_enu_m_s2[i]
-                s[i] += w2 * r.acc_enu_m_s2[i]
-        return Reference(ref.t_s, (p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2]),
-                         (j[0], j[1], j[2]), (s[0], s[1], s[2]), ref.yaw_rad, ref.yaw_rate_rad_s, ref.target)
+            rp, rv, ra = r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2
+            p0 += w0 * rp[0]
+            p1 += w0 * rp[1]
+            p2 += w0 * rp[2]
+            v0 += w0 * rv[0]
+            v1 += w0 * rv[1]
+            v2 += w0 * rv[2]
+            a0 += w0 * ra[0]
+            a1 += w0 * ra[1]
+            a2 += w0 * ra[2]
+            j0 += w1 * ra[0]
+            j1 += w1 * ra[1]
+            j2 += w1 * ra[2]
+            s0 += w2 * ra[0]
+            s1 += w2 * ra[1]
+            s2 += w2 * ra[2]
+        return Reference(t, (p0, p1, p2), (v0, v1, v2), (a0, a1, a2), (j0, j1, j2), (s0, s1, s2),
+                         ref.yaw_rad, ref.yaw_rate_rad_s, target)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
         r = self.smoothed(ref)
