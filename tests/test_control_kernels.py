@@ -1,0 +1,114 @@
+"""The compiled control kernels (companion.control.kernels, geometric_kernels): compiled numba code
+rounds exactly as the same functions run as plain Python (CARGO_DQ_NO_JIT=1, in a subprocess), for
+every law the factory builds, with and without the integral action; `update_offset` is `update`
+with the offsets added to the reference; warm_up is idempotent."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.control import kernels
+from companion.control.base import AcceptsReferenceOffset
+from companion.control.factory import KINDS, make_controller_set
+from companion.control.samples import random_inputs
+from companion.model.state import CargoParams, Command, Reference
+
+PARAMS = CargoParams()
+REPO = Path(__file__).resolve().parent.parent
+
+# run in both processes: every law (pose and load, each kind, with and without integral action,
+# the geometric nominal feed-forward) over random inputs, in sequence (the wrappers carry state)
+_SCRIPT = """
+import dataclasses, json, sys
+import numpy as np
+from companion.control import jit
+from companion.control.factory import make_controller_set
+from companion.control.samples import random_inputs
+from companion.model.state import CargoParams
+P = CargoParams()
+opts = [None, {"options": {"estimation": True}}, {"options": {"estimation": {"observer_rad_s": 0.0}}}]
+out = {"jit": jit.JIT}
+for kind in ("dq", "geometric"):
+    for i, g in enumerate(opts + ([{"options": {"feedforward": "nominal"}}] if kind == "geometric" else [])):
+        cs = make_controller_set(kind, P, g)
+        rng = np.random.default_rng(7)
+        rows = []
+        for k in range(40):
+            st, ru, rl = random_inputs(rng, P)
+            st = dataclasses.replace(st, t_s=0.01 * k)
+            for ctl, ref in ((cs.pose, dataclasses.replace(ru, t_s=st.t_s)),
+                             (cs.load, dataclasses.replace(rl, t_s=st.t_s))):
+                c = ctl.update(st, ref)
+                rows.append([list(c.quat_wxyz), c.thrust_n, list(c.body_rate_ff_flu_rad_s),
+                             list(c.torque_flu_nm), sorted(c.debug.items())])
+        out[f"{kind}-{i}"] = rows
+json.dump(out, sys.stdout)
+"""
+
+
+def _run(no_jit: bool) -> dict[str, object]:
+    env = {k: v for k, v in os.environ.items() if k != "CARGO_DQ_NO_JIT"}
+    if no_jit:
+        env["CARGO_DQ_NO_JIT"] = "1"
+    done = subprocess.run([sys.executable, "-c", _SCRIPT], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=240, check=True)
+    out: dict[str, object] = json.loads(done.stdout)
+    return out
+
+
+@pytest.mark.skipif(not kernels.JIT, reason="numba not in use (CARGO_DQ_NO_JIT set)")
+def test_compiled_laws_round_exactly_as_plain_python() -> None:
+    compiled, plain = _run(no_jit=False), _run(no_jit=True)
+    assert compiled.pop("jit") is True and plain.pop("jit") is False
+    assert compiled.keys() == plain.keys() and len(compiled) == 7
+    for key in compiled:
+        # JSON keeps every float's 17 significant digits: equal text = equal bits
+        assert compiled[key] == plain[key], key
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("role", ["pose", "load"])
+def test_update_offset_is_update_of_the_offset_reference(kind: str, role: str) -> None:
+    ctl = getattr(make_controller_set(kind, PARAMS), role)
+    assert isinstance(ctl, AcceptsReferenceOffset)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        st, ru, rl = random_inputs(rng, PARAMS)
+        ref = ru if role == "pose" else rl
+        a, j, s = (tuple(float(x) for x in rng.normal(size=3)) for _ in range(3))
+        shifted = dataclasses.replace(
+            ref,
+            acc_enu_m_s2=tuple(x + y for x, y in zip(ref.acc_enu_m_s2, a, strict=True)),
+            jerk_enu_m_s3=tuple(x + y for x, y in zip(ref.jerk_enu_m_s3, j, strict=True)),
+            snap_enu_m_s4=tuple(x + y for x, y in zip(ref.snap_enu_m_s4, s, strict=True)),
+        )
+        one: Command = ctl.update_offset(st, ref, a, j, s)  # type: ignore[arg-type]
+        two = ctl.update(st, shifted)
+        assert one == two and one.debug == two.debug
+        # and the offsets matter (the laws use the acceleration)
+        assert ctl.update(st, ref) != one
+
+
+def test_offset_laws_reject_the_wrong_target() -> None:
+    cs = make_controller_set("dq", PARAMS)
+    z = (0.0, 0.0, 0.0)
+    st, ru, rl = random_inputs(np.random.default_rng(0), PARAMS)
+    with pytest.raises(ValueError, match="load reference"):
+        cs.load.update_offset(st, ru, z, z, z)  # type: ignore[attr-defined]
+    with pytest.raises(ValueError, match="UAV reference"):
+        cs.pose.update_offset(st, Reference(0.0, rl.pos_enu_m, target="load"), z, z, z)  # type: ignore[attr-defined]
+
+
+def test_warm_up_is_idempotent() -> None:
+    kernels.warm_up()
+    kernels.warm_up()  # a second call returns at once; the laws still run
+    st, _ru, rl = random_inputs(np.random.default_rng(1), PARAMS)
+    assert make_controller_set("dq", PARAMS).load.update(st, rl).thrust_n > 0.0
