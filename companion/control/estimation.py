@@ -97,44 +97,37 @@ class IntegralController:
         self._t_last: float | None = None
         self._force_xy_n = (0.0, 0.0)  # last commanded horizontal thrust (N, ENU)
         self._mom_hat: tuple[float, float] | None = None
+        o = self.options
+        # the kernel's constants, in its argument order (companion.control.kernels.estimate_k)
+        self._consts = (o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2,
+                        self.mass_kg, self.m_v_kg, self.g, *self.ki)
+        self._observer_at_uav = o.observer_rad_s > 0.0 and self._law_ff is not None
 
     def reset(self) -> None:
         self.inner.reset()
         self._t_last = None
         self._mom_hat = None
 
-    def _momentum_xy(self, state: CargoState, target: str) -> tuple[float, float]:
-        """Horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV
-        and the load (mass_kg in total) on a taut one."""
-        vu = state.uav_vel_enu_m_s
-        if target == "uav":
-            return (self.mass_kg * vu[0], self.mass_kg * vu[1])
-        vl = state.load_vel_enu_m_s
-        m_l = self.mass_kg - self.m_v_kg
-        return (self.m_v_kg * vu[0] + m_l * vl[0], self.m_v_kg * vu[1] + m_l * vl[1])
-
     def update(self, state: CargoState, ref: Reference) -> Command:
-        o, est, m = self.options, self.estimate, self.mass_kg
+        est = self.estimate
         uav = ref.target == "uav"
         if uav:
             pos, vel = state.uav_pos_enu_m, state.uav_vel_enu_m_s
         else:
             pos, vel = state.load_pos_enu_m, state.load_vel_enu_m_s
-        observer = o.observer_rad_s > 0.0
-        mom = self._momentum_xy(state, ref.target) if observer else (0.0, 0.0)
         law_ff = self._law_ff
         # taut cable: the observed force acts on the UAV, so it is cancelled in the law's UAV force
         # (before attitude, thrust and torque), not through the cable direction, which would tilt
         # the cable and pull the load aside
-        at_uav = observer and not uav and law_ff is not None
+        at_uav = self._observer_at_uav and not uav
         t_last, mh, fc, f = self._t_last, self._mom_hat, self._force_xy_n, est.force_xy_n
         rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
+        vu, vl = state.uav_vel_enu_m_s, state.load_vel_enu_m_s
         k = estimate_k(
-            state.t_s, 0.0 if t_last is None else t_last, t_last is not None, pos[0], pos[1], pos[2],
-            rp[0], rp[1], rp[2], vel[0], vel[1], rv[0], rv[1], mom[0], mom[1], est.sigma, f[0], f[1],
-            *((0.0, 0.0) if mh is None else mh), mh is not None, fc[0], fc[1], at_uav,
-            o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2, m, self.g,
-            *self.ki,
+            state.t_s, 0.0 if t_last is None else t_last, t_last is not None, uav, pos[0], pos[1], pos[2],
+            rp[0], rp[1], rp[2], vel[0], vel[1], rv[0], rv[1], vu[0], vu[1], vl[0], vl[1], est.sigma,
+            f[0], f[1], *((0.0, 0.0) if mh is None else mh), mh is not None, fc[0], fc[1], at_uav,
+            *self._consts,
         )
         self._t_last = state.t_s
         sigma = est.sigma = k[0]

@@ -331,16 +331,25 @@ def _clip(x: float, c: float) -> float:
 
 
 @jit
-def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, px: float, py: float, pz: float,
-               rpx: float, rpy: float, rpz: float, vx: float, vy: float, rvx: float, rvy: float,
-               mom_x: float, mom_y: float, sigma: float, fx: float, fy: float, mhx: float, mhy: float,
-               has_mom_hat: bool, fcx: float, fcy: float, at_uav: bool, observer_rad_s: float,
-               clip_m: float, max_thrust_frac: float, max_horizontal_m_s2: float, m: float, g: float,
-               ki0: float, ki1: float, ki2: float) -> tuple[float, ...]:
+def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, uav_target: bool, px: float, py: float,
+               pz: float, rpx: float, rpy: float, rpz: float, vx: float, vy: float, rvx: float,
+               rvy: float, vux: float, vuy: float, vlx: float, vly: float, sigma: float, fx: float,
+               fy: float, mhx: float, mhy: float, has_mom_hat: bool, fcx: float, fcy: float,
+               at_uav: bool, observer_rad_s: float, clip_m: float, max_thrust_frac: float,
+               max_horizontal_m_s2: float, m: float, m_v: float, g: float, ki0: float, ki1: float,
+               ki2: float) -> tuple[float, ...]:
     """One step of the integral action / momentum observer of companion.control.estimation for
-    the tracked body's position/velocity and its reference, the horizontal momentum, the estimate
-    (σ, f_xy), the observer state p̂ and the last commanded horizontal thrust. Returns (σ, f_x,
-    f_y, p̂_x, p̂_y, p̂ set (0/1), and the reference offsets a_x, a_y, j_x, j_y, s_x, s_y)."""
+    the tracked body's position/velocity and its reference (the UAV's when `uav_target`, else the
+    load's), the UAV and load horizontal velocities, the estimate (σ, f_xy), the observer state p̂
+    and the last commanded horizontal thrust. Returns (σ, f_x, f_y, p̂_x, p̂_y, p̂ set (0/1), and
+    the reference offsets a_x, a_y, j_x, j_y, s_x, s_y)."""
+    # horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV and
+    # the load (m in total) on a taut one
+    if uav_target:
+        mom_x, mom_y = m * vux, m * vuy
+    else:
+        m_l = m - m_v
+        mom_x, mom_y = m_v * vux + m_l * vlx, m_v * vuy + m_l * vly
     ex, ey, ez = px - rpx, py - rpy, pz - rpz
     e0, e1, e2 = _clip(ex, clip_m), _clip(ey, clip_m), _clip(ez, clip_m)
     in0, in1 = abs(ex) < clip_m, abs(ey) < clip_m
@@ -395,6 +404,7 @@ def warm_up() -> None:
     dq_pose_k(np.ones(19), *z3, *z3, *q1, *z3, *z3, *z3, *z3, *z3, 0.0, 0.0, *z3, *z3)
     geo_load_k(np.ones(25), False, True, up, z3, q1, z3, z3, z3, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3, z3, z3)
     geo_pose_k(np.ones(17), z3, z3, q1, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3)
-    estimate_k(0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-               0.0, 0.0, 0.0, False, 0.0, 0.0, False, 2.0, 0.05, 0.6, 1.0, 1.0, 9.81, 0.1, 0.1, 0.1)
+    estimate_k(0.0, 0.0, False, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, False, 2.0, 0.05, 0.6, 1.0, 1.0, 0.9, 9.81,
+               0.1, 0.1, 0.1)
     _warmed = True
