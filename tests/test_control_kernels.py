@@ -1,7 +1,7 @@
 """The compiled control kernels (companion.control.kernels, geometric_kernels): compiled numba code
 rounds exactly as the same functions run as plain Python (CARGO_DQ_NO_JIT=1, in a subprocess), for
-every law the factory builds, with and without the integral action; `update_offset` is `update`
-with the offsets added to the reference; warm_up is idempotent."""
+every law the factory builds, with and without the integral action; `command_parts` gives the
+fields of `update` with the offsets added to the reference; warm_up is idempotent."""
 
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ def test_compiled_laws_round_exactly_as_plain_python() -> None:
 
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("role", ["pose", "load"])
-def test_update_offset_is_update_of_the_offset_reference(kind: str, role: str) -> None:
+def test_command_parts_are_update_of_the_offset_reference(kind: str, role: str) -> None:
     ctl = getattr(make_controller_set(kind, PARAMS), role)
     assert isinstance(ctl, AcceptsReferenceOffset)
     rng = np.random.default_rng(3)
@@ -90,7 +90,7 @@ def test_update_offset_is_update_of_the_offset_reference(kind: str, role: str) -
             jerk_enu_m_s3=tuple(x + y for x, y in zip(ref.jerk_enu_m_s3, j, strict=True)),
             snap_enu_m_s4=tuple(x + y for x, y in zip(ref.snap_enu_m_s4, s, strict=True)),
         )
-        one: Command = ctl.update_offset(st, ref, a, j, s)  # type: ignore[arg-type]
+        one = Command(*ctl.command_parts(st, ref, a, j, s))  # type: ignore[arg-type]
         two = ctl.update(st, shifted)
         assert one == two and one.debug == two.debug
         # and the offsets matter (the laws use the acceleration)
@@ -102,9 +102,9 @@ def test_offset_laws_reject_the_wrong_target() -> None:
     z = (0.0, 0.0, 0.0)
     st, ru, rl = random_inputs(np.random.default_rng(0), PARAMS)
     with pytest.raises(ValueError, match="load reference"):
-        cs.load.update_offset(st, ru, z, z, z)  # type: ignore[attr-defined]
+        cs.load.command_parts(st, ru, z, z, z)  # type: ignore[attr-defined]
     with pytest.raises(ValueError, match="UAV reference"):
-        cs.pose.update_offset(st, Reference(0.0, rl.pos_enu_m, target="load"), z, z, z)  # type: ignore[attr-defined]
+        cs.pose.command_parts(st, Reference(0.0, rl.pos_enu_m, target="load"), z, z, z)  # type: ignore[attr-defined]
 
 
 def test_warm_up_is_idempotent() -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from companion.model.state import CargoState, Command, Reference, Vec3
+from companion.model.state import CargoState, Command, QuatWXYZ, Reference, Vec3
 
 
 @runtime_checkable
@@ -32,15 +32,19 @@ class AcceptsForceFeedforward(Protocol):
     def set_uav_force_ff(self, force_enu_n: tuple[float, float, float]) -> None: ...
 
 
+# the fields of a Command in its order: (quat_wxyz, thrust_n, body_rate_ff_flu_rad_s, torque_flu_nm, debug)
+CommandParts = tuple[QuatWXYZ, float, Vec3, Vec3, dict[str, float]]
+
+
 @runtime_checkable
 class AcceptsReferenceOffset(Protocol):
     """A law that takes offsets to add to the reference's acceleration, jerk and snap beside the
-    reference: `update_offset(state, ref, a, j, s)` is `update(state, ref')` with ref' = ref plus
-    those offsets (how integral action corrects a law, companion.control.estimation), without
-    building ref'."""
+    reference and gives its command's fields: `Command(*command_parts(state, ref, a, j, s))` is
+    `update(state, ref')` with ref' = ref plus those offsets. How integral action corrects a law
+    (companion.control.estimation) without building ref' or a second Command per step."""
 
-    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
-                      snap_off: Vec3) -> Command: ...
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts: ...
 
 
 @dataclass(frozen=True, slots=True)

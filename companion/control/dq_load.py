@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.control.base import CommandParts
 from companion.control.gains import DQGains
 from companion.control.kernels import dq_load_k, unit_vector_derivatives_k
 from companion.model.state import ZERO3, CargoParams, CargoState, Command, Reference, Vec3
@@ -72,11 +73,12 @@ class DQLoadController:
         return None
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return self.update_offset(state, ref, ZERO3, ZERO3, ZERO3)
+        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
 
-    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
-                      snap_off: Vec3) -> Command:
-        """`update` with the offsets added to the reference's acceleration, jerk and snap."""
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts:
+        """The fields of `update`'s Command, with the offsets added to the reference's
+        acceleration, jerk and snap."""
         if ref.target != "load":
             raise ValueError(f"DQLoadController needs a load reference, got target {ref.target!r}")
         o = dq_load_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.load_pos_enu_m,
@@ -84,8 +86,8 @@ class DQLoadController:
                       *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s,
                       *ref.acc_enu_m_s2, *ref.jerk_enu_m_s3, *ref.snap_enu_m_s4, ref.yaw_rad,
                       ref.yaw_rate_rad_s, *acc_off, *jerk_off, *snap_off, *self._force_ff)
-        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), {
+        return (o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), {
             "load_pos_err_m": o[11], "cable_dir_err_deg": o[12], "swing_deg": o[13], "att_err_deg": o[14],
             "qcd_x": o[15], "qcd_y": o[16], "qcd_z": o[17], "force_x_n": o[18], "force_y_n": o[19],
             "force_z_n": o[20],
-        })
+        }

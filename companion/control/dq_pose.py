@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from companion.algebra.quaternion import Quaternion
+from companion.control.base import CommandParts
 from companion.control.gains import DQGains
 from companion.control.kernels import dq_pose_k
 from companion.model.state import ZERO3, CargoParams, CargoState, Command, Reference, Vec3
@@ -69,18 +70,18 @@ class DQPoseController:
         return te, se
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return self.update_offset(state, ref, ZERO3, ZERO3, ZERO3)
+        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
 
-    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
-                      snap_off: Vec3) -> Command:
-        """`update` with the offsets added to the reference's acceleration and jerk (the law does
-        not use the snap)."""
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts:
+        """The fields of `update`'s Command, with the offsets added to the reference's
+        acceleration and jerk (the law does not use the snap)."""
         if ref.target != "uav":
             raise ValueError(f"DQPoseController needs a UAV reference, got target {ref.target!r}")
         o = dq_pose_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz,
                       *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2,
                       *ref.jerk_enu_m_s3, ref.yaw_rad, ref.yaw_rate_rad_s, *acc_off, *jerk_off)
-        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), {
+        return (o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), {
             "uav_pos_err_m": o[11], "uav_vel_err_m_s": o[12], "att_err_deg": o[13],
             "force_x_n": o[14], "force_y_n": o[15], "force_z_n": o[16],
-        })
+        }

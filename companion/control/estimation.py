@@ -136,8 +136,13 @@ class IntegralController:
         if law_ff is not None:
             law_ff.set_uav_force_ff((k[1], k[2], 0.0) if at_uav else ZERO3)
         acc_off, jerk_off, snap_off = (k[6], k[7], 0.0), (k[8], k[9], 0.0), (k[10], k[11], 0.0)
+        # what the thrust really is, as estimated: the plant's scale is 1/(1+σ), so the command
+        # scaled by (1+σ) delivers thrust_raw (the observer must not see σ's own correction);
+        # the thrust scale multiplies the whole collective (feedback included): a wrong hover
+        # thrust scales every vertical gain too, an additive offset would not undo that
         if self._offset is not None:
-            cmd = self._offset.update_offset(state, ref, acc_off, jerk_off, snap_off)
+            parts = self._offset.command_parts(state, ref, acc_off, jerk_off, snap_off)
+            q, thrust_raw, rates, tau, debug = parts
         else:
             a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
             cmd = self.inner.update(state, Reference(
@@ -147,16 +152,12 @@ class IntegralController:
                 (s[0] + snap_off[0], s[1] + snap_off[1], s[2] + snap_off[2]),
                 ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
             ))
-        debug = cmd.debug  # a fresh dict of this call's command: extended, not copied
+            q, thrust_raw = cmd.quat_wxyz, cmd.thrust_n
+            rates, tau = cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm
+            debug = cmd.debug  # a fresh dict of this call's command: extended, not copied
         debug["est_thrust_frac"] = sigma
         debug["est_force_x_n"] = k[1]
         debug["est_force_y_n"] = k[2]
         w, x, y, z = state.uav_quat_wxyz  # body z in ENU (the measured attitude)
-        thrust_raw = cmd.thrust_n
-        # what the thrust really is, as estimated: the plant's scale is 1/(1+σ), so the command
-        # scaled by (1+σ) delivers thrust_raw (the observer must not see σ's own correction)
         self._force_xy_n = (thrust_raw * (2.0 * (x * z + w * y)), thrust_raw * (2.0 * (y * z - w * x)))
-        # the thrust scale multiplies the whole collective (feedback included): a wrong hover
-        # thrust scales every vertical gain too, an additive offset would not undo that
-        return Command(cmd.quat_wxyz, thrust_raw * (1.0 + sigma), cmd.body_rate_ff_flu_rad_s,
-                       cmd.torque_flu_nm, debug)
+        return Command(q, thrust_raw * (1.0 + sigma), rates, tau, debug)

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.control.base import CommandParts
 from companion.control.geometric_kernels import (
     geo_load_k,
     geo_pose_k,
@@ -126,17 +127,17 @@ class GeometricPoseController:
         """Stateless."""
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return self.update_offset(state, ref, ZERO3, ZERO3, ZERO3)
+        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
 
-    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
-                      snap_off: Vec3) -> Command:
-        """`update` with the offsets added to the reference's acceleration and jerk (the law does
-        not use the snap)."""
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts:
+        """The fields of `update`'s Command, with the offsets added to the reference's
+        acceleration and jerk (the law does not use the snap)."""
         q, thrust, om_c, m, ex, er = geo_pose_k(
             self._c, state.uav_pos_enu_m, state.uav_vel_enu_m_s, state.uav_quat_wxyz,
             state.uav_omega_flu_rad_s, ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3,
             ref.yaw_rad, ref.yaw_rate_rad_s, acc_off, jerk_off)
-        return Command(q, thrust, om_c, m, {"uav_pos_err_m": ex, "att_err_rad": er})
+        return q, thrust, om_c, m, {"uav_pos_err_m": ex, "att_err_rad": er}
 
 
 class GeometricLoadController:
@@ -180,17 +181,18 @@ class GeometricLoadController:
                                        ref.snap_enu_m_s4)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return self.update_offset(state, ref, ZERO3, ZERO3, ZERO3)
+        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
 
-    def update_offset(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
-                      snap_off: Vec3) -> Command:
-        """`update` with the offsets added to the reference's acceleration, jerk and snap."""
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts:
+        """The fields of `update`'s Command, with the offsets added to the reference's
+        acceleration, jerk and snap."""
         q, thrust, om_c, m, ex, cable_err, er, p_c, F = geo_load_k(
             self._c, self._flat, self._commanded, state.uav_pos_enu_m, state.uav_vel_enu_m_s,
             state.uav_quat_wxyz, state.uav_omega_flu_rad_s, state.load_pos_enu_m, state.load_vel_enu_m_s,
             ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4,
             ref.yaw_rad, ref.yaw_rate_rad_s, acc_off, jerk_off, snap_off, self._force_ff)
-        return Command(q, thrust, om_c, m, {
+        return q, thrust, om_c, m, {
             "load_pos_err_m": ex,
             "cable_dir_err_rad": cable_err,
             "att_err_rad": er,
@@ -198,4 +200,4 @@ class GeometricLoadController:
             # the desired cable direction under the DQ law's names (the mode machine's slack check)
             "qcd_x": p_c[0], "qcd_y": p_c[1], "qcd_z": p_c[2],
             "force_x_n": F[0], "force_y_n": F[1], "force_z_n": F[2],
-        })
+        }
