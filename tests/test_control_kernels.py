@@ -17,9 +17,11 @@ import pytest
 
 from companion.control import kernels
 from companion.control.base import AcceptsReferenceOffset
+from companion.control.estimation import BiasEstimate, EstimationOptions, IntegralController
 from companion.control.factory import KINDS, make_controller_set
+from companion.control.preview import PreviewController
 from companion.control.samples import random_inputs
-from companion.model.state import CargoParams, Command, Reference
+from companion.model.state import CargoParams, CargoState, Command, Reference
 
 PARAMS = CargoParams()
 REPO = Path(__file__).resolve().parent.parent
@@ -112,3 +114,48 @@ def test_warm_up_is_idempotent() -> None:
     kernels.warm_up()  # a second call returns at once; the laws still run
     st, _ru, rl = random_inputs(np.random.default_rng(1), PARAMS)
     assert make_controller_set("dq", PARAMS).load.update(st, rl).thrust_n > 0.0
+
+
+class _Recorder:
+    """A law that records what it is asked to fly."""
+
+    name = "recorder"
+
+    def __init__(self) -> None:
+        self.seen: list[tuple[Reference, tuple[float, ...], tuple[float, ...], tuple[float, ...]]] = []
+
+    def reset(self) -> None:
+        return None
+
+    def update(self, state: CargoState, ref: Reference) -> Command:
+        return Command(*self.command_parts(state, ref, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3))  # type: ignore[arg-type]
+
+    def command_parts(self, state, ref, acc_off, jerk_off, snap_off):  # type: ignore[no-untyped-def]
+        self.seen.append((ref, acc_off, jerk_off, snap_off))
+        return (1.0, 0.0, 0.0, 0.0), 5.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), {}
+
+
+def test_integral_offsets_reach_a_previewed_law() -> None:
+    """Integral action (observer off) over preview: the law flies the smoothed reference AND the
+    integral's offsets (they are not dropped by the smoothing)."""
+    law = _Recorder()
+    pv = PreviewController(law, 0.4)
+    ctl = IntegralController(pv, (1.0, 1.0, 1.0), (2.0, 2.0, 2.0), PARAMS.m_total_kg, PARAMS.g_m_s2,
+                             BiasEstimate(), EstimationOptions(observer_rad_s=0.0), PARAMS.m_v_kg)
+
+    def source(t: float) -> Reference:  # a load reference accelerating along x
+        return Reference(t, (0.5 * t * t, 0.0, 1.0), (t, 0.0, 0.0), (1.0, 0.0, 0.0), target="load")
+
+    pv.set_source(source)
+    z = (0.0, 0.0, 0.0)
+    for k in range(3):  # the integral moves once dt > 0
+        t = 1.0 + 0.01 * k
+        ref = source(t)
+        x = 0.5 * t * t + 0.02
+        st = CargoState(t, (x, 0.02, 1.3), z, (1.0, 0.0, 0.0, 0.0), z, (x, 0.02, 1.0), z)
+        cmd = ctl.update(st, ref)
+        seen_ref, a, j, _s = law.seen[-1]
+        assert seen_ref == pv.smoothed(ref) != ref
+        assert cmd.debug["preview_on"] == 1.0
+    # load 2 cm ahead of x_d and 2 cm off in y: the integral pushes back on both axes
+    assert a[0] < 0.0 and a[1] < 0.0 and j[0] < 0.0 and j[1] < 0.0

@@ -47,6 +47,19 @@ class AcceptsReferenceOffset(Protocol):
                       snap_off: Vec3) -> CommandParts: ...
 
 
+def offset_reference(ref: Reference, acc_off: Vec3, jerk_off: Vec3, snap_off: Vec3) -> Reference:
+    """ref with the offsets added to its acceleration, jerk and snap: what `command_parts` means,
+    for a controller that only has `update`."""
+    a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
+    return Reference(
+        ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
+        (a[0] + acc_off[0], a[1] + acc_off[1], a[2] + acc_off[2]),
+        (j[0] + jerk_off[0], j[1] + jerk_off[1], j[2] + jerk_off[2]),
+        (s[0] + snap_off[0], s[1] + snap_off[1], s[2] + snap_off[2]),
+        ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerSet:
     """One controller family: `pose` flies the UAV alone (slack cable: Setup, Land),

@@ -33,7 +33,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from companion.control.base import AcceptsForceFeedforward, AcceptsReferenceOffset, Controller
+from companion.control.base import (
+    AcceptsForceFeedforward,
+    AcceptsReferenceOffset,
+    Controller,
+    offset_reference,
+)
 from companion.control.kernels import estimate_k
 from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
 
@@ -144,14 +149,7 @@ class IntegralController:
             parts = self._offset.command_parts(state, ref, acc_off, jerk_off, snap_off)
             q, thrust_raw, rates, tau, debug = parts
         else:
-            a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
-            cmd = self.inner.update(state, Reference(
-                ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
-                (a[0] + acc_off[0], a[1] + acc_off[1], a[2] + acc_off[2]),
-                (j[0] + jerk_off[0], j[1] + jerk_off[1], j[2] + jerk_off[2]),
-                (s[0] + snap_off[0], s[1] + snap_off[1], s[2] + snap_off[2]),
-                ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
-            ))
+            cmd = self.inner.update(state, offset_reference(ref, acc_off, jerk_off, snap_off))
             q, thrust_raw = cmd.quat_wxyz, cmd.thrust_n
             rates, tau = cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm
             debug = cmd.debug  # a fresh dict of this call's command: extended, not copied

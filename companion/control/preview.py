@@ -20,8 +20,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from companion.control.base import AcceptsForceFeedforward, Controller
-from companion.model.state import CargoState, Command, Reference, Vec3
+from companion.control.base import (
+    AcceptsForceFeedforward,
+    AcceptsReferenceOffset,
+    CommandParts,
+    Controller,
+    offset_reference,
+)
+from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
 
 __all__ = ["SOURCE_TOL_M", "PreviewController", "kernel_weights"]
 
@@ -60,6 +66,7 @@ class PreviewController:
         self.inner = inner
         self.name = inner.name
         self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
+        self._parts = inner if isinstance(inner, AcceptsReferenceOffset) else None
         self.horizon_s = horizon_s
         self._offs, self._w0, self._w1, self._w2 = kernel_weights(0.5 * horizon_s, n_points)
         self._source: ReferenceSource | None = None
@@ -112,7 +119,19 @@ class PreviewController:
                          ref.yaw_rad, ref.yaw_rate_rad_s, target)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
+        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
+
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts:
+        """The wrapped law's command fields for r̃ (or ref) with the offsets added to its
+        acceleration, jerk and snap (integral action: the offsets correct the smoothed reference,
+        they are not smoothed away)."""
         r = self.smoothed(ref)
-        cmd = self.inner.update(state, ref if r is None else r)
-        cmd.debug["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
-        return cmd
+        use = ref if r is None else r
+        if self._parts is not None:
+            parts = self._parts.command_parts(state, use, acc_off, jerk_off, snap_off)
+        else:
+            cmd = self.inner.update(state, offset_reference(use, acc_off, jerk_off, snap_off))
+            parts = (cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm, cmd.debug)
+        parts[4]["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
+        return parts
