@@ -119,7 +119,12 @@ class PreviewController:
                          ref.yaw_rad, ref.yaw_rate_rad_s, target)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
+        if self._parts is not None:
+            return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
+        r = self.smoothed(ref)
+        cmd = self.inner.update(state, ref if r is None else r)
+        cmd.debug["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
+        return cmd
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts:
