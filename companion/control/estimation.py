@@ -33,6 +33,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from companion.control.base import (
     AcceptsForceFeedforward,
     AcceptsReferenceOffset,
@@ -103,9 +105,9 @@ class IntegralController:
         self._force_xy_n = (0.0, 0.0)  # last commanded horizontal thrust (N, ENU)
         self._mom_hat: tuple[float, float] | None = None
         o = self.options
-        # the kernel's constants, in its argument order (companion.control.kernels.estimate_k)
-        self._consts = (o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2,
-                        self.mass_kg, self.m_v_kg, self.g, *self.ki)
+        # the kernel's constants (layout: companion.control.kernels.estimate_k)
+        self._consts = np.array((o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2,
+                                 self.mass_kg, self.m_v_kg, self.g, *self.ki), dtype=np.float64)
         self._observer_at_uav = o.observer_rad_s > 0.0 and self._law_ff is not None
 
     def reset(self) -> None:
@@ -132,7 +134,7 @@ class IntegralController:
             state.t_s, 0.0 if t_last is None else t_last, t_last is not None, uav, pos[0], pos[1], pos[2],
             rp[0], rp[1], rp[2], vel[0], vel[1], rv[0], rv[1], vu[0], vu[1], vl[0], vl[1], est.sigma,
             f[0], f[1], *((0.0, 0.0) if mh is None else mh), mh is not None, fc[0], fc[1], at_uav,
-            *self._consts,
+            self._consts,
         )
         self._t_last = state.t_s
         sigma = est.sigma = k[0]

@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from companion.algebra.quaternion import quat_from_rotation_matrix
 from companion.control.jit import jit
 
@@ -22,6 +25,7 @@ __all__ = ["geo_load_k", "geo_pose_k", "geo_unit_vector_derivatives_k", "lee_att
 
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
+Consts = npt.NDArray[np.float64]  # a law's constants (layouts above)
 
 # The helpers keep the Python law's association order (a + b + c left to right, −k1 e1 − k2 e2),
 # so the compiled law rounds exactly as the plain one did.
@@ -153,8 +157,9 @@ def lee_attitude_k(F: V3, dF: V3, yaw: float, yaw_rate: float, q: Q4, Om: V3, J:
 
 
 @jit
-def geo_pose_k(c, p: V3, v: V3, q: Q4, Om: V3, pd: V3, vd: V3, a: V3, j: V3,  # type: ignore[no-untyped-def]
-               yaw: float, yaw_rate: float, a_off: V3, j_off: V3):
+def geo_pose_k(c: Consts, p: V3, v: V3, q: Q4, Om: V3, pd: V3, vd: V3, a: V3, j: V3,
+               yaw: float, yaw_rate: float, a_off: V3, j_off: V3
+               ) -> tuple[Q4, float, V3, V3, float, float]:
     """Lee 2010 SE(3) tracking of the UAV alone (companion.control.geometric.GeometricPoseController);
     `c` its constants (m_v, g, J(3), k_x_uav(3), k_v_uav(3), k_R(3), k_Omega(3)). Returns (q_c, thrust,
     Ω_c, M, |e_x|, |e_R|)."""
@@ -172,9 +177,10 @@ def geo_pose_k(c, p: V3, v: V3, q: Q4, Om: V3, pd: V3, vd: V3, a: V3, j: V3,  # 
 
 
 @jit
-def geo_load_k(c, flat: bool, commanded: bool, xq: V3, vq: V3, q: Q4, Om: V3, xl: V3, vl: V3,  # type: ignore[no-untyped-def]
+def geo_load_k(c: Consts, flat: bool, commanded: bool, xq: V3, vq: V3, q: Q4, Om: V3, xl: V3, vl: V3,
                pd: V3, vd: V3, a: V3, jerk: V3, snap: V3, yaw: float, yaw_rate: float, a_off: V3,
-               j_off: V3, s_off: V3, force_ff: V3):
+               j_off: V3, s_off: V3, force_ff: V3
+               ) -> tuple[Q4, float, V3, V3, float, float, float, V3, V3]:
     """Sreenath 2013 load law (companion.control.geometric.GeometricLoadController); `c` its constants
     (m_v, m, l, g, J(3), k_x(3), k_v(3), k_q(3), k_w(3), k_R(3), k_Omega(3)), `flat` the cable_ff
     "flat" option, `commanded` the feedforward "commanded" option. Returns (q_c, thrust, Ω_c, M,

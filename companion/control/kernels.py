@@ -23,6 +23,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from companion.algebra.quaternion import hamilton_product
 from companion.control.jit import JIT, jit
 from companion.model.cargo import cable_state_flat
@@ -37,6 +40,7 @@ _cable = jit(cable_state_flat)
 
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
+Consts = npt.NDArray[np.float64]  # a law's constants (layouts above)
 
 
 @jit
@@ -196,14 +200,15 @@ def unit_vector_derivatives_k(Ax: float, Ay: float, Az: float, dAx: float, dAy: 
 
 
 @jit
-def dq_load_k(c, pux: float, puy: float, puz: float, vux: float, vuy: float, vuz: float,  # type: ignore[no-untyped-def]
+def dq_load_k(c: Consts, pux: float, puy: float, puz: float, vux: float, vuy: float, vuz: float,
               plx: float, ply: float, plz: float, vlx: float, vly: float, vlz: float,
               qw_: float, qx_: float, qy_: float, qz_: float, wx: float, wy: float, wz: float,
               pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
               adx: float, ady: float, adz: float, jdx: float, jdy: float, jdz: float,
               sdx: float, sdy: float, sdz: float, yaw_rad: float, yaw_rate_rad_s: float,
               aox: float, aoy: float, aoz: float, jox: float, joy: float, joz: float,
-              sox: float, soy: float, soz: float, ffx: float, ffy: float, ffz: float):
+              sox: float, soy: float, soz: float, ffx: float, ffy: float, ffz: float
+              ) -> tuple[float, ...]:
     """The DQ load law (companion.control.dq_load) for the measured UAV and load positions and
     velocities (cable q_c, q̇_c from model.cargo.cable_state_flat), UAV attitude/rate, the load
     reference, offsets added to its acceleration, jerk and snap (integral action) and the force
@@ -283,12 +288,12 @@ def dq_load_k(c, pux: float, puy: float, puz: float, vux: float, vuy: float, vuz
 
 
 @jit
-def dq_pose_k(c, px: float, py: float, pz: float, vx_: float, vy_: float, vz_: float,  # type: ignore[no-untyped-def]
+def dq_pose_k(c: Consts, px: float, py: float, pz: float, vx_: float, vy_: float, vz_: float,
               w: float, x: float, y: float, z: float, wx: float, wy: float, wz: float,
               pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
               adx: float, ady: float, adz: float, jdx: float, jdy: float, jdz: float,
               yaw_rad: float, yaw_rate_rad_s: float, aox: float, aoy: float, aoz: float,
-              jox: float, joy: float, joz: float):
+              jox: float, joy: float, joz: float) -> tuple[float, ...]:
     """The DQ pose law (companion.control.dq_pose) for the UAV's pose and twist, a UAV reference
     and offsets added to its acceleration and jerk (integral action); `c` the DQ-pose constants
     (module docstring). Returns (q_d(4), thrust, ω_d(3), τ(3), then the debug values: |e_pos|,
@@ -335,14 +340,15 @@ def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, uav_target: bool, 
                pz: float, rpx: float, rpy: float, rpz: float, vx: float, vy: float, rvx: float,
                rvy: float, vux: float, vuy: float, vlx: float, vly: float, sigma: float, fx: float,
                fy: float, mhx: float, mhy: float, has_mom_hat: bool, fcx: float, fcy: float,
-               at_uav: bool, observer_rad_s: float, clip_m: float, max_thrust_frac: float,
-               max_horizontal_m_s2: float, m: float, m_v: float, g: float, ki0: float, ki1: float,
-               ki2: float) -> tuple[float, ...]:
+               at_uav: bool, c: Consts) -> tuple[float, ...]:
     """One step of the integral action / momentum observer of companion.control.estimation for
     the tracked body's position/velocity and its reference (the UAV's when `uav_target`, else the
     load's), the UAV and load horizontal velocities, the estimate (σ, f_xy), the observer state p̂
-    and the last commanded horizontal thrust. Returns (σ, f_x, f_y, p̂_x, p̂_y, p̂ set (0/1), and
-    the reference offsets a_x, a_y, j_x, j_y, s_x, s_y)."""
+    and the last commanded horizontal thrust; `c` the constants (observer_rad_s, error_clip_m,
+    max_thrust_frac, max_horizontal_m_s2, m, m_v, g, k_i(3)). Returns (σ, f_x, f_y, p̂_x, p̂_y,
+    p̂ set (0/1), and the reference offsets a_x, a_y, j_x, j_y, s_x, s_y)."""
+    observer_rad_s, clip_m, max_thrust_frac, max_horizontal_m_s2 = c[0], c[1], c[2], c[3]
+    m, m_v, g, ki0, ki1, ki2 = c[4], c[5], c[6], c[7], c[8], c[9]
     # horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV and
     # the load (m in total) on a taut one
     if uav_target:
@@ -392,7 +398,6 @@ def warm_up() -> None:
     global _warmed
     if _warmed or not JIT:
         return
-    import numpy as np
 
     z3 = (0.0, 0.0, 0.0)
     q1 = (1.0, 0.0, 0.0, 0.0)
@@ -405,6 +410,6 @@ def warm_up() -> None:
     geo_load_k(np.ones(25), False, True, up, z3, q1, z3, z3, z3, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3, z3, z3)
     geo_pose_k(np.ones(17), z3, z3, q1, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3)
     estimate_k(0.0, 0.0, False, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, False, 2.0, 0.05, 0.6, 1.0, 1.0, 0.9, 9.81,
-               0.1, 0.1, 0.1)
+               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, False,
+               np.array((2.0, 0.05, 0.6, 1.0, 1.0, 0.9, 9.81, 0.1, 0.1, 0.1)))
     _warmed = True
