@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from companion.model.state import CargoState, Command, Reference
+from companion.model.state import CargoState, Command, QuatWXYZ, Reference, Vec3
 
 
 @runtime_checkable
@@ -30,6 +30,34 @@ class AcceptsForceFeedforward(Protocol):
     and torque): how an estimated external force on the UAV is cancelled."""
 
     def set_uav_force_ff(self, force_enu_n: tuple[float, float, float]) -> None: ...
+
+
+# the fields of a Command in its order: (quat_wxyz, thrust_n, body_rate_ff_flu_rad_s, torque_flu_nm, debug)
+CommandParts = tuple[QuatWXYZ, float, Vec3, Vec3, dict[str, float]]
+
+
+@runtime_checkable
+class AcceptsReferenceOffset(Protocol):
+    """A law that takes offsets to add to the reference's acceleration, jerk and snap beside the
+    reference and gives its command's fields: `Command(*command_parts(state, ref, a, j, s))` is
+    `update(state, ref')` with ref' = ref plus those offsets. How integral action corrects a law
+    (companion.control.estimation) without building ref' or a second Command per step."""
+
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts: ...
+
+
+def offset_reference(ref: Reference, acc_off: Vec3, jerk_off: Vec3, snap_off: Vec3) -> Reference:
+    """ref with the offsets added to its acceleration, jerk and snap: what `command_parts` means,
+    for a controller that only has `update`."""
+    a, j, s = ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4
+    return Reference(
+        ref.t_s, ref.pos_enu_m, ref.vel_enu_m_s,
+        (a[0] + acc_off[0], a[1] + acc_off[1], a[2] + acc_off[2]),
+        (j[0] + jerk_off[0], j[1] + jerk_off[1], j[2] + jerk_off[2]),
+        (s[0] + snap_off[0], s[1] + snap_off[1], s[2] + snap_off[2]),
+        ref.yaw_rad, ref.yaw_rate_rad_s, ref.target,
+    )
 
 
 @dataclass(frozen=True, slots=True)

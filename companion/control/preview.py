@@ -20,8 +20,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from companion.control.base import AcceptsForceFeedforward, Controller
-from companion.model.state import CargoState, Command, Reference, Vec3
+from companion.control.base import (
+    AcceptsForceFeedforward,
+    AcceptsReferenceOffset,
+    CommandParts,
+    Controller,
+    offset_reference,
+)
+from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
 
 __all__ = ["SOURCE_TOL_M", "PreviewController", "kernel_weights"]
 
@@ -60,6 +66,7 @@ class PreviewController:
         self.inner = inner
         self.name = inner.name
         self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
+        self._parts = inner if isinstance(inner, AcceptsReferenceOffset) else None
         self.horizon_s = horizon_s
         self._offs, self._w0, self._w1, self._w2 = kernel_weights(0.5 * horizon_s, n_points)
         self._source: ReferenceSource | None = None
@@ -81,29 +88,55 @@ class PreviewController:
         if src is None:
             return None
         now = src(ref.t_s)
-        gap = max(abs(now.pos_enu_m[i] - ref.pos_enu_m[i]) for i in range(3))
+        np_, rp_ = now.pos_enu_m, ref.pos_enu_m
+        gap = max(abs(np_[0] - rp_[0]), abs(np_[1] - rp_[1]), abs(np_[2] - rp_[2]))
         if now.target != ref.target or gap > SOURCE_TOL_M:
             return None
-        p = [0.0, 0.0, 0.0]
-        v = [0.0, 0.0, 0.0]
-        a = [0.0, 0.0, 0.0]
-        j = [0.0, 0.0, 0.0]
-        s = [0.0, 0.0, 0.0]
+        # unrolled per axis (plain locals, not lists): the same sums in the same order, cheaper
+        p0 = p1 = p2 = v0 = v1 = v2 = a0 = a1 = a2 = j0 = j1 = j2 = s0 = s1 = s2 = 0.0
+        t, target = ref.t_s, ref.target
         for off, w0, w1, w2 in zip(self._offs, self._w0, self._w1, self._w2, strict=True):
-            r = src(ref.t_s + off)
-            if r.target != ref.target:
+            r = src(t + off)
+            if r.target != target:
                 return None
-            for i in range(3):
-                p[i] += w0 * r.pos_enu_m[i]
-                v[i] += w0 * r.vel_enu_m_s[i]
-                a[i] += w0 * r.acc_enu_m_s2[i]
-                j[i] += w1 * r.acc_enu_m_s2[i]
-                s[i] += w2 * r.acc_enu_m_s2[i]
-        return Reference(ref.t_s, (p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2]),
-                         (j[0], j[1], j[2]), (s[0], s[1], s[2]), ref.yaw_rad, ref.yaw_rate_rad_s, ref.target)
+            rp, rv, ra = r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2
+            p0 += w0 * rp[0]
+            p1 += w0 * rp[1]
+            p2 += w0 * rp[2]
+            v0 += w0 * rv[0]
+            v1 += w0 * rv[1]
+            v2 += w0 * rv[2]
+            a0 += w0 * ra[0]
+            a1 += w0 * ra[1]
+            a2 += w0 * ra[2]
+            j0 += w1 * ra[0]
+            j1 += w1 * ra[1]
+            j2 += w1 * ra[2]
+            s0 += w2 * ra[0]
+            s1 += w2 * ra[1]
+            s2 += w2 * ra[2]
+        return Reference(t, (p0, p1, p2), (v0, v1, v2), (a0, a1, a2), (j0, j1, j2), (s0, s1, s2),
+                         ref.yaw_rad, ref.yaw_rate_rad_s, target)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
+        if self._parts is not None:
+            return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
         r = self.smoothed(ref)
         cmd = self.inner.update(state, ref if r is None else r)
         cmd.debug["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
         return cmd
+
+    def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
+                      snap_off: Vec3) -> CommandParts:
+        """The wrapped law's command fields for r̃ (or ref) with the offsets added to its
+        acceleration, jerk and snap (integral action: the offsets correct the smoothed reference,
+        they are not smoothed away)."""
+        r = self.smoothed(ref)
+        use = ref if r is None else r
+        if self._parts is not None:
+            parts = self._parts.command_parts(state, use, acc_off, jerk_off, snap_off)
+        else:
+            cmd = self.inner.update(state, offset_reference(use, acc_off, jerk_off, snap_off))
+            parts = (cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm, cmd.debug)
+        parts[4]["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
+        return parts
