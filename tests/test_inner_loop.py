@@ -186,9 +186,9 @@ def test_hover_through_the_inner_loop_at_the_published_thrust() -> None:
 @pytest.mark.parametrize("axis", ["roll", "pitch"])
 def test_roll_pitch_attitude_step_response(axis: str) -> None:
     r = attitude_step_response(P, axis, math.radians(10.0))
-    assert 0.10 <= r.rise_time_s <= 0.15  # measured 0.120–0.128 s (PX4 stock gains: 0.21–0.23 s)
-    assert r.overshoot_frac <= 0.01  # measured 0 %
-    assert r.settling_time_s <= 0.22  # measured 0.18–0.19 s (±5 %)
+    assert 0.10 <= r.rise_time_s <= 0.15  # measured 0.129–0.141 s (PX4 stock gains: 0.21–0.24 s)
+    assert r.overshoot_frac <= 0.01  # measured 0.03–0.04 %
+    assert r.settling_time_s <= 0.22  # measured 0.197–0.203 s (±5 %)
     assert r.final_error_frac <= 0.01
     assert r.cross_axis_peak_rad <= math.radians(0.1)
 
@@ -197,11 +197,13 @@ def test_roll_pitch_attitude_step_response(axis: str) -> None:
 def test_tuned_defaults_are_faster_than_px4_stock_and_keep_a_gain_margin(axis: str) -> None:
     stock = attitude_step_response(P, axis, math.radians(10.0), PX4_STOCK_GAINS)
     tuned = attitude_step_response(P, axis, math.radians(10.0))
-    assert tuned.rise_time_s < 0.65 * stock.rise_time_s  # measured 0.56–0.58 ×
-    # rate gains tripled (MC_*RATE_K = 3): still a clean step (gain margin)
-    k3 = replace(InnerLoopGains(), MC_ROLLRATE_K=3.0, MC_PITCHRATE_K=3.0)
-    r = rate_step_response(P, axis, 1.0, k3, duration_s=1.0)
-    assert r.overshoot_frac <= 0.05 and r.settling_time_s <= 0.1  # measured 0.9–1.0 %, 54–56 ms
+    assert tuned.rise_time_s < 0.65 * stock.rise_time_s  # measured 0.59–0.61 ×
+    # rate gains raised by half (MC_*RATE_K = 1.5): still a settling step (gain margin). With
+    # PX4's rate-loop timing (4 ms, filtered gyro) the margin is smaller than on the old
+    # every-1-ms loop on the true rate (clean up to K = 6 there); K = 3 now rings for ~1 s
+    k15 = replace(InnerLoopGains(), MC_ROLLRATE_K=1.5, MC_PITCHRATE_K=1.5)
+    r = rate_step_response(P, axis, 1.0, k15, duration_s=1.0)
+    assert r.overshoot_frac <= 0.30 and r.settling_time_s <= 0.2  # measured 19–26 %, 0.11–0.15 s
     # the defaults are inside PX4's parameter ranges
     g = InnerLoopGains()
     assert 0.01 <= g.MC_ROLLRATE_P <= 0.5 and 0.01 <= g.MC_PITCHRATE_P <= 0.5
@@ -220,9 +222,11 @@ def test_yaw_attitude_step_response() -> None:
 def test_rate_step_response(axis: str) -> None:
     r = rate_step_response(P, axis, 1.0)
     yaw = axis == "yaw"
-    assert r.rise_time_s <= (0.30 if yaw else 0.05)  # measured 33–37 ms roll/pitch, 0.24 s yaw
-    assert r.overshoot_frac <= (0.10 if yaw else 0.03)  # measured 1.1–1.2 % roll/pitch, 4.1 % yaw
-    assert r.final_error_frac <= (0.06 if yaw else 0.02)  # PI tail at 0.5 s: 0.9–1.0 %, yaw 4.1 %
+    assert r.rise_time_s <= (0.30 if yaw else 0.05)  # measured 19–24 ms roll/pitch, 0.23 s yaw
+    # roll/pitch overshoot: PX4's 4 ms rate loop on a 40 Hz-filtered gyro (the real PX4 on the
+    # same physics overshoots ~30 %, docs/px4_fidelity.md); 1.1 % on the old 1 ms loop
+    assert r.overshoot_frac <= (0.10 if yaw else 0.20)  # measured 12.6–17.8 % roll/pitch, 4.8 % yaw
+    assert r.final_error_frac <= (0.06 if yaw else 0.02)  # PI tail at 0.5 s: 0.9–1.0 %, yaw 4.8 %
 
 
 def test_body_rate_feed_forward_and_integrator_freeze_on_the_ground() -> None:

@@ -352,10 +352,19 @@ def fast_steps(x, h, P, M, U, n, D, use_d):
 
 
 # ---------------------------------------------------------------------------- inner loop
-# G (gains, 19): roll_p, pitch_p, yaw_p, yaw_weight, kp(3), ki(3), kd(3), kff(3), int_lim(3) ... see below
-# G layout: 0-2 attitude P, 3 yaw weight, 4-6 rate P·K, 7-9 rate I·K, 10-12 rate D·K, 13-15 rate FF,
-#           16-18 integrator limits, 19-21 rate limits rad/s, 22 D-term low-pass cutoff Hz
-# S (controller state, 10): integrators(3), previous omega(3), filtered angular accel(3), started flag
+# G (gains, 25): 0-2 attitude P, 3 yaw weight, 4-6 rate P·K, 7-9 rate I·K, 10-12 rate D·K,
+#   13-15 rate FF, 16-18 integrator limits, 19-21 rate limits rad/s, 22 D-term low-pass cutoff Hz
+#   (IMU_DGYRO_CUTOFF), 23 gyro low-pass cutoff Hz (IMU_GYRO_CUTOFF), 24 rate-loop period s
+#   (1 / IMU_INTEG_RATE)
+# S (controller state, N_S): see the S_* offsets; all zero = not started (reset)
+# F (filter coefficients, 6): gyro biquad (b0, b1, b2, a1, a2), then the D-term filter's alpha
+S_INT = 0  # rate integrators (3)
+S_PREV = 3  # previous gyro sample (3), for the angular acceleration
+S_DFLT = 6  # D-term low-pass output (3): the filtered angular acceleration
+S_GFLT = 9  # gyro biquad delay elements (3 axes x 2)
+S_STARTED = 15
+S_WAIT = 16  # physics steps until the next rate-loop update
+N_S = 17
 
 
 @njit(cache=True)
@@ -460,10 +469,57 @@ def mix(thrust_norm, r, p, y, out):
 
 
 @njit(cache=True)
-def controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,
-                    last):
-    """One inner-loop update on the current plant state: rate setpoint (attitude law or given),
-    rate PID, mixer; writes the rotor thrust commands into U[1:5] and
+def _biquad_coeffs(fs_hz, fc_hz, out, j):
+    """2nd-order Butterworth low-pass (bilinear transform) at fc for sample rate fs into out[j:j+5];
+    a cutoff <= 0 or at/above Nyquist gives a pass-through (b0 = 1), as PX4 disables the filter."""
+    if fc_hz <= 0.0 or fc_hz >= 0.5 * fs_hz:
+        out[j], out[j + 1], out[j + 2], out[j + 3], out[j + 4] = 1.0, 0.0, 0.0, 0.0, 0.0
+        return
+    w = math.tan(math.pi * fc_hz / fs_hz)
+    r2 = math.sqrt(2.0)
+    c = 1.0 + r2 * w + w * w
+    b0 = w * w / c
+    out[j], out[j + 1], out[j + 2] = b0, 2.0 * b0, b0
+    out[j + 3] = 2.0 * (w * w - 1.0) / c
+    out[j + 4] = (1.0 - r2 * w + w * w) / c
+
+
+@njit(cache=True)
+def filter_coeffs(G, period_s):
+    """Coefficients at the rate loop's sample rate: the gyro's 2nd-order Butterworth (PX4's
+    LowPassFilter2p) and the D term's first-order alpha = dt / (dt + 1 / (2 pi fc)) (PX4's
+    AlphaFilter on the angular acceleration; cutoff <= 0: unfiltered)."""
+    F = np.empty(6)
+    _biquad_coeffs(1.0 / period_s, G[23], F, 0)
+    F[5] = period_s / (period_s + 1.0 / (2.0 * math.pi * G[22])) if G[22] > 0.0 else 1.0
+    return F
+
+
+@njit(cache=True)
+def _biquad(v, F, j, S, k):
+    """One sample through the biquad F[j:j+5] with delay elements S[k], S[k+1] (direct form II)."""
+    w = v - F[j + 3] * S[k] - F[j + 4] * S[k + 1]
+    y = F[j] * w + F[j + 1] * S[k] + F[j + 2] * S[k + 1]
+    S[k + 1] = S[k]
+    S[k] = w
+    return y
+
+
+@njit(cache=True)
+def _biquad_reset(v, F, j, S, k):
+    """Delay elements of a filter settled at the constant input v."""
+    den = 1.0 + F[j + 3] + F[j + 4]
+    w = v / den if abs(den) > 1e-12 else v
+    S[k] = w
+    S[k + 1] = w
+
+
+@njit(cache=True)
+def controller_step(x, hc, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax, eta, last):
+    """One rate-loop update (period hc) on the current plant state, as PX4 runs it once per gyro
+    sample: gyro low-passed (IMU_GYRO_CUTOFF), angular acceleration from the unfiltered samples,
+    low-passed (IMU_DGYRO_CUTOFF, first order) for the D term; rate setpoint (attitude law or given), rate PID,
+    mixer; writes the rotor thrust commands into U[1:5] (held until the next update) and
     last = [rate_sp(3), torque_norm(3), rotor_cmd(4)]."""
     if use_att:
         sx, sy, sz = attitude_rate_sp(x[6], x[7], x[8], x[9], qd[0], qd[1], qd[2], qd[3],
@@ -476,28 +532,29 @@ def controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta
     sx = min(G[19], max(-G[19], sx))
     sy = min(G[20], max(-G[20], sy))
     sz = min(G[21], max(-G[21], sz))
-    if S[9] < 0.5:
-        S[3], S[4], S[5] = x[10], x[11], x[12]
-        S[9] = 1.0
-    a = h / (h + 1.0 / (2.0 * math.pi * G[22]))
-    for i in range(3):
-        raw = (x[10 + i] - S[3 + i]) / h
-        S[6 + i] += a * (raw - S[6 + i])
-        S[3 + i] = x[10 + i]
+    if S[S_STARTED] < 0.5:
+        for i in range(3):
+            S[S_PREV + i] = x[10 + i]
+            _biquad_reset(x[10 + i], F, 0, S, S_GFLT + 2 * i)
+            S[S_DFLT + i] = 0.0
+        S[S_STARTED] = 1.0
     sp0 = sx
     sp1 = sy
     sp2 = sz
+    landed = M[3] > 0.5
+    i400 = math.radians(400.0)
     for i in range(3):
+        raw = x[10 + i]
+        S[S_DFLT + i] += F[5] * ((raw - S[S_PREV + i]) / hc - S[S_DFLT + i])
+        acc = S[S_DFLT + i]
+        S[S_PREV + i] = raw
+        rate = _biquad(raw, F, 0, S, S_GFLT + 2 * i)
         spi = sp0 if i == 0 else (sp1 if i == 1 else sp2)
-        err = spi - x[10 + i]
-        last[3 + i] = G[4 + i] * err + S[i] - G[10 + i] * S[6 + i] + G[13 + i] * spi
-    if M[3] < 0.5:  # integrators frozen while landed
-        i400 = math.radians(400.0)
-        for i in range(3):
-            spi = sp0 if i == 0 else (sp1 if i == 1 else sp2)
-            err = spi - x[10 + i]
+        err = spi - rate
+        last[3 + i] = G[4 + i] * err + S[S_INT + i] - G[10 + i] * acc + G[13 + i] * spi
+        if not landed:  # integrators frozen while landed
             fac = max(0.0, 1.0 - (err / i400) ** 2)
-            S[i] = min(G[16 + i], max(-G[16 + i], S[i] + fac * G[7 + i] * err * h))
+            S[S_INT + i] = min(G[16 + i], max(-G[16 + i], S[S_INT + i] + fac * G[7 + i] * err * hc))
     last[0], last[1], last[2] = sx, sy, sz
     cmd = last[6:10]
     mix(thrust_norm, last[3], last[4], last[5], cmd)
@@ -509,16 +566,22 @@ def controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta
 @njit(cache=True)
 def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,
                 last, D, use_d):
-    """Up to n steps of inner loop + fast physics step. Returns (steps done, status, max drift);
-    when status != 0 the controller has run for the failing step and U holds its rotor commands
-    and disturbance. D, use_d as in fast_steps."""
+    """Up to n physics steps, the rate loop updating every round(G[24] / h) of them (its output
+    held in between, as PX4's motor outputs are between gyro samples). Returns (steps done,
+    status, max drift); when status != 0 U holds the failing step's rotor commands and
+    disturbance. D, use_d as in fast_steps."""
     scratch = np.empty(x.shape[0])
+    nc = max(1, int(round(G[24] / h)))
+    F = filter_coeffs(G, nc * h)
     worst = 0.0
     for k in range(n):
         if use_d:
             for i in range(9):
                 U[9 + i] = D[k, i]
-        controller_step(x, h, M, U, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta, last)
+        if S[S_WAIT] < 0.5:
+            controller_step(x, nc * h, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax, eta, last)
+            S[S_WAIT] = nc
+        S[S_WAIT] -= 1.0
         status, drift = fast_step(x, h, P, M, U, scratch)
         if status != 0:
             return k, status, worst

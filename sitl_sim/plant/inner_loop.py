@@ -8,7 +8,11 @@ attitude setpoint (quaternion, FLU→ENU) + normalised thrust
   → normalised torque → mixer (PX4 quad-X allocation, normalised like PX4's, with airmode-off
     desaturation: reduce thrust, then roll/pitch, then yaw) → rotor commands 0..1 → plant.
 
-Everything runs every physics step. The thrust curve is linear (PX4 THR_MDL_FAC = 0):
+The rate loop runs once per gyro sample (IMU_INTEG_RATE, 250 Hz: every 4th 1 ms physics step) on
+the gyro low-passed at IMU_GYRO_CUTOFF, its D term on the rate derivative low-passed at
+IMU_DGYRO_CUTOFF (PX4's filters: 2nd-order Butterworth on the gyro, first order on its derivative),
+and its motor commands are held until
+the next sample, as PX4's outputs reach a lockstep simulator. The thrust curve is linear (PX4 THR_MDL_FAC = 0):
 thrust_n = thrust_norm · max_total_thrust_n; its hover value is MPC_THR_HOVER.
 The rate integrators are frozen while the UAV stands on the ground (PX4 freezes them when landed).
 Pure: no I/O. Frames: ENU/FLU; PX4's FRD signs do not appear here (the rate loop is symmetric).
@@ -37,13 +41,13 @@ class InnerLoopGains:
     J = diag(0.005, 0.007, 0.006) kg·m², 4.6 N rotors on 0.17 m arms, 25 ms motor lag) the way the
     PX4 multicopter PID tuning guide tunes a small quad, inside PX4's parameter ranges (docs/physics.md
     has the rule): roll/pitch rate P 0.15 → 0.4, D 0.003 → 0.006 (I stock), attitude P 6.5 → 12 (the
-    top of PX4's range). Yaw, the I gains and the limits are PX4's stock values. Measured: 10 → 90 %
-    rise of a 10° roll/pitch step 0.120–0.128 s, 0 % overshoot (stock 0.21–0.23 s), attitude gain
-    0.713 at 16.5 rad/s (−3 dB ≈ 16.7 rad/s; stock −3 dB ≈ 9.7 rad/s), a 1 rad/s roll/pitch-rate step
-    rises in 33–37 ms with 1.1–1.2 % overshoot and stays clean with MC_*RATE_K up to 6; the 20° upset
-    recovery 0.1 m above the ground keeps 0.079 m. (Before the mixer fix these gains let the vehicle
-    fall in that recovery, so rate P 0.2 / attitude P 10 were used.) `PX4_STOCK_GAINS` keeps PX4's own
-    defaults.
+    top of PX4's range). Yaw, the I gains and the limits are PX4's stock values. Measured with PX4's
+    rate-loop timing (250 Hz, gyro 40 Hz, D term 20 Hz): 10 → 90 % rise of a 10° roll/pitch step
+    0.129–0.141 s, < 0.1 % overshoot (stock 0.21–0.24 s), a 1 rad/s roll/pitch-rate step rises in
+    19–24 ms with 13–18 % overshoot and still settles in 0.15 s with MC_*RATE_K 1.5. (On the earlier
+    loop run every 1 ms on the true rate: 0.120–0.128 s, rate step 33–37 ms with 1.1 % overshoot,
+    clean up to K 6, attitude −3 dB ≈ 16.7 rad/s, the 20° upset recovery 0.1 m above the ground
+    keeping 0.079 m.) `PX4_STOCK_GAINS` keeps PX4's own defaults.
     """
 
     MC_ROLL_P: float = 12.0
@@ -71,7 +75,10 @@ class InnerLoopGains:
     MC_ROLLRATE_MAX: float = 220.0  # deg/s, as in PX4
     MC_PITCHRATE_MAX: float = 220.0
     MC_YAWRATE_MAX: float = 200.0
-    IMU_DGYRO_CUTOFF: float = 30.0  # Hz, low-pass on the rate derivative used by the D term
+    # PX4's rate-loop timing and filters, at the values this PX4 SITL reports (docs/px4_fidelity.md)
+    IMU_DGYRO_CUTOFF: float = 20.0  # Hz, first-order low-pass on the rate derivative of the D term
+    IMU_GYRO_CUTOFF: float = 40.0  # Hz, 2nd-order low-pass on the rate the P and I terms see
+    IMU_INTEG_RATE: float = 250.0  # Hz, rate loop once per gyro sample, output held; <= 0: every step
 
     def as_params(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
@@ -149,7 +156,7 @@ def _gain_array(g: InnerLoopGains) -> np.ndarray:
         g.MC_ROLLRATE_FF, g.MC_PITCHRATE_FF, g.MC_YAWRATE_FF,
         g.MC_RR_INT_LIM, g.MC_PR_INT_LIM, g.MC_YR_INT_LIM,
         math.radians(g.MC_ROLLRATE_MAX), math.radians(g.MC_PITCHRATE_MAX), math.radians(g.MC_YAWRATE_MAX),
-        g.IMU_DGYRO_CUTOFF,
+        g.IMU_DGYRO_CUTOFF, g.IMU_GYRO_CUTOFF, 1.0 / g.IMU_INTEG_RATE if g.IMU_INTEG_RATE > 0.0 else 0.0,
     ])
 
 
@@ -176,15 +183,15 @@ class InnerLoopSim:
         self._G = _gain_array(g)
 
     def reset(self) -> None:
-        """Clear the rate integrators and the D-term filter."""
-        self._S = np.zeros(10)
+        """Clear the rate integrators and the filters; the rate loop updates at the next step."""
+        self._S = np.zeros(K.N_S)
         self._last = np.zeros(10)
         self._qd = np.array([1.0, 0.0, 0.0, 0.0])
         self._sp = np.zeros(3)
 
     @property
     def _int(self) -> list[float]:
-        return [float(v) for v in self._S[0:3]]
+        return [float(v) for v in self._S[K.S_INT:K.S_INT + 3]]
 
     @property
     def last_rate_sp_flu_rad_s(self) -> Vec3:
