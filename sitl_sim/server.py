@@ -436,7 +436,7 @@ class SitlServer:
             return
         # the autopilot's own modes: Hold / Position / Land / Takeoff (and OFFBOARD without any setpoint)
         hold = self._hold_pos or s.uav_pos_enu_m
-        if mode is Mode.LAND:
+        if mode is Mode.LAND or self.commander.descending:  # descending: failsafe, no sticks
             if s.uav_on_ground:
                 self._idle(n)
                 return

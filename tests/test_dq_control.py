@@ -311,8 +311,10 @@ def _attitude_gain(w_rad_s: float, amp_rad: float = math.radians(2.0)) -> float:
 
 def test_rule_bandwidth_is_the_measured_inner_loop_bandwidth() -> None:
     # the rule's bandwidth is at or below the −3 dB point of the tuned inner loop's roll attitude
-    # response (measured gain 0.75 at 15, 0.713 at 16.5, 0.701 at 17, 0.63 at 20 rad/s; −3 dB ≈ 16.7
-    # rad/s; before the retune (rate P 0.2, attitude P 10) 0.72 at 15; PX4 stock gains: 0.50 at 15)
+    # response (with PX4's 250 Hz rate loop and gyro filters: gain 0.721 at 15, 0.709 at 15.5, 0.701
+    # at 15.8, 0.606 at 20 rad/s, −3 dB ≈ 15.6 rad/s; on the earlier 1 ms loop on the true rate 0.713
+    # at 16.5, −3 dB ≈ 16.7; before the retune (rate P 0.2, attitude P 10) 0.72 at 15; PX4 stock
+    # gains: 0.50 at 15)
     bw = INNER_LOOP_BANDWIDTH_RAD_S
     assert _attitude_gain(bw) > 1 / math.sqrt(2)
     assert _attitude_gain(1.33 * bw) < 1 / math.sqrt(2)

@@ -196,16 +196,17 @@ def test_px4_arms_and_hovers_our_vehicle_with_the_load() -> None:
             probe.close()
 
 
-# The companion needs the autopilot at sysid 1 (it has no setting for another), which is PX4
-# instance 0: the companion tests share that instance, one after the other.
-COMPANION_INSTANCE = 0
+# The companion tests share one instance, one after the other: an instance above 0 (sysid N + 1)
+# so that `companion fly --target-system` is what lets the companion talk to it (it talked to
+# sysid 1 only before)
+COMPANION_INSTANCE = 8
 
 
 def _companion(mission: str, out_dir: Path) -> subprocess.Popen[str]:
-    """`companion fly MISSION` against PX4 instance 0, as a user runs it (its own process)."""
+    """`companion fly MISSION` against PX4 COMPANION_INSTANCE, as a user runs it (its own process)."""
     cmd = [sys.executable, "-m", "companion.cli", "fly", str(ROOT / "config" / "missions" / mission),
            "--connect", f"udpin://127.0.0.1:{14540 + COMPANION_INSTANCE}", "--real-hardware",
-           "--out", str(out_dir)]
+           "--target-system", str(COMPANION_INSTANCE + 1), "--out", str(out_dir)]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 

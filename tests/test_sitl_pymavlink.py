@@ -19,7 +19,7 @@ from sitl_sim.server import SitlConfig, SitlServer
 
 HOLD = (4 << 16) | (3 << 24)
 OFFBOARD = 6 << 16
-LAND = (4 << 16) | (6 << 24)
+POSCTL = 3 << 16
 NAN = float("nan")
 Q_LEVEL_EAST = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))  # FRD→NED for identity ENU/FLU (facing east)
 
@@ -145,7 +145,7 @@ def test_params(kind, run_async, pty_pair, mav_client) -> None:
             c.send(c.mav.param_request_read_encode(1, 1, b"COM_OBL_RC_ACT", -1))
             await c.flush()
             m = await c.wait(pv("COM_OBL_RC_ACT"), 5)
-            assert m.param_type == 6 and struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 4
+            assert m.param_type == 6 and struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0
             # set, then a rejected NaN and out-of-range value leave it unchanged
             c.send(c.mav.param_set_encode(1, 1, b"COM_OF_LOSS_T", 0.5, 9))
             await c.flush()
@@ -237,15 +237,17 @@ async def _hover_client(sim, c, stop_after_s: float, z_target_m: float = 2.0):
 
 
 @pytest.mark.parametrize("kind", LINKS)
-def test_offboard_climb_then_loss_failsafe_hold_then_land(kind, run_async, pty_pair, mav_client) -> None:
+def test_offboard_climb_then_loss_failsafe_position_descends_and_lands(kind, run_async, pty_pair,
+                                                                      mav_client) -> None:
+    # as the real PX4 SITL did (docs/px4_fidelity.md): POSCTL after COM_OF_LOSS_T and, with no
+    # manual control, a descent at once (PX4: ~0.75 m/s) down to the ground, still armed
     async def main() -> None:
-        async with session(kind, pty_pair, mav_client, params={"COM_FAIL_ACT_T": 2.0}) as (sim, c):
+        async with session(kind, pty_pair, mav_client) as (sim, c):
             await c.wait(is_type("HEARTBEAT"), 5)
             t_stop = await _hover_client(sim, c, stop_after_s=6.0)
             s = sim.plant.state
             assert sim.flight_mode == "OFFBOARD" and sim.armed
             assert s.uav_pos_enu_m[2] > 1.5 and not s.load_on_ground and s.cable_taut  # climbed with the load
-            z_hold = s.uav_pos_enu_m[2]
             loss_t = sim.params["COM_OF_LOSS_T"]
             await sim.wait_for(lambda s: s.flight_mode != "OFFBOARD", timeout_s=10)
             t_fs = next(t for t, e in sim.commander.events if "offboard loss" in e)
@@ -253,24 +255,25 @@ def test_offboard_climb_then_loss_failsafe_hold_then_land(kind, run_async, pty_p
             t_stop = sim.commander.last_sp_t  # the last setpoint the sim processed (none sent since)
             assert last_sent_s <= t_stop < last_sent_s + 0.1
             assert t_stop + loss_t - 1e-9 <= t_fs <= t_stop + loss_t + 0.02  # after COM_OF_LOSS_T, not before
-            assert sim.flight_mode == "HOLD"
+            assert sim.flight_mode == "POSCTL" and sim.commander.descending
             txt = await c.wait(
                 lambda m: is_type("STATUSTEXT")(m) and "Failsafe activated" in m.text, 5, start=0
             )
             assert txt.severity <= 2
-            # holds for COM_FAIL_ACT_T (altitude kept), then lands and disarms
-            zs = []
+            await c.wait(lambda m: is_type("HEARTBEAT")(m) and m.custom_mode == POSCTL, 5, start=0)
+            # descends at MPC_LAND_SPEED from the start (no hold phase) and lands
+            vz: list[float] = []
             await sim.wait_for(
-                lambda s: zs.append(s.plant.state.uav_pos_enu_m[2]) or s.flight_mode != "HOLD", timeout_s=10
+                lambda s: vz.append(s.plant.state.uav_vel_enu_m_s[2]) or s.plant.state.uav_on_ground,
+                timeout_s=20,
             )
-            t_land = next(t for t, e in sim.commander.events if "mode LAND" in e)
-            assert t_land - t_fs == pytest.approx(2.0, abs=0.02)
-            assert max(abs(z - z_hold) for z in zs) < 0.5
-            await c.wait(lambda m: is_type("HEARTBEAT")(m) and m.custom_mode == LAND, 5, start=0)
-            await c.wait(lambda m: is_type("EXTENDED_SYS_STATE")(m) and m.landed_state == 4, 5, start=0)
-            await sim.wait_for(lambda s: not s.armed, timeout_s=20)
-            assert sim.plant.state.uav_on_ground
-            assert any("Disarmed by landing" in t for _, _, t in sim.statustexts)
+            t_ground = sim.plant.state.t_s
+            v_land = sim.params["MPC_LAND_SPEED"]
+            assert min(vz) > -1.3 * v_land  # not faster than the land speed (PX4: 0.78 m/s)
+            assert sorted(vz)[len(vz) // 2] < -0.5 * v_land  # mostly descending at it
+            assert sim.flight_mode == "POSCTL" and sim.armed
+            await sim.wait_for(lambda s: s.plant.state.t_s > t_ground + 3.0, timeout_s=10)
+            assert sim.armed  # PX4 was still armed 7 s after touchdown
 
     run_async(main(), 90)
 

@@ -172,39 +172,69 @@ def test_disarm_in_air_denied_unless_forced() -> None:
     assert c.request_arm(1.0, False, True, landed=False, battery_ok=True).acks == [ACCEPTED] and not c.armed
 
 
-def test_failsafe_sequence_and_regain() -> None:
-    c = _cmd()
-    c.params["COM_FAIL_ACT_T"] = 2.0
+def _offboard_then_silent(c: Commander) -> None:
+    """Armed in OFFBOARD, the last setpoint at 1.1 s."""
     for i in range(12):
         c.on_setpoint(0.1 * i)
     c.request_mode(1.1, Mode.OFFBOARD)
     c.request_arm(1.1, True, False, landed=True, battery_ok=True)
+
+
+def test_failsafe_as_px4_position_without_sticks_descends_and_regain() -> None:
+    # the real PX4 SITL (COM_OBL_RC_ACT 0, its default): POSCTL 1.0-1.2 s after the last
+    # setpoint, descending at once with no manual control, still armed 7 s after touchdown, and
+    # back in OFFBOARD within 0.5 s when the setpoints return (docs/px4_fidelity.md)
+    c = _cmd()
+    assert c.params["COM_OBL_RC_ACT"] == 0
+    _offboard_then_silent(c)
     # last setpoint at 1.1: loss at 2.1 exactly, not before
     assert c.update(2.09, landed=False, in_air=True, battery_ok=True).texts == []
+    assert not c.descending
     d = c.update(2.1, landed=False, in_air=True, battery_ok=True)
-    assert c.mode is Mode.HOLD and any("Failsafe activated" in t for _, t in d.texts) and d.heartbeat
-    c.update(4.09, landed=False, in_air=True, battery_ok=True)
-    assert c.mode is Mode.HOLD
-    c.update(4.1, landed=False, in_air=True, battery_ok=True)
-    assert c.mode is Mode.LAND
-    # landed: disarm after COM_DISARM_LAND
-    c.update(6.0, landed=True, in_air=False, battery_ok=True)
-    c.update(7.99, landed=True, in_air=False, battery_ok=True)
-    assert c.armed
-    c.update(8.0, landed=True, in_air=False, battery_ok=True)
-    assert not c.armed
-    # the stream returning during the hold delay gives OFFBOARD back
+    assert c.mode is Mode.POSCTL and c.descending and d.heartbeat
+    assert any("Failsafe activated" in t for _, t in d.texts)
+    assert any("descending" in t for _, t in d.texts)
+    # no hold phase: nothing else happens while it descends, and a landed descent stays armed
+    c.update(9.0, landed=False, in_air=True, battery_ok=True)
+    assert c.mode is Mode.POSCTL and c.descending
+    c.update(10.0, landed=True, in_air=False, battery_ok=True)
+    c.update(20.0, landed=True, in_air=False, battery_ok=True)
+    assert c.armed and c.descending
+    # a mode command ends the failsafe descent (the companion's Hold)
+    c.request_mode(20.1, Mode.HOLD)
+    assert c.mode is Mode.HOLD and not c.descending
+    # the stream returning gives OFFBOARD back
     c = _cmd()
-    for i in range(12):
-        c.on_setpoint(0.1 * i)
-    c.request_arm(1.1, True, False, landed=True, battery_ok=True)
-    c.request_mode(1.1, Mode.OFFBOARD)
+    _offboard_then_silent(c)
     c.update(2.1, landed=False, in_air=True, battery_ok=True)
-    assert c.mode is Mode.HOLD
-    for i in range(12):
-        c.on_setpoint(2.2 + 0.1 * i)
-    c.update(3.3, landed=False, in_air=True, battery_ok=True)
-    assert c.mode is Mode.OFFBOARD
+    assert c.descending
+    c.on_setpoint(2.6)
+    d = c.update(2.61, landed=False, in_air=True, battery_ok=True)
+    assert c.mode is Mode.OFFBOARD and not c.descending and c.failsafe_t is None
+    assert any("regained" in t for _, t in d.texts)
+
+
+@pytest.mark.parametrize(("action", "mode"), [(4, Mode.LAND), (3, Mode.LAND), (5, Mode.HOLD)])
+def test_failsafe_other_actions_at_once(action: int, mode: Mode) -> None:
+    c = _cmd()
+    c.params["COM_OBL_RC_ACT"] = action
+    _offboard_then_silent(c)
+    c.update(2.1, landed=False, in_air=True, battery_ok=True)
+    assert c.mode is mode and not c.descending
+    if mode is Mode.LAND:  # landed: disarm after COM_DISARM_LAND
+        c.update(6.0, landed=True, in_air=False, battery_ok=True)
+        c.update(7.99, landed=True, in_air=False, battery_ok=True)
+        assert c.armed
+        c.update(8.0, landed=True, in_air=False, battery_ok=True)
+        assert not c.armed
+
+
+def test_failsafe_terminate_disarms() -> None:
+    c = _cmd()
+    c.params["COM_OBL_RC_ACT"] = 6
+    _offboard_then_silent(c)
+    d = c.update(2.1, landed=False, in_air=True, battery_ok=True)
+    assert not c.armed and any("Disarmed by failsafe" in t for _, t in d.texts)
 
 
 def test_preflight_auto_disarm() -> None:

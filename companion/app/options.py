@@ -40,6 +40,8 @@ class FlyOptions:
     health_interval_s: float = 2.0
     max_flight_s: float = 300.0
     thr_hover_default: float | None = None  # else the vehicle model's
+    # the autopilot's MAVLink system id (PX4 SITL instance N is N + 1); the backend talks to it only
+    target_system: int = 1
     # how the controller's body-rate feed-forward reaches the autopilot: "lead" (folded into the
     # attitude with the autopilot's MC_*_P, see boundary.SetpointRateLead), "rates" (type_mask 0:
     # only for autopilots that honour rates beside a quaternion; PX4 does not), "none"

@@ -46,13 +46,15 @@ async def run_fly(
     progress: Callable[[str], None] | None = None,
     sim_config: Any = None,
     on_app: Callable[[OffboardApp], None] | None = None,
+    target_system: int = 1,
 ) -> FlyResult:
     """Fly `mission` at `connect` (or on the bundled simulator when None) and write the logs.
 
     The bundled simulator runs in this process on 127.0.0.1 with an ephemeral UDP port; with the
     pymavlink backend it runs in lockstep at the control rate (docs/fly.md), with MAVSDK (or
     `realtime=True`) in real time. `on_app` is called with the app once it exists (tests use it
-    to interrupt or inspect a flight). `rate_hz` None: the mission's `sim.control_rate_hz`."""
+    to interrupt or inspect a flight). `rate_hz` None: the mission's `sim.control_rate_hz`.
+    `target_system`: the autopilot's MAVLink system id (1; PX4 SITL instance N is N + 1)."""
     from companion.app.run_dir import RunDirError, keep_earlier_run
     from companion.link.backend_registry import LinkSecurity, make_backend
     from companion.link.signing import SigningError, load_key
@@ -91,6 +93,7 @@ async def run_fly(
             real_hardware=real_hardware,
             bundled=connect is None,
             max_flight_s=mission.sim.duration_max_s,
+            target_system=target_system,
         )
         if connect is None:
             from sitl_sim.server import SitlConfig, SitlServer
@@ -115,6 +118,7 @@ async def run_fly(
             be = make_backend(backend, connect, tlog=tlog, security=security)
         except BackendError as exc:
             raise FlyError(str(exc), EXIT_USAGE) from exc
+        be.vehicle_sysid = opts.target_system  # before open(): every filter and target uses it
         try:
             await be.open()
         except BackendError as exc:

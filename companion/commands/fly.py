@@ -64,6 +64,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "is sent and drop unsigned vehicle/load messages (default: the mission's link.signing)",
     )
     parser.add_argument(
+        "--target-system",
+        type=_integer,
+        default=1,
+        metavar="N",
+        help="the autopilot's MAVLink system id, 1..255 (default 1; PX4 SITL instance N is N+1)",
+    )
+    parser.add_argument(
         "--realtime", action="store_true", help="run the bundled simulator in real time instead of lockstep"
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
@@ -79,6 +86,9 @@ def resolve(args: argparse.Namespace, mission: Any) -> dict[str, Any] | str:
     error (str). The flags go through companion.mission.load.apply_overrides (defaults → file → CLI)."""
     from companion.mission.load import MissionError, apply_overrides
 
+    target = getattr(args, "target_system", 1)
+    if isinstance(target, bool) or not isinstance(target, int) or not 1 <= target <= 255:
+        return f"--target-system: {target!r} is not a MAVLink system id (1..255)"
     try:
         mission = apply_overrides(
             mission,
@@ -182,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
                 real_hardware=settings["real_hardware"],
                 realtime=args.realtime,
                 progress=progress,
+                target_system=args.target_system,
             )
         )
     except KeyboardInterrupt:

@@ -35,6 +35,8 @@ from sitl_sim.plant.step_response import attitude_step_response, rate_step_respo
 
 __all__ = ["Sample", "loss_window", "main", "step_metrics"]
 
+START_RADIUS_M = 0.5  # PX4's local position must be this close to the truth before the hover
+
 
 @dataclass(frozen=True, slots=True)
 class Sample:
@@ -180,7 +182,15 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
             probe.set_interval(32, 30.0)
             probe.set_interval(83, 50.0)  # ATTITUDE_TARGET: which setpoint PX4 is flying
-            probe.wait(lambda: "LOCAL_POSITION_NED" in probe.last, 60.0, "a local position")
+            # PX4's first LOCAL_POSITION_NED comes before its EKF origin is set (seen: x, y of
+            # -5.2e6, -1.1e6 m); hovering "there" flew the vehicle at MPC_XY_VEL_MAX for the whole
+            # run. Take a position within START_RADIUS_M of the truth (mocap: the same frame)
+            def sane() -> bool:
+                m = probe.last.get("LOCAL_POSITION_NED")
+                t = session.truth().uav_pos_enu_m
+                return m is not None and math.hypot(m.y - t[0], m.x - t[1]) < START_RADIUS_M
+
+            probe.wait(sane, 60.0, "a local position at the vehicle")
             lp = probe.last["LOCAL_POSITION_NED"]
             x0, y0, z0 = lp.x, lp.y, -2.0
 

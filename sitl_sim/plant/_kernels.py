@@ -333,6 +333,13 @@ def fast_step(x, h, P, M, U, scratch):
 
 
 @njit(cache=True)
+def load_disturbance(U, D, k):
+    """Step k's disturbance row (force ENU, torque FLU, load force ENU) into U[9:18]."""
+    for i in range(9):
+        U[9 + i] = D[k, i]
+
+
+@njit(cache=True)
 def fast_steps(x, h, P, M, U, n, D, use_d):
     """Up to n fast steps; returns (steps done, status of the step that stopped, max drift).
     With use_d, step k first loads the disturbance row D[k] (force ENU, torque FLU, load force)
@@ -341,8 +348,7 @@ def fast_steps(x, h, P, M, U, n, D, use_d):
     worst = 0.0
     for k in range(n):
         if use_d:
-            for i in range(9):
-                U[9 + i] = D[k, i]
+            load_disturbance(U, D, k)
         status, drift = fast_step(x, h, P, M, U, scratch)
         if status != 0:
             return k, status, worst
@@ -576,8 +582,7 @@ def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, e
     worst = 0.0
     for k in range(n):
         if use_d:
-            for i in range(9):
-                U[9 + i] = D[k, i]
+            load_disturbance(U, D, k)
         if S[S_WAIT] < 0.5:
             controller_step(x, nc * h, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax, eta, last)
             S[S_WAIT] = nc

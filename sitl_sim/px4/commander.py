@@ -9,9 +9,13 @@ What it reproduces (docs/sitl.md, notes/MAVLINK.md):
   while armed, need a setpoint stream (> 2 Hz) of at least SIM_OF_STRM_T (1 s) — otherwise
   TEMPORARILY_REJECTED (the switch while armed is answered ACCEPTED then TEMPORARILY_REJECTED,
   as a real PX4 did) and the mode stays.
-- Offboard loss: no setpoint for COM_OF_LOSS_T → "Failsafe activated", Hold for
-  COM_FAIL_ACT_T, then the COM_OBL_RC_ACT action (default 4 = Land). A stream that returns
-  during the hold delay gives OFFBOARD back.
+- Offboard loss: no setpoint for COM_OF_LOSS_T → "Failsafe activated" and at once the
+  COM_OBL_RC_ACT action, default 0 = Position, as the real PX4 SITL does (docs/px4_fidelity.md:
+  it reports POSCTL 1.0–1.2 s after the last setpoint and, with no manual control, descends at
+  ~0.75 m/s and lands). Without sticks (this simulator has no RC) Position/Altitude/Manual
+  descend at MPC_LAND_SPEED while showing the mode (`descending`); 3/4 Land, 5 Hold,
+  6/7 disarm. A stream that returns gives OFFBOARD back (PX4 did within 0.5 s of the first
+  setpoint); a landed failsafe descent stays armed (PX4 was still armed 7 s after touchdown).
 - Auto-disarm: COM_DISARM_LAND after landing, COM_DISARM_PRFLT if armed and never took off.
 """
 
@@ -92,7 +96,7 @@ class ParamSpec:
 def commander_param_specs(hover_thrust_norm: float) -> dict[str, ParamSpec]:
     return {
         "COM_OF_LOSS_T": ParamSpec(1.0, 0.0, 60.0),
-        "COM_OBL_RC_ACT": ParamSpec(4, 0, 7, is_int=True),
+        "COM_OBL_RC_ACT": ParamSpec(0, 0, 7, is_int=True),  # PX4's default (Position)
         "COM_FAIL_ACT_T": ParamSpec(5.0, 0.0, 25.0),
         "COM_DISARM_LAND": ParamSpec(2.0, -1.0, 20.0),
         "COM_DISARM_PRFLT": ParamSpec(10.0, -1.0, 20.0),
@@ -238,9 +242,16 @@ class Commander:
         self.took_off = False
         self.landed_since: float | None = None
         self.failsafe_t: float | None = None  # when the offboard-loss failsafe fired
-        self.failsafe_done = False
+        # the failsafe put the vehicle in a manual mode without manual control: it descends
+        self.failsafe_descend = False
         self.mode_changed_t = 0.0
         self.events: list[tuple[float, str]] = []  # (t, what) for tests and logs
+
+    @property
+    def descending(self) -> bool:
+        """True while the vehicle must descend at MPC_LAND_SPEED though the mode is not Land (the
+        offboard-loss failsafe's manual mode, with no manual control)."""
+        return self.armed and self.failsafe_descend and self.mode is Mode.POSCTL
 
     # -- offboard stream ------------------------------------------------------------------
     def on_setpoint(self, t: float) -> None:
@@ -290,7 +301,7 @@ class Commander:
             self.took_off = False
             self.landed_since = None
             self.failsafe_t = None
-            self.failsafe_done = False
+            self.failsafe_descend = False
             self.events.append((t, "armed"))
             d.acks.append(ACCEPTED)
             d.texts.append((SEV_INFO, "Armed by external command"))
@@ -310,7 +321,7 @@ class Commander:
     def _disarm(self, t: float, d: Decision, text: str) -> None:
         self.armed = False
         self.failsafe_t = None
-        self.failsafe_done = False
+        self.failsafe_descend = False
         self.events.append((t, "disarmed"))
         d.texts.append((SEV_INFO, text))
         d.heartbeat = True
@@ -331,7 +342,7 @@ class Commander:
             d.texts.append((SEV_CRITICAL, "Switching to Offboard is currently not possible"))
             return d
         self.failsafe_t = None
-        self.failsafe_done = False
+        self.failsafe_descend = False
         self._set_mode(t, mode, d, "command")
         d.acks.append(ACCEPTED)
         return d
@@ -344,30 +355,32 @@ class Commander:
             return d
         if in_air:
             self.took_off = True
-        # offboard-loss failsafe
+        # offboard-loss failsafe: the COM_OBL_RC_ACT action at once
         if self.mode is Mode.OFFBOARD and self.failsafe_t is None and not self.stream_alive(t):
             self.failsafe_t = t
-            self.failsafe_done = False
             d.texts.append((SEV_CRITICAL, "Failsafe activated: offboard signal lost"))
-            d.texts.append((SEV_INFO, "Failsafe: holding"))
-            self._set_mode(t, Mode.HOLD, d, "offboard loss")
-        if self.failsafe_t is not None and not self.failsafe_done:
-            if self.mode is Mode.HOLD and self.stream_ok(t):
-                d.texts.append((SEV_INFO, "Failsafe: offboard signal regained"))
-                self._set_mode(t, Mode.OFFBOARD, d, "offboard regained")
-                self.failsafe_t = None
-            elif t - self.failsafe_t >= p["COM_FAIL_ACT_T"] - 1e-9:
-                self.failsafe_done = True
-                action = int(p["COM_OBL_RC_ACT"])
-                if action in (3, 4):
-                    d.texts.append((SEV_CRITICAL, "Failsafe: landing"))
-                    self._set_mode(t, Mode.LAND, d, "failsafe")
-                elif action in (0, 1, 2):
-                    self._set_mode(t, Mode.POSCTL, d, "failsafe")
-                elif action in (6, 7):
-                    d.texts.append((SEV_CRITICAL, "Failsafe: motors stopped"))
-                    self._disarm(t, d, "Disarmed by failsafe")
-                    return d
+            action = int(p["COM_OBL_RC_ACT"])
+            if action in (6, 7):
+                d.texts.append((SEV_CRITICAL, "Failsafe: motors stopped"))
+                self._disarm(t, d, "Disarmed by failsafe")
+                return d
+            if action in (3, 4):
+                d.texts.append((SEV_CRITICAL, "Failsafe: landing"))
+                self._set_mode(t, Mode.LAND, d, "offboard loss")
+            elif action == 5:
+                d.texts.append((SEV_INFO, "Failsafe: holding"))
+                self._set_mode(t, Mode.HOLD, d, "offboard loss")
+            else:
+                # a manual mode with no manual control: PX4 shows it and descends
+                d.texts.append((SEV_CRITICAL, "Failsafe: no manual control, descending"))
+                self._set_mode(t, Mode.POSCTL, d, "offboard loss")
+                self.failsafe_descend = True
+        elif self.failsafe_t is not None and self.mode is not Mode.OFFBOARD and self.stream_alive(t):
+            # PX4's failsafe clears when the offboard stream is back: to OFFBOARD again
+            d.texts.append((SEV_INFO, "Failsafe: offboard signal regained"))
+            self._set_mode(t, Mode.OFFBOARD, d, "offboard regained")
+            self.failsafe_t = None
+            self.failsafe_descend = False
         # auto-disarm
         if landed:
             if self.landed_since is None:
@@ -377,6 +390,7 @@ class Commander:
         dl = p["COM_DISARM_LAND"]
         if (
             self.took_off
+            and not self.failsafe_descend
             and landed
             and dl >= 0
             and self.landed_since is not None
