@@ -112,7 +112,8 @@ class GainRule:
     and gyro filters; 16.5 before those, when the loop ran every 1 ms on the true rate). The cable
     loop acts through the UAV attitude: ωn = 15.5/3 ≈ 5.2 rad/s, ζ = 0.7 (the inner loop's lag adds
     phase; in a 0.5–1.0 scan 0.6–0.7 gave the lowest max error, at 5.5 rad/s). The load position loop
-    (x, y) acts through the cable direction: ωn = 5.2/3 ≈ 1.7 rad/s, ζ = 1; its z acts through the thrust magnitude alone
+    (x, y) acts through the cable direction: ωn = 5.2/3 ≈ 1.7 rad/s, ζ = 1; its z acts through the thrust
+    magnitude alone
     (motor pole ≈ 40 rad/s) and stays at 4 rad/s. The torque-level attitude law (the paper's own
     path) replaces the inner loop at 25 rad/s, ζ = 0.9 (4.5× the cable loop), and the slack UAV
     position loop, which acts through the attitude directly, stays at 2 rad/s (z 4), inside its

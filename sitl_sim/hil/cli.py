@@ -132,12 +132,10 @@ def main(argv: list[str] | None = None) -> int:
         mode = "GPS only" if args.gps_only else f"mocap {args.mocap_rate:g} Hz"
         print(f"sitl-sim: {vehicle.name} / {scenario.name}, {mode}, speed x{args.speed:g}, seed {args.seed}",
               flush=True)
-        # --real-hardware: a real PX4 does not identify as sitl-sim
+        # --real-hardware: a real PX4 does not identify as sitl-sim; instance N is sysid N + 1
+        target = f" --target-system {args.instance + 1}" if args.instance != 0 else ""
         print(f"sitl-sim: fly with: companion fly config/missions/paper_sim1.yaml "
-              f"--connect udpin://127.0.0.1:{14540 + args.instance} --real-hardware", flush=True)
-        if args.instance != 0:
-            print(f"sitl-sim: note: PX4 instance {args.instance} is sysid {args.instance + 1}; "
-                  "companion fly talks to sysid 1 only, so fly it on instance 0", flush=True)
+              f"--connect udpin://127.0.0.1:{14540 + args.instance} --real-hardware{target}", flush=True)
         bridge.accept(alive=px4.alive if px4 is not None else lambda: True)
         bridge.run()
     except HilError as exc:

@@ -524,7 +524,8 @@ def _biquad_reset(v, F, j, S, k):
 def controller_step(x, hc, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax, eta, last):
     """One rate-loop update (period hc) on the current plant state, as PX4 runs it once per gyro
     sample: gyro low-passed (IMU_GYRO_CUTOFF), angular acceleration from the unfiltered samples,
-    low-passed (IMU_DGYRO_CUTOFF, first order) for the D term; rate setpoint (attitude law or given), rate PID,
+    low-passed (IMU_DGYRO_CUTOFF, first order) for the D term; rate setpoint (attitude law or
+    given), rate PID,
     mixer; writes the rotor thrust commands into U[1:5] (held until the next update) and
     last = [rate_sp(3), torque_norm(3), rotor_cmd(4)]."""
     if use_att:
@@ -577,7 +578,7 @@ def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, e
     status, max drift); when status != 0 U holds the failing step's rotor commands and
     disturbance. D, use_d as in fast_steps."""
     scratch = np.empty(x.shape[0])
-    nc = max(1, int(round(G[24] / h)))
+    nc = max(1, round(G[24] / h))
     F = filter_coeffs(G, nc * h)
     worst = 0.0
     for k in range(n):

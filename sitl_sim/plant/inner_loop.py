@@ -12,7 +12,8 @@ The rate loop runs once per gyro sample (IMU_INTEG_RATE, 250 Hz: every 4th 1 ms 
 the gyro low-passed at IMU_GYRO_CUTOFF, its D term on the rate derivative low-passed at
 IMU_DGYRO_CUTOFF (PX4's filters: 2nd-order Butterworth on the gyro, first order on its derivative),
 and its motor commands are held until
-the next sample, as PX4's outputs reach a lockstep simulator. The thrust curve is linear (PX4 THR_MDL_FAC = 0):
+the next sample, as PX4's outputs reach a lockstep simulator. The thrust curve is linear
+(PX4 THR_MDL_FAC = 0):
 thrust_n = thrust_norm · max_total_thrust_n; its hover value is MPC_THR_HOVER.
 The rate integrators are frozen while the UAV stands on the ground (PX4 freezes them when landed).
 Pure: no I/O. Frames: ENU/FLU; PX4's FRD signs do not appear here (the rate loop is symmetric).
