@@ -8,12 +8,15 @@ the marker check the pure parts (motor order, sensors, parameters) and always ru
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -112,6 +115,20 @@ def test_px4_params_section_is_read_and_checked(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- real PX4
+@contextlib.contextmanager
+def _px4(instance: int, **kw: Any) -> Iterator[tuple[Any, Any]]:
+    """PX4 `instance` on our physics (HilSession) with an OffboardProbe on its offboard port,
+    both stopped on the way out."""
+    from sitl_sim.hil.session import HilSession, OffboardProbe
+
+    with HilSession(PX4_DIR, instance, **kw) as session:  # type: ignore[arg-type]
+        probe = OffboardProbe(instance, session)
+        try:
+            yield session, probe
+        finally:
+            probe.close()
+
+
 def _ekf_close_to_truth(probe, session) -> float:  # type: ignore[no-untyped-def]
     m = probe.last.get("LOCAL_POSITION_NED")
     if m is None:
@@ -123,31 +140,25 @@ def _ekf_close_to_truth(probe, session) -> float:  # type: ignore[no-untyped-def
 @pytest.mark.px4
 @needs_px4
 def test_px4_boots_on_our_physics_ekf_converges_and_reports_vehicle_params() -> None:
-    from sitl_sim.hil.session import HilSession, OffboardProbe
+    with _px4(6) as (session, probe):
+        probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
+        probe.set_interval(32, 30.0)
+        err: list[float] = []
 
-    with HilSession(PX4_DIR, 6) as session:  # type: ignore[arg-type]
-        probe = OffboardProbe(6, session)
-        try:
-            probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
-            probe.set_interval(32, 30.0)
-            err: list[float] = []
+        def converged() -> bool:
+            if "LOCAL_POSITION_NED" in probe.last:
+                err.append(_ekf_close_to_truth(probe, session))
+                probe.last.pop("LOCAL_POSITION_NED")
+            return len(err) >= 30 and max(err[-30:]) < 0.05
 
-            def converged() -> bool:
-                if "LOCAL_POSITION_NED" in probe.last:
-                    err.append(_ekf_close_to_truth(probe, session))
-                    probe.last.pop("LOCAL_POSITION_NED")
-                return len(err) >= 30 and max(err[-30:]) < 0.05
-
-            probe.wait(converged, 60.0, "EKF2 position within 5 cm of the truth for 30 samples")
-            b = session.bridge
-            assert b.lockstep_from_step is not None  # lockstep: PX4 answered every step from then on
-            assert b.actuator_msgs >= b.steps - b.lockstep_from_step > 250
-            assert probe.param("EKF2_EV_CTRL") == 15 and probe.param("EKF2_HGT_REF") == 3  # mocap set-up
-            for name, value in load_px4_params(DEFAULT_VEHICLE_PATH).items():
-                if name in ("MPC_THR_HOVER", "MC_ROLL_P", "MC_PITCHRATE_D", "CA_ROTOR2_KM", "CA_ROTOR_COUNT"):
-                    assert probe.param(name) == pytest.approx(value, rel=1e-5), name
-        finally:
-            probe.close()
+        probe.wait(converged, 60.0, "EKF2 position within 5 cm of the truth for 30 samples")
+        b = session.bridge
+        assert b.lockstep_from_step is not None  # lockstep: PX4 answered every step from then on
+        assert b.actuator_msgs >= b.steps - b.lockstep_from_step > 250
+        assert probe.param("EKF2_EV_CTRL") == 15 and probe.param("EKF2_HGT_REF") == 3  # mocap set-up
+        for name, value in load_px4_params(DEFAULT_VEHICLE_PATH).items():
+            if name in ("MPC_THR_HOVER", "MC_ROLL_P", "MC_PITCHRATE_D", "CA_ROTOR2_KM", "CA_ROTOR_COUNT"):
+                assert probe.param(name) == pytest.approx(value, rel=1e-5), name
 
 
 def _stream_for(probe, seconds: float, each=None) -> None:  # type: ignore[no-untyped-def]
@@ -181,19 +192,13 @@ def _arm_offboard_hover(probe, session, z_ned_m: float) -> None:  # type: ignore
 @pytest.mark.px4
 @needs_px4
 def test_px4_arms_and_hovers_our_vehicle_with_the_load() -> None:
-    from sitl_sim.hil.session import HilSession, OffboardProbe
-
-    with HilSession(PX4_DIR, 7) as session:  # type: ignore[arg-type]
-        probe = OffboardProbe(7, session)
-        try:
-            _arm_offboard_hover(probe, session, -1.5)
-            s = session.truth()
-            assert abs(s.uav_pos_enu_m[2] - 1.5) < 0.1
-            assert math.hypot(*s.uav_vel_enu_m_s[:2]) < 0.2
-            assert s.cable_taut and not s.load_on_ground  # the load is lifted and hangs
-            assert s.load_pos_enu_m[2] == pytest.approx(1.5 - session.vehicle.cable_length_m, abs=0.05)
-        finally:
-            probe.close()
+    with _px4(7) as (session, probe):
+        _arm_offboard_hover(probe, session, -1.5)
+        s = session.truth()
+        assert abs(s.uav_pos_enu_m[2] - 1.5) < 0.1
+        assert math.hypot(*s.uav_vel_enu_m_s[:2]) < 0.2
+        assert s.cable_taut and not s.load_on_ground  # the load is lifted and hangs
+        assert s.load_pos_enu_m[2] == pytest.approx(1.5 - session.vehicle.cable_length_m, abs=0.05)
 
 
 # The companion tests share one instance, one after the other: an instance above 0 (sysid N + 1)
@@ -336,28 +341,22 @@ def test_kill_9_of_the_companion_triggers_px4s_own_failsafe(tmp_path: Path) -> N
 @pytest.mark.px4
 @needs_px4
 def test_gps_only_mode_gives_ekf2_an_absolute_position_and_px4_reads_eph_as_cm() -> None:
-    from sitl_sim.hil.session import HilSession, OffboardProbe
+    with _px4(9, mocap=False) as (session, probe):
+        probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
+        probe.set_interval(24, 5.0)  # GPS_RAW_INT
+        probe.set_interval(230, 5.0)  # ESTIMATOR_STATUS
+        pos_horiz_abs = 16  # ESTIMATOR_POS_HORIZ_ABS
 
-    with HilSession(PX4_DIR, 9, mocap=False) as session:  # type: ignore[arg-type]
-        probe = OffboardProbe(9, session)
-        try:
-            probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
-            probe.set_interval(24, 5.0)  # GPS_RAW_INT
-            probe.set_interval(230, 5.0)  # ESTIMATOR_STATUS
-            pos_horiz_abs = 16  # ESTIMATOR_POS_HORIZ_ABS
+        def fused() -> bool:
+            es = probe.last.get("ESTIMATOR_STATUS")
+            return es is not None and bool(es.flags & pos_horiz_abs)
 
-            def fused() -> bool:
-                es = probe.last.get("ESTIMATOR_STATUS")
-                return es is not None and bool(es.flags & pos_horiz_abs)
-
-            probe.wait(fused, 90.0, "EKF2 fusing GPS (ESTIMATOR_POS_HORIZ_ABS)")
-            gps = probe.wait_msg("GPS_RAW_INT", 10.0)
-            nz = session.config.noise
-            assert gps.fix_type == 3 and gps.satellites_visible == 10
-            assert abs(gps.h_acc - 10 * nz.gps_eph_cm) <= 2 and abs(gps.v_acc - 10 * nz.gps_epv_cm) <= 2
-            assert probe.param("EKF2_GPS_CTRL") != 0 and probe.param("EKF2_DECL_TYPE") == 0
-        finally:
-            probe.close()
+        probe.wait(fused, 90.0, "EKF2 fusing GPS (ESTIMATOR_POS_HORIZ_ABS)")
+        gps = probe.wait_msg("GPS_RAW_INT", 10.0)
+        nz = session.config.noise
+        assert gps.fix_type == 3 and gps.satellites_visible == 10
+        assert abs(gps.h_acc - 10 * nz.gps_eph_cm) <= 2 and abs(gps.v_acc - 10 * nz.gps_epv_cm) <= 2
+        assert probe.param("EKF2_GPS_CTRL") != 0 and probe.param("EKF2_DECL_TYPE") == 0
 
 
 def test_sitl_sim_px4_bad_input_is_one_line_and_exit_2(tmp_path: Path,
