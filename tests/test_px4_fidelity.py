@@ -31,3 +31,26 @@ def test_loss_window_is_between_the_last_offboard_beat_and_the_first_one_out() -
     # no OFFBOARD beat after the last setpoint: the window starts at the setpoint
     lo, hi = loss_window(11.5, beats)
     assert lo == 0.0 and hi == pytest.approx(0.5)
+
+
+def test_track_figures_fit_the_lag_and_the_mean_of_the_track_rows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import csv
+    import json
+
+    from sitl_sim.hil.track_ratio import track_figures
+
+    (tmp_path / "summary.json").write_text(json.dumps({"track": {"load_pos_err_max_m": 0.05,
+                                                                 "load_pos_err_rms_m": 0.02}}))
+    cols = ["mode", "pos_err_enu_m_x", "pos_err_enu_m_y", "ref_vel_enu_m_s_x", "ref_vel_enu_m_s_y"]
+    with (tmp_path / "run.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        w.writerow(["Raise", 9.0, 9.0, 0.0, 0.0])  # not Track: left out
+        for k in range(50):
+            vx, vy = 0.02 * k, -0.01 * k
+            # a load 30 ms behind its reference plus a constant offset (0.004, -0.002)
+            w.writerow(["Track", -0.030 * vx + 0.004, -0.030 * vy - 0.002, vx, vy])
+    f_ = track_figures(tmp_path)
+    assert f_.max_m == 0.05 and f_.rms_m == 0.02
+    assert f_.lag_s == pytest.approx(0.030, abs=1e-9)
+    assert f_.mean_xy_m[0] == pytest.approx(-0.030 * 0.49 + 0.004, abs=1e-9)
