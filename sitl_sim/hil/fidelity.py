@@ -33,7 +33,7 @@ from sitl_sim.plant.inner_loop import InnerLoopGains, ThrustCurve
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 
-__all__ = ["Sample", "loss_window", "main", "step_metrics"]
+__all__ = ["Sample", "loss_window", "main", "quat_ned", "same_quat", "step_metrics"]
 
 START_RADIUS_M = 0.5  # PX4's local position must be this close to the truth before the hover
 
@@ -82,7 +82,7 @@ class _Recorder:
             return [s for s in self.samples if s.t_s >= t0]
 
 
-def _quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+def quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
     """FRD→NED quaternion of roll/pitch/yaw (ZYX), as OffboardProbe.send_attitude builds it."""
     cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
     cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
@@ -91,7 +91,7 @@ def _quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float,
             cr * cp * sy - sr * sp * cy)
 
 
-def _same_quat(a: Sequence[float], b: Sequence[float]) -> bool:
+def same_quat(a: Sequence[float], b: Sequence[float]) -> bool:
     return abs(sum(x * y for x, y in zip(a, b, strict=True))) > 1.0 - 1e-5
 
 
@@ -214,7 +214,7 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
                 step = math.radians(10.0)
                 roll0, pitch0, yaw0 = rec.since(session.truth().t_s - 0.1)[0].rpy_rad
                 yaw_ned = math.pi / 2 + yaw0  # hold the heading
-                q_hold = _quat_ned(roll0, pitch0, yaw_ned)
+                q_hold = quat_ned(roll0, pitch0, yaw_ned)
 
                 def hold_att(r: float = roll0, p: float = pitch0, y: float = yaw_ned) -> None:
                     probe.send_attitude(r, p, y, thr)
@@ -223,7 +223,7 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
                 # SET_ATTITUDE_TARGET (until the commander switches the control mode): hold the
                 # present attitude until PX4's own ATTITUDE_TARGET is ours, then step from there
                 def taken(m: Any, q: tuple[float, float, float, float] = q_hold) -> bool:
-                    return _same_quat(m.q, q) and abs(m.thrust - thr) < 1e-6
+                    return same_quat(m.q, q) and abs(m.thrust - thr) < 1e-6
 
                 _switch_setpoint_kind(probe, session, hold_att, taken, "PX4 to fly our attitude setpoint")
                 base = rec.since(session.truth().t_s - 0.02)[0].rpy_rad[idx]
