@@ -499,10 +499,13 @@ def test_dq_pose_controller_tracks_a_circle(path: str) -> None:
 
 def test_paper_sim1_track_error_with_the_default_gains() -> None:
     """Sim 1 (config/missions/paper_sim1.yaml, inner-loop path, the Table I Track reference with its
-    acceleration steps): Track load error max / rms measured dq 0.044 / 0.018 m, geometric (with
-    the commanded-force feed-forward) 0.044 / 0.018 m: the two laws are the same on the taut cable
+    acceleration steps): Track load error max / rms measured dq 0.0516 / 0.0184 m, geometric (with
+    the commanded-force feed-forward) 0.0515 / 0.0184 m: the two laws are the same on the taut cable
     up to the centripetal term in the geometric desired direction (docs/results.md). No ranking
-    is asserted: each must meet the bound on its own."""
+    is asserted: each must meet the bound on its own. The bound was 0.05 m (measured 0.044 then)
+    until the inner loop got PX4's 250 Hz rate loop and gyro filters (issue 9): that lowered its
+    bandwidth to 15.6 rad/s, the gain rule to 15.5 rad/s (cable 5.2, position 1.7 rad/s) and the
+    figure to 0.0516 m (0.0470 with the new inner loop and the old rule)."""
     from pathlib import Path
 
     from companion.mission.load import load_mission
@@ -517,7 +520,7 @@ def test_paper_sim1_track_error_with_the_default_gains() -> None:
         assert [p["mode"] for p in s["phases"]][:4] == ["Setup", "Pull", "Raise", "Track"]
         track[kind] = s["track"]
     for kind in ("dq", "geometric"):
-        assert track[kind]["load_pos_err_max_m"] < 0.05 and track[kind]["load_pos_err_rms_m"] < 0.021
+        assert track[kind]["load_pos_err_max_m"] < 0.055 and track[kind]["load_pos_err_rms_m"] < 0.021
 
 
 def test_paper_sim1_smoothed_meets_the_one_centimetre_goal() -> None:

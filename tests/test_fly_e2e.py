@@ -104,10 +104,15 @@ def test_bundled_simulator_udp_pymavlink(tmp_path, run_async, simulate_sim1):
     assert res.stats["lockstep"] is True
     assert res.summary["backend"] == "pymavlink"
     # one mission step (companion.flight.step) in both: in lockstep on the same plant, fly and
-    # simulate differ only by the wire's float32 rounding and the simulator's telemetry
+    # simulate differ by the wire's float32 rounding, the simulator's telemetry and the phase of
+    # the inner loop's 4 ms rate-loop samples (PX4's, at fixed plant times: simulate's mission starts
+    # on one, the bundled flight's a whole number of 10 ms steps after the simulator started, 0 or
+    # 2 ms off one). Before the rate loop was sampled (issue 9) they agreed to 1e-6 m / 1e-5 m;
+    # with it, measured 0.76 mm / 0.31 mm: the sample phase at the taut event (Pull → Raise) moves
+    # the load by that much
     fly_tr, sim_tr = res.summary["track"], simulate_sim1["track"]
-    assert abs(fly_tr["load_pos_err_max_m"] - sim_tr["load_pos_err_max_m"]) < 1e-6, (fly_tr, sim_tr)
-    assert abs(fly_tr["load_pos_err_rms_m"] - sim_tr["load_pos_err_rms_m"]) < 1e-5, (fly_tr, sim_tr)
+    assert abs(fly_tr["load_pos_err_max_m"] - sim_tr["load_pos_err_max_m"]) < 1.5e-3, (fly_tr, sim_tr)
+    assert abs(fly_tr["load_pos_err_rms_m"] - sim_tr["load_pos_err_rms_m"]) < 6e-4, (fly_tr, sim_tr)
     starts = [(p["mode"], round(p["start_s"], 2)) for p in res.summary["phases"]]
     assert starts == [(p["mode"], round(p["start_s"], 2)) for p in simulate_sim1["phases"]]
 

@@ -369,8 +369,7 @@ S_PREV = 3  # previous gyro sample (3), for the angular acceleration
 S_DFLT = 6  # D-term low-pass output (3): the filtered angular acceleration
 S_GFLT = 9  # gyro biquad delay elements (3 axes x 2)
 S_STARTED = 15
-S_WAIT = 16  # physics steps until the next rate-loop update
-N_S = 17
+N_S = 16
 
 
 @njit(cache=True)
@@ -572,11 +571,13 @@ def controller_step(x, hc, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax,
 
 @njit(cache=True)
 def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,
-                last, D, use_d):
-    """Up to n physics steps, the rate loop updating every round(G[24] / h) of them (its output
-    held in between, as PX4's motor outputs are between gyro samples). Returns (steps done,
-    status, max drift); when status != 0 U holds the failing step's rotor commands and
-    disturbance. D, use_d as in fast_steps."""
+                last, D, use_d, k0):
+    """Up to n physics steps from the plant's step number k0 (t / h), the rate loop updating at the
+    steps whose number is a multiple of round(G[24] / h) (gyro samples at fixed times, whatever the
+    caller's chunks), and at the first step after a reset; its output held in between, as PX4's
+    motor outputs are between gyro samples. Returns (steps done, status, max drift); when
+    status != 0 U holds the failing step's rotor commands and disturbance. D, use_d as in
+    fast_steps."""
     scratch = np.empty(x.shape[0])
     nc = max(1, round(G[24] / h))
     F = filter_coeffs(G, nc * h)
@@ -584,10 +585,8 @@ def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, e
     for k in range(n):
         if use_d:
             load_disturbance(U, D, k)
-        if S[S_WAIT] < 0.5:
+        if S[S_STARTED] < 0.5 or (k0 + k) % nc == 0:
             controller_step(x, nc * h, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax, eta, last)
-            S[S_WAIT] = nc
-        S[S_WAIT] -= 1.0
         status, drift = fast_step(x, h, P, M, U, scratch)
         if status != 0:
             return k, status, worst

@@ -237,8 +237,10 @@ class InnerLoopSim:
         def kernel(x: np.ndarray, h: float, P: np.ndarray, M: np.ndarray, U: np.ndarray, eta: np.ndarray,
                    m: int, D: np.ndarray, use_d: bool) -> tuple[int, int, float]:
             # the controller runs inside the kernel, so a step it stops at has its inputs in U already
+            # the plant's step number: the rate loop's samples sit at fixed times
+            k0 = round(self._plant.t_s / h)
             done, status, drift = K.inner_steps(x, h, P, M, U, m, use_att, qd, sp, thr, G, S, tmax, eta,
-                                                last, D, use_d)
+                                                last, D, use_d, k0)
             return int(done), int(status), float(drift)
 
         self._plant.advance_with_kernel(n, kernel, kernel_sets_inputs=True)
