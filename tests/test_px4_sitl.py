@@ -236,7 +236,8 @@ def _finish(child: subprocess.Popen[str], timeout_s: float) -> tuple[int, str]:
 
 def _stand_in_track_max_m(mission: str) -> float:
     """The same mission on the bundled stand-in: `simulate`, which gives `companion fly`'s
-    bundled-lockstep Track error to 1e-6 m (tests/test_fly_e2e.py) without its wall clock."""
+    bundled-lockstep Track error to within 1.5 mm (tests/test_fly_e2e.py: the rate loop's sample phase)
+    without its wall clock."""
     from companion.mission.load import load_mission
     from companion.offline.simulate import simulate
 
@@ -277,8 +278,9 @@ def test_the_companion_flies_the_mission_to_the_end_on_real_px4(mission: str, tm
           f"ratio {px4_max / bundled_max:.2f}, companion wall {wall_s:.1f} s")
     # `completed` above already means the Track error stayed within the mission's limit
     # (limits.track_error_max_m). Issue 9's bar, real PX4 <= 1.5x the stand-in on paper_sim1, is
-    # not met reliably yet (1.14-1.52x over four runs: the load lags its reference ~50 ms on PX4
-    # against 7 ms on the stand-in; docs/px4_fidelity.md), so it is reported here, not asserted.
+    # not met reliably (1.15-1.52x over four runs on 18 Dec; 0.91-0.95x with the HIL IMU's white
+    # noise off, which the stand-in does not have; docs/px4_fidelity.md), so it is reported here,
+    # not asserted.
 
 
 @pytest.mark.px4

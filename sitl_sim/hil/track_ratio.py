@@ -70,8 +70,8 @@ def track_figures(run_dir: Path) -> TrackFigures:
 
 
 def _line(label: str, f: TrackFigures, ref: TrackFigures | None, extra: str = "") -> str:
-    ratio = f" ratio {f.max_m / ref.max_m:.2f}" if ref is not None and ref.max_m > 0 else ""
-    return (f"{label}: Track max {f.max_m:.4f} m, RMS {f.rms_m:.4f} m{ratio}, mean "
+    ratio = f" ratio {f.max_m / ref.max_m:.2f}," if ref is not None and ref.max_m > 0 else ""
+    return (f"{label}: Track max {f.max_m:.4f} m, RMS {f.rms_m:.4f} m,{ratio} mean "
             f"({f.mean_xy_m[0]:+.4f}, {f.mean_xy_m[1]:+.4f}) m, lag {1000 * f.lag_s:.1f} ms{extra}")
 
 
