@@ -15,7 +15,8 @@ What it reproduces (docs/sitl.md, notes/MAVLINK.md):
   ~0.75 m/s and lands). Without sticks (this simulator has no RC) Position/Altitude/Manual
   descend at MPC_LAND_SPEED while showing the mode (`descending`); 3/4 Land, 5 Hold,
   6/7 disarm. A stream that returns gives OFFBOARD back (PX4 did within 0.5 s of the first
-  setpoint); a landed failsafe descent stays armed (PX4 was still armed 7 s after touchdown).
+  setpoint); a landed failsafe descent stays armed (PX4 disarmed only ~8.5 s after touchdown,
+  a time no parameter gives; not modelled).
 - Auto-disarm: COM_DISARM_LAND after landing, COM_DISARM_PRFLT if armed and never took off.
 """
 
