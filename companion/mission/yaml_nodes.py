@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any
+from typing import Any, Literal, overload
 
 import yaml
 from yaml.constructor import SafeConstructor
@@ -17,6 +17,7 @@ from yaml.constructor import SafeConstructor
 from companion.mission.schema import MissionError
 from companion.model.state import Vec3
 
+NULL_TAG = "tag:yaml.org,2002:null"
 NUM_RE = re.compile(r"^[-+]?(\d[\d_]*)?\.?\d*([eE][-+]?\d+)?$")
 
 
@@ -73,9 +74,29 @@ class NodeMap:
     def raw(self, key: str) -> yaml.Node | None:
         return self.items[key][1] if key in self.items else None
 
+    def given(self, key: str, nullable: bool) -> tuple[bool, yaml.Node | None]:
+        """(given, node): an absent key is (False, None), an explicit null where null is
+        allowed (True, None), anything else (True, its node) for the caller to check."""
+        n = self.raw(key)
+        if n is None:
+            return False, None
+        if nullable and n.tag == NULL_TAG:
+            return True, None
+        return True, n
+
     def f(self, key: str) -> str:
         return join_field(self.path, key)
 
+    @overload
+    def num(
+        self, key: str, default: float, *, lo: float | None = None, hi: float | None = None,
+        lo_open: bool = False, nullable: Literal[False] = False,
+    ) -> float: ...
+    @overload
+    def num(
+        self, key: str, default: float | None, *, lo: float | None = None, hi: float | None = None,
+        lo_open: bool = False, nullable: bool = False,
+    ) -> float | None: ...
     def num(
         self,
         key: str,
@@ -85,12 +106,10 @@ class NodeMap:
         hi: float | None = None,
         lo_open: bool = False,
         nullable: bool = False,
-    ) -> Any:
-        n = self.raw(key)
+    ) -> float | None:
+        given, n = self.given(key, nullable)
         if n is None:
-            return default
-        if nullable and n.tag == "tag:yaml.org,2002:null":
-            return None
+            return None if given else default
         x = as_number(self.ctx, n, self.f(key))
         check_range(self.ctx, n, self.f(key), x, lo, hi, lo_open)
         return x
@@ -106,12 +125,14 @@ class NodeMap:
             raise self.ctx.error(n, self.f(key), f"{v} is out of range ({lo}..{hi})")
         return v
 
-    def vec3(self, key: str, default: Vec3 | None, *, nullable: bool = False) -> Any:
-        n = self.raw(key)
+    @overload
+    def vec3(self, key: str, default: Vec3, *, nullable: Literal[False] = False) -> Vec3: ...
+    @overload
+    def vec3(self, key: str, default: Vec3 | None, *, nullable: bool = False) -> Vec3 | None: ...
+    def vec3(self, key: str, default: Vec3 | None, *, nullable: bool = False) -> Vec3 | None:
+        given, n = self.given(key, nullable)
         if n is None:
-            return default
-        if nullable and n.tag == "tag:yaml.org,2002:null":
-            return None
+            return None if given else default
         return as_vec3(self.ctx, n, self.f(key))
 
     def boolean(self, key: str, default: bool) -> bool:
@@ -123,14 +144,21 @@ class NodeMap:
             raise self.ctx.error(n, self.f(key), f"expected true or false, got {show_node(n)}")
         return v
 
+    @overload
+    def string(
+        self, key: str, default: str, *, choices: tuple[str, ...] | None = None,
+        nullable: Literal[False] = False,
+    ) -> str: ...
+    @overload
     def string(
         self, key: str, default: str | None, *, choices: tuple[str, ...] | None = None, nullable: bool = False
-    ) -> Any:
-        n = self.raw(key)
+    ) -> str | None: ...
+    def string(
+        self, key: str, default: str | None, *, choices: tuple[str, ...] | None = None, nullable: bool = False
+    ) -> str | None:
+        given, n = self.given(key, nullable)
         if n is None:
-            return default
-        if nullable and n.tag == "tag:yaml.org,2002:null":
-            return None
+            return None if given else default
         if not isinstance(n, yaml.ScalarNode) or n.tag != "tag:yaml.org,2002:str" or not n.value:
             raise self.ctx.error(n, self.f(key), f"expected a non-empty string, got {show_node(n)}")
         if choices is not None and n.value not in choices:
@@ -139,7 +167,7 @@ class NodeMap:
 
     def sub(self, key: str, allowed: tuple[str, ...] | frozenset[str]) -> NodeMap | None:
         n = self.raw(key)
-        if n is None or n.tag == "tag:yaml.org,2002:null":
+        if n is None or n.tag == NULL_TAG:
             return None
         return NodeMap(self.ctx, n, self.f(key), allowed)
 
@@ -154,7 +182,7 @@ def node_kind(ctx: YamlContext, node: yaml.Node) -> str:
 
 def show_node(node: yaml.Node) -> str:
     if isinstance(node, yaml.ScalarNode):
-        if node.tag == "tag:yaml.org,2002:null":
+        if node.tag == NULL_TAG:
             return "null"
         return repr(node.value) if node.tag == "tag:yaml.org,2002:str" else str(node.value)
     return "a mapping" if isinstance(node, yaml.MappingNode) else "a list"
@@ -217,9 +245,31 @@ def split_field(f: str) -> list[str | int]:
     return out
 
 
-def positive(m: NodeMap, key: str, default: float | None, **kw: Any) -> Any:
-    return m.num(key, default, lo=0.0, lo_open=True, **kw)
+@overload
+def positive(
+    m: NodeMap, key: str, default: float, *, hi: float | None = None, nullable: Literal[False] = False
+) -> float: ...
+@overload
+def positive(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None: ...
+def positive(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None:
+    """A number > 0 (at most `hi`)."""
+    return m.num(key, default, lo=0.0, lo_open=True, hi=hi, nullable=nullable)
 
 
-def nonneg(m: NodeMap, key: str, default: float | None, **kw: Any) -> Any:
-    return m.num(key, default, lo=0.0, **kw)
+@overload
+def nonneg(
+    m: NodeMap, key: str, default: float, *, hi: float | None = None, nullable: Literal[False] = False
+) -> float: ...
+@overload
+def nonneg(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None: ...
+def nonneg(
+    m: NodeMap, key: str, default: float | None, *, hi: float | None = None, nullable: bool = False
+) -> float | None:
+    """A number ≥ 0 (at most `hi`)."""
+    return m.num(key, default, lo=0.0, hi=hi, nullable=nullable)
