@@ -41,21 +41,18 @@ def test_fly_reaches_an_autopilot_at_another_sysid_only_when_targeted(  # type: 
         tmp_path: Path, run_async) -> None:
     mission = load_mission(SIM1)
 
-    async def go(target: int, heartbeat_timeout_s: float) -> options.FlyResult:
+    async def go(target: int) -> options.FlyResult:
         cfg = SitlConfig(connect="udpin://127.0.0.1:0", lockstep=True, lockstep_rate_hz=100.0, seed=0,
                          sysid=7)
         async with SitlServer(cfg) as sim:
             port = sim.local_address[1]
-            def short_wait(app: object) -> None:
-                app.opts.heartbeat_timeout_s = heartbeat_timeout_s  # type: ignore[attr-defined]
-
             return await run.run_fly(mission, connect=f"udpout://127.0.0.1:{port}",
-                                     out_dir=tmp_path / f"to{target}", target_system=target,
-                                     on_app=short_wait)
+                                     out_dir=tmp_path / f"to{target}", target_system=target)
 
-    res = run_async(go(7, 10.0), timeout_s=90)
+    res = run_async(go(7), timeout_s=90)
     assert res.completed, res.reason
     assert res.summary["track"]["load_pos_err_max_m"] < mission.limits.track_error_max_m
-    # sysid 1 asked, sysid 7 there: no vehicle is found, and the run says so
-    res = run_async(go(1, 1.0), timeout_s=30)
+    # sysid 1 asked, sysid 7 there: no vehicle is found (FlyOptions.heartbeat_timeout_s, 10 s of
+    # wall clock), and the run says so
+    res = run_async(go(1), timeout_s=60)
     assert not res.completed and res.exit_code == options.EXIT_ERROR and "no heartbeat" in res.reason
