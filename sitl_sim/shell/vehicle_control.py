@@ -127,7 +127,7 @@ class VehicleControl:
             return
         # the autopilot's own modes: Hold / Position / Land / Takeoff (and OFFBOARD without any setpoint)
         hold = self.hold_pos or s.uav_pos_enu_m
-        if mode is Mode.LAND:
+        if mode is Mode.LAND or self.commander.descending:  # descending: failsafe, no sticks
             if s.uav_on_ground:
                 self.idle(n)
                 return
