@@ -2,7 +2,9 @@
 feed-forward + attitude law), DQ and geometric side by side, on a set of realistic taut/slack
 states. Run: `python benchmarks/bench_control.py` (target: DQ ≤ 20 µs median). It also times the
 DQ load law with estimation and preview on (companion.control.{estimation,preview}) as ratios to
-the plain law timed in the same loop.
+the plain law timed in the same loop, and the cost of every law (with and without the integral
+action) in units of a fixed plain-Python call timed in the same loop (`cable_state`), the figure to
+compare before/after a change: run the bench on both trees and compare the units.
 
 `python benchmarks/bench_control.py --closed-loop` also flies each controller family (default and
 Table I gains) on sitl_sim through both output paths and prints: the time after which the swing
@@ -23,9 +25,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from companion.algebra.quaternion import Quaternion
 from companion.control.base import Controller
 from companion.control.factory import make_controller_set
+from companion.control.samples import random_inputs
 from companion.model.state import CargoParams, CargoState, Reference
 from companion.offline.simulate import cargo_state_from_plant
 
@@ -36,31 +38,7 @@ REPEAT = 101
 
 def _cases(seed: int = 0) -> list[tuple[CargoState, Reference, Reference]]:
     rng = np.random.default_rng(seed)
-    p = CargoParams()
-    out = []
-    for _ in range(N_STATES):
-        tl = rng.normal(size=3) + np.array([0, 0, 2.0])
-        q = rng.normal(size=3) * 0.2 + np.array([0, 0, 1.0])
-        q /= np.linalg.norm(q)
-        dq = rng.normal(size=3) * 0.3
-        dq -= (dq @ q) * q
-        vl = rng.normal(size=3) * 0.5
-        axis = rng.normal(size=3)
-        att = Quaternion.from_axis_angle(tuple(axis / np.linalg.norm(axis)), float(rng.uniform(0, 0.4)))
-        tv = tl + p.cable_length_m * q
-        st = CargoState(
-            0.0, tuple(map(float, tv)), tuple(map(float, vl + p.cable_length_m * dq)), tuple(att),
-            tuple(map(float, rng.normal(size=3) * 0.3)), tuple(map(float, tl)), tuple(map(float, vl)),
-        )
-
-        def ref(target: str, base: np.ndarray) -> Reference:
-            r = [tuple(map(float, rng.normal(size=3) * s)) for s in (0.1, 0.5, 0.5, 1.0, 1.0)]
-            pos = tuple(float(base[i] + r[0][i]) for i in range(3))
-            return Reference(0.0, pos, r[1], r[2], r[3], r[4], yaw_rad=float(rng.uniform(-math.pi, math.pi)),
-                             yaw_rate_rad_s=0.1, target=target)
-
-        out.append((st, ref("uav", tv), ref("load", tl)))
-    return out
+    return [random_inputs(rng, CargoParams()) for _ in range(N_STATES)]
 
 
 def _preview_of(ctl):  # type: ignore[no-untyped-def]
@@ -136,10 +114,58 @@ def bench_variants(cases):  # type: ignore[no-untyped-def]
     return [(k, statistics.median(v) / base, statistics.median(v)) for k, v in times.items()]
 
 
+COST_LAWS = {
+    "dq load": ("dq", "load", None),
+    "dq pose": ("dq", "pose", None),
+    "geometric load": ("geometric", "load", None),
+    "geometric pose": ("geometric", "pose", None),
+    "dq load +estimation": ("dq", "load", {"estimation": True}),
+    "geometric load +estimation": ("geometric", "load", {"estimation": True}),
+}
+
+
+Case = tuple[CargoState, Reference, Reference]
+
+
+def _baseline(cases: list[Case]) -> Callable[[], None]:
+    """The unit of cost: one call of companion.model.cargo.cable_state per case (a small
+    plain-Python model function, unchanged by the controller work), so figures from two runs
+    (branches, machines, loads) compare as ratios."""
+    from companion.model.cargo import cable_state
+
+    args = [(st.uav_pos_enu_m, st.uav_vel_enu_m_s, st.load_pos_enu_m, st.load_vel_enu_m_s)
+            for st, _, _ in cases]
+
+    def run() -> None:
+        for a in args:
+            cable_state(*a)
+
+    return run
+
+
+def bench_cost_units(cases: list[Case]) -> list[tuple[str, float, float]]:
+    """[(label, µs median, median ratio to the baseline)] for each law of COST_LAWS: every round
+    times the baseline and then each law, so they all see the same machine load; the ratio is the
+    median over rounds of law time / baseline time."""
+    fns: dict[str, Callable[[], None]] = {"baseline": _baseline(cases)}
+    for label, (kind, role, opts) in COST_LAWS.items():
+        gains = None if opts is None else {"options": opts}
+        ctl = getattr(make_controller_set(kind, CargoParams(), gains), role)
+        fns[label] = _updates(ctl, [(st, ru if role == "pose" else rl) for st, ru, rl in cases])
+    times = _interleaved_us(fns, len(cases))
+    base = times.pop("baseline")
+    return [(k, statistics.median(v), statistics.median(b / a for a, b in zip(base, v, strict=True)))
+            for k, v in times.items()]
+
+
 CONTROL_DT = 0.01
 
 
-def _fly(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
+def fly_controller(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
+    """Fly one controller (no mode machine) on the plant at 100 Hz for duration_s, through the
+    torque path (Plant.step_wrench) or the autopilot path ("autopilot": InnerLoopSim.step_attitude
+    with the rate feed-forward); [(t, plant state, command)] per step. tests/test_dq_control.py
+    flies its closed loops with it too."""
     from sitl_sim.plant.inner_loop import InnerLoopSim
 
     il = InnerLoopSim(plant) if path == "autopilot" else None
@@ -152,7 +178,7 @@ def _fly(ctl, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-u
         else:
             il.step_attitude(cmd.quat_wxyz, il.thrust_curve.newton_to_norm(cmd.thrust_n), CONTROL_DT,
                              cmd.body_rate_ff_flu_rad_s)
-        out.append((s.t_s, s))
+        out.append((s.t_s, s, cmd))
     return out
 
 
@@ -189,9 +215,9 @@ def closed_loop_figures() -> None:
                 lp = (0.1, -0.1, 1.0)
                 plant.set_state(uav_pos_enu_m=(lp[0] + l * math.sin(a), lp[1], lp[2] + l * math.cos(a)),
                                 load_pos_enu_m=lp, load_vel_enu_m_s=(0.3, 0, 0), uav_vel_enu_m_s=(0.3, 0, 0))
-                log = _fly(ctl, plant, lambda t: Reference(t, (0.0, 0.0, 1.0)), 8.0, path)
+                log = fly_controller(ctl, plant, lambda t: Reference(t, (0.0, 0.0, 1.0)), 8.0, path)
                 swing = []
-                for t, s in log:
+                for t, s, _ in log:
                     q, _, _ = cable_state(
                         s.uav_pos_enu_m, s.uav_vel_enu_m_s, s.load_pos_enu_m, s.load_vel_enu_m_s
                     )
@@ -205,8 +231,8 @@ def closed_loop_figures() -> None:
                 plant = Plant(vp, dt_s=0.001)
                 p0 = _circle_ref(0.0).pos_enu_m
                 plant.set_state(uav_pos_enu_m=(p0[0], p0[1], p0[2] + l), load_pos_enu_m=p0)
-                log = _fly(ctl, plant, _circle_ref, 12.0, path)
-                errs = [math.dist(s.load_pos_enu_m, _circle_ref(t).pos_enu_m) for t, s in log if t >= 4.0]
+                log = fly_controller(ctl, plant, _circle_ref, 12.0, path)
+                errs = [math.dist(s.load_pos_enu_m, _circle_ref(t).pos_enu_m) for t, s, _ in log if t >= 4.0]
                 rms = math.sqrt(sum(e * e for e in errs) / len(errs))
                 print(f"{kind:<10} {label:<8} {path:<10} {settle:>17} {hover_err:12.4f} "
                       f"{max(errs):13.4f} {rms:13.4f}")
@@ -257,6 +283,10 @@ def main(argv: list[str] | None = None) -> int:
     print("load law with the wrappers (DQ; timed interleaved with the plain law, ratio of medians):")
     for label, ratio, med in bench_variants(cases):
         print(f"  {label:<22} {med:8.2f} µs median  {ratio:5.2f}x plain")
+    print("cost in units of one cable_state call (model.cargo, plain Python; interleaved per round):")
+    print("  compare these units between two runs (e.g. main and a branch): they absorb the machine's load")
+    for label, med, units in bench_cost_units(cases):
+        print(f"  {label:<28} {med:8.2f} µs median  {units:6.2f} units")
     if "--closed-loop" in argv:
         closed_loop_figures()
     return 0

@@ -37,7 +37,6 @@ from companion.control.gains import (
 )
 from companion.model.cargo import cable_state, swing_angle_rad, taut_accelerations
 from companion.model.state import CargoParams, CargoState, Reference
-from companion.offline.simulate import cargo_state_from_plant
 
 PARAMS = CargoParams()
 E3 = np.array([0.0, 0.0, 1.0])
@@ -311,8 +310,10 @@ def _attitude_gain(w_rad_s: float, amp_rad: float = math.radians(2.0)) -> float:
 
 def test_rule_bandwidth_is_the_measured_inner_loop_bandwidth() -> None:
     # the rule's bandwidth is at or below the −3 dB point of the tuned inner loop's roll attitude
-    # response (measured gain 0.75 at 15, 0.713 at 16.5, 0.701 at 17, 0.63 at 20 rad/s; −3 dB ≈ 16.7
-    # rad/s; before the retune (rate P 0.2, attitude P 10) 0.72 at 15; PX4 stock gains: 0.50 at 15)
+    # response (with PX4's 250 Hz rate loop and gyro filters: gain 0.721 at 15, 0.709 at 15.5, 0.701
+    # at 15.8, 0.606 at 20 rad/s, −3 dB ≈ 15.6 rad/s; on the earlier 1 ms loop on the true rate 0.713
+    # at 16.5, −3 dB ≈ 16.7; before the retune (rate P 0.2, attitude P 10) 0.72 at 15; PX4 stock
+    # gains: 0.50 at 15)
     bw = INNER_LOOP_BANDWIDTH_RAD_S
     assert _attitude_gain(bw) > 1 / math.sqrt(2)
     assert _attitude_gain(1.33 * bw) < 1 / math.sqrt(2)
@@ -367,8 +368,9 @@ def test_factory_round_trip_and_errors() -> None:
 
 # --- closed loops on the independent simulator ----------------------------------------------------
 
-from sitl_sim.plant import inner_loop, physics  # noqa: E402
+from benchmarks.bench_control import fly_controller  # noqa: E402
 from sitl_sim.plant import params as sim_params  # noqa: E402
+from sitl_sim.plant import physics  # noqa: E402
 
 VEHICLE = sim_params.load_vehicle(sim_params.DEFAULT_VEHICLE_PATH)
 NOMINAL = CargoParams(VEHICLE.m_v_kg, VEHICLE.m_l_kg, VEHICLE.cable_length_m, VEHICLE.inertia_diag_kg_m2,
@@ -376,20 +378,7 @@ NOMINAL = CargoParams(VEHICLE.m_v_kg, VEHICLE.m_l_kg, VEHICLE.cable_length_m, VE
 CONTROL_DT = 0.01
 
 
-def _fly(controller, plant, ref_fn, duration_s: float, path: str):  # type: ignore[no-untyped-def]
-    """Run controller + plant at 100 Hz for duration_s; yields (t, plant_state, command) per step."""
-    il = inner_loop.InnerLoopSim(plant) if path == "autopilot" else None
-    out = []
-    for _ in range(round(duration_s / CONTROL_DT)):
-        s = plant.state
-        cmd = controller.update(cargo_state_from_plant(s), ref_fn(s.t_s))
-        if il is None:
-            plant.step_wrench(cmd.thrust_n, cmd.torque_flu_nm, round(CONTROL_DT / plant.dt_s))
-        else:
-            il.step_attitude(cmd.quat_wxyz, il.thrust_curve.newton_to_norm(cmd.thrust_n), CONTROL_DT,
-                             cmd.body_rate_ff_flu_rad_s)
-        out.append((s.t_s, s, cmd))
-    return out
+_fly = fly_controller  # the loop of benchmarks/bench_control.py (100 Hz, both output paths)
 
 
 def _swing_deg(s) -> float:  # type: ignore[no-untyped-def]
@@ -497,10 +486,13 @@ def test_dq_pose_controller_tracks_a_circle(path: str) -> None:
 
 def test_paper_sim1_track_error_with_the_default_gains() -> None:
     """Sim 1 (config/missions/paper_sim1.yaml, inner-loop path, the Table I Track reference with its
-    acceleration steps): Track load error max / rms measured dq 0.044 / 0.018 m, geometric (with
-    the commanded-force feed-forward) 0.044 / 0.018 m: the two laws are the same on the taut cable
+    acceleration steps): Track load error max / rms measured dq 0.0516 / 0.0184 m, geometric (with
+    the commanded-force feed-forward) 0.0515 / 0.0184 m: the two laws are the same on the taut cable
     up to the centripetal term in the geometric desired direction (docs/results.md). No ranking
-    is asserted: each must meet the bound on its own."""
+    is asserted: each must meet the bound on its own. The bound was 0.05 m (measured 0.044 then)
+    until the inner loop got PX4's 250 Hz rate loop and gyro filters (issue 9): that lowered its
+    bandwidth to 15.6 rad/s, the gain rule to 15.5 rad/s (cable 5.2, position 1.7 rad/s) and the
+    figure to 0.0516 m (0.0470 with the new inner loop and the old rule)."""
     from pathlib import Path
 
     from companion.mission.load import load_mission
@@ -515,7 +507,7 @@ def test_paper_sim1_track_error_with_the_default_gains() -> None:
         assert [p["mode"] for p in s["phases"]][:4] == ["Setup", "Pull", "Raise", "Track"]
         track[kind] = s["track"]
     for kind in ("dq", "geometric"):
-        assert track[kind]["load_pos_err_max_m"] < 0.05 and track[kind]["load_pos_err_rms_m"] < 0.021
+        assert track[kind]["load_pos_err_max_m"] < 0.055 and track[kind]["load_pos_err_rms_m"] < 0.021
 
 
 def test_paper_sim1_smoothed_meets_the_one_centimetre_goal() -> None:

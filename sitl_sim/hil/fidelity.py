@@ -33,7 +33,9 @@ from sitl_sim.plant.inner_loop import InnerLoopGains, ThrustCurve
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 
-__all__ = ["Sample", "loss_window", "main", "step_metrics"]
+__all__ = ["Sample", "loss_window", "main", "quat_ned", "same_quat", "step_metrics"]
+
+START_RADIUS_M = 0.5  # PX4's local position must be this close to the truth before the hover
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,7 +82,7 @@ class _Recorder:
             return [s for s in self.samples if s.t_s >= t0]
 
 
-def _quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+def quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
     """FRD→NED quaternion of roll/pitch/yaw (ZYX), as OffboardProbe.send_attitude builds it."""
     cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
     cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
@@ -89,7 +91,7 @@ def _quat_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float,
             cr * cp * sy - sr * sp * cy)
 
 
-def _same_quat(a: Sequence[float], b: Sequence[float]) -> bool:
+def same_quat(a: Sequence[float], b: Sequence[float]) -> bool:
     return abs(sum(x * y for x, y in zip(a, b, strict=True))) > 1.0 - 1e-5
 
 
@@ -180,7 +182,15 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
             probe.set_interval(32, 30.0)
             probe.set_interval(83, 50.0)  # ATTITUDE_TARGET: which setpoint PX4 is flying
-            probe.wait(lambda: "LOCAL_POSITION_NED" in probe.last, 60.0, "a local position")
+            # PX4's first LOCAL_POSITION_NED comes before its EKF origin is set (seen: x, y of
+            # -5.2e6, -1.1e6 m); hovering "there" flew the vehicle at MPC_XY_VEL_MAX for the whole
+            # run. Take a position within START_RADIUS_M of the truth (mocap: the same frame)
+            def sane() -> bool:
+                m = probe.last.get("LOCAL_POSITION_NED")
+                t = session.truth().uav_pos_enu_m
+                return m is not None and math.hypot(m.y - t[0], m.x - t[1]) < START_RADIUS_M
+
+            probe.wait(sane, 60.0, "a local position at the vehicle")
             lp = probe.last["LOCAL_POSITION_NED"]
             x0, y0, z0 = lp.x, lp.y, -2.0
 
@@ -204,7 +214,7 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
                 step = math.radians(10.0)
                 roll0, pitch0, yaw0 = rec.since(session.truth().t_s - 0.1)[0].rpy_rad
                 yaw_ned = math.pi / 2 + yaw0  # hold the heading
-                q_hold = _quat_ned(roll0, pitch0, yaw_ned)
+                q_hold = quat_ned(roll0, pitch0, yaw_ned)
 
                 def hold_att(r: float = roll0, p: float = pitch0, y: float = yaw_ned) -> None:
                     probe.send_attitude(r, p, y, thr)
@@ -213,7 +223,7 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
                 # SET_ATTITUDE_TARGET (until the commander switches the control mode): hold the
                 # present attitude until PX4's own ATTITUDE_TARGET is ours, then step from there
                 def taken(m: Any, q: tuple[float, float, float, float] = q_hold) -> bool:
-                    return _same_quat(m.q, q) and abs(m.thrust - thr) < 1e-6
+                    return same_quat(m.q, q) and abs(m.thrust - thr) < 1e-6
 
                 _switch_setpoint_kind(probe, session, hold_att, taken, "PX4 to fly our attitude setpoint")
                 base = rec.since(session.truth().t_s - 0.02)[0].rpy_rad[idx]
