@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from companion.algebra import frames
+from companion.algebra.quaternion import hamilton_product
 from companion.model.state import ZERO3, Command, QuatWXYZ, Vec3
 
 log = logging.getLogger(__name__)
@@ -176,14 +177,8 @@ def rotated_ahead(quat_wxyz: QuatWXYZ, theta_flu_rad: Vec3) -> QuatWXYZ:
     hx, hy, hz = 0.5 * theta_flu_rad[0], 0.5 * theta_flu_rad[1], 0.5 * theta_flu_rad[2]
     th = math.hypot(hx, hy, hz)
     f = 1.0 - th * th / 6.0 if th < 1e-4 else math.sin(th) / th  # sinc, exact at 0 (th ≥ 0)
-    b0, b1, b2, b3 = math.cos(th), hx * f, hy * f, hz * f
     a0, a1, a2, a3 = quat_wxyz
-    return normalize_quat((
-        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-    ))
+    return normalize_quat(hamilton_product(a0, a1, a2, a3, math.cos(th), hx * f, hy * f, hz * f))
 
 
 def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec3) -> QuatWXYZ:
@@ -205,14 +200,10 @@ def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec
 
 def body_rotation_vector(q_from_wxyz: QuatWXYZ, q_to_wxyz: QuatWXYZ) -> Vec3:
     """θ (rad, body axes of `q_from`) with q_to = q_from ⊗ exp(θ/2), the short way round."""
-    # q_from* ⊗ q_to in plain floats (per control step), the operations of Quaternion.__mul__
+    # q_from* ⊗ q_to on plain floats (per control step; Quaternion(...).conj() * Quaternion(...))
     a0, a1, a2, a3 = q_from_wxyz
-    a1, a2, a3 = -a1, -a2, -a3
     b0, b1, b2, b3 = q_to_wxyz
-    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-    x = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-    y = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-    z = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    w, x, y, z = hamilton_product(a0, -a1, -a2, -a3, b0, b1, b2, b3)
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
