@@ -27,7 +27,7 @@ from companion.algebra.quaternion import Quaternion
 from companion.control.base import Controller
 from companion.control.factory import make_controller_set
 from companion.model.state import CargoParams, CargoState, Reference
-from companion.offline.simulate import cargo_state_from_plant
+from companion.offline.measure import cargo_state_from_plant
 
 N_STATES = 64
 NUMBER = 5

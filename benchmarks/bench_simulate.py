@@ -83,12 +83,9 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
 
 def _breakdown(mission, path: str) -> dict[str, float]:
     """Seconds spent in each part of one nominal dq run (see the module docstring, item 4)."""
-    from companion.logs.runlog import make_row
-    from companion.offline.simulate import (
-        build_closed_loop,
-        cargo_state_from_kinematics,
-        run_generators,
-    )
+    from companion.logs.rows import make_row
+    from companion.offline.closed_loop import build_closed_loop, run_generators
+    from companion.offline.measure import cargo_state_from_kinematics
 
     built = build_closed_loop(mission, controller="dq", plant_params=None, disturbance=None,
                               rng=run_generators(0)["plant"], attitude_path=path)

@@ -115,9 +115,11 @@ def test_paper_sim1_flies_on_a_stand_in_with_the_autopilots_gain(k):
     timed out in Setup at K = 4)."""
     import numpy as np
 
-    from companion.logs.runlog import track_metrics
+    from companion.logs.summary import track_metrics
     from companion.mission.load import load_mission
-    from companion.offline.simulate import build_closed_loop, cargo_state_from_plant, run_loop
+    from companion.offline.closed_loop import build_closed_loop
+    from companion.offline.loop import run_loop
+    from companion.offline.measure import cargo_state_from_plant
 
     m = load_mission("config/missions/paper_sim1.yaml")
 

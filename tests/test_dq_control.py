@@ -37,7 +37,7 @@ from companion.control.gains import (
 )
 from companion.model.cargo import cable_state, swing_angle_rad, taut_accelerations
 from companion.model.state import CargoParams, CargoState, Reference
-from companion.offline.simulate import cargo_state_from_plant
+from companion.offline.measure import cargo_state_from_plant
 
 PARAMS = CargoParams()
 E3 = np.array([0.0, 0.0, 1.0])

@@ -28,7 +28,7 @@ from companion.control.geometric import (
 )
 from companion.flight.trajectories import Hold, make_trajectory
 from companion.model.state import CargoParams, CargoState, Reference
-from companion.offline.simulate import cargo_state_from_plant
+from companion.offline.measure import cargo_state_from_plant
 
 P = CargoParams()
 GAINS = default_gains("geometric", P)

@@ -34,7 +34,7 @@ from companion.flight.mode_state import (
 from companion.flight.modes import ModeMachine
 from companion.mission.load import mission_from_text
 from companion.model.state import CargoState, Command, Reference
-from companion.offline.simulate import cargo_state_from_plant
+from companion.offline.measure import cargo_state_from_plant
 
 DT = 0.01
 L = 0.3

@@ -15,7 +15,9 @@ import pytest
 from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.step import thrust_mapper
 from companion.mission.load import mission_from_text
-from companion.offline.simulate import SimulationError, build_closed_loop, cargo_state_from_plant, simulate
+from companion.offline.closed_loop import SimulationError, build_closed_loop
+from companion.offline.measure import cargo_state_from_plant
+from companion.offline.simulate import simulate
 
 MISSIONS = Path(__file__).resolve().parent.parent / "config" / "missions"
 

@@ -10,16 +10,9 @@ import numpy as np
 import pytest
 
 from companion.flight.mode_state import Transition
-from companion.logs.runlog import (
-    COLUMNS,
-    CSV_NAME,
-    SUMMARY_NAME,
-    RunLog,
-    compute_summary,
-    make_row,
-    read_csv,
-    track_metrics,
-)
+from companion.logs.rows import COLUMNS, make_row
+from companion.logs.runlog import CSV_NAME, SUMMARY_NAME, RunLog, read_csv
+from companion.logs.summary import compute_summary, track_metrics
 from companion.model.state import CargoState, Command, Reference
 
 CONTRACT_KEYS = {"completed", "controller", "phases", "lift_time_s", "track"}

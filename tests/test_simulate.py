@@ -16,17 +16,13 @@ from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeStep
 from companion.flight.step import StepOutput
 from companion.link.boundary import ThrustMapper, attitude_target_from_command
-from companion.logs.runlog import COLUMNS, CSV_NAME, SUMMARY_NAME, RunLog
+from companion.logs.rows import COLUMNS
+from companion.logs.runlog import CSV_NAME, SUMMARY_NAME, RunLog
 from companion.mission.load import mission_from_text
 from companion.model.state import CargoState, Command, Reference
-from companion.offline.simulate import (
-    MeasurementNoise,
-    SimulationError,
-    TorqueActuator,
-    add_noise,
-    cargo_state_from_plant,
-    run_loop,
-)
+from companion.offline.closed_loop import SimulationError, TorqueActuator
+from companion.offline.loop import run_loop
+from companion.offline.measure import MeasurementNoise, add_noise, cargo_state_from_plant
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.physics import Plant
 

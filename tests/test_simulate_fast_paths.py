@@ -8,12 +8,8 @@ from pathlib import Path
 import pytest
 
 from companion.mission.load import load_mission
-from companion.offline.simulate import (
-    build_closed_loop,
-    cargo_state_from_kinematics,
-    cargo_state_from_plant,
-    run_generators,
-)
+from companion.offline.closed_loop import build_closed_loop, run_generators
+from companion.offline.measure import cargo_state_from_kinematics, cargo_state_from_plant
 
 MISSION = Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml"
 

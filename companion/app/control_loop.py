@@ -122,7 +122,7 @@ class ControlLoop(AppState):
         self.setpoint_times.append(time.monotonic())
 
     def _mission_step(self, state: CargoState, t_ms: int) -> None:
-        from companion.logs.runlog import make_row
+        from companion.logs.rows import make_row
 
         assert self.stepper is not None  # built in run() before any setpoint
         t_start = time.monotonic()

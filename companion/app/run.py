@@ -161,8 +161,8 @@ def link_summary(
     backend: Any, stats: dict[str, Any], security: Any, sim: Any = None
 ) -> dict[str, Any]:
     """`summary.json`'s `link`: what went out and came in, what was refused and why, and the
-    rate the control loop achieved (companion.logs.runlog.link_section names the fields)."""
-    from companion.logs.runlog import link_section
+    rate the control loop achieved (companion.logs.summary.link_section names the fields)."""
+    from companion.logs.summary import link_section
 
     counters = None
     if backend is not None and hasattr(backend, "link_counters"):

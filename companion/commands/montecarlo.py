@@ -171,6 +171,7 @@ class _Bar:
 def run(args: argparse.Namespace) -> int:
     from companion.errors import CargoDqError
     from companion.mission.load import MissionError
+    from companion.offline.closed_loop import SimulationError
     from companion.offline.montecarlo import (
         MC_ATTITUDE_PATH,
         MONTECARLO_JSON,
@@ -180,7 +181,6 @@ def run(args: argparse.Namespace) -> int:
         parse_sweep,
         sweep_study,
     )
-    from companion.offline.simulate import SimulationError
 
     mission = load_mission_with_overrides("montecarlo", args.mission, attitude_path=args.attitude_path,
                                           seed=args.seed)

@@ -15,9 +15,11 @@ from pathlib import Path
 
 from companion.flight.step import StepOutput
 from companion.link import boundary as bd
-from companion.logs.runlog import track_metrics
+from companion.logs.summary import track_metrics
 from companion.mission.load import load_mission
-from companion.offline.simulate import _rngs, build_closed_loop, cargo_state_from_plant, run_loop
+from companion.offline.closed_loop import build_closed_loop, run_generators
+from companion.offline.loop import run_loop
+from companion.offline.measure import cargo_state_from_plant
 
 MISSION = Path(__file__).resolve().parents[2] / "config" / "missions" / "paper_sim1.yaml"
 
@@ -25,7 +27,8 @@ MISSION = Path(__file__).resolve().parents[2] / "config" / "missions" / "paper_s
 def run(k: float, mode: str) -> tuple[object, ...]:
     m = load_mission(MISSION)
     b = build_closed_loop(m, controller=None, plant_params=None, disturbance=None,
-                          rng=_rngs(int(m.sim.seed))["plant"], attitude_path="attitude", physics_dt_s=None)
+                          rng=run_generators(int(m.sim.seed))["plant"], attitude_path="attitude",
+                          physics_dt_s=None)
     inner = b.actuator.inner  # type: ignore[attr-defined]
     inner.gains = dataclasses.replace(inner.gains, MC_ROLL_P=k, MC_PITCH_P=k)
     st = b.stepper

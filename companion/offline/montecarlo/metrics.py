@@ -39,7 +39,7 @@ def _rms_jerk(v: np.ndarray, dt: float) -> float | None:
 
 def mc_row(t_s: float, mode: str, state: Any, step: Any) -> dict[str, Any] | None:
     """The slim row Monte Carlo keeps: Track only, the columns its metrics read (same names and
-    definitions as companion.logs.runlog.make_row)."""
+    definitions as companion.logs.rows.make_row)."""
     if mode != "Track":
         return None
     ref = step.reference

@@ -24,9 +24,7 @@ class RunSpec:
 
 
 def nominal_plant(mission: Any) -> Any:
-    from companion.offline.simulate import mission_vehicle
-
-    return mission_vehicle(mission)
+    return mission.vehicle
 
 
 def run_one(spec: RunSpec, i: int) -> dict[str, Any]:

@@ -126,7 +126,7 @@ def _study(spec: RunSpec, engine: PoolEngine | DaskEngine, out_dir: Path | str |
 
 def summarise(spec: RunSpec, results: list[dict[str, Any]], engine: str, wall_s: float, interrupted: bool,
               restored: int) -> dict[str, Any]:
-    from companion.logs.runlog import _clean_json
+    from companion.logs.summary import clean_json
 
     dm = spec.mission.montecarlo.disturbance
     agg = aggregate(results, spec.controllers, spec.seed)
@@ -155,7 +155,7 @@ def summarise(spec: RunSpec, results: list[dict[str, Any]], engine: str, wall_s:
         **agg,
         "runs_detail": public_runs,
     }
-    out = _clean_json(out)
+    out = clean_json(out)
     out["figures"] = []
     out["plots_skipped"] = None
     return out

@@ -173,8 +173,8 @@ def sweep_study(mission: Any, axes: Sequence[SweepAxis], out_dir: Path | str | N
         "paired_across_points": compare_points(per_runs, controllers, seed),
     }
     if od is not None:
-        from companion.logs.runlog import _clean_json
+        from companion.logs.summary import clean_json
 
-        write_json(od / SWEEP_JSON, _clean_json(out))
+        write_json(od / SWEEP_JSON, clean_json(out))
     out["results"] = results
     return out

@@ -1,0 +1,120 @@
+"""The offline loop itself: measure → mission step → actuate, every control period, over small
+protocols (`Stepper`, `Actuator`, a measure callable), so it can be exercised without the real
+plant. `run_loop` returns a `LoopOutcome` (completed, why it ended, rows, transitions); the rows
+are `companion.logs.rows.make_row` rows unless a `row_fn` replaces them, written to a
+`RunLog` when one is given. No I/O of its own."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from companion.flight.mode_state import Transition
+from companion.flight.modes import ModeStep
+from companion.flight.step import StepOutput
+from companion.logs.rows import make_row
+from companion.logs.runlog import RunLog
+from companion.model.state import CargoState
+from companion.offline.measure import diverged_reason
+
+
+class Stepper(Protocol):
+    """The mission step (`companion.flight.step.MissionStep`, or a stand-in in tests)."""
+
+    def step(self, state: CargoState) -> StepOutput: ...
+
+
+class Actuator(Protocol):
+    """Applies one step's output for one control period and advances the plant."""
+
+    def apply(self, out: StepOutput, duration_s: float) -> None: ...
+
+
+@dataclass
+class LoopOutcome:
+    completed: bool
+    reason: str
+    rows: list[dict[str, Any]]
+    transitions: list[Transition]
+    t_end_s: float
+
+
+RowFn = Callable[[float, str, CargoState, ModeStep], dict[str, Any] | None]
+
+
+def run_loop(
+    stepper: Stepper,
+    actuator: Actuator,
+    measure: Callable[[], CargoState],
+    *,
+    control_dt_s: float,
+    max_time_s: float,
+    runlog: RunLog | None = None,
+    g_m_s2: float = 9.81,
+    row_extra: Callable[[], dict[str, Any]] | None = None,
+    stop_after_mode: str | None = None,
+    stop_on_abort: bool = False,
+    row_fn: RowFn | None = None,
+    stop_request: Callable[[], str | None] | None = None,
+) -> LoopOutcome:
+    """Measure → mission step → actuate, every `control_dt_s`, until the machine says done,
+    the state diverges or `max_time_s` of simulated time pass. With `stop_after_mode`, the run
+    also ends (completed unless the machine has aborted) at the first step after that mode is
+    left; with `stop_on_abort`, at the first step where the machine reports an abort (not
+    completed, the abort's reason). `row_fn(t_s, mode, state, step)` replaces `make_row`
+    (returning None skips the row; Monte Carlo keeps only what its metrics need). Rows go to
+    `runlog` when given (and are returned). `stop_request()` is asked before every step; a
+    reason it returns ends the run there, not completed (how the CLI turns Ctrl-C / SIGTERM into
+    a clean stop at a step boundary).
+    Exceptions propagate; the caller closes the log."""
+    rows: list[dict[str, Any]] = runlog.rows if runlog is not None and runlog.keep_rows else []
+    transitions: list[Transition] = []
+    seen_stop_mode = False
+    n_max = math.ceil(max_time_s / control_dt_s) + 1
+    t_s = 0.0
+    for _ in range(n_max):
+        if stop_request is not None:
+            why = stop_request()
+            if why:
+                return LoopOutcome(False, why, rows, transitions, t_s)
+        state = measure()
+        t_s = state.t_s
+        div = diverged_reason(state)
+        if div is not None:
+            return LoopOutcome(False, f"{div} at t={t_s:.2f} s", rows, transitions, t_s)
+        out = stepper.step(state)
+        step = out.mode_step
+        for tr in out.transitions:
+            transitions.append(tr)
+            if runlog is not None:
+                runlog.transition(tr)
+        mode = step.mode
+        if stop_on_abort and step.aborted:
+            why = next((tr.reason for tr in reversed(transitions) if "abort" in tr.reason), "")
+            why = why or str(step.reason)
+            return LoopOutcome(False, f"aborted: {why}", rows, transitions, t_s)
+        if stop_after_mode is not None:
+            if mode == stop_after_mode:
+                seen_stop_mode = True
+            elif seen_stop_mode:
+                aborted = step.aborted
+                reason = f"left {stop_after_mode} for {mode}" + (f" ({step.reason})" if aborted else "")
+                return LoopOutcome(not aborted, reason, rows, transitions, t_s)
+        if row_fn is not None:
+            row = row_fn(t_s, mode, state, step)
+        else:
+            row = make_row(t_s, mode, state, step.reference, step.command, g_m_s2=g_m_s2,
+                           extra=row_extra() if row_extra is not None else None)
+        if row is None:
+            pass
+        elif runlog is not None:
+            runlog.write_row(row)
+        else:
+            rows.append(row)
+        if step.done:
+            reason = step.reason or ("aborted" if step.aborted else "completed")
+            return LoopOutcome(not step.aborted, reason, rows, transitions, t_s)
+        actuator.apply(out, control_dt_s)
+    return LoopOutcome(False, f"timeout: not done after {max_time_s:g} s", rows, transitions, t_s)
