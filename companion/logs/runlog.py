@@ -15,6 +15,7 @@ import csv
 import json
 import logging
 import math
+import operator
 import re
 import time
 from collections.abc import Mapping, Sequence
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from companion.flight.mode_state import Transition
+from companion.logs.float_text import G10Template
 from companion.logs.rows import COLUMNS
 from companion.logs.summary import compute_summary, write_summary
 
@@ -48,24 +50,25 @@ def _jsonable(v: Any) -> Any:
 _PLAIN_KEY = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
-_DEBUG_FMT: dict[tuple[Any, ...], str | None] = {}  # debug keys → one %-format (None: not plain)
+_DEBUG_FMT: dict[tuple[Any, ...], tuple[str, G10Template] | None] = {}  # debug keys → (head, floats)
 
 
 def _debug_json(dbg: Mapping[str, Any]) -> str:
     """Compact JSON of a controller's debug dict (floats with 10 significant digits, non-finite
-    as null); a hand-rolled fast path for the usual plain-name → float dict: one cached
-    %-format per key set when every value is a finite float (the text `_debug_json_items`
-    writes, character for character)."""
+    as null); a fast path for the usual plain-name → finite float dict: one cached compiled
+    template per key set (the text `_debug_json_items` writes, character for character)."""
     vals = tuple(dbg.values())
     if vals and set(map(type, vals)) == {float} and math.isfinite(sum(vals)):
         keys = tuple(dbg)
-        fmt = _DEBUG_FMT.get(keys, "")
-        if fmt == "":
+        if keys not in _DEBUG_FMT:
             plain = all(type(k) is str and _PLAIN_KEY.match(k) for k in keys)
-            fmt = "{" + ",".join(f'"{k}":%.10g' for k in keys) + "}" if plain else None
-            _DEBUG_FMT[keys] = fmt
-        if fmt is not None:
-            return fmt % vals
+            seps = [f',"{k}":' for k in keys[1:]] + ["}"]
+            _DEBUG_FMT[keys] = ('{"' + keys[0] + '":', G10Template(seps)) if plain else None
+        plan = _DEBUG_FMT[keys]
+        if plan is not None:
+            text = plan[1].text(vals)
+            if text is not None:
+                return plan[0] + text
     return _debug_json_items(dbg)
 
 
@@ -77,6 +80,47 @@ def _debug_json_items(dbg: Mapping[str, Any]) -> str:
         else:
             parts.append(json.dumps(str(k)) + ":" + json.dumps(_jsonable(v), separators=(",", ":")))
     return "{" + ",".join(parts) + "}"
+
+
+class _RowPlan:
+    """How to write the rows of one shape (the types of their values, column by column): the
+    floats through one `G10Template` (runs of adjacent float columns joined by commas, a NUL
+    after each run), placed with the other values by one cached `str.format`; the plain
+    `%`-format of the shape when the template gives a value back."""
+
+    __slots__ = ("fallback", "float_get", "fmt", "other_get", "str_idx", "template")
+
+    def __init__(self, sig: tuple[type, ...]) -> None:
+        self.fallback = ",".join("%.10g" if t is float else "%s" for t in sig) + "\n"
+        self.str_idx = [i for i, t in enumerate(sig) if t is str]
+        float_idx = [i for i, t in enumerate(sig) if t is float]
+        other_idx = [i for i, t in enumerate(sig) if t is not float]
+        # str.format fields: the other values are {0}..{n-1}, the float runs {n}.. in line order
+        n_other = len(other_idx)
+        seps: list[str] = []
+        fields: list[str] = []
+        n_runs = 0
+        for i, t in enumerate(sig):
+            if t is not float:
+                fields.append(f"{{{other_idx.index(i)}}}")
+            elif i + 1 < len(sig) and sig[i + 1] is float:
+                seps.append(",")
+            else:
+                seps.append("\0")
+                fields.append(f"{{{n_other + n_runs}}}")
+                n_runs += 1
+        self.fmt = ",".join(fields) + "\n"
+        self.float_get = operator.itemgetter(*float_idx) if len(float_idx) > 1 else None
+        self.other_get = operator.itemgetter(*other_idx) if len(other_idx) > 1 else None
+        self.template = G10Template(seps) if len(float_idx) > 1 and len(other_idx) > 1 else None
+
+    def line(self, vals: list[Any]) -> str:
+        if self.template is not None:
+            assert self.float_get is not None and self.other_get is not None
+            text = self.template.text(self.float_get(vals))
+            if text is not None:
+                return self.fmt.format(*self.other_get(vals), *text.split("\0")[:-1])
+        return self.fallback % tuple(vals)
 
 
 class RunLog:
@@ -119,7 +163,7 @@ class RunLog:
         self._warned_keys: set[str] = set()
         self._t_wall0 = time.perf_counter()
         self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
-        self._fmt_cache: dict[tuple[type, ...], tuple[str, list[int]]] = {}
+        self._plans: dict[tuple[type, ...], _RowPlan] = {}
         self._fh.write(",".join(self.columns) + "\n")
         self._fh.flush()
         self._last_flush = time.perf_counter()
@@ -150,22 +194,20 @@ class RunLog:
         if dbg and "debug_json" in self._colset:
             row = dict(row)
             row["debug_json"] = _debug_json(dbg)
-        # floats with 10 significant digits (sub-µm at km scale; repr's 17 double the file), one
-        # %-format per row shape (cached), strings quoted as csv does: ~4x faster than csv.writer
-        get = row.get
-        vals = list(map(get, self.columns, repeat("")))
+        # floats with 10 significant digits (sub-µm at km scale; repr's 17 double the file), the
+        # float runs of a row shape formatted in one compiled call (companion.logs.float_text:
+        # '%.10g' byte for byte), the rest by one cached format; strings quoted as csv does
+        vals = list(map(row.get, self.columns, repeat("")))
         sig = tuple(map(type, vals))
-        cached = self._fmt_cache.get(sig)
-        if cached is None:
-            fmt = ",".join("%.10g" if t is float else "%s" for t in sig) + "\n"
-            cached = (fmt, [i for i, t in enumerate(sig) if t is str])
-            self._fmt_cache[sig] = cached
-        fmt, str_idx = cached
-        for i in str_idx:
+        plan = self._plans.get(sig)
+        if plan is None:
+            plan = _RowPlan(sig)
+            self._plans[sig] = plan
+        for i in plan.str_idx:
             v = vals[i]
             if "," in v or '"' in v or "\n" in v or "\r" in v:
                 vals[i] = '"' + v.replace('"', '""') + '"'
-        self._fh.write(fmt % tuple(vals))
+        self._fh.write(plan.line(vals))
         if self.keep_rows:
             self.rows.append(dict(row))
         now = time.perf_counter()
