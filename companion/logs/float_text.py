@@ -58,15 +58,7 @@ def _digits10(a: float, p10: np.ndarray) -> tuple[int, int]:
 
 
 @njit(cache=True)
-def _put(out: np.ndarray, k: int, s: bytes) -> int:
-    for c in s:
-        out[k] = c
-        k += 1
-    return k
-
-
-@njit(cache=True)
-def _g10(x: float, out: np.ndarray, k: int, p10: np.ndarray) -> int:
+def _g10(x: float, out: np.ndarray, k: int, p10: np.ndarray, d: np.ndarray) -> int:
     """Write '%.10g' % x at out[k:]; the new end, or -1 (see `_digits10`)."""
     if math.isnan(x):
         out[k] = 110  # n
@@ -88,7 +80,6 @@ def _g10(x: float, out: np.ndarray, k: int, p10: np.ndarray) -> int:
     n, e = _digits10(a, p10)
     if n < 0:
         return -1
-    d = np.empty(10, np.uint8)
     for i in range(9, -1, -1):
         d[i] = 48 + n % 10
         n //= 10
@@ -142,8 +133,9 @@ def _g10_join(vals: np.ndarray, seps: np.ndarray, sep_ends: np.ndarray, out: np.
               p10: np.ndarray) -> int:
     k = 0
     s0 = 0
+    d = np.empty(10, np.uint8)  # the digits of one value
     for i in range(vals.shape[0]):
-        k = _g10(vals[i], out, k, p10)
+        k = _g10(vals[i], out, k, p10, d)
         if k < 0:
             return -1
         s1 = sep_ends[i]

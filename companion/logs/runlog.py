@@ -18,7 +18,7 @@ import math
 import operator
 import re
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from itertools import repeat
 from pathlib import Path
 from typing import Any
@@ -123,6 +123,90 @@ class _RowPlan:
         return self.fallback % tuple(vals)
 
 
+def _tuple_getter(items: Sequence[Any]) -> Callable[[Any], tuple[Any, ...]]:
+    """`operator.itemgetter(*items)`, always giving a tuple (itemgetter of one item does not)."""
+    if len(items) == 1:
+        item = items[0]
+        return lambda obj: (obj[item],)
+    return operator.itemgetter(*items)
+
+
+class _ShapePlan:
+    """The fast path of `RunLog.write_row` for rows with one set of keys (in order) and one set of
+    debug keys, as `make_row` gives them every step: the values read by one `itemgetter` in
+    column order, their types checked against the first row's, the floats of the row and of its
+    debug dict formatted in one compiled call, the line put together by one `str.format`
+    (missing columns empty). A row that does not fit (a type changed, a non-finite debug value,
+    a value the template gives back) goes the general way; both write the same text."""
+
+    __slots__ = ("dbg_head", "dbg_types", "fget", "fmt", "get", "oget", "str_pos", "template", "types")
+
+    def __init__(self, columns: Sequence[str], row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> None:
+        present = [c for c in columns if c in row and not (c == "debug_json" and dbg is not None)]
+        vals = [row[c] for c in present]
+        self.types = tuple(map(type, vals))
+        self.get = _tuple_getter(present)
+        float_pos = [i for i, t in enumerate(self.types) if t is float]
+        other_pos = [i for i, t in enumerate(self.types) if t is not float]
+        self.fget = _tuple_getter(float_pos)
+        self.oget = _tuple_getter(other_pos)
+        self.str_pos = [k for k, i in enumerate(other_pos) if self.types[i] is str]
+        where = {c: i for i, c in enumerate(present)}
+        n_other = len(other_pos) + (dbg is not None)
+        seps: list[str] = []
+        fields: list[str] = []
+        n_runs = 0
+        for c in columns:
+            i = where.get(c)
+            if c == "debug_json" and dbg is not None:
+                fields.append(f"{{{len(other_pos)}}}")
+            elif i is None:
+                fields.append("")
+            elif self.types[i] is not float:
+                fields.append(f"{{{other_pos.index(i)}}}")
+            elif i + 1 < len(present) and self.types[i + 1] is float and columns.index(present[i + 1]) == (
+                    columns.index(c) + 1):
+                seps.append(",")
+            else:
+                seps.append("\0")
+                fields.append(f"{{{n_other + n_runs}}}")
+                n_runs += 1
+        self.dbg_head = ""
+        self.dbg_types: tuple[type, ...] = ()
+        if dbg is not None:
+            keys = list(dbg)
+            self.dbg_head = '{"' + keys[0] + '":'
+            self.dbg_types = (float,) * len(keys)
+            seps.extend([f',"{k}":' for k in keys[1:]] + ["}\0"])
+        self.fmt = ",".join(fields) + "\n"
+        self.template = G10Template(seps)
+
+    def write(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> tuple[str, str | None] | None:
+        """(line, debug_json or None), or None when the row does not fit this plan."""
+        vals = self.get(row)
+        if tuple(map(type, vals)) != self.types:
+            return None
+        floats = self.fget(vals)
+        if dbg is not None:
+            dvals = tuple(dbg.values())
+            if tuple(map(type, dvals)) != self.dbg_types or not math.isfinite(sum(dvals)):
+                return None
+            floats += dvals
+        text = self.template.text(floats)
+        if text is None:
+            return None
+        parts = text.split("\0")
+        others = list(self.oget(vals))
+        for k in self.str_pos:
+            v = others[k]
+            if "," in v or '"' in v or "\n" in v or "\r" in v:
+                others[k] = '"' + v.replace('"', '""') + '"'
+        if dbg is None:
+            return self.fmt.format(*others, *parts), None
+        dj = self.dbg_head + parts[-2]
+        return self.fmt.format(*others, '"' + dj.replace('"', '""') + '"', *parts[:-2]), dj
+
+
 class RunLog:
     """CSV + transitions + summary.json of one run in `out_dir` (created if missing).
 
@@ -164,6 +248,7 @@ class RunLog:
         self._t_wall0 = time.perf_counter()
         self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
         self._plans: dict[tuple[type, ...], _RowPlan] = {}
+        self._shapes: dict[tuple[tuple[str, ...], tuple[str, ...] | None], _ShapePlan] = {}
         self._fh.write(",".join(self.columns) + "\n")
         self._fh.flush()
         self._last_flush = time.perf_counter()
@@ -186,13 +271,53 @@ class RunLog:
     def write_row(self, row: Mapping[str, Any]) -> None:
         if self.closed:
             raise ValueError("RunLog is closed")
-        unknown = row.keys() - self._known  # a set difference in C: this runs at the control rate
+        dbg = row.get("debug")
+        if not dbg or "debug_json" not in self._colset:
+            dbg = None
+        shape = (tuple(row), tuple(dbg) if dbg is not None else None)
+        plan = self._shapes.get(shape)
+        written = plan.write(row, dbg) if plan is not None else None
+        if written is not None:
+            line, dj = written
+            self._fh.write(line)
+            if self.keep_rows:
+                kept = dict(row)
+                if dj is not None:
+                    kept["debug_json"] = dj
+                self.rows.append(kept)
+        else:
+            kept = self._write_general(row, dbg)
+            if self.keep_rows:
+                self.rows.append(kept)
+            if plan is None and len(self._shapes) < 64 and self._fits_fast_path(row, dbg):
+                self._shapes[shape] = _ShapePlan(self.columns, row, dbg)
+        now = time.perf_counter()
+        if now - self._last_flush >= self.flush_interval_s:
+            self._fh.flush()
+            self._last_flush = now
+
+    def _fits_fast_path(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> bool:
+        """A shape `_ShapePlan` can write: known keys only, floats and other values both present,
+        a debug dict (if any) of plain names and floats, no debug_json of its own beside it."""
+        if row.keys() - self._known:
+            return False
+        types = {type(row[c]) for c in self.columns if c in row and c != "debug_json"}
+        if float not in types or len(types) < 2:
+            return False
+        if dbg is not None:
+            plain = all(type(k) is str and _PLAIN_KEY.match(k) for k in dbg)
+            return plain and {type(v) for v in dbg.values()} == {float}
+        return True
+
+    def _write_general(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> dict[str, Any]:
+        """Any row: unknown keys dropped (one warning), the debug dict as JSON, floats through the
+        plan of the row's value types; returns a copy of the row as kept (with its debug_json)."""
+        unknown = row.keys() - self._known
         if unknown and (unknown := unknown - self._warned_keys):
             self._warned_keys.update(unknown)
             log.warning("run log: dropping columns not in the header: %s", ", ".join(sorted(unknown)))
-        dbg = row.get("debug")
-        if dbg and "debug_json" in self._colset:
-            row = dict(row)
+        row = dict(row)
+        if dbg is not None:
             row["debug_json"] = _debug_json(dbg)
         # floats with 10 significant digits (sub-µm at km scale; repr's 17 double the file), the
         # float runs of a row shape formatted in one compiled call (companion.logs.float_text:
@@ -208,12 +333,7 @@ class RunLog:
             if "," in v or '"' in v or "\n" in v or "\r" in v:
                 vals[i] = '"' + v.replace('"', '""') + '"'
         self._fh.write(plan.line(vals))
-        if self.keep_rows:
-            self.rows.append(dict(row))
-        now = time.perf_counter()
-        if now - self._last_flush >= self.flush_interval_s:
-            self._fh.flush()
-            self._last_flush = now
+        return row
 
     def transition(self, tr: Transition) -> None:
         self.transitions.append(tr)
