@@ -237,3 +237,25 @@ def test_interrupt_keeps_the_finished_runs(sim1, tmp_path: Path) -> None:
     assert out["runs_finished"] == 2 and out["runs"] == 5
     assert [r["run"] for r in out["runs_detail"]] == [0, 1]
     assert out["per_controller"]["dq"]["runs"] == 2
+
+
+def test_ou_blocks_are_the_per_step_recursion_whatever_the_block_sizes_and_steps() -> None:
+    """The buffered OU disturbance hands out exactly x_k of x_{k+1} = a x_k + c z_k, one normal
+    draw of its generator per step, for any sequence of block sizes, also when the step changes
+    (a rewind), written out here step by step."""
+    d = OUDisturbance(0.1, 0.002, 0.5, np.random.Generator(np.random.PCG64(7)))
+    g = np.random.Generator(np.random.PCG64(7))
+    sig = np.array([0.1] * 3 + [0.002] * 3)
+    x = sig * g.standard_normal(6)
+    sizes = np.random.default_rng(3)
+    for _ in range(120):
+        n = int(sizes.integers(1, 700))
+        dt = (0.001, 0.001, 0.002)[int(sizes.integers(0, 3))]
+        a = math.exp(-dt / 0.5)
+        c = sig * math.sqrt(1.0 - a * a)
+        want = np.zeros((n, 9))
+        for k in range(n):
+            z = g.standard_normal(6)
+            want[k, :6] = x
+            x = a * x + c * z
+        assert np.array_equal(d.sample_block(0.0, dt, n, g), want)

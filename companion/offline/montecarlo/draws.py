@@ -15,7 +15,7 @@ engine, the order runs finish in, and whichever controller flies it.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -114,7 +114,15 @@ class OUDisturbance:
     x' = −x/τ + noise, stationary standard deviation σ, started from its stationary law and
     propagated exactly per physics step (x ← a x + σ√(1−a²) n, a = e^(−dt/τ)). Each `sample`
     call returns the current value, then advances one step; `sample_block` gives exactly the
-    values of the same calls. (sitl_sim.plant.disturbance has no coloured noise.)"""
+    values of the same calls. (sitl_sim.plant.disturbance has no coloured noise.)
+
+    The plant asks for a block per control period (10 steps); the values are made `BUFFER_STEPS`
+    at a time and handed out in order: the same normal draws from the run's own generator in the
+    same order, the same recursion, so the same numbers as one block per call. A call with
+    another step than the buffer's rewinds to the first value not handed out and goes on from
+    there (never seen in a run: the plant's step is fixed)."""
+
+    BUFFER_STEPS = 512
 
     def __init__(self, force_sigma_n: float, torque_sigma_nm: float, tau_s: float,
                  rng: np.random.Generator) -> None:
@@ -125,19 +133,55 @@ class OUDisturbance:
         self._dt: float | None = None
         self._a = 0.0
         self._c = np.zeros(6)
+        self._buf = np.zeros((0, 9))
+        self._used = 0
+        self._x0 = self.x.copy()  # the state and generator at the buffer's start (to rewind)
+        self._rng0: Mapping[str, Any] = rng.bit_generator.state
 
     def _coef(self, dt_s: float) -> None:
-        if dt_s != self._dt:
-            a = math.exp(-dt_s / self.tau_s)
-            self._dt = dt_s
-            self._a = a
-            self._c = self.sig * math.sqrt(1.0 - a * a)
+        a = math.exp(-dt_s / self.tau_s)
+        self._dt = dt_s
+        self._a = a
+        self._c = self.sig * math.sqrt(1.0 - a * a)
+
+    def _rewind(self) -> None:
+        """Back to the first value not handed out: replay the used part of the buffer."""
+        used = self._used
+        self.x[:] = self._x0
+        self.rng.bit_generator.state = self._rng0
+        if used:
+            z = self.rng.standard_normal((used, 6))
+            _ou_run(self.x, self._a, self._c, z, np.zeros((used, 9)))
+        self._buf = np.zeros((0, 9))
+        self._used = 0
+
+    def _refill(self, n: int) -> None:
+        m = max(n, self.BUFFER_STEPS)
+        self._x0 = self.x.copy()
+        self._rng0 = self.rng.bit_generator.state
+        z = self.rng.standard_normal((m, 6))
+        out = np.zeros((m, 9))
+        _ou_run(self.x, self._a, self._c, z, out)
+        self._buf = out
+        self._used = 0
 
     def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
-        self._coef(dt_s)
-        z = self.rng.standard_normal((n, 6))
-        out = np.zeros((n, 9))
-        _ou_run(self.x, self._a, self._c, z, out)
+        if dt_s != self._dt:
+            if self._dt is not None:
+                self._rewind()
+            self._coef(dt_s)
+        if self._used + n > self._buf.shape[0]:
+            left = self._buf[self._used:]
+            if left.shape[0]:  # the rest of this buffer first, then a fresh one
+                k = left.shape[0]
+                self._used = self._buf.shape[0]
+                self._refill(n - k)
+                head = self._buf[: n - k]
+                self._used = n - k
+                return np.concatenate([left, head])
+            self._refill(n)
+        out = self._buf[self._used:self._used + n]
+        self._used += n
         return out
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
