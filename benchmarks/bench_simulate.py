@@ -26,6 +26,14 @@ given as a ratio against a baseline measured right beside it):
    (Σ per-run wall / workers / study wall: robust to the machine's load, which back-to-back walls
    are not), and whether the per-run metrics of the two `runs.jsonl` are identical.
 
+At the end the figures are printed as one markdown table. With `--before REF` (a commit, e.g.
+f610e7e) the harness runs itself on that tree (`git archive REF` into a temporary folder, this
+venv) and on this one, alternately, `--rounds` times each in fresh processes, and the table has a
+column for each with their ratio (the best round of each side: the least disturbed by the
+machine's other jobs). The Monte Carlo rows also give the CPU time of the study (this process and
+its workers) over the CPU time of the same number of nominal runs: unlike the wall, that ratio
+does not move with the machine's load.
+
 Everything is warmed up first (the plant's numba kernels compile on first use); each single-run
 figure is the best of `--repeat` (default 3) runs, the least disturbed by the machine's other jobs.
 """
@@ -33,7 +41,14 @@ figure is the best of `--repeat` (default 3) runs, the least disturbed by the ma
 from __future__ import annotations
 
 import argparse
+import io
+import json
 import os
+import resource
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -81,11 +96,23 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
     return time.perf_counter() - t0
 
 
+def _offline_api():
+    """(build_closed_loop, cargo_state_from_kinematics, run_generators, make_row) from the tree
+    being measured: this tree's modules, or the one module each lived in before (main f610e7e),
+    so that `--before REF` runs this very harness on an older tree."""
+    try:
+        from companion.logs.rows import make_row
+        from companion.offline.closed_loop import build_closed_loop, run_generators
+        from companion.offline.measure import cargo_state_from_kinematics
+    except ImportError:
+        from companion.logs.runlog import make_row
+        from companion.offline.simulate import build_closed_loop, cargo_state_from_kinematics, run_generators
+    return build_closed_loop, cargo_state_from_kinematics, run_generators, make_row
+
+
 def _breakdown(mission, path: str) -> dict[str, float]:
     """Seconds spent in each part of one nominal dq run (see the module docstring, item 4)."""
-    from companion.logs.rows import make_row
-    from companion.offline.closed_loop import build_closed_loop, run_generators
-    from companion.offline.measure import cargo_state_from_kinematics
+    build_closed_loop, cargo_state_from_kinematics, run_generators, make_row = _offline_api()
 
     built = build_closed_loop(mission, controller="dq", plant_params=None, disturbance=None,
                               rng=run_generators(0)["plant"], attitude_path=path)
@@ -171,24 +198,23 @@ def _dask_vs_pool(mission, runs: int, workers: int) -> None:
     print(f"dask vs pool: per-run metrics identical for all {len(per_run['pool'])} runs: {same}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mission", default=str(DEFAULT_MISSION))
-    ap.add_argument("--mc-runs", type=int, default=100)
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    ap.add_argument("--skip-mc", action="store_true")
-    ap.add_argument("--no-breakdown", action="store_true")
-    ap.add_argument("--dask-runs", type=int, default=0, help="also compare the pool with Dask local:2")
-    ap.add_argument("--repeat", type=int, default=3, help="best of N for each single-run figure")
-    args = ap.parse_args(argv if argv is not None else [])
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its finished (joined) child processes."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
+
+def _measure(args: argparse.Namespace) -> dict[str, float]:
+    """Every figure of the module docstring (items 1-4), printed as it is measured."""
     from companion.mission.load import load_mission
     from companion.offline.montecarlo import montecarlo
     from companion.offline.simulate import simulate
 
+    fig: dict[str, float] = {}
     mission = load_mission(args.mission)
     print(f"mission {mission.name}: physics dt {mission.sim.dt_s:g} s, "
-          f"control {mission.sim.control_rate_hz:g} Hz, {os.cpu_count()} cores")
+          f"control {mission.sim.control_rate_hz:g} Hz, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f}")
     single: dict[str, float] = {}
     for path in ("inner_loop", "torque"):
         # warm-up (numba kernels of the plant compile on first use; imports)
@@ -200,16 +226,19 @@ def main(argv: list[str] | None = None) -> int:
         base = min(_physics_alone(mission, sim_t, path) for _ in range(args.repeat))
         rtf, rtf_base = sim_t / wall, sim_t / base
         single[path] = wall
+        fig[f"simulate {path}, x real time"] = rtf
+        fig[f"physics alone {path}, x real time"] = rtf_base
+        fig[f"closed loop / physics alone, {path}"] = rtf / rtf_base
         print(f"simulate dq {path:<10}: {sim_t:5.1f} s simulated in {wall:6.3f} s = {rtf:6.1f}x "
               f"real time (completed={res.completed}); physics alone {rtf_base:6.1f}x; "
               f"closed loop / physics alone = {rtf / rtf_base:.2f}")
-    import tempfile
-
     with tempfile.TemporaryDirectory() as tmp:
         res, wall = _best(args.repeat, lambda: simulate(mission, "dq", seed=0, out_dir=Path(tmp) / "run",
                                                         plots=False))
         sim_t = res.summary["sim_time_s"] or 0.0
         ratio = single[mission.sim.attitude_path] / wall
+        fig[f"simulate {mission.sim.attitude_path} with run log, x real time"] = sim_t / wall
+        fig["with / without run log"] = ratio
         print(f"simulate dq {mission.sim.attitude_path} with run log (run.csv + summary.json, no plots): "
               f"{sim_t / wall:6.1f}x real time; with / without log = {ratio:.2f}")
     if not args.no_breakdown:
@@ -217,6 +246,8 @@ def main(argv: list[str] | None = None) -> int:
             parts = min((_breakdown(mission, path) for _ in range(args.repeat)),
                         key=lambda p: sum(v for k, v in p.items() if not k.startswith("controller")))
             loop = sum(v for k, v in parts.items() if not k.startswith("controller"))
+            for k, v in parts.items():
+                fig[f"share of the loop ({path}): {k}, %"] = 100 * v / loop
             print(f"where one dq run's loop goes ({path}, {loop:.3f} s, best of {args.repeat}): " + ", ".join(
                 f"{k} {100 * v / loop:.0f} %" for k, v in parts.items()))
     if not args.skip_mc:
@@ -224,29 +255,119 @@ def main(argv: list[str] | None = None) -> int:
 
         path = MC_ATTITUDE_PATH
         dt_mc = mission.sim.dt_s
-        one = []
+        one, one_cpu = [], 0.0
         for ctrl in ("dq", "geometric"):
             simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc, max_time_s=0.5)
+            c0 = _cpu_s()
             one.append(_best(args.repeat, lambda ctrl=ctrl: simulate(
                 mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc,
                 stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, row_fn=mc_row))[1])
+            one_cpu += (_cpu_s() - c0) / max(1, args.repeat)
         print(f"one Monte Carlo run (torque path, dt {dt_mc:g} s, stop after {MC_STOP_AFTER}): "
               f"dq {one[0]:.3f} s, geometric {one[1]:.3f} s")
+        c0 = _cpu_s()
         t0 = time.perf_counter()
         res = montecarlo(mission, runs=args.mc_runs, controllers=("dq", "geometric"), seed=1,
                          workers=args.workers, out_dir=None, plots=False)
         wall = time.perf_counter() - t0
+        cpu = _cpu_s() - c0
         ideal = args.mc_runs * sum(one) / args.workers
         done = {c: res["per_controller"][c]["completed"] for c in res["controllers"]}
+        fig[f"montecarlo {args.mc_runs} x 2, {args.workers} workers, wall s"] = wall
+        fig["montecarlo wall / ideal (runs x one run / workers)"] = wall / ideal
+        fig["montecarlo CPU / (runs x one run's CPU)"] = cpu / (args.mc_runs * one_cpu)
         print(f"montecarlo {args.mc_runs} runs x 2 controllers, {args.workers} workers, {path}: "
               f"{wall:.2f} s wall (target <= 10 s for 100 runs); ideal {ideal:.2f} s from one "
-              f"nominal run per controller; ratio {wall / ideal:.2f}; completed {done}")
+              f"nominal run per controller; ratio {wall / ideal:.2f}; CPU {cpu:.1f} s = "
+              f"{cpu / (args.mc_runs * one_cpu):.2f} x runs x one run's CPU; completed {done}")
     if args.dask_runs > 0:
         _dask_vs_pool(mission, args.dask_runs, args.workers)
+    return fig
+
+
+_BETTER_LOW = ("wall s", "wall / ideal", "CPU /")  # figures where less is better
+
+
+def _table(cols: dict[str, dict[str, float]]) -> str:
+    """The figures as a markdown table: one column per tree (+ after / before for two)."""
+    names = list(cols)
+    keys = [k for k in next(iter(cols.values())) if all(k in c for c in cols.values())]
+    head = "| figure | " + " | ".join(names) + (" | after / before |" if len(names) == 2 else " |")
+    lines = [head, "|---" * (len(names) + 1 + (len(names) == 2)) + "|"]
+    for k in keys:
+        vals = [cols[n][k] for n in names]
+        row = f"| {k} | " + " | ".join(f"{v:.3g}" for v in vals) + " |"
+        if len(names) == 2:
+            row += f" {vals[1] / vals[0]:.2f} |" if vals[0] else " |"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def _run_tree(tree: Path, argv: list[str], out: Path) -> dict[str, float]:
+    """This harness on `tree` in a fresh process (its own imports), figures read back as JSON."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    subprocess.run([sys.executable, str(Path(__file__).resolve()), *argv, "--json", str(out)],
+                   cwd=tree, env=env, check=True, timeout=3600)
+    figs: dict[str, float] = json.loads(out.read_text())
+    return figs
+
+
+def _before_after(args: argparse.Namespace, argv: list[str]) -> None:
+    """Item `--before REF`: both trees, alternately, `--rounds` times; the best of each figure."""
+    passthrough = [a for a in argv if a not in ("--before", args.before, "--rounds", str(args.rounds))]
+    with tempfile.TemporaryDirectory() as tmp:
+        before = Path(tmp) / "before"
+        before.mkdir()
+        archive = subprocess.run(["git", "archive", args.before], cwd=REPO, check=True,
+                                 capture_output=True, timeout=120).stdout
+        with tarfile.open(fileobj=io.BytesIO(archive)) as tf:
+            tf.extractall(before, filter="data")
+        rounds: dict[str, list[dict[str, float]]] = {"before": [], "after": []}
+        for r in range(args.rounds):
+            for name, tree in (("before", before), ("after", REPO)):
+                print(f"\n--- {name} ({args.before if name == 'before' else 'this tree'}), round {r + 1}",
+                      flush=True)
+                rounds[name].append(_run_tree(tree, passthrough, Path(tmp) / f"{name}-{r}.json"))
+    best: dict[str, dict[str, float]] = {}
+    for name, runs in rounds.items():
+        # each figure its best round; the shares of the loop all from the round of the fastest loop
+        fastest = max(runs, key=lambda run: run.get("simulate inner_loop, x real time", 0.0))
+        best[name] = {}
+        for k in runs[0]:
+            vals = [run[k] for run in runs if k in run]
+            if k.startswith("share of the loop"):
+                best[name][k] = fastest.get(k, vals[0])
+            else:
+                best[name][k] = min(vals) if any(s in k for s in _BETTER_LOW) else max(vals)
+    print(f"\nbefore = {args.before}, after = this tree; best of {args.rounds} round(s) each, "
+          f"load average now {os.getloadavg()[0]:.1f}:\n")
+    print(_table({f"before ({args.before})": best["before"], "after": best["after"]}))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mission", default=str(DEFAULT_MISSION))
+    ap.add_argument("--mc-runs", type=int, default=100)
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--skip-mc", action="store_true")
+    ap.add_argument("--no-breakdown", action="store_true")
+    ap.add_argument("--dask-runs", type=int, default=0, help="also compare the pool with Dask local:2")
+    ap.add_argument("--repeat", type=int, default=3, help="best of N for each single-run figure")
+    ap.add_argument("--before", default=None, help="a git commit to measure beside this tree")
+    ap.add_argument("--rounds", type=int, default=2, help="with --before: rounds of each tree")
+    ap.add_argument("--json", default=None, help=argparse.SUPPRESS)  # the figures, for --before
+    argv = list(argv if argv is not None else [])
+    args = ap.parse_args(argv)
+    if args.before:
+        _before_after(args, argv)
+        return 0
+    fig = _measure(args)
+    if args.json:
+        Path(args.json).write_text(json.dumps(fig))
+    else:
+        print("\n" + _table({"this tree": fig}))
     return 0
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main(sys.argv[1:]))
