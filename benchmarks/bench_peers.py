@@ -21,7 +21,8 @@ in its own venv, run as a subprocess of this script in the same run:
 (`torch==2.13.0` is the CPU build this machine's pip takes from disk; a plain `torch` would pull
 a CUDA build of several GB.) The batched simulator runs `--batch` vehicles (default 1,000) for
 `--batch-s` simulated seconds with its SE3 controller at 100 Hz, RK4, on as many torch threads as
-our study has workers (the same cores). Without rotorpy the lines say why they are skipped.
+our study has workers (the same cores) and on one
+(the better of the two is the peer's figure). Without rotorpy the lines say why they are skipped.
 
     python -m benchmarks peers
 """
@@ -126,7 +127,10 @@ def _rotorpy_figures(args: argparse.Namespace) -> dict[str, object]:
     if missing:
         out["batched_skipped"] = f"the batched simulator needs {', '.join(missing)} (not installed)"
     else:
-        out["batched"] = _rotorpy_batched(args.batch, args.batch_s, 100.0, args.workers)
+        # its best of 1 thread and as many threads as our workers (torch's OpenMP threads spin
+        # badly on a shared, oversubscribed machine; the peer gets its better figure)
+        out["batched"] = {str(k): _rotorpy_batched(args.batch, args.batch_s, 100.0, k)
+                          for k in sorted({1, args.workers})}
     return out
 
 
@@ -175,10 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"rotorpy: single vehicle at 100 Hz, one process: {single[100.0]:7.2f} vehicle-s per wall s; "
           f"our study / that = {ours_tp / single[100.0]:.1f} (ours has {args.workers} workers)")
     if "batched" in rp:
-        b = float(rp["batched"])
-        print(f"rotorpy: batched simulator, {args.batch} vehicles, RK4, SE3 control at 100 Hz, "
-              f"{args.workers} torch threads: {b:7.1f} vehicle-s per wall s; "
-              f"our study / that = {ours_tp / b:.2f}")
+        for threads, b in rp["batched"].items():
+            print(f"rotorpy: batched simulator, {args.batch} vehicles, RK4, SE3 control at 100 Hz, "
+                  f"{threads} torch thread(s): {float(b):7.1f} vehicle-s per wall s; "
+                  f"our study / that = {ours_tp / float(b):.2f}")
     else:
         print(f"rotorpy: batched simulator skipped ({rp['batched_skipped']})")
     return 0
