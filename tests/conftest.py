@@ -23,6 +23,7 @@ import asyncio
 import contextlib
 import os
 from collections.abc import Callable, Coroutine, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -274,3 +275,20 @@ class MavClient:
 @pytest.fixture
 def mav_client() -> type[MavClient]:
     return MavClient
+
+
+SIM1_PATH = Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml"
+
+
+@pytest.fixture(scope="session")
+def sim1_path() -> Path:
+    """The paper_sim1 mission file (every command's default mission)."""
+    return SIM1_PATH
+
+
+@pytest.fixture(scope="session")
+def sim1(sim1_path: Path) -> Any:
+    """The typed paper_sim1 mission, loaded once (a frozen `Mission`: tests share it)."""
+    from companion.mission.load import load_mission
+
+    return load_mission(sim1_path)

@@ -26,13 +26,6 @@ REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "config" / "missions"
 
 
-@pytest.fixture(scope="module")
-def sim1():
-    from companion.mission.load import load_mission
-
-    return load_mission(MISSIONS / "paper_sim1.yaml")
-
-
 def test_snr_sigma_is_35_db() -> None:
     assert snr_sigma(2.0, 35.0) == pytest.approx(2.0 * 10 ** (-1.75))
     assert snr_sigma(-2.0, 20.0) == pytest.approx(0.2)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import SIM1_PATH
 
 from companion.offline.montecarlo import (
     MONTECARLO_JSON,
@@ -28,15 +29,7 @@ from companion.offline.montecarlo.engines import PoolEngine
 from companion.offline.montecarlo.study import PLOTS_EXTRA
 from companion.offline.montecarlo.sweep import mission_variant
 
-REPO = Path(__file__).resolve().parent.parent
-MISSION = REPO / "config" / "missions" / "paper_sim1.yaml"
-
-
-@pytest.fixture(scope="module")
-def sim1():
-    from companion.mission.load import load_mission
-
-    return load_mission(MISSION)
+MISSION = SIM1_PATH
 
 
 def _per_run(res: dict) -> list[dict]:

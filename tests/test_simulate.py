@@ -162,13 +162,6 @@ CONTRACT_KEYS = {"completed", "controller", "phases", "lift_time_s", "track", "s
 TRACK_KEYS = {"load_pos_err_max_m", "load_pos_err_rms_m", "cable_dir_err_max_deg", "swing_angle_max_deg"}
 
 
-@pytest.fixture(scope="module")
-def sim1():
-    from companion.mission.load import load_mission
-
-    return load_mission(MISSIONS / "paper_sim1.yaml")
-
-
 class _InterruptAt:
     """A plant disturbance (zero force) that raises `exc` once the plant clock passes t_s — a
     Ctrl-C or a crash in the middle of a run, on the simulator's own clock."""
