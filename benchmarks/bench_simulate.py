@@ -35,7 +35,10 @@ its workers) over the CPU time of the same number of nominal runs: unlike the wa
 does not move with the machine's load.
 
 Everything is warmed up first (the plant's numba kernels compile on first use); each single-run
-figure is the best of `--repeat` (default 3) runs, the least disturbed by the machine's other jobs.
+figure is the best of `--repeat` (default 3) runs, the least disturbed by the machine's other jobs,
+timed in CPU seconds of the process (`time.process_time`: one thread, so on a shared machine
+it is the run's own cost; a wall clock adds whatever the other jobs took). The Monte Carlo wall
+is a wall (that is its point); its CPU ratio is the load-independent figure.
 """
 
 from __future__ import annotations
@@ -60,12 +63,13 @@ T = TypeVar("T")
 
 
 def _best(n: int, run: Callable[[], T]) -> tuple[T, float]:
-    """The result and the least wall time of `n` calls."""
+    """The result and the least time of `n` calls, in CPU seconds of this process (a single run
+    is one thread: on a shared machine its CPU time moves far less with the load than its wall)."""
     best: tuple[T, float] | None = None
     for _ in range(max(1, n)):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         r = run()
-        wall = time.perf_counter() - t0
+        wall = time.process_time() - t0
         if best is None or wall < best[1]:
             best = (r, wall)
     assert best is not None
@@ -73,7 +77,7 @@ def _best(n: int, run: Callable[[], T]) -> tuple[T, float]:
 
 
 def _physics_alone(mission, sim_time_s: float, path: str) -> float:
-    """Wall time of `sim_time_s` of plant (+ inner loop) at a fixed hover setpoint."""
+    """CPU time of `sim_time_s` of plant (+ inner loop) at a fixed hover setpoint."""
     from sitl_sim.plant.inner_loop import InnerLoopSim, ThrustCurve
     from sitl_sim.plant.physics import Plant
 
@@ -84,7 +88,7 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
     n = round(sim_time_s / control_dt)
     hover_n = vp.m_total_kg * vp.g_m_s2
     steps = round(control_dt / plant.dt_s)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     if path == "torque":
         for _ in range(n):
             plant.step_wrench(hover_n, (0.0, 0.0, 0.0), steps)
@@ -93,7 +97,7 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
         u = ThrustCurve(vp).newton_to_norm(hover_n)
         for _ in range(n):
             inner.step_attitude((1.0, 0.0, 0.0, 0.0), u, control_dt)
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def _offline_api():
