@@ -318,7 +318,13 @@ def _run_tree(tree: Path, argv: list[str], out: Path) -> dict[str, float]:
 
 def _before_after(args: argparse.Namespace, argv: list[str]) -> None:
     """Item `--before REF`: both trees, alternately, `--rounds` times; the best of each figure."""
-    passthrough = [a for a in argv if a not in ("--before", args.before, "--rounds", str(args.rounds))]
+    passthrough: list[str] = []
+    it = iter(argv)
+    for a in it:  # drop --before REF and --rounds N (either form), keep the rest as given
+        if a in ("--before", "--rounds"):
+            next(it, None)
+        elif not a.startswith(("--before=", "--rounds=")):
+            passthrough.append(a)
     with tempfile.TemporaryDirectory() as tmp:
         before = Path(tmp) / "before"
         before.mkdir()
