@@ -50,6 +50,12 @@ def _jsonable(v: Any) -> Any:
 _PLAIN_KEY = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
+def _debug_text_parts(keys: tuple[str, ...]) -> tuple[str, list[str]]:
+    """The JSON text of a plain-name float dict around its values: the head before the first
+    value and the separator after each ('{"a":' 1 ',"b":' 2 '}')."""
+    return '{"' + keys[0] + '":', [f',"{k}":' for k in keys[1:]] + ["}"]
+
+
 _DEBUG_FMT: dict[tuple[Any, ...], tuple[str, G10Template] | None] = {}  # debug keys → (head, floats)
 
 
@@ -62,8 +68,8 @@ def _debug_json(dbg: Mapping[str, Any]) -> str:
         keys = tuple(dbg)
         if keys not in _DEBUG_FMT:
             plain = all(type(k) is str and _PLAIN_KEY.match(k) for k in keys)
-            seps = [f',"{k}":' for k in keys[1:]] + ["}"]
-            _DEBUG_FMT[keys] = ('{"' + keys[0] + '":', G10Template(seps)) if plain else None
+            head, seps = _debug_text_parts(keys)
+            _DEBUG_FMT[keys] = (head, G10Template(seps)) if plain else None
         plan = _DEBUG_FMT[keys]
         if plan is not None:
             text = plan[1].text(vals)
@@ -174,10 +180,9 @@ class _ShapePlan:
         self.dbg_head = ""
         self.dbg_types: tuple[type, ...] = ()
         if dbg is not None:
-            keys = list(dbg)
-            self.dbg_head = '{"' + keys[0] + '":'
-            self.dbg_types = (float,) * len(keys)
-            seps.extend([f',"{k}":' for k in keys[1:]] + ["}\0"])
+            self.dbg_head, dbg_seps = _debug_text_parts(tuple(dbg))
+            self.dbg_types = (float,) * len(dbg_seps)
+            seps.extend([*dbg_seps[:-1], dbg_seps[-1] + "\0"])
         self.fmt = ",".join(fields) + "\n"
         self.template = G10Template(seps)
 
