@@ -175,3 +175,9 @@ class G10Template:
         if n < 0:
             return None
         return self._out[:n].tobytes().decode("ascii")
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time on a machine) the kernel now: the first row of a flight
+    must not wait for it inside the control loop."""
+    G10Template([","]).text((0.5,))

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from companion.flight.mode_state import Transition
+from companion.logs import float_text
 from companion.logs.float_text import G10Template
 from companion.logs.rows import COLUMNS
 from companion.logs.summary import compute_summary, write_summary
@@ -251,6 +252,7 @@ class RunLog:
         self.closed = False
         self._warned_keys: set[str] = set()
         self._t_wall0 = time.perf_counter()
+        float_text.warm_up()  # before the first row: a live control loop must not wait for numba
         self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
         self._plans: dict[tuple[type, ...], _RowPlan] = {}
         self._shapes: dict[tuple[tuple[str, ...], tuple[str, ...] | None], _ShapePlan] = {}
