@@ -16,7 +16,9 @@ from helpers import MISSIONS, experiment
 from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
 from companion.flight.step import thrust_mapper
 from companion.mission.load import mission_from_text
-from companion.offline.simulate import SimulationError, build_closed_loop, cargo_state_from_plant, simulate
+from companion.offline.closed_loop import SimulationError, build_closed_loop
+from companion.offline.measure import cargo_state_from_plant
+from companion.offline.simulate import simulate
 
 
 def _mission(name: str, *swaps: tuple[str, str]) -> Any:

@@ -16,17 +16,13 @@ from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeStep
 from companion.flight.step import StepOutput
 from companion.link.boundary import ThrustMapper, attitude_target_from_command
-from companion.logs.runlog import COLUMNS, CSV_NAME, SUMMARY_NAME, RunLog
+from companion.logs.rows import COLUMNS
+from companion.logs.runlog import CSV_NAME, SUMMARY_NAME, RunLog
 from companion.mission.load import mission_from_text
 from companion.model.state import CargoState, Command, Reference
-from companion.offline.simulate import (
-    MeasurementNoise,
-    SimulationError,
-    TorqueActuator,
-    add_noise,
-    cargo_state_from_plant,
-    run_loop,
-)
+from companion.offline.closed_loop import SimulationError, TorqueActuator
+from companion.offline.loop import run_loop
+from companion.offline.measure import MeasurementNoise, add_noise, cargo_state_from_plant
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.physics import Plant
 
@@ -164,13 +160,6 @@ def test_bad_attitude_path_is_rejected() -> None:
 CONTRACT_KEYS = {"completed", "controller", "phases", "lift_time_s", "track", "setup_time_s", "pull_time_s",
                  "seed", "mission", "wall_time_s", "real_time_factor"}
 TRACK_KEYS = {"load_pos_err_max_m", "load_pos_err_rms_m", "cable_dir_err_max_deg", "swing_angle_max_deg"}
-
-
-@pytest.fixture(scope="module")
-def sim1():
-    from companion.mission.load import load_mission
-
-    return load_mission(MISSIONS / "paper_sim1.yaml")
 
 
 class _InterruptAt:

@@ -131,7 +131,7 @@ class ControlLoop:
         app.samples.setpoint_times.append(time.monotonic())
 
     def mission_step(self, state: CargoState, t_ms: int) -> None:
-        from companion.logs.runlog import make_row
+        from companion.logs.rows import make_row
 
         app, samples = self.state, self.state.samples
         assert app.stepper is not None  # built in OffboardApp.run before any setpoint

@@ -1,30 +1,12 @@
-"""Run logs: a CSV of the closed loop at the control rate and the `summary.json` of a run.
+"""The run log of one run: `RunLog(out_dir)` writes `run.csv` at the control rate (the columns of
+`companion.logs.rows`), records mode transitions and writes `summary.json` on close; `read_csv`
+reads a run CSV back into columns.
 
 Used by both the offline closed loop (`companion simulate`) and the MAVLink app
 (`companion fly`), so it knows nothing about either: it takes plain rows and transitions.
-
-- `make_row(...)` builds one row with the standard columns (`COLUMNS`; the command's debug
-  dict rides along as `debug` and is written as the JSON column `debug_json`) from a measured
-  `CargoState`, the active `Reference`, the `Command` sent and the mode; errors, the cable
-  direction and its desired value are derived here, the same way for every controller.
-- `RunLog(out_dir)` writes `run.csv` (flushed at least every `flush_interval_s` of wall time,
-  on every transition and on close, so an interrupt loses at most that much), records mode
-  transitions and writes `summary.json` on `close(summary)`. It is a context manager; on an
-  exception it still closes the CSV and writes a summary with `completed: false`.
-- `compute_summary(rows, transitions, ...)` derives the summary (phases, setup/pull/raise/lift
-  times, tracking metrics over the Track phase) from rows and transitions.
-
-Definitions (the same for every controller, independent of its internals):
-- position error = measured position − reference position of the reference's target
-  (the load in taut phases, the UAV in slack phases);
-- cable direction q_c = (UAV − load)/|UAV − load| (from the load to the UAV, up when hanging);
-- desired cable direction q_c^d = (a_ref + g e3)/|a_ref + g e3| (what a load following the
-  reference needs, from m_l (a + g e3) = t q_c), its rate from the reference jerk;
-- swing angle = angle between q_c and the vertical e3;
-- `phases[i].reason` is why phase i ended (the reason of the transition out of it); the last
-  phase ends with the run's final reason.
-
-No printing here (`logging` only).
+`run.csv` is flushed at least every `flush_interval_s` of wall time, on every transition and on
+close, so an interrupt loses at most that much. `RunLog` is a context manager; on an exception
+it still closes the CSV and writes a summary with `completed: false`. No printing here.
 """
 
 from __future__ import annotations
@@ -33,10 +15,10 @@ import csv
 import json
 import logging
 import math
-import os
+import operator
 import re
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from itertools import repeat
 from pathlib import Path
 from typing import Any
@@ -44,154 +26,15 @@ from typing import Any
 import numpy as np
 
 from companion.flight.mode_state import Transition
-from companion.model.state import CargoState, Command, Reference
+from companion.logs import float_text
+from companion.logs.float_text import G10Template
+from companion.logs.rows import COLUMNS
+from companion.logs.summary import compute_summary, write_summary
 
 log = logging.getLogger(__name__)
 
 CSV_NAME = "run.csv"
 SUMMARY_NAME = "summary.json"
-G_M_S2 = 9.81
-
-_XYZ = ("x", "y", "z")
-_WXYZ = ("w", "x", "y", "z")
-
-
-def _vec_cols(prefix: str, comps: Sequence[str] = _XYZ) -> list[str]:
-    return [f"{prefix}_{c}" for c in comps]
-
-
-COLUMNS: list[str] = [
-    "t_s",
-    "mode",
-    *_vec_cols("uav_pos_enu_m"),
-    *_vec_cols("uav_vel_enu_m_s"),
-    *_vec_cols("uav_quat", _WXYZ),
-    *_vec_cols("uav_omega_flu_rad_s"),
-    *_vec_cols("load_pos_enu_m"),
-    *_vec_cols("load_vel_enu_m_s"),
-    "ref_target",
-    *_vec_cols("ref_pos_enu_m"),
-    *_vec_cols("ref_vel_enu_m_s"),
-    *_vec_cols("ref_acc_enu_m_s2"),
-    "ref_yaw_rad",
-    *_vec_cols("pos_err_enu_m"),
-    *_vec_cols("vel_err_enu_m_s"),
-    "pos_err_norm_m",
-    "cable_len_m",
-    *_vec_cols("cable_dir"),
-    *_vec_cols("cable_dir_rate_1_s"),
-    *_vec_cols("cable_dir_des"),
-    *_vec_cols("cable_dir_rate_des_1_s"),
-    "cable_dir_err_deg",
-    "swing_angle_deg",
-    *_vec_cols("cmd_quat", _WXYZ),
-    "cmd_thrust_n",
-    *_vec_cols("cmd_rate_ff_flu_rad_s"),
-    *_vec_cols("cmd_torque_flu_nm"),
-    "debug_json",
-]
-
-
-def _unit_and_rate(
-    x0: float, x1: float, x2: float, d0: float, d1: float, d2: float
-) -> tuple[float, float, float, float, float, float, float]:
-    """(|x|, x/|x|, d/dt of x/|x|) for a vector x and its rate d: the rate is the part of d
-    across x over |x|. A vector shorter than 1e-12 gives zeros; one up to 1e-9 a zero rate."""
-    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-    if n < 1e-12:
-        u0 = u1 = u2 = 0.0
-        n = 0.0
-    else:
-        u0, u1, u2 = x0 / n, x1 / n, x2 / n
-    if n > 1e-9:
-        along = u0 * d0 + u1 * d1 + u2 * d2
-        return n, u0, u1, u2, (d0 - u0 * along) / n, (d1 - u1 * along) / n, (d2 - u2 * along) / n
-    return n, u0, u1, u2, 0.0, 0.0, 0.0
-
-
-def make_row(
-    t_s: float,
-    mode: str,
-    state: CargoState,
-    ref: Reference | None,
-    cmd: Command | None,
-    *,
-    g_m_s2: float = G_M_S2,
-    extra: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """One CSV row with the standard columns (see the module docstring for the definitions).
-    Plain floats (no numpy), written out component by component into dict literals: this runs
-    at the control rate."""
-    up0, up1, up2 = state.uav_pos_enu_m
-    uv0, uv1, uv2 = state.uav_vel_enu_m_s
-    uq = state.uav_quat_wxyz
-    uw = state.uav_omega_flu_rad_s
-    lp0, lp1, lp2 = state.load_pos_enu_m
-    lv0, lv1, lv2 = state.load_vel_enu_m_s
-    rp0, rp1, rp2 = up0 - lp0, up1 - lp1, up2 - lp2
-    rv0, rv1, rv2 = uv0 - lv0, uv1 - lv1, uv2 - lv2
-    dist, qc0, qc1, qc2, qr0, qr1, qr2 = _unit_and_rate(rp0, rp1, rp2, rv0, rv1, rv2)
-    if dist > 1e-9:
-        c = qc0 * 0.0 + qc1 * 0.0 + qc2 * 1.0  # qc · (0, 0, 1), as the earlier dot product
-        swing = math.degrees(math.acos(min(1.0, max(-1.0, c))))
-    else:
-        swing = math.nan
-    row: dict[str, Any] = {
-        "t_s": t_s, "mode": mode,
-        "uav_pos_enu_m_x": up0, "uav_pos_enu_m_y": up1, "uav_pos_enu_m_z": up2,
-        "uav_vel_enu_m_s_x": uv0, "uav_vel_enu_m_s_y": uv1, "uav_vel_enu_m_s_z": uv2,
-        "uav_quat_w": uq[0], "uav_quat_x": uq[1], "uav_quat_y": uq[2], "uav_quat_z": uq[3],
-        "uav_omega_flu_rad_s_x": uw[0], "uav_omega_flu_rad_s_y": uw[1], "uav_omega_flu_rad_s_z": uw[2],
-        "load_pos_enu_m_x": lp0, "load_pos_enu_m_y": lp1, "load_pos_enu_m_z": lp2,
-        "load_vel_enu_m_s_x": lv0, "load_vel_enu_m_s_y": lv1, "load_vel_enu_m_s_z": lv2,
-        "swing_angle_deg": swing,
-        "cable_len_m": dist,
-        "cable_dir_x": qc0, "cable_dir_y": qc1, "cable_dir_z": qc2,
-        "cable_dir_rate_1_s_x": qr0, "cable_dir_rate_1_s_y": qr1, "cable_dir_rate_1_s_z": qr2,
-    }
-    if ref is not None:
-        rp, rv, ra, rj = ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3
-        if ref.target == "uav":
-            e0, e1, e2 = up0 - rp[0], up1 - rp[1], up2 - rp[2]
-            f0, f1, f2 = uv0 - rv[0], uv1 - rv[1], uv2 - rv[2]
-        else:
-            e0, e1, e2 = lp0 - rp[0], lp1 - rp[1], lp2 - rp[2]
-            f0, f1, f2 = lv0 - rv[0], lv1 - rv[1], lv2 - rv[2]
-        a0, a1, a2 = ra[0], ra[1], ra[2] + g_m_s2
-        fn, qd0, qd1, qd2, qdr0, qdr1, qdr2 = _unit_and_rate(a0, a1, a2, rj[0], rj[1], rj[2])
-        if dist > 1e-9 and fn > 1e-9:
-            c = qc0 * qd0 + qc1 * qd1 + qc2 * qd2
-            dir_err = math.degrees(math.acos(min(1.0, max(-1.0, c))))
-        else:
-            dir_err = math.nan
-        row.update({
-            "ref_target": ref.target,
-            "ref_pos_enu_m_x": rp[0], "ref_pos_enu_m_y": rp[1], "ref_pos_enu_m_z": rp[2],
-            "ref_vel_enu_m_s_x": rv[0], "ref_vel_enu_m_s_y": rv[1], "ref_vel_enu_m_s_z": rv[2],
-            "ref_acc_enu_m_s2_x": ra[0], "ref_acc_enu_m_s2_y": ra[1], "ref_acc_enu_m_s2_z": ra[2],
-            "ref_yaw_rad": ref.yaw_rad,
-            "pos_err_enu_m_x": e0, "pos_err_enu_m_y": e1, "pos_err_enu_m_z": e2,
-            "vel_err_enu_m_s_x": f0, "vel_err_enu_m_s_y": f1, "vel_err_enu_m_s_z": f2,
-            "pos_err_norm_m": math.sqrt(e0 * e0 + e1 * e1 + e2 * e2),
-            "cable_dir_des_x": qd0, "cable_dir_des_y": qd1, "cable_dir_des_z": qd2,
-            "cable_dir_rate_des_1_s_x": qdr0, "cable_dir_rate_des_1_s_y": qdr1,
-            "cable_dir_rate_des_1_s_z": qdr2,
-            "cable_dir_err_deg": dir_err,
-        })
-    if cmd is not None:
-        cq, rf, tq = cmd.quat_wxyz, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm
-        row.update({
-            "cmd_quat_w": cq[0], "cmd_quat_x": cq[1], "cmd_quat_y": cq[2], "cmd_quat_z": cq[3],
-            "cmd_thrust_n": cmd.thrust_n,
-            "cmd_rate_ff_flu_rad_s_x": rf[0], "cmd_rate_ff_flu_rad_s_y": rf[1],
-            "cmd_rate_ff_flu_rad_s_z": rf[2],
-            "cmd_torque_flu_nm_x": tq[0], "cmd_torque_flu_nm_y": tq[1], "cmd_torque_flu_nm_z": tq[2],
-        })
-        if cmd.debug:
-            row["debug"] = cmd.debug
-    if extra:
-        row.update(extra)
-    return row
 
 
 def _jsonable(v: Any) -> Any:
@@ -208,24 +51,31 @@ def _jsonable(v: Any) -> Any:
 _PLAIN_KEY = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
-_DEBUG_FMT: dict[tuple[Any, ...], str | None] = {}  # debug keys → one %-format (None: not plain)
+def _debug_text_parts(keys: tuple[str, ...]) -> tuple[str, list[str]]:
+    """The JSON text of a plain-name float dict around its values: the head before the first
+    value and the separator after each ('{"a":' 1 ',"b":' 2 '}')."""
+    return '{"' + keys[0] + '":', [f',"{k}":' for k in keys[1:]] + ["}"]
+
+
+_DEBUG_FMT: dict[tuple[Any, ...], tuple[str, G10Template] | None] = {}  # debug keys → (head, floats)
 
 
 def _debug_json(dbg: Mapping[str, Any]) -> str:
     """Compact JSON of a controller's debug dict (floats with 10 significant digits, non-finite
-    as null); a hand-rolled fast path for the usual plain-name → float dict: one cached
-    %-format per key set when every value is a finite float (the text `_debug_json_items`
-    writes, character for character)."""
+    as null); a fast path for the usual plain-name → finite float dict: one cached compiled
+    template per key set (the text `_debug_json_items` writes, character for character)."""
     vals = tuple(dbg.values())
     if vals and set(map(type, vals)) == {float} and math.isfinite(sum(vals)):
         keys = tuple(dbg)
-        fmt = _DEBUG_FMT.get(keys, "")
-        if fmt == "":
+        if keys not in _DEBUG_FMT:
             plain = all(type(k) is str and _PLAIN_KEY.match(k) for k in keys)
-            fmt = "{" + ",".join(f'"{k}":%.10g' for k in keys) + "}" if plain else None
-            _DEBUG_FMT[keys] = fmt
-        if fmt is not None:
-            return fmt % vals
+            head, seps = _debug_text_parts(keys)
+            _DEBUG_FMT[keys] = (head, G10Template(seps)) if plain else None
+        plan = _DEBUG_FMT[keys]
+        if plan is not None:
+            text = plan[1].text(vals)
+            if text is not None:
+                return plan[0] + text
     return _debug_json_items(dbg)
 
 
@@ -239,211 +89,128 @@ def _debug_json_items(dbg: Mapping[str, Any]) -> str:
     return "{" + ",".join(parts) + "}"
 
 
-def _clean_json(obj: Any) -> Any:
-    """Make a summary JSON-safe: NaN/inf → None, numpy scalars → Python numbers."""
-    if isinstance(obj, dict):
-        return {str(k): _clean_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean_json(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+class _RowPlan:
+    """How to write the rows of one shape (the types of their values, column by column): the
+    floats through one `G10Template` (runs of adjacent float columns joined by commas, a NUL
+    after each run), placed with the other values by one cached `str.format`; the plain
+    `%`-format of the shape when the template gives a value back."""
+
+    __slots__ = ("fallback", "float_get", "fmt", "other_get", "str_idx", "template")
+
+    def __init__(self, sig: tuple[type, ...]) -> None:
+        self.fallback = ",".join("%.10g" if t is float else "%s" for t in sig) + "\n"
+        self.str_idx = [i for i, t in enumerate(sig) if t is str]
+        float_idx = [i for i, t in enumerate(sig) if t is float]
+        other_idx = [i for i, t in enumerate(sig) if t is not float]
+        # str.format fields: the other values are {0}..{n-1}, the float runs {n}.. in line order
+        n_other = len(other_idx)
+        seps: list[str] = []
+        fields: list[str] = []
+        n_runs = 0
+        for i, t in enumerate(sig):
+            if t is not float:
+                fields.append(f"{{{other_idx.index(i)}}}")
+            elif i + 1 < len(sig) and sig[i + 1] is float:
+                seps.append(",")
+            else:
+                seps.append("\0")
+                fields.append(f"{{{n_other + n_runs}}}")
+                n_runs += 1
+        self.fmt = ",".join(fields) + "\n"
+        self.float_get = operator.itemgetter(*float_idx) if len(float_idx) > 1 else None
+        self.other_get = operator.itemgetter(*other_idx) if len(other_idx) > 1 else None
+        self.template = G10Template(seps) if len(float_idx) > 1 and len(other_idx) > 1 else None
+
+    def line(self, vals: list[Any]) -> str:
+        if self.template is not None:
+            assert self.float_get is not None and self.other_get is not None
+            text = self.template.text(self.float_get(vals))
+            if text is not None:
+                return self.fmt.format(*self.other_get(vals), *text.split("\0")[:-1])
+        return self.fallback % tuple(vals)
 
 
-def _col(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
-    out = np.empty(len(rows))
-    for i, r in enumerate(rows):
-        v = r.get(key)
-        try:
-            out[i] = float(v) if v is not None and v != "" else math.nan
-        except (TypeError, ValueError):
-            out[i] = math.nan
-    return out
+def _tuple_getter(items: Sequence[Any]) -> Callable[[Any], tuple[Any, ...]]:
+    """`operator.itemgetter(*items)`, always giving a tuple (itemgetter of one item does not)."""
+    if len(items) == 1:
+        item = items[0]
+        return lambda obj: (obj[item],)
+    return operator.itemgetter(*items)
 
 
-def _phase_duration(phases: list[dict[str, Any]], mode: str) -> float | None:
-    total = None
-    for p in phases:
-        if p["mode"].lower() == mode.lower() and p["end_s"] is not None:
-            total = (total or 0.0) + p["end_s"] - p["start_s"]
-    return total
+class _ShapePlan:
+    """The fast path of `RunLog.write_row` for rows with one set of keys (in order) and one set of
+    debug keys, as `make_row` gives them every step: the values read by one `itemgetter` in
+    column order, their types checked against the first row's, the floats of the row and of its
+    debug dict formatted in one compiled call, the line put together by one `str.format`
+    (missing columns empty). A row that does not fit (a type changed, a non-finite debug value,
+    a value the template gives back) goes the general way; both write the same text."""
 
+    __slots__ = ("dbg_head", "dbg_types", "fget", "fmt", "get", "oget", "str_pos", "template", "types")
 
-def track_metrics(rows: Sequence[Mapping[str, Any]], mode: str = "track") -> dict[str, Any]:
-    """Tracking metrics over the rows whose mode is `mode` (case-insensitive)."""
-    sel = [r for r in rows if str(r.get("mode", "")).lower() == mode.lower()]
-    out: dict[str, Any] = {
-        "samples": len(sel),
-        "duration_s": None,
-        "load_pos_err_max_m": None,
-        "load_pos_err_rms_m": None,
-        "load_pos_err_max_abs_axis_m": None,
-        "load_vel_err_rms_m_s": None,
-        "cable_dir_err_max_deg": None,
-        "cable_dir_err_rms_deg": None,
-        "swing_angle_max_deg": None,
-    }
-    if not sel:
-        return out
-    t = _col(sel, "t_s")
-    e = np.stack([_col(sel, f"pos_err_enu_m_{c}") for c in _XYZ], axis=1)
-    ev = np.stack([_col(sel, f"vel_err_enu_m_s_{c}") for c in _XYZ], axis=1)
-    en = np.linalg.norm(e, axis=1)
-    evn = np.linalg.norm(ev, axis=1)
-    cde = _col(sel, "cable_dir_err_deg")
-    sw = _col(sel, "swing_angle_deg")
+    def __init__(self, columns: Sequence[str], row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> None:
+        present = [c for c in columns if c in row and not (c == "debug_json" and dbg is not None)]
+        vals = [row[c] for c in present]
+        self.types = tuple(map(type, vals))
+        self.get = _tuple_getter(present)
+        float_pos = [i for i, t in enumerate(self.types) if t is float]
+        other_pos = [i for i, t in enumerate(self.types) if t is not float]
+        self.fget = _tuple_getter(float_pos)
+        self.oget = _tuple_getter(other_pos)
+        self.str_pos = [k for k, i in enumerate(other_pos) if self.types[i] is str]
+        where = {c: i for i, c in enumerate(present)}
+        n_other = len(other_pos) + (dbg is not None)
+        seps: list[str] = []
+        fields: list[str] = []
+        n_runs = 0
+        for c in columns:
+            i = where.get(c)
+            if c == "debug_json" and dbg is not None:
+                fields.append(f"{{{len(other_pos)}}}")
+            elif i is None:
+                fields.append("")
+            elif self.types[i] is not float:
+                fields.append(f"{{{other_pos.index(i)}}}")
+            elif i + 1 < len(present) and self.types[i + 1] is float and columns.index(present[i + 1]) == (
+                    columns.index(c) + 1):
+                seps.append(",")
+            else:
+                seps.append("\0")
+                fields.append(f"{{{n_other + n_runs}}}")
+                n_runs += 1
+        self.dbg_head = ""
+        self.dbg_types: tuple[type, ...] = ()
+        if dbg is not None:
+            self.dbg_head, dbg_seps = _debug_text_parts(tuple(dbg))
+            self.dbg_types = (float,) * len(dbg_seps)
+            seps.extend([*dbg_seps[:-1], dbg_seps[-1] + "\0"])
+        self.fmt = ",".join(fields) + "\n"
+        self.template = G10Template(seps)
 
-    def finite_max(a: np.ndarray) -> float | None:
-        a = a[np.isfinite(a)]
-        return float(a.max()) if a.size else None
-
-    def finite_rms(a: np.ndarray) -> float | None:
-        a = a[np.isfinite(a)]
-        return float(np.sqrt(np.mean(a * a))) if a.size else None
-
-    out.update(
-        duration_s=float(t[-1] - t[0]) if len(t) > 1 else 0.0,
-        load_pos_err_max_m=finite_max(en),
-        load_pos_err_rms_m=finite_rms(en),
-        load_pos_err_max_abs_axis_m=[finite_max(np.abs(e[:, i])) for i in range(3)],
-        load_vel_err_rms_m_s=finite_rms(evn),
-        cable_dir_err_max_deg=finite_max(cde),
-        cable_dir_err_rms_deg=finite_rms(cde),
-        swing_angle_max_deg=finite_max(sw),
-    )
-    return out
-
-
-def compute_summary(
-    rows: Sequence[Mapping[str, Any]],
-    transitions: Iterable[Transition],
-    *,
-    completed: bool,
-    reason: str,
-    controller: str | None = None,
-    mission_name: str | None = None,
-    seed: int | None = None,
-    t_start_s: float | None = None,
-    t_end_s: float | None = None,
-    wall_time_s: float | None = None,
-    extra: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """The summary of a run from its rows and transitions.
-
-    Keys: completed, reason, controller, mission, seed, phases [{mode, start_s, end_s, reason}],
-    setup_time_s, pull_time_s, raise_time_s, lift_time_s (start of the run → end of Raise),
-    track {...} (see `track_metrics`), sim_time_s, wall_time_s, real_time_factor, rows, plus
-    `extra`.
-    """
-    trs = list(transitions)
-    if t_start_s is None:
-        t_start_s = float(rows[0]["t_s"]) if rows else (trs[0].t_s if trs else 0.0)
-    if t_end_s is None:
-        t_end_s = float(rows[-1]["t_s"]) if rows else (trs[-1].t_s if trs else t_start_s)
-
-    phases: list[dict[str, Any]] = []
-    first_mode = trs[0].from_mode if trs else (str(rows[0].get("mode", "")) if rows else "")
-    cur_mode, cur_start = first_mode, t_start_s
-    for tr in trs:
-        if tr.from_mode in ("", "Idle") and not phases and tr.t_s <= t_start_s + 1e-9:
-            cur_mode, cur_start = tr.to_mode, tr.t_s
-            continue
-        phases.append({"mode": cur_mode, "start_s": cur_start, "end_s": tr.t_s, "reason": tr.reason})
-        cur_mode, cur_start = tr.to_mode, tr.t_s
-    if cur_mode:
-        phases.append({"mode": cur_mode, "start_s": cur_start, "end_s": t_end_s, "reason": reason})
-
-    # lift: start of the run -> end of the (last) Raise phase, if a transition ended it
-    lift_time = None
-    for i, p in enumerate(phases):
-        if p["mode"].lower() == "raise" and i + 1 < len(phases) and phases[i + 1]["mode"].lower() in (
-            "track", "hold"
-        ):
-            lift_time = p["end_s"] - t_start_s
-
-    for p in phases:  # the plant clock accumulates float steps: 2.7099999999998 → 2.71
-        p["start_s"] = round(p["start_s"], 9)
-        p["end_s"] = round(p["end_s"], 9)
-    sim_time = t_end_s - t_start_s
-    summary: dict[str, Any] = {
-        "completed": bool(completed),
-        "reason": reason,
-        "controller": controller,
-        "mission": mission_name,
-        "seed": seed,
-        "phases": phases,
-        "setup_time_s": _phase_duration(phases, "setup"),
-        "pull_time_s": _phase_duration(phases, "pull"),
-        "raise_time_s": _phase_duration(phases, "raise"),
-        "lift_time_s": lift_time,
-        "track": track_metrics(rows, "track"),
-        "sim_time_s": sim_time,
-        "wall_time_s": wall_time_s,
-        "real_time_factor": (sim_time / wall_time_s) if wall_time_s and wall_time_s > 0 else None,
-        "rows": len(rows),
-    }
-    if extra:
-        summary.update(extra)
-    clean: dict[str, Any] = _clean_json(summary)
-    return clean
-
-
-def link_section(
-    counters: Any,
-    *,
-    setpoints_sent: int,
-    setpoints_received: int | None = None,
-    load_rejected: Mapping[str, int] | None = None,
-    rate_requested_hz: float | None = None,
-    rate_achieved_hz: float | None = None,
-    telemetry_rates: Mapping[str, Any] | None = None,
-    signing: bool = False,
-    require_signing: bool = False,
-) -> dict[str, Any]:
-    """`summary.json`'s `link` section of a fly run. `counters` is the backend's LinkCounters
-    (None: a backend that does not count); `setpoints_received` is what the vehicle accepted,
-    when it is known (the bundled simulator); `load_rejected` counts the load samples refused
-    per reason (foreign source, implausible, unsigned: companion.link.intake)."""
-    lr = dict(load_rejected or {})
-    implausible = sum(v for k, v in lr.items() if k != "unsigned")
-
-    def c(name: str) -> int | None:
-        return None if counters is None else int(getattr(counters, name))
-
-    return {
-        "messages_sent": c("sent"),
-        "messages_received": c("received"),
-        "setpoints_sent": int(setpoints_sent),
-        "setpoints_received": setpoints_received,
-        "rejected": {
-            "foreign": c("rejected_foreign"),
-            "implausible_load": implausible,
-            "load_by_reason": lr,
-            "bad_crc": c("bad_crc"),
-            "bad_signature": c("bad_signature"),
-            "unsigned": c("unsigned_rejected"),
-            "replay": c("replay_rejected"),
-        },
-        "dropped": {"rx": c("rx_dropped"), "tx": c("tx_dropped")},
-        "rate_requested_hz": rate_requested_hz,
-        "rate_achieved_hz": rate_achieved_hz,
-        "telemetry": dict(telemetry_rates) if telemetry_rates is not None else None,
-        "signing": {"enabled": signing, "required": require_signing},
-    }
-
-
-def write_summary(path: Path, summary: Mapping[str, Any]) -> None:
-    """Write a summary atomically (temp file + rename), so a reader never sees half a file."""
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(_clean_json(dict(summary)), fh, indent=2, allow_nan=False)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    def write(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> tuple[str, str | None] | None:
+        """(line, debug_json or None), or None when the row does not fit this plan."""
+        vals = self.get(row)
+        if tuple(map(type, vals)) != self.types:
+            return None
+        floats = self.fget(vals)
+        if dbg is not None:
+            dvals = tuple(dbg.values())
+            if tuple(map(type, dvals)) != self.dbg_types or not math.isfinite(sum(dvals)):
+                return None
+            floats += dvals
+        text = self.template.text(floats)
+        if text is None:
+            return None
+        parts = text.split("\0")
+        others = list(self.oget(vals))
+        for k in self.str_pos:
+            v = others[k]
+            if "," in v or '"' in v or "\n" in v or "\r" in v:
+                others[k] = '"' + v.replace('"', '""') + '"'
+        if dbg is None:
+            return self.fmt.format(*others, *parts), None
+        dj = self.dbg_head + parts[-2]
+        return self.fmt.format(*others, '"' + dj.replace('"', '""') + '"', *parts[:-2]), dj
 
 
 class RunLog:
@@ -485,8 +252,10 @@ class RunLog:
         self.closed = False
         self._warned_keys: set[str] = set()
         self._t_wall0 = time.perf_counter()
+        float_text.warm_up()  # before the first row: a live control loop must not wait for numba
         self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
-        self._fmt_cache: dict[tuple[type, ...], tuple[str, list[int]]] = {}
+        self._plans: dict[tuple[type, ...], _RowPlan] = {}
+        self._shapes: dict[tuple[tuple[str, ...], tuple[str, ...] | None], _ShapePlan] = {}
         self._fh.write(",".join(self.columns) + "\n")
         self._fh.flush()
         self._last_flush = time.perf_counter()
@@ -509,36 +278,69 @@ class RunLog:
     def write_row(self, row: Mapping[str, Any]) -> None:
         if self.closed:
             raise ValueError("RunLog is closed")
-        unknown = row.keys() - self._known  # a set difference in C: this runs at the control rate
-        if unknown and (unknown := unknown - self._warned_keys):
-            self._warned_keys.update(unknown)
-            log.warning("run log: dropping columns not in the header: %s", ", ".join(sorted(unknown)))
         dbg = row.get("debug")
-        if dbg and "debug_json" in self._colset:
-            row = dict(row)
-            row["debug_json"] = _debug_json(dbg)
-        # floats with 10 significant digits (sub-µm at km scale; repr's 17 double the file), one
-        # %-format per row shape (cached), strings quoted as csv does: ~4x faster than csv.writer
-        get = row.get
-        vals = list(map(get, self.columns, repeat("")))
-        sig = tuple(map(type, vals))
-        cached = self._fmt_cache.get(sig)
-        if cached is None:
-            fmt = ",".join("%.10g" if t is float else "%s" for t in sig) + "\n"
-            cached = (fmt, [i for i, t in enumerate(sig) if t is str])
-            self._fmt_cache[sig] = cached
-        fmt, str_idx = cached
-        for i in str_idx:
-            v = vals[i]
-            if "," in v or '"' in v or "\n" in v or "\r" in v:
-                vals[i] = '"' + v.replace('"', '""') + '"'
-        self._fh.write(fmt % tuple(vals))
-        if self.keep_rows:
-            self.rows.append(dict(row))
+        if not dbg or "debug_json" not in self._colset:
+            dbg = None
+        shape = (tuple(row), tuple(dbg) if dbg is not None else None)
+        plan = self._shapes.get(shape)
+        written = plan.write(row, dbg) if plan is not None else None
+        if written is not None:
+            line, dj = written
+            self._fh.write(line)
+            if self.keep_rows:
+                kept = dict(row)
+                if dj is not None:
+                    kept["debug_json"] = dj
+                self.rows.append(kept)
+        else:
+            kept = self._write_general(row, dbg)
+            if self.keep_rows:
+                self.rows.append(kept)
+            if plan is None and len(self._shapes) < 64 and self._fits_fast_path(row, dbg):
+                self._shapes[shape] = _ShapePlan(self.columns, row, dbg)
         now = time.perf_counter()
         if now - self._last_flush >= self.flush_interval_s:
             self._fh.flush()
             self._last_flush = now
+
+    def _fits_fast_path(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> bool:
+        """A shape `_ShapePlan` can write: known keys only, floats and other values both present,
+        a debug dict (if any) of plain names and floats, no debug_json of its own beside it."""
+        if row.keys() - self._known:
+            return False
+        types = {type(row[c]) for c in self.columns if c in row and c != "debug_json"}
+        if float not in types or len(types) < 2:
+            return False
+        if dbg is not None:
+            plain = all(type(k) is str and _PLAIN_KEY.match(k) for k in dbg)
+            return plain and {type(v) for v in dbg.values()} == {float}
+        return True
+
+    def _write_general(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> dict[str, Any]:
+        """Any row: unknown keys dropped (one warning), the debug dict as JSON, floats through the
+        plan of the row's value types; returns a copy of the row as kept (with its debug_json)."""
+        unknown = row.keys() - self._known
+        if unknown and (unknown := unknown - self._warned_keys):
+            self._warned_keys.update(unknown)
+            log.warning("run log: dropping columns not in the header: %s", ", ".join(sorted(unknown)))
+        row = dict(row)
+        if dbg is not None:
+            row["debug_json"] = _debug_json(dbg)
+        # floats with 10 significant digits (sub-µm at km scale; repr's 17 double the file), the
+        # float runs of a row shape formatted in one compiled call (companion.logs.float_text:
+        # '%.10g' byte for byte), the rest by one cached format; strings quoted as csv does
+        vals = list(map(row.get, self.columns, repeat("")))
+        sig = tuple(map(type, vals))
+        plan = self._plans.get(sig)
+        if plan is None:
+            plan = _RowPlan(sig)
+            self._plans[sig] = plan
+        for i in plan.str_idx:
+            v = vals[i]
+            if "," in v or '"' in v or "\n" in v or "\r" in v:
+                vals[i] = '"' + v.replace('"', '""') + '"'
+        self._fh.write(plan.line(vals))
+        return row
 
     def transition(self, tr: Transition) -> None:
         self.transitions.append(tr)
