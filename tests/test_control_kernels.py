@@ -31,7 +31,7 @@ REPO = Path(__file__).resolve().parent.parent
 _SCRIPT = """
 import dataclasses, json, sys
 import numpy as np
-from companion.control import jit
+from companion import jit
 from companion.control.factory import make_controller_set
 from companion.control.samples import random_inputs
 from companion.model.state import CargoParams

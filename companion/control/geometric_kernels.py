@@ -1,6 +1,6 @@
 """Compiled numeric kernels of the geometric baseline (companion.control.geometric: Sreenath 2013
 load law, Lee 2010 pose and attitude laws), on 3-tuples: the laws themselves, no second Python copy.
-Compiled by companion.control.jit (numba, cache=True, no fastmath: bit-identical to the plain run).
+Compiled by companion.jit (numba, cache=True, no fastmath: bit-identical to the plain run).
 
 A kernel calls only kernels of this file (numba's cache tracks the caller's file only); the one
 outside callee is the Shepperd matrix → quaternion of companion.algebra.quaternion, compiled here:
@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.algebra.quaternion import quat_from_rotation_matrix
-from companion.control.jit import jit
+from companion.jit import jit
 
 __all__ = ["geo_load_k", "geo_pose_k", "geo_unit_vector_derivatives_k", "lee_attitude_k"]
 

@@ -4,7 +4,7 @@ floats: the laws themselves (the geometric baseline's are in companion.control.g
 The controller classes (dq_load, dq_pose, estimation) and the attitude functions of
 companion.control.attitude call these; there is no second Python copy of the formulas (the tests
 check them against independent derivations). Derivations: docs/control.md and the docstrings of
-the modules that call them. Compiled by companion.control.jit (numba, cache=True,
+the modules that call them. Compiled by companion.jit (numba, cache=True,
 no fastmath: results bit-identical to the plain-Python run).
 
 A kernel calls only kernels of its own file on purpose: numba's on-disk cache is invalidated by a
@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.algebra.quaternion import hamilton_product
-from companion.control.jit import JIT, jit
+from companion.jit import JIT, jit
 from companion.model.cargo import cable_state_flat
 
 __all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k", "dq_pose_k", "estimate_k",

@@ -19,13 +19,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from companion.jit import jit
 
 _P10 = np.array([10.0 ** k for k in range(23)])  # exact in binary64 up to 1e22
 _TIE_TOL = 1e-4
 
 
-@njit(cache=True)
+@jit
 def _digits10(a: float, p10: np.ndarray) -> tuple[int, int]:
     """(N, e): |x| = a ≈ N·10^(e−9) with N the 10 correctly rounded significant digits; N = -1
     when that cannot be decided here."""
@@ -57,7 +58,7 @@ def _digits10(a: float, p10: np.ndarray) -> tuple[int, int]:
     return -1, 0
 
 
-@njit(cache=True)
+@jit
 def _g10(x: float, out: np.ndarray, k: int, p10: np.ndarray, d: np.ndarray) -> int:
     """Write '%.10g' % x at out[k:]; the new end, or -1 (see `_digits10`)."""
     if math.isnan(x):
@@ -128,7 +129,7 @@ def _g10(x: float, out: np.ndarray, k: int, p10: np.ndarray, d: np.ndarray) -> i
     return k + 2
 
 
-@njit(cache=True)
+@jit
 def _g10_join(vals: np.ndarray, seps: np.ndarray, sep_ends: np.ndarray, out: np.ndarray,
               p10: np.ndarray) -> int:
     k = 0

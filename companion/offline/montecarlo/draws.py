@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.jit import jit
 from sitl_sim.plant.disturbance import ConstantDisturbance, DisturbanceSample, WhiteNoiseDisturbance
 
 DEFAULT_SNR_DB = 35.0
@@ -71,13 +72,7 @@ def _ou_run_py(x: np.ndarray, a: float, c: np.ndarray, z: np.ndarray, out: np.nd
             x[i] = a * x[i] + c[i] * z[k, i]
 
 
-_ou_run: Callable[[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray], None] = _ou_run_py
-try:  # numba is a dependency (sitl_sim's kernels); plain Python is the fallback
-    from numba import njit as _njit
-
-    _ou_run = _njit(cache=True)(_ou_run_py)
-except ImportError:  # pragma: no cover
-    pass
+_ou_run: Callable[[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray], None] = jit(_ou_run_py)
 
 
 def _row(s: DisturbanceSample) -> np.ndarray:

@@ -1,4 +1,6 @@
-"""The numba switch of the control kernels: `jit` compiles a function with numba
+"""The one numba switch of companion (the control laws' kernels, the run log's float text, the
+Monte Carlo disturbance recursion; sitl_sim.plant has its own, being independent of companion):
+`jit` compiles a function with numba
 (`njit(cache=True)`, no fastmath, so every float operation rounds as in CPython) when numba is
 importable and CARGO_DQ_NO_JIT is not set in the environment; otherwise it returns the function
 unchanged (plain Python, the same results, several times slower). Typed, so the kernels keep their
