@@ -107,12 +107,8 @@ def _switch_setpoint_kind(probe: OffboardProbe, session: HilSession, send: Calla
         return len(seen) >= 3 and all(taken(x) for x in seen[-3:])
 
     probe.wait(ours, 10.0, what, send)
-    _hold(probe, 0.1, send)
+    probe.hold(0.1, send)
 
-
-def _hold(probe: OffboardProbe, seconds: float, send: object) -> None:
-    t_end = time.monotonic() + seconds
-    probe.wait(lambda: time.monotonic() > t_end, seconds + 5.0, "holding", send)  # type: ignore[arg-type]
 
 
 def loss_window(t_last_s: float, beats: Sequence[tuple[float, int]]) -> tuple[float, float]:
@@ -139,9 +135,9 @@ def _failsafe_window(probe: OffboardProbe, session: HilSession, pos: Callable[[]
         while probe.custom_mode != PX4_MODE_OFFBOARD:  # back to OFFBOARD after the last trial
             if time.monotonic() > deadline:
                 raise TimeoutError("PX4 did not return to OFFBOARD between failsafe trials")
-            _hold(probe, 1.2, pos)
+            probe.hold(1.2, pos)
             probe.set_mode(PX4_MODE_OFFBOARD)
-        _hold(probe, 3.0, pos)
+        probe.hold(3.0, pos)
         hb0 = probe.heartbeat
 
         def new_beat(hb0: Any = hb0) -> bool:
@@ -197,16 +193,10 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             def pos() -> None:
                 probe.send_position_ned(x0, y0, z0)
 
-            deadline = time.monotonic() + 60.0
-            while not (probe.armed and probe.custom_mode == PX4_MODE_OFFBOARD):
-                if time.monotonic() > deadline:
-                    raise TimeoutError("PX4 did not arm in OFFBOARD")
-                probe.set_mode(PX4_MODE_OFFBOARD)
-                probe.arm()
-                _hold(probe, 1.0, pos)
-            _hold(probe, 8.0, pos)
+            probe.arm_in_offboard(pos)
+            probe.hold(8.0, pos)
             t_h = session.truth().t_s
-            _hold(probe, 3.0, pos)
+            probe.hold(3.0, pos)
             hover = [s.rotor_mean for s in rec.since(t_h)]
             thr = sum(hover) / len(hover)
             out["hover_thrust"] = thr
@@ -234,11 +224,11 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
                     dr, dp = (step, 0.0) if axis == "roll" else (0.0, step)
                     probe.send_attitude(r + dr, p + dp, y, thr)
 
-                _hold(probe, 0.6, att)
+                probe.hold(0.6, att)
                 ss = rec.since(t0)
                 out[f"{axis}_rise_s"], out[f"{axis}_overshoot"] = step_metrics(
                     [s.t_s - t0 for s in ss], [s.rpy_rad[idx] - base for s in ss], step)
-                _hold(probe, 5.0, pos)
+                probe.hold(5.0, pos)
 
             def zero_rate() -> None:
                 probe.send_rates_frd(0.0, 0.0, 0.0, thr)
@@ -246,19 +236,19 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             # the same switch for body rates: zero rates first. PX4 streams no ATTITUDE_TARGET
             # while it flies rates (no attitude setpoint), so hold them for 1 s, above the ~0.6 s
             # the attitude switch took
-            _hold(probe, 1.0, zero_rate)
+            probe.hold(1.0, zero_rate)
             t0 = session.truth().t_s
             base_rate = rec.since(t0 - 0.02)[0].rates_frd_rad_s[0]
 
             def rate() -> None:
                 probe.send_rates_frd(1.0, 0.0, 0.0, thr)
 
-            _hold(probe, 0.25, rate)
+            probe.hold(0.25, rate)
             ss = rec.since(t0)
             out["rate_rise_s"], out["rate_overshoot"] = step_metrics(
                 [s.t_s - t0 for s in ss], [s.rates_frd_rad_s[0] - base_rate for s in ss], 1.0 - base_rate)
             out["rate_peak"] = max(s.rates_frd_rad_s[0] for s in ss)
-            _hold(probe, 5.0, pos)
+            probe.hold(5.0, pos)
             lo, hi, mode = _failsafe_window(probe, session, pos)
             out["failsafe_lo_s"], out["failsafe_hi_s"] = lo, hi
             out["failsafe_s"] = 0.5 * (lo + hi)

@@ -25,7 +25,7 @@ import numpy as np
 
 from sitl_sim.hil.bridge import HilBridge
 from sitl_sim.hil.fidelity import START_RADIUS_M, quat_ned, same_quat
-from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
+from sitl_sim.hil.session import HilSession, OffboardProbe
 
 __all__ = ["main"]
 
@@ -48,10 +48,6 @@ class _Truth:
             self.north.append(s.uav_pos_enu_m[1])
 
 
-def _hold(probe: OffboardProbe, seconds: float, each: Any) -> None:
-    t_end = time.monotonic() + seconds
-    probe.wait(lambda: time.monotonic() > t_end, seconds + 5.0, "holding", each)
-
 
 def _hover(probe: OffboardProbe, session: HilSession) -> Any:
     probe.wait(lambda: probe.heartbeat is not None, 90.0, "PX4's first HEARTBEAT")
@@ -69,14 +65,8 @@ def _hover(probe: OffboardProbe, session: HilSession) -> Any:
     def pos() -> None:
         probe.send_position_ned(lp.x, lp.y, -2.0)
 
-    deadline = time.monotonic() + 60.0
-    while not (probe.armed and probe.custom_mode == PX4_MODE_OFFBOARD):
-        if time.monotonic() > deadline:
-            raise TimeoutError("PX4 did not arm in OFFBOARD")
-        probe.set_mode(PX4_MODE_OFFBOARD)
-        probe.arm()
-        _hold(probe, 1.0, pos)
-    _hold(probe, 6.0, pos)
+    probe.arm_in_offboard(pos)
+    probe.hold(6.0, pos)
     return pos
 
 
@@ -113,7 +103,7 @@ def _estimator(probe: OffboardProbe, session: HilSession, truth: _Truth) -> None
 
 def _setpoint_echo(probe: OffboardProbe, session: HilSession, thrust: float) -> None:
     yaw = math.pi / 2
-    _hold(probe, 1.5, lambda: probe.send_attitude(0.0, 0.0, yaw, thrust))
+    probe.hold(1.5, lambda: probe.send_attitude(0.0, 0.0, yaw, thrust))
     taken: list[float] = []
     back: list[float] = []
     for k in range(40):
@@ -142,7 +132,7 @@ def _setpoint_echo(probe: OffboardProbe, session: HilSession, thrust: float) -> 
             continue
         taken.append(got["px4"] - t_send)
         back.append(got["back"] - t_send)
-        _hold(probe, 0.05, send)
+        probe.hold(0.05, send)
     a, b = np.array(taken) * 1000, np.array(back) * 1000
     print(f"setpoints: PX4 flies a new SET_ATTITUDE_TARGET {np.median(a):.1f} ms "
           f"(p90 {np.percentile(a, 90):.1f}) after it was sent (sim time); its ATTITUDE_TARGET is back "
@@ -162,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 pos = _hover(probe, session)
                 _estimator(probe, session, truth)
-                _hold(probe, 4.0, pos)
+                probe.hold(4.0, pos)
                 _setpoint_echo(probe, session, 0.40)
             finally:
                 probe.close()

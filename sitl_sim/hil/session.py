@@ -145,6 +145,22 @@ class OffboardProbe:
                 next_each = now + 0.05
             self._pump(0.02)
 
+    def hold(self, seconds: float, each: Callable[[], None] | None = None) -> None:
+        """Pump messages (and stream with `each`) for `seconds` of wall time."""
+        t_end = time.monotonic() + seconds
+        self.wait(lambda: time.monotonic() > t_end, seconds + 5.0, "holding", each)
+
+    def arm_in_offboard(self, each: Callable[[], None], timeout_s: float = 60.0) -> None:
+        """Ask for OFFBOARD and arming, streaming `each`, until the heartbeat shows both (bounded:
+        PX4 refuses OFFBOARD until it has had setpoints for a while)."""
+        deadline = time.monotonic() + timeout_s
+        while not (self.armed and self.custom_mode == PX4_MODE_OFFBOARD):
+            if time.monotonic() > deadline:
+                raise TimeoutError("PX4 did not arm in OFFBOARD")
+            self.set_mode(PX4_MODE_OFFBOARD)
+            self.arm()
+            self.hold(1.0, each)
+
     def wait_msg(self, name: str, timeout_s: float) -> Any:
         self.last.pop(name, None)
         self.wait(lambda: name in self.last, timeout_s, name)
