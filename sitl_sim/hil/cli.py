@@ -12,12 +12,13 @@ waits for a PX4 the user started. Bad input: one line on stderr, exit 2; a faile
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, NoReturn
+
+from companion.commands.argtypes import non_negative_number, positive_number
 
 if TYPE_CHECKING:
     from sitl_sim.hil.sensors import NoiseConfig
@@ -31,19 +32,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _checked(lo: float, strict: bool):  # type: ignore[no-untyped-def]
-    def parse(text: str) -> float:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not math.isfinite(x) or (x <= lo if strict else x < lo):
-            raise argparse.ArgumentTypeError(f"{text!r} must be {'>' if strict else '>='} {lo:g}")
-        return x
-
-    return parse
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="sitl-sim --px4", description="our plant as the physics of a real PX4 SITL")
     p.add_argument("--px4", nargs="?", const="", default="", metavar="DIR",
@@ -53,24 +41,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vehicle file (default config/vehicles/paper_table1.yaml)")
     p.add_argument("--scenario", metavar="YAML", help="initial placement (default: Table I start)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="sensor noise seed (0)")
-    p.add_argument("--speed", type=_checked(0.0, True), default=1.0, metavar="X",
+    p.add_argument("--speed", type=positive_number, default=1.0, metavar="X",
                    help="X times real time (1; docs/px4_sitl.md says which values keep PX4's timeouts right)")
     p.add_argument("--gps-only", action="store_true", help="GPS + magnetometer + baro, no motion capture")
-    p.add_argument("--mocap-rate", type=_checked(0.0, True), default=50.0, metavar="HZ",
+    p.add_argument("--mocap-rate", type=positive_number, default=50.0, metavar="HZ",
                    help="UAV pose rate (50)")
-    p.add_argument("--mocap-noise", type=_checked(0.0, False), default=0.001, metavar="M",
+    p.add_argument("--mocap-noise", type=non_negative_number, default=0.001, metavar="M",
                    help="UAV pose position noise sigma (0.001)")
-    p.add_argument("--mocap-latency", type=_checked(0.0, False), default=0.0, metavar="S",
+    p.add_argument("--mocap-latency", type=non_negative_number, default=0.0, metavar="S",
                    help="UAV pose latency")
-    p.add_argument("--load-rate", type=_checked(0.0, False), default=50.0, metavar="HZ",
+    p.add_argument("--load-rate", type=non_negative_number, default=50.0, metavar="HZ",
                    help="load ODOMETRY rate")
-    p.add_argument("--load-noise", type=_checked(0.0, False), default=0.0, metavar="M",
+    p.add_argument("--load-noise", type=non_negative_number, default=0.0, metavar="M",
                    help="load noise sigma")
-    p.add_argument("--load-latency", type=_checked(0.0, False), default=0.0, metavar="S",
+    p.add_argument("--load-latency", type=non_negative_number, default=0.0, metavar="S",
                    help="load latency")
-    p.add_argument("--duration", type=_checked(0.0, True), metavar="S",
+    p.add_argument("--duration", type=positive_number, metavar="S",
                    help="stop after S seconds of sim time")
-    p.add_argument("--connect-timeout", type=_checked(0.0, True), default=60.0, metavar="S",
+    p.add_argument("--connect-timeout", type=positive_number, default=60.0, metavar="S",
                    help="wait at most S for PX4 to connect (60)")
     p.add_argument("--keep-workdir", action="store_true", help="keep PX4's working folder after a clean stop")
     return p
