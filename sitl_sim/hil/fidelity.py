@@ -32,6 +32,7 @@ from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe
 from sitl_sim.plant.inner_loop import InnerLoopGains, ThrustCurve
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
+from sitl_sim.px4.commander import commander_param_specs
 
 __all__ = ["Sample", "loss_window", "main", "quat_ned", "same_quat", "step_metrics"]
 
@@ -269,7 +270,9 @@ def measure_standin() -> dict[str, float]:
         "roll_rise_s": r.rise_time_s, "roll_overshoot": r.overshoot_frac,
         "pitch_rise_s": p.rise_time_s, "pitch_overshoot": p.overshoot_frac,
         "rate_rise_s": w.rise_time_s, "rate_overshoot": w.overshoot_frac, "rate_peak": 1.0 + w.overshoot_frac,
-        "failsafe_s": 1.0,  # sitl_sim.px4.commander: Hold once COM_OF_LOSS_T (1.0 s) has elapsed
+        # by construction: the stand-in's commander leaves OFFBOARD (for Position) once its
+        # COM_OF_LOSS_T has elapsed since the last setpoint
+        "failsafe_s": commander_param_specs(0.5)["COM_OF_LOSS_T"].default,
     }
 
 
