@@ -27,7 +27,7 @@ MISSION = Path(__file__).resolve().parents[2] / "config" / "missions" / "paper_s
 def run(k: float, mode: str) -> tuple[object, ...]:
     m = load_mission(MISSION)
     b = build_closed_loop(m, controller=None, plant_params=None, disturbance=None,
-                          rng=run_generators(int(m.sim.seed))["plant"], attitude_path="attitude",
+                          rng=run_generators(int(m.sim.seed))["plant"], attitude_path="inner_loop",
                           physics_dt_s=None)
     inner = b.actuator.inner  # type: ignore[attr-defined]
     inner.gains = dataclasses.replace(inner.gains, MC_ROLL_P=k, MC_PITCH_P=k)
