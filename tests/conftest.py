@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from helpers import SIM1
 from hypothesis import settings
 
 settings.register_profile("cargo-dq", max_examples=150, deadline=None)
@@ -277,13 +278,10 @@ def mav_client() -> type[MavClient]:
     return MavClient
 
 
-SIM1_PATH = Path(__file__).resolve().parent.parent / "config" / "missions" / "paper_sim1.yaml"
-
-
 @pytest.fixture(scope="session")
 def sim1_path() -> Path:
     """The paper_sim1 mission file (every command's default mission)."""
-    return SIM1_PATH
+    return SIM1
 
 
 @pytest.fixture(scope="session")

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import SIM1_PATH
+from helpers import SIM1
 
 from companion.offline.montecarlo import (
     MONTECARLO_JSON,
@@ -29,7 +29,7 @@ from companion.offline.montecarlo.engines import PoolEngine
 from companion.offline.montecarlo.study import PLOTS_EXTRA
 from companion.offline.montecarlo.sweep import mission_variant
 
-MISSION = SIM1_PATH
+MISSION = SIM1
 
 
 def _per_run(res: dict) -> list[dict]:
