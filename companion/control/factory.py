@@ -36,7 +36,6 @@ from companion.control.gains import (
     parse_dq_gains,
     parse_geometric_gains,
 )
-from companion.control.kernels import warm_up
 from companion.model.state import CargoParams, Reference, Vec3
 
 __all__ = [
@@ -138,11 +137,9 @@ def make_controller_set(
     kind: str, params: CargoParams, gains: Mapping[str, Any] | None = None
 ) -> ControllerSet:
     """The pose (slack cable) and load (taut cable) controllers of one family, with the
-    `options` of the gains mapping applied (see the module docstring). The first call in a
-    process compiles or loads the laws' kernels (companion.control.kernels.warm_up), so whoever
-    builds a set before flying has them ready before arming."""
+    `options` of the gains mapping applied (see the module docstring). The laws' kernels compile
+    on their first call; `companion.flight.step.build_machine` warms them up before a flight."""
     resolved = resolve_gains(kind, params, gains)
-    warm_up()
     opts = parse_options(gains)
     pose: Controller
     load: Controller

@@ -22,6 +22,7 @@ from __future__ import annotations
 from typing import Literal, NamedTuple
 
 from companion.control.factory import GainsError, make_controller_set
+from companion.control.kernels import warm_up
 from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeMachine, ModeStep
 from companion.link.boundary import (
@@ -43,12 +44,15 @@ RATE_FF_CHOICES: tuple[RateFeedForward, ...] = ("lead", "rates", "none")
 
 def build_machine(mission: Mission, kind: str | None = None) -> ModeMachine:
     """The mode machine and its controllers (`kind`, default the mission's controller.type),
-    both with the mission's nominal `CargoParams`. Bad gains raise MissionError."""
+    both with the mission's nominal `CargoParams`. Bad gains raise MissionError. The laws'
+    numba kernels are compiled (or loaded from numba's cache) here, once per process, so that a
+    flight's first control step does not wait for them; loading a mission does not pay it."""
     kind = kind or mission.controller.type
     try:
         controllers = make_controller_set(kind, mission.params, mission.controller.gains_for(kind) or None)
     except (GainsError, ValueError) as exc:
         raise MissionError(mission.source, None, "controller", str(exc)) from None
+    warm_up()
     return ModeMachine(mission, controllers, mission.params)
 
 
