@@ -182,3 +182,50 @@ def warm_up() -> None:
     """Load (or compile, the first time on a machine) the kernel now: the first row of a flight
     must not wait for it inside the control loop."""
     G10Template([","]).text((0.5,))
+
+
+@jit
+def _g10_table(f: np.ndarray, fidx: np.ndarray, dv: np.ndarray, doff: np.ndarray, kind: np.ndarray,
+               nd: np.ndarray, seps: np.ndarray, kstart: np.ndarray, ends: np.ndarray, r0: int, r1: int,
+               out: np.ndarray, row_end: np.ndarray, p10: np.ndarray) -> int:
+    k = 0
+    d = np.empty(10, np.uint8)
+    nf = fidx.shape[0]
+    for i in range(r0, r1):
+        kd = kind[i - r0]
+        if kd < 0:
+            return i
+        s0 = kstart[kd]
+        s1 = ends[kd, 0]
+        for s in range(s0, s1):
+            out[k] = seps[s]
+            k += 1
+        for j in range(nf + nd[kd]):
+            if j < nf:
+                v = f[i - r0, fidx[j]]
+            else:
+                v = dv[doff[i - r0] + j - nf]
+                if not math.isfinite(v):  # JSON writes null: Python's way
+                    return i
+            k = _g10(v, out, k, p10, d)
+            if k < 0:
+                return i
+            s0 = s1
+            s1 = ends[kd, j + 1]
+            for s in range(s0, s1):
+                out[k] = seps[s]
+                k += 1
+        row_end[i - r0] = k
+    return r1
+
+
+def g10_table(f: np.ndarray, fidx: np.ndarray, dv: np.ndarray, doff: np.ndarray, kind: np.ndarray,
+              nd: np.ndarray, seps: np.ndarray, kstart: np.ndarray, ends: np.ndarray, r0: int, r1: int,
+              out: np.ndarray, row_end: np.ndarray) -> int:
+    """Lines of a table, row i of r0..r1 (f, kind, doff indexed from r0): the prefix of its kind
+    kd = kind[i], then each value followed by its text — `f[i, fidx[j]]` for every j, then the
+    kind's nd[kd] extra values `dv[doff[i]:]` (these must be finite) — the texts of kind kd being
+    `seps[kstart[kd]:ends[kd, 0]]` (prefix), then `seps[ends[kd, j]:ends[kd, j + 1]]` after value
+    j. Writes into `out` (ASCII, row i ending at row_end[i - r0]); returns r1, or the first row
+    not written (a kind < 0, a value given back to Python, a non-finite extra value)."""
+    return int(_g10_table(f, fidx, dv, doff, kind, nd, seps, kstart, ends, r0, r1, out, row_end, _P10))

@@ -1,6 +1,9 @@
 """The run log of one run: `RunLog(out_dir)` writes `run.csv` at the control rate (the columns of
 `companion.logs.rows`), records mode transitions and writes `summary.json` on close; `read_csv`
-reads a run CSV back into columns.
+reads a run CSV back into columns. Rows come either as dicts (`write_row`, `fly`'s rows with
+their extra columns) or one control step at a time into the log's `table` (`append_step`: the
+offline loop's rows, kept as columns and written in blocks by `companion.logs.column_text`,
+the same text).
 
 Used by both the offline closed loop (`companion simulate`) and the MAVLink app
 (`companion fly`), so it knows nothing about either: it takes plain rows and transitions.
@@ -27,9 +30,12 @@ import numpy as np
 
 from companion.flight.mode_state import Transition
 from companion.logs import float_text
+from companion.logs.column_text import ColumnText
+from companion.logs.columns import G_M_S2, RunColumns
 from companion.logs.float_text import G10Template
 from companion.logs.rows import COLUMNS
 from companion.logs.summary import compute_summary, write_summary
+from companion.model.state import CargoState, Command, Reference
 
 log = logging.getLogger(__name__)
 
@@ -219,6 +225,8 @@ class RunLog:
     `write_row(row)` appends a row (keys outside `columns` are dropped, with one warning; floats
     are written with 10 significant digits, the in-memory rows keep full precision);
     `transition(t_s, from_mode, to_mode, reason)` records a mode change (and flushes);
+    `append_step(t_s, mode, state, ref, cmd)` appends a standard row to `table` (written in
+    blocks, at least every `flush_interval_s`, on every transition and on close);
     `close(summary)` flushes and closes the CSV and writes `summary.json` (a summary computed
     from the kept rows, `completed: false`, when `summary` is None). `close` is idempotent.
     Used as a context manager, an exception inside the block closes the log with
@@ -234,6 +242,7 @@ class RunLog:
         flush_interval_s: float = 0.05,
         keep_rows: bool = True,
         meta: Mapping[str, Any] | None = None,
+        g_m_s2: float = G_M_S2,
     ) -> None:
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -256,6 +265,9 @@ class RunLog:
         self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
         self._plans: dict[tuple[type, ...], _RowPlan] = {}
         self._shapes: dict[tuple[tuple[str, ...], tuple[str, ...] | None], _ShapePlan] = {}
+        self.table = RunColumns(g_m_s2=g_m_s2)  # the rows of append_step
+        self._table_text = ColumnText(self.columns)
+        self._table_written = 0
         self._fh.write(",".join(self.columns) + "\n")
         self._fh.flush()
         self._last_flush = time.perf_counter()
@@ -275,9 +287,31 @@ class RunLog:
                 reason = f"error: {exc_type.__name__}: {exc}"
             self.close(self.summarize(completed=False, reason=reason))
 
+    def append_step(self, t_s: float, mode: str, state: CargoState, ref: Reference, cmd: Command) -> None:
+        """One control step's standard row (kept in `table`; written in blocks)."""
+        self.table.append(t_s, mode, state, ref, cmd)
+        now = time.perf_counter()
+        if now - self._last_flush >= self.flush_interval_s:
+            self._write_table()
+            self._fh.flush()
+            self._last_flush = now
+
+    def _write_table(self) -> None:
+        """Write the rows of `table` not yet written."""
+        n = len(self.table)
+        if n > self._table_written and not self.closed:
+            self._fh.write(self._table_text.text(self.table, self._table_written, n, self._table_line))
+            self._table_written = n
+
+    def _table_line(self, i: int) -> str:
+        row = self.table.row_dict(i)
+        dbg = row.get("debug") if "debug_json" in self._colset else None
+        return self._general_line(row, dbg or None)[0]
+
     def write_row(self, row: Mapping[str, Any]) -> None:
         if self.closed:
             raise ValueError("RunLog is closed")
+        self._write_table()
         dbg = row.get("debug")
         if not dbg or "debug_json" not in self._colset:
             dbg = None
@@ -317,8 +351,14 @@ class RunLog:
         return True
 
     def _write_general(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None) -> dict[str, Any]:
+        line, kept = self._general_line(row, dbg)
+        self._fh.write(line)
+        return kept
+
+    def _general_line(self, row: Mapping[str, Any], dbg: Mapping[str, Any] | None
+                      ) -> tuple[str, dict[str, Any]]:
         """Any row: unknown keys dropped (one warning), the debug dict as JSON, floats through the
-        plan of the row's value types; returns a copy of the row as kept (with its debug_json)."""
+        plan of the row's value types; (its line, a copy of the row as kept, with its debug_json)."""
         unknown = row.keys() - self._known
         if unknown and (unknown := unknown - self._warned_keys):
             self._warned_keys.update(unknown)
@@ -339,17 +379,16 @@ class RunLog:
             v = vals[i]
             if "," in v or '"' in v or "\n" in v or "\r" in v:
                 vals[i] = '"' + v.replace('"', '""') + '"'
-        self._fh.write(plan.line(vals))
-        return row
+        return plan.line(vals), row
 
     def transition(self, tr: Transition) -> None:
         self.transitions.append(tr)
         log.info("t=%.2f s: %s -> %s (%s)", tr.t_s, tr.from_mode, tr.to_mode, tr.reason)
-        if not self.closed:
-            self._fh.flush()
+        self.flush()
 
     def flush(self) -> None:
         if not self.closed:
+            self._write_table()
             self._fh.flush()
 
     def summarize(self, *, completed: bool, reason: str, **kwargs: Any) -> dict[str, Any]:
@@ -360,17 +399,23 @@ class RunLog:
         meta.update(kwargs)
         meta.setdefault("wall_time_s", time.perf_counter() - self._t_wall0)
         return compute_summary(
-            self.rows, self.transitions, completed=completed, reason=reason, extra=extra, **meta
+            self.kept_rows, self.transitions, completed=completed, reason=reason, extra=extra, **meta
         )
+
+    @property
+    def kept_rows(self) -> RunColumns | list[dict[str, Any]]:
+        """The rows the summary is computed from: `table` when rows came by `append_step`."""
+        return self.table if len(self.table) else self.rows
 
     def close(self, summary: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Flush and close the CSV and write summary.json; returns the summary written."""
         if self.closed:
             return dict(summary or {})
-        self.closed = True
         try:
+            self._write_table()
             self._fh.flush()
         finally:
+            self.closed = True
             self._fh.close()
         if summary is None:
             summary = self.summarize(completed=False, reason="closed without a summary")

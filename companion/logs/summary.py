@@ -11,14 +11,17 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from companion.flight.mode_state import Transition
-from companion.logs.rows import XYZ
+from companion.logs.columns import FLOAT_INDEX, XYZ, RunColumns
+
+# the rows of a run: dicts (fly's log), or the offline loop's columns
+Rows = Sequence[Mapping[str, Any]] | RunColumns
 
 
 def clean_json(obj: Any) -> Any:
@@ -53,11 +56,26 @@ def _phase_duration(phases: list[dict[str, Any]], mode: str) -> float | None:
     return total
 
 
-def track_metrics(rows: Sequence[Mapping[str, Any]], mode: str = "track") -> dict[str, Any]:
+def _selected(rows: Rows, mode: str) -> tuple[int, Callable[[str], np.ndarray]]:
+    """(how many rows have `mode` (case-insensitive), a column of those rows as floats)."""
+    want = mode.lower()
+    if isinstance(rows, RunColumns):
+        mask = np.array([m.lower() == want for m in rows.modes], dtype=bool)
+        n = int(mask.sum())
+
+        def tcol(key: str) -> np.ndarray:
+            return rows.column(key)[mask] if key in FLOAT_INDEX else np.full(n, math.nan)
+
+        return n, tcol
+    sel = [r for r in rows if str(r.get("mode", "")).lower() == want]
+    return len(sel), lambda key: _col(sel, key)
+
+
+def track_metrics(rows: Rows, mode: str = "track") -> dict[str, Any]:
     """Tracking metrics over the rows whose mode is `mode` (case-insensitive)."""
-    sel = [r for r in rows if str(r.get("mode", "")).lower() == mode.lower()]
+    n_sel, col = _selected(rows, mode)
     out: dict[str, Any] = {
-        "samples": len(sel),
+        "samples": n_sel,
         "duration_s": None,
         "load_pos_err_max_m": None,
         "load_pos_err_rms_m": None,
@@ -67,15 +85,15 @@ def track_metrics(rows: Sequence[Mapping[str, Any]], mode: str = "track") -> dic
         "cable_dir_err_rms_deg": None,
         "swing_angle_max_deg": None,
     }
-    if not sel:
+    if not n_sel:
         return out
-    t = _col(sel, "t_s")
-    e = np.stack([_col(sel, f"pos_err_enu_m_{c}") for c in XYZ], axis=1)
-    ev = np.stack([_col(sel, f"vel_err_enu_m_s_{c}") for c in XYZ], axis=1)
+    t = col("t_s")
+    e = np.stack([col(f"pos_err_enu_m_{c}") for c in XYZ], axis=1)
+    ev = np.stack([col(f"vel_err_enu_m_s_{c}") for c in XYZ], axis=1)
     en = np.linalg.norm(e, axis=1)
     evn = np.linalg.norm(ev, axis=1)
-    cde = _col(sel, "cable_dir_err_deg")
-    sw = _col(sel, "swing_angle_deg")
+    cde = col("cable_dir_err_deg")
+    sw = col("swing_angle_deg")
 
     def finite_max(a: np.ndarray) -> float | None:
         a = a[np.isfinite(a)]
@@ -98,8 +116,15 @@ def track_metrics(rows: Sequence[Mapping[str, Any]], mode: str = "track") -> dic
     return out
 
 
+def _edge(rows: Rows, i: int) -> tuple[float, str]:
+    """(t_s, mode) of row i (0 or -1) of non-empty rows."""
+    if isinstance(rows, RunColumns):
+        return float(rows.column("t_s")[i]), rows.modes[i]
+    return float(rows[i]["t_s"]), str(rows[i].get("mode", ""))
+
+
 def compute_summary(
-    rows: Sequence[Mapping[str, Any]],
+    rows: Rows,
     transitions: Iterable[Transition],
     *,
     completed: bool,
@@ -121,12 +146,12 @@ def compute_summary(
     """
     trs = list(transitions)
     if t_start_s is None:
-        t_start_s = float(rows[0]["t_s"]) if rows else (trs[0].t_s if trs else 0.0)
+        t_start_s = _edge(rows, 0)[0] if len(rows) else (trs[0].t_s if trs else 0.0)
     if t_end_s is None:
-        t_end_s = float(rows[-1]["t_s"]) if rows else (trs[-1].t_s if trs else t_start_s)
+        t_end_s = _edge(rows, -1)[0] if len(rows) else (trs[-1].t_s if trs else t_start_s)
 
     phases: list[dict[str, Any]] = []
-    first_mode = trs[0].from_mode if trs else (str(rows[0].get("mode", "")) if rows else "")
+    first_mode = trs[0].from_mode if trs else (_edge(rows, 0)[1] if len(rows) else "")
     cur_mode, cur_start = first_mode, t_start_s
     for tr in trs:
         if tr.from_mode in ("", "Idle") and not phases and tr.t_s <= t_start_s + 1e-9:

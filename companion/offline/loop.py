@@ -1,8 +1,9 @@
 """The offline loop itself: measure → mission step → actuate, every control period, over small
 protocols (`Stepper`, `Actuator`, a measure callable), so it can be exercised without the real
 plant. `run_loop` returns a `LoopOutcome` (completed, why it ended, rows, transitions); the rows
-are `companion.logs.rows.make_row` rows unless a `row_fn` replaces them, written to a
-`RunLog` when one is given. No I/O of its own."""
+are the standard ones, kept as columns (`companion.logs.columns.RunColumns`: the RunLog's
+`table` when one is given, which writes them) unless a `row_fn` makes rows of its own. No I/O of
+its own."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from typing import Any, Protocol
 from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeStep
 from companion.flight.step import StepOutput
-from companion.logs.rows import make_row
+from companion.logs.columns import RunColumns
 from companion.logs.runlog import RunLog
 from companion.model.state import CargoState
 from companion.offline.measure import diverged_reason
@@ -36,9 +37,15 @@ class Actuator(Protocol):
 class LoopOutcome:
     completed: bool
     reason: str
-    rows: list[dict[str, Any]]
+    columns: RunColumns  # the standard rows (empty with a row_fn)
+    custom_rows: list[dict[str, Any]]  # a row_fn's rows
     transitions: list[Transition]
     t_end_s: float
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        """The rows as dicts: the standard rows as `make_row` gives them, or a row_fn's."""
+        return self.custom_rows if self.custom_rows or not len(self.columns) else self.columns.as_dicts()
 
 
 RowFn = Callable[[float, str, CargoState, ModeStep], dict[str, Any] | None]
@@ -53,7 +60,7 @@ def run_loop(
     max_time_s: float,
     runlog: RunLog | None = None,
     g_m_s2: float = 9.81,
-    row_extra: Callable[[], dict[str, Any]] | None = None,
+    keep_mode: str | None = None,
     stop_after_mode: str | None = None,
     stop_on_abort: bool = False,
     row_fn: RowFn | None = None,
@@ -63,13 +70,18 @@ def run_loop(
     the state diverges or `max_time_s` of simulated time pass. With `stop_after_mode`, the run
     also ends (completed unless the machine has aborted) at the first step after that mode is
     left; with `stop_on_abort`, at the first step where the machine reports an abort (not
-    completed, the abort's reason). `row_fn(t_s, mode, state, step)` replaces `make_row`
-    (returning None skips the row; Monte Carlo keeps only what its metrics need). Rows go to
-    `runlog` when given (and are returned). `stop_request()` is asked before every step; a
-    reason it returns ends the run there, not completed (how the CLI turns Ctrl-C / SIGTERM into
-    a clean stop at a step boundary).
+    completed, the abort's reason). The standard rows go to `runlog` when given (its `table`)
+    and are returned as columns; `keep_mode` keeps only the rows of that mode (Monte Carlo keeps
+    Track; not with a runlog). `row_fn(t_s, mode, state, step)` makes rows of its own instead
+    (returned as dicts and written to `runlog`; None skips a row). `stop_request()` is asked
+    before every step; a reason it returns ends the run there, not completed (how the CLI turns
+    Ctrl-C / SIGTERM into a clean stop at a step boundary).
     Exceptions propagate; the caller closes the log."""
-    rows: list[dict[str, Any]] = runlog.rows if runlog is not None and runlog.keep_rows else []
+    if runlog is not None and keep_mode is not None:
+        raise ValueError("keep_mode is not for a run log (its CSV has every row)")
+    cols = runlog.table if runlog is not None else RunColumns(g_m_s2=g_m_s2, keep_mode=keep_mode)
+    append = runlog.append_step if runlog is not None else cols.append
+    rows: list[dict[str, Any]] = []
     transitions: list[Transition] = []
     seen_stop_mode = False
     n_max = math.ceil(max_time_s / control_dt_s) + 1
@@ -78,12 +90,12 @@ def run_loop(
         if stop_request is not None:
             why = stop_request()
             if why:
-                return LoopOutcome(False, why, rows, transitions, t_s)
+                return LoopOutcome(False, why, cols, rows, transitions, t_s)
         state = measure()
         t_s = state.t_s
         div = diverged_reason(state)
         if div is not None:
-            return LoopOutcome(False, f"{div} at t={t_s:.2f} s", rows, transitions, t_s)
+            return LoopOutcome(False, f"{div} at t={t_s:.2f} s", cols, rows, transitions, t_s)
         out = stepper.step(state)
         step = out.mode_step
         for tr in out.transitions:
@@ -94,27 +106,24 @@ def run_loop(
         if stop_on_abort and step.aborted:
             why = next((tr.reason for tr in reversed(transitions) if "abort" in tr.reason), "")
             why = why or str(step.reason)
-            return LoopOutcome(False, f"aborted: {why}", rows, transitions, t_s)
+            return LoopOutcome(False, f"aborted: {why}", cols, rows, transitions, t_s)
         if stop_after_mode is not None:
             if mode == stop_after_mode:
                 seen_stop_mode = True
             elif seen_stop_mode:
                 aborted = step.aborted
                 reason = f"left {stop_after_mode} for {mode}" + (f" ({step.reason})" if aborted else "")
-                return LoopOutcome(not aborted, reason, rows, transitions, t_s)
-        if row_fn is not None:
+                return LoopOutcome(not aborted, reason, cols, rows, transitions, t_s)
+        if row_fn is None:
+            append(t_s, mode, state, step.reference, step.command)
+        else:
             row = row_fn(t_s, mode, state, step)
-        else:
-            row = make_row(t_s, mode, state, step.reference, step.command, g_m_s2=g_m_s2,
-                           extra=row_extra() if row_extra is not None else None)
-        if row is None:
-            pass
-        elif runlog is not None:
-            runlog.write_row(row)
-        else:
-            rows.append(row)
+            if row is not None:
+                rows.append(row)
+                if runlog is not None:
+                    runlog.write_row(row)
         if step.done:
             reason = step.reason or ("aborted" if step.aborted else "completed")
-            return LoopOutcome(not step.aborted, reason, rows, transitions, t_s)
+            return LoopOutcome(not step.aborted, reason, cols, rows, transitions, t_s)
         actuator.apply(out, control_dt_s)
-    return LoopOutcome(False, f"timeout: not done after {max_time_s:g} s", rows, transitions, t_s)
+    return LoopOutcome(False, f"timeout: not done after {max_time_s:g} s", cols, rows, transitions, t_s)

@@ -40,8 +40,9 @@ from typing import Any
 
 from companion.flight.mode_state import Transition
 from companion.flight.preflight import preflight_message, preflight_problems, preflight_warnings
+from companion.logs.columns import RunColumns
 from companion.logs.runlog import RunLog
-from companion.logs.summary import compute_summary
+from companion.logs.summary import Rows, compute_summary
 from companion.mission.schema import ATTITUDE_PATHS, Mission
 from companion.model.state import CargoState
 from companion.offline.closed_loop import ClosedLoop, SimulationError, build_closed_loop, run_generators
@@ -59,17 +60,29 @@ log = logging.getLogger(__name__)
 @dataclass
 class SimResult:
     """What `simulate` returns: the summary (as written to summary.json), the rows logged at
-    the control rate (`companion.logs.runlog.COLUMNS`), the transitions and the output directory."""
+    the control rate as columns (`columns`, of `companion.logs.columns.COLUMNS`; `rows` gives
+    them as dicts, or a `row_fn`'s rows), the transitions and the output directory."""
 
     summary: dict[str, Any]
-    rows: list[dict[str, Any]] = field(repr=False)
+    columns: RunColumns = field(repr=False)
+    custom_rows: list[dict[str, Any]] = field(repr=False)
     transitions: list[Transition]
     out_dir: Path | None = None
     figures: list[Path] = field(default_factory=list)
+    _dicts: list[dict[str, Any]] | None = field(default=None, repr=False)
 
     @property
     def completed(self) -> bool:
         return bool(self.summary.get("completed"))
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        """The rows as dicts (`make_row`'s, made once when asked), or the row_fn's rows."""
+        if self.custom_rows or not len(self.columns):
+            return self.custom_rows
+        if self._dicts is None:
+            self._dicts = self.columns.as_dicts()
+        return self._dicts
 
 
 def _preflight(mission: Mission, built: ClosedLoop) -> None:
@@ -98,6 +111,7 @@ def simulate(
     physics_dt_s: float | None = None,
     stop_after_mode: str | None = None,
     stop_on_abort: bool = False,
+    keep_mode: str | None = None,
     row_fn: RowFn | None = None,
     stop_request: Callable[[], str | None] | None = None,
 ) -> SimResult:
@@ -109,8 +123,9 @@ def simulate(
     physics step (`sim.dt_s`; it must divide the control period); `max_time_s` overrides
     `sim.duration_max_s`; `stop_after_mode` ends the run once that mode is left (Monte Carlo
     stops after Track); `stop_on_abort` ends it at the first abort (Monte Carlo: a failed run
-    need not fly its hover-and-land); `row_fn` replaces the standard row and `stop_request`
-    can end the run cleanly (see `run_loop`)."""
+    need not fly its hover-and-land); `keep_mode` keeps only that mode's rows (Monte Carlo:
+    Track; not with `out_dir`), `row_fn` replaces the standard row and `stop_request` can end
+    the run cleanly (see `run_loop`)."""
     if attitude_path is not None and attitude_path not in ATTITUDE_PATHS:
         raise SimulationError(
             f"expected one of {', '.join(ATTITUDE_PATHS)}, got {attitude_path!r}", field="attitude_path"
@@ -148,14 +163,16 @@ def simulate(
         "plant_params": built.plant_params_dict,
     }
     limit = max_time_s if max_time_s is not None else built.max_time_s
-    runlog = RunLog(out_dir, meta=meta) if out_dir is not None else None
+    if out_dir is not None and keep_mode is not None:
+        raise SimulationError("keep_mode keeps part of the rows: not with a run log", field="keep_mode")
+    runlog = RunLog(out_dir, meta=meta, g_m_s2=built.g_m_s2) if out_dir is not None else None
     outcome: LoopOutcome | None = None
     summary: dict[str, Any] | None = None
     figures: list[Path] = []
     completed, reason = False, "not started"
     try:
         outcome = run_loop(built.stepper, built.actuator, measure, control_dt_s=built.control_dt_s,
-                           max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2,
+                           max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2, keep_mode=keep_mode,
                            stop_after_mode=stop_after_mode, stop_on_abort=stop_on_abort,
                            row_fn=row_fn, stop_request=stop_request)
         completed, reason = outcome.completed, outcome.reason
@@ -166,22 +183,24 @@ def simulate(
         reason = f"error: {type(exc).__name__}: {exc}"
         raise
     finally:
-        rows = runlog.rows if runlog is not None else (outcome.rows if outcome else [])
+        columns = runlog.table if runlog is not None else (outcome.columns if outcome else RunColumns())
+        custom = outcome.custom_rows if outcome is not None else []
+        rows: Rows = custom if row_fn is not None else columns
         trs = runlog.transitions if runlog is not None else (outcome.transitions if outcome else [])
         wall = time.perf_counter() - wall0
         t_end = outcome.t_end_s if outcome is not None else None
         summary = compute_summary(rows, trs, completed=completed, reason=reason, wall_time_s=wall,
-                                  t_start_s=0.0 if rows else None, t_end_s=t_end, extra=extra,
+                                  t_start_s=0.0 if len(rows) else None, t_end_s=t_end, extra=extra,
                                   controller=built.controller_name, mission_name=built.mission_name,
                                   seed=seed)
         if runlog is not None:
             runlog.close(summary)
-            if plots and rows:
+            if plots and len(rows):
                 try:
                     from companion.logs.plots import plot_run
 
                     figures = plot_run(runlog.out_dir, title=f"{built.mission_name}, {built.controller_name}")
                 except Exception as exc:  # figures are a by-product: never lose the run over them
                     log.warning("plots failed: %s", exc)
-    return SimResult(summary=summary, rows=rows, transitions=list(trs),
+    return SimResult(summary=summary, columns=columns, custom_rows=custom, transitions=list(trs),
                      out_dir=Path(out_dir) if out_dir is not None else None, figures=figures)

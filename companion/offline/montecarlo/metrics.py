@@ -11,19 +11,34 @@ from typing import Any
 
 import numpy as np
 
+from companion.logs.columns import RunColumns
+
 METRICS = ("l2_err_m_s05", "err_max_m", "err_rms_m", "load_rms_jerk_m_s3", "uav_rms_jerk_m_s3")
 
 
-def _track_arrays(rows: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
-    sel = [r for r in rows if str(r.get("mode", "")).lower() == "track"]
-    if not sel:
-        return {}
+def _track_arrays(rows: Sequence[dict[str, Any]] | RunColumns) -> dict[str, np.ndarray]:
+    """The Track rows' time, load position error (load − reference position, whatever the
+    reference's target), load, UAV and reference velocities."""
+    if isinstance(rows, RunColumns):
+        mask = np.array([m.lower() == "track" for m in rows.modes], dtype=bool)
+        if not mask.any():
+            return {}
 
-    def col(k: str) -> np.ndarray:
-        return np.array([float(r.get(k, math.nan)) for r in sel])
+        def col(k: str) -> np.ndarray:
+            return np.array(rows.column(k)[mask])
 
-    t = col("t_s")
-    e = np.stack([col(f"pos_err_enu_m_{c}") for c in "xyz"], axis=1)
+        t = col("t_s")
+        e = np.stack([col(f"load_pos_enu_m_{c}") - col(f"ref_pos_enu_m_{c}") for c in "xyz"], axis=1)
+    else:
+        sel = [r for r in rows if str(r.get("mode", "")).lower() == "track"]
+        if not sel:
+            return {}
+
+        def col(k: str) -> np.ndarray:
+            return np.array([float(r.get(k, math.nan)) for r in sel])
+
+        t = col("t_s")
+        e = np.stack([col(f"pos_err_enu_m_{c}") for c in "xyz"], axis=1)
     vl = np.stack([col(f"load_vel_enu_m_s_{c}") for c in "xyz"], axis=1)
     vu = np.stack([col(f"uav_vel_enu_m_s_{c}") for c in "xyz"], axis=1)
     vr = np.stack([col(f"ref_vel_enu_m_s_{c}") for c in "xyz"], axis=1)
@@ -38,8 +53,9 @@ def _rms_jerk(v: np.ndarray, dt: float) -> float | None:
 
 
 def mc_row(t_s: float, mode: str, state: Any, step: Any) -> dict[str, Any] | None:
-    """The slim row Monte Carlo keeps: Track only, the columns its metrics read (same names and
-    definitions as companion.logs.rows.make_row)."""
+    """A slim row as a `row_fn` (Track only, the columns `run_metrics` reads, the position error
+    of the load), for a study of custom rows; the study itself keeps the standard rows of Track
+    as columns (`keep_mode`)."""
     if mode != "Track":
         return None
     ref = step.reference
@@ -54,7 +70,7 @@ def mc_row(t_s: float, mode: str, state: Any, step: Any) -> dict[str, Any] | Non
     }
 
 
-def run_metrics(rows: Sequence[dict[str, Any]], summary: dict[str, Any]) -> dict[str, Any]:
+def run_metrics(rows: Sequence[dict[str, Any]] | RunColumns, summary: dict[str, Any]) -> dict[str, Any]:
     """Per-run metrics over the Track phase (see the module docstring) + the series for averaging."""
     a = _track_arrays(rows)
     out: dict[str, Any] = {

@@ -51,7 +51,7 @@ def run_one(spec: RunSpec, i: int) -> dict[str, Any]:
         try:
             res = simulate(mission, ctrl, seed=sim_seed, attitude_path=spec.attitude_path,
                            plant_params=plant, disturbance=dist, out_dir=None, **spec.sim_kwargs)
-            m = run_metrics(res.rows, res.summary)
+            m = run_metrics(res.custom_rows if "row_fn" in spec.sim_kwargs else res.columns, res.summary)
             m["sim_time_s"] = res.summary.get("sim_time_s")  # simulated time flown (for throughput)
         except Exception as exc:  # one bad run must not kill the study; it is reported as failed
             m = run_metrics([], {"completed": False, "reason": f"error: {type(exc).__name__}: {exc}"})

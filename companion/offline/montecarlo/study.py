@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 from companion.offline.montecarlo.engines import DaskEngine, PoolEngine
-from companion.offline.montecarlo.metrics import mc_row
 from companion.offline.montecarlo.runner import RunSpec
 from companion.offline.montecarlo.statistics import aggregate
 from companion.offline.montecarlo.store import RunStore
@@ -55,7 +54,8 @@ def study_spec(mission: Any, runs: int, controllers: Sequence[str], seed: int | 
     kw.setdefault("physics_dt_s", physics_dt_s)
     kw.setdefault("stop_after_mode", MC_STOP_AFTER)
     kw.setdefault("stop_on_abort", True)
-    kw.setdefault("row_fn", mc_row)
+    if "row_fn" not in kw:
+        kw.setdefault("keep_mode", "Track")  # the rows the metrics read, as columns
     return RunSpec(mission, tuple(controllers), seed, runs, float(snr_db), attitude_path, kw)
 
 
