@@ -223,24 +223,25 @@ class InnerLoopSim:
             raise ValueError("quat_wxyz must be a finite non-zero 4-vector")
         self._qd[:] = (w / n, x / n, y / n, z / n)
         self._sp[:] = body_rate_ff_flu_rad_s
-        self._run(True, self._qd, self._sp, float(thrust_norm), self._n_steps(duration_s))
+        self._run(True, float(thrust_norm), self._n_steps(duration_s))
 
     def step_rates(self, omega_flu_rad_s: Sequence[float], thrust_norm: float, duration_s: float) -> None:
         """Hold a body-rate setpoint (FLU, rad/s) and normalised thrust for duration_s."""
         self._sp[:] = omega_flu_rad_s
-        self._run(False, self._qd, self._sp, float(thrust_norm), self._n_steps(duration_s))
+        self._run(False, float(thrust_norm), self._n_steps(duration_s))
 
-    def _run(self, use_att: bool, qd: np.ndarray, sp: np.ndarray, thr: float, n: int) -> None:
-        tmax = self._plant.params.max_thrust_per_rotor_n
-        G, S, last = self._G, self._S, self._last
+    def _run(self, use_att: bool, thr: float, n: int) -> None:
+        # the setpoint _kernel reads (a bound method made once, not a closure made every call)
+        self._use_att = use_att
+        self._thr = thr
+        self._tmax = self._plant.params.max_thrust_per_rotor_n
+        self._plant.advance_with_kernel(n, self._kernel, kernel_sets_inputs=True)
 
-        def kernel(x: np.ndarray, h: float, P: np.ndarray, M: np.ndarray, U: np.ndarray, eta: np.ndarray,
-                   m: int, D: np.ndarray, use_d: bool) -> tuple[int, int, float]:
-            # the controller runs inside the kernel, so a step it stops at has its inputs in U already
-            # the plant's step number: the rate loop's samples sit at fixed times
-            k0 = round(self._plant.t_s / h)
-            done, status, drift = K.inner_steps(x, h, P, M, U, m, use_att, qd, sp, thr, G, S, tmax, eta,
-                                                last, D, use_d, k0)
-            return int(done), int(status), float(drift)
-
-        self._plant.advance_with_kernel(n, kernel, kernel_sets_inputs=True)
+    def _kernel(self, x: np.ndarray, h: float, P: np.ndarray, M: np.ndarray, U: np.ndarray, eta: np.ndarray,
+                m: int, D: np.ndarray, use_d: bool) -> tuple[int, int, float]:
+        """The plant's stepping kernel (`physics.StepKernel`) for the setpoint of the last `_run`:
+        the controller runs inside it, so a step it stops at has its inputs in U already; k0, the
+        plant's step number, puts the rate loop's samples at fixed times."""
+        k0 = round(self._plant.t_s / h)
+        return K.inner_steps(x, h, P, M, U, m, self._use_att, self._qd, self._sp, self._thr, self._G,  # type: ignore[no-any-return]
+                             self._S, self._tmax, eta, self._last, D, use_d, k0)

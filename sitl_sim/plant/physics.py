@@ -22,7 +22,7 @@ which a mode changes or an event happens falls back to the Python logic here.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -96,13 +96,6 @@ StepKernel = Callable[
     [np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, bool],
     tuple[int, int, float],
 ]
-
-
-def _held_input_kernel(x: np.ndarray, h: float, P: np.ndarray, M: np.ndarray, U: np.ndarray,
-                       eta: np.ndarray, n: int, D: np.ndarray, use_d: bool) -> tuple[int, int, float]:
-    del eta  # the rotor inputs in U already include the motor efficiencies
-    done, status, drift = K.fast_steps(x, h, P, M, U, n, D, use_d)
-    return int(done), int(status), float(drift)
 
 
 class Plant:
@@ -353,7 +346,7 @@ class Plant:
         """Disturbance samples for the next n steps (rows: force ENU, torque FLU, load force ENU),
         drawn in step order at t_k = t + k·dt — the same draws as one `sample` call per step."""
         d = self.disturbance
-        assert d is not None  # only called when a disturbance is set (see _chunks)
+        assert d is not None  # only called when a disturbance is set (see _advance_by)
         h = self.dt_s
         block = getattr(d, "sample_block", None)
         if block is not None:
@@ -365,44 +358,54 @@ class Plant:
             out[k] = (*smp.force_enu_n, *smp.torque_flu_nm, *smp.load_force_enu_n)
         return out
 
-    def _chunks(self, n_steps: int) -> Iterator[tuple[int, np.ndarray, bool]]:
-        """Split n_steps into (length, disturbance block, use_block) chunks of at most 1024 steps
-        when a disturbance is set (one chunk and no block otherwise)."""
-        left = int(n_steps)
-        if self.disturbance is None:
-            self._U[9:18] = 0.0
-            if left > 0:
-                yield left, _NO_D, False
-            return
-        while left > 0:
-            m = min(left, _D_CHUNK)
-            yield m, self._disturbance_block(m), True
-            left -= m
-
     def _advance(self, n_steps: int) -> None:
         """n_steps physics steps with the held inputs: fast kernel while nothing happens."""
-        self.advance_with_kernel(n_steps, _held_input_kernel, kernel_sets_inputs=False)
+        self._advance_by(n_steps, None, False)
 
     def advance_with_kernel(self, n_steps: int, kernel: StepKernel, *, kernel_sets_inputs: bool) -> None:
         """n_steps physics steps, run by `kernel` while no mode changes or event happens; a step the
         kernel stops at (status != 0) is redone by the Python event logic here. With
         `kernel_sets_inputs` the kernel has already written that step's inputs (controller output
         and disturbance) into U; otherwise the step's disturbance row is copied in first."""
+        self._advance_by(n_steps, kernel, kernel_sets_inputs)
+
+    def _advance_by(self, n_steps: int, kernel: StepKernel | None, kernel_sets_inputs: bool) -> None:
+        """`advance_with_kernel`; kernel None: the held inputs (`_kernels.fast_steps`, called
+        directly). Without a disturbance, one chunk; with one, chunks of at most 1024 steps, each
+        with its block of disturbance samples drawn as the chunk is reached (in step order). This
+        runs every control period: no generator, no wrapper layer that is not needed."""
+        left = int(n_steps)
+        if self.disturbance is None:
+            self._U[9:18] = 0.0
+            if left > 0:
+                self._chunk(left, _NO_D, False, kernel, kernel_sets_inputs)
+            return
+        while left > 0:
+            m = left if left < _D_CHUNK else _D_CHUNK
+            self._chunk(m, self._disturbance_block(m), True, kernel, kernel_sets_inputs)
+            left -= m
+
+    def _chunk(self, m: int, D: np.ndarray, use_d: bool, kernel: StepKernel | None,
+               kernel_sets_inputs: bool) -> None:
+        """m steps with the disturbance rows D (used when use_d)."""
         h = self.dt_s
-        for m, D, use_d in self._chunks(n_steps):
-            j = 0
-            while j < m:
-                done, status, drift = kernel(self._x, h, self._P, self._M, self._U, self._eta, m - j,
-                                             D[j:], use_d)
-                self._t += done * h
-                j += done
-                if drift > self.max_constraint_drift_m:
-                    self.max_constraint_drift_m = float(drift)
-                if status != 0:
-                    if use_d and not kernel_sets_inputs:
-                        self._U[9:18] = D[j]
-                    self._slow_step()
-                    j += 1
+        j = 0
+        while j < m:
+            Dj = D[j:] if j else D
+            x, P, M, U = self._x, self._P, self._M, self._U  # x is a new array after a slow step
+            if kernel is None:  # the rotor inputs in U already include the motor efficiencies
+                done, status, drift = K.fast_steps(x, h, P, M, U, m - j, Dj, use_d)
+            else:
+                done, status, drift = kernel(x, h, P, M, U, self._eta, m - j, Dj, use_d)
+            self._t += done * h
+            j += done
+            if drift > self.max_constraint_drift_m:
+                self.max_constraint_drift_m = float(drift)
+            if status != 0:
+                if use_d and not kernel_sets_inputs:
+                    self._U[9:18] = D[j]
+                self._slow_step()
+                j += 1
 
     def _slow_step(self) -> None:
         """One step with mode switching and event location (inputs in self._U already sampled)."""
