@@ -333,3 +333,26 @@ def test_sigterm_mid_run_closes_the_log(tmp_path: Path) -> None:
         rows = list(csv.reader(fh))
     assert all(len(r) == len(COLUMNS) for r in rows)
     assert len(rows) - 1 == s["rows"]
+
+
+def test_diverged_reason_decides_at_the_limits() -> None:
+    import math
+
+    from companion.offline.measure import DIVERGED_DIST_M, DIVERGED_SPEED_M_S, diverged_reason
+
+    zero = (0.0, 0.0, 0.0)
+
+    def s(pos: tuple[float, float, float], vel: tuple[float, float, float]) -> CargoState:
+        return CargoState(0.0, pos, vel, (1.0, 0.0, 0.0, 0.0), zero, zero, zero)
+
+    d, v = DIVERGED_DIST_M, DIVERGED_SPEED_M_S
+    beyond_d, beyond_v = math.nextafter(d, math.inf), math.nextafter(v, math.inf)
+    assert diverged_reason(s((d, -d, d), (v, -v, -v))) is None  # at the limits: not diverged
+    for i in range(3):
+        p = [0.0, 0.0, 0.0]
+        p[i] = -beyond_d if i == 1 else beyond_d
+        assert diverged_reason(s((p[0], p[1], p[2]), zero)) == "diverged: UAV more than 1000 m away"
+        w = [0.0, 0.0, 0.0]
+        w[i] = -beyond_v if i == 2 else beyond_v
+        assert diverged_reason(s((0.0, 0.0, 0.0), (w[0], w[1], w[2]))) == "diverged: UAV faster than 200 m/s"
+    assert diverged_reason(s((0.0, math.inf, 0.0), (0.0, 0.0, 0.0))) == "diverged: non-finite state"

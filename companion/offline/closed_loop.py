@@ -51,9 +51,13 @@ class TorqueActuator:
     def __init__(self, plant: Any, physics_dt_s: float) -> None:
         self.plant = plant
         self.physics_dt_s = physics_dt_s
+        self._steps: tuple[float, int] = (-1.0, 0)  # (duration_s, physics steps) of the last call
 
     def apply(self, out: StepOutput, duration_s: float) -> None:
-        n = max(1, round(duration_s / self.physics_dt_s))
+        last_s, n = self._steps
+        if duration_s != last_s:  # the same control period every step: computed once
+            n = max(1, round(duration_s / self.physics_dt_s))
+            self._steps = (duration_s, n)
         cmd = out.mode_step.command
         self.plant.step_wrench(cmd.thrust_n, cmd.torque_flu_nm, n)
 

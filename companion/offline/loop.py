@@ -86,6 +86,7 @@ def run_loop(
     seen_stop_mode = False
     n_max = math.ceil(max_time_s / control_dt_s) + 1
     t_s = 0.0
+    step_fn, apply, diverged = stepper.step, actuator.apply, diverged_reason  # bound once, called every step
     for _ in range(n_max):
         if stop_request is not None:
             why = stop_request()
@@ -93,15 +94,16 @@ def run_loop(
                 return LoopOutcome(False, why, cols, rows, transitions, t_s)
         state = measure()
         t_s = state.t_s
-        div = diverged_reason(state)
+        div = diverged(state)
         if div is not None:
             return LoopOutcome(False, f"{div} at t={t_s:.2f} s", cols, rows, transitions, t_s)
-        out = stepper.step(state)
+        out = step_fn(state)
         step = out.mode_step
-        for tr in out.transitions:
-            transitions.append(tr)
-            if runlog is not None:
-                runlog.transition(tr)
+        if out.transitions:
+            for tr in out.transitions:
+                transitions.append(tr)
+                if runlog is not None:
+                    runlog.transition(tr)
         mode = step.mode
         if stop_on_abort and step.aborted:
             why = next((tr.reason for tr in reversed(transitions) if "abort" in tr.reason), "")
@@ -125,5 +127,5 @@ def run_loop(
         if step.done:
             reason = step.reason or ("aborted" if step.aborted else "completed")
             return LoopOutcome(not step.aborted, reason, cols, rows, transitions, t_s)
-        actuator.apply(out, control_dt_s)
+        apply(out, control_dt_s)
     return LoopOutcome(False, f"timeout: not done after {max_time_s:g} s", cols, rows, transitions, t_s)

@@ -65,15 +65,8 @@ def cargo_state_from_plant(ps: PlantState, t_s: float | None = None) -> CargoSta
 def cargo_state_from_kinematics(k: tuple[float, ...]) -> CargoState:
     """The exact `CargoState` of `Plant.kinematics` (the same numbers as `cargo_state_from_plant`
     of `Plant.state`, without the plant's derivative evaluation: the per-step measurement)."""
-    return CargoState(
-        t_s=k[0],
-        uav_pos_enu_m=(k[1], k[2], k[3]),
-        uav_vel_enu_m_s=(k[4], k[5], k[6]),
-        uav_quat_wxyz=(k[7], k[8], k[9], k[10]),
-        uav_omega_flu_rad_s=(k[11], k[12], k[13]),
-        load_pos_enu_m=(k[14], k[15], k[16]),
-        load_vel_enu_m_s=(k[17], k[18], k[19]),
-    )
+    # positional, tuple slices: one C call per vector (this runs every control step)
+    return CargoState(k[0], k[1:4], k[4:7], k[7:11], k[11:14], k[14:17], k[17:20])  # type: ignore[arg-type]
 
 
 def add_noise(s: CargoState, noise: MeasurementNoise, rng: np.random.Generator) -> CargoState:
@@ -114,6 +107,11 @@ def diverged_reason(s: CargoState) -> str | None:
     if not math.isfinite(up[0] + up[1] + up[2] + uv[0] + uv[1] + uv[2] + q[0] + q[1] + q[2] + q[3]
                          + lp[0] + lp[1] + lp[2]):
         return "diverged: non-finite state"
+    d, v = DIVERGED_DIST_M, DIVERGED_SPEED_M_S
+    # every step: finite values inside both boxes (the same decision as the max(abs(...)) below)
+    if (-d <= up[0] <= d and -d <= up[1] <= d and -d <= up[2] <= d
+            and -v <= uv[0] <= v and -v <= uv[1] <= v and -v <= uv[2] <= v):
+        return None
     if max(abs(up[0]), abs(up[1]), abs(up[2])) > DIVERGED_DIST_M:
         return f"diverged: UAV more than {DIVERGED_DIST_M:g} m away"
     if max(abs(uv[0]), abs(uv[1]), abs(uv[2])) > DIVERGED_SPEED_M_S:

@@ -313,7 +313,8 @@ class Plant:
         """Advance with an ideal collective thrust (along body z, N) and body torque (FLU, N·m),
         bypassing motors and mixer (the paper's torque-level input). Rotor states are set to the
         thrusts that would produce this wrench (unsaturated), for reporting only."""
-        tx, ty, tz = (float(v) for v in torque_flu_nm)
+        a, b, c = torque_flu_nm  # unpacked, not a generator: the torque path calls this every control step
+        tx, ty, tz = float(a), float(b), float(c)
         f = float(thrust_n)
         self._x[_T:_T + 4] = wrench_to_rotor_thrusts(self.params, f, (tx, ty, tz))
         U = self._U
