@@ -101,26 +101,44 @@ def _physics_alone(mission, sim_time_s: float, path: str) -> float:
 
 
 def _offline_api():
-    """(build_closed_loop, cargo_state_from_kinematics, run_generators, make_row) from the tree
+    """(build_closed_loop, cargo_state_from_kinematics, run_generators, make_row_fn) from the tree
     being measured: this tree's modules, or the one module each lived in before (main f610e7e),
-    so that `--before REF` runs this very harness on an older tree."""
+    so that `--before REF` runs this very harness on an older tree. make_row_fn(g_m_s2) gives
+    what the loop calls per step for its row: the columns' append where rows are columns, the
+    dict of make_row before."""
     try:
-        from companion.logs.rows import make_row
+        from companion.logs.columns import RunColumns
         from companion.offline.closed_loop import build_closed_loop, run_generators
         from companion.offline.measure import cargo_state_from_kinematics
+
+        def make_row_fn(g_m_s2):
+            return RunColumns(g_m_s2=g_m_s2).append
     except ImportError:
-        from companion.logs.runlog import make_row
-        from companion.offline.simulate import build_closed_loop, cargo_state_from_kinematics, run_generators
-    return build_closed_loop, cargo_state_from_kinematics, run_generators, make_row
+        try:
+            from companion.logs.rows import make_row
+            from companion.offline.closed_loop import build_closed_loop, run_generators
+            from companion.offline.measure import cargo_state_from_kinematics
+        except ImportError:
+            from companion.logs.runlog import make_row
+            from companion.offline.simulate import (
+                build_closed_loop,
+                cargo_state_from_kinematics,
+                run_generators,
+            )
+
+        def make_row_fn(g_m_s2):
+            return lambda t, mode, s, ref, cmd: make_row(t, mode, s, ref, cmd, g_m_s2=g_m_s2)
+    return build_closed_loop, cargo_state_from_kinematics, run_generators, make_row_fn
 
 
 def _breakdown(mission, path: str) -> dict[str, float]:
     """Seconds spent in each part of one nominal dq run (see the module docstring, item 4)."""
-    build_closed_loop, cargo_state_from_kinematics, run_generators, make_row = _offline_api()
+    build_closed_loop, cargo_state_from_kinematics, run_generators, make_row_fn = _offline_api()
 
     built = build_closed_loop(mission, controller="dq", plant_params=None, disturbance=None,
                               rng=run_generators(0)["plant"], attitude_path=path)
     stepper, plant, act = built.stepper, built.plant, built.actuator
+    row = make_row_fn(built.g_m_s2)
     machine = stepper.machine
     pc = time.perf_counter
     ctrl_s = [0.0]
@@ -154,7 +172,7 @@ def _breakdown(mission, path: str) -> dict[str, float]:
         out = stepper.step(s)  # the mode machine (timed inside) + the boundary
         ms = out.mode_step
         t3 = pc()
-        make_row(s.t_s, ms.mode, s, ms.reference, ms.command, g_m_s2=built.g_m_s2)
+        row(s.t_s, ms.mode, s, ms.reference, ms.command)
         t4 = pc()
         if ms.done:
             break
@@ -255,17 +273,27 @@ def _measure(args: argparse.Namespace) -> dict[str, float]:
             print(f"where one dq run's loop goes ({path}, {loop:.3f} s, best of {args.repeat}): " + ", ".join(
                 f"{k} {100 * v / loop:.0f} %" for k, v in parts.items()))
     if not args.skip_mc:
-        from companion.offline.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER, mc_row
+        from companion.offline.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER
 
         path = MC_ATTITUDE_PATH
         dt_mc = mission.sim.dt_s
         one, one_cpu = [], 0.0
+        try:  # the rows a study keeps, as the tree's study asks for them
+            from companion.offline.montecarlo.study import study_spec
+
+            spec_kw = study_spec(mission, 1, ("dq",), 0, None, path, dt_mc, None).sim_kwargs
+            given = ("physics_dt_s", "stop_after_mode", "stop_on_abort")
+            kw = {k: v for k, v in spec_kw.items() if k not in given}
+        except ImportError:
+            from companion.offline.montecarlo import mc_row
+
+            kw = {"row_fn": mc_row}
         for ctrl in ("dq", "geometric"):
             simulate(mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc, max_time_s=0.5)
             c0 = _cpu_s()
             one.append(_best(args.repeat, lambda ctrl=ctrl: simulate(
                 mission, ctrl, seed=0, attitude_path=path, physics_dt_s=dt_mc,
-                stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, row_fn=mc_row))[1])
+                stop_after_mode=MC_STOP_AFTER, stop_on_abort=True, **kw))[1])
             one_cpu += (_cpu_s() - c0) / max(1, args.repeat)
         print(f"one Monte Carlo run (torque path, dt {dt_mc:g} s, stop after {MC_STOP_AFTER}): "
               f"dq {one[0]:.3f} s, geometric {one[1]:.3f} s")
@@ -278,6 +306,11 @@ def _measure(args: argparse.Namespace) -> dict[str, float]:
         ideal = args.mc_runs * sum(one) / args.workers
         done = {c: res["per_controller"][c]["completed"] for c in res["controllers"]}
         fig[f"montecarlo {args.mc_runs} x 2, {args.workers} workers, wall s"] = wall
+        runs_detail = res.get("runs_detail") or []
+        vehicle_s = sum((r.get(c) or {}).get("sim_time_s") or 0.0
+                        for r in runs_detail for c in ("dq", "geometric"))
+        if vehicle_s:
+            fig["montecarlo simulated vehicle-s per wall s"] = vehicle_s / wall
         fig["montecarlo wall / ideal (runs x one run / workers)"] = wall / ideal
         fig["montecarlo CPU / (runs x one run's CPU)"] = cpu / (args.mc_runs * one_cpu)
         print(f"montecarlo {args.mc_runs} runs x 2 controllers, {args.workers} workers, {path}: "
