@@ -100,16 +100,17 @@ class ColumnText:
 
     def _block(self, table: RunColumns, a: int, b: int, general: Callable[[int], str]) -> str:
         f = table.floats(b)[a:b]
-        modes, targets, debugs = table.modes, table.targets, table.debugs
+        modes, steps = table.modes, table.steps
         kinds = self._kinds
         kind = np.empty(b - a, dtype=np.int64)
         doff = np.empty(b - a, dtype=np.int64)
         dv = array("d")
         has_debug = self.has_debug
         for i in range(a, b):
-            dbg = debugs[i]
+            ref, cmd = steps[i][2:]
+            dbg = cmd.debug
             keys = tuple(dbg) if has_debug else ()
-            key = (modes[i], targets[i], keys)
+            key = (modes[i], ref.target, keys)
             kd = kinds.get(key)
             if kd is None:
                 kd = self._kind(*key)

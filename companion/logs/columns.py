@@ -1,9 +1,10 @@
 """The rows of a run as columns: `RunColumns` keeps, per control step, the measured `CargoState`,
-the active `Reference` and the `Command` sent as plain float64 numbers (one `append` per step:
-the raw layout `RAW`), the mode, the reference's target and the command's debug dict; the
-derived columns of `companion.logs.rows` (errors, cable direction and its rate, the desired
-cable direction, swing and direction-error angles) come from one compiled pass over many rows,
-`derive_rows`, the one implementation of those formulas (`rows.make_row` calls it too).
+the active `Reference` and the `Command` sent (one `append` per step keeps the step's frozen
+objects, a reference each: no number is copied in the loop) and the mode; their numbers become
+float64 columns a block of rows at a time (the raw layout `R_*`, `raw`), and the derived columns
+of `companion.logs.rows` (errors, cable direction and its rate, the desired cable direction,
+swing and direction-error angles) come from one compiled pass over many rows, `derive_rows`, the
+one implementation of those formulas (`rows.make_row` calls it too).
 
 `column(name)` is one standard column as a float array (`FLOAT_COLUMNS`), `modes` / `targets`
 the string columns, `as_dicts()` the rows as `make_row` gives them (for tests and scripts).
@@ -13,7 +14,6 @@ Pure: no I/O.
 from __future__ import annotations
 
 import math
-from array import array
 from collections.abc import Sequence
 from typing import Any
 
@@ -213,15 +213,13 @@ class RunColumns:
     keeps only the rows of that mode (Monte Carlo keeps Track). Rows appended by `append` have
     a reference and a command (as every mission step has)."""
 
-    __slots__ = ("_derived", "_n_derived", "_raw", "debugs", "g_m_s2", "keep_mode", "modes", "targets")
+    __slots__ = ("_derived", "_n_derived", "g_m_s2", "keep_mode", "modes", "steps")
 
     def __init__(self, *, g_m_s2: float = G_M_S2, keep_mode: str | None = None) -> None:
         self.g_m_s2 = float(g_m_s2)
         self.keep_mode = keep_mode
-        self._raw = array("d")
+        self.steps: list[tuple[float, CargoState, Reference, Command]] = []  # (t_s, state, ref, cmd)
         self.modes: list[str] = []
-        self.targets: list[str] = []
-        self.debugs: list[dict[str, Any]] = []
         self._derived = np.empty((0, N_FLOAT))
         self._n_derived = 0
 
@@ -229,23 +227,47 @@ class RunColumns:
         return len(self.modes)
 
     def append(self, t_s: float, mode: str, s: CargoState, ref: Reference, cmd: Command) -> None:
-        """One control step's row (runs every step: plain floats into one array, no dict)."""
+        """One control step's row (runs every step: the step's objects kept, nothing copied; they
+        are frozen, and the command's debug dict is that call's own)."""
         if self.keep_mode is not None and mode != self.keep_mode:
             return
-        tg = ref.target
-        self._raw.extend((t_s, *s.uav_pos_enu_m, *s.uav_vel_enu_m_s, *s.uav_quat_wxyz, *s.uav_omega_flu_rad_s,
-                          *s.load_pos_enu_m, *s.load_vel_enu_m_s, 1.0, 1.0 if tg == "uav" else 0.0,
-                          *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2, *ref.jerk_enu_m_s3,
-                          ref.yaw_rad,
-                          1.0, *cmd.quat_wxyz, cmd.thrust_n, *cmd.body_rate_ff_flu_rad_s, *cmd.torque_flu_nm))
+        self.steps.append((t_s, s, ref, cmd))
         self.modes.append(mode)
-        self.targets.append(tg)
-        self.debugs.append(cmd.debug)
+
+    @property
+    def targets(self) -> list[str]:
+        """The reference's target of every row."""
+        return [st[2].target for st in self.steps]
+
+    @property
+    def debugs(self) -> list[dict[str, Any]]:
+        """The command's debug dict of every row."""
+        return [st[3].debug for st in self.steps]
 
     def raw(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Rows start..stop in the raw layout, (n, N_RAW) (a copy)."""
-        stop = len(self) if stop is None else stop
-        return np.frombuffer(self._raw[start * N_RAW:stop * N_RAW], dtype=np.float64).reshape(-1, N_RAW)
+        """Rows start..stop in the raw layout, (n, N_RAW): one numpy conversion per field."""
+        steps = self.steps[start:stop]
+        out = np.empty((len(steps), N_RAW))
+        if not steps:
+            return out
+        t, states, refs, cmds = zip(*steps, strict=True)
+        out[:, R_T] = t
+        for at, name in ((R_UP, "uav_pos_enu_m"), (R_UV, "uav_vel_enu_m_s"), (R_UQ, "uav_quat_wxyz"),
+                         (R_UW, "uav_omega_flu_rad_s"), (R_LP, "load_pos_enu_m"), (R_LV, "load_vel_enu_m_s")):
+            vals = [getattr(s, name) for s in states]
+            out[:, at:at + len(vals[0])] = vals
+        out[:, R_HAS_REF] = 1.0
+        out[:, R_TARGET_UAV] = [1.0 if r.target == "uav" else 0.0 for r in refs]
+        for at, name in ((R_RP, "pos_enu_m"), (R_RV, "vel_enu_m_s"), (R_RA, "acc_enu_m_s2"),
+                         (R_RJ, "jerk_enu_m_s3")):
+            out[:, at:at + 3] = [getattr(r, name) for r in refs]
+        out[:, R_YAW] = [r.yaw_rad for r in refs]
+        out[:, R_HAS_CMD] = 1.0
+        out[:, R_CQ:R_CQ + 4] = [c.quat_wxyz for c in cmds]
+        out[:, R_THRUST] = [c.thrust_n for c in cmds]
+        out[:, R_RF:R_RF + 3] = [c.body_rate_ff_flu_rad_s for c in cmds]
+        out[:, R_TQ:R_TQ + 3] = [c.torque_flu_nm for c in cmds]
+        return out
 
     def floats(self, stop: int | None = None) -> np.ndarray:
         """The `FLOAT_COLUMNS` of rows 0..stop, (n, N_FLOAT); rows are derived once, as asked."""
@@ -266,7 +288,8 @@ class RunColumns:
     def row_dict(self, i: int, f: np.ndarray | None = None) -> dict[str, Any]:
         """Row i as `make_row` gives it (floats as Python floats; the debug dict as `debug`)."""
         vals = (self.floats(i + 1) if f is None else f)[i].tolist()
-        return as_row_dict(vals, self.modes[i], self.targets[i], self.debugs[i], True, True)
+        _, _, ref, cmd = self.steps[i]
+        return as_row_dict(vals, self.modes[i], ref.target, cmd.debug, True, True)
 
     def as_dicts(self) -> list[dict[str, Any]]:
         """Every row as `make_row` gives it."""
