@@ -302,7 +302,7 @@ _FLOAT_NAMES = tuple(FLOAT_COLUMNS)
 
 def as_row_dict(vals: list[float], mode: str, target: str | None, debug: dict[str, Any] | None,
              has_ref: bool, has_cmd: bool) -> dict[str, Any]:
-    row: dict[str, Any] = dict(zip(_FLOAT_NAMES, vals, strict=True))
+    row: dict[str, Any] = dict(zip(_FLOAT_NAMES, vals))
     row["mode"] = mode
     if has_ref:
         row["ref_target"] = target

@@ -26,7 +26,6 @@ from companion.logs.columns import (
     COLUMNS,
     FLOAT_COLUMNS,
     G_M_S2,
-    N_RAW,
     XYZ,
     as_row_dict,
     derive_rows,
@@ -49,7 +48,7 @@ def make_row(
 ) -> dict[str, Any]:
     """One CSV row with the standard columns (see the module docstring for the definitions): the
     columns of a missing reference or command are left out; `extra` is merged in."""
-    raw = np.array(raw_row(t_s, state, ref, cmd)).reshape(1, N_RAW)
+    raw = np.array((raw_row(t_s, state, ref, cmd),))
     vals = derive_rows(raw, g_m_s2)[0].tolist()
     vals[0] = t_s  # as given (the other values are the state's, reference's and command's floats)
     row = as_row_dict(vals, mode, ref.target if ref is not None else None,
