@@ -13,7 +13,6 @@ general path it is given (`general(row_dict) -> line`). Pure: returns text, no I
 from __future__ import annotations
 
 import re
-from array import array
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -102,30 +101,33 @@ class ColumnText:
         f = table.floats(b)[a:b]
         modes, steps = table.modes, table.steps
         kinds = self._kinds
-        kind = np.empty(b - a, dtype=np.int64)
-        doff = np.empty(b - a, dtype=np.int64)
-        dv = array("d")
+        kind_l: list[int] = []
+        doff_l: list[int] = []
+        dv: list[float] = []  # Python lists, one numpy conversion each below (array.extend is slow)
         has_debug = self.has_debug
+        only_floats = {float}
         for i in range(a, b):
-            ref, cmd = steps[i][2:]
-            dbg = cmd.debug
+            st = steps[i]
+            dbg = st[3].debug
             keys = tuple(dbg) if has_debug else ()
-            key = (modes[i], ref.target, keys)
+            key = (modes[i], st[2].target, keys)
             kd = kinds.get(key)
             if kd is None:
                 kd = self._kind(*key)
-            doff[i - a] = len(dv)
+            doff_l.append(len(dv))
             if keys and kd >= 0:
                 vals = dbg.values()
-                if set(map(type, vals)) == {float}:
+                if set(map(type, vals)) == only_floats:
                     dv.extend(vals)
                 else:
                     kd = -1
-            kind[i - a] = kd
+            kind_l.append(kd)
+        kind = np.array(kind_l, dtype=np.int64)
+        doff = np.array(doff_l, dtype=np.int64)
         seps = np.frombuffer(bytes(self._seps), dtype=np.uint8)
         kstart = np.array(self._kstart, dtype=np.int64)
         nd = np.array(self._nd, dtype=np.int64)
-        dva = np.frombuffer(dv, dtype=np.float64) if len(dv) else np.zeros(1)
+        dva = np.array(dv, dtype=np.float64) if dv else np.zeros(1)
         out = np.empty(self._maxlen * (b - a) + 1, dtype=np.uint8)
         row_end = np.zeros(b - a, dtype=np.int64)
         parts: list[str] = []

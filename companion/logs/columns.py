@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import chain
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -74,6 +76,14 @@ R_RP, R_RV, R_RA, R_RJ, R_YAW = 22, 25, 28, 31, 34
 R_HAS_CMD = 35
 R_CQ, R_THRUST, R_RF, R_TQ = 36, 40, 41, 44
 N_RAW = 47
+
+# (raw index, width, attribute) of the fields of CargoState, Reference and Command
+_STATE_FIELDS = ((R_UP, 3, "uav_pos_enu_m"), (R_UV, 3, "uav_vel_enu_m_s"), (R_UQ, 4, "uav_quat_wxyz"),
+                 (R_UW, 3, "uav_omega_flu_rad_s"), (R_LP, 3, "load_pos_enu_m"), (R_LV, 3, "load_vel_enu_m_s"))
+_REF_FIELDS = ((R_RP, 3, "pos_enu_m"), (R_RV, 3, "vel_enu_m_s"), (R_RA, 3, "acc_enu_m_s2"),
+               (R_RJ, 3, "jerk_enu_m_s3"), (R_YAW, 1, "yaw_rad"))
+_CMD_FIELDS = ((R_CQ, 4, "quat_wxyz"), (R_THRUST, 1, "thrust_n"), (R_RF, 3, "body_rate_ff_flu_rad_s"),
+               (R_TQ, 3, "torque_flu_nm"))
 
 N_FLOAT = len(FLOAT_COLUMNS)
 FLOAT_INDEX = {c: i for i, c in enumerate(FLOAT_COLUMNS)}
@@ -245,28 +255,27 @@ class RunColumns:
         return [st[3].debug for st in self.steps]
 
     def raw(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Rows start..stop in the raw layout, (n, N_RAW): one numpy conversion per field."""
+        """Rows start..stop in the raw layout, (n, N_RAW): each field gathered by C iterators
+        (`attrgetter`, `chain`) into one `np.fromiter` (a numpy conversion of a list of tuples
+        costs several times more)."""
         steps = self.steps[start:stop]
-        out = np.empty((len(steps), N_RAW))
-        if not steps:
+        n = len(steps)
+        out = np.empty((n, N_RAW))
+        if not n:
             return out
         t, states, refs, cmds = zip(*steps, strict=True)
         out[:, R_T] = t
-        for at, name in ((R_UP, "uav_pos_enu_m"), (R_UV, "uav_vel_enu_m_s"), (R_UQ, "uav_quat_wxyz"),
-                         (R_UW, "uav_omega_flu_rad_s"), (R_LP, "load_pos_enu_m"), (R_LV, "load_vel_enu_m_s")):
-            vals = [getattr(s, name) for s in states]
-            out[:, at:at + len(vals[0])] = vals
+        flat = chain.from_iterable
+        for objs, fields in ((states, _STATE_FIELDS), (refs, _REF_FIELDS), (cmds, _CMD_FIELDS)):
+            for at, width, name in fields:
+                vals = map(attrgetter(name), objs)
+                if width == 1:
+                    out[:, at] = np.fromiter(vals, np.float64, n)
+                else:
+                    out[:, at:at + width] = np.fromiter(flat(vals), np.float64, n * width).reshape(n, width)
         out[:, R_HAS_REF] = 1.0
-        out[:, R_TARGET_UAV] = [1.0 if r.target == "uav" else 0.0 for r in refs]
-        for at, name in ((R_RP, "pos_enu_m"), (R_RV, "vel_enu_m_s"), (R_RA, "acc_enu_m_s2"),
-                         (R_RJ, "jerk_enu_m_s3")):
-            out[:, at:at + 3] = [getattr(r, name) for r in refs]
-        out[:, R_YAW] = [r.yaw_rad for r in refs]
+        out[:, R_TARGET_UAV] = np.fromiter(map("uav".__eq__, map(attrgetter("target"), refs)), np.float64, n)
         out[:, R_HAS_CMD] = 1.0
-        out[:, R_CQ:R_CQ + 4] = [c.quat_wxyz for c in cmds]
-        out[:, R_THRUST] = [c.thrust_n for c in cmds]
-        out[:, R_RF:R_RF + 3] = [c.body_rate_ff_flu_rad_s for c in cmds]
-        out[:, R_TQ:R_TQ + 3] = [c.torque_flu_nm for c in cmds]
         return out
 
     def floats(self, stop: int | None = None) -> np.ndarray:
