@@ -161,6 +161,10 @@ class OUDisturbance:
         self._used = 0
 
     def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
+        used = self._used
+        if dt_s == self._dt and used + n <= len(self._buf):  # every control period: a view of the buffer
+            self._used = used + n
+            return self._buf[used:used + n]
         if dt_s != self._dt:
             if self._dt is not None:
                 self._rewind()
