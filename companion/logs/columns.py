@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from itertools import chain
-from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -77,13 +75,11 @@ R_HAS_CMD = 35
 R_CQ, R_THRUST, R_RF, R_TQ = 36, 40, 41, 44
 N_RAW = 47
 
-# (raw index, width, attribute) of the fields of CargoState, Reference and Command
-_STATE_FIELDS = ((R_UP, 3, "uav_pos_enu_m"), (R_UV, 3, "uav_vel_enu_m_s"), (R_UQ, 4, "uav_quat_wxyz"),
-                 (R_UW, 3, "uav_omega_flu_rad_s"), (R_LP, 3, "load_pos_enu_m"), (R_LV, 3, "load_vel_enu_m_s"))
-_REF_FIELDS = ((R_RP, 3, "pos_enu_m"), (R_RV, 3, "vel_enu_m_s"), (R_RA, 3, "acc_enu_m_s2"),
-               (R_RJ, 3, "jerk_enu_m_s3"), (R_YAW, 1, "yaw_rad"))
-_CMD_FIELDS = ((R_CQ, 4, "quat_wxyz"), (R_THRUST, 1, "thrust_n"), (R_RF, 3, "body_rate_ff_flu_rad_s"),
-               (R_TQ, 3, "torque_flu_nm"))
+# the numbers append keeps per row, in raw order without the flags: t and the state (20), the
+# reference's vectors and yaw (13), the command (11)
+_K_REF = R_HAS_REF
+_K_CMD = _K_REF + (R_HAS_CMD - R_RP)
+_N_KEPT = _K_CMD + (N_RAW - R_CQ)
 
 N_FLOAT = len(FLOAT_COLUMNS)
 FLOAT_INDEX = {c: i for i, c in enumerate(FLOAT_COLUMNS)}
@@ -223,12 +219,13 @@ class RunColumns:
     keeps only the rows of that mode (Monte Carlo keeps Track). Rows appended by `append` have
     a reference and a command (as every mission step has)."""
 
-    __slots__ = ("_derived", "_n_derived", "g_m_s2", "keep_mode", "modes", "steps")
+    __slots__ = ("_derived", "_n_derived", "_nums", "g_m_s2", "keep_mode", "modes", "steps")
 
     def __init__(self, *, g_m_s2: float = G_M_S2, keep_mode: str | None = None) -> None:
         self.g_m_s2 = float(g_m_s2)
         self.keep_mode = keep_mode
         self.steps: list[tuple[float, CargoState, Reference, Command]] = []  # (t_s, state, ref, cmd)
+        self._nums: list[float] = []  # _N_KEPT numbers per row
         self.modes: list[str] = []
         self._derived = np.empty((0, N_FLOAT))
         self._n_derived = 0
@@ -237,12 +234,32 @@ class RunColumns:
         return len(self.modes)
 
     def append(self, t_s: float, mode: str, s: CargoState, ref: Reference, cmd: Command) -> None:
-        """One control step's row (runs every step: the step's objects kept, nothing copied; they
-        are frozen, and the command's debug dict is that call's own)."""
+        """One control step's row (runs every step): the step's objects kept (they are frozen, and
+        the command's debug dict is that call's own) and their numbers added to one flat list, a
+        tuple at a time (list.extend of a tuple only counts references: no conversion, no new
+        tuple; the numbers become float64 once, a block at a time, in `raw`)."""
         if self.keep_mode is not None and mode != self.keep_mode:
             return
         self.steps.append((t_s, s, ref, cmd))
         self.modes.append(mode)
+        nums = self._nums
+        ext = nums.extend
+        nums.append(t_s)
+        ext(s.uav_pos_enu_m)
+        ext(s.uav_vel_enu_m_s)
+        ext(s.uav_quat_wxyz)
+        ext(s.uav_omega_flu_rad_s)
+        ext(s.load_pos_enu_m)
+        ext(s.load_vel_enu_m_s)
+        ext(ref.pos_enu_m)
+        ext(ref.vel_enu_m_s)
+        ext(ref.acc_enu_m_s2)
+        ext(ref.jerk_enu_m_s3)
+        nums.append(ref.yaw_rad)
+        ext(cmd.quat_wxyz)
+        nums.append(cmd.thrust_n)
+        ext(cmd.body_rate_ff_flu_rad_s)
+        ext(cmd.torque_flu_nm)
 
     @property
     def targets(self) -> list[str]:
@@ -255,26 +272,18 @@ class RunColumns:
         return [st[3].debug for st in self.steps]
 
     def raw(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Rows start..stop in the raw layout, (n, N_RAW): each field gathered by C iterators
-        (`attrgetter`, `chain`) into one `np.fromiter` (a numpy conversion of a list of tuples
-        costs several times more)."""
-        steps = self.steps[start:stop]
-        n = len(steps)
+        """Rows start..stop in the raw layout, (n, N_RAW): one numpy conversion of the flat list."""
+        stop = len(self) if stop is None else stop
+        n = max(0, stop - start)
         out = np.empty((n, N_RAW))
         if not n:
             return out
-        t, states, refs, cmds = zip(*steps, strict=True)
-        out[:, R_T] = t
-        flat = chain.from_iterable
-        for objs, fields in ((states, _STATE_FIELDS), (refs, _REF_FIELDS), (cmds, _CMD_FIELDS)):
-            for at, width, name in fields:
-                vals = map(attrgetter(name), objs)
-                if width == 1:
-                    out[:, at] = np.fromiter(vals, np.float64, n)
-                else:
-                    out[:, at:at + width] = np.fromiter(flat(vals), np.float64, n * width).reshape(n, width)
+        k = np.array(self._nums[start * _N_KEPT:stop * _N_KEPT], dtype=np.float64).reshape(n, _N_KEPT)
+        out[:, R_T:R_HAS_REF] = k[:, :_K_REF]  # t and the state
+        out[:, R_RP:R_HAS_CMD] = k[:, _K_REF:_K_CMD]  # the reference's vectors and yaw
+        out[:, R_CQ:N_RAW] = k[:, _K_CMD:]  # the command
         out[:, R_HAS_REF] = 1.0
-        out[:, R_TARGET_UAV] = np.fromiter(map("uav".__eq__, map(attrgetter("target"), refs)), np.float64, n)
+        out[:, R_TARGET_UAV] = [1.0 if st[2].target == "uav" else 0.0 for st in self.steps[start:stop]]
         out[:, R_HAS_CMD] = 1.0
         return out
 
