@@ -186,9 +186,10 @@ def test_hover_through_the_inner_loop_at_the_published_thrust() -> None:
 @pytest.mark.parametrize("axis", ["roll", "pitch"])
 def test_roll_pitch_attitude_step_response(axis: str) -> None:
     r = attitude_step_response(P, axis, math.radians(10.0))
-    assert 0.10 <= r.rise_time_s <= 0.15  # measured 0.129–0.141 s (PX4 stock gains: 0.21–0.24 s)
-    assert r.overshoot_frac <= 0.01  # measured 0.03–0.04 %
-    assert r.settling_time_s <= 0.22  # measured 0.197–0.203 s (±5 %)
+    assert 0.10 <= r.rise_time_s <= 0.15  # measured 0.128–0.146 s (PX4 stock gains: 0.22–0.24 s)
+    # the real PX4 on the same physics: roll 0.140 s, 1.2 % (docs/px4_fidelity.md)
+    assert r.overshoot_frac <= 0.03  # measured 0.09–1.5 %
+    assert r.settling_time_s <= 0.25  # measured 0.201–0.233 s (±5 %)
     assert r.final_error_frac <= 0.01
     assert r.cross_axis_peak_rad <= math.radians(0.1)
 
@@ -198,12 +199,14 @@ def test_tuned_defaults_are_faster_than_px4_stock_and_keep_a_gain_margin(axis: s
     stock = attitude_step_response(P, axis, math.radians(10.0), PX4_STOCK_GAINS)
     tuned = attitude_step_response(P, axis, math.radians(10.0))
     assert tuned.rise_time_s < 0.65 * stock.rise_time_s  # measured 0.59–0.61 ×
-    # rate gains raised by half (MC_*RATE_K = 1.5): still a settling step (gain margin). With
-    # PX4's rate-loop timing (4 ms, filtered gyro) the margin is smaller than on the old
-    # every-1-ms loop on the true rate (clean up to K = 6 there); K = 3 now rings for ~1 s
-    k15 = replace(InnerLoopGains(), MC_ROLLRATE_K=1.5, MC_PITCHRATE_K=1.5)
-    r = rate_step_response(P, axis, 1.0, k15, duration_s=1.0)
-    assert r.overshoot_frac <= 0.30 and r.settling_time_s <= 0.2  # measured 19–26 %, 0.11–0.15 s
+    # rate gains raised by a tenth (MC_*RATE_K = 1.1): still a settling step. The margin is
+    # small: with PX4's D term on the derivative of the 40 Hz-filtered gyro (what the real PX4
+    # does, sample by sample: sitl_sim.hil.rate_trace) the roll rate loop rings at ~16 Hz at
+    # K = 1 already, as PX4 does, and at K = 1.15 no longer settles within 1 s (K 1.5 did on the
+    # earlier model, K 6 on the 1 ms loop on the true rate)
+    k11 = replace(InnerLoopGains(), MC_ROLLRATE_K=1.1, MC_PITCHRATE_K=1.1)
+    r = rate_step_response(P, axis, 1.0, k11, duration_s=1.0)
+    assert r.overshoot_frac <= 0.45 and r.settling_time_s <= 0.95  # measured 22–39 %, 0.19–0.86 s
     # the defaults are inside PX4's parameter ranges
     g = InnerLoopGains()
     assert 0.01 <= g.MC_ROLLRATE_P <= 0.5 and 0.01 <= g.MC_PITCHRATE_P <= 0.5
@@ -222,11 +225,13 @@ def test_yaw_attitude_step_response() -> None:
 def test_rate_step_response(axis: str) -> None:
     r = rate_step_response(P, axis, 1.0)
     yaw = axis == "yaw"
-    assert r.rise_time_s <= (0.30 if yaw else 0.05)  # measured 19–24 ms roll/pitch, 0.23 s yaw
-    # roll/pitch overshoot: PX4's 4 ms rate loop on a 40 Hz-filtered gyro (the real PX4 on the
-    # same physics overshoots ~30 %, docs/px4_fidelity.md); 1.1 % on the old 1 ms loop
-    assert r.overshoot_frac <= (0.10 if yaw else 0.20)  # measured 12.6–17.8 % roll/pitch, 4.8 % yaw
-    assert r.final_error_frac <= (0.06 if yaw else 0.02)  # PI tail at 0.5 s: 0.9–1.0 %, yaw 4.8 %
+    assert r.rise_time_s <= (0.30 if yaw else 0.05)  # measured 17–22 ms roll/pitch, 0.23 s yaw
+    # roll/pitch overshoot: PX4's 4 ms rate loop on a 40 Hz-filtered gyro, D on its derivative
+    # (the real PX4 on the same physics: 30.5 %, rise 16 ms, docs/px4_fidelity.md); 17.8 % with
+    # D on the unfiltered samples, 1.1 % on the old 1 ms loop
+    assert r.overshoot_frac <= (0.10 if yaw else 0.35)  # measured 19.1 % pitch, 31.0 % roll, 4.8 % yaw
+    # at 0.5 s: roll still rings (~16 Hz, as PX4), pitch and yaw in their PI tail
+    assert r.final_error_frac <= (0.06 if yaw else 0.05)  # roll 3.6 %, pitch 1.1 %, yaw 4.8 %
 
 
 def test_body_rate_feed_forward_and_integrator_freeze_on_the_ground() -> None:

@@ -365,7 +365,7 @@ def fast_steps(x, h, P, M, U, n, D, use_d):
 # S (controller state, N_S): see the S_* offsets; all zero = not started (reset)
 # F (filter coefficients, 6): gyro biquad (b0, b1, b2, a1, a2), then the D-term filter's alpha
 S_INT = 0  # rate integrators (3)
-S_PREV = 3  # previous gyro sample (3), for the angular acceleration
+S_PREV = 3  # previous low-passed gyro sample (3), for the angular acceleration
 S_DFLT = 6  # D-term low-pass output (3): the filtered angular acceleration
 S_GFLT = 9  # gyro biquad delay elements (3 axes x 2)
 S_STARTED = 15
@@ -522,11 +522,10 @@ def _biquad_reset(v, F, j, S, k):
 @njit(cache=True)
 def controller_step(x, hc, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax, eta, last):
     """One rate-loop update (period hc) on the current plant state, as PX4 runs it once per gyro
-    sample: gyro low-passed (IMU_GYRO_CUTOFF), angular acceleration from the unfiltered samples,
-    low-passed (IMU_DGYRO_CUTOFF, first order) for the D term; rate setpoint (attitude law or
-    given), rate PID,
-    mixer; writes the rotor thrust commands into U[1:5] (held until the next update) and
-    last = [rate_sp(3), torque_norm(3), rotor_cmd(4)]."""
+    sample: gyro low-passed (IMU_GYRO_CUTOFF), angular acceleration from the difference of the
+    low-passed samples, itself low-passed (IMU_DGYRO_CUTOFF, first order) for the D term; rate
+    setpoint (attitude law or given), rate PID, mixer; writes the rotor thrust commands into U[1:5]
+    (held until the next update) and last = [rate_sp(3), torque_norm(3), rotor_cmd(4)]."""
     if use_att:
         sx, sy, sz = attitude_rate_sp(x[6], x[7], x[8], x[9], qd[0], qd[1], qd[2], qd[3],
                                       G[0], G[1], G[2], G[3])
@@ -550,11 +549,12 @@ def controller_step(x, hc, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax,
     landed = M[3] > 0.5
     i400 = math.radians(400.0)
     for i in range(3):
-        raw = x[10 + i]
-        S[S_DFLT + i] += F[5] * ((raw - S[S_PREV + i]) / hc - S[S_DFLT + i])
+        # PX4 (VehicleAngularVelocity): the gyro through its low-pass, in place; the D term's
+        # angular acceleration is the difference of those filtered samples, then an AlphaFilter
+        rate = _biquad(x[10 + i], F, 0, S, S_GFLT + 2 * i)
+        S[S_DFLT + i] += F[5] * ((rate - S[S_PREV + i]) / hc - S[S_DFLT + i])
         acc = S[S_DFLT + i]
-        S[S_PREV + i] = raw
-        rate = _biquad(raw, F, 0, S, S_GFLT + 2 * i)
+        S[S_PREV + i] = rate
         spi = sp0 if i == 0 else (sp1 if i == 1 else sp2)
         err = spi - rate
         last[3 + i] = G[4 + i] * err + S[S_INT + i] - G[10 + i] * acc + G[13 + i] * spi

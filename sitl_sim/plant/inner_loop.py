@@ -4,17 +4,17 @@ attitude setpoint (quaternion, FLU→ENU) + normalised thrust
   → quaternion-error P controller with PX4's roll/pitch-first yaw weighting (MC_ROLL_P, …, MC_YAW_WEIGHT)
   → body-rate setpoint (+ feed-forward), limited by MC_*RATE_MAX
   → rate PID with feed-forward (MC_ROLLRATE_P/I/D/FF/K, integrator limits MC_RR_INT_LIM, …,
-    D on the low-passed derivative of the measured rate, IMU_DGYRO_CUTOFF)
+    D on the low-passed derivative of the low-passed gyro, IMU_DGYRO_CUTOFF)
   → normalised torque → mixer (PX4 quad-X allocation, normalised like PX4's, with airmode-off
     desaturation: reduce thrust, then roll/pitch, then yaw) → rotor commands 0..1 → plant.
 
 The rate loop runs once per gyro sample (IMU_INTEG_RATE, 250 Hz: every 4th 1 ms physics step) on
-the gyro low-passed at IMU_GYRO_CUTOFF, its D term on the rate derivative low-passed at
-IMU_DGYRO_CUTOFF (PX4's filters: 2nd-order Butterworth on the gyro, first order on its derivative),
-and its motor commands are held until
-the next sample, as PX4's outputs reach a lockstep simulator. The thrust curve is linear
-(PX4 THR_MDL_FAC = 0):
-thrust_n = thrust_norm · max_total_thrust_n; its hover value is MPC_THR_HOVER.
+the gyro low-passed at IMU_GYRO_CUTOFF, its D term on the derivative of that low-passed rate,
+itself low-passed at IMU_DGYRO_CUTOFF (PX4's filters: 2nd-order Butterworth on the gyro, first
+order on its derivative; measured sample by sample against the real PX4, sitl_sim.hil.rate_trace),
+and its motor commands are held until the next sample, as PX4's outputs reach a lockstep simulator.
+The thrust curve is linear (PX4 THR_MDL_FAC = 0): thrust_n = thrust_norm · max_total_thrust_n;
+its hover value is MPC_THR_HOVER.
 The rate integrators are frozen while the UAV stands on the ground (PX4 freezes them when landed).
 Pure: no I/O. Frames: ENU/FLU; PX4's FRD signs do not appear here (the rate loop is symmetric).
 """
@@ -32,7 +32,7 @@ from sitl_sim.plant.params import VehicleParams
 from sitl_sim.plant.physics import Plant
 from sitl_sim.plant.types import ZERO3, QuatWXYZ, Vec3
 
-__all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "mix_normalised"]
+__all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "gain_array", "mix_normalised"]
 
 @dataclass(frozen=True)
 class InnerLoopGains:
@@ -121,7 +121,7 @@ class ThrustCurve:
 
 def attitude_rate_setpoint(q: QuatWXYZ, qd: QuatWXYZ, gains: InnerLoopGains) -> Vec3:
     """PX4's quaternion attitude law: roll/pitch first (reduced attitude), yaw weighted by MC_YAW_WEIGHT."""
-    g = _gain_array(gains)
+    g = gain_array(gains)
     r = K.attitude_rate_sp(*(float(v) for v in q), *(float(v) for v in qd), g[0], g[1], g[2], g[3])
     return (float(r[0]), float(r[1]), float(r[2]))
 
@@ -145,8 +145,8 @@ def mix_normalised(thrust_norm: float, torque_norm: Sequence[float]) -> tuple[fl
     return (u[0], u[1], u[2], u[3])
 
 
-def _gain_array(g: InnerLoopGains) -> np.ndarray:
-    """Layout of _kernels' G array."""
+def gain_array(g: InnerLoopGains) -> np.ndarray:
+    """The gains as _kernels' G array (its layout is documented there)."""
     yaw_w = min(1.0, max(0.0, g.MC_YAW_WEIGHT))
     kr, kq, ky = g.MC_ROLLRATE_K, g.MC_PITCHRATE_K, g.MC_YAWRATE_K
     return np.array([
@@ -181,7 +181,7 @@ class InnerLoopSim:
     @gains.setter
     def gains(self, g: InnerLoopGains) -> None:
         self._gains = g
-        self._G = _gain_array(g)
+        self._G = gain_array(g)
 
     def reset(self) -> None:
         """Clear the rate integrators and the filters; the rate loop updates at the next step."""
