@@ -310,10 +310,11 @@ def _attitude_gain(w_rad_s: float, amp_rad: float = math.radians(2.0)) -> float:
 
 def test_rule_bandwidth_is_the_measured_inner_loop_bandwidth() -> None:
     # the rule's bandwidth is at or below the −3 dB point of the tuned inner loop's roll attitude
-    # response (with PX4's 250 Hz rate loop and gyro filters: gain 0.721 at 15, 0.709 at 15.5, 0.701
-    # at 15.8, 0.606 at 20 rad/s, −3 dB ≈ 15.6 rad/s; on the earlier 1 ms loop on the true rate 0.713
-    # at 16.5, −3 dB ≈ 16.7; before the retune (rate P 0.2, attitude P 10) 0.72 at 15; PX4 stock
-    # gains: 0.50 at 15)
+    # response (PX4's 250 Hz rate loop, gyro filter and D term on the filtered gyro's derivative:
+    # gain 0.737 at 14, 0.710 at 15, 0.698 at 15.5, 0.588 at 20 rad/s, −3 dB ≈ 15.1 rad/s; with
+    # the D term on the unfiltered gyro 0.709 at 15.5, −3 dB ≈ 15.6; on the earlier 1 ms loop on
+    # the true rate 0.713 at 16.5, −3 dB ≈ 16.7; before the retune (rate P 0.2, attitude P 10)
+    # 0.72 at 15; PX4 stock gains: 0.50 at 15)
     bw = INNER_LOOP_BANDWIDTH_RAD_S
     assert _attitude_gain(bw) > 1 / math.sqrt(2)
     assert _attitude_gain(1.33 * bw) < 1 / math.sqrt(2)
@@ -486,13 +487,15 @@ def test_dq_pose_controller_tracks_a_circle(path: str) -> None:
 
 def test_paper_sim1_track_error_with_the_default_gains() -> None:
     """Sim 1 (config/missions/paper_sim1.yaml, inner-loop path, the Table I Track reference with its
-    acceleration steps): Track load error max / rms measured dq 0.0516 / 0.0184 m, geometric (with
-    the commanded-force feed-forward) 0.0515 / 0.0184 m: the two laws are the same on the taut cable
+    acceleration steps): Track load error max / rms measured dq 0.0539 / 0.0191 m, geometric (with
+    the commanded-force feed-forward) 0.0539 / 0.0190 m: the two laws are the same on the taut cable
     up to the centripetal term in the geometric desired direction (docs/results.md). No ranking
     is asserted: each must meet the bound on its own. The bound was 0.05 m (measured 0.044 then)
     until the inner loop got PX4's 250 Hz rate loop and gyro filters (issue 9): that lowered its
     bandwidth to 15.6 rad/s, the gain rule to 15.5 rad/s (cable 5.2, position 1.7 rad/s) and the
-    figure to 0.0516 m (0.0470 with the new inner loop and the old rule)."""
+    figure to 0.0516 m (0.0470 with the new inner loop and the old rule). PX4's D term (on the
+    filtered gyro's derivative, measured against the real PX4) lowered them again: −3 dB at
+    15.1 rad/s, rule 15.0 (cable 5.0, position 1.7), 0.0539 m (0.0517 with the 15.5 rule)."""
     from pathlib import Path
 
     from companion.mission.load import load_mission

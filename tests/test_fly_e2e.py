@@ -105,8 +105,8 @@ def test_bundled_simulator_udp_pymavlink(tmp_path, run_async, simulate_sim1):
     # the inner loop's 4 ms rate-loop samples (PX4's, at fixed plant times: simulate's mission starts
     # on one, the bundled flight's a whole number of 10 ms steps after the simulator started, 0 or
     # 2 ms off one). Before the rate loop was sampled (issue 9) they agreed to 1e-6 m / 1e-5 m;
-    # with it, measured 0.76 mm / 0.31 mm: the sample phase at the taut event (Pull → Raise) moves
-    # the load by that much
+    # with it, measured 0.76 mm / 0.31 mm (0.75 / 0.31 mm with PX4's D term, 18 Dec): the sample
+    # phase at the taut event (Pull → Raise) moves the load by that much
     fly_tr, sim_tr = res.summary["track"], simulate_sim1["track"]
     assert abs(fly_tr["load_pos_err_max_m"] - sim_tr["load_pos_err_max_m"]) < 1.5e-3, (fly_tr, sim_tr)
     assert abs(fly_tr["load_pos_err_rms_m"] - sim_tr["load_pos_err_rms_m"]) < 6e-4, (fly_tr, sim_tr)

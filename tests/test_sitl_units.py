@@ -182,8 +182,9 @@ def _offboard_then_silent(c: Commander) -> None:
 
 def test_failsafe_as_px4_position_without_sticks_descends_and_regain() -> None:
     # the real PX4 SITL (COM_OBL_RC_ACT 0, its default): POSCTL 1.0-1.2 s after the last
-    # setpoint, descending at once with no manual control, still armed 7 s after touchdown, and
-    # back in OFFBOARD within 0.5 s when the setpoints return (docs/px4_fidelity.md)
+    # setpoint, descending at once with no manual control, disarmed 8.3 s after touchdown (its
+    # land detector, then COM_DISARM_LAND), and back in OFFBOARD within 0.5 s when the setpoints
+    # return (docs/px4_fidelity.md)
     c = _cmd()
     assert c.params["COM_OBL_RC_ACT"] == 0
     _offboard_then_silent(c)
@@ -194,14 +195,20 @@ def test_failsafe_as_px4_position_without_sticks_descends_and_regain() -> None:
     assert c.mode is Mode.POSCTL and c.descending and d.heartbeat
     assert any("Failsafe activated" in t for _, t in d.texts)
     assert any("descending" in t for _, t in d.texts)
-    # no hold phase: nothing else happens while it descends, and a landed descent stays armed
+    # no hold phase: nothing else happens while it descends; landed, it disarms after
+    # SIM_LAND_DET_T + COM_DISARM_LAND (6.4 + 2 s: PX4 8.34 s), not before
     c.update(9.0, landed=False, in_air=True, battery_ok=True)
     assert c.mode is Mode.POSCTL and c.descending
     c.update(10.0, landed=True, in_air=False, battery_ok=True)
-    c.update(20.0, landed=True, in_air=False, battery_ok=True)
+    c.update(18.39, landed=True, in_air=False, battery_ok=True)
     assert c.armed and c.descending
+    d = c.update(18.4, landed=True, in_air=False, battery_ok=True)
+    assert not c.armed and not c.descending and any("Disarmed by landing" in t for _, t in d.texts)
     # a mode command ends the failsafe descent (the companion's Hold)
-    c.request_mode(20.1, Mode.HOLD)
+    c = _cmd()
+    _offboard_then_silent(c)
+    c.update(2.1, landed=False, in_air=True, battery_ok=True)
+    c.request_mode(2.2, Mode.HOLD)
     assert c.mode is Mode.HOLD and not c.descending
     # the stream returning gives OFFBOARD back
     c = _cmd()
@@ -221,11 +228,11 @@ def test_failsafe_other_actions_at_once(action: int, mode: Mode) -> None:
     _offboard_then_silent(c)
     c.update(2.1, landed=False, in_air=True, battery_ok=True)
     assert c.mode is mode and not c.descending
-    if mode is Mode.LAND:  # landed: disarm after COM_DISARM_LAND
+    if mode is Mode.LAND:  # landed: disarm after the land detector and COM_DISARM_LAND
         c.update(6.0, landed=True, in_air=False, battery_ok=True)
-        c.update(7.99, landed=True, in_air=False, battery_ok=True)
+        c.update(14.39, landed=True, in_air=False, battery_ok=True)
         assert c.armed
-        c.update(8.0, landed=True, in_air=False, battery_ok=True)
+        c.update(14.4, landed=True, in_air=False, battery_ok=True)
         assert not c.armed
 
 
@@ -407,3 +414,27 @@ def test_fast_packer_gives_pymavlink_bytes(name: str) -> None:
     for a in fast_out:
         msg = parser.parse_char(a)
         assert msg is not None and msg.get_type() == cls.msgname
+
+
+def test_auto_disarm_after_the_land_detector_and_com_disarm_land() -> None:
+    # PX4 on our physics: touchdown -> disarmed 8.34 s (failsafe descent), 8.59 s (Land); the
+    # stand-in: SIM_LAND_DET_T 6.4 s of ground contact, then COM_DISARM_LAND 2 s
+    c = _cmd()
+    assert c.params["SIM_LAND_DET_T"] == pytest.approx(6.4) and c.params["COM_DISARM_LAND"] == 2.0
+    c.request_arm(0.0, True, False, landed=True, battery_ok=True)
+    c.update(1.0, landed=False, in_air=True, battery_ok=True)  # took off
+    c.update(5.0, landed=True, in_air=False, battery_ok=True)  # touchdown
+    c.update(8.0, landed=False, in_air=True, battery_ok=True)  # a bounce restarts the detector
+    c.update(9.0, landed=True, in_air=False, battery_ok=True)
+    c.update(17.39, landed=True, in_air=False, battery_ok=True)
+    assert c.armed
+    c.update(17.4, landed=True, in_air=False, battery_ok=True)
+    assert not c.armed
+    # COM_DISARM_LAND < 0: never auto-disarmed
+    c = _cmd()
+    c.params["COM_DISARM_LAND"] = -1.0
+    c.request_arm(0.0, True, False, landed=True, battery_ok=True)
+    c.update(1.0, landed=False, in_air=True, battery_ok=True)
+    c.update(2.0, landed=True, in_air=False, battery_ok=True)
+    c.update(60.0, landed=True, in_air=False, battery_ok=True)
+    assert c.armed

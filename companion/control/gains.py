@@ -92,11 +92,12 @@ class GeometricGains:
 # (sitl_sim.plant.inner_loop defaults, tuned for this vehicle; docs/physics.md "Inner loop", checked by
 # tests/test_dq_control.py) and the time-scale separation the rule keeps between each loop and the
 # loop inside it.
-INNER_LOOP_BANDWIDTH_RAD_S = 15.5
+INNER_LOOP_BANDWIDTH_RAD_S = 15.0
 TIME_SCALE_SEPARATION = 3.0
-# (15.5 since the inner loop runs with PX4's rate-loop timing and filters; 16.5 on the earlier
-# every-1-ms loop.) The rule's two derived loops, rounded to 0.1 rad/s: cable 15.5/3 ≈ 5.2, load
-# position 5.2/3 ≈ 1.7
+# (15.0 since the inner loop's D term is PX4's, on the derivative of the filtered gyro; 15.5 with
+# PX4's rate-loop timing and the D term on the unfiltered samples; 16.5 on the earlier every-1-ms
+# loop.) The rule's two derived loops, rounded to 0.1 rad/s: cable 15.0/3 = 5.0, load position
+# 5.0/3 ≈ 1.7
 _CABLE_WN = round(INNER_LOOP_BANDWIDTH_RAD_S / TIME_SCALE_SEPARATION, 1)
 _POS_WN = round(_CABLE_WN / TIME_SCALE_SEPARATION, 1)
 
@@ -107,17 +108,18 @@ class GainRule:
 
     The rule (docs/control.md §5, docs/sim1_tuning.md): time-scale separation, each outer loop
     ≥ 3× slower than the loop inside it, starting from the measured bandwidth of the autopilot's
-    attitude loop (INNER_LOOP_BANDWIDTH_RAD_S = 15.5 rad/s: gain 0.709 there, −3 dB at ≈ 15.6 rad/s,
-    with the tuned PX4-like inner loop, rate P 0.4 / D 0.006, attitude P 12, PX4's 250 Hz rate loop
-    and gyro filters; 16.5 before those, when the loop ran every 1 ms on the true rate). The cable
-    loop acts through the UAV attitude: ωn = 15.5/3 ≈ 5.2 rad/s, ζ = 0.7 (the inner loop's lag adds
+    attitude loop (INNER_LOOP_BANDWIDTH_RAD_S = 15.0 rad/s: gain 0.710 there, −3 dB at ≈ 15.1 rad/s,
+    with the tuned PX4-like inner loop, rate P 0.4 / D 0.006, attitude P 12, PX4's 250 Hz rate loop,
+    gyro filter and D term; 15.5 with the D term on the unfiltered gyro, 16.5 when the loop ran every
+    1 ms on the true rate). The cable
+    loop acts through the UAV attitude: ωn = 15.0/3 = 5.0 rad/s, ζ = 0.7 (the inner loop's lag adds
     phase; in a 0.5–1.0 scan 0.6–0.7 gave the lowest max error, at 5.5 rad/s). The load position loop
-    (x, y) acts through the cable direction: ωn = 5.2/3 ≈ 1.7 rad/s, ζ = 1; its z acts through the thrust
+    (x, y) acts through the cable direction: ωn = 5.0/3 ≈ 1.7 rad/s, ζ = 1; its z acts through the thrust
     magnitude alone
     (motor pole ≈ 40 rad/s) and stays at 4 rad/s. The torque-level attitude law (the paper's own
     path) replaces the inner loop at 25 rad/s, ζ = 0.9 (4.5× the cable loop), and the slack UAV
     position loop, which acts through the attitude directly, stays at 2 rad/s (z 4), inside its
-    15.5/3 bound."""
+    15.0/3 bound."""
 
     pos_wn: float = _POS_WN
     pos_zeta: float = 1.0

@@ -7,8 +7,9 @@ vehicle file's `px4_params:` = the stand-in's InnerLoopGains). The stand-in's fi
 `sitl_sim.plant.step_response` (hover with the load at rest, steps commanded on the inner loop);
 the real PX4's from offboard setpoints sent to it while it hovers on `sitl_sim.hil` (attitude
 10 deg roll and pitch steps from the present attitude at the measured hover thrust, a 1 rad/s
-roll-rate step, the hover thrust it settles at, and the time from the last offboard setpoint to
-its failsafe mode change, seen in its HEARTBEAT). PX4 keeps flying its position controller's
+roll-rate step, the hover thrust it settles at, the time from the last offboard setpoint to
+its failsafe mode change, seen in its HEARTBEAT, and, that failsafe's descent left to land, the
+time from touchdown to PX4's disarm). PX4 keeps flying its position controller's
 attitude for up to ~0.6 s after the first SET_ATTITUDE_TARGET, so each step starts only once PX4
 flies our kind of setpoint (its own ATTITUDE_TARGET shows our attitude; for rates, 1 s of zero rates).
 Metrics on the true state: 10 → 90 % rise time and overshoot of the step. "Differ" means more
@@ -34,7 +35,7 @@ from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 from sitl_sim.px4.commander import commander_param_specs
 
-__all__ = ["Sample", "loss_window", "main", "quat_ned", "same_quat", "step_metrics"]
+__all__ = ["Sample", "loss_window", "main", "quat_ned", "same_quat", "step_metrics", "touchdown_to_disarm"]
 
 START_RADIUS_M = 0.5  # PX4's local position must be this close to the truth before the hover
 
@@ -45,6 +46,8 @@ class Sample:
     rpy_rad: tuple[float, float, float]  # FRD-style roll/pitch/yaw of the body (roll right +, nose up +)
     rates_frd_rad_s: tuple[float, float, float]
     rotor_mean: float
+    on_ground: bool  # the UAV, after this step
+    armed: bool  # PX4's armed bit in the HIL_ACTUATOR_CONTROLS applied in this step
 
 
 def _rpy_frd(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
@@ -72,7 +75,8 @@ class _Recorder:
     def __call__(self, bridge: HilBridge) -> None:
         s = bridge.state
         p, q, r = s.uav_omega_flu_rad_s
-        smp = Sample(s.t_s, _rpy_frd(s.uav_quat_wxyz), (p, -q, -r), sum(bridge.rotor_cmd) / 4.0)
+        smp = Sample(s.t_s, _rpy_frd(s.uav_quat_wxyz), (p, -q, -r), sum(bridge.rotor_cmd) / 4.0,
+                     s.uav_on_ground, bridge.armed)
         with self.lock:
             self.samples.append(smp)
             if len(self.samples) > 20000:
@@ -254,9 +258,20 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             out["failsafe_lo_s"], out["failsafe_hi_s"] = lo, hi
             out["failsafe_s"] = 0.5 * (lo + hi)
             out["failsafe_mode"] = float(mode)
+            # the last trial's failsafe descent, left to land: touchdown -> PX4 disarmed (its armed
+            # bit in HIL_ACTUATOR_CONTROLS, every 4 ms)
+            t_fs = session.truth().t_s
+            probe.wait(lambda: not session.bridge.armed, 40.0, "PX4 to land and disarm after the failsafe")
+            out["disarm_after_touchdown_s"] = touchdown_to_disarm(rec.since(t_fs))
         finally:
             probe.close()
     return out
+
+
+def touchdown_to_disarm(samples: Sequence[Sample]) -> float:
+    """Time from the first step with the UAV on the ground (armed) to the first one disarmed."""
+    t_down = next(s.t_s for s in samples if s.on_ground and s.armed)
+    return next(s.t_s for s in samples if s.t_s >= t_down and not s.armed) - t_down
 
 
 def measure_standin() -> dict[str, float]:
@@ -265,6 +280,7 @@ def measure_standin() -> dict[str, float]:
     r = attitude_step_response(v, "roll", gains=g)
     p = attitude_step_response(v, "pitch", gains=g)
     w = rate_step_response(v, "roll", gains=g)
+    specs = commander_param_specs(0.5)
     return {
         "hover_thrust": ThrustCurve(v).hover_thrust_norm_with_load(v.m_l_kg),
         "roll_rise_s": r.rise_time_s, "roll_overshoot": r.overshoot_frac,
@@ -272,7 +288,10 @@ def measure_standin() -> dict[str, float]:
         "rate_rise_s": w.rise_time_s, "rate_overshoot": w.overshoot_frac, "rate_peak": 1.0 + w.overshoot_frac,
         # by construction: the stand-in's commander leaves OFFBOARD (for Position) once its
         # COM_OF_LOSS_T has elapsed since the last setpoint
-        "failsafe_s": commander_param_specs(0.5)["COM_OF_LOSS_T"].default,
+        "failsafe_s": specs["COM_OF_LOSS_T"].default,
+        # by construction too: its land detector declares "landed" SIM_LAND_DET_T after the
+        # touchdown, and it disarms COM_DISARM_LAND after that
+        "disarm_after_touchdown_s": specs["SIM_LAND_DET_T"].default + specs["COM_DISARM_LAND"].default,
     }
 
 
@@ -286,6 +305,7 @@ _ROWS = (
     ("roll rate 1 rad/s step: overshoot", "rate_overshoot", "{:.1%}"),
     ("roll rate 1 rad/s step: peak rate in 0.25 s (rad/s)", "rate_peak", "{:.2f}"),
     ("offboard loss → failsafe mode (s, sim time)", "failsafe_s", "{:.2f}"),
+    ("failsafe descent: touchdown → disarmed (s, sim time)", "disarm_after_touchdown_s", "{:.2f}"),
 )
 
 

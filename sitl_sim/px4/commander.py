@@ -15,9 +15,15 @@ What it reproduces (docs/sitl.md, notes/MAVLINK.md):
   ~0.75 m/s and lands). Without sticks (this simulator has no RC) Position/Altitude/Manual
   descend at MPC_LAND_SPEED while showing the mode (`descending`); 3/4 Land, 5 Hold,
   6/7 disarm. A stream that returns gives OFFBOARD back (PX4 did within 0.5 s of the first
-  setpoint); a landed failsafe descent stays armed (PX4 disarmed only ~8.5 s after touchdown,
-  a time no parameter gives; not modelled).
-- Auto-disarm: COM_DISARM_LAND after landing, COM_DISARM_PRFLT if armed and never took off.
+  setpoint).
+- Auto-disarm after landing as PX4's land detector and COM_DISARM_LAND do it, in any mode (Land,
+  the failsafe descent, OFFBOARD): PX4 on our physics disarmed 8.34 s (failsafe descent) and
+  8.59 s (Land) after the UAV's touchdown (`python -m sitl_sim.hil.rate_trace --land-mode`); its
+  rotor commands fell to idle, the land detector's "landed", 6.3-6.6 s after touchdown (its
+  position controller first winds the thrust down to MPC_THR_MIN), then COM_DISARM_LAND (2 s).
+  The stand-in does not model that thrust wind-down: it declares "landed" SIM_LAND_DET_T (6.4 s,
+  the measured middle) after touchdown and disarms COM_DISARM_LAND later. COM_DISARM_PRFLT if
+  armed and never took off.
 """
 
 from __future__ import annotations
@@ -102,6 +108,8 @@ def commander_param_specs(hover_thrust_norm: float) -> dict[str, ParamSpec]:
         "COM_DISARM_LAND": ParamSpec(2.0, -1.0, 20.0),
         "COM_DISARM_PRFLT": ParamSpec(10.0, -1.0, 20.0),
         "SIM_OF_STRM_T": ParamSpec(1.0, 0.0, 10.0),
+        # touchdown -> PX4's land detector "landed", measured on our physics (module docstring)
+        "SIM_LAND_DET_T": ParamSpec(6.4, 0.0, 20.0),
         "MPC_THR_HOVER": ParamSpec(hover_thrust_norm, 0.1, 0.8),
         "MPC_XY_P": ParamSpec(0.95, 0.0, 2.0),
         "MPC_Z_P": ParamSpec(1.0, 0.1, 1.5),
@@ -391,11 +399,10 @@ class Commander:
         dl = p["COM_DISARM_LAND"]
         if (
             self.took_off
-            and not self.failsafe_descend
             and landed
             and dl >= 0
             and self.landed_since is not None
-            and t - self.landed_since >= dl - 1e-9
+            and t - self.landed_since >= p["SIM_LAND_DET_T"] + dl - 1e-9
         ):
             self._disarm(t, d, "Disarmed by landing")
         dp = p["COM_DISARM_PRFLT"]
