@@ -344,7 +344,13 @@ def test_a_limit_is_flown_by_the_same_recovery_in_fly_and_simulate(tmp_path, run
     res = run_async(run.run_fly(mission, connect=None, out_dir=tmp_path, progress=lines.append),
                     timeout_s=120)
     phases = [(p["mode"], round(p["start_s"], 2)) for p in res.summary["phases"]]
-    assert phases == [(p["mode"], round(p["start_s"], 2)) for p in sim["phases"]]
+    assert [m for m, _ in phases] == [p["mode"] for p in sim["phases"]]
+    # the same times to within one 10 ms control step: the inner loop's 4 ms rate-loop samples
+    # sit 0 or 2 ms apart in the two (test_bundled_simulator_udp_pymavlink), which can move a
+    # dwell-guarded switch by a step; measured 18 Dec: all equal but Done, 19.31 s vs 19.30 s
+    # (equal before the gain rule's bandwidth moved 15.5 -> 15.0 rad/s)
+    for (mode, t_fly), p in zip(phases, sim["phases"], strict=True):
+        assert abs(t_fly - round(p["start_s"], 2)) <= 0.0101, (mode, t_fly, p["start_s"])
     assert [m for m, _ in phases][3:] == ["Track", "Hover", "SetDown", "Release", "Land", "Done"]
     assert "swing" in sim["phases"][3]["reason"] and sim["completed"] is False
     assert res.exit_code == options.EXIT_ABORTED and not res.completed

@@ -43,12 +43,15 @@ class InnerLoopGains:
     PX4 multicopter PID tuning guide tunes a small quad, inside PX4's parameter ranges (docs/physics.md
     has the rule): roll/pitch rate P 0.15 → 0.4, D 0.003 → 0.006 (I stock), attitude P 6.5 → 12 (the
     top of PX4's range). Yaw, the I gains and the limits are PX4's stock values. Measured with PX4's
-    rate-loop timing (250 Hz, gyro 40 Hz, D term 20 Hz): 10 → 90 % rise of a 10° roll/pitch step
-    0.129–0.141 s, < 0.1 % overshoot (stock 0.21–0.24 s), a 1 rad/s roll/pitch-rate step rises in
-    19–24 ms with 13–18 % overshoot and still settles in 0.15 s with MC_*RATE_K 1.5. (On the earlier
-    loop run every 1 ms on the true rate: 0.120–0.128 s, rate step 33–37 ms with 1.1 % overshoot,
-    clean up to K 6, attitude −3 dB ≈ 16.7 rad/s, the 20° upset recovery 0.1 m above the ground
-    keeping 0.079 m.) `PX4_STOCK_GAINS` keeps PX4's own defaults.
+    rate loop (250 Hz, gyro 40 Hz, D term on the filtered gyro's derivative at 20 Hz, which
+    reproduces a real PX4's torque sample by sample): 10 → 90 % rise of a 10° roll/pitch step
+    0.128–0.146 s, ≤ 1.5 % overshoot (stock 0.22–0.24 s); a 1 rad/s roll/pitch-rate step rises in
+    17–22 ms with 19–31 % overshoot (the real PX4 on the same physics: 16 ms, 31 %) and, on roll,
+    rings at ~16 Hz for ~0.4 s, as PX4 does: little gain margin left (MC_*RATE_K 1.1 still settles,
+    1.15 no longer within 1 s). (With the D term on the unfiltered gyro: 13–18 % and K 1.5 settled;
+    on the earlier loop run every 1 ms on the true rate: 0.120–0.128 s, rate step 33–37 ms with
+    1.1 % overshoot, clean up to K 6, attitude −3 dB ≈ 16.7 rad/s.) `PX4_STOCK_GAINS` keeps PX4's
+    own defaults.
     """
 
     MC_ROLL_P: float = 12.0
