@@ -54,3 +54,17 @@ def test_track_figures_fit_the_lag_and_the_mean_of_the_track_rows(tmp_path) -> N
     assert f_.max_m == 0.05 and f_.rms_m == 0.02
     assert f_.lag_s == pytest.approx(0.030, abs=1e-9)
     assert f_.mean_xy_m[0] == pytest.approx(-0.030 * 0.49 + 0.004, abs=1e-9)
+
+
+def test_touchdown_to_disarm_from_the_bridge_samples() -> None:
+    from sitl_sim.hil.fidelity import Sample, touchdown_to_disarm
+
+    def smp(t: float, on_ground: bool, armed: bool) -> Sample:
+        return Sample(t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.4, on_ground, armed)
+
+    ss = ([smp(0.004 * i, False, True) for i in range(50)]  # descending
+          + [smp(0.2 + 0.004 * i, True, True) for i in range(2000)]  # on the ground, armed 8 s
+          + [smp(8.2 + 0.004 * i, True, False) for i in range(10)])
+    assert touchdown_to_disarm(ss) == pytest.approx(8.0)
+    with pytest.raises(ValueError, match="did not disarm"):  # never disarmed: no figure
+        touchdown_to_disarm(ss[:-10])

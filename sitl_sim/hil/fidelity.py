@@ -269,9 +269,15 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
 
 
 def touchdown_to_disarm(samples: Sequence[Sample]) -> float:
-    """Time from the first step with the UAV on the ground (armed) to the first one disarmed."""
-    t_down = next(s.t_s for s in samples if s.on_ground and s.armed)
-    return next(s.t_s for s in samples if s.t_s >= t_down and not s.armed) - t_down
+    """Time from the first step with the UAV on the ground (armed) to the first one disarmed;
+    ValueError if the samples hold no touchdown or no disarm after it."""
+    t_down = next((s.t_s for s in samples if s.on_ground and s.armed), None)
+    if t_down is None:
+        raise ValueError("PX4 disarmed, but the UAV never touched the ground armed")
+    t_off = next((s.t_s for s in samples if s.t_s >= t_down and not s.armed), None)
+    if t_off is None:
+        raise ValueError("PX4 did not disarm after the touchdown")
+    return t_off - t_down
 
 
 def measure_standin() -> dict[str, float]:

@@ -110,9 +110,11 @@ def replay(rows: Sequence[TraceRow], sp_flu: Sequence[tuple[float, float, float]
 
 def touchdown_to_disarm(rows: Sequence[TraceRow]) -> tuple[float, float]:
     """(touchdown time, disarm time) in a trace that lands and disarms: the first step on the
-    ground, the first step PX4 reports disarmed after it."""
-    t_down = next(r.t_s for r in rows if r.on_ground and r.armed)
-    t_off = next(r.t_s for r in rows if r.t_s >= t_down and not r.armed)
+    ground, the first step PX4 reports disarmed after it; ValueError if either is missing."""
+    t_down = next((r.t_s for r in rows if r.on_ground and r.armed), None)
+    t_off = None if t_down is None else next((r.t_s for r in rows if r.t_s >= t_down and not r.armed), None)
+    if t_down is None or t_off is None:
+        raise ValueError("the trace holds no touchdown followed by a disarm")
     return t_down, t_off
 
 
