@@ -24,11 +24,12 @@ def test_the_kernel_gives_px4s_roll_torque_at_every_sample_of_its_rate_step() ->
     rows = read_csv(str(TRACE))
     k, cmp = compare(rows, InnerLoopGains())
     assert rows[k].t_s == pytest.approx(17.100)
-    after = [(t, px4, ours) for t, px4, ours in cmp if t >= 0.0]
+    after = [c for c in cmp if c[0] >= 0.0]
     assert len(after) == 60  # 0.24 s of 4 ms samples: the rise, the peak and two ring periods
-    assert max(abs(px4) for _, px4, _ in after) > 0.3  # the step is in the trace
-    for t, px4, ours in after:
+    assert max(abs(px4) for _, px4, _, _ in after) > 0.3  # the step is in the trace
+    for t, px4, ours, du in after:
         assert ours == pytest.approx(px4, abs=0.002), f"at {1000 * t:.0f} ms"  # measured max 0.0007
+        assert du < 0.002, f"at {1000 * t:.0f} ms"  # each motor command
 
 
 def test_allocated_torque_inverts_the_mixer_where_nothing_saturates() -> None:

@@ -147,10 +147,11 @@ def step_index(rows: Sequence[TraceRow], gains: InnerLoopGains) -> int:
 
 
 def compare(rows: Sequence[TraceRow], gains: InnerLoopGains, n_after: int = 60
-            ) -> tuple[int, list[tuple[float, float, float]]]:
+            ) -> tuple[int, list[tuple[float, float, float, float]]]:
     """Replay the 1 rad/s roll-rate step found in rows: (step row, [(t - t_step, PX4 roll torque,
-    stand-in roll torque)] from 50 rows before it to n_after rows after). The stand-in's
-    integrators start at PX4's mean torque over the 25 rows before the step, its thrust is PX4's."""
+    stand-in roll torque, largest |PX4 - stand-in| motor command)] from 50 rows before it to
+    n_after rows after). The stand-in's integrators start at PX4's mean torque over the 25 rows
+    before the step, its thrust is PX4's."""
     k = step_index(rows, gains)
     lo = max(0, k - 50)
     win = rows[lo:k + n_after]
@@ -160,7 +161,8 @@ def compare(rows: Sequence[TraceRow], gains: InnerLoopGains, n_after: int = 60
     sps = [(1.0, 0.0, 0.0) if lo + i >= k else (0.0, 0.0, 0.0) for i in range(len(win))]
     ours = replay(win, sps, thr, gains, integ)
     t_k = rows[k].t_s
-    return k, [(r.t_s - t_k, allocated_torque(r.rotor_cmd)[1], allocated_torque(o)[1])
+    return k, [(r.t_s - t_k, allocated_torque(r.rotor_cmd)[1], allocated_torque(o)[1],
+                max(abs(a - b) for a, b in zip(r.rotor_cmd, o, strict=True)))
                for r, o in zip(win, ours, strict=True)]
 
 
@@ -203,15 +205,17 @@ def main(argv: list[str] | None = None) -> int:
     except (StopIteration, ZeroDivisionError):
         print("rate_trace: no 1 rad/s roll-rate step in the trace", file=sys.stderr)
         return 1
-    after = [(a - b) for t, a, b in cmp if t >= 0.0]
+    after = [(a - b) for t, a, b, _ in cmp if t >= 0.0]
+    du = max(d for t, _, _, d in cmp if t >= 0.0)
     rms = math.sqrt(sum(d * d for d in after) / len(after))
     print(f"step at t {rows[k].t_s:.3f} s; roll torque PX4 - stand-in over the {len(after)} rate-loop "
-          f"samples from the step: RMS {rms:.4f}, max |.| {max(abs(d) for d in after):.4f}")
-    print("| t - t_step (ms) | PX4 roll torque | stand-in roll torque |")
-    print("|---|---|---|")
-    for t, a, b in cmp:
+          f"samples from the step: RMS {rms:.4f}, max |.| {max(abs(d) for d in after):.4f}; "
+          f"motor commands at most {du:.4f} apart")
+    print("| t - t_step (ms) | PX4 roll torque | stand-in roll torque | max motor difference |")
+    print("|---|---|---|---|")
+    for t, a, b, d in cmp:
         if -0.013 < t < 0.1:
-            print(f"| {1000 * t:.0f} | {a:+.3f} | {b:+.3f} |")
+            print(f"| {1000 * t:.0f} | {a:+.3f} | {b:+.3f} | {d:.4f} |")
     for what, (t_down, t_off) in landings:
         print(f"{what}: touchdown at {t_down:.3f} s, disarmed at {t_off:.3f} s: {t_off - t_down:.2f} s")
     return 0
