@@ -26,7 +26,7 @@ import numpy as np
 
 from sitl_sim.hil.bridge import HilBridge
 from sitl_sim.hil.sensors import NoiseConfig
-from sitl_sim.hil.session import HilSession, OffboardProbe
+from sitl_sim.hil.session import PX4_MODE_OFFBOARD, HilSession, OffboardProbe, px4_custom_mode
 from sitl_sim.plant import _kernels as K
 from sitl_sim.plant.inner_loop import InnerLoopGains, gain_array
 
@@ -263,11 +263,11 @@ def _fly(probe: OffboardProbe, session: HilSession, tr: _Tracer, land_mode: bool
     landings.append(("offboard-loss failsafe descent", touchdown_to_disarm(tr.since(t_loss))))
     if land_mode:
         probe.hold(2.0)
-        probe.set_mode(6 << 16)
+        probe.set_mode(PX4_MODE_OFFBOARD)
         probe.arm_in_offboard(pos)
         probe.hold(6.0, pos)
         t_land = session.truth().t_s
-        land = 4 << 16 | 6 << 24
+        land = px4_custom_mode(4, 6)  # AUTO.LAND
 
         def ask_land() -> None:
             pos()
