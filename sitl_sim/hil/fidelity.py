@@ -189,7 +189,10 @@ def measure_px4(px4_dir: str, instance: int) -> dict[str, float]:
             def sane() -> bool:
                 m = probe.last.get("LOCAL_POSITION_NED")
                 t = session.truth().uav_pos_enu_m
-                return m is not None and math.hypot(m.y - t[0], m.x - t[1]) < START_RADIUS_M
+                # and its height: once (18 Dec, instance 4) PX4's z was ~38 m off the truth at
+                # arming and the "2 m hover" climbed to 40 m
+                return (m is not None and math.hypot(m.y - t[0], m.x - t[1]) < START_RADIUS_M
+                        and abs(-m.z - t[2]) < START_RADIUS_M)
 
             probe.wait(sane, 60.0, "a local position at the vehicle")
             lp = probe.last["LOCAL_POSITION_NED"]

@@ -231,7 +231,8 @@ def _fly(probe: OffboardProbe, session: HilSession, tr: _Tracer, land_mode: bool
     def sane() -> bool:
         m = probe.last.get("LOCAL_POSITION_NED")
         t = session.truth().uav_pos_enu_m
-        return m is not None and math.hypot(m.y - t[0], m.x - t[1]) < 0.5
+        # height too: once PX4's z was ~38 m off at arming and the 2 m hover climbed to 40 m
+        return m is not None and math.hypot(m.y - t[0], m.x - t[1]) < 0.5 and abs(-m.z - t[2]) < 0.5
 
     probe.wait(sane, 60.0, "a local position at the vehicle")
     lp = probe.last["LOCAL_POSITION_NED"]
