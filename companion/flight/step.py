@@ -25,6 +25,7 @@ from companion.control.factory import GainsError, make_controller_set
 from companion.control.kernels import warm_up
 from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeMachine, ModeStep
+from companion.link import boundary
 from companion.link.boundary import (
     AttitudeTargetNedFrd,
     SetpointRateLead,
@@ -45,14 +46,16 @@ RATE_FF_CHOICES: tuple[RateFeedForward, ...] = ("lead", "rates", "none")
 def build_machine(mission: Mission, kind: str | None = None) -> ModeMachine:
     """The mode machine and its controllers (`kind`, default the mission's controller.type),
     both with the mission's nominal `CargoParams`. Bad gains raise MissionError. The laws'
-    numba kernels are compiled (or loaded from numba's cache) here, once per process, so that a
-    flight's first control step does not wait for them; loading a mission does not pay it."""
+    numba kernels, and the MAVLink boundary's, are compiled (or loaded from numba's cache) here,
+    once per process, so that a flight's first control step does not wait for them; loading a
+    mission does not pay it."""
     kind = kind or mission.controller.type
     try:
         controllers = make_controller_set(kind, mission.params, mission.controller.gains_for(kind) or None)
     except (GainsError, ValueError) as exc:
         raise MissionError(mission.source, None, "controller", str(exc)) from None
     warm_up()
+    boundary.warm_up()
     return ModeMachine(mission, controllers, mission.params)
 
 
@@ -100,14 +103,15 @@ class MissionStep:
         machine = self.machine
         ms = machine.step(state)
         cmd = ms.command
-        quat = cmd.quat_wxyz
         if self.rate_ff == "lead" and self.lead_gains is not None:
             lead = self._lead
             if lead is None or lead.att_p_gains != self.lead_gains:
                 lead = self._lead = SetpointRateLead(self.lead_gains)
-            quat = lead.lead(quat, state.t_s)
-        sp = attitude_target(quat, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, self.mapper,
-                             self.rate_ff == "rates")
+            # the lead, the frames and the thrust map in one compiled call
+            sp = lead.setpoint(cmd.quat_wxyz, state.t_s, cmd.thrust_n, self.mapper)
+        else:
+            sp = attitude_target(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, self.mapper,
+                                 self.rate_ff == "rates")
         # the transitions list only grows: slice it only when it did
         n = len(machine.transitions)
         if n == self._n_transitions:

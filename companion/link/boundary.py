@@ -14,6 +14,14 @@ returned `ThrustSetpoint` carries `saturated` and the unclamped value, and the m
 them; callers log it. MPC_THR_HOVER should be read from the autopilot by PARAM when available
 (`ThrustMapper.with_hover`), else taken from the vehicle model / mission.
 
+The per-step chain (the lead, four normalisations, ENU/FLU → NED/FRD, the thrust map) is one
+compiled call (numba via companion.jit; `CARGO_DQ_NO_JIT=1` runs the same functions as Python):
+`SetpointRateLead.setpoint`. Each formula is written once, as a compiled function (`_..._k`),
+and the Python API (`normalize_quat`, `rotated_ahead`, `body_rotation_vector`,
+`SetpointRateLead.lead`, `ThrustMapper.map_newton`, `attitude_target`) calls it; the results are
+the floats of the plain-Python chain this replaced, bit for bit (tests/test_boundary.py checks
+them against companion.algebra's Quaternion).
+
 No sockets, no asyncio here: pure functions over tuples.
 """
 
@@ -24,8 +32,12 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
+import numpy.typing as npt
+
 from companion.algebra import frames
 from companion.algebra.quaternion import hamilton_product
+from companion.jit import jit
 from companion.model.state import ZERO3, Command, QuatWXYZ, Vec3
 
 log = logging.getLogger(__name__)
@@ -76,13 +88,128 @@ def quat_enu_flu_to_ned_frd(q_enu_flu_wxyz: QuatWXYZ) -> QuatWXYZ:
     return frames.quat_enu_flu_to_ned_frd(q_enu_flu_wxyz)
 
 
+# --- the compiled formulas ------------------------------------------------------------------
+
+_qmul = jit(hamilton_product)
+# MAVLink's attitude from ours: q_ned_frd = q_NE ⊗ q ⊗ q_LF (companion.algebra.frames; the same
+# two products, compiled here for the per-step chain, frames' functions serve every other caller)
+_NE0, _NE1, _NE2, _NE3 = frames.Q_NED_FROM_ENU
+_LF0, _LF1, _LF2, _LF3 = frames.Q_FLU_FROM_FRD
+_QUAT4 = tuple[bool, QuatWXYZ]
+
+
+@jit
+def _normalized_k(w: float, x: float, y: float, z: float) -> _QUAT4:
+    """(ok, q/|q| with w ≥ 0); ok False (and zeros) for a zero or non-finite quaternion."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n < 1e-9:
+        return False, (0.0, 0.0, 0.0, 0.0)
+    s = 1.0 / n if w >= 0.0 else -1.0 / n
+    return True, (w * s, x * s, y * s, z * s)
+
+
+@jit
+def _two_prod_k(a: float, b: float) -> tuple[float, float]:
+    """a·b as p + e exactly (Dekker's product with Veltkamp's split; no overflow assumed)."""
+    p = a * b
+    c = 134217729.0 * a  # 2^27 + 1
+    ah = c - (c - a)
+    al = a - ah
+    c = 134217729.0 * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@jit
+def _two_sum_k(a: float, b: float) -> tuple[float, float]:
+    """a + b as s + e exactly (Knuth's two-sum)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@jit
+def _hypot3_k(x: float, y: float, z: float) -> float:
+    """|(x, y, z)| rounded as CPython's math.hypot (correctly rounded: the squares and their sum in
+    double-double, then one Newton correction of the square root); numba has no 3-argument
+    hypot, and sqrt(x² + y² + z²) differs from it in the last bit for ~1 in 5 vectors. For
+    finite vectors whose squares neither overflow nor underflow (|θ| here: ≤ a few rad)."""
+    p1, e1 = _two_prod_k(x, x)
+    p2, e2 = _two_prod_k(y, y)
+    p3, e3 = _two_prod_k(z, z)
+    s, f = _two_sum_k(p1, p2)
+    s, g = _two_sum_k(s, p3)
+    s, lo = _two_sum_k(s, e1 + e2 + e3 + f + g)
+    h = math.sqrt(s)
+    if h == 0.0:
+        return h
+    hh, he = _two_prod_k(h, h)
+    return h + (((s - hh) - he) + lo) / (2.0 * h)
+
+
+@jit
+def _rotated_ahead_k(a0: float, a1: float, a2: float, a3: float, t0: float, t1: float, t2: float) -> _QUAT4:
+    """(ok, q ⊗ exp(θ/2) normalised): see `rotated_ahead`."""
+    hx, hy, hz = 0.5 * t0, 0.5 * t1, 0.5 * t2
+    th = _hypot3_k(hx, hy, hz)
+    f = 1.0 - th * th / 6.0 if th < 1e-4 else math.sin(th) / th  # sinc, exact at 0 (th ≥ 0)
+    b0, b1, b2, b3 = _qmul(a0, a1, a2, a3, math.cos(th), hx * f, hy * f, hz * f)
+    return _normalized_k(b0, b1, b2, b3)
+
+
+@jit
+def _body_rotation_vector_k(a0: float, a1: float, a2: float, a3: float,
+                            b0: float, b1: float, b2: float, b3: float) -> Vec3:
+    """See `body_rotation_vector`."""
+    w, x, y, z = _qmul(a0, -a1, -a2, -a3, b0, b1, b2, b3)  # q_from* ⊗ q_to
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return (2.0 * x, 2.0 * y, 2.0 * z)
+    k = 2.0 * math.atan2(s, w) / s
+    return (k * x, k * y, k * z)
+
+
+@jit
+def _thrust_k(thrust_n: float, n_per_norm: float, min_norm: float,
+              max_norm: float) -> tuple[float, float, bool]:
+    """(thrust_norm, thrust_norm_raw, saturated): see `ThrustMapper.map_newton`."""
+    raw = thrust_n / n_per_norm if math.isfinite(thrust_n) else math.nan
+    if not math.isfinite(raw):
+        return (min_norm, raw, True)
+    lo = raw if raw > min_norm else min_norm  # max(min_norm, raw) of Python: the first on a tie
+    clamped = lo if lo < max_norm else max_norm  # min(max_norm, lo)
+    return (clamped, raw, clamped != raw)
+
+
+@jit
+def _wire_quat_k(w: float, x: float, y: float, z: float) -> _QUAT4:
+    """(ok, the SET_ATTITUDE_TARGET quaternion): normalised, FLU→ENU → FRD→NED, normalised."""
+    ok, q = _normalized_k(w, x, y, z)
+    if not ok:
+        return ok, q
+    a0, a1, a2, a3 = _qmul(_NE0, _NE1, _NE2, _NE3, q[0], q[1], q[2], q[3])
+    b0, b1, b2, b3 = _qmul(a0, a1, a2, a3, _LF0, _LF1, _LF2, _LF3)
+    return _normalized_k(b0, b1, b2, b3)
+
+
+@jit
+def _setpoint_k(w: float, x: float, y: float, z: float, thrust_n: float, n_per_norm: float,
+                min_norm: float, max_norm: float) -> tuple[bool, QuatWXYZ, float, float, bool]:
+    """(ok, wire quaternion, thrust_norm, thrust_norm_raw, saturated): see `attitude_target`."""
+    ok, q = _wire_quat_k(w, x, y, z)
+    norm, raw, sat = _thrust_k(thrust_n, n_per_norm, min_norm, max_norm)
+    return ok, q, norm, raw, sat
+
+
 def normalize_quat(q: QuatWXYZ) -> QuatWXYZ:
     """Unit quaternion with w ≥ 0 (MAVLink consumers prefer the short form); raises on zero/NaN."""
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])  # unrolled: per control step
-    if not math.isfinite(n) or n < 1e-9:
+    ok, out = _normalized_k(q[0], q[1], q[2], q[3])
+    if not ok:
         raise ValueError(f"quaternion {q} cannot be normalised")
-    s = 1.0 / n if q[0] >= 0.0 else -1.0 / n
-    return (q[0] * s, q[1] * s, q[2] * s, q[3] * s)
+    return out
 
 
 # --- thrust ---------------------------------------------------------------------------------
@@ -125,6 +252,11 @@ class ThrustMapper:
         return ThrustMapper(self.vehicle_mass_kg, thr_hover, self.g_m_s2, self.min_norm, self.max_norm)
 
     @property
+    def n_per_norm(self) -> float:
+        """Newtons per unit of normalised thrust (the curve's slope)."""
+        return self._n_per_norm
+
+    @property
     def max_thrust_n(self) -> float:
         """Thrust at max_norm: the most the mapper will ever ask for."""
         return self.max_norm * self._n_per_norm
@@ -135,15 +267,10 @@ class ThrustMapper:
     def map_newton(self, thrust_n: float) -> tuple[float, float, bool]:
         """`newton_to_norm`'s (thrust_norm, thrust_norm_raw, saturated) as a plain tuple, for the
         per-step boundary (no ThrustSetpoint built); counts a saturation the same way."""
-        raw = thrust_n / self._n_per_norm if math.isfinite(thrust_n) else math.nan
-        if not math.isfinite(raw):
+        out = _thrust_k(thrust_n, self._n_per_norm, self.min_norm, self.max_norm)
+        if out[2]:
             self.saturation_count += 1
-            return (self.min_norm, raw, True)
-        clamped = min(self.max_norm, max(self.min_norm, raw))
-        if clamped != raw:
-            self.saturation_count += 1
-            return (clamped, raw, True)
-        return (clamped, raw, False)
+        return out
 
     def norm_to_newton(self, thrust_norm: float) -> float:
         return thrust_norm * self._n_per_norm
@@ -174,11 +301,11 @@ def rotated_ahead(quat_wxyz: QuatWXYZ, theta_flu_rad: Vec3) -> QuatWXYZ:
     Plain floats, once per control step: the same operations in the same order as
     `Quaternion(*q) * Quaternion.from_rotation_vector(θ)` (bit for bit; tests/test_boundary.py
     checks it against companion.algebra), without building the Quaternion objects."""
-    hx, hy, hz = 0.5 * theta_flu_rad[0], 0.5 * theta_flu_rad[1], 0.5 * theta_flu_rad[2]
-    th = math.hypot(hx, hy, hz)
-    f = 1.0 - th * th / 6.0 if th < 1e-4 else math.sin(th) / th  # sinc, exact at 0 (th ≥ 0)
     a0, a1, a2, a3 = quat_wxyz
-    return normalize_quat(hamilton_product(a0, a1, a2, a3, math.cos(th), hx * f, hy * f, hz * f))
+    ok, q = _rotated_ahead_k(a0, a1, a2, a3, theta_flu_rad[0], theta_flu_rad[1], theta_flu_rad[2])
+    if not ok:
+        raise ValueError(f"quaternion {quat_wxyz} rotated by {theta_flu_rad} cannot be normalised")
+    return q
 
 
 def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec3) -> QuatWXYZ:
@@ -200,17 +327,9 @@ def attitude_lead(quat_wxyz: QuatWXYZ, rate_ff_flu_rad_s: Vec3, att_p_gains: Vec
 
 def body_rotation_vector(q_from_wxyz: QuatWXYZ, q_to_wxyz: QuatWXYZ) -> Vec3:
     """θ (rad, body axes of `q_from`) with q_to = q_from ⊗ exp(θ/2), the short way round."""
-    # q_from* ⊗ q_to on plain floats (per control step; Quaternion(...).conj() * Quaternion(...))
     a0, a1, a2, a3 = q_from_wxyz
     b0, b1, b2, b3 = q_to_wxyz
-    w, x, y, z = hamilton_product(a0, -a1, -a2, -a3, b0, b1, b2, b3)
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-12:
-        return (2.0 * x, 2.0 * y, 2.0 * z)
-    k = 2.0 * math.atan2(s, w) / s
-    return (k * x, k * y, k * z)
+    return _body_rotation_vector_k(a0, a1, a2, a3, b0, b1, b2, b3)
 
 
 # The lead's defaults. The low-pass takes the measurement noise out of the differenced setpoint
@@ -254,34 +373,113 @@ class SetpointRateLead:
         self.tau_s = tau_s
         self.max_lead_rad = max_lead_rad
         self.max_gap_s = max_gap_s
-        self.rate_flu_rad_s: Vec3 = (0.0, 0.0, 0.0)
-        self._prev: tuple[QuatWXYZ, float] | None = None
+        # the state and constants the compiled step reads and writes (layout: _LEAD_*)
+        st = np.zeros(_LEAD_LEN)
+        st[_LEAD_GAINS:_LEAD_GAINS + 3] = att_p_gains
+        st[_LEAD_TAU], st[_LEAD_CAP], st[_LEAD_GAP] = tau_s, max_lead_rad, max_gap_s
+        st[_LEAD_TWO] = 2.0
+        self._st: npt.NDArray[np.float64] = st
+        self._mapper: ThrustMapper | None = None  # the mapper whose curve is in the state
+
+    @property
+    def rate_flu_rad_s(self) -> Vec3:
+        """The low-passed rate of the setpoint (rad/s, body FLU) of the last sample."""
+        st = self._st
+        return (float(st[_LEAD_RATE]), float(st[_LEAD_RATE + 1]), float(st[_LEAD_RATE + 2]))
 
     def lead(self, quat_wxyz: QuatWXYZ, t_s: float) -> QuatWXYZ:
         """The setpoint `quat_wxyz` of time `t_s` (s), rotated ahead by the lead."""
-        quat_wxyz = normalize_quat(quat_wxyz)
-        prev, self._prev = self._prev, (quat_wxyz, t_s)
-        if prev is None:
-            self.rate_flu_rad_s = ZERO3
-            return quat_wxyz
-        dt = t_s - prev[1]
-        if not (0.0 < dt <= self.max_gap_s):
-            self.rate_flu_rad_s = ZERO3
-            return quat_wxyz
-        d0, d1, d2 = body_rotation_vector(prev[0], quat_wxyz)
-        a = dt / (self.tau_s + dt)
-        r0, r1, r2 = self.rate_flu_rad_s
-        r0, r1, r2 = r0 + a * (d0 / dt - r0), r1 + a * (d1 / dt - r1), r2 + a * (d2 / dt - r2)
-        self.rate_flu_rad_s = (r0, r1, r2)
-        k0, k1, k2 = self.att_p_gains
-        t0, t1, t2 = r0 / k0, r1 / k1, r2 / k2
-        n = math.sqrt(t0 ** 2 + t1 ** 2 + t2 ** 2)
-        if n == 0.0:
-            return quat_wxyz
-        cap = self.max_lead_rad
-        if n > cap:
-            t0, t1, t2 = t0 * cap / n, t1 * cap / n, t2 * cap / n
-        return rotated_ahead(quat_wxyz, (t0, t1, t2))
+        w, x, y, z = quat_wxyz
+        ok, q = _lead_k(self._st, w, x, y, z, t_s)
+        if not ok:
+            raise ValueError(f"quaternion {quat_wxyz} cannot be normalised")
+        return q
+
+    def setpoint(self, quat_wxyz: QuatWXYZ, t_s: float, thrust_n: float,
+                 mapper: ThrustMapper) -> AttitudeTargetNedFrd:
+        """`attitude_target(self.lead(quat_wxyz, t_s), thrust_n, ZERO3, mapper)` in one compiled
+        call: the mission step's boundary (the same floats, the same saturation count)."""
+        st = self._st
+        if mapper is not self._mapper:
+            st[_LEAD_THRUST], st[_LEAD_THRUST + 1], st[_LEAD_THRUST + 2] = (
+                mapper.n_per_norm, mapper.min_norm, mapper.max_norm)
+            self._mapper = mapper
+        w, x, y, z = quat_wxyz
+        ok, q, norm, raw, saturated = _led_setpoint_k(st, w, x, y, z, t_s, thrust_n)
+        if not ok:
+            raise ValueError(f"quaternion {quat_wxyz} cannot be normalised")
+        if saturated:
+            mapper.saturation_count += 1
+        return AttitudeTargetNedFrd(q, ZERO3, norm, TYPEMASK_ATTITUDE_AND_THRUST, saturated, raw)
+
+
+# SetpointRateLead's state array: whether a sample came before (0/1), its normalised quaternion
+# and time, the low-passed rate (FLU), the gains, τ, the cap, the longest gap, the exponent 2.0
+# (a value, so that the compiled |θ| squares with pow as the Python law did, `t ** 2`, not t·t:
+# the two differ in the last bit for ~1 in 1000 numbers), and the thrust curve (n_per_norm,
+# min_norm, max_norm) of the mapper `setpoint` was last given
+_LEAD_HAD, _LEAD_PREV, _LEAD_PREV_T, _LEAD_RATE = 0, 1, 5, 6
+_LEAD_GAINS, _LEAD_TAU, _LEAD_CAP, _LEAD_GAP, _LEAD_TWO, _LEAD_THRUST = 9, 12, 13, 14, 15, 16
+_LEAD_LEN = 19
+
+
+@jit
+def _lead_k(st: npt.NDArray[np.float64], w: float, x: float, y: float, z: float, t_s: float) -> _QUAT4:
+    """(ok, the led setpoint) for the setpoint q of time t_s; updates the state `st`. See
+    `SetpointRateLead`: the rate is the body-frame rotation from the previous (normalised)
+    setpoint over the sample time, low-passed with τ; the lead θ = rate ⊘ K_p, capped at |θ| =
+    cap; no lead for the first sample, after a gap (dt ∉ (0, max_gap]) or for a zero rate."""
+    ok, q = _normalized_k(w, x, y, z)
+    if not ok:
+        return ok, q
+    q0, q1, q2, q3 = q
+    had = st[_LEAD_HAD] != 0.0
+    p = _LEAD_PREV
+    p0, p1, p2, p3 = float(st[p]), float(st[p + 1]), float(st[p + 2]), float(st[p + 3])
+    dt = t_s - float(st[_LEAD_PREV_T])
+    st[_LEAD_HAD], st[p], st[p + 1], st[p + 2], st[p + 3], st[_LEAD_PREV_T] = 1.0, q0, q1, q2, q3, t_s
+    if not had or not (0.0 < dt <= float(st[_LEAD_GAP])):
+        st[_LEAD_RATE], st[_LEAD_RATE + 1], st[_LEAD_RATE + 2] = 0.0, 0.0, 0.0
+        return ok, q
+    d0, d1, d2 = _body_rotation_vector_k(p0, p1, p2, p3, q0, q1, q2, q3)
+    a = dt / (float(st[_LEAD_TAU]) + dt)
+    r = _LEAD_RATE
+    r0, r1, r2 = float(st[r]), float(st[r + 1]), float(st[r + 2])
+    r0, r1, r2 = r0 + a * (d0 / dt - r0), r1 + a * (d1 / dt - r1), r2 + a * (d2 / dt - r2)
+    st[r], st[r + 1], st[r + 2] = r0, r1, r2
+    k = _LEAD_GAINS
+    t0, t1, t2 = r0 / float(st[k]), r1 / float(st[k + 1]), r2 / float(st[k + 2])
+    two = float(st[_LEAD_TWO])
+    n = math.sqrt(t0 ** two + t1 ** two + t2 ** two)
+    if n == 0.0:
+        return ok, q
+    cap = float(st[_LEAD_CAP])
+    if n > cap:
+        t0, t1, t2 = t0 * cap / n, t1 * cap / n, t2 * cap / n
+    return _rotated_ahead_k(q0, q1, q2, q3, t0, t1, t2)
+
+
+@jit
+def _led_setpoint_k(st: npt.NDArray[np.float64], w: float, x: float, y: float, z: float, t_s: float,
+                    thrust_n: float) -> tuple[bool, QuatWXYZ, float, float, bool]:
+    """`SetpointRateLead.setpoint`: the lead, then `_setpoint_k` with the state's thrust curve."""
+    ok, q = _lead_k(st, w, x, y, z, t_s)
+    if not ok:
+        return ok, q, 0.0, 0.0, False
+    return _setpoint_k(q[0], q[1], q[2], q[3], thrust_n, float(st[_LEAD_THRUST]),
+                       float(st[_LEAD_THRUST + 1]), float(st[_LEAD_THRUST + 2]))
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the per-step kernels, so that a flight's first
+    control step does not wait for them."""
+    lead = SetpointRateLead((1.0, 1.0, 1.0))
+    mapper = ThrustMapper(1.0, 0.5)
+    for t in (0.0, 0.01):
+        lead.setpoint((1.0, 0.0, 0.0, 0.0), t, 1.0, mapper)
+    attitude_target((1.0, 0.0, 0.0, 0.0), 1.0, ZERO3, mapper)
+    body_rotation_vector((1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    normalize_quat((1.0, 0.0, 0.0, 0.0))
 
 
 def attitude_target_from_command(
@@ -307,8 +505,13 @@ def attitude_target(
 ) -> AttitudeTargetNedFrd:
     """`attitude_target_from_command` from a Command's fields (the mission step passes the led
     attitude here without building a second Command)."""
-    q = normalize_quat(frames.quat_enu_flu_to_ned_frd(normalize_quat(quat_flu_wxyz)))
-    norm, raw, saturated = mapper.map_newton(thrust_n)
+    w, x, y, z = quat_flu_wxyz
+    m = mapper
+    ok, q, norm, raw, saturated = _setpoint_k(w, x, y, z, thrust_n, m.n_per_norm, m.min_norm, m.max_norm)
+    if not ok:
+        raise ValueError(f"quaternion {quat_flu_wxyz} cannot be normalised")
+    if saturated:
+        m.saturation_count += 1
     if send_body_rates:
         return AttitudeTargetNedFrd(q, rates_flu_to_frd(body_rate_ff_flu_rad_s), norm, 0, saturated, raw)
     return AttitudeTargetNedFrd(q, ZERO3, norm, TYPEMASK_ATTITUDE_AND_THRUST, saturated, raw)
