@@ -61,7 +61,7 @@ class Envelope:
     but skips the acos/sqrt of a test whose cheap form (squared speed, cosine) is clearly inside
     the limit: the step that breaks a limit computes, and reports, the same number."""
 
-    __slots__ = ("_cos_swing_ok", "_cos_tilt_ok", "_speed2_ok", "limits")
+    __slots__ = ("_cos_swing_ok", "_cos_tilt_ok", "_fence", "_speed2_ok", "limits")
 
     def __init__(self, limits: Limits) -> None:
         self.limits = limits
@@ -70,6 +70,8 @@ class Envelope:
         self._cos_swing_ok = math.cos(math.radians(min(max(limits.swing_max_deg, 0.0), 180.0))) + _MARGIN
         vmax = max(limits.speed_max_m_s, 0.0)
         self._speed2_ok = vmax * vmax * (1.0 - _MARGIN)
+        lo, hi = limits.geofence.min_enu_m, limits.geofence.max_enu_m
+        self._fence = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
 
     def exceeded(self, state: CargoState, *, load_hangs: bool) -> str | None:
         lim = self.limits
@@ -89,13 +91,14 @@ class Envelope:
         s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
         if s2 >= self._speed2_ok and math.sqrt(s2) > vmax:
             return f"load speed {math.sqrt(s2):.2f} m/s > limit {vmax:g} m/s"
-        fence = lim.geofence
-        if not fence.contains(state.uav_pos_enu_m):
-            return _left_fence("UAV", state.uav_pos_enu_m, fence)
-        if not fence.contains(state.load_pos_enu_m):
-            return _left_fence("load", state.load_pos_enu_m, fence)
+        # Geofence.contains, unrolled on the bounds taken once
+        x0, x1, y0, y1, z0, z1 = self._fence
+        pu, pl = state.uav_pos_enu_m, state.load_pos_enu_m
+        if not (x0 <= pu[0] <= x1 and y0 <= pu[1] <= y1 and z0 <= pu[2] <= z1):
+            return _left_fence("UAV", pu, lim.geofence)
+        if not (x0 <= pl[0] <= x1 and y0 <= pl[1] <= y1 and z0 <= pl[2] <= z1):
+            return _left_fence("load", pl, lim.geofence)
         if load_hangs:
-            pu, pl = state.uav_pos_enu_m, state.load_pos_enu_m
             dx, dy, dz = pu[0] - pl[0], pu[1] - pl[1], pu[2] - pl[2]
             n = math.sqrt(dx * dx + dy * dy + dz * dz)
             if not (n > 1e-9 and dz / n >= self._cos_swing_ok):  # the cosine of swing_deg

@@ -23,6 +23,9 @@ class ModeGuards(ModeEntries):
 
     def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
         super().__init__(mission, controllers, params)
+        lim = mission.limits
+        self._slack_tol = mission.failsafes.cable_slack_tol_m
+        self._track_err_max = lim.track_error_max_m
         # each mode's guard (Done has none)
         self._guards: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
@@ -40,11 +43,16 @@ class ModeGuards(ModeEntries):
     def _slack_lost(self, s: CargoState, t: float) -> bool:
         """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an
         intact cable cannot be (it broke, or the load state is wrong) — for the dwell → hover."""
-        fs = self.mission.failsafes
-        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
-        tol = fs.cable_slack_tol_m
+        pu, pl = s.uav_pos_enu_m, s.load_pos_enu_m
+        dx, dy, dz = pu[0] - pl[0], pu[1] - pl[1], pu[2] - pl[2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)  # norm3(sub3(pu, pl)), unrolled: every step
+        tol = self._slack_tol
         off = abs(d - self._l)
-        if self._slack.update(t, off > tol, off > tol / HYSTERESIS):
+        guard = self._slack
+        if guard.since is None and not off > tol:
+            return False  # the dwell neither runs nor starts: update would change nothing
+        if guard.update(t, off > tol, off > tol / HYSTERESIS):
+            fs = self.mission.failsafes
             if d < self._l:
                 what = f"|Tv−Tl| = {d:.3f} m < l − {tol:g} m"
             else:
@@ -227,9 +235,15 @@ class ModeGuards(ModeEntries):
     def _track_error_exceeded(self, s: CargoState, t: float) -> bool:
         """The load farther than limits.track_error_max_m from its reference for the dwell: the
         mission is not flying within its limits → the abort path (and not `completed`)."""
-        lim = self.mission.limits
-        err = norm3(sub3(s.load_pos_enu_m, self._ref_now(t).pos_enu_m))
-        if self._track_err.update(t, err > lim.track_error_max_m, err > lim.track_error_max_m / HYSTERESIS):
+        pl, pr = s.load_pos_enu_m, self._ref_now(t).pos_enu_m
+        dx, dy, dz = pl[0] - pr[0], pl[1] - pr[1], pl[2] - pr[2]
+        err = math.sqrt(dx * dx + dy * dy + dz * dz)  # norm3(sub3(pl, pr)), unrolled: every step
+        err_max = self._track_err_max
+        guard = self._track_err
+        if guard.since is None and not err > err_max:
+            return False  # the dwell neither runs nor starts: update would change nothing
+        if guard.update(t, err > err_max, err > err_max / HYSTERESIS):
+            lim = self.mission.limits
             self._to_hover(
                 s, f"abort: {self._mode} error {err:.3f} m > limit {lim.track_error_max_m:g} m "
                 f"(limits.track_error_max_m) for {lim.track_error_dwell_s:g} s"

@@ -47,6 +47,7 @@ class ModeState:
         self.mission = mission
         self.controllers = controllers
         self.params = params
+        self._l = params.cable_length_m  # the nominal cable length (m), read by every guard
         self.transitions: list[Transition] = []
         self._mode = IDLE
         self._aborted = False
@@ -82,10 +83,6 @@ class ModeState:
         self._slack_recoveries = 0  # load-law commands replaced by the slack recovery
         self._recovering = False
         self._weight_off_t: float | None = None  # when the load touched down (the weight ramps out)
-
-    @property
-    def _l(self) -> float:
-        return self.params.cable_length_m
 
     def _local(self, t: float) -> float:
         return t - self._t_enter

@@ -135,10 +135,11 @@ class ModeMachine(ModeGuards, ModeHandover):
 
     def step(self, state: CargoState) -> ModeStep:
         t = state.t_s
-        if self._mode == IDLE:
+        mode = self._mode
+        if mode == IDLE:
             self._start(state)
-        else:
-            self._update(state)
+        elif mode != DONE:
+            self._update(state, t)
         ref = self._ref_now(t)  # stamped at t: the guards' sample when the mode did not change
         mode = self._mode
         controller = self._controller
@@ -163,30 +164,25 @@ class ModeMachine(ModeGuards, ModeHandover):
     # ----------------------------------------------------------------------------------------
     # guards
 
-    def _update(self, s: CargoState) -> None:
-        t = s.t_s
+    def _update(self, s: CargoState, t: float) -> None:
+        """The guards of the current mode (not Idle, not Done) at `t` = s.t_s."""
         mode = self._mode
-        if mode == DONE:
-            return
         # the yaw every new phase starts from: the current reference's
         self._yaw = self._ref_now(t).yaw_rad
         if self._pending_abort is not None:
             reason, self._pending_abort = self._pending_abort, None
             self._to_hover(s, f"abort: {reason}")
             return
-        if self._check_limits(s):
-            return
+        # the flight envelope (companion.flight.limits), checked here once for fly and simulate;
+        # a breach takes the abort path. Not on that path already, nor while landing.
+        if not self._abort_path and mode != LAND:
+            why = self._envelope.exceeded(s, load_hangs=mode in _LOAD_HANGS)
+            if why is not None:
+                self._to_hover(s, f"abort: {why}")
+                return
         self._guards[mode](s, t)
 
-    def _check_limits(self, s: CargoState) -> bool:
-        """The flight envelope (companion.flight.limits), checked here once for fly and simulate;
-        a breach takes the abort path. Not on that path already, nor while landing."""
-        if self._abort_path or self._mode in (LAND, DONE):
-            return False
-        # the load hangs in the taut modes but Pull (there it still rests on the ground)
-        hangs = self._mode in TAUT_MODES and self._mode != PULL
-        why = self._envelope.exceeded(s, load_hangs=hangs)
-        if why is None:
-            return False
-        self._to_hover(s, f"abort: {why}")
-        return True
+
+# the modes in which the load hangs from the cable: the taut ones but Pull (there it still rests
+# on the ground); the swing limit applies only in these
+_LOAD_HANGS = TAUT_MODES - {PULL}

@@ -1,5 +1,9 @@
 """Table I's Raise and Track phases (`PaperRaise`, `PaperTrack`, literal or smoothed); see the
-package docstring and NOTES.md point 4. Pure: no I/O."""
+package docstring and NOTES.md point 4. Pure: no I/O.
+
+The Track profile's formulas are compiled (numba via companion.jit, sampled once per control
+step); powers are written `x ** 3.0`, which numba leaves to the C library's pow as CPython's
+`x**3` does (an integer exponent would be unrolled into products, a different last bit)."""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.flight.trajectories.base import Derivs, TrajectoryError, make_reference, rest_derivs
+from companion.jit import jit
 from companion.model.state import Reference, Vec3
 
 # ---------------------------------------------------------------------------------------------
@@ -64,14 +69,18 @@ class PaperRaise:
                               self.target)
 
 
-def _sin_vel_axis(t: float, v_peak: float, w: float, t_end: float) -> tuple[float, ...]:
+_Axis = tuple[float, float, float, float, float]
+
+
+@jit
+def _sin_vel_axis(t: float, v_peak: float, w: float, t_end: float) -> _Axis:
     """Axis with velocity v_peak sin(w t) on [0, t_end] (then rest): (p − p0, v, a, j, s)."""
     if t <= 0.0:
         return (0.0, 0.0, 0.0, 0.0, 0.0)
     if t >= t_end:
         return (v_peak / w * (1.0 - math.cos(w * t_end)), 0.0, 0.0, 0.0, 0.0)
     c, s = math.cos(w * t), math.sin(w * t)
-    return (v_peak / w * (1.0 - c), v_peak * s, v_peak * w * c, -v_peak * w * w * s, -v_peak * w**3 * c)
+    return (v_peak / w * (1.0 - c), v_peak * s, v_peak * w * c, -v_peak * w * w * s, -v_peak * w ** 3.0 * c)
 
 
 # Gauss–Legendre nodes/weights on [0, 1] (16 points): exact for polynomials to degree 31, so for the
@@ -80,36 +89,45 @@ def _sin_vel_axis(t: float, v_peak: float, w: float, t_end: float) -> tuple[floa
 _GL_X, _GL_WX = np.polynomial.legendre.leggauss(16)
 _GL_U = tuple(float(x) for x in (_GL_X + 1.0) / 2.0)
 _GL_W = tuple(float(x) for x in _GL_WX / 2.0)
+_GL_N = len(_GL_U)
 
 
-def _blend_kernel(s: float, tau: float) -> tuple[float, float]:
-    """k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ] (∫k = 1; k, k′, k″ vanish at both ends) and k′(s)."""
+@jit
+def _blend_kernel(s: float, tau: float, tau2: float) -> tuple[float, float]:
+    """k(s) = (140/τ) u³(1 − u)³, u = s/τ, on [0, τ] (∫k = 1; k, k′, k″ vanish at both ends) and k′(s);
+    `tau2` = τ**2 (computed by Python: numba would square by a product, another last bit)."""
     if s <= 0.0 or s >= tau:
         return 0.0, 0.0
     u = s / tau
     v = 1.0 - u
-    return 140.0 / tau * u**3 * v**3, 140.0 / tau**2 * (3.0 * u * u * v**3 - 3.0 * u**3 * v * v)
+    return (140.0 / tau * u ** 3.0 * v ** 3.0,
+            140.0 / tau2 * (3.0 * u * u * v ** 3.0 - 3.0 * u ** 3.0 * v * v))
 
 
+@jit
 def _blend_cdf(s: float, tau: float) -> float:
     """∫₀^s k: the septic smoothstep 35u⁴ − 84u⁵ + 70u⁶ − 20u⁷ of u = s/τ (0 before, 1 after)."""
-    u = min(1.0, max(0.0, s / tau))
-    return u**4 * (35.0 + u * (-84.0 + u * (70.0 - 20.0 * u)))
+    x = s / tau
+    x = x if x > 0.0 else 0.0  # Python's max(0.0, x) and min(1.0, x), the first on a tie
+    u = x if x < 1.0 else 1.0
+    return u ** 4.0 * (35.0 + u * (-84.0 + u * (70.0 - 20.0 * u)))
 
 
+@jit
 def _blended_sin_axes(t: float, w: float, t_end: float, tau: float) -> tuple[float, float, float, float]:
     """Kernel sums for an axis with velocity V sin(w t') on [0, t_end] (rest before and after):
     K_on = ∫k, C = ∫k cos(w(t − σ)), S = ∫k sin(w(t − σ)) over the σ ∈ [0, τ] where 0 < t − σ < t_end
     (one smooth piece: 16-point Gauss–Legendre, exact to rounding), and K_after = ∫k over the σ
     where t − σ ≥ t_end (analytic)."""
-    lo, hi = max(0.0, t - t_end), min(tau, t)
+    lo = t - t_end if t - t_end > 0.0 else 0.0  # Python's max(0.0, t − t_end), min(τ, t)
+    hi = t if t < tau else tau
     k_on = c_sum = s_sum = 0.0
     if hi > lo:
         span = hi - lo
-        for u, wq in zip(_GL_U, _GL_W, strict=True):
-            sig = lo + u * span
+        for i in range(_GL_N):
+            sig = lo + _GL_U[i] * span
             x = sig / tau
-            kw = 140.0 * x**3 * (1.0 - x) ** 3 * wq * span / tau
+            kw = 140.0 * x ** 3.0 * (1.0 - x) ** 3.0 * _GL_W[i] * span / tau
             ph = w * (t - sig)
             k_on += kw
             c_sum += kw * math.cos(ph)
@@ -117,14 +135,16 @@ def _blended_sin_axes(t: float, w: float, t_end: float, tau: float) -> tuple[flo
     return k_on, c_sum, s_sum, _blend_cdf(t - t_end, tau)
 
 
+@jit
 def _blended_axis(
     t: float,
     v_peak: float,
     w: float,
     t_end: float,
     tau: float,
-    sums: tuple[float, float, float, float] | None = None,
-) -> tuple[float, ...]:
+    tau2: float,
+    sums: tuple[float, float, float, float],
+) -> _Axis:
     """`_sin_vel_axis` convolved with the blend kernel: (p − p0, v, a, j, s)(t) = ∫₀^τ k(σ) f(t − σ) dσ.
 
     Position, velocity and acceleration are continuous in the Table I profile, so their blends are
@@ -132,22 +152,53 @@ def _blended_axis(
     (V/w)(1 − cos), v = V sin, a = V w cos, after it p − p0 = (V/w)(1 − cos(w t_end)). Jerk and snap:
     the derivatives fall on the profile, whose acceleration jumps by Δa_b (and jerk by Δj_b) at its
     kinks t_b ∈ {0, t_end}: d/dt ∫ k(σ) a(t − σ) dσ = ∫ k j + Σ_b k(t − t_b) Δa_b, and once more
-    ∫ k s + Σ_b (k Δj_b + k′ Δa_b). `sums` = `_blended_sin_axes(t, w, t_end, tau)` if already known
-    (x and y share it)."""
-    k_on, c_sum, s_sum, k_after = sums if sums is not None else _blended_sin_axes(t, w, t_end, tau)
+    ∫ k s + Σ_b (k Δj_b + k′ Δa_b). `sums` = `_blended_sin_axes(t, w, t_end, tau)` (x and y share
+    it)."""
+    k_on, c_sum, s_sum, k_after = sums
     c_end, s_end = math.cos(w * t_end), math.sin(w * t_end)
     vw = v_peak / w
     p = vw * (k_on - c_sum) + vw * (1.0 - c_end) * k_after
     v = v_peak * s_sum
     a = v_peak * w * c_sum
     j = -v_peak * w * w * s_sum
-    sn = -v_peak * w**3 * c_sum
-    # jumps of the profile's acceleration and jerk at its two kinks
-    for t_b, da, dj in ((0.0, v_peak * w, 0.0), (t_end, -v_peak * w * c_end, v_peak * w * w * s_end)):
-        k, k1 = _blend_kernel(t - t_b, tau)
-        j += k * da
-        sn += k * dj + k1 * da
+    sn = -v_peak * w ** 3.0 * c_sum
+    # jumps of the profile's acceleration and jerk at its two kinks, t_b = 0 and t_end
+    k, k1 = _blend_kernel(t - 0.0, tau, tau2)
+    da = v_peak * w
+    j += k * da
+    sn += k * 0.0 + k1 * da
+    k, k1 = _blend_kernel(t - t_end, tau, tau2)
+    da, dj = -v_peak * w * c_end, v_peak * w * w * s_end
+    j += k * da
+    sn += k * dj + k1 * da
     return (p, v, a, j, sn)
+
+
+@jit
+def _track_derivs(t: float, table_duration_s: float, vx: float, vy: float, vz: float, x0: float, y0: float,
+                  z0: float, blend_s: float, blend2_s2: float) -> Derivs:
+    """`PaperTrack`'s position and derivatives at its local time t (`blend2_s2` = blend_s**2)."""
+    T = table_duration_s
+    w = math.pi / T
+    # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
+    if blend_s > 0.0:
+        tau = blend_s
+        sums_xy = _blended_sin_axes(t, w, T, tau)  # x and y share w and the end time
+        ax = _blended_axis(t, vx, w, T, tau, blend2_s2, sums_xy)
+        ay = _blended_axis(t, vy, w, T, tau, blend2_s2, sums_xy)
+        sums_z = _blended_sin_axes(t, 2.0 * w, 0.5 * T, tau)
+        az = _blended_axis(t, vz, 2.0 * w, 0.5 * T, tau, blend2_s2, sums_z)
+    else:
+        ax = _sin_vel_axis(t, vx, w, T)
+        ay = _sin_vel_axis(t, vy, w, T)
+        az = _sin_vel_axis(t, vz, 2.0 * w, 0.5 * T)
+    return (
+        (x0 + ax[0], y0 + ay[0], z0 + az[0]),
+        (ax[1], ay[1], az[1]),
+        (ax[2], ay[2], az[2]),
+        (ax[3], ay[3], az[3]),
+        (ax[4], ay[4], az[4]),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,26 +236,13 @@ class PaperTrack:
         return self.table_duration_s + self.blend_s
 
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
-        T = self.table_duration_s
-        w = math.pi / T
-        vp = self.v_peak_m_s
-        # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
-        if self.blend_s > 0.0:
-            tau = self.blend_s
-            sums_xy = _blended_sin_axes(t_s, w, T, tau)  # x and y share w and the end time
-            ax = _blended_axis(t_s, vp[0], w, T, tau, sums_xy)
-            ay = _blended_axis(t_s, vp[1], w, T, tau, sums_xy)
-            az = _blended_axis(t_s, vp[2], 2.0 * w, 0.5 * T, tau)
-        else:
-            ax = _sin_vel_axis(t_s, vp[0], w, T)
-            ay = _sin_vel_axis(t_s, vp[1], w, T)
-            az = _sin_vel_axis(t_s, vp[2], 2.0 * w, 0.5 * T)
-        p0 = self.start_pos_enu_m
-        d: Derivs = (
-            (p0[0] + ax[0], p0[1] + ay[0], p0[2] + az[0]),
-            (ax[1], ay[1], az[1]),
-            (ax[2], ay[2], az[2]),
-            (ax[3], ay[3], az[3]),
-            (ax[4], ay[4], az[4]),
-        )
+        (vx, vy, vz), (x0, y0, z0) = self.v_peak_m_s, self.start_pos_enu_m
+        tau = self.blend_s
+        d = _track_derivs(t_s, self.table_duration_s, vx, vy, vz, x0, y0, z0, tau, tau**2)
         return make_reference(t_s if stamp_s is None else stamp_s, d, self.yaw_rad, 0.0, self.target)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the Track profile, literal and smoothed."""
+    for blend_s in (0.0, 1.0):
+        PaperTrack((0.0, 0.0, 0.0), blend_s=blend_s).sample(1.0)
