@@ -74,32 +74,33 @@ class Envelope:
         self._fence = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
 
     def exceeded(self, state: CargoState, *, load_hangs: bool) -> str | None:
+        # unrolled over UAV and load on unpacked floats (no per-step tuples of pairs, no calls
+        # while every limit holds): this runs at the control rate
         lim = self.limits
-        q = state.uav_quat_wxyz
-        x, y = q[1], q[2]
+        _, x, y, _ = state.uav_quat_wxyz
         if 1.0 - 2.0 * (x * x + y * y) < self._cos_tilt_ok:  # the cosine of tilt_deg(q)
-            tilt = tilt_deg(q)
+            tilt = tilt_deg(state.uav_quat_wxyz)
             if tilt > lim.tilt_max_deg:
                 return f"tilt {tilt:.1f}° > limit {lim.tilt_max_deg:g}°"
-        # unrolled over UAV and load (no per-step tuples of pairs): this runs at the control rate
-        vmax = lim.speed_max_m_s
-        v = state.uav_vel_enu_m_s
-        s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-        if s2 >= self._speed2_ok and math.sqrt(s2) > vmax:  # math.sqrt(s2) is norm3(v)
-            return f"UAV speed {math.sqrt(s2):.2f} m/s > limit {vmax:g} m/s"
-        v = state.load_vel_enu_m_s
-        s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-        if s2 >= self._speed2_ok and math.sqrt(s2) > vmax:
-            return f"load speed {math.sqrt(s2):.2f} m/s > limit {vmax:g} m/s"
-        # Geofence.contains, unrolled on the bounds taken once
+        speed2_ok = self._speed2_ok
+        vx, vy, vz = state.uav_vel_enu_m_s
+        s2 = vx * vx + vy * vy + vz * vz
+        if s2 >= speed2_ok and math.sqrt(s2) > lim.speed_max_m_s:  # math.sqrt(s2) is norm3(v)
+            return f"UAV speed {math.sqrt(s2):.2f} m/s > limit {lim.speed_max_m_s:g} m/s"
+        vx, vy, vz = state.load_vel_enu_m_s
+        s2 = vx * vx + vy * vy + vz * vz
+        if s2 >= speed2_ok and math.sqrt(s2) > lim.speed_max_m_s:
+            return f"load speed {math.sqrt(s2):.2f} m/s > limit {lim.speed_max_m_s:g} m/s"
+        # Geofence.contains, on the bounds taken once
         x0, x1, y0, y1, z0, z1 = self._fence
-        pu, pl = state.uav_pos_enu_m, state.load_pos_enu_m
-        if not (x0 <= pu[0] <= x1 and y0 <= pu[1] <= y1 and z0 <= pu[2] <= z1):
+        ux, uy, uz = pu = state.uav_pos_enu_m
+        lx, ly, lz = pl = state.load_pos_enu_m
+        if not (x0 <= ux <= x1 and y0 <= uy <= y1 and z0 <= uz <= z1):
             return _left_fence("UAV", pu, lim.geofence)
-        if not (x0 <= pl[0] <= x1 and y0 <= pl[1] <= y1 and z0 <= pl[2] <= z1):
+        if not (x0 <= lx <= x1 and y0 <= ly <= y1 and z0 <= lz <= z1):
             return _left_fence("load", pl, lim.geofence)
         if load_hangs:
-            dx, dy, dz = pu[0] - pl[0], pu[1] - pl[1], pu[2] - pl[2]
+            dx, dy, dz = ux - lx, uy - ly, uz - lz
             n = math.sqrt(dx * dx + dy * dy + dz * dz)
             if not (n > 1e-9 and dz / n >= self._cos_swing_ok):  # the cosine of swing_deg
                 swing = swing_deg(pu, pl)

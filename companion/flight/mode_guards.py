@@ -43,8 +43,9 @@ class ModeGuards(ModeEntries):
     def _slack_lost(self, s: CargoState, t: float) -> bool:
         """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an
         intact cable cannot be (it broke, or the load state is wrong) — for the dwell → hover."""
-        pu, pl = s.uav_pos_enu_m, s.load_pos_enu_m
-        dx, dy, dz = pu[0] - pl[0], pu[1] - pl[1], pu[2] - pl[2]
+        ux, uy, uz = s.uav_pos_enu_m
+        lx, ly, lz = s.load_pos_enu_m
+        dx, dy, dz = ux - lx, uy - ly, uz - lz
         d = math.sqrt(dx * dx + dy * dy + dz * dz)  # norm3(sub3(pu, pl)), unrolled: every step
         tol = self._slack_tol
         off = abs(d - self._l)
@@ -235,8 +236,9 @@ class ModeGuards(ModeEntries):
     def _track_error_exceeded(self, s: CargoState, t: float) -> bool:
         """The load farther than limits.track_error_max_m from its reference for the dwell: the
         mission is not flying within its limits → the abort path (and not `completed`)."""
-        pl, pr = s.load_pos_enu_m, self._ref_now(t).pos_enu_m
-        dx, dy, dz = pl[0] - pr[0], pl[1] - pr[1], pl[2] - pr[2]
+        lx, ly, lz = s.load_pos_enu_m
+        rx, ry, rz = self._ref_now(t).pos_enu_m
+        dx, dy, dz = lx - rx, ly - ry, lz - rz
         err = math.sqrt(dx * dx + dy * dy + dz * dz)  # norm3(sub3(pl, pr)), unrolled: every step
         err_max = self._track_err_max
         guard = self._track_err

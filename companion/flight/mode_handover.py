@@ -70,9 +70,11 @@ def tension_not_positive(state: CargoState, cmd: Command) -> bool:
     points down, or the tension it commands, m_l (q_c·A) = m_l |A| (q_c·q_c^d), is ≤ 0 (q_c the
     measured cable direction, load → UAV)."""
     dbg = cmd.debug
-    if "qcd_z" not in dbg:
+    qz = dbg.get("qcd_z")
+    if qz is None:
         return False
-    if dbg["qcd_z"] <= 0.0:
+    if qz <= 0.0:
         return True
-    dv = sub3(state.uav_pos_enu_m, state.load_pos_enu_m)
-    return dv[0] * dbg["qcd_x"] + dv[1] * dbg["qcd_y"] + dv[2] * dbg["qcd_z"] <= 0.0
+    pu, pl = state.uav_pos_enu_m, state.load_pos_enu_m
+    # (pu − pl) · q_c^d, unrolled: every control step of the load law
+    return (pu[0] - pl[0]) * dbg["qcd_x"] + (pu[1] - pl[1]) * dbg["qcd_y"] + (pu[2] - pl[2]) * qz <= 0.0

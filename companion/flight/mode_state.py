@@ -108,4 +108,4 @@ class ModeState:
 
     def _past_move(self, t: float) -> float:
         """Time since the mode's reference ended (negative while it is still moving)."""
-        return self._local(t) - self._traj.duration_s + 1e-9  # a step that lands on the end counts
+        return t - self._t_enter - self._traj.duration_s + 1e-9  # a step that lands on the end counts

@@ -56,7 +56,9 @@ module joins them into `ModeMachine` and runs one step.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from collections.abc import Callable
+from functools import partial
+from typing import TYPE_CHECKING, NamedTuple, cast
 
 from companion.flight.guards import level_quat
 from companion.flight.limits import Envelope
@@ -86,6 +88,14 @@ class ModeStep(NamedTuple):
     done: bool
     aborted: bool
     reason: str
+
+
+# ModeStep from its fields as one tuple, without the Python frame of the NamedTuple's generated
+# __new__ (tuple.__new__ is what that __new__ calls): about half the cost, every control step
+_mode_step = cast(
+    "Callable[[tuple[float, str, Reference, Command, bool, bool, str]], ModeStep]",
+    partial(tuple.__new__, ModeStep),
+)
 
 
 class ModeMachine(ModeGuards, ModeHandover):
@@ -140,7 +150,10 @@ class ModeMachine(ModeGuards, ModeHandover):
             self._start(state)
         elif mode != DONE:
             self._update(state, t)
-        ref = self._ref_now(t)  # stamped at t: the guards' sample when the mode did not change
+        # the reference at t: the guards' sample (mode_state._ref_now's memo) unless they changed it
+        ref = self._memo_ref
+        if not (self._traj is self._memo_traj and t == self._memo_t and self._t_enter == self._memo_t_enter):
+            ref = self._ref_now(t)
         mode = self._mode
         controller = self._controller
         if mode == DONE and self._landed:
@@ -159,7 +172,7 @@ class ModeMachine(ModeGuards, ModeHandover):
         self._last_thrust_n = cmd.thrust_n
         aborted = self._aborted
         reason = self._abort_cause if aborted and self._abort_cause else self._reason
-        return ModeStep(t, mode, ref, cmd, mode == DONE, aborted, reason)
+        return _mode_step((t, mode, ref, cmd, mode == DONE, aborted, reason))
 
     # ----------------------------------------------------------------------------------------
     # guards

@@ -19,7 +19,9 @@ Pure core: no I/O, no asyncio, no printing.
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from collections.abc import Callable
+from functools import partial
+from typing import Literal, NamedTuple, cast
 
 from companion.control.factory import GainsError, make_controller_set
 from companion.control.kernels import warm_up
@@ -80,6 +82,13 @@ class StepOutput(NamedTuple):
     transitions: tuple[Transition, ...]  # the mode changes this step made
 
 
+# StepOutput without the Python frame of its generated __new__ (see modes._mode_step)
+_step_output = cast(
+    "Callable[[tuple[ModeStep, AttitudeTargetNedFrd, tuple[Transition, ...]]], StepOutput]",
+    partial(tuple.__new__, StepOutput),
+)
+
+
 class MissionStep:
     """One control step of a mission; see the module docstring. `mapper` and `lead_gains` may
     be replaced before the first step (fly reads MPC_THR_HOVER and MC_*_P from the autopilot)."""
@@ -105,10 +114,15 @@ class MissionStep:
         machine = self.machine
         ms = machine.step(state)
         cmd = ms.command
-        if self.rate_ff == "lead" and self.lead_gains is not None:
-            lead = self._lead
-            if lead is None or lead.att_p_gains != self.lead_gains:
-                lead = self._lead = SetpointRateLead(self.lead_gains)
+        lead = self._lead
+        if lead is None or lead.att_p_gains is not self.lead_gains or self.rate_ff != "lead":
+            # not the lead of the last step (first step, or gains or rate_ff replaced)
+            if self.rate_ff == "lead" and self.lead_gains is not None:
+                if lead is None or lead.att_p_gains != self.lead_gains:
+                    lead = self._lead = SetpointRateLead(self.lead_gains)
+            else:
+                lead = None
+        if lead is not None:
             # the lead, the frames and the thrust map in one compiled call
             sp = lead.setpoint(cmd.quat_wxyz, state.t_s, cmd.thrust_n, self.mapper)
         else:
@@ -117,7 +131,7 @@ class MissionStep:
         # the transitions list only grows: slice it only when it did
         n = len(machine.transitions)
         if n == self._n_transitions:
-            return StepOutput(ms, sp, ())
+            return _step_output((ms, sp, ()))
         new = tuple(machine.transitions[self._n_transitions:])
         self._n_transitions = n
-        return StepOutput(ms, sp, new)
+        return _step_output((ms, sp, new))

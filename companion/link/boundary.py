@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from functools import partial
+from typing import NamedTuple, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -295,6 +297,14 @@ class AttitudeTargetNedFrd(NamedTuple):
     thrust_norm_raw: float
 
 
+# AttitudeTargetNedFrd from its fields as one tuple, without the Python frame of the NamedTuple's
+# generated __new__ (tuple.__new__ is what that __new__ calls): about half the cost, every step
+_attitude_target_ned_frd = cast(
+    "Callable[[tuple[QuatWXYZ, Vec3, float, int, bool, float]], AttitudeTargetNedFrd]",
+    partial(tuple.__new__, AttitudeTargetNedFrd),
+)
+
+
 def rotated_ahead(quat_wxyz: QuatWXYZ, theta_flu_rad: Vec3) -> QuatWXYZ:
     """q ⊗ exp(θ/2), normalised (w ≥ 0): `quat_wxyz` rotated by θ (rad) about its own body axes.
 
@@ -410,7 +420,7 @@ class SetpointRateLead:
             raise ValueError(f"quaternion {quat_wxyz} cannot be normalised")
         if saturated:
             mapper.saturation_count += 1
-        return AttitudeTargetNedFrd(q, ZERO3, norm, TYPEMASK_ATTITUDE_AND_THRUST, saturated, raw)
+        return _attitude_target_ned_frd((q, ZERO3, norm, TYPEMASK_ATTITUDE_AND_THRUST, saturated, raw))
 
 
 # SetpointRateLead's state array: whether a sample came before (0/1), its normalised quaternion

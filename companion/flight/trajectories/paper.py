@@ -110,7 +110,8 @@ def _blend_cdf(s: float, tau: float) -> float:
     x = s / tau
     x = x if x > 0.0 else 0.0  # Python's max(0.0, x) and min(1.0, x), the first on a tie
     u = x if x < 1.0 else 1.0
-    return u ** 4.0 * (35.0 + u * (-84.0 + u * (70.0 - 20.0 * u)))
+    u4: float = u ** 4.0  # (typed: float ** float is Any to mypy)
+    return u4 * (35.0 + u * (-84.0 + u * (70.0 - 20.0 * u)))
 
 
 @jit
