@@ -25,9 +25,9 @@ from typing import Literal, NamedTuple, cast
 
 from companion.control.factory import GainsError, make_controller_set
 from companion.control.kernels import warm_up
+from companion.flight import trajectories
 from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeMachine, ModeStep
-from companion.flight.trajectories import paper
 from companion.link import boundary
 from companion.link.boundary import (
     AttitudeTargetNedFrd,
@@ -49,7 +49,7 @@ RATE_FF_CHOICES: tuple[RateFeedForward, ...] = ("lead", "rates", "none")
 def build_machine(mission: Mission, kind: str | None = None) -> ModeMachine:
     """The mode machine and its controllers (`kind`, default the mission's controller.type),
     both with the mission's nominal `CargoParams`. Bad gains raise MissionError. The numba
-    kernels of the laws, of the MAVLink boundary and of the Table I profiles are compiled (or
+    kernels of the laws, of the MAVLink boundary and of the trajectories are compiled (or
     loaded from numba's cache) here, once per process, so that a flight's first control step
     does not wait for them; loading a mission does not pay it."""
     kind = kind or mission.controller.type
@@ -59,7 +59,7 @@ def build_machine(mission: Mission, kind: str | None = None) -> ModeMachine:
         raise MissionError(mission.source, None, "controller", str(exc)) from None
     warm_up()
     boundary.warm_up()
-    paper.warm_up()
+    trajectories.warm_up()
     return ModeMachine(mission, controllers, mission.params)
 
 

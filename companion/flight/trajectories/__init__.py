@@ -41,8 +41,17 @@ from __future__ import annotations
 from companion.flight.trajectories.base import MIN_JERK_PEAK, MIN_SNAP_PEAK, Hold, Trajectory, TrajectoryError
 from companion.flight.trajectories.factory import TRAJECTORY_TYPES, YawBlend, blend_yaw_from, make_trajectory
 from companion.flight.trajectories.paper import PaperRaise, PaperTrack
+from companion.flight.trajectories.paper import warm_up as _warm_up_paper
 from companion.flight.trajectories.paths import PathTrajectory, circle_path, lemniscate_path
 from companion.flight.trajectories.waypoints import Waypoints
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the compiled profiles: Track's, the blends'."""
+    _warm_up_paper()
+    for kind in ("min_snap", "min_jerk"):
+        Waypoints((0.0, 0.0, 0.0), ((1.0, 0.0, 0.0),), (1.0,), kind).sample(0.5)
+
 
 __all__ = [
     "MIN_JERK_PEAK",
@@ -60,4 +69,5 @@ __all__ = [
     "circle_path",
     "lemniscate_path",
     "make_trajectory",
+    "warm_up",
 ]

@@ -15,6 +15,7 @@ from companion.flight.trajectories.base import (
     make_reference,
     rest_derivs,
 )
+from companion.jit import jit
 from companion.model.state import Reference, Vec3
 
 # ---------------------------------------------------------------------------------------------
@@ -23,6 +24,9 @@ from companion.model.state import Reference, Vec3
 # s(τ) and its τ-derivatives for rest-to-rest blends on τ ∈ [0, 1]
 
 
+# compiled (numba via companion.jit: a sample per control step); `u ** 4.0` is the C library's pow
+# in numba as `u**4` is in CPython (an integer exponent would be unrolled into products)
+@jit
 def min_jerk_profile(u: float) -> tuple[float, float, float, float, float]:
     u2, u3 = u * u, u * u * u
     return (
@@ -34,8 +38,9 @@ def min_jerk_profile(u: float) -> tuple[float, float, float, float, float]:
     )
 
 
+@jit
 def min_snap_profile(u: float) -> tuple[float, float, float, float, float]:
-    u2, u3, u4 = u * u, u * u * u, u**4
+    u2, u3, u4 = u * u, u * u * u, u ** 4.0
     return (
         35 * u4 - 84 * u4 * u + 70 * u4 * u2 - 20 * u4 * u3,
         140 * u3 - 420 * u4 + 420 * u4 * u - 140 * u4 * u2,
