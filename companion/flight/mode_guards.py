@@ -209,7 +209,8 @@ class ModeGuards(ModeEntries):
             return
         if lifted >= rp.liftoff_m and self._slack_lost(s, t):
             return
-        self._end_of_reference(s, t, rp.settle_tol_m, rp.timeout_s, self._to_track, "raised")
+        if self._past_move(t) >= 0.0:
+            self._end_of_reference(s, t, rp.settle_tol_m, rp.timeout_s, self._to_track, "raised")
 
     def _end_of_reference(
         self,
@@ -220,8 +221,7 @@ class ModeGuards(ModeEntries):
         nxt: Callable[[CargoState, str], None],
         what: str,
     ) -> None:
-        if self._past_move(t) < 0.0:
-            return
+        """The move has ended (callers check `_past_move(t) >= 0`): settle, go on, or time out."""
         if settle_tol is None:
             nxt(s, f"{what}: reference finished")
             return
@@ -254,10 +254,11 @@ class ModeGuards(ModeEntries):
         return False
 
     def _guard_track(self, s: CargoState, t: float) -> None:
-        tp = self.mission.phases.track
         if self._slack_lost(s, t) or self._track_error_exceeded(s, t):
             return
-        self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
+        if self._past_move(t) >= 0.0:
+            tp = self.mission.phases.track
+            self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
 
     def _guard_hold(self, s: CargoState, t: float) -> None:
         if self._slack_lost(s, t) or self._track_error_exceeded(s, t):
@@ -273,7 +274,8 @@ class ModeGuards(ModeEntries):
         assert lp is not None  # Lower is entered only on a delivery mission
         if self._slack_lost(s, t):
             return
-        self._end_of_reference(s, t, lp.settle_tol_m, lp.timeout_s, self._to_set_down, "lowered")
+        if self._past_move(t) >= 0.0:
+            self._end_of_reference(s, t, lp.settle_tol_m, lp.timeout_s, self._to_set_down, "lowered")
 
     def _guard_set_down(self, s: CargoState, t: float) -> None:
         sp = self.mission.phases.set_down

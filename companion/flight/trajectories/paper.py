@@ -8,9 +8,10 @@ step); powers are written `x ** 3.0`, which numba leaves to the C library's pow 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from companion.flight.trajectories.base import Derivs, TrajectoryError, make_reference, rest_derivs
 from companion.jit import jit
@@ -175,11 +176,17 @@ def _blended_axis(
     return (p, v, a, j, sn)
 
 
+# PaperTrack's numbers for the compiled sample, in one array (one argument, not nine): T, the
+# peak velocities, the start point, τ and τ**2 (squared by Python: numba would square by a
+# product, another last bit)
+_TRACK_LEN = 9
+
+
 @jit
-def _track_derivs(t: float, table_duration_s: float, vx: float, vy: float, vz: float, x0: float, y0: float,
-                  z0: float, blend_s: float, blend2_s2: float) -> Derivs:
-    """`PaperTrack`'s position and derivatives at its local time t (`blend2_s2` = blend_s**2)."""
-    T = table_duration_s
+def _track_derivs(t: float, k: npt.NDArray[np.float64]) -> Derivs:
+    """`PaperTrack`'s position and derivatives at its local time t (k: its `_TRACK_LEN` numbers)."""
+    T, vx, vy, vz = float(k[0]), float(k[1]), float(k[2]), float(k[3])
+    x0, y0, z0, blend_s, blend2_s2 = float(k[4]), float(k[5]), float(k[6]), float(k[7]), float(k[8])
     w = math.pi / T
     # ż is positive on the first half only: a half period of sin(2wt) ending at T/2
     if blend_s > 0.0:
@@ -224,6 +231,10 @@ class PaperTrack:
     yaw_rad: float = 0.0
     target: str = "load"
     blend_s: float = 0.0
+    # derived once (a sample per control step): the trajectory's own duration T + τ, and the
+    # numbers of the compiled sample
+    duration_s: float = field(init=False, repr=False, compare=False)
+    _k: npt.NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.blend_s <= 0.5 * self.table_duration_s:
@@ -231,16 +242,17 @@ class PaperTrack:
                 "blend_s",
                 f"must be in [0, duration_s/2 = {0.5 * self.table_duration_s:g}], got {self.blend_s!r}",
             )
-
-    @property
-    def duration_s(self) -> float:
-        return self.table_duration_s + self.blend_s
+        tau = self.blend_s
+        k = np.array((self.table_duration_s, *self.v_peak_m_s, *self.start_pos_enu_m, tau, tau**2),
+                     np.float64)
+        assert k.shape == (_TRACK_LEN,)
+        object.__setattr__(self, "duration_s", self.table_duration_s + self.blend_s)
+        object.__setattr__(self, "_k", k)
 
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
-        (vx, vy, vz), (x0, y0, z0) = self.v_peak_m_s, self.start_pos_enu_m
-        tau = self.blend_s
-        d = _track_derivs(t_s, self.table_duration_s, vx, vy, vz, x0, y0, z0, tau, tau**2)
-        return make_reference(t_s if stamp_s is None else stamp_s, d, self.yaw_rad, 0.0, self.target)
+        p, v, acc, j, sn = _track_derivs(t_s, self._k)
+        st = t_s if stamp_s is None else stamp_s
+        return Reference(st, p, v, acc, j, sn, self.yaw_rad, 0.0, self.target)
 
 
 def warm_up() -> None:

@@ -81,7 +81,7 @@ class Waypoints:
     # derived once (a sample per control step): per segment its end point, duration, duration²,
     # ³ and ⁴, displacement and yaw; the total duration; the blend profile
     _segments: tuple[_Segment, ...] = field(init=False, repr=False, compare=False)
-    _duration_s: float = field(init=False, repr=False, compare=False)
+    duration_s: float = field(init=False, repr=False, compare=False)
     _profile: Callable[[float], tuple[float, float, float, float, float]] = field(
         init=False, repr=False, compare=False
     )
@@ -105,7 +105,7 @@ class Waypoints:
             segs.append((b, dur, pw, delta, self._segment_yaw(i)))
             a = b
         object.__setattr__(self, "_segments", tuple(segs))
-        object.__setattr__(self, "_duration_s", sum(self.durations_s) + self.dwell_s * len(self.durations_s))
+        object.__setattr__(self, "duration_s", sum(self.durations_s) + self.dwell_s * len(self.durations_s))
         object.__setattr__(self, "_profile", _BLENDS[self.kind][0])
 
     @staticmethod
@@ -128,10 +128,6 @@ class Waypoints:
             durs.append(max(min_duration_s, peak * dist / speed_m_s))
             prev = p
         return Waypoints(start_pos_enu_m, tuple(points_enu_m), tuple(durs), kind, **kw)
-
-    @property
-    def duration_s(self) -> float:
-        return self._duration_s
 
     def _segment_yaw(self, i: int) -> float:
         if self.yaw_mode != "segment":
