@@ -195,7 +195,9 @@ class ModeGuards(ModeEntries):
 
     def _guard_raise(self, s: CargoState, t: float) -> None:
         rp = self.mission.phases.raise_
-        self._load_max_z = max(self._load_max_z, s.load_pos_enu_m[2])
+        z = s.load_pos_enu_m[2]
+        if z > self._load_max_z:  # max(self._load_max_z, z), without the call
+            self._load_max_z = z
         lifted = self._load_max_z - self._load_ground_z
         if lifted < rp.liftoff_m and (self._local(t) >= rp.liftoff_timeout_s or self._past_move(t) >= 0.0):
             max_n = getattr(getattr(self.mission, "vehicle", None), "max_total_thrust_n", None)

@@ -7,13 +7,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
+
 from companion.flight.trajectories.base import (
     MIN_JERK_PEAK,
     MIN_SNAP_PEAK,
     Derivs,
     TrajectoryError,
-    make_reference,
-    rest_derivs,
 )
 from companion.jit import jit
 from companion.model.state import Reference, Vec3
@@ -50,9 +51,11 @@ def min_snap_profile(u: float) -> tuple[float, float, float, float, float]:
     )
 
 
-# a segment, derived once: end point, duration, its square, cube and fourth power (None if they
-# overflow), displacement, yaw
-_Segment = tuple[Vec3, float, tuple[float, float, float] | None, Vec3, float]
+# a segment, derived once, as a row of Waypoints' array for the compiled sample: start and end
+# point, duration, its square, cube and fourth power (by Python's pow; NaN if they overflow),
+# displacement, yaw
+_SEG_A, _SEG_B, _SEG_DUR, _SEG_POW, _SEG_DELTA, _SEG_YAW, _SEG_LEN = 0, 3, 6, 7, 10, 13, 14
+_Z3 = (0.0, 0.0, 0.0)
 
 _BLENDS: dict[str, tuple[Callable[[float], tuple[float, float, float, float, float]], float]] = {
     "min_jerk": (min_jerk_profile, MIN_JERK_PEAK),
@@ -78,13 +81,9 @@ class Waypoints:
     yaw_rad: float = 0.0
     yaw_mode: str = "fixed"
     target: str = "load"
-    # derived once (a sample per control step): per segment its end point, duration, duration²,
-    # ³ and ⁴, displacement and yaw; the total duration; the blend profile
-    _segments: tuple[_Segment, ...] = field(init=False, repr=False, compare=False)
+    # derived once (a sample per control step): the segments' rows (_SEG_*), the total duration
+    _segments: npt.NDArray[np.float64] = field(init=False, repr=False, compare=False)
     duration_s: float = field(init=False, repr=False, compare=False)
-    _profile: Callable[[float], tuple[float, float, float, float, float]] = field(
-        init=False, repr=False, compare=False
-    )
 
     def __post_init__(self) -> None:
         if len(self.points_enu_m) != len(self.durations_s) or not self.points_enu_m:
@@ -97,16 +96,17 @@ class Waypoints:
         a = self.start_pos_enu_m
         for i, (b, dur) in enumerate(zip(self.points_enu_m, self.durations_s, strict=True)):
             delta = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
-            pw: tuple[float, float, float] | None
+            pw: tuple[float, float, float]
             try:
                 pw = (dur**2, dur**3, dur**4)
-            except OverflowError:  # an absurd duration: a sample computes (and raises) as it always did
-                pw = None
-            segs.append((b, dur, pw, delta, self._segment_yaw(i)))
+            except OverflowError:  # an absurd duration: only a sample inside the segment raises
+                pw = (math.nan, math.nan, math.nan)
+            segs.append((*a, *b, dur, *pw, *delta, self._segment_yaw(i)))
             a = b
-        object.__setattr__(self, "_segments", tuple(segs))
+        rows = np.array(segs, np.float64)
+        assert rows.shape == (len(segs), _SEG_LEN)
+        object.__setattr__(self, "_segments", rows)
         object.__setattr__(self, "duration_s", sum(self.durations_s) + self.dwell_s * len(self.durations_s))
-        object.__setattr__(self, "_profile", _BLENDS[self.kind][0])
 
     @staticmethod
     def from_speed(
@@ -140,29 +140,52 @@ class Waypoints:
         return math.atan2(dy, dx)
 
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
-        st = t_s if stamp_s is None else stamp_s
-        segs = self._segments
-        if t_s <= 0.0:
-            return make_reference(st, rest_derivs(self.start_pos_enu_m), segs[0][4], 0.0, self.target)
-        t = t_s
-        a = self.start_pos_enu_m
-        for b, dur, pw, (dx, dy, dz), yaw in segs:
-            if t < dur:
-                s0, s1, s2, s3, s4 = self._profile(t / dur)
-                dur2, dur3, dur4 = pw if pw is not None else (dur**2, dur**3, dur**4)
-                # a + s·δ and (s^(k) / dur^k)·δ, unrolled
-                k1, k2, k3, k4 = s1 / dur, s2 / dur2, s3 / dur3, s4 / dur4
-                d: Derivs = (
-                    (a[0] + s0 * dx, a[1] + s0 * dy, a[2] + s0 * dz),
-                    (k1 * dx, k1 * dy, k1 * dz),
-                    (k2 * dx, k2 * dy, k2 * dz),
-                    (k3 * dx, k3 * dy, k3 * dz),
-                    (k4 * dx, k4 * dy, k4 * dz),
-                )
-                return make_reference(st, d, yaw, 0.0, self.target)
-            t -= dur
-            if t < self.dwell_s:
-                return make_reference(st, rest_derivs(b), yaw, 0.0, self.target)
-            t -= self.dwell_s
-            a = b
-        return make_reference(st, rest_derivs(a), segs[-1][4], 0.0, self.target)
+        snap = self.kind == "min_snap"
+        ok, (p, v, acc, j, sn), yaw = _waypoints_derivs(t_s, self._segments, self.dwell_s, snap)
+        if not ok:
+            raise OverflowError(f"a segment's duration of {self.durations_s} s overflows its powers")
+        return Reference(t_s if stamp_s is None else stamp_s, p, v, acc, j, sn, yaw, 0.0, self.target)
+
+
+@jit
+def _waypoints_derivs(t_s: float, k: npt.NDArray[np.float64], dwell_s: float,
+                      snap: bool) -> tuple[bool, Derivs, float]:
+    """(ok, position and derivatives, yaw) of the segments `k` (rows _SEG_*) at local time t_s;
+    ok False inside a segment whose duration's powers overflow."""
+    if t_s <= 0.0:
+        return _at_rest(k, 0, _SEG_A)
+    t = t_s
+    n = k.shape[0]
+    for i in range(n):
+        dur = float(k[i, _SEG_DUR])
+        if t < dur:
+            s0, s1, s2, s3, s4 = min_snap_profile(t / dur) if snap else min_jerk_profile(t / dur)
+            c = _SEG_POW
+            dur2, dur3, dur4 = float(k[i, c]), float(k[i, c + 1]), float(k[i, c + 2])
+            if math.isnan(dur2):
+                return False, (_Z3, _Z3, _Z3, _Z3, _Z3), 0.0
+            # a + s·δ and (s^(k) / dur^k)·δ, unrolled
+            k1, k2, k3, k4 = s1 / dur, s2 / dur2, s3 / dur3, s4 / dur4
+            c = _SEG_A
+            ax, ay, az = float(k[i, c]), float(k[i, c + 1]), float(k[i, c + 2])
+            c = _SEG_DELTA
+            dx, dy, dz = float(k[i, c]), float(k[i, c + 1]), float(k[i, c + 2])
+            return True, (
+                (ax + s0 * dx, ay + s0 * dy, az + s0 * dz),
+                (k1 * dx, k1 * dy, k1 * dz),
+                (k2 * dx, k2 * dy, k2 * dz),
+                (k3 * dx, k3 * dy, k3 * dz),
+                (k4 * dx, k4 * dy, k4 * dz),
+            ), float(k[i, _SEG_YAW])
+        t -= dur
+        if t < dwell_s:
+            return _at_rest(k, i, _SEG_B)
+        t -= dwell_s
+    return _at_rest(k, n - 1, _SEG_B)
+
+
+@jit
+def _at_rest(k: npt.NDArray[np.float64], i: int, c: int) -> tuple[bool, Derivs, float]:
+    """At rest at the point in columns c..c+2 of segment i, with its yaw."""
+    p = (float(k[i, c]), float(k[i, c + 1]), float(k[i, c + 2]))
+    return True, (p, _Z3, _Z3, _Z3, _Z3), float(k[i, _SEG_YAW])
