@@ -211,3 +211,49 @@ def test_attitude_target_is_attitude_target_from_command(q, thrust_n, rates):
                                                                    sp.saturated)
         assert a.type_mask == (0 if send else b.TYPEMASK_ATTITUDE_AND_THRUST)
         assert a.body_rate_frd_rad_s == (b.rates_flu_to_frd(rates) if send else (0.0, 0.0, 0.0))
+
+
+# |θ| of the lead: half-angles up to a few rad, down to where cos and the sinc are 1 exactly, and
+# far below (the squares would underflow unscaled)
+lead_component = st.one_of(st.floats(-4.0, 4.0, allow_nan=False), st.floats(-1e-6, 1e-6, allow_nan=False),
+                         st.floats(-1e-300, 1e-300, allow_nan=False))
+
+
+@settings(max_examples=500, deadline=None)
+@given(lead_component, lead_component, lead_component)
+def test_the_compiled_norm_rounds_as_math_hypot(x, y, z):
+    """numba has no 3-argument hypot; the boundary's own (double-double squares, one Newton
+    step) must give CPython's math.hypot to the last bit, or the lead's setpoints would not be
+    the Python law's."""
+    assert b._hypot3_k(x, y, z) == math.hypot(x, y, z)
+
+
+def test_the_compiled_norm_rounds_as_math_hypot_on_many_vectors():
+    import numpy as np
+
+    rng = np.random.default_rng(7)
+    v = rng.standard_normal((20_000, 3)) * np.exp(rng.uniform(-12.0, 1.5, (20_000, 1)))
+    bad = [tuple(r) for r in v.tolist() if b._hypot3_k(*r) != math.hypot(*r)]
+    assert not bad, bad[:3]
+
+
+def test_setpoint_is_the_lead_then_attitude_target_bit_for_bit():
+    """The fused per-step call gives the very fields of its two parts, and counts the same
+    saturations: a turning setpoint, a gap longer than max_gap_s, a repeated time, thrusts that
+    clamp at both ends and one that is not finite."""
+    gains = (6.5, 6.5, 2.8)
+    fused, parts = b.SetpointRateLead(gains), b.SetpointRateLead(gains)
+    m_fused, m_parts = b.ThrustMapper(0.7, 0.45, 9.81), b.ThrustMapper(0.7, 0.45, 9.81)
+    q0 = Quaternion.from_euler_zyx(0.3, -0.2, 0.1)
+    times = [0.01 * i for i in range(60)] + [0.9, 0.9, 0.91] + [0.91 + 0.01 * i for i in range(1, 30)]
+    for i, t in enumerate(times):
+        q = (q0 * Quaternion.from_rotation_vector((0.4 * t, -0.3 * t * t, 0.2 * math.sin(3 * t)))).as_tuple()
+        q = tuple(2.0 * c for c in q) if i % 3 else q  # not normalised: the lead normalises
+        thrust = (7.0, -1.0, 40.0, math.inf, 7.5)[i % 5]
+        got = fused.setpoint(q, t, thrust, m_fused)
+        want = b.attitude_target(parts.lead(q, t), thrust, (0.0, 0.0, 0.0), m_parts)
+        assert repr(got) == repr(want) and type(got) is type(want)  # repr: every bit, nan too
+        assert fused.rate_flu_rad_s == parts.rate_flu_rad_s
+    assert m_fused.saturation_count == m_parts.saturation_count > 0
+    with pytest.raises(ValueError):
+        fused.setpoint((0.0, 0.0, 0.0, 0.0), 2.0, 7.0, m_fused)

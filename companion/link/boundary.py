@@ -133,10 +133,21 @@ def _two_sum_k(a: float, b: float) -> tuple[float, float]:
 
 @jit
 def _hypot3_k(x: float, y: float, z: float) -> float:
-    """|(x, y, z)| rounded as CPython's math.hypot (correctly rounded: the squares and their sum in
-    double-double, then one Newton correction of the square root); numba has no 3-argument
-    hypot, and sqrt(x² + y² + z²) differs from it in the last bit for ~1 in 5 vectors. For
-    finite vectors whose squares neither overflow nor underflow (|θ| here: ≤ a few rad)."""
+    """|(x, y, z)| rounded as CPython's math.hypot (correctly rounded: scaled by a power of two
+    to a largest component in [0.5, 1), the squares and their sum in double-double, then one
+    Newton correction of the square root); numba has no 3-argument hypot, and sqrt(x² + y² + z²)
+    differs from it in the last bit for ~1 in 5 vectors."""
+    ax, ay, az = abs(x), abs(y), abs(z)
+    if math.isinf(ax) or math.isinf(ay) or math.isinf(az):
+        return math.inf
+    m = ax if ax > ay else ay
+    m = m if m > az else az
+    if math.isnan(x) or math.isnan(y) or math.isnan(z):
+        return math.nan
+    if m == 0.0:
+        return 0.0
+    e = math.frexp(m)[1]
+    x, y, z = math.ldexp(x, -e), math.ldexp(y, -e), math.ldexp(z, -e)  # exact: powers of two
     p1, e1 = _two_prod_k(x, x)
     p2, e2 = _two_prod_k(y, y)
     p3, e3 = _two_prod_k(z, z)
@@ -144,10 +155,8 @@ def _hypot3_k(x: float, y: float, z: float) -> float:
     s, g = _two_sum_k(s, p3)
     s, lo = _two_sum_k(s, e1 + e2 + e3 + f + g)
     h = math.sqrt(s)
-    if h == 0.0:
-        return h
     hh, he = _two_prod_k(h, h)
-    return h + (((s - hh) - he) + lo) / (2.0 * h)
+    return math.ldexp(h + (((s - hh) - he) + lo) / (2.0 * h), e)
 
 
 @jit
