@@ -23,6 +23,9 @@ class ModeGuards(ModeEntries):
 
     def __init__(self, mission: Mission, controllers: ControllerSet, params: CargoParams) -> None:
         super().__init__(mission, controllers, params)
+        lim = mission.limits
+        self._slack_tol = mission.failsafes.cable_slack_tol_m
+        self._track_err_max = lim.track_error_max_m
         # each mode's guard (Done has none)
         self._guards: dict[str, Callable[[CargoState, float], None]] = {
             SETUP: self._guard_setup,
@@ -40,11 +43,17 @@ class ModeGuards(ModeEntries):
     def _slack_lost(self, s: CargoState, t: float) -> bool:
         """Tension lost: the cable shorter than l − tol (slack) — or longer than l + tol, which an
         intact cable cannot be (it broke, or the load state is wrong) — for the dwell → hover."""
-        fs = self.mission.failsafes
-        d = norm3(sub3(s.uav_pos_enu_m, s.load_pos_enu_m))
-        tol = fs.cable_slack_tol_m
+        ux, uy, uz = s.uav_pos_enu_m
+        lx, ly, lz = s.load_pos_enu_m
+        dx, dy, dz = ux - lx, uy - ly, uz - lz
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)  # norm3(sub3(pu, pl)), unrolled: every step
+        tol = self._slack_tol
         off = abs(d - self._l)
-        if self._slack.update(t, off > tol, off > tol / HYSTERESIS):
+        guard = self._slack
+        if guard.since is None and not off > tol:
+            return False  # the dwell neither runs nor starts: update would change nothing
+        if guard.update(t, off > tol, off > tol / HYSTERESIS):
+            fs = self.mission.failsafes
             if d < self._l:
                 what = f"|Tv−Tl| = {d:.3f} m < l − {tol:g} m"
             else:
@@ -186,7 +195,9 @@ class ModeGuards(ModeEntries):
 
     def _guard_raise(self, s: CargoState, t: float) -> None:
         rp = self.mission.phases.raise_
-        self._load_max_z = max(self._load_max_z, s.load_pos_enu_m[2])
+        z = s.load_pos_enu_m[2]
+        if z > self._load_max_z:  # max(self._load_max_z, z), without the call
+            self._load_max_z = z
         lifted = self._load_max_z - self._load_ground_z
         if lifted < rp.liftoff_m and (self._local(t) >= rp.liftoff_timeout_s or self._past_move(t) >= 0.0):
             max_n = getattr(getattr(self.mission, "vehicle", None), "max_total_thrust_n", None)
@@ -200,7 +211,8 @@ class ModeGuards(ModeEntries):
             return
         if lifted >= rp.liftoff_m and self._slack_lost(s, t):
             return
-        self._end_of_reference(s, t, rp.settle_tol_m, rp.timeout_s, self._to_track, "raised")
+        if self._past_move(t) >= 0.0:
+            self._end_of_reference(s, t, rp.settle_tol_m, rp.timeout_s, self._to_track, "raised")
 
     def _end_of_reference(
         self,
@@ -211,8 +223,7 @@ class ModeGuards(ModeEntries):
         nxt: Callable[[CargoState, str], None],
         what: str,
     ) -> None:
-        if self._past_move(t) < 0.0:
-            return
+        """The move has ended (callers check `_past_move(t) >= 0`): settle, go on, or time out."""
         if settle_tol is None:
             nxt(s, f"{what}: reference finished")
             return
@@ -227,9 +238,16 @@ class ModeGuards(ModeEntries):
     def _track_error_exceeded(self, s: CargoState, t: float) -> bool:
         """The load farther than limits.track_error_max_m from its reference for the dwell: the
         mission is not flying within its limits → the abort path (and not `completed`)."""
-        lim = self.mission.limits
-        err = norm3(sub3(s.load_pos_enu_m, self._ref_now(t).pos_enu_m))
-        if self._track_err.update(t, err > lim.track_error_max_m, err > lim.track_error_max_m / HYSTERESIS):
+        lx, ly, lz = s.load_pos_enu_m
+        rx, ry, rz = self._ref_now(t).pos_enu_m
+        dx, dy, dz = lx - rx, ly - ry, lz - rz
+        err = math.sqrt(dx * dx + dy * dy + dz * dz)  # norm3(sub3(pl, pr)), unrolled: every step
+        err_max = self._track_err_max
+        guard = self._track_err
+        if guard.since is None and not err > err_max:
+            return False  # the dwell neither runs nor starts: update would change nothing
+        if guard.update(t, err > err_max, err > err_max / HYSTERESIS):
+            lim = self.mission.limits
             self._to_hover(
                 s, f"abort: {self._mode} error {err:.3f} m > limit {lim.track_error_max_m:g} m "
                 f"(limits.track_error_max_m) for {lim.track_error_dwell_s:g} s"
@@ -238,10 +256,11 @@ class ModeGuards(ModeEntries):
         return False
 
     def _guard_track(self, s: CargoState, t: float) -> None:
-        tp = self.mission.phases.track
         if self._slack_lost(s, t) or self._track_error_exceeded(s, t):
             return
-        self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
+        if self._past_move(t) >= 0.0:
+            tp = self.mission.phases.track
+            self._end_of_reference(s, t, tp.settle_tol_m, tp.timeout_s, self._to_hold, "trajectory done")
 
     def _guard_hold(self, s: CargoState, t: float) -> None:
         if self._slack_lost(s, t) or self._track_error_exceeded(s, t):
@@ -257,7 +276,8 @@ class ModeGuards(ModeEntries):
         assert lp is not None  # Lower is entered only on a delivery mission
         if self._slack_lost(s, t):
             return
-        self._end_of_reference(s, t, lp.settle_tol_m, lp.timeout_s, self._to_set_down, "lowered")
+        if self._past_move(t) >= 0.0:
+            self._end_of_reference(s, t, lp.settle_tol_m, lp.timeout_s, self._to_set_down, "lowered")
 
     def _guard_set_down(self, s: CargoState, t: float) -> None:
         sp = self.mission.phases.set_down

@@ -47,6 +47,7 @@ class ModeState:
         self.mission = mission
         self.controllers = controllers
         self.params = params
+        self._l = params.cable_length_m  # the nominal cable length (m), read by every guard
         self.transitions: list[Transition] = []
         self._mode = IDLE
         self._aborted = False
@@ -83,10 +84,6 @@ class ModeState:
         self._recovering = False
         self._weight_off_t: float | None = None  # when the load touched down (the weight ramps out)
 
-    @property
-    def _l(self) -> float:
-        return self.params.cable_length_m
-
     def _local(self, t: float) -> float:
         return t - self._t_enter
 
@@ -111,4 +108,4 @@ class ModeState:
 
     def _past_move(self, t: float) -> float:
         """Time since the mode's reference ended (negative while it is still moving)."""
-        return self._local(t) - self._traj.duration_s + 1e-9  # a step that lands on the end counts
+        return t - self._t_enter - self._traj.duration_s + 1e-9  # a step that lands on the end counts

@@ -56,7 +56,9 @@ module joins them into `ModeMachine` and runs one step.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from collections.abc import Callable
+from functools import partial
+from typing import TYPE_CHECKING, NamedTuple, cast
 
 from companion.flight.guards import level_quat
 from companion.flight.limits import Envelope
@@ -86,6 +88,14 @@ class ModeStep(NamedTuple):
     done: bool
     aborted: bool
     reason: str
+
+
+# ModeStep from its fields as one tuple, without the Python frame of the NamedTuple's generated
+# __new__ (tuple.__new__ is what that __new__ calls): about half the cost, every control step
+_mode_step = cast(
+    "Callable[[tuple[float, str, Reference, Command, bool, bool, str]], ModeStep]",
+    partial(tuple.__new__, ModeStep),
+)
 
 
 class ModeMachine(ModeGuards, ModeHandover):
@@ -135,11 +145,15 @@ class ModeMachine(ModeGuards, ModeHandover):
 
     def step(self, state: CargoState) -> ModeStep:
         t = state.t_s
-        if self._mode == IDLE:
+        mode = self._mode
+        if mode == IDLE:
             self._start(state)
-        else:
-            self._update(state)
-        ref = self._ref_now(t)  # stamped at t: the guards' sample when the mode did not change
+        elif mode != DONE:
+            self._update(state, t)
+        # the reference at t: the guards' sample (mode_state._ref_now's memo) unless they changed it
+        ref = self._memo_ref
+        if not (self._traj is self._memo_traj and t == self._memo_t and self._t_enter == self._memo_t_enter):
+            ref = self._ref_now(t)
         mode = self._mode
         controller = self._controller
         if mode == DONE and self._landed:
@@ -158,35 +172,30 @@ class ModeMachine(ModeGuards, ModeHandover):
         self._last_thrust_n = cmd.thrust_n
         aborted = self._aborted
         reason = self._abort_cause if aborted and self._abort_cause else self._reason
-        return ModeStep(t, mode, ref, cmd, mode == DONE, aborted, reason)
+        return _mode_step((t, mode, ref, cmd, mode == DONE, aborted, reason))
 
     # ----------------------------------------------------------------------------------------
     # guards
 
-    def _update(self, s: CargoState) -> None:
-        t = s.t_s
+    def _update(self, s: CargoState, t: float) -> None:
+        """The guards of the current mode (not Idle, not Done) at `t` = s.t_s."""
         mode = self._mode
-        if mode == DONE:
-            return
         # the yaw every new phase starts from: the current reference's
         self._yaw = self._ref_now(t).yaw_rad
         if self._pending_abort is not None:
             reason, self._pending_abort = self._pending_abort, None
             self._to_hover(s, f"abort: {reason}")
             return
-        if self._check_limits(s):
-            return
+        # the flight envelope (companion.flight.limits), checked here once for fly and simulate;
+        # a breach takes the abort path. Not on that path already, nor while landing.
+        if not self._abort_path and mode != LAND:
+            why = self._envelope.exceeded(s, load_hangs=mode in _LOAD_HANGS)
+            if why is not None:
+                self._to_hover(s, f"abort: {why}")
+                return
         self._guards[mode](s, t)
 
-    def _check_limits(self, s: CargoState) -> bool:
-        """The flight envelope (companion.flight.limits), checked here once for fly and simulate;
-        a breach takes the abort path. Not on that path already, nor while landing."""
-        if self._abort_path or self._mode in (LAND, DONE):
-            return False
-        # the load hangs in the taut modes but Pull (there it still rests on the ground)
-        hangs = self._mode in TAUT_MODES and self._mode != PULL
-        why = self._envelope.exceeded(s, load_hangs=hangs)
-        if why is None:
-            return False
-        self._to_hover(s, f"abort: {why}")
-        return True
+
+# the modes in which the load hangs from the cable: the taut ones but Pull (there it still rests
+# on the ground); the swing limit applies only in these
+_LOAD_HANGS = TAUT_MODES - {PULL}
