@@ -1,16 +1,32 @@
 """The simulator side of PX4's simulator_mavlink link: our plant as the physics of a real PX4.
 
 `HilBridge.run()` listens on TCP 127.0.0.1:4560+N (PX4 is the client), then runs lockstep: each
-4 ms physics step it sends HIL_SENSOR (plus HIL_GPS at the GPS rate) and advances only when PX4
-answers with HIL_ACTUATOR_CONTROLS.
+4 ms physics step it sends HIL_SENSOR (plus HIL_GPS at the GPS rate and, in mocap mode, the UAV's
+pose at the mocap rate) and advances only when PX4 answers with HIL_ACTUATOR_CONTROLS.
 While PX4 boots it sends none; until the first one arrives the bridge steps with motors off at
 the wall-clock pace.
 
+The UAV's mocap pose goes to PX4 on the simulator link itself: ODOMETRY (estimator type
+VISION, which PX4 routes to EKF2's external vision), written right after the HIL_SENSOR of the
+same step. PX4's simulator_mavlink stamps an ODOMETRY with its own clock when it handles it
+(`timestamp_sample = hrt_absolute_time()`, the message's time_usec unused) and handles the
+simulator link in order, so the pose is stamped with exactly that HIL_SENSOR's time and is the
+truth of the same instant as the IMU sample (minus `mocap_latency_s`, which EKF2_EV_DELAY is
+set to), whatever the scheduling; Gazebo sends its vision pose on this link too. (Until 18 Dec
+it went over the UDP offboard link, where PX4's MAVLink receiver, another thread, takes it; the
+change made no measurable difference to the flights, docs/px4_tracking.md.)
+
+IMU 0's accel and gyro are sent so that PX4's conversion to int16 FIFO counts, which truncates,
+gives the rounded count (`sensors.px4_fifo_value`): truncated, every reading lost up to one count
+towards zero (1.07 mrad/s, 4.8 mm/s^2), and EKF2 made of it a tilt error of ~1 mrad and a
+velocity error of up to 9 mm/s in paper_sim1's Track, 2-3 cm of load error against the motion
+(docs/px4_tracking.md).
+
 The offboard link (PX4's UDP 14580+N ⇄ the companion's 14540+N) runs through one UDP socket of
 ours: PX4 answers the first address it hears from (its "partner IP") and a `udpin` companion the
-last one, so a third sender on that link must be a proxy. Through it go the UAV's mocap pose to
-PX4 (ODOMETRY, estimator type VISION, which PX4 routes to EKF2's external vision) and the load's
-ODOMETRY to the companion (the vehicle's sysid, compid 197, as the bundled stand-in sends it).
+last one, so a third sender on that link must be a proxy. Through it go the EKF origin to PX4
+(mocap mode) and the load's ODOMETRY to the companion (the vehicle's sysid, compid 197, as the
+bundled stand-in sends it).
 
 Why 4 ms: PX4 SITL integrates the IMU at IMU_INTEG_RATE = 250 Hz (set by rcS), jMAVSim and
 Gazebo send HIL_SENSOR at 250 Hz, and PX4's rate controller runs once per gyro sample; the
@@ -36,7 +52,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.algebra.frames import enu_to_ned
 from sitl_sim.hil.actuators import rotor_commands
-from sitl_sim.hil.sensors import NoiseConfig, SensorSuite, dipole_declination_deg
+from sitl_sim.hil.sensors import (
+    PX4_FIFO_ACCEL_LSB_M_S2,
+    PX4_FIFO_GYRO_LSB_RAD_S,
+    NoiseConfig,
+    SensorSuite,
+    dipole_declination_deg,
+    px4_fifo_value,
+)
 from sitl_sim.plant.params import VehicleParams
 from sitl_sim.plant.physics import Plant, PlantState
 from sitl_sim.plant.scenario import Scenario
@@ -74,6 +97,10 @@ class HilConfig:
     connect_timeout_s: float = 60.0
     stall_timeout_s: float = 10.0
     duration_s: float | None = None  # stop after this much sim time
+    # ports (tests): None = PX4's for the instance; sim_port 0 = any free port (`HilBridge.sim_port`
+    # after `listen`); offboard_ports = (PX4's own offboard UDP port, the companion's)
+    sim_port: int | None = None
+    offboard_ports: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.instance <= 9:  # PX4's rcS sends every instance above 9 to remote port 14549
@@ -158,7 +185,11 @@ class HilBridge:
         self._conn: socket.socket | None = None
         self._server: socket.socket | None = None
         self._udp: socket.socket | None = None
-        self.sim_port = SIM_PORT_BASE + config.instance
+        self.sim_port = SIM_PORT_BASE + config.instance if config.sim_port is None else config.sim_port
+        px4_port, companion_port = config.offboard_ports or (PX4_OFFBOARD_RX_BASE + config.instance,
+                                                              OFFBOARD_PORT_BASE + config.instance)
+        self._px4_addr = ("127.0.0.1", px4_port)
+        self._companion_addr = ("127.0.0.1", companion_port)
 
     # ------------------------------------------------------------------ sockets
     def listen(self) -> None:
@@ -170,6 +201,7 @@ class HilBridge:
             srv.close()
             raise HilError(f"cannot listen on TCP 127.0.0.1:{self.sim_port}: {exc.strerror or exc}") from None
         srv.listen(1)
+        self.sim_port = srv.getsockname()[1]
         self._server = srv
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         udp.bind(("127.0.0.1", 0))
@@ -257,7 +289,10 @@ class HilBridge:
     def _send_sensors(self) -> None:
         s = self.state
         imu = self.sensors.imu(s)
-        a, g, m = imu.accel_frd_m_s2, imu.gyro_frd_rad_s, imu.mag_frd_gauss
+        m = imu.mag_frd_gauss
+        # IMU 0 becomes int16 FIFO counts in PX4 by truncation: send what rounds instead
+        a = [px4_fifo_value(v, PX4_FIFO_ACCEL_LSB_M_S2) for v in imu.accel_frd_m_s2]
+        g = [px4_fifo_value(v, PX4_FIFO_GYRO_LSB_RAD_S) for v in imu.gyro_frd_rad_s]
         t_us = self._time_us()
         self._mav.hil_sensor_send(t_us, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
                                   imu.abs_pressure_hpa, 0.0, imu.pressure_alt_m, imu.temperature_c,
@@ -269,7 +304,20 @@ class HilBridge:
             self._mav.hil_gps_send(t_us, 3, fix.lat_e7, fix.lon_e7, fix.alt_mm, fix.eph_cm, fix.epv_cm,
                                    fix.vel_cm_s, fix.vn_cm_s, fix.ve_cm_s, fix.vd_cm_s, fix.cog_cdeg,
                                    fix.satellites)
+        if self.config.mocap and k % max(1, round(1.0 / (nz.mocap_rate_hz * STEP_S))) == 0:
+            self._mocap_odometry(t_us)
         self._send_tcp()
+
+    def _mocap_odometry(self, t_us: int) -> None:
+        """The UAV's mocap pose into the simulator-link buffer, behind this step's HIL_SENSOR
+        (module docstring: PX4 stamps it with that HIL_SENSOR's time)."""
+        mc = self.sensors.mocap(self.state.t_s)
+        cov = [NAN] + [0.0] * 20
+        # time_usec: when the pose was true on PX4's clock (PX4 ignores it on this link)
+        t_meas_us = t_us - round((self.state.t_s - mc.t_meas_s) * 1e6)
+        self._mav.odometry_send(t_meas_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                                *mc.pos_ned_m, mc.quat_ned_frd, NAN, NAN, NAN, NAN, NAN, NAN, cov, cov, 0,
+                                mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
 
     def _offboard_link_step(self) -> None:
         """The offboard link through our UDP proxy: relay PX4 ⇄ companion, inject the UAV's mocap
@@ -278,8 +326,7 @@ class HilBridge:
         if udp is None:
             return
         cfg = self.config
-        px4_addr = ("127.0.0.1", PX4_OFFBOARD_RX_BASE + cfg.instance)
-        companion_addr = ("127.0.0.1", OFFBOARD_PORT_BASE + cfg.instance)
+        px4_addr, companion_addr = self._px4_addr, self._companion_addr
         for _ in range(256):  # bounded per step; the rest waits 4 ms
             try:
                 data, addr = udp.recvfrom(65536)
@@ -290,16 +337,6 @@ class HilBridge:
             elif not self._answer_load_rate_request(data, companion_addr):
                 self._sendto(data, px4_addr)
         s = self.state
-        nz = cfg.noise
-        if cfg.mocap and self.steps % max(1, round(1.0 / (nz.mocap_rate_hz * STEP_S))) == 0:
-            mc = self.sensors.mocap(s.t_s)
-            cov = [NAN] + [0.0] * 20
-            self._mav.odometry_send(4000 + round(mc.t_meas_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED,
-                                    mavlink.MAV_FRAME_BODY_FRD, *mc.pos_ned_m,
-                                    mc.quat_ned_frd, NAN, NAN, NAN, NAN, NAN, NAN, cov, cov, 0,
-                                    mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
-            self._sendto(bytes(self._tx.buf), px4_addr)
-            self._tx.buf.clear()
         if cfg.mocap and self.steps % ORIGIN_EVERY_STEPS == 0 and s.t_s < ORIGIN_UNTIL_S:
             # mocap only: without an EKF origin PX4 has no global position, and then refuses
             # Hold (AUTO_LOITER needs one) -- the companion's Hold was ACKed and never taken.

@@ -24,8 +24,21 @@ from sitl_sim.plant.physics import PlantState
 from sitl_sim.plant.types import QuatWXYZ, Vec3
 
 __all__ = [
-    "FIELDS_ACCEL", "FIELDS_BARO", "FIELDS_GYRO", "FIELDS_MAG", "GpsSample", "ImuSample", "MocapSample",
-    "NoiseConfig", "SensorSuite", "dipole_declination_deg", "dipole_field_ned_gauss", "pressure_hpa",
+    "FIELDS_ACCEL",
+    "FIELDS_BARO",
+    "FIELDS_GYRO",
+    "FIELDS_MAG",
+    "PX4_FIFO_ACCEL_LSB_M_S2",
+    "PX4_FIFO_GYRO_LSB_RAD_S",
+    "GpsSample",
+    "ImuSample",
+    "MocapSample",
+    "NoiseConfig",
+    "SensorSuite",
+    "dipole_declination_deg",
+    "dipole_field_ned_gauss",
+    "pressure_hpa",
+    "px4_fifo_value",
 ]
 
 FIELDS_ACCEL = 0b111
@@ -53,6 +66,24 @@ def dipole_field_ned_gauss(lat_deg: float, lon_deg: float) -> Vec3:
 def dipole_declination_deg(lat_deg: float, lon_deg: float) -> float:
     n, e, _ = dipole_field_ned_gauss(lat_deg, lon_deg)
     return math.degrees(math.atan2(e, n))
+
+
+# PX4's simulator_mavlink turns IMU 0 of HIL_SENSOR into a simulated FIFO of int16 counts,
+# `count = value / LSB` by C++'s float-to-integer conversion, which truncates toward zero: every
+# reading loses up to one count towards zero (a dead band of +-1 count around zero, and on a
+# smoothly varying signal half a count of bias against its sign). The counts (PX4 constants):
+PX4_FIFO_GYRO_LSB_RAD_S = math.radians(2000.0 / 32768.0)  # 1.065e-3 rad/s
+PX4_FIFO_ACCEL_LSB_M_S2 = 9.80665 / 2048.0  # CONSTANTS_ONE_G / 2048 = 4.79e-3 m/s^2
+
+
+def px4_fifo_value(x: float, lsb: float) -> float:
+    """The value to send for reading `x` so that PX4's truncating conversion gives the count a
+    rounding ADC gives, round(x / lsb): the count's centre moved half a count away from zero
+    (never exactly on an integer count, so float32 rounding cannot tip it into the next one)."""
+    c = round(x / lsb)
+    if c == 0:
+        return 0.0
+    return (c + (0.5 if c > 0 else -0.5)) * lsb
 
 
 def pressure_hpa(alt_amsl_m: float) -> float:

@@ -25,10 +25,14 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sitl_sim.hil.sensors import NoiseConfig
+
+if TYPE_CHECKING:
+    from sitl_sim.hil.session import HilSession
 
 __all__ = ["SENSOR_VARIANTS", "TrackFigures", "main", "track_figures"]
 
@@ -84,10 +88,22 @@ def _standin(mission: Path, out: Path) -> TrackFigures:
 
 
 def _px4_flight(px4_dir: str, instance: int, mission: Path, noise: NoiseConfig,
-                out: Path) -> tuple[int, str, float]:
+                out: Path, seed: int, truth: bool = False) -> tuple[int, str, float]:
     from sitl_sim.hil.session import HilSession
+    from sitl_sim.hil.truth_log import TruthLog
 
-    with HilSession(px4_dir, instance, noise=noise) as session:
+    truth_log = TruthLog() if truth else None
+    try:
+        session = HilSession(px4_dir, instance, noise=noise, seed=seed, on_step=truth_log)
+        return _fly_in_session(session, instance, mission, out)
+    finally:
+        if truth_log is not None:
+            truth_log.write(out / "truth.csv")
+
+
+def _fly_in_session(session_cm: HilSession, instance: int, mission: Path,
+                    out: Path) -> tuple[int, str, float]:
+    with session_cm as session:
         deadline = time.monotonic() + 90.0
         while "Ready for takeoff" not in session.px4.log_text():
             session.check()
@@ -111,11 +127,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=4, metavar="N")
     ap.add_argument("--instance", type=int, default=8, metavar="N")
     ap.add_argument("--sensors", choices=sorted(SENSOR_VARIANTS), default="default")
+    ap.add_argument("--seed", type=int, default=0, metavar="S",
+                    help="run k draws the HIL sensor noise with seed S + k (default 0)")
     ap.add_argument("--out", metavar="DIR", help="run folders (default: a new temporary folder)")
+    ap.add_argument("--truth", action="store_true",
+                    help="also write the HIL side's truth, one row per 4 ms step, to each run's truth.csv")
     args = ap.parse_args(argv)
     mission = Path(args.mission).resolve()
     if not mission.is_file():
         print(f"track_ratio: {args.mission}: no such mission file", file=sys.stderr)
+        return 2
+    from sitl_sim.hil.px4_process import Px4NotFound, find_px4_dir
+
+    try:
+        find_px4_dir(args.px4)
+    except Px4NotFound as exc:
+        print(f"track_ratio: --px4: {exc}", file=sys.stderr)
         return 2
     if not 0 <= args.instance <= 9 or args.runs < 1:
         print("track_ratio: --instance must be 0..9 and --runs >= 1", file=sys.stderr)
@@ -128,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = out / f"px4_{args.sensors}_{k}"
         try:
             rc, last, wall = _px4_flight(args.px4, args.instance, mission, SENSOR_VARIANTS[args.sensors],
-                                         run_dir)
+                                         run_dir, args.seed + k, truth=args.truth)
         except (TimeoutError, RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
             print(f"{mission.name} PX4 run {k}: {exc}", flush=True)
             code = 1
@@ -137,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         if figures is None or rc != 0:
             print(f"{mission.name} PX4 run {k} ({args.sensors}): exit {rc}: {last}", flush=True)
             continue
-        print(_line(f"{mission.name} PX4 run {k} ({args.sensors})", figures, ref, f", wall {wall:.1f} s"),
+        print(_line(f"{mission.name} PX4 run {k} ({args.sensors}, seed {args.seed + k})", figures, ref,
+                    f", wall {wall:.1f} s"),
               flush=True)
     print(f"run folders: {out}")
     return code
