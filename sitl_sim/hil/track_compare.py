@@ -99,6 +99,12 @@ def _tilt_lag(t: np.ndarray, cmd: np.ndarray, t_fly: np.ndarray, flown: np.ndarr
             f"({1000 * mean[0]:+.2f}, {1000 * mean[1]:+.2f}) mrad")
 
 
+def _enu_flu_quat(q_ned_frd: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    from companion.algebra.frames import quat_ned_frd_to_enu_flu
+
+    return quat_ned_frd_to_enu_flu(q_ned_frd)
+
+
 def _tlog_stamps(tlog: Path, truth: _Table) -> list[str]:
     from pymavlink import mavutil
 
@@ -109,7 +115,12 @@ def _tlog_stamps(tlog: Path, truth: _Table) -> list[str]:
         if m is None:
             break
         kind = m.get_type()
-        if kind == "LOCAL_POSITION_NED":
+        if kind == "ATTITUDE_QUATERNION":
+            w, x, y, z = _enu_flu_quat((m.q1, m.q2, m.q3, m.q4))
+            # the tilt (body z's x, y in ENU) in the place of a position, mrad as mm below
+            series.setdefault("ATTITUDE_QUATERNION", []).append(
+                (m.time_boot_ms * 1e-3, 2 * (x * z + w * y), 2 * (y * z - w * x)))
+        elif kind == "LOCAL_POSITION_NED":
             series.setdefault("LOCAL_POSITION_NED", []).append((m.time_boot_ms * 1e-3, m.y, m.x))
         elif kind == "ODOMETRY":
             name = "ODOMETRY (vehicle)" if m.get_srcComponent() == 1 else "ODOMETRY (load)"
@@ -123,7 +134,10 @@ def _tlog_stamps(tlog: Path, truth: _Table) -> list[str]:
         if len(a) < 10:
             continue
         who = "load" if "load" in name else "uav"
-        true = _vec(truth, f"{who}_pos_enu_m")[:, :2]
+        if name == "ATTITUDE_QUATERNION":
+            true, unit = _body_z(truth, "uav_quat")[:, :2], "mrad of tilt"
+        else:
+            true, unit = _vec(truth, f"{who}_pos_enu_m")[:, :2], "mm"
         fits = []
         for delta in np.arange(-0.012, 0.01201, 0.0005):
             d = a[:, 1:3] - _interp(a[:, 0] + delta, sim, true)
@@ -131,7 +145,7 @@ def _tlog_stamps(tlog: Path, truth: _Table) -> list[str]:
         rms, delta = min(fits)
         rate = (len(a) - 1) / (a[-1, 0] - a[0, 0])
         lines.append(f"{name}: {rate:.0f} Hz; stamp T is the truth at sim time T {1000 * delta:+.1f} ms "
-                     f"(RMS {1000 * rms:.2f} mm)")
+                     f"(RMS {1000 * rms:.2f} {unit})")
     return lines
 
 
