@@ -1,7 +1,7 @@
 """The companion's Track error on the real PX4 against the bundled stand-in, over several flights.
 
     python -m sitl_sim.hil.track_ratio --px4 DIR MISSION.yaml [--runs 4] [--instance 8]
-        [--sensors default|quiet|no-imu-noise|no-bias|no-mocap-noise] [--out DIR]
+        [--sensors default|quiet|no-imu-noise|no-bias|no-mocap-noise] [--seed S] [--truth] [--out DIR]
 
 Each run starts PX4 (`HilSession`: our physics in lockstep, mocap), waits for "Ready for
 takeoff", runs `companion fly MISSION --connect udpin://127.0.0.1:14540+N --real-hardware
@@ -10,7 +10,10 @@ The stand-in's figure is `companion.offline.simulate` on the same mission (what 
 `companion fly` gives to 1e-6 m). Per run: Track load error max and RMS, their ratio to the
 stand-in's, the mean Track error (x, y) and the lag d of a least-squares fit
 error ≈ −d · v_ref + c on the Track rows. `--sensors` switches parts of the HIL sensor noise off
-(the stand-in has none). Prints one line per flight; the run folders stay in --out.
+(the stand-in has none); run k draws it with seed S + k. `--truth` adds the HIL side's truth
+of every 4 ms step to each run folder (truth.csv, `sitl_sim.hil.truth_log`), which
+`sitl_sim.hil.track_compare` lays beside the companion's run.csv. Prints one line per flight;
+the run folders stay in --out.
 """
 
 from __future__ import annotations
