@@ -12,6 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+import numpy.typing as npt
+
 from companion.model.state import CargoState, Command, QuatWXYZ, Reference, Vec3
 
 
@@ -45,6 +48,30 @@ class AcceptsReferenceOffset(Protocol):
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts: ...
+
+
+# The integral action's constants and state, as its kernels take them (layouts:
+# companion.control.kernels docstring): (constants, shared state, own state), float64 arrays.
+EstimateArrays = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]
+# one debug entry a wrapper adds between the law's and the estimate's (preview's "preview_on")
+DebugEntry = tuple[str, float]
+
+
+@runtime_checkable
+class FusesEstimate(Protocol):
+    """A law that runs one step of the integral action (companion.control.estimation) and itself
+    with the estimate's offsets in one compiled call, for references whose target is
+    `fused_target` (None: it cannot, for this wrapped law). `update_estimated(state, ref, est,
+    at_uav, flown, extra)` is what the integral wrapper over `update` gives, the same to the last
+    bit: the estimate's state arrays `est` updated in place for the error to `ref`, its offsets
+    added to the reference flown (`flown`, None: ref; a preview flies its smoothed one) or,
+    `at_uav`, its horizontal force cancelled in the law's UAV force, the thrust scaled by (1 + σ),
+    debug = the law's entries, then `extra`, then est_thrust_frac, est_force_x_n, est_force_y_n."""
+
+    fused_target: str | None
+
+    def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
+                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command: ...
 
 
 def offset_reference(ref: Reference, acc_off: Vec3, jerk_off: Vec3, snap_off: Vec3) -> Reference:

@@ -27,15 +27,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.control.base import CommandParts
+from companion.control.base import CommandParts, DebugEntry, EstimateArrays
 from companion.control.gains import DQGains
-from companion.control.kernels import dq_load_k, unit_vector_derivatives_k
-from companion.model.state import ZERO3, CargoParams, CargoState, Command, Reference, Vec3
+from companion.control.kernels import dq_load_est_k, dq_load_k, unit_vector_derivatives_k
+from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
 
 __all__ = ["DQLoadController", "unit_vector_derivatives"]
 
-# The law is the compiled kernel companion.control.kernels.dq_load_k; this class holds its
-# constants and feed-forward and turns the kernel's flat floats into a Command.
+# The law is the compiled kernel companion.control.kernels.dq_load_k (under integral action
+# dq_load_est_k, the estimate's step and the law in one call); this class holds its constants
+# and feed-forward and turns the kernel's flat floats into a Command.
 
 
 def unit_vector_derivatives(a: Vec3, da: Vec3, dda: Vec3) -> tuple[Vec3, Vec3, Vec3]:
@@ -50,6 +51,7 @@ class DQLoadController:
     """Taut-cable load tracker. Stateless: `reset()` does nothing; `update` is a pure function."""
 
     name = "dq_load"
+    fused_target = "load"  # update_estimated flies load references
 
     def __init__(self, params: CargoParams, gains: DQGains) -> None:
         self.params = params
@@ -73,7 +75,33 @@ class DQLoadController:
         return None
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
+        if ref.target != "load":
+            raise ValueError(f"DQLoadController needs a load reference, got target {ref.target!r}")
+        o = dq_load_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.load_pos_enu_m,
+                      *state.load_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s,
+                      *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2, *ref.jerk_enu_m_s3,
+                      *ref.snap_enu_m_s4, ref.yaw_rad, ref.yaw_rate_rad_s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                      0.0, 0.0, 0.0, *self._force_ff)
+        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), _debug(o))
+
+    def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
+                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+        """`update` under integral action, one compiled call (companion.control.base.FusesEstimate)."""
+        f = ref if flown is None else flown
+        if f.target != "load":
+            raise ValueError(f"DQLoadController needs a load reference, got target {f.target!r}")
+        o = dq_load_est_k(self._c, *est, at_uav, state.t_s, *ref.pos_enu_m, *ref.vel_enu_m_s,
+                          *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.load_pos_enu_m,
+                          *state.load_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s,
+                          *f.pos_enu_m, *f.vel_enu_m_s, *f.acc_enu_m_s2, *f.jerk_enu_m_s3, *f.snap_enu_m_s4,
+                          f.yaw_rad, f.yaw_rate_rad_s)
+        debug = _debug(o)
+        if extra is not None:
+            debug[extra[0]] = extra[1]
+        debug["est_thrust_frac"] = o[21]
+        debug["est_force_x_n"] = o[22]
+        debug["est_force_y_n"] = o[23]
+        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), debug)
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts:
@@ -86,8 +114,11 @@ class DQLoadController:
                       *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s,
                       *ref.acc_enu_m_s2, *ref.jerk_enu_m_s3, *ref.snap_enu_m_s4, ref.yaw_rad,
                       ref.yaw_rate_rad_s, *acc_off, *jerk_off, *snap_off, *self._force_ff)
-        return (o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), {
-            "load_pos_err_m": o[11], "cable_dir_err_deg": o[12], "swing_deg": o[13], "att_err_deg": o[14],
+        return (o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), _debug(o)
+
+
+def _debug(o: tuple[float, ...]) -> dict[str, float]:
+    """The debug values of dq_load_k's (or dq_load_est_k's) output, a fresh dict."""
+    return {"load_pos_err_m": o[11], "cable_dir_err_deg": o[12], "swing_deg": o[13], "att_err_deg": o[14],
             "qcd_x": o[15], "qcd_y": o[16], "qcd_z": o[17], "force_x_n": o[18], "force_y_n": o[19],
-            "force_z_n": o[20],
-        }
+            "force_z_n": o[20]}

@@ -26,15 +26,16 @@ from __future__ import annotations
 import numpy as np
 
 from companion.algebra.quaternion import Quaternion
-from companion.control.base import CommandParts
+from companion.control.base import CommandParts, DebugEntry, EstimateArrays
 from companion.control.gains import DQGains
-from companion.control.kernels import dq_pose_k
-from companion.model.state import ZERO3, CargoParams, CargoState, Command, Reference, Vec3
+from companion.control.kernels import dq_pose_est_k, dq_pose_k
+from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
 
 __all__ = ["DQPoseController"]
 
-# The law is the compiled kernel companion.control.kernels.dq_pose_k; this class holds its
-# constants and turns the kernel's flat floats into a Command.
+# The law is the compiled kernel companion.control.kernels.dq_pose_k (under integral action
+# dq_pose_est_k, the estimate's step and the law in one call); this class holds its constants
+# and turns the kernel's flat floats into a Command.
 
 _new = tuple.__new__
 
@@ -43,6 +44,7 @@ class DQPoseController:
     """Slack-cable UAV pose tracker. Stateless."""
 
     name = "dq_pose"
+    fused_target = "uav"  # update_estimated flies UAV references
 
     def __init__(self, params: CargoParams, gains: DQGains) -> None:
         self.params = params
@@ -70,7 +72,31 @@ class DQPoseController:
         return te, se
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
+        if ref.target != "uav":
+            raise ValueError(f"DQPoseController needs a UAV reference, got target {ref.target!r}")
+        o = dq_pose_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz,
+                      *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2,
+                      *ref.jerk_enu_m_s3, ref.yaw_rad, ref.yaw_rate_rad_s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), _debug(o))
+
+    def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
+                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+        """`update` under integral action, one compiled call (companion.control.base.FusesEstimate;
+        the UAV's estimate is never cancelled at the UAV: `at_uav` is not used)."""
+        f = ref if flown is None else flown
+        if f.target != "uav":
+            raise ValueError(f"DQPoseController needs a UAV reference, got target {f.target!r}")
+        o = dq_pose_est_k(self._c, *est, state.t_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *state.uav_pos_enu_m,
+                          *state.uav_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s,
+                          *f.pos_enu_m, *f.vel_enu_m_s, *f.acc_enu_m_s2, *f.jerk_enu_m_s3, f.yaw_rad,
+                          f.yaw_rate_rad_s)
+        debug = _debug(o)
+        if extra is not None:
+            debug[extra[0]] = extra[1]
+        debug["est_thrust_frac"] = o[17]
+        debug["est_force_x_n"] = o[18]
+        debug["est_force_y_n"] = o[19]
+        return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), debug)
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts:
@@ -81,7 +107,10 @@ class DQPoseController:
         o = dq_pose_k(self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz,
                       *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2,
                       *ref.jerk_enu_m_s3, ref.yaw_rad, ref.yaw_rate_rad_s, *acc_off, *jerk_off)
-        return (o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), {
-            "uav_pos_err_m": o[11], "uav_vel_err_m_s": o[12], "att_err_deg": o[13],
-            "force_x_n": o[14], "force_y_n": o[15], "force_z_n": o[16],
-        }
+        return (o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), _debug(o)
+
+
+def _debug(o: tuple[float, ...]) -> dict[str, float]:
+    """The debug values of dq_pose_k's (or dq_pose_est_k's) output, a fresh dict."""
+    return {"uav_pos_err_m": o[11], "uav_vel_err_m_s": o[12], "att_err_deg": o[13],
+            "force_x_n": o[14], "force_y_n": o[15], "force_z_n": o[16]}

@@ -39,9 +39,11 @@ from companion.control.base import (
     AcceptsForceFeedforward,
     AcceptsReferenceOffset,
     Controller,
+    EstimateArrays,
+    FusesEstimate,
     offset_reference,
 )
-from companion.control.kernels import estimate_k
+from companion.control.kernels import estimate_k, estimate_thrust_k
 from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
 
 __all__ = ["BiasEstimate", "EstimationOptions", "IntegralController"]
@@ -70,20 +72,32 @@ class EstimationOptions:
 
 
 class BiasEstimate:
-    """The shared estimate: σ (vertical, fraction of the weight) and f_xy (horizontal force, N)."""
+    """The shared estimate: σ (vertical, fraction of the weight) and f_xy (horizontal force, N),
+    held in `x` = [σ, f_x, f_y], the float64 array the kernels update in place."""
 
     def __init__(self) -> None:
-        self.reset()
+        self.x = np.zeros(3, dtype=np.float64)
+
+    @property
+    def sigma(self) -> float:
+        return float(self.x[0])
+
+    @property
+    def force_xy_n(self) -> tuple[float, float]:
+        return (float(self.x[1]), float(self.x[2]))
 
     def reset(self) -> None:
-        self.sigma = 0.0
-        self.force_xy_n = (0.0, 0.0)
+        self.x[:] = 0.0  # in place: the wrappers hold this array
 
 
 class IntegralController:
     """Wraps a controller with the integral action above. `kp`, `kv` are the wrapped controller's
     position-loop gains in acceleration units (ωn², 2ζωn per axis), `mass_kg` the mass it moves
-    (m_v for the pose controller, m_v + m_l for the load one)."""
+    (m_v for the pose controller, m_v + m_l for the load one).
+
+    A wrapped law that fuses the estimate (companion.control.base.FusesEstimate: the project's
+    laws, with or without preview) runs the whole step as one compiled call; any other controller
+    gets the estimate's kernel, then its `command_parts` (or `update` of the offset reference)."""
 
     def __init__(self, inner: Controller, kp: Vec3, kv: Vec3, mass_kg: float, g_m_s2: float,
                  estimate: BiasEstimate, options: EstimationOptions | None = None,
@@ -94,6 +108,9 @@ class IntegralController:
         self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
         # a law that takes the reference offsets directly (no Reference built per step)
         self._offset = inner if isinstance(inner, AcceptsReferenceOffset) else None
+        fused = inner if isinstance(inner, FusesEstimate) and inner.fused_target is not None else None
+        self._fused = fused
+        self._fused_target = fused.fused_target if fused is not None else None
         self.options = options if options is not None else EstimationOptions()
         r = self.options.ki_ratio
         self.ki = (r * kp[0] * kv[0], r * kp[1] * kv[1], r * kp[2] * kv[2])
@@ -101,52 +118,44 @@ class IntegralController:
         self.m_v_kg = mass_kg if m_v_kg is None else m_v_kg
         self.g = g_m_s2
         self.estimate = estimate
-        self._t_last: float | None = None
-        self._force_xy_n = (0.0, 0.0)  # last commanded horizontal thrust (N, ENU)
-        self._mom_hat: tuple[float, float] | None = None
         o = self.options
-        # the kernel's constants (layout: companion.control.kernels.estimate_k)
-        self._consts = np.array((o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2,
-                                 self.mass_kg, self.m_v_kg, self.g, *self.ki), dtype=np.float64)
+        # the kernels' constants and this wrapper's own state (layouts: companion.control.kernels)
+        consts = np.array((o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2,
+                           self.mass_kg, self.m_v_kg, self.g, *self.ki), dtype=np.float64)
+        self._own = np.zeros(7, dtype=np.float64)
+        self._est: EstimateArrays = (consts, estimate.x, self._own)
         self._observer_at_uav = o.observer_rad_s > 0.0 and self._law_ff is not None
 
     def reset(self) -> None:
+        """A fresh integration clock and observer (the estimate itself carries over; the last
+        commanded thrust is kept, it is the observer's input once it restarts)."""
         self.inner.reset()
-        self._t_last = None
-        self._mom_hat = None
+        self._own[1] = 0.0
+        self._own[4] = 0.0
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        est = self.estimate
-        uav = ref.target == "uav"
-        if uav:
-            pos, vel = state.uav_pos_enu_m, state.uav_vel_enu_m_s
-        else:
-            pos, vel = state.load_pos_enu_m, state.load_vel_enu_m_s
-        law_ff = self._law_ff
+        target = ref.target
+        uav = target == "uav"
         # taut cable: the observed force acts on the UAV, so it is cancelled in the law's UAV force
         # (before attitude, thrust and torque), not through the cable direction, which would tilt
         # the cable and pull the load aside
         at_uav = self._observer_at_uav and not uav
-        t_last, mh, fc, f = self._t_last, self._mom_hat, self._force_xy_n, est.force_xy_n
+        if self._fused is not None and target == self._fused_target:
+            return self._fused.update_estimated(state, ref, self._est, at_uav)
+        if uav:
+            pos, vel = state.uav_pos_enu_m, state.uav_vel_enu_m_s
+        else:
+            pos, vel = state.load_pos_enu_m, state.load_vel_enu_m_s
+        consts, shared, own = self._est
         rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
         vu, vl = state.uav_vel_enu_m_s, state.load_vel_enu_m_s
-        k = estimate_k(
-            state.t_s, 0.0 if t_last is None else t_last, t_last is not None, uav, pos[0], pos[1], pos[2],
-            rp[0], rp[1], rp[2], vel[0], vel[1], rv[0], rv[1], vu[0], vu[1], vl[0], vl[1], est.sigma,
-            f[0], f[1], *((0.0, 0.0) if mh is None else mh), mh is not None, fc[0], fc[1], at_uav,
-            self._consts,
-        )
-        self._t_last = state.t_s
-        sigma = est.sigma = k[0]
-        est.force_xy_n = (k[1], k[2])
-        self._mom_hat = (k[3], k[4]) if k[5] else None
-        if law_ff is not None:
-            law_ff.set_uav_force_ff((k[1], k[2], 0.0) if at_uav else ZERO3)
-        acc_off, jerk_off, snap_off = (k[6], k[7], 0.0), (k[8], k[9], 0.0), (k[10], k[11], 0.0)
-        # what the thrust really is, as estimated: the plant's scale is 1/(1+σ), so the command
-        # scaled by (1+σ) delivers thrust_raw (the observer must not see σ's own correction);
-        # the thrust scale multiplies the whole collective (feedback included): a wrong hover
-        # thrust scales every vertical gain too, an additive offset would not undo that
+        ax, ay, jx, jy, sx, sy = estimate_k(consts, shared, own, state.t_s, uav, at_uav, pos[0], pos[1],
+                                            pos[2], rp[0], rp[1], rp[2], vel[0], vel[1], rv[0], rv[1],
+                                            vu[0], vu[1], vl[0], vl[1])
+        sigma, fx, fy = shared.tolist()
+        if self._law_ff is not None:
+            self._law_ff.set_uav_force_ff((fx, fy, 0.0) if at_uav else ZERO3)
+        acc_off, jerk_off, snap_off = (ax, ay, 0.0), (jx, jy, 0.0), (sx, sy, 0.0)
         if self._offset is not None:
             parts = self._offset.command_parts(state, ref, acc_off, jerk_off, snap_off)
             q, thrust_raw, rates, tau, debug = parts
@@ -156,8 +165,6 @@ class IntegralController:
             rates, tau = cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm
             debug = cmd.debug  # a fresh dict of this call's command: extended, not copied
         debug["est_thrust_frac"] = sigma
-        debug["est_force_x_n"] = k[1]
-        debug["est_force_y_n"] = k[2]
-        w, x, y, z = state.uav_quat_wxyz  # body z in ENU (the measured attitude)
-        self._force_xy_n = (thrust_raw * (2.0 * (x * z + w * y)), thrust_raw * (2.0 * (y * z - w * x)))
-        return Command(q, thrust_raw * (1.0 + sigma), rates, tau, debug)
+        debug["est_force_x_n"] = fx
+        debug["est_force_y_n"] = fy
+        return Command(q, estimate_thrust_k(shared, own, thrust_raw, *state.uav_quat_wxyz), rates, tau, debug)

@@ -48,20 +48,25 @@ from typing import Any
 
 import numpy as np
 
-from companion.control.base import CommandParts
+from companion.control.base import CommandParts, DebugEntry, EstimateArrays
 from companion.control.geometric_kernels import (
+    geo_load_est_k,
+    geo_load_flat_k,
     geo_load_k,
+    geo_pose_est_k,
+    geo_pose_flat_k,
     geo_pose_k,
     geo_unit_vector_derivatives_k,
     lee_attitude_k,
 )
-from companion.model.state import ZERO3, CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
+from companion.model.state import CargoParams, CargoState, Command, QuatWXYZ, Reference, Vec3
 
 __all__ = ["GeometricLoadController", "GeometricPoseController", "lee_attitude", "unit_vector_derivatives"]
 
-# The laws are the compiled kernels companion.control.kernels.geo_load_k / geo_pose_k (with
-# lee_attitude_k and geo_unit_vector_derivatives_k); the classes hold gains and options and turn
-# the kernels' tuples into a Command.
+# The laws are the compiled kernels companion.control.geometric_kernels.geo_load_k / geo_pose_k
+# (with lee_attitude_k and geo_unit_vector_derivatives_k; one call per step through their flat
+# entries geo_*_flat_k, under integral action geo_*_est_k); the classes hold gains and options
+# and turn the kernels' tuples into a Command.
 
 CABLE_FF = ("closed_loop", "flat")
 # "commanded": the body-rate feed-forward differentiates the commanded force A (feedback
@@ -114,6 +119,7 @@ class GeometricPoseController:
     """Lee 2010 SE(3) tracking of the UAV alone (slack cable); reference target "uav"."""
 
     name = "geometric_pose"
+    fused_target = "uav"  # update_estimated flies UAV references
 
     def __init__(self, params: CargoParams, gains: Any) -> None:
         self.params = params
@@ -127,7 +133,28 @@ class GeometricPoseController:
         """Stateless."""
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
+        q, thrust, om_c, m, ex, er = geo_pose_flat_k(
+            self._c, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz,
+            *state.uav_omega_flu_rad_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2,
+            *ref.jerk_enu_m_s3, ref.yaw_rad, ref.yaw_rate_rad_s)
+        return Command(q, thrust, om_c, m, {"uav_pos_err_m": ex, "att_err_rad": er})
+
+    def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
+                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+        """`update` under integral action, one compiled call (companion.control.base.FusesEstimate;
+        the UAV's estimate is never cancelled at the UAV: `at_uav` is not used)."""
+        f = ref if flown is None else flown
+        q, thrust, om_c, m, ex, er, sigma, fx, fy = geo_pose_est_k(
+            self._c, *est, state.t_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *state.uav_pos_enu_m,
+            *state.uav_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s, *f.pos_enu_m,
+            *f.vel_enu_m_s, *f.acc_enu_m_s2, *f.jerk_enu_m_s3, f.yaw_rad, f.yaw_rate_rad_s)
+        debug = {"uav_pos_err_m": ex, "att_err_rad": er}
+        if extra is not None:
+            debug[extra[0]] = extra[1]
+        debug["est_thrust_frac"] = sigma
+        debug["est_force_x_n"] = fx
+        debug["est_force_y_n"] = fy
+        return Command(q, thrust, om_c, m, debug)
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts:
@@ -144,6 +171,7 @@ class GeometricLoadController:
     """Sreenath 2013 load-position + cable-direction + attitude control (taut cable); target "load"."""
 
     name = "geometric_load"
+    fused_target = "load"  # update_estimated flies load references
 
     def __init__(self, params: CargoParams, gains: Any, cable_ff: str = "closed_loop",
                  feedforward: str = "commanded") -> None:
@@ -181,7 +209,29 @@ class GeometricLoadController:
                                        ref.snap_enu_m_s4)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
+        q, thrust, om_c, m, ex, cable_err, er, p_c, F = geo_load_flat_k(
+            self._c, self._flat, self._commanded, *state.uav_pos_enu_m, *state.uav_vel_enu_m_s,
+            *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s, *state.load_pos_enu_m, *state.load_vel_enu_m_s,
+            *ref.pos_enu_m, *ref.vel_enu_m_s, *ref.acc_enu_m_s2, *ref.jerk_enu_m_s3, *ref.snap_enu_m_s4,
+            ref.yaw_rad, ref.yaw_rate_rad_s, *self._force_ff)
+        return Command(q, thrust, om_c, m, _load_debug(ex, cable_err, er, p_c, F))
+
+    def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
+                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+        """`update` under integral action, one compiled call (companion.control.base.FusesEstimate)."""
+        f = ref if flown is None else flown
+        q, thrust, om_c, m, ex, cable_err, er, p_c, F, sigma, fx, fy = geo_load_est_k(
+            self._c, *est, self._flat, self._commanded, at_uav, state.t_s, *ref.pos_enu_m, *ref.vel_enu_m_s,
+            *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s,
+            *state.load_pos_enu_m, *state.load_vel_enu_m_s, *f.pos_enu_m, *f.vel_enu_m_s, *f.acc_enu_m_s2,
+            *f.jerk_enu_m_s3, *f.snap_enu_m_s4, f.yaw_rad, f.yaw_rate_rad_s)
+        debug = _load_debug(ex, cable_err, er, p_c, F)
+        if extra is not None:
+            debug[extra[0]] = extra[1]
+        debug["est_thrust_frac"] = sigma
+        debug["est_force_x_n"] = fx
+        debug["est_force_y_n"] = fy
+        return Command(q, thrust, om_c, m, debug)
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts:
@@ -192,12 +242,17 @@ class GeometricLoadController:
             state.uav_quat_wxyz, state.uav_omega_flu_rad_s, state.load_pos_enu_m, state.load_vel_enu_m_s,
             ref.pos_enu_m, ref.vel_enu_m_s, ref.acc_enu_m_s2, ref.jerk_enu_m_s3, ref.snap_enu_m_s4,
             ref.yaw_rad, ref.yaw_rate_rad_s, acc_off, jerk_off, snap_off, self._force_ff)
-        return q, thrust, om_c, m, {
-            "load_pos_err_m": ex,
-            "cable_dir_err_rad": cable_err,
-            "att_err_rad": er,
-            "p_c_x": p_c[0], "p_c_y": p_c[1], "p_c_z": p_c[2],
-            # the desired cable direction under the DQ law's names (the mode machine's slack check)
-            "qcd_x": p_c[0], "qcd_y": p_c[1], "qcd_z": p_c[2],
-            "force_x_n": F[0], "force_y_n": F[1], "force_z_n": F[2],
-        }
+        return q, thrust, om_c, m, _load_debug(ex, cable_err, er, p_c, F)
+
+
+def _load_debug(ex: float, cable_err: float, er: float, p_c: Vec3, F: Vec3) -> dict[str, float]:
+    """The load law's debug values, a fresh dict."""
+    return {
+        "load_pos_err_m": ex,
+        "cable_dir_err_rad": cable_err,
+        "att_err_rad": er,
+        "p_c_x": p_c[0], "p_c_y": p_c[1], "p_c_z": p_c[2],
+        # the desired cable direction under the DQ law's names (the mode machine's slack check)
+        "qcd_x": p_c[0], "qcd_y": p_c[1], "qcd_z": p_c[2],
+        "force_x_n": F[0], "force_y_n": F[1], "force_z_n": F[2],
+    }

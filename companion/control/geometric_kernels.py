@@ -2,9 +2,11 @@
 load law, Lee 2010 pose and attitude laws), on 3-tuples: the laws themselves, no second Python copy.
 Compiled by companion.jit (numba, cache=True, no fastmath: bit-identical to the plain run).
 
-A kernel calls only kernels of this file (numba's cache tracks the caller's file only); the one
-outside callee is the Shepperd matrix → quaternion of companion.algebra.quaternion, compiled here:
-after changing it, touch this file.
+A kernel calls only kernels of this file (numba's cache tracks the caller's file only); the
+outside callees are the Shepperd matrix → quaternion of companion.algebra.quaternion, compiled
+here, and the integral action's kernels estimate_k / estimate_thrust_k of
+companion.control.kernels (one implementation for both families): after changing any of them,
+touch this file.
 
 Constant layouts (float64 arrays built once by the controller):
   load (25): m_v, m, l, g, J(3), k_x(3), k_v(3), k_q(3), k_w(3), k_R(3), k_Omega(3)
@@ -19,13 +21,16 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.algebra.quaternion import quat_from_rotation_matrix
+from companion.control.kernels import estimate_k, estimate_thrust_k
 from companion.jit import jit
 
-__all__ = ["geo_load_k", "geo_pose_k", "geo_unit_vector_derivatives_k", "lee_attitude_k"]
+__all__ = ["geo_load_est_k", "geo_load_flat_k", "geo_load_k", "geo_pose_est_k", "geo_pose_flat_k",
+           "geo_pose_k", "geo_unit_vector_derivatives_k", "lee_attitude_k"]
 
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
 Consts = npt.NDArray[np.float64]  # a law's constants (layouts above)
+State = npt.NDArray[np.float64]  # the integral action's state (companion.control.kernels)
 
 # The helpers keep the Python law's association order (a + b + c left to right, −k1 e1 − k2 e2),
 # so the compiled law rounds exactly as the plain one did.
@@ -237,3 +242,80 @@ def geo_load_k(c: Consts, flat: bool, commanded: bool, xq: V3, vq: V3, q: Q4, Om
                                              (c[22], c[23], c[24]))
     cable_err = math.acos(max(-1.0, min(1.0, _dot(p, p_cmd))))
     return qc, thrust, Om_c, M, _norm(e_x), cable_err, eR, p_cmd, F
+
+
+# --- one call per control step: flat floats in (cheaper to pass than tuples), the laws above ---
+
+
+@jit
+def geo_pose_flat_k(c: Consts, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+                    qw: float, qx: float, qy: float, qz: float, wx: float, wy: float, wz: float,
+                    pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
+                    ax: float, ay: float, az: float, jx: float, jy: float, jz: float, yaw: float,
+                    yaw_rate: float) -> tuple[Q4, float, V3, V3, float, float]:
+    """geo_pose_k without offsets, on flat floats."""
+    z3 = (0.0, 0.0, 0.0)
+    return geo_pose_k(c, (px, py, pz), (vx, vy, vz), (qw, qx, qy, qz), (wx, wy, wz), (pdx, pdy, pdz),
+                      (vdx, vdy, vdz), (ax, ay, az), (jx, jy, jz), yaw, yaw_rate, z3, z3)
+
+
+@jit
+def geo_pose_est_k(c: Consts, ce: Consts, shared: State, own: State, t_s: float, tpx: float,
+                   tpy: float, tpz: float, tvx: float, tvy: float, tvz: float, px: float, py: float,
+                   pz: float, vx: float, vy: float, vz: float, qw: float, qx: float, qy: float, qz: float,
+                   wx: float, wy: float, wz: float, pdx: float, pdy: float, pdz: float, vdx: float,
+                   vdy: float, vdz: float, ax: float, ay: float, az: float, jx: float, jy: float,
+                   jz: float, yaw: float, yaw_rate: float
+                   ) -> tuple[Q4, float, V3, V3, float, float, float, float, float]:
+    """One control step of the Lee pose law under integral action (a UAV reference), in one call:
+    estimate_k for the UAV and the tracked reference position/velocity tp, tv, the law for its
+    reference pd … with the estimate's offsets, estimate_thrust_k (companion.control.kernels).
+    Returns geo_pose_k's values with the thrust scaled, then σ, f_x, f_y."""
+    aox, aoy, jox, joy, _sox, _soy = estimate_k(ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy,
+                                                tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
+    q, thrust, om_c, m, ex, er = geo_pose_k(c, (px, py, pz), (vx, vy, vz), (qw, qx, qy, qz), (wx, wy, wz),
+                                            (pdx, pdy, pdz), (vdx, vdy, vdz), (ax, ay, az), (jx, jy, jz),
+                                            yaw, yaw_rate, (aox, aoy, 0.0), (jox, joy, 0.0))
+    thrust = estimate_thrust_k(shared, own, thrust, qw, qx, qy, qz)
+    return q, thrust, om_c, m, ex, er, shared[0], shared[1], shared[2]
+
+
+@jit
+def geo_load_flat_k(c: Consts, flat: bool, commanded: bool, pux: float, puy: float, puz: float,
+                    vux: float, vuy: float, vuz: float, qw: float, qx: float, qy: float, qz: float,
+                    wx: float, wy: float, wz: float, plx: float, ply: float, plz: float, vlx: float,
+                    vly: float, vlz: float, pdx: float, pdy: float, pdz: float, vdx: float, vdy: float,
+                    vdz: float, ax: float, ay: float, az: float, jx: float, jy: float, jz: float,
+                    sx: float, sy: float, sz: float, yaw: float, yaw_rate: float, ffx: float,
+                    ffy: float, ffz: float) -> tuple[Q4, float, V3, V3, float, float, float, V3, V3]:
+    """geo_load_k without offsets, on flat floats."""
+    z3 = (0.0, 0.0, 0.0)
+    return geo_load_k(c, flat, commanded, (pux, puy, puz), (vux, vuy, vuz), (qw, qx, qy, qz), (wx, wy, wz),
+                      (plx, ply, plz), (vlx, vly, vlz), (pdx, pdy, pdz), (vdx, vdy, vdz), (ax, ay, az),
+                      (jx, jy, jz), (sx, sy, sz), yaw, yaw_rate, z3, z3, z3, (ffx, ffy, ffz))
+
+
+@jit
+def geo_load_est_k(c: Consts, ce: Consts, shared: State, own: State, flat: bool, commanded: bool,
+                   at_uav: bool, t_s: float, tpx: float, tpy: float, tpz: float, tvx: float,
+                   tvy: float, tvz: float, pux: float, puy: float, puz: float, vux: float, vuy: float,
+                   vuz: float, qw: float, qx: float, qy: float, qz: float, wx: float, wy: float,
+                   wz: float, plx: float, ply: float, plz: float, vlx: float, vly: float, vlz: float,
+                   pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float, ax: float,
+                   ay: float, az: float, jx: float, jy: float, jz: float, sx: float, sy: float,
+                   sz: float, yaw: float, yaw_rate: float
+                   ) -> tuple[Q4, float, V3, V3, float, float, float, V3, V3, float, float, float]:
+    """One control step of the Sreenath load law under integral action (a load reference), in one
+    call: estimate_k for the load and the tracked reference position/velocity tp, tv, the law for
+    its reference pd … with the estimate's offsets (and, `at_uav`, the horizontal estimate
+    cancelled in the UAV force), estimate_thrust_k (companion.control.kernels). Returns
+    geo_load_k's values with the thrust scaled, then σ, f_x, f_y."""
+    aox, aoy, jox, joy, sox, soy = estimate_k(ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy,
+                                              tpz, vlx, vly, tvx, tvy, vux, vuy, vlx, vly)
+    ff = (shared[1], shared[2], 0.0) if at_uav else (0.0, 0.0, 0.0)
+    q, thrust, om_c, m, ex, cable_err, er, p_c, F = geo_load_k(
+        c, flat, commanded, (pux, puy, puz), (vux, vuy, vuz), (qw, qx, qy, qz), (wx, wy, wz), (plx, ply, plz),
+        (vlx, vly, vlz), (pdx, pdy, pdz), (vdx, vdy, vdz), (ax, ay, az), (jx, jy, jz), (sx, sy, sz), yaw,
+        yaw_rate, (aox, aoy, 0.0), (jox, joy, 0.0), (sox, soy, 0.0), ff)
+    thrust = estimate_thrust_k(shared, own, thrust, qw, qx, qy, qz)
+    return q, thrust, om_c, m, ex, cable_err, er, p_c, F, shared[0], shared[1], shared[2]

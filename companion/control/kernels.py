@@ -17,6 +17,14 @@ Constant layouts (float64 arrays built once by the controller):
   DQ load  (24): m, m_v l, g, J(3), k_pl.dual(3), k_vl.dual(3), k_pl.real(3), k_vl.real(3),
                  k_pv.real(3), k_vv.real(3)
   DQ pose  (19): m_v, g, J(3), k_pv.dual(3), k_vv.dual(3), k_pv.real(3), k_vv.real(3)
+  integral action (10): observer_rad_s, error_clip_m, max_thrust_frac, max_horizontal_m_s2, m,
+                 m_v, g, k_i(3)
+The integral action's state (float64 arrays its kernels update in place):
+  shared (3, companion.control.estimation.BiasEstimate, one per controller family): σ, f_x, f_y
+  own    (7, one per companion.control.estimation.IntegralController): the last step's time,
+         time set (0/1), p̂_x, p̂_y, p̂ set (0/1), and the horizontal thrust last commanded F_x, F_y
+A law under integral action runs as one call (`dq_load_est_k`, `dq_pose_est_k`; the geometric
+ones in geometric_kernels): the estimate's step, the law with its offsets, the thrust scale.
 """
 
 from __future__ import annotations
@@ -30,8 +38,9 @@ from companion.algebra.quaternion import hamilton_product
 from companion.jit import JIT, jit
 from companion.model.cargo import cable_state_flat
 
-__all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k", "dq_pose_k", "estimate_k",
-           "force_command_k", "force_to_attitude_k", "unit_vector_derivatives_k", "warm_up"]
+__all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_est_k", "dq_load_k",
+           "dq_pose_est_k", "dq_pose_k", "estimate_k", "estimate_thrust_k", "force_command_k",
+           "force_to_attitude_k", "unit_vector_derivatives_k", "warm_up"]
 
 _RAD2DEG = 180.0 / math.pi
 
@@ -41,6 +50,7 @@ _cable = jit(cable_state_flat)
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
 Consts = npt.NDArray[np.float64]  # a law's constants (layouts above)
+State = npt.NDArray[np.float64]  # the integral action's state, updated in place (layouts above)
 
 
 @jit
@@ -336,19 +346,20 @@ def _clip(x: float, c: float) -> float:
 
 
 @jit
-def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, uav_target: bool, px: float, py: float,
-               pz: float, rpx: float, rpy: float, rpz: float, vx: float, vy: float, rvx: float,
-               rvy: float, vux: float, vuy: float, vlx: float, vly: float, sigma: float, fx: float,
-               fy: float, mhx: float, mhy: float, has_mom_hat: bool, fcx: float, fcy: float,
-               at_uav: bool, c: Consts) -> tuple[float, ...]:
+def estimate_k(c: Consts, shared: State, own: State, t_s: float, uav_target: bool, at_uav: bool,
+               px: float, py: float, pz: float, rpx: float, rpy: float, rpz: float, vx: float,
+               vy: float, rvx: float, rvy: float, vux: float, vuy: float, vlx: float, vly: float
+               ) -> tuple[float, float, float, float, float, float]:
     """One step of the integral action / momentum observer of companion.control.estimation for
     the tracked body's position/velocity and its reference (the UAV's when `uav_target`, else the
-    load's), the UAV and load horizontal velocities, the estimate (σ, f_xy), the observer state p̂
-    and the last commanded horizontal thrust; `c` the constants (observer_rad_s, error_clip_m,
-    max_thrust_frac, max_horizontal_m_s2, m, m_v, g, k_i(3)). Returns (σ, f_x, f_y, p̂_x, p̂_y,
-    p̂ set (0/1), and the reference offsets a_x, a_y, j_x, j_y, s_x, s_y)."""
+    load's) and the UAV and load horizontal velocities; `c` the constants, `shared` and `own` the
+    state (layouts in the module docstring), updated in place; `at_uav`: the horizontal estimate is
+    cancelled at the UAV (no acceleration offset). Returns the reference offsets a_x, a_y, j_x,
+    j_y, s_x, s_y."""
     observer_rad_s, clip_m, max_thrust_frac, max_horizontal_m_s2 = c[0], c[1], c[2], c[3]
     m, m_v, g, ki0, ki1, ki2 = c[4], c[5], c[6], c[7], c[8], c[9]
+    sigma, fx, fy = shared[0], shared[1], shared[2]
+    mhx, mhy, has_mom_hat = own[2], own[3], own[4] != 0.0
     # horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV and
     # the load (m in total) on a taut one
     if uav_target:
@@ -360,7 +371,7 @@ def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, uav_target: bool, 
     e0, e1, e2 = _clip(ex, clip_m), _clip(ey, clip_m), _clip(ez, clip_m)
     in0, in1 = abs(ex) < clip_m, abs(ey) < clip_m
     de0, de1 = vx - rvx, vy - rvy
-    dt = 0.0 if not has_t_last else max(0.0, t_s - t_last_s)
+    dt = 0.0 if own[1] == 0.0 else max(0.0, t_s - own[0])
     if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
         sigma = _clip(sigma - dt * ki2 * e2 / g, max_thrust_frac)
         lim_f = max_horizontal_m_s2 * m
@@ -369,14 +380,17 @@ def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, uav_target: bool, 
                 mhx, mhy = mom_x, mom_y
                 has_mom_hat = True
             else:
-                # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂
+                # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂ (F: own[5:7],
+                # the horizontal thrust last commanded)
                 dhx, dhy = -fx, -fy
-                mhx, mhy = mhx + dt * (fcx + dhx), mhy + dt * (fcy + dhy)
+                mhx, mhy = mhx + dt * (own[5] + dhx), mhy + dt * (own[6] + dhy)
                 fx = _clip(-observer_rad_s * (mom_x - mhx), lim_f)
                 fy = _clip(-observer_rad_s * (mom_y - mhy), lim_f)
         else:
             fx = _clip(fx - dt * ki0 * m * e0, lim_f)
             fy = _clip(fy - dt * ki1 * m * e1, lim_f)
+    shared[0], shared[1], shared[2] = sigma, fx, fy
+    own[0], own[1], own[2], own[3], own[4] = t_s, 1.0, mhx, mhy, 1.0 if has_mom_hat else 0.0
     aox, aoy = (0.0, 0.0) if at_uav else (fx / m, fy / m)
     if observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
         jox = joy = sox = soy = 0.0
@@ -384,7 +398,67 @@ def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, uav_target: bool, 
         jox, joy = -ki0 * e0, -ki1 * e1
         sox = -ki0 * de0 if in0 else 0.0
         soy = -ki1 * de1 if in1 else 0.0
-    return (sigma, fx, fy, mhx, mhy, 1.0 if has_mom_hat else 0.0, aox, aoy, jox, joy, sox, soy)
+    return (aox, aoy, jox, joy, sox, soy)
+
+
+@jit
+def estimate_thrust_k(shared: State, own: State, thrust_raw_n: float, qw: float, qx: float, qy: float,
+                      qz: float) -> float:
+    """The thrust the law asked for (`thrust_raw_n`) scaled by (1 + σ): the plant's scale is
+    1/(1+σ), so the command delivers thrust_raw; the scale multiplies the whole collective
+    (feedback included: a wrong hover thrust scales every vertical gain too, an additive offset
+    would not undo that). Records the horizontal thrust the estimate says is delivered, thrust_raw
+    along the measured body z (the observer must not see σ's own correction), in own[5:7]."""
+    own[5] = thrust_raw_n * (2.0 * (qx * qz + qw * qy))
+    own[6] = thrust_raw_n * (2.0 * (qy * qz - qw * qx))
+    sigma: float = shared[0]
+    return thrust_raw_n * (1.0 + sigma)
+
+
+@jit
+def dq_load_est_k(c: Consts, ce: Consts, shared: State, own: State, at_uav: bool, t_s: float,
+                  tpx: float, tpy: float, tpz: float, tvx: float, tvy: float, tvz: float,
+                  pux: float, puy: float, puz: float, vux: float, vuy: float, vuz: float,
+                  plx: float, ply: float, plz: float, vlx: float, vly: float, vlz: float,
+                  qw: float, qx: float, qy: float, qz: float, wx: float, wy: float, wz: float,
+                  pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
+                  adx: float, ady: float, adz: float, jdx: float, jdy: float, jdz: float,
+                  sdx: float, sdy: float, sdz: float, yaw_rad: float, yaw_rate_rad_s: float
+                  ) -> tuple[float, ...]:
+    """One control step of the DQ load law under integral action, in one call: `estimate_k` for
+    the load and the tracked reference position/velocity tp, tv, the law for its reference pd …
+    with the estimate's offsets (and, `at_uav`, the horizontal estimate cancelled in the UAV
+    force), `estimate_thrust_k`. Returns dq_load_k's values with the thrust scaled, then σ, f_x,
+    f_y."""
+    aox, aoy, jox, joy, sox, soy = estimate_k(ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy,
+                                              tpz, vlx, vly, tvx, tvy, vux, vuy, vlx, vly)
+    ffx, ffy = (shared[1], shared[2]) if at_uav else (0.0, 0.0)
+    o = dq_load_k(c, pux, puy, puz, vux, vuy, vuz, plx, ply, plz, vlx, vly, vlz, qw, qx, qy, qz, wx, wy, wz,
+                  pdx, pdy, pdz, vdx, vdy, vdz, adx, ady, adz, jdx, jdy, jdz, sdx, sdy, sdz, yaw_rad,
+                  yaw_rate_rad_s, aox, aoy, 0.0, jox, joy, 0.0, sox, soy, 0.0, ffx, ffy, 0.0)
+    thrust = estimate_thrust_k(shared, own, o[4], qw, qx, qy, qz)
+    return (o[0], o[1], o[2], o[3], thrust, o[5], o[6], o[7], o[8], o[9], o[10], o[11], o[12], o[13],
+            o[14], o[15], o[16], o[17], o[18], o[19], o[20], shared[0], shared[1], shared[2])
+
+
+@jit
+def dq_pose_est_k(c: Consts, ce: Consts, shared: State, own: State, t_s: float, tpx: float,
+                  tpy: float, tpz: float, tvx: float, tvy: float, tvz: float, px: float, py: float,
+                  pz: float, vx: float, vy: float, vz: float, w: float, x: float, y: float, z: float,
+                  wx: float, wy: float, wz: float, pdx: float, pdy: float, pdz: float, vdx: float,
+                  vdy: float, vdz: float, adx: float, ady: float, adz: float, jdx: float, jdy: float,
+                  jdz: float, yaw_rad: float, yaw_rate_rad_s: float) -> tuple[float, ...]:
+    """One control step of the DQ pose law under integral action (a UAV reference), in one call:
+    `estimate_k` for the UAV and the tracked reference position/velocity tp, tv, the law for its
+    reference pd … with the estimate's offsets, `estimate_thrust_k`. Returns dq_pose_k's values
+    with the thrust scaled, then σ, f_x, f_y."""
+    aox, aoy, jox, joy, _sox, _soy = estimate_k(ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy,
+                                                tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
+    o = dq_pose_k(c, px, py, pz, vx, vy, vz, w, x, y, z, wx, wy, wz, pdx, pdy, pdz, vdx, vdy, vdz,
+                  adx, ady, adz, jdx, jdy, jdz, yaw_rad, yaw_rate_rad_s, aox, aoy, 0.0, jox, joy, 0.0)
+    thrust = estimate_thrust_k(shared, own, o[4], w, x, y, z)
+    return (o[0], o[1], o[2], o[3], thrust, o[5], o[6], o[7], o[8], o[9], o[10], o[11], o[12], o[13],
+            o[14], o[15], o[16], shared[0], shared[1], shared[2])
 
 
 _warmed = False
@@ -393,23 +467,31 @@ _warmed = False
 def warm_up() -> None:
     """Compile (or load from numba's on-disk cache) every law's kernel, once per process: the
     first call of a kernel otherwise costs its compilation (seconds) or its cache load (ms) inside
-    the control loop. companion.control.factory.make_controller_set calls it, so a flight has
-    its kernels ready before it arms."""
+    the control loop. companion.flight.step.build_machine calls it, so a flight has its kernels
+    ready before it arms. It runs each law through its controller class (both families, with and
+    without integral action, both geometric feed-forwards), so the kernels are compiled for
+    exactly the argument types a flight passes."""
     global _warmed
     if _warmed or not JIT:
         return
+    # the classes import this module: imported here, when every module is loaded
+    from companion.control.factory import make_controller_set
+    from companion.model.state import CargoParams, CargoState, Reference
 
+    p = CargoParams()
     z3 = (0.0, 0.0, 0.0)
-    q1 = (1.0, 0.0, 0.0, 0.0)
-    up = (0.0, 0.0, 1.0)
-    from companion.control.geometric_kernels import geo_load_k, geo_pose_k
-
-    dq_load_k(np.ones(24), *up, *z3, *z3, *z3, *q1, *z3, *z3, *z3, *z3, *z3, *z3, 0.0, 0.0, *z3, *z3, *z3,
-              *z3)
-    dq_pose_k(np.ones(19), *z3, *z3, *q1, *z3, *z3, *z3, *z3, *z3, 0.0, 0.0, *z3, *z3)
-    geo_load_k(np.ones(25), False, True, up, z3, q1, z3, z3, z3, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3, z3, z3)
-    geo_pose_k(np.ones(17), z3, z3, q1, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3)
-    estimate_k(0.0, 0.0, False, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, False,
-               np.array((2.0, 0.05, 0.6, 1.0, 1.0, 0.9, 9.81, 0.1, 0.1, 0.1)))
+    up = (0.0, 0.0, 1.0 + p.cable_length_m)
+    st = CargoState(0.0, up, z3, (1.0, 0.0, 0.0, 0.0), z3, (0.0, 0.0, 1.0), z3)
+    ref_uav, ref_load = Reference(0.0, up, target="uav"), Reference(0.0, (0.0, 0.0, 1.0), target="load")
+    options: tuple[dict[str, object] | None, ...] = (
+        None, {"options": {"estimation": True}}, {"options": {"feedforward": "nominal"}})
+    for kind in ("dq", "geometric"):
+        for opts in options:
+            cs = make_controller_set(kind, p, opts)
+            cs.pose.update(st, ref_uav)
+            cs.load.update(st, ref_load)
+            if opts is None:  # the offset form (integral action over a law without a fused step)
+                z = (0.0, 0.0, 0.0)
+                cs.pose.command_parts(st, ref_uav, z, z, z)  # type: ignore[attr-defined]
+                cs.load.command_parts(st, ref_load, z, z, z)  # type: ignore[attr-defined]
     _warmed = True

@@ -25,9 +25,12 @@ from companion.control.base import (
     AcceptsReferenceOffset,
     CommandParts,
     Controller,
+    DebugEntry,
+    EstimateArrays,
+    FusesEstimate,
     offset_reference,
 )
-from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
+from companion.model.state import CargoState, Command, Reference, Vec3
 
 __all__ = ["SOURCE_TOL_M", "PreviewController", "kernel_weights"]
 
@@ -67,6 +70,10 @@ class PreviewController:
         self.name = inner.name
         self._law_ff = inner if isinstance(inner, AcceptsForceFeedforward) else None
         self._parts = inner if isinstance(inner, AcceptsReferenceOffset) else None
+        fused = inner if isinstance(inner, FusesEstimate) and inner.fused_target is not None else None
+        self._fused = fused
+        # integral action over preview fuses with the law when the law does
+        self.fused_target = fused.fused_target if fused is not None else None
         self.horizon_s = horizon_s
         self._offs, self._w0, self._w1, self._w2 = kernel_weights(0.5 * horizon_s, n_points)
         self._source: ReferenceSource | None = None
@@ -119,12 +126,20 @@ class PreviewController:
                          ref.yaw_rad, ref.yaw_rate_rad_s, target)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        if self._parts is not None:
-            return Command(*self.command_parts(state, ref, ZERO3, ZERO3, ZERO3))
         r = self.smoothed(ref)
         cmd = self.inner.update(state, ref if r is None else r)
         cmd.debug["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
         return cmd
+
+    def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
+                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+        """The wrapped law's fused step (companion.control.base.FusesEstimate) flying r̃ (or ref)
+        while the integral tracks ref: its offsets correct the smoothed reference, they are not
+        smoothed away."""
+        assert self._fused is not None, "update_estimated of a preview over a law that does not fuse"
+        r = self.smoothed(ref if flown is None else flown)
+        return self._fused.update_estimated(state, ref, est, at_uav, r,
+                                            ("preview_on", 0.0 if r is None else 1.0))
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts:
