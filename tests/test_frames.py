@@ -102,3 +102,26 @@ def test_yaw_conversion(yaw_enu):
     yaw_ned = q_ned.to_euler_zyx()[2]
     assert abs(math.remainder(yaw_enu_to_ned(yaw_enu) - yaw_ned, 2 * math.pi)) < 1e-9
     assert abs(math.remainder(yaw_ned_to_enu(yaw_enu_to_ned(yaw_enu)) - yaw_enu, 2 * math.pi)) < 1e-12
+
+
+def _hamilton(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """a ⊗ b from its definition, term order w, x, y, z as written in the textbook formula."""
+    return (a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+            a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+            a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
+
+
+special = st.sampled_from([0.0, -0.0, 1.0, -1.0, 1e-300, math.inf, -math.inf])
+component = st.one_of(st.floats(-2.0, 2.0), special)
+
+
+@given(st.tuples(component, component, component, component))
+def test_quaternion_maps_are_the_two_products_to_the_bit(q):
+    """Both maps are q_NE ⊗ q ⊗ q_LF (q_NE a half turn about (1, 1, 0)/√2 with w = 0 and the sign
+    that maps identity to w > 0, q_LF the half turn about x): every bit, signed zeros and
+    non-finite components included, as the two products computed in full."""
+    s = math.sqrt(0.5)
+    want = _hamilton(_hamilton((0.0, -s, -s, 0.0), q), (0.0, 1.0, 0.0, 0.0))
+    for got in (quat_enu_flu_to_ned_frd(q), quat_ned_frd_to_enu_flu(q)):
+        assert np.array(got).tobytes() == np.array(want).tobytes()

@@ -59,20 +59,39 @@ Q_NED_FROM_ENU: QuatWXYZ = (0.0, -_S, -_S, 0.0)
 Q_FLU_FROM_FRD: QuatWXYZ = (0.0, 1.0, 0.0, 0.0)
 
 
+def _sandwich(w: float, x: float, y: float, z: float) -> QuatWXYZ:
+    """q_NE ⊗ q ⊗ q_LF, written out: the two Hamilton products of `_mul` with every operation
+    kept (the zeros too: signed zeros and rounding as `_mul(_mul(Q_NED_FROM_ENU, q),
+    Q_FLU_FROM_FRD)`), without its calls and intermediate tuples (the MAVLink boundary calls this
+    every control step)."""
+    a0, a1, a2, a3 = Q_NED_FROM_ENU
+    p0 = a0 * w - a1 * x - a2 * y - a3 * z
+    p1 = a0 * x + a1 * w + a2 * z - a3 * y
+    p2 = a0 * y - a1 * z + a2 * w + a3 * x
+    p3 = a0 * z + a1 * y - a2 * x + a3 * w
+    b0, b1, b2, b3 = Q_FLU_FROM_FRD
+    return (
+        p0 * b0 - p1 * b1 - p2 * b2 - p3 * b3,
+        p0 * b1 + p1 * b0 + p2 * b3 - p3 * b2,
+        p0 * b2 - p1 * b3 + p2 * b0 + p3 * b1,
+        p0 * b3 + p1 * b2 - p2 * b1 + p3 * b0,
+    )
+
+
 def quat_enu_flu_to_ned_frd(q_wxyz: Sequence[float]) -> QuatWXYZ:
     """Attitude FLU→ENU  →  attitude FRD→NED (MAVLink's q):  q_ned_frd = q_NE ⊗ q ⊗ q_LF.
 
     Example: identity (facing east in ENU) → (√½, 0, 0, √½), i.e. yaw +90° in NED.
     Exact inverse of quat_ned_frd_to_enu_flu (no sign flips)."""
-    w, x, y, z = q_wxyz  # unpacked, not a generator: the MAVLink boundary calls this every control step
-    return _mul(_mul(Q_NED_FROM_ENU, (float(w), float(x), float(y), float(z))), Q_FLU_FROM_FRD)
+    w, x, y, z = q_wxyz
+    return _sandwich(float(w), float(x), float(y), float(z))
 
 
 def quat_ned_frd_to_enu_flu(q_wxyz: Sequence[float]) -> QuatWXYZ:
     """Attitude FRD→NED (MAVLink's q1..q4)  →  attitude FLU→ENU (internal)."""
-    q = tuple(float(a) for a in q_wxyz)
+    w, x, y, z = q_wxyz
     # both fixed quaternions square to −1, so the same sandwich inverts the map exactly
-    return _mul(_mul(Q_NED_FROM_ENU, q), Q_FLU_FROM_FRD)
+    return _sandwich(float(w), float(x), float(y), float(z))
 
 
 def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
