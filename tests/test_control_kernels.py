@@ -27,16 +27,18 @@ PARAMS = CargoParams()
 REPO = Path(__file__).resolve().parent.parent
 
 # run in both processes: every law (pose and load, each kind, with and without integral action,
-# the geometric nominal feed-forward) over random inputs, in sequence (the wrappers carry state)
+# with integral action over preview, the geometric nominal feed-forward) over random inputs, in
+# sequence (the wrappers carry state)
 _SCRIPT = """
 import dataclasses, json, sys
 import numpy as np
 from companion import jit
-from companion.control.factory import make_controller_set
+from companion.control.factory import make_controller_set, set_preview_source
 from companion.control.samples import random_inputs
 from companion.model.state import CargoParams
 P = CargoParams()
-opts = [None, {"options": {"estimation": True}}, {"options": {"estimation": {"observer_rad_s": 0.0}}}]
+opts = [None, {"options": {"estimation": True}}, {"options": {"estimation": {"observer_rad_s": 0.0}}},
+        {"options": {"estimation": {"observer_rad_s": 0.0}, "preview": True}}]
 out = {"jit": jit.JIT}
 for kind in ("dq", "geometric"):
     for i, g in enumerate(opts + ([{"options": {"feedforward": "nominal"}}] if kind == "geometric" else [])):
@@ -46,6 +48,9 @@ for kind in ("dq", "geometric"):
         for k in range(40):
             st, ru, rl = random_inputs(rng, P)
             st = dataclasses.replace(st, t_s=0.01 * k)
+            # preview: a plan that is this step's load reference, moving on at its velocity
+            set_preview_source(cs, lambda t, r=rl, t0=st.t_s: dataclasses.replace(
+                r, t_s=t, pos_enu_m=tuple(p + v * (t - t0) for p, v in zip(r.pos_enu_m, r.vel_enu_m_s))))
             for ctl, ref in ((cs.pose, dataclasses.replace(ru, t_s=st.t_s)),
                              (cs.load, dataclasses.replace(rl, t_s=st.t_s))):
                 c = ctl.update(st, ref)
@@ -70,10 +75,12 @@ def _run(no_jit: bool) -> dict[str, object]:
 def test_compiled_laws_round_exactly_as_plain_python() -> None:
     compiled, plain = _run(no_jit=False), _run(no_jit=True)
     assert compiled.pop("jit") is True and plain.pop("jit") is False
-    assert compiled.keys() == plain.keys() and len(compiled) == 7
+    assert compiled.keys() == plain.keys() and len(compiled) == 9
     for key in compiled:
         # JSON keeps every float's 17 significant digits: equal text = equal bits
         assert compiled[key] == plain[key], key
+    for kind in ("dq", "geometric"):  # the preview flew its window (the plan agreed)
+        assert any(["preview_on", 1.0] in row[4] for row in compiled[f"{kind}-3"])  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("kind", KINDS)
