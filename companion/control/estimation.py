@@ -109,8 +109,8 @@ class IntegralController:
         # a law that takes the reference offsets directly (no Reference built per step)
         self._offset = inner if isinstance(inner, AcceptsReferenceOffset) else None
         fused = inner if isinstance(inner, FusesEstimate) and inner.fused_target is not None else None
-        self._fused = fused
         self._fused_target = fused.fused_target if fused is not None else None
+        self._fused = fused.update_estimated if fused is not None else None
         self.options = options if options is not None else EstimationOptions()
         r = self.options.ki_ratio
         self.ki = (r * kp[0] * kv[0], r * kp[1] * kv[1], r * kp[2] * kv[2])
@@ -125,6 +125,8 @@ class IntegralController:
         self._own = np.zeros(7, dtype=np.float64)
         self._est: EstimateArrays = (consts, estimate.x, self._own)
         self._observer_at_uav = o.observer_rad_s > 0.0 and self._law_ff is not None
+        # the fused path's `at_uav` (its target is fixed): a load law cancels the observed force
+        self._fused_at_uav = self._observer_at_uav and self._fused_target != "uav"
 
     def reset(self) -> None:
         """A fresh integration clock and observer (the estimate itself carries over; the last
@@ -134,14 +136,14 @@ class IntegralController:
         self._own[4] = 0.0
 
     def update(self, state: CargoState, ref: Reference) -> Command:
-        target = ref.target
-        uav = target == "uav"
+        fused = self._fused
+        if fused is not None and ref.target == self._fused_target:
+            return fused(state, ref, self._est, self._fused_at_uav)
+        uav = ref.target == "uav"
         # taut cable: the observed force acts on the UAV, so it is cancelled in the law's UAV force
         # (before attitude, thrust and torque), not through the cable direction, which would tilt
         # the cable and pull the load aside
         at_uav = self._observer_at_uav and not uav
-        if self._fused is not None and target == self._fused_target:
-            return self._fused.update_estimated(state, ref, self._est, at_uav)
         if uav:
             pos, vel = state.uav_pos_enu_m, state.uav_vel_enu_m_s
         else:
