@@ -151,10 +151,9 @@ class IntegralController:
         consts, shared, own = self._est
         rp, rv = ref.pos_enu_m, ref.vel_enu_m_s
         vu, vl = state.uav_vel_enu_m_s, state.load_vel_enu_m_s
-        ax, ay, jx, jy, sx, sy = estimate_k(consts, shared, own, state.t_s, uav, at_uav, pos[0], pos[1],
-                                            pos[2], rp[0], rp[1], rp[2], vel[0], vel[1], rv[0], rv[1],
-                                            vu[0], vu[1], vl[0], vl[1])
-        sigma, fx, fy = shared.tolist()
+        sigma, fx, fy, ax, ay, jx, jy, sx, sy = estimate_k(
+            consts, shared, own, state.t_s, uav, at_uav, pos[0], pos[1], pos[2], rp[0], rp[1], rp[2], vel[0],
+            vel[1], rv[0], rv[1], vu[0], vu[1], vl[0], vl[1])
         if self._law_ff is not None:
             self._law_ff.set_uav_force_ff((fx, fy, 0.0) if at_uav else ZERO3)
         acc_off, jerk_off, snap_off = (ax, ay, 0.0), (jx, jy, 0.0), (sx, sy, 0.0)
@@ -169,4 +168,4 @@ class IntegralController:
         debug["est_thrust_frac"] = sigma
         debug["est_force_x_n"] = fx
         debug["est_force_y_n"] = fy
-        return Command(q, estimate_thrust_k(shared, own, thrust_raw, *state.uav_quat_wxyz), rates, tau, debug)
+        return Command(q, estimate_thrust_k(own, sigma, thrust_raw, *state.uav_quat_wxyz), rates, tau, debug)

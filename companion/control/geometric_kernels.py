@@ -271,13 +271,13 @@ def geo_pose_est_k(c: Consts, ce: Consts, shared: State, own: State, t_s: float,
     estimate_k for the UAV and the tracked reference position/velocity tp, tv, the law for its
     reference pd … with the estimate's offsets, estimate_thrust_k (companion.control.kernels).
     Returns geo_pose_k's values with the thrust scaled, then σ, f_x, f_y."""
-    aox, aoy, jox, joy, _sox, _soy = estimate_k(ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy,
-                                                tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
+    sigma, fx, fy, aox, aoy, jox, joy, _sox, _soy = estimate_k(
+        ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy, tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
     q, thrust, om_c, m, ex, er = geo_pose_k(c, (px, py, pz), (vx, vy, vz), (qw, qx, qy, qz), (wx, wy, wz),
                                             (pdx, pdy, pdz), (vdx, vdy, vdz), (ax, ay, az), (jx, jy, jz),
                                             yaw, yaw_rate, (aox, aoy, 0.0), (jox, joy, 0.0))
-    thrust = estimate_thrust_k(shared, own, thrust, qw, qx, qy, qz)
-    return q, thrust, om_c, m, ex, er, shared[0], shared[1], shared[2]
+    thrust = estimate_thrust_k(own, sigma, thrust, qw, qx, qy, qz)
+    return q, thrust, om_c, m, ex, er, sigma, fx, fy
 
 
 @jit
@@ -310,12 +310,13 @@ def geo_load_est_k(c: Consts, ce: Consts, shared: State, own: State, flat: bool,
     its reference pd … with the estimate's offsets (and, `at_uav`, the horizontal estimate
     cancelled in the UAV force), estimate_thrust_k (companion.control.kernels). Returns
     geo_load_k's values with the thrust scaled, then σ, f_x, f_y."""
-    aox, aoy, jox, joy, sox, soy = estimate_k(ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy,
-                                              tpz, vlx, vly, tvx, tvy, vux, vuy, vlx, vly)
-    ff = (shared[1], shared[2], 0.0) if at_uav else (0.0, 0.0, 0.0)
+    sigma, fx, fy, aox, aoy, jox, joy, sox, soy = estimate_k(
+        ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy, tpz, vlx, vly, tvx, tvy, vux, vuy, vlx,
+        vly)
+    ff = (fx, fy, 0.0) if at_uav else (0.0, 0.0, 0.0)
     q, thrust, om_c, m, ex, cable_err, er, p_c, F = geo_load_k(
         c, flat, commanded, (pux, puy, puz), (vux, vuy, vuz), (qw, qx, qy, qz), (wx, wy, wz), (plx, ply, plz),
         (vlx, vly, vlz), (pdx, pdy, pdz), (vdx, vdy, vdz), (ax, ay, az), (jx, jy, jz), (sx, sy, sz), yaw,
         yaw_rate, (aox, aoy, 0.0), (jox, joy, 0.0), (sox, soy, 0.0), ff)
-    thrust = estimate_thrust_k(shared, own, thrust, qw, qx, qy, qz)
-    return q, thrust, om_c, m, ex, cable_err, er, p_c, F, shared[0], shared[1], shared[2]
+    thrust = estimate_thrust_k(own, sigma, thrust, qw, qx, qy, qz)
+    return q, thrust, om_c, m, ex, cable_err, er, p_c, F, sigma, fx, fy

@@ -349,17 +349,17 @@ def _clip(x: float, c: float) -> float:
 def estimate_k(c: Consts, shared: State, own: State, t_s: float, uav_target: bool, at_uav: bool,
                px: float, py: float, pz: float, rpx: float, rpy: float, rpz: float, vx: float,
                vy: float, rvx: float, rvy: float, vux: float, vuy: float, vlx: float, vly: float
-               ) -> tuple[float, float, float, float, float, float]:
+               ) -> tuple[float, float, float, float, float, float, float, float, float]:
     """One step of the integral action / momentum observer of companion.control.estimation for
     the tracked body's position/velocity and its reference (the UAV's when `uav_target`, else the
     load's) and the UAV and load horizontal velocities; `c` the constants, `shared` and `own` the
     state (layouts in the module docstring), updated in place; `at_uav`: the horizontal estimate is
-    cancelled at the UAV (no acceleration offset). Returns the reference offsets a_x, a_y, j_x,
-    j_y, s_x, s_y."""
+    cancelled at the UAV (no acceleration offset). Returns the new σ, f_x, f_y and the reference
+    offsets a_x, a_y, j_x, j_y, s_x, s_y (as floats: plain Python floats without numba too)."""
     observer_rad_s, clip_m, max_thrust_frac, max_horizontal_m_s2 = c[0], c[1], c[2], c[3]
     m, m_v, g, ki0, ki1, ki2 = c[4], c[5], c[6], c[7], c[8], c[9]
-    sigma, fx, fy = shared[0], shared[1], shared[2]
-    mhx, mhy, has_mom_hat = own[2], own[3], own[4] != 0.0
+    sigma, fx, fy = float(shared[0]), float(shared[1]), float(shared[2])
+    mhx, mhy, has_mom_hat = float(own[2]), float(own[3]), own[4] != 0.0
     # horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV and
     # the load (m in total) on a taut one
     if uav_target:
@@ -371,7 +371,7 @@ def estimate_k(c: Consts, shared: State, own: State, t_s: float, uav_target: boo
     e0, e1, e2 = _clip(ex, clip_m), _clip(ey, clip_m), _clip(ez, clip_m)
     in0, in1 = abs(ex) < clip_m, abs(ey) < clip_m
     de0, de1 = vx - rvx, vy - rvy
-    dt = 0.0 if own[1] == 0.0 else max(0.0, t_s - own[0])
+    dt = 0.0 if own[1] == 0.0 else max(0.0, t_s - float(own[0]))
     if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
         sigma = _clip(sigma - dt * ki2 * e2 / g, max_thrust_frac)
         lim_f = max_horizontal_m_s2 * m
@@ -383,7 +383,7 @@ def estimate_k(c: Consts, shared: State, own: State, t_s: float, uav_target: boo
                 # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂ (F: own[5:7],
                 # the horizontal thrust last commanded)
                 dhx, dhy = -fx, -fy
-                mhx, mhy = mhx + dt * (own[5] + dhx), mhy + dt * (own[6] + dhy)
+                mhx, mhy = mhx + dt * (float(own[5]) + dhx), mhy + dt * (float(own[6]) + dhy)
                 fx = _clip(-observer_rad_s * (mom_x - mhx), lim_f)
                 fy = _clip(-observer_rad_s * (mom_y - mhy), lim_f)
         else:
@@ -398,11 +398,11 @@ def estimate_k(c: Consts, shared: State, own: State, t_s: float, uav_target: boo
         jox, joy = -ki0 * e0, -ki1 * e1
         sox = -ki0 * de0 if in0 else 0.0
         soy = -ki1 * de1 if in1 else 0.0
-    return (aox, aoy, jox, joy, sox, soy)
+    return (sigma, fx, fy, aox, aoy, jox, joy, sox, soy)
 
 
 @jit
-def estimate_thrust_k(shared: State, own: State, thrust_raw_n: float, qw: float, qx: float, qy: float,
+def estimate_thrust_k(own: State, sigma: float, thrust_raw_n: float, qw: float, qx: float, qy: float,
                       qz: float) -> float:
     """The thrust the law asked for (`thrust_raw_n`) scaled by (1 + σ): the plant's scale is
     1/(1+σ), so the command delivers thrust_raw; the scale multiplies the whole collective
@@ -411,7 +411,6 @@ def estimate_thrust_k(shared: State, own: State, thrust_raw_n: float, qw: float,
     along the measured body z (the observer must not see σ's own correction), in own[5:7]."""
     own[5] = thrust_raw_n * (2.0 * (qx * qz + qw * qy))
     own[6] = thrust_raw_n * (2.0 * (qy * qz - qw * qx))
-    sigma: float = shared[0]
     return thrust_raw_n * (1.0 + sigma)
 
 
@@ -430,15 +429,16 @@ def dq_load_est_k(c: Consts, ce: Consts, shared: State, own: State, at_uav: bool
     with the estimate's offsets (and, `at_uav`, the horizontal estimate cancelled in the UAV
     force), `estimate_thrust_k`. Returns dq_load_k's values with the thrust scaled, then σ, f_x,
     f_y."""
-    aox, aoy, jox, joy, sox, soy = estimate_k(ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy,
-                                              tpz, vlx, vly, tvx, tvy, vux, vuy, vlx, vly)
-    ffx, ffy = (shared[1], shared[2]) if at_uav else (0.0, 0.0)
+    sigma, fx, fy, aox, aoy, jox, joy, sox, soy = estimate_k(
+        ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy, tpz, vlx, vly, tvx, tvy, vux, vuy, vlx,
+        vly)
+    ffx, ffy = (fx, fy) if at_uav else (0.0, 0.0)
     o = dq_load_k(c, pux, puy, puz, vux, vuy, vuz, plx, ply, plz, vlx, vly, vlz, qw, qx, qy, qz, wx, wy, wz,
                   pdx, pdy, pdz, vdx, vdy, vdz, adx, ady, adz, jdx, jdy, jdz, sdx, sdy, sdz, yaw_rad,
                   yaw_rate_rad_s, aox, aoy, 0.0, jox, joy, 0.0, sox, soy, 0.0, ffx, ffy, 0.0)
-    thrust = estimate_thrust_k(shared, own, o[4], qw, qx, qy, qz)
+    thrust = estimate_thrust_k(own, sigma, o[4], qw, qx, qy, qz)
     return (o[0], o[1], o[2], o[3], thrust, o[5], o[6], o[7], o[8], o[9], o[10], o[11], o[12], o[13],
-            o[14], o[15], o[16], o[17], o[18], o[19], o[20], shared[0], shared[1], shared[2])
+            o[14], o[15], o[16], o[17], o[18], o[19], o[20], sigma, fx, fy)
 
 
 @jit
@@ -452,13 +452,13 @@ def dq_pose_est_k(c: Consts, ce: Consts, shared: State, own: State, t_s: float, 
     `estimate_k` for the UAV and the tracked reference position/velocity tp, tv, the law for its
     reference pd … with the estimate's offsets, `estimate_thrust_k`. Returns dq_pose_k's values
     with the thrust scaled, then σ, f_x, f_y."""
-    aox, aoy, jox, joy, _sox, _soy = estimate_k(ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy,
-                                                tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
+    sigma, fx, fy, aox, aoy, jox, joy, _sox, _soy = estimate_k(
+        ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy, tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
     o = dq_pose_k(c, px, py, pz, vx, vy, vz, w, x, y, z, wx, wy, wz, pdx, pdy, pdz, vdx, vdy, vdz,
                   adx, ady, adz, jdx, jdy, jdz, yaw_rad, yaw_rate_rad_s, aox, aoy, 0.0, jox, joy, 0.0)
-    thrust = estimate_thrust_k(shared, own, o[4], w, x, y, z)
+    thrust = estimate_thrust_k(own, sigma, o[4], w, x, y, z)
     return (o[0], o[1], o[2], o[3], thrust, o[5], o[6], o[7], o[8], o[9], o[10], o[11], o[12], o[13],
-            o[14], o[15], o[16], shared[0], shared[1], shared[2])
+            o[14], o[15], o[16], sigma, fx, fy)
 
 
 _warmed = False
