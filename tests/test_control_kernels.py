@@ -116,6 +116,55 @@ def test_offset_laws_reject_the_wrong_target() -> None:
         cs.pose.command_parts(st, Reference(0.0, rl.pos_enu_m, target="load"), z, z, z)  # type: ignore[attr-defined]
 
 
+_WARM_SCRIPT = """
+import dataclasses, json, sys
+import numpy as np
+from companion.control import geometric_kernels, kernels
+from companion.control.factory import make_controller_set, set_preview_source
+from companion.control.samples import random_inputs
+from companion.model.state import CargoParams
+def signatures():
+    out = {}
+    for mod in (kernels, geometric_kernels):
+        for name in mod.__all__:
+            fn = getattr(mod, name)
+            if hasattr(fn, "signatures"):
+                out[name] = sorted(str(s) for s in fn.signatures)
+    return out
+kernels.warm_up()
+warm = signatures()
+P = CargoParams()
+opts = [None, {"options": {"estimation": True}}, {"options": {"estimation": {"observer_rad_s": 0.0}}},
+        {"options": {"estimation": True, "preview": True}}, {"options": {"preview": True}},
+        {"options": {"feedforward": "nominal", "estimation": True}}]
+z = (0.0, 0.0, 0.0)
+for kind in ("dq", "geometric"):
+    for g in opts:
+        cs = make_controller_set(kind, P, g)
+        st, ru, rl = random_inputs(np.random.default_rng(0), P)
+        set_preview_source(cs, lambda t, r=rl: dataclasses.replace(r, t_s=t))
+        for k in range(3):
+            s = dataclasses.replace(st, t_s=0.01 * k)
+            cs.pose.update(s, ru)
+            cs.load.update(s, rl)
+        if g is None:
+            cs.pose.command_parts(s, ru, z, z, z)
+            cs.load.command_parts(s, rl, z, z, z)
+json.dump({"warm": warm, "after": signatures()}, sys.stdout)
+"""
+
+
+@pytest.mark.skipif(not kernels.JIT, reason="numba not in use (CARGO_DQ_NO_JIT set)")
+def test_warm_up_compiles_what_a_flight_calls() -> None:
+    """In a fresh process: after warm_up, every law through its class (each family, with and
+    without integral action and preview) runs on the kernels warm_up compiled, no new ones."""
+    done = subprocess.run([sys.executable, "-c", _WARM_SCRIPT], cwd=REPO, capture_output=True, text=True,
+                          timeout=240, check=True)
+    out = json.loads(done.stdout)
+    assert out["after"] == out["warm"]
+    assert all(out["warm"][k] for k in ("dq_load_est_k", "geo_load_est_k", "dq_load_k", "geo_pose_flat_k"))
+
+
 def test_warm_up_is_idempotent() -> None:
     kernels.warm_up()
     kernels.warm_up()  # a second call returns at once; the laws still run

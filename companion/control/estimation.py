@@ -43,7 +43,7 @@ from companion.control.base import (
     FusesEstimate,
     offset_reference,
 )
-from companion.control.kernels import estimate_k, estimate_thrust_k
+from companion.control.estimation_kernels import estimate_k, estimate_thrust_k
 from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
 
 __all__ = ["BiasEstimate", "EstimationOptions", "IntegralController"]
@@ -119,7 +119,7 @@ class IntegralController:
         self.g = g_m_s2
         self.estimate = estimate
         o = self.options
-        # the kernels' constants and this wrapper's own state (layouts: companion.control.kernels)
+        # the kernels' constants and this wrapper's own state (layouts: companion.control.estimation_kernels)
         consts = np.array((o.observer_rad_s, o.error_clip_m, o.max_thrust_frac, o.max_horizontal_m_s2,
                            self.mass_kg, self.m_v_kg, self.g, *self.ki), dtype=np.float64)
         self._own = np.zeros(7, dtype=np.float64)

@@ -5,7 +5,7 @@ Compiled by companion.jit (numba, cache=True, no fastmath: bit-identical to the 
 A kernel calls only kernels of this file (numba's cache tracks the caller's file only); the
 outside callees are the Shepperd matrix → quaternion of companion.algebra.quaternion, compiled
 here, and the integral action's kernels estimate_k / estimate_thrust_k of
-companion.control.kernels (one implementation for both families): after changing any of them,
+companion.control.estimation_kernels (one implementation for both families): after changing any of them,
 touch this file.
 
 Constant layouts (float64 arrays built once by the controller):
@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.algebra.quaternion import quat_from_rotation_matrix
-from companion.control.kernels import estimate_k, estimate_thrust_k
+from companion.control.estimation_kernels import State, estimate_k, estimate_thrust_k
 from companion.jit import jit
 
 __all__ = ["geo_load_est_k", "geo_load_flat_k", "geo_load_k", "geo_pose_est_k", "geo_pose_flat_k",
@@ -30,7 +30,6 @@ __all__ = ["geo_load_est_k", "geo_load_flat_k", "geo_load_k", "geo_pose_est_k", 
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
 Consts = npt.NDArray[np.float64]  # a law's constants (layouts above)
-State = npt.NDArray[np.float64]  # the integral action's state (companion.control.kernels)
 
 # The helpers keep the Python law's association order (a + b + c left to right, −k1 e1 − k2 e2),
 # so the compiled law rounds exactly as the plain one did.
@@ -269,7 +268,7 @@ def geo_pose_est_k(c: Consts, ce: Consts, shared: State, own: State, t_s: float,
                    ) -> tuple[Q4, float, V3, V3, float, float, float, float, float]:
     """One control step of the Lee pose law under integral action (a UAV reference), in one call:
     estimate_k for the UAV and the tracked reference position/velocity tp, tv, the law for its
-    reference pd … with the estimate's offsets, estimate_thrust_k (companion.control.kernels).
+    reference pd … with the estimate's offsets, estimate_thrust_k (companion.control.estimation_kernels).
     Returns geo_pose_k's values with the thrust scaled, then σ, f_x, f_y."""
     sigma, fx, fy, aox, aoy, jox, joy, _sox, _soy = estimate_k(
         ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy, tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
@@ -308,7 +307,7 @@ def geo_load_est_k(c: Consts, ce: Consts, shared: State, own: State, flat: bool,
     """One control step of the Sreenath load law under integral action (a load reference), in one
     call: estimate_k for the load and the tracked reference position/velocity tp, tv, the law for
     its reference pd … with the estimate's offsets (and, `at_uav`, the horizontal estimate
-    cancelled in the UAV force), estimate_thrust_k (companion.control.kernels). Returns
+    cancelled in the UAV force), estimate_thrust_k (companion.control.estimation_kernels). Returns
     geo_load_k's values with the thrust scaled, then σ, f_x, f_y."""
     sigma, fx, fy, aox, aoy, jox, joy, sox, soy = estimate_k(
         ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy, tpz, vlx, vly, tvx, tvy, vux, vuy, vlx,

@@ -9,22 +9,17 @@ no fastmath: results bit-identical to the plain-Python run).
 
 A kernel calls only kernels of its own file on purpose: numba's on-disk cache is invalidated by a
 change of the caller's source file only, not of a compiled callee in another module. The outside
-callees are the Hamilton product (companion.algebra.quaternion.hamilton_product) and the cable
-state (companion.model.cargo.cable_state_flat), compiled here: after changing either, touch this
-file.
+callees are the Hamilton product (companion.algebra.quaternion.hamilton_product), the cable
+state (companion.model.cargo.cable_state_flat), compiled here, and the integral action's kernels
+(companion.control.estimation_kernels): after changing any of them, touch this file.
 
 Constant layouts (float64 arrays built once by the controller):
   DQ load  (24): m, m_v l, g, J(3), k_pl.dual(3), k_vl.dual(3), k_pl.real(3), k_vl.real(3),
                  k_pv.real(3), k_vv.real(3)
   DQ pose  (19): m_v, g, J(3), k_pv.dual(3), k_vv.dual(3), k_pv.real(3), k_vv.real(3)
-  integral action (10): observer_rad_s, error_clip_m, max_thrust_frac, max_horizontal_m_s2, m,
-                 m_v, g, k_i(3)
-The integral action's state (float64 arrays its kernels update in place):
-  shared (3, companion.control.estimation.BiasEstimate, one per controller family): σ, f_x, f_y
-  own    (7, one per companion.control.estimation.IntegralController): the last step's time,
-         time set (0/1), p̂_x, p̂_y, p̂ set (0/1), and the horizontal thrust last commanded F_x, F_y
 A law under integral action runs as one call (`dq_load_est_k`, `dq_pose_est_k`; the geometric
-ones in geometric_kernels): the estimate's step, the law with its offsets, the thrust scale.
+ones in geometric_kernels): the estimate's step (companion.control.estimation_kernels), the law
+with its offsets, the thrust scale.
 """
 
 from __future__ import annotations
@@ -35,12 +30,13 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.algebra.quaternion import hamilton_product
+from companion.control.estimation_kernels import State, estimate_k, estimate_thrust_k
 from companion.jit import JIT, jit
 from companion.model.cargo import cable_state_flat
 
 __all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_est_k", "dq_load_k",
-           "dq_pose_est_k", "dq_pose_k", "estimate_k", "estimate_thrust_k", "force_command_k",
-           "force_to_attitude_k", "unit_vector_derivatives_k", "warm_up"]
+           "dq_pose_est_k", "dq_pose_k", "force_command_k", "force_to_attitude_k",
+           "unit_vector_derivatives_k", "warm_up"]
 
 _RAD2DEG = 180.0 / math.pi
 
@@ -50,7 +46,6 @@ _cable = jit(cable_state_flat)
 Q4 = tuple[float, float, float, float]
 V3 = tuple[float, float, float]
 Consts = npt.NDArray[np.float64]  # a law's constants (layouts above)
-State = npt.NDArray[np.float64]  # the integral action's state, updated in place (layouts above)
 
 
 @jit
@@ -341,80 +336,6 @@ def dq_pose_k(c: Consts, px: float, py: float, pz: float, vx_: float, vy_: float
 
 
 @jit
-def _clip(x: float, c: float) -> float:
-    return c if x > c else (-c if x < -c else x)
-
-
-@jit
-def estimate_k(c: Consts, shared: State, own: State, t_s: float, uav_target: bool, at_uav: bool,
-               px: float, py: float, pz: float, rpx: float, rpy: float, rpz: float, vx: float,
-               vy: float, rvx: float, rvy: float, vux: float, vuy: float, vlx: float, vly: float
-               ) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """One step of the integral action / momentum observer of companion.control.estimation for
-    the tracked body's position/velocity and its reference (the UAV's when `uav_target`, else the
-    load's) and the UAV and load horizontal velocities; `c` the constants, `shared` and `own` the
-    state (layouts in the module docstring), updated in place; `at_uav`: the horizontal estimate is
-    cancelled at the UAV (no acceleration offset). Returns the new σ, f_x, f_y and the reference
-    offsets a_x, a_y, j_x, j_y, s_x, s_y (as floats: plain Python floats without numba too)."""
-    observer_rad_s, clip_m, max_thrust_frac, max_horizontal_m_s2 = c[0], c[1], c[2], c[3]
-    m, m_v, g, ki0, ki1, ki2 = c[4], c[5], c[6], c[7], c[8], c[9]
-    sigma, fx, fy = float(shared[0]), float(shared[1]), float(shared[2])
-    mhx, mhy, has_mom_hat = float(own[2]), float(own[3]), own[4] != 0.0
-    # horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV and
-    # the load (m in total) on a taut one
-    if uav_target:
-        mom_x, mom_y = m * vux, m * vuy
-    else:
-        m_l = m - m_v
-        mom_x, mom_y = m_v * vux + m_l * vlx, m_v * vuy + m_l * vly
-    ex, ey, ez = px - rpx, py - rpy, pz - rpz
-    e0, e1, e2 = _clip(ex, clip_m), _clip(ey, clip_m), _clip(ez, clip_m)
-    in0, in1 = abs(ex) < clip_m, abs(ey) < clip_m
-    de0, de1 = vx - rvx, vy - rvy
-    dt = 0.0 if own[1] == 0.0 else max(0.0, t_s - float(own[0]))
-    if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
-        sigma = _clip(sigma - dt * ki2 * e2 / g, max_thrust_frac)
-        lim_f = max_horizontal_m_s2 * m
-        if observer_rad_s > 0.0:
-            if not has_mom_hat:
-                mhx, mhy = mom_x, mom_y
-                has_mom_hat = True
-            else:
-                # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂ (F: own[5:7],
-                # the horizontal thrust last commanded)
-                dhx, dhy = -fx, -fy
-                mhx, mhy = mhx + dt * (float(own[5]) + dhx), mhy + dt * (float(own[6]) + dhy)
-                fx = _clip(-observer_rad_s * (mom_x - mhx), lim_f)
-                fy = _clip(-observer_rad_s * (mom_y - mhy), lim_f)
-        else:
-            fx = _clip(fx - dt * ki0 * m * e0, lim_f)
-            fy = _clip(fy - dt * ki1 * m * e1, lim_f)
-    shared[0], shared[1], shared[2] = sigma, fx, fy
-    own[0], own[1], own[2], own[3], own[4] = t_s, 1.0, mhx, mhy, 1.0 if has_mom_hat else 0.0
-    aox, aoy = (0.0, 0.0) if at_uav else (fx / m, fy / m)
-    if observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
-        jox = joy = sox = soy = 0.0
-    else:
-        jox, joy = -ki0 * e0, -ki1 * e1
-        sox = -ki0 * de0 if in0 else 0.0
-        soy = -ki1 * de1 if in1 else 0.0
-    return (sigma, fx, fy, aox, aoy, jox, joy, sox, soy)
-
-
-@jit
-def estimate_thrust_k(own: State, sigma: float, thrust_raw_n: float, qw: float, qx: float, qy: float,
-                      qz: float) -> float:
-    """The thrust the law asked for (`thrust_raw_n`) scaled by (1 + σ): the plant's scale is
-    1/(1+σ), so the command delivers thrust_raw; the scale multiplies the whole collective
-    (feedback included: a wrong hover thrust scales every vertical gain too, an additive offset
-    would not undo that). Records the horizontal thrust the estimate says is delivered, thrust_raw
-    along the measured body z (the observer must not see σ's own correction), in own[5:7]."""
-    own[5] = thrust_raw_n * (2.0 * (qx * qz + qw * qy))
-    own[6] = thrust_raw_n * (2.0 * (qy * qz - qw * qx))
-    return thrust_raw_n * (1.0 + sigma)
-
-
-@jit
 def dq_load_est_k(c: Consts, ce: Consts, shared: State, own: State, at_uav: bool, t_s: float,
                   tpx: float, tpy: float, tpz: float, tvx: float, tvy: float, tvz: float,
                   pux: float, puy: float, puz: float, vux: float, vuy: float, vuz: float,
@@ -468,30 +389,45 @@ def warm_up() -> None:
     """Compile (or load from numba's on-disk cache) every law's kernel, once per process: the
     first call of a kernel otherwise costs its compilation (seconds) or its cache load (ms) inside
     the control loop. companion.flight.step.build_machine calls it, so a flight has its kernels
-    ready before it arms. It runs each law through its controller class (both families, with and
-    without integral action, both geometric feed-forwards), so the kernels are compiled for
-    exactly the argument types a flight passes."""
+    ready before it arms. The argument types are those the controller classes pass (floats,
+    Python bools, 1-D float64 arrays); tests/test_control_kernels.py checks that a flight's calls
+    then compile nothing new."""
     global _warmed
     if _warmed or not JIT:
         return
-    # the classes import this module: imported here, when every module is loaded
-    from companion.control.factory import make_controller_set
-    from companion.model.state import CargoParams, CargoState, Reference
+    from companion.control.geometric_kernels import (
+        geo_load_est_k,
+        geo_load_flat_k,
+        geo_load_k,
+        geo_pose_est_k,
+        geo_pose_flat_k,
+        geo_pose_k,
+    )
 
-    p = CargoParams()
     z3 = (0.0, 0.0, 0.0)
-    up = (0.0, 0.0, 1.0 + p.cable_length_m)
-    st = CargoState(0.0, up, z3, (1.0, 0.0, 0.0, 0.0), z3, (0.0, 0.0, 1.0), z3)
-    ref_uav, ref_load = Reference(0.0, up, target="uav"), Reference(0.0, (0.0, 0.0, 1.0), target="load")
-    options: tuple[dict[str, object] | None, ...] = (
-        None, {"options": {"estimation": True}}, {"options": {"feedforward": "nominal"}})
-    for kind in ("dq", "geometric"):
-        for opts in options:
-            cs = make_controller_set(kind, p, opts)
-            cs.pose.update(st, ref_uav)
-            cs.load.update(st, ref_load)
-            if opts is None:  # the offset form (integral action over a law without a fused step)
-                z = (0.0, 0.0, 0.0)
-                cs.pose.command_parts(st, ref_uav, z, z, z)  # type: ignore[attr-defined]
-                cs.load.command_parts(st, ref_load, z, z, z)  # type: ignore[attr-defined]
+    q1 = (1.0, 0.0, 0.0, 0.0)
+    up = (0.0, 0.0, 1.0)
+    ce = np.array((2.0, 0.05, 0.6, 1.0, 1.0, 0.9, 9.81, 0.1, 0.1, 0.1))
+    shared, own = np.zeros(3), np.zeros(7)
+    uav = (*up, *z3, *q1, *z3)  # pose, velocity, attitude, rate
+    cargo = (*up, *z3, *z3, *z3, *q1, *z3)  # UAV and load positions and velocities, attitude, rate
+    ref_uav = (*z3, *z3, *z3, *z3, 0.0, 0.0)  # position … jerk, yaw, yaw rate
+    ref_load = (*z3, *z3, *z3, *z3, *z3, 0.0, 0.0)  # position … snap, yaw, yaw rate
+    dq_load_k(np.ones(24), *cargo, *ref_load, *z3, *z3, *z3, *z3)
+    dq_pose_k(np.ones(19), *uav, *ref_uav, *z3, *z3)
+    dq_load_est_k(np.ones(24), ce, shared, own, False, 0.0, *z3, *z3, *cargo, *ref_load)
+    dq_pose_est_k(np.ones(19), ce, shared, own, 0.0, *z3, *z3, *uav, *ref_uav)
+    geo_cargo = (*up, *z3, *q1, *z3, *z3, *z3)  # UAV pose, velocity, attitude, rate, load pos, vel
+    for flat in (False, True):
+        for commanded in (False, True):
+            geo_load_flat_k(np.ones(25), flat, commanded, *geo_cargo, *ref_load, *z3)
+            geo_load_est_k(np.ones(25), ce, shared, own, flat, commanded, False, 0.0, *z3, *z3, *geo_cargo,
+                           *ref_load)
+            geo_load_k(np.ones(25), flat, commanded, up, z3, q1, z3, z3, z3, z3, z3, z3, z3, z3, 0.0, 0.0, z3,
+                       z3, z3, z3)
+    geo_pose_flat_k(np.ones(17), *uav, *ref_uav)
+    geo_pose_est_k(np.ones(17), ce, shared, own, 0.0, *z3, *z3, *uav, *ref_uav)
+    geo_pose_k(np.ones(17), z3, z3, q1, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3)
+    estimate_k(ce, shared, own, 0.0, False, False, *z3, *z3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    estimate_thrust_k(own, 0.0, 1.0, *q1)
     _warmed = True
