@@ -4,13 +4,15 @@
 
 Each configuration (controller family × integral action off / momentum observer / integral on
 x, y × preview, on the inner-loop path, and DQ on the torque path) flies paper_sim1 once per
-repeat with its pose and load controllers' `update` wrapped by a timer (perf_counter, CPU-bound,
-best repeat). Printed per configuration: µs per `update` call (pose and load calls together), the
-controllers' share of the closed loop's wall time, and a digest of every command (all fields and
-the debug dict, as float bits) and of the final plant state: equal digests on two trees mean the
-controllers and hence the closed loop are bit-identical. With `--before REF` the same harness runs
-on the commit REF (git archive into a temporary directory, a fresh process per tree, alternately
-`--rounds` times) and the table adds after / before per figure and whether the digests agree.
+repeat with its pose and load controllers' `update` wrapped by a timer: the thread's CPU clock,
+so the time the process spends descheduled on a shared machine is not counted, less the clock's
+own cost (calibrated in the same run); each figure its best repeat. Printed per configuration: µs
+per `update` call (pose and load calls together), the controllers' share of the closed loop's CPU
+time, and a digest of every command (all fields and the debug dict, as float bits) and of the
+final plant state: equal digests on two trees mean the controllers and hence the closed loop are
+bit-identical. With `--before REF` the same harness runs on the commit REF (git archive into a
+temporary directory, a fresh process per tree, alternately `--rounds` times) and the table adds
+after / before per figure and whether the digests agree.
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ def _fly_once(mission: Any, kind: str, path: str) -> tuple[float, float, int, st
                               rng=run_generators(0)["plant"], attitude_path=path)
     stepper, plant, act = built.stepper, built.plant, built.actuator
     cs = stepper.machine.controllers
-    pc = time.perf_counter
+    pc = time.thread_time
     spent = [0.0]
     commands: list[Any] = []
     for c in (cs.pose, cs.load):
@@ -99,7 +101,25 @@ def _fly_once(mission: Any, kind: str, path: str) -> tuple[float, float, int, st
             break
         apply(out, dt)
     loop_s = pc() - t0
-    return spent[0], loop_s, len(commands), _digest(commands, cargo_state_from_kinematics(plant.kinematics))
+    n = len(commands)
+    final = cargo_state_from_kinematics(plant.kinematics)
+    return spent[0] - n * _clock_cost(), loop_s, n, _digest(commands, final)
+
+
+_CLOCK: list[float] = []
+
+
+def _clock_cost() -> float:
+    """Seconds one `thread_time()` reading adds to a timed section (the median of back-to-back
+    readings, measured once)."""
+    if not _CLOCK:
+        pc = time.thread_time
+        gaps = []
+        for _ in range(20001):
+            t0 = pc()
+            gaps.append(pc() - t0)
+        _CLOCK.append(sorted(gaps)[len(gaps) // 2])
+    return _CLOCK[0]
 
 
 def measure(repeat: int) -> dict[str, dict[str, Any]]:
@@ -116,9 +136,13 @@ def measure(repeat: int) -> dict[str, dict[str, Any]]:
             prev = best.get(name)
             if prev is not None and prev["digest"] != dig:
                 raise SystemExit(f"{name}: the run is not deterministic ({prev['digest']} then {dig})")
-            if prev is None or ctl_s < prev["ctl_s"]:
-                best[name] = {"ctl_s": ctl_s, "loop_s": loop_s, "calls": n, "digest": dig,
-                              "us_per_call": ctl_s / n * 1e6, "share": ctl_s / loop_s}
+            if prev is None:
+                best[name] = {"ctl_s": ctl_s, "loop_s": loop_s, "calls": n, "digest": dig}
+            else:  # each figure its best repeat
+                prev["ctl_s"], prev["loop_s"] = min(prev["ctl_s"], ctl_s), min(prev["loop_s"], loop_s)
+    for f in best.values():
+        f["us_per_call"] = f["ctl_s"] / f["calls"] * 1e6
+        f["share"] = f["ctl_s"] / f["loop_s"]
     return best
 
 
@@ -148,8 +172,13 @@ def _before_after(ref: str, rounds: int, repeat: int) -> None:
                                 "--json", str(out), "--mission", str(tree / MISSION.relative_to(REPO))],
                                cwd=tree, env=env, check=True, timeout=3600)
                 runs[name].append(json.loads(out.read_text()))
-    best = {side: {k: min((run[k] for run in rs), key=lambda f: f["ctl_s"]) for k in rs[0]}
+    best = {side: {k: {**rs[0][k], "ctl_s": min(r[k]["ctl_s"] for r in rs),
+                           "loop_s": min(r[k]["loop_s"] for r in rs)} for k in rs[0]}
             for side, rs in runs.items()}
+    for side in best.values():
+        for f in side.values():
+            f["us_per_call"] = f["ctl_s"] / f["calls"] * 1e6
+            f["share"] = f["ctl_s"] / f["loop_s"]
     print(f"\nbefore = {ref}, after = this tree; best of {rounds} round(s) × {repeat} repeat(s), "
           f"load average now {os.getloadavg()[0]:.1f}\n")
     print("| configuration | µs per update before | after | after / before | share of the loop before "
