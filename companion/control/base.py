@@ -51,10 +51,10 @@ class AcceptsReferenceOffset(Protocol):
 
 
 # The integral action's constants and state, as its kernels take them (layouts:
-# companion.control.kernels docstring): (constants, shared state, own state), float64 arrays.
+# companion.control.estimation_kernels docstring): (constants, shared state, own state), float64 arrays.
 EstimateArrays = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]
-# one debug entry a wrapper adds between the law's and the estimate's (preview's "preview_on")
-DebugEntry = tuple[str, float]
+# debug entries wrappers add between the law's and the estimate's (preview's "preview_on")
+DebugEntries = tuple[tuple[str, float], ...]
 
 
 @runtime_checkable
@@ -66,12 +66,12 @@ class FusesEstimate(Protocol):
     bit: the estimate's state arrays `est` updated in place for the error to `ref`, its offsets
     added to the reference flown (`flown`, None: ref; a preview flies its smoothed one) or,
     `at_uav`, its horizontal force cancelled in the law's UAV force, the thrust scaled by (1 + σ),
-    debug = the law's entries, then `extra`, then est_thrust_frac, est_force_x_n, est_force_y_n."""
+    debug = the law's entries, then `extra`'s, then est_thrust_frac, est_force_x_n, est_force_y_n."""
 
     fused_target: str | None
 
     def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
-                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command: ...
+                         flown: Reference | None = None, extra: DebugEntries = ()) -> Command: ...
 
 
 def offset_reference(ref: Reference, acc_off: Vec3, jerk_off: Vec3, snap_off: Vec3) -> Reference:

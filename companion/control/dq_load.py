@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.control.base import CommandParts, DebugEntry, EstimateArrays
+from companion.control.base import CommandParts, DebugEntries, EstimateArrays
 from companion.control.gains import DQGains
 from companion.control.kernels import dq_load_est_k, dq_load_k, unit_vector_derivatives_k
 from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
@@ -85,7 +85,7 @@ class DQLoadController:
         return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), _debug(o))
 
     def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
-                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+                         flown: Reference | None = None, extra: DebugEntries = ()) -> Command:
         """`update` under integral action, one compiled call (companion.control.base.FusesEstimate)."""
         f = ref if flown is None else flown
         if f.target != "load":
@@ -96,8 +96,8 @@ class DQLoadController:
                           *f.pos_enu_m, *f.vel_enu_m_s, *f.acc_enu_m_s2, *f.jerk_enu_m_s3, *f.snap_enu_m_s4,
                           f.yaw_rad, f.yaw_rate_rad_s)
         debug = _debug(o)
-        if extra is not None:
-            debug[extra[0]] = extra[1]
+        for key, value in extra:
+            debug[key] = value
         debug["est_thrust_frac"] = o[21]
         debug["est_force_x_n"] = o[22]
         debug["est_force_y_n"] = o[23]

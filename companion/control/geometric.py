@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.control.base import CommandParts, DebugEntry, EstimateArrays
+from companion.control.base import CommandParts, DebugEntries, EstimateArrays
 from companion.control.geometric_kernels import (
     geo_load_est_k,
     geo_load_flat_k,
@@ -140,7 +140,7 @@ class GeometricPoseController:
         return Command(q, thrust, om_c, m, {"uav_pos_err_m": ex, "att_err_rad": er})
 
     def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
-                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+                         flown: Reference | None = None, extra: DebugEntries = ()) -> Command:
         """`update` under integral action, one compiled call (companion.control.base.FusesEstimate;
         the UAV's estimate is never cancelled at the UAV: `at_uav` is not used)."""
         f = ref if flown is None else flown
@@ -149,8 +149,8 @@ class GeometricPoseController:
             *state.uav_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s, *f.pos_enu_m,
             *f.vel_enu_m_s, *f.acc_enu_m_s2, *f.jerk_enu_m_s3, f.yaw_rad, f.yaw_rate_rad_s)
         debug = {"uav_pos_err_m": ex, "att_err_rad": er}
-        if extra is not None:
-            debug[extra[0]] = extra[1]
+        for key, value in extra:
+            debug[key] = value
         debug["est_thrust_frac"] = sigma
         debug["est_force_x_n"] = fx
         debug["est_force_y_n"] = fy
@@ -217,7 +217,7 @@ class GeometricLoadController:
         return Command(q, thrust, om_c, m, _load_debug(ex, cable_err, er, p_c, F))
 
     def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
-                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+                         flown: Reference | None = None, extra: DebugEntries = ()) -> Command:
         """`update` under integral action, one compiled call (companion.control.base.FusesEstimate)."""
         f = ref if flown is None else flown
         q, thrust, om_c, m, ex, cable_err, er, p_c, F, sigma, fx, fy = geo_load_est_k(
@@ -226,8 +226,8 @@ class GeometricLoadController:
             *state.load_pos_enu_m, *state.load_vel_enu_m_s, *f.pos_enu_m, *f.vel_enu_m_s, *f.acc_enu_m_s2,
             *f.jerk_enu_m_s3, *f.snap_enu_m_s4, f.yaw_rad, f.yaw_rate_rad_s)
         debug = _load_debug(ex, cable_err, er, p_c, F)
-        if extra is not None:
-            debug[extra[0]] = extra[1]
+        for key, value in extra:
+            debug[key] = value
         debug["est_thrust_frac"] = sigma
         debug["est_force_x_n"] = fx
         debug["est_force_y_n"] = fy

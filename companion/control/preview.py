@@ -25,7 +25,7 @@ from companion.control.base import (
     AcceptsReferenceOffset,
     CommandParts,
     Controller,
-    DebugEntry,
+    DebugEntries,
     EstimateArrays,
     FusesEstimate,
     offset_reference,
@@ -132,14 +132,15 @@ class PreviewController:
         return cmd
 
     def update_estimated(self, state: CargoState, ref: Reference, est: EstimateArrays, at_uav: bool,
-                         flown: Reference | None = None, extra: DebugEntry | None = None) -> Command:
+                         flown: Reference | None = None, extra: DebugEntries = ()) -> Command:
         """The wrapped law's fused step (companion.control.base.FusesEstimate) flying r̃ (or ref)
         while the integral tracks ref: its offsets correct the smoothed reference, they are not
         smoothed away."""
         assert self._fused is not None, "update_estimated of a preview over a law that does not fuse"
-        r = self.smoothed(ref if flown is None else flown)
-        return self._fused.update_estimated(state, ref, est, at_uav, r,
-                                            ("preview_on", 0.0 if r is None else 1.0))
+        base = ref if flown is None else flown
+        r = self.smoothed(base)
+        return self._fused.update_estimated(state, ref, est, at_uav, base if r is None else r,
+                                            (("preview_on", 0.0 if r is None else 1.0), *extra))
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
                       snap_off: Vec3) -> CommandParts:
