@@ -27,16 +27,18 @@ PARAMS = CargoParams()
 REPO = Path(__file__).resolve().parent.parent
 
 # run in both processes: every law (pose and load, each kind, with and without integral action,
-# the geometric nominal feed-forward) over random inputs, in sequence (the wrappers carry state)
+# with integral action over preview, the geometric nominal feed-forward) over random inputs, in
+# sequence (the wrappers carry state)
 _SCRIPT = """
 import dataclasses, json, sys
 import numpy as np
 from companion import jit
-from companion.control.factory import make_controller_set
+from companion.control.factory import make_controller_set, set_preview_source
 from companion.control.samples import random_inputs
 from companion.model.state import CargoParams
 P = CargoParams()
-opts = [None, {"options": {"estimation": True}}, {"options": {"estimation": {"observer_rad_s": 0.0}}}]
+opts = [None, {"options": {"estimation": True}}, {"options": {"estimation": {"observer_rad_s": 0.0}}},
+        {"options": {"estimation": {"observer_rad_s": 0.0}, "preview": True}}]
 out = {"jit": jit.JIT}
 for kind in ("dq", "geometric"):
     for i, g in enumerate(opts + ([{"options": {"feedforward": "nominal"}}] if kind == "geometric" else [])):
@@ -46,6 +48,9 @@ for kind in ("dq", "geometric"):
         for k in range(40):
             st, ru, rl = random_inputs(rng, P)
             st = dataclasses.replace(st, t_s=0.01 * k)
+            # preview: a plan that is this step's load reference, moving on at its velocity
+            set_preview_source(cs, lambda t, r=rl, t0=st.t_s: dataclasses.replace(
+                r, t_s=t, pos_enu_m=tuple(p + v * (t - t0) for p, v in zip(r.pos_enu_m, r.vel_enu_m_s))))
             for ctl, ref in ((cs.pose, dataclasses.replace(ru, t_s=st.t_s)),
                              (cs.load, dataclasses.replace(rl, t_s=st.t_s))):
                 c = ctl.update(st, ref)
@@ -70,10 +75,12 @@ def _run(no_jit: bool) -> dict[str, object]:
 def test_compiled_laws_round_exactly_as_plain_python() -> None:
     compiled, plain = _run(no_jit=False), _run(no_jit=True)
     assert compiled.pop("jit") is True and plain.pop("jit") is False
-    assert compiled.keys() == plain.keys() and len(compiled) == 7
+    assert compiled.keys() == plain.keys() and len(compiled) == 9
     for key in compiled:
         # JSON keeps every float's 17 significant digits: equal text = equal bits
         assert compiled[key] == plain[key], key
+    for kind in ("dq", "geometric"):  # the preview flew its window (the plan agreed)
+        assert any(["preview_on", 1.0] in row[4] for row in compiled[f"{kind}-3"])  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -107,6 +114,55 @@ def test_offset_laws_reject_the_wrong_target() -> None:
         cs.load.command_parts(st, ru, z, z, z)  # type: ignore[attr-defined]
     with pytest.raises(ValueError, match="UAV reference"):
         cs.pose.command_parts(st, Reference(0.0, rl.pos_enu_m, target="load"), z, z, z)  # type: ignore[attr-defined]
+
+
+_WARM_SCRIPT = """
+import dataclasses, json, sys
+import numpy as np
+from companion.control import geometric_kernels, kernels
+from companion.control.factory import make_controller_set, set_preview_source
+from companion.control.samples import random_inputs
+from companion.model.state import CargoParams
+def signatures():
+    out = {}
+    for mod in (kernels, geometric_kernels):
+        for name in mod.__all__:
+            fn = getattr(mod, name)
+            if hasattr(fn, "signatures"):
+                out[name] = sorted(str(s) for s in fn.signatures)
+    return out
+kernels.warm_up()
+warm = signatures()
+P = CargoParams()
+opts = [None, {"options": {"estimation": True}}, {"options": {"estimation": {"observer_rad_s": 0.0}}},
+        {"options": {"estimation": True, "preview": True}}, {"options": {"preview": True}},
+        {"options": {"feedforward": "nominal", "estimation": True}}]
+z = (0.0, 0.0, 0.0)
+for kind in ("dq", "geometric"):
+    for g in opts:
+        cs = make_controller_set(kind, P, g)
+        st, ru, rl = random_inputs(np.random.default_rng(0), P)
+        set_preview_source(cs, lambda t, r=rl: dataclasses.replace(r, t_s=t))
+        for k in range(3):
+            s = dataclasses.replace(st, t_s=0.01 * k)
+            cs.pose.update(s, ru)
+            cs.load.update(s, rl)
+        if g is None:
+            cs.pose.command_parts(s, ru, z, z, z)
+            cs.load.command_parts(s, rl, z, z, z)
+json.dump({"warm": warm, "after": signatures()}, sys.stdout)
+"""
+
+
+@pytest.mark.skipif(not kernels.JIT, reason="numba not in use (CARGO_DQ_NO_JIT set)")
+def test_warm_up_compiles_what_a_flight_calls() -> None:
+    """In a fresh process: after warm_up, every law through its class (each family, with and
+    without integral action and preview) runs on the kernels warm_up compiled, no new ones."""
+    done = subprocess.run([sys.executable, "-c", _WARM_SCRIPT], cwd=REPO, capture_output=True, text=True,
+                          timeout=240, check=True)
+    out = json.loads(done.stdout)
+    assert out["after"] == out["warm"]
+    assert all(out["warm"][k] for k in ("dq_load_est_k", "geo_load_est_k", "dq_load_k", "geo_pose_flat_k"))
 
 
 def test_warm_up_is_idempotent() -> None:

@@ -9,14 +9,17 @@ no fastmath: results bit-identical to the plain-Python run).
 
 A kernel calls only kernels of its own file on purpose: numba's on-disk cache is invalidated by a
 change of the caller's source file only, not of a compiled callee in another module. The outside
-callees are the Hamilton product (companion.algebra.quaternion.hamilton_product) and the cable
-state (companion.model.cargo.cable_state_flat), compiled here: after changing either, touch this
-file.
+callees are the Hamilton product (companion.algebra.quaternion.hamilton_product), the cable
+state (companion.model.cargo.cable_state_flat), compiled here, and the integral action's kernels
+(companion.control.estimation_kernels): after changing any of them, touch this file.
 
 Constant layouts (float64 arrays built once by the controller):
   DQ load  (24): m, m_v l, g, J(3), k_pl.dual(3), k_vl.dual(3), k_pl.real(3), k_vl.real(3),
                  k_pv.real(3), k_vv.real(3)
   DQ pose  (19): m_v, g, J(3), k_pv.dual(3), k_vv.dual(3), k_pv.real(3), k_vv.real(3)
+A law under integral action runs as one call (`dq_load_est_k`, `dq_pose_est_k`; the geometric
+ones in geometric_kernels): the estimate's step (companion.control.estimation_kernels), the law
+with its offsets, the thrust scale.
 """
 
 from __future__ import annotations
@@ -27,11 +30,13 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.algebra.quaternion import hamilton_product
+from companion.control.estimation_kernels import State, estimate_k, estimate_thrust_k
 from companion.jit import JIT, jit
 from companion.model.cargo import cable_state_flat
 
-__all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_k", "dq_pose_k", "estimate_k",
-           "force_command_k", "force_to_attitude_k", "unit_vector_derivatives_k", "warm_up"]
+__all__ = ["attitude_error_k", "attitude_torque_k", "body_rates_k", "dq_load_est_k", "dq_load_k",
+           "dq_pose_est_k", "dq_pose_k", "force_command_k", "force_to_attitude_k",
+           "unit_vector_derivatives_k", "warm_up"]
 
 _RAD2DEG = 180.0 / math.pi
 
@@ -331,60 +336,50 @@ def dq_pose_k(c: Consts, px: float, py: float, pz: float, vx_: float, vy_: float
 
 
 @jit
-def _clip(x: float, c: float) -> float:
-    return c if x > c else (-c if x < -c else x)
+def dq_load_est_k(c: Consts, ce: Consts, shared: State, own: State, at_uav: bool, t_s: float,
+                  tpx: float, tpy: float, tpz: float, tvx: float, tvy: float, tvz: float,
+                  pux: float, puy: float, puz: float, vux: float, vuy: float, vuz: float,
+                  plx: float, ply: float, plz: float, vlx: float, vly: float, vlz: float,
+                  qw: float, qx: float, qy: float, qz: float, wx: float, wy: float, wz: float,
+                  pdx: float, pdy: float, pdz: float, vdx: float, vdy: float, vdz: float,
+                  adx: float, ady: float, adz: float, jdx: float, jdy: float, jdz: float,
+                  sdx: float, sdy: float, sdz: float, yaw_rad: float, yaw_rate_rad_s: float
+                  ) -> tuple[float, ...]:
+    """One control step of the DQ load law under integral action, in one call: `estimate_k` for
+    the load and the tracked reference position/velocity tp, tv, the law for its reference pd …
+    with the estimate's offsets (and, `at_uav`, the horizontal estimate cancelled in the UAV
+    force), `estimate_thrust_k`. Returns dq_load_k's values with the thrust scaled, then σ, f_x,
+    f_y."""
+    sigma, fx, fy, aox, aoy, jox, joy, sox, soy = estimate_k(
+        ce, shared, own, t_s, False, at_uav, plx, ply, plz, tpx, tpy, tpz, vlx, vly, tvx, tvy, vux, vuy, vlx,
+        vly)
+    ffx, ffy = (fx, fy) if at_uav else (0.0, 0.0)
+    o = dq_load_k(c, pux, puy, puz, vux, vuy, vuz, plx, ply, plz, vlx, vly, vlz, qw, qx, qy, qz, wx, wy, wz,
+                  pdx, pdy, pdz, vdx, vdy, vdz, adx, ady, adz, jdx, jdy, jdz, sdx, sdy, sdz, yaw_rad,
+                  yaw_rate_rad_s, aox, aoy, 0.0, jox, joy, 0.0, sox, soy, 0.0, ffx, ffy, 0.0)
+    thrust = estimate_thrust_k(own, sigma, o[4], qw, qx, qy, qz)
+    return (o[0], o[1], o[2], o[3], thrust, o[5], o[6], o[7], o[8], o[9], o[10], o[11], o[12], o[13],
+            o[14], o[15], o[16], o[17], o[18], o[19], o[20], sigma, fx, fy)
 
 
 @jit
-def estimate_k(t_s: float, t_last_s: float, has_t_last: bool, uav_target: bool, px: float, py: float,
-               pz: float, rpx: float, rpy: float, rpz: float, vx: float, vy: float, rvx: float,
-               rvy: float, vux: float, vuy: float, vlx: float, vly: float, sigma: float, fx: float,
-               fy: float, mhx: float, mhy: float, has_mom_hat: bool, fcx: float, fcy: float,
-               at_uav: bool, c: Consts) -> tuple[float, ...]:
-    """One step of the integral action / momentum observer of companion.control.estimation for
-    the tracked body's position/velocity and its reference (the UAV's when `uav_target`, else the
-    load's), the UAV and load horizontal velocities, the estimate (σ, f_xy), the observer state p̂
-    and the last commanded horizontal thrust; `c` the constants (observer_rad_s, error_clip_m,
-    max_thrust_frac, max_horizontal_m_s2, m, m_v, g, k_i(3)). Returns (σ, f_x, f_y, p̂_x, p̂_y,
-    p̂ set (0/1), and the reference offsets a_x, a_y, j_x, j_y, s_x, s_y)."""
-    observer_rad_s, clip_m, max_thrust_frac, max_horizontal_m_s2 = c[0], c[1], c[2], c[3]
-    m, m_v, g, ki0, ki1, ki2 = c[4], c[5], c[6], c[7], c[8], c[9]
-    # horizontal momentum of what the thrust carries: the UAV alone on a slack cable, the UAV and
-    # the load (m in total) on a taut one
-    if uav_target:
-        mom_x, mom_y = m * vux, m * vuy
-    else:
-        m_l = m - m_v
-        mom_x, mom_y = m_v * vux + m_l * vlx, m_v * vuy + m_l * vly
-    ex, ey, ez = px - rpx, py - rpy, pz - rpz
-    e0, e1, e2 = _clip(ex, clip_m), _clip(ey, clip_m), _clip(ez, clip_m)
-    in0, in1 = abs(ex) < clip_m, abs(ey) < clip_m
-    de0, de1 = vx - rvx, vy - rvy
-    dt = 0.0 if not has_t_last else max(0.0, t_s - t_last_s)
-    if dt > 0.0:  # explicit Euler at the control rate, then clamp (anti-windup)
-        sigma = _clip(sigma - dt * ki2 * e2 / g, max_thrust_frac)
-        lim_f = max_horizontal_m_s2 * m
-        if observer_rad_s > 0.0:
-            if not has_mom_hat:
-                mhx, mhy = mom_x, mom_y
-                has_mom_hat = True
-            else:
-                # p̂̇ = F + d̂, d̂ = L (p − p̂): d̂̇ = L (d − d̂); compensation f = −d̂
-                dhx, dhy = -fx, -fy
-                mhx, mhy = mhx + dt * (fcx + dhx), mhy + dt * (fcy + dhy)
-                fx = _clip(-observer_rad_s * (mom_x - mhx), lim_f)
-                fy = _clip(-observer_rad_s * (mom_y - mhy), lim_f)
-        else:
-            fx = _clip(fx - dt * ki0 * m * e0, lim_f)
-            fy = _clip(fy - dt * ki1 * m * e1, lim_f)
-    aox, aoy = (0.0, 0.0) if at_uav else (fx / m, fy / m)
-    if observer_rad_s > 0.0:  # a filtered estimate: its rate is not fed forward
-        jox = joy = sox = soy = 0.0
-    else:
-        jox, joy = -ki0 * e0, -ki1 * e1
-        sox = -ki0 * de0 if in0 else 0.0
-        soy = -ki1 * de1 if in1 else 0.0
-    return (sigma, fx, fy, mhx, mhy, 1.0 if has_mom_hat else 0.0, aox, aoy, jox, joy, sox, soy)
+def dq_pose_est_k(c: Consts, ce: Consts, shared: State, own: State, t_s: float, tpx: float,
+                  tpy: float, tpz: float, tvx: float, tvy: float, tvz: float, px: float, py: float,
+                  pz: float, vx: float, vy: float, vz: float, w: float, x: float, y: float, z: float,
+                  wx: float, wy: float, wz: float, pdx: float, pdy: float, pdz: float, vdx: float,
+                  vdy: float, vdz: float, adx: float, ady: float, adz: float, jdx: float, jdy: float,
+                  jdz: float, yaw_rad: float, yaw_rate_rad_s: float) -> tuple[float, ...]:
+    """One control step of the DQ pose law under integral action (a UAV reference), in one call:
+    `estimate_k` for the UAV and the tracked reference position/velocity tp, tv, the law for its
+    reference pd … with the estimate's offsets, `estimate_thrust_k`. Returns dq_pose_k's values
+    with the thrust scaled, then σ, f_x, f_y."""
+    sigma, fx, fy, aox, aoy, jox, joy, _sox, _soy = estimate_k(
+        ce, shared, own, t_s, True, False, px, py, pz, tpx, tpy, tpz, vx, vy, tvx, tvy, vx, vy, 0.0, 0.0)
+    o = dq_pose_k(c, px, py, pz, vx, vy, vz, w, x, y, z, wx, wy, wz, pdx, pdy, pdz, vdx, vdy, vdz,
+                  adx, ady, adz, jdx, jdy, jdz, yaw_rad, yaw_rate_rad_s, aox, aoy, 0.0, jox, joy, 0.0)
+    thrust = estimate_thrust_k(own, sigma, o[4], w, x, y, z)
+    return (o[0], o[1], o[2], o[3], thrust, o[5], o[6], o[7], o[8], o[9], o[10], o[11], o[12], o[13],
+            o[14], o[15], o[16], sigma, fx, fy)
 
 
 _warmed = False
@@ -393,23 +388,46 @@ _warmed = False
 def warm_up() -> None:
     """Compile (or load from numba's on-disk cache) every law's kernel, once per process: the
     first call of a kernel otherwise costs its compilation (seconds) or its cache load (ms) inside
-    the control loop. companion.control.factory.make_controller_set calls it, so a flight has
-    its kernels ready before it arms."""
+    the control loop. companion.flight.step.build_machine calls it, so a flight has its kernels
+    ready before it arms. The argument types are those the controller classes pass (floats,
+    Python bools, 1-D float64 arrays); tests/test_control_kernels.py checks that a flight's calls
+    then compile nothing new."""
     global _warmed
     if _warmed or not JIT:
         return
+    from companion.control.geometric_kernels import (
+        geo_load_est_k,
+        geo_load_flat_k,
+        geo_load_k,
+        geo_pose_est_k,
+        geo_pose_flat_k,
+        geo_pose_k,
+    )
 
     z3 = (0.0, 0.0, 0.0)
     q1 = (1.0, 0.0, 0.0, 0.0)
     up = (0.0, 0.0, 1.0)
-    from companion.control.geometric_kernels import geo_load_k, geo_pose_k
-
-    dq_load_k(np.ones(24), *up, *z3, *z3, *z3, *q1, *z3, *z3, *z3, *z3, *z3, *z3, 0.0, 0.0, *z3, *z3, *z3,
-              *z3)
-    dq_pose_k(np.ones(19), *z3, *z3, *q1, *z3, *z3, *z3, *z3, *z3, 0.0, 0.0, *z3, *z3)
-    geo_load_k(np.ones(25), False, True, up, z3, q1, z3, z3, z3, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3, z3, z3)
+    ce = np.array((2.0, 0.05, 0.6, 1.0, 1.0, 0.9, 9.81, 0.1, 0.1, 0.1))
+    shared, own = np.zeros(3), np.zeros(7)
+    uav = (*up, *z3, *q1, *z3)  # pose, velocity, attitude, rate
+    cargo = (*up, *z3, *z3, *z3, *q1, *z3)  # UAV and load positions and velocities, attitude, rate
+    ref_uav = (*z3, *z3, *z3, *z3, 0.0, 0.0)  # position … jerk, yaw, yaw rate
+    ref_load = (*z3, *z3, *z3, *z3, *z3, 0.0, 0.0)  # position … snap, yaw, yaw rate
+    dq_load_k(np.ones(24), *cargo, *ref_load, *z3, *z3, *z3, *z3)
+    dq_pose_k(np.ones(19), *uav, *ref_uav, *z3, *z3)
+    dq_load_est_k(np.ones(24), ce, shared, own, False, 0.0, *z3, *z3, *cargo, *ref_load)
+    dq_pose_est_k(np.ones(19), ce, shared, own, 0.0, *z3, *z3, *uav, *ref_uav)
+    geo_cargo = (*up, *z3, *q1, *z3, *z3, *z3)  # UAV pose, velocity, attitude, rate, load pos, vel
+    for flat in (False, True):
+        for commanded in (False, True):
+            geo_load_flat_k(np.ones(25), flat, commanded, *geo_cargo, *ref_load, *z3)
+            geo_load_est_k(np.ones(25), ce, shared, own, flat, commanded, False, 0.0, *z3, *z3, *geo_cargo,
+                           *ref_load)
+            geo_load_k(np.ones(25), flat, commanded, up, z3, q1, z3, z3, z3, z3, z3, z3, z3, z3, 0.0, 0.0, z3,
+                       z3, z3, z3)
+    geo_pose_flat_k(np.ones(17), *uav, *ref_uav)
+    geo_pose_est_k(np.ones(17), ce, shared, own, 0.0, *z3, *z3, *uav, *ref_uav)
     geo_pose_k(np.ones(17), z3, z3, q1, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3)
-    estimate_k(0.0, 0.0, False, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, False,
-               np.array((2.0, 0.05, 0.6, 1.0, 1.0, 0.9, 9.81, 0.1, 0.1, 0.1)))
+    estimate_k(ce, shared, own, 0.0, False, False, *z3, *z3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    estimate_thrust_k(own, 0.0, 1.0, *q1)
     _warmed = True

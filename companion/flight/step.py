@@ -19,12 +19,16 @@ Pure core: no I/O, no asyncio, no printing.
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from collections.abc import Callable
+from functools import partial
+from typing import Literal, NamedTuple, cast
 
 from companion.control.factory import GainsError, make_controller_set
 from companion.control.kernels import warm_up
+from companion.flight import trajectories
 from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeMachine, ModeStep
+from companion.link import boundary
 from companion.link.boundary import (
     AttitudeTargetNedFrd,
     SetpointRateLead,
@@ -44,15 +48,18 @@ RATE_FF_CHOICES: tuple[RateFeedForward, ...] = ("lead", "rates", "none")
 
 def build_machine(mission: Mission, kind: str | None = None) -> ModeMachine:
     """The mode machine and its controllers (`kind`, default the mission's controller.type),
-    both with the mission's nominal `CargoParams`. Bad gains raise MissionError. The laws'
-    numba kernels are compiled (or loaded from numba's cache) here, once per process, so that a
-    flight's first control step does not wait for them; loading a mission does not pay it."""
+    both with the mission's nominal `CargoParams`. Bad gains raise MissionError. The numba
+    kernels of the laws, of the MAVLink boundary and of the trajectories are compiled (or
+    loaded from numba's cache) here, once per process, so that a flight's first control step
+    does not wait for them; loading a mission does not pay it."""
     kind = kind or mission.controller.type
     try:
         controllers = make_controller_set(kind, mission.params, mission.controller.gains_for(kind) or None)
     except (GainsError, ValueError) as exc:
         raise MissionError(mission.source, None, "controller", str(exc)) from None
     warm_up()
+    boundary.warm_up()
+    trajectories.warm_up()
     return ModeMachine(mission, controllers, mission.params)
 
 
@@ -73,6 +80,13 @@ class StepOutput(NamedTuple):
     mode_step: ModeStep  # mode, reference, Command (ENU/FLU, newtons), done/aborted
     setpoint: AttitudeTargetNedFrd  # what goes on the wire (NED/FRD, normalised thrust)
     transitions: tuple[Transition, ...]  # the mode changes this step made
+
+
+# StepOutput without the Python frame of its generated __new__ (see modes._mode_step)
+_step_output = cast(
+    "Callable[[tuple[ModeStep, AttitudeTargetNedFrd, tuple[Transition, ...]]], StepOutput]",
+    partial(tuple.__new__, StepOutput),
+)
 
 
 class MissionStep:
@@ -100,18 +114,24 @@ class MissionStep:
         machine = self.machine
         ms = machine.step(state)
         cmd = ms.command
-        quat = cmd.quat_wxyz
-        if self.rate_ff == "lead" and self.lead_gains is not None:
-            lead = self._lead
-            if lead is None or lead.att_p_gains != self.lead_gains:
-                lead = self._lead = SetpointRateLead(self.lead_gains)
-            quat = lead.lead(quat, state.t_s)
-        sp = attitude_target(quat, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, self.mapper,
-                             self.rate_ff == "rates")
+        lead = self._lead
+        if lead is None or lead.att_p_gains is not self.lead_gains or self.rate_ff != "lead":
+            # not the lead of the last step (first step, or gains or rate_ff replaced)
+            if self.rate_ff == "lead" and self.lead_gains is not None:
+                if lead is None or lead.att_p_gains != self.lead_gains:
+                    lead = self._lead = SetpointRateLead(self.lead_gains)
+            else:
+                lead = None
+        if lead is not None:
+            # the lead, the frames and the thrust map in one compiled call
+            sp = lead.setpoint(cmd.quat_wxyz, state.t_s, cmd.thrust_n, self.mapper)
+        else:
+            sp = attitude_target(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, self.mapper,
+                                 self.rate_ff == "rates")
         # the transitions list only grows: slice it only when it did
         n = len(machine.transitions)
         if n == self._n_transitions:
-            return StepOutput(ms, sp, ())
+            return _step_output((ms, sp, ()))
         new = tuple(machine.transitions[self._n_transitions:])
         self._n_transitions = n
-        return StepOutput(ms, sp, new)
+        return _step_output((ms, sp, new))

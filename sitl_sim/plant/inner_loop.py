@@ -4,17 +4,17 @@ attitude setpoint (quaternion, FLU→ENU) + normalised thrust
   → quaternion-error P controller with PX4's roll/pitch-first yaw weighting (MC_ROLL_P, …, MC_YAW_WEIGHT)
   → body-rate setpoint (+ feed-forward), limited by MC_*RATE_MAX
   → rate PID with feed-forward (MC_ROLLRATE_P/I/D/FF/K, integrator limits MC_RR_INT_LIM, …,
-    D on the low-passed derivative of the measured rate, IMU_DGYRO_CUTOFF)
+    D on the low-passed derivative of the low-passed gyro, IMU_DGYRO_CUTOFF)
   → normalised torque → mixer (PX4 quad-X allocation, normalised like PX4's, with airmode-off
     desaturation: reduce thrust, then roll/pitch, then yaw) → rotor commands 0..1 → plant.
 
 The rate loop runs once per gyro sample (IMU_INTEG_RATE, 250 Hz: every 4th 1 ms physics step) on
-the gyro low-passed at IMU_GYRO_CUTOFF, its D term on the rate derivative low-passed at
-IMU_DGYRO_CUTOFF (PX4's filters: 2nd-order Butterworth on the gyro, first order on its derivative),
-and its motor commands are held until
-the next sample, as PX4's outputs reach a lockstep simulator. The thrust curve is linear
-(PX4 THR_MDL_FAC = 0):
-thrust_n = thrust_norm · max_total_thrust_n; its hover value is MPC_THR_HOVER.
+the gyro low-passed at IMU_GYRO_CUTOFF, its D term on the derivative of that low-passed rate,
+itself low-passed at IMU_DGYRO_CUTOFF (PX4's filters: 2nd-order Butterworth on the gyro, first
+order on its derivative; measured sample by sample against the real PX4, sitl_sim.hil.rate_trace),
+and its motor commands are held until the next sample, as PX4's outputs reach a lockstep simulator.
+The thrust curve is linear (PX4 THR_MDL_FAC = 0): thrust_n = thrust_norm · max_total_thrust_n;
+its hover value is MPC_THR_HOVER.
 The rate integrators are frozen while the UAV stands on the ground (PX4 freezes them when landed).
 Pure: no I/O. Frames: ENU/FLU; PX4's FRD signs do not appear here (the rate loop is symmetric).
 """
@@ -32,7 +32,7 @@ from sitl_sim.plant.params import VehicleParams
 from sitl_sim.plant.physics import Plant
 from sitl_sim.plant.types import ZERO3, QuatWXYZ, Vec3
 
-__all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "mix_normalised"]
+__all__ = ["PX4_STOCK_GAINS", "InnerLoopGains", "InnerLoopSim", "ThrustCurve", "gain_array", "mix_normalised"]
 
 @dataclass(frozen=True)
 class InnerLoopGains:
@@ -43,12 +43,15 @@ class InnerLoopGains:
     PX4 multicopter PID tuning guide tunes a small quad, inside PX4's parameter ranges (docs/physics.md
     has the rule): roll/pitch rate P 0.15 → 0.4, D 0.003 → 0.006 (I stock), attitude P 6.5 → 12 (the
     top of PX4's range). Yaw, the I gains and the limits are PX4's stock values. Measured with PX4's
-    rate-loop timing (250 Hz, gyro 40 Hz, D term 20 Hz): 10 → 90 % rise of a 10° roll/pitch step
-    0.129–0.141 s, < 0.1 % overshoot (stock 0.21–0.24 s), a 1 rad/s roll/pitch-rate step rises in
-    19–24 ms with 13–18 % overshoot and still settles in 0.15 s with MC_*RATE_K 1.5. (On the earlier
-    loop run every 1 ms on the true rate: 0.120–0.128 s, rate step 33–37 ms with 1.1 % overshoot,
-    clean up to K 6, attitude −3 dB ≈ 16.7 rad/s, the 20° upset recovery 0.1 m above the ground
-    keeping 0.079 m.) `PX4_STOCK_GAINS` keeps PX4's own defaults.
+    rate loop (250 Hz, gyro 40 Hz, D term on the filtered gyro's derivative at 20 Hz, which
+    reproduces a real PX4's torque sample by sample): 10 → 90 % rise of a 10° roll/pitch step
+    0.128–0.146 s, ≤ 1.5 % overshoot (stock 0.22–0.24 s); a 1 rad/s roll/pitch-rate step rises in
+    17–22 ms with 19–31 % overshoot (the real PX4 on the same physics: 16 ms, 31 %) and, on roll,
+    rings at ~16 Hz for ~0.4 s, as PX4 does: little gain margin left (MC_*RATE_K 1.1 still settles,
+    1.15 no longer within 1 s). (With the D term on the unfiltered gyro: 13–18 % and K 1.5 settled;
+    on the earlier loop run every 1 ms on the true rate: 0.120–0.128 s, rate step 33–37 ms with
+    1.1 % overshoot, clean up to K 6, attitude −3 dB ≈ 16.7 rad/s.) `PX4_STOCK_GAINS` keeps PX4's
+    own defaults.
     """
 
     MC_ROLL_P: float = 12.0
@@ -121,7 +124,7 @@ class ThrustCurve:
 
 def attitude_rate_setpoint(q: QuatWXYZ, qd: QuatWXYZ, gains: InnerLoopGains) -> Vec3:
     """PX4's quaternion attitude law: roll/pitch first (reduced attitude), yaw weighted by MC_YAW_WEIGHT."""
-    g = _gain_array(gains)
+    g = gain_array(gains)
     r = K.attitude_rate_sp(*(float(v) for v in q), *(float(v) for v in qd), g[0], g[1], g[2], g[3])
     return (float(r[0]), float(r[1]), float(r[2]))
 
@@ -145,8 +148,8 @@ def mix_normalised(thrust_norm: float, torque_norm: Sequence[float]) -> tuple[fl
     return (u[0], u[1], u[2], u[3])
 
 
-def _gain_array(g: InnerLoopGains) -> np.ndarray:
-    """Layout of _kernels' G array."""
+def gain_array(g: InnerLoopGains) -> np.ndarray:
+    """The gains as _kernels' G array (its layout is documented there)."""
     yaw_w = min(1.0, max(0.0, g.MC_YAW_WEIGHT))
     kr, kq, ky = g.MC_ROLLRATE_K, g.MC_PITCHRATE_K, g.MC_YAWRATE_K
     return np.array([
@@ -181,7 +184,7 @@ class InnerLoopSim:
     @gains.setter
     def gains(self, g: InnerLoopGains) -> None:
         self._gains = g
-        self._G = _gain_array(g)
+        self._G = gain_array(g)
 
     def reset(self) -> None:
         """Clear the rate integrators and the filters; the rate loop updates at the next step."""
