@@ -333,3 +333,8 @@ def as_row_dict(vals: list[float], mode: str, target: str | None, debug: dict[st
     elif debug:
         row["debug"] = debug
     return row
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time on a machine) `derive_rows`' kernel now."""
+    derive_rows(np.zeros((1, N_RAW)))

@@ -62,8 +62,11 @@ def run_one(spec: RunSpec, i: int) -> dict[str, Any]:
 
 def warm_up(spec: RunSpec) -> None:
     """Compile (or load from numba's cache) the plant's kernels and import the closed loop: a
-    0.02 s flight, once per worker process."""
+    0.02 s flight, once per worker process; and the derived columns' kernel the metrics use (the
+    short flight keeps no Track row, so it would load in every forked worker's first run)."""
+    from companion.logs.columns import warm_up as columns_warm_up
     from companion.offline.simulate import simulate
 
     simulate(spec.mission, spec.controllers[0], seed=0, attitude_path=spec.attitude_path,
              physics_dt_s=spec.sim_kwargs.get("physics_dt_s"), max_time_s=0.02)
+    columns_warm_up()
