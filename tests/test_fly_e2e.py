@@ -355,3 +355,47 @@ def test_a_limit_is_flown_by_the_same_recovery_in_fly_and_simulate(tmp_path, run
     assert "swing" in sim["phases"][3]["reason"] and sim["completed"] is False
     assert res.exit_code == options.EXIT_ABORTED and not res.completed
     assert "landed: disarmed" in lines
+
+
+# In a fresh process: a hook on numba's dispatcher records every kernel that is loaded or
+# compiled (a call no signature matches) after the mission's first control step; then the bundled
+# flight. Each such load stops the control loop (0.3 s from numba's cache, seconds when cold).
+_LATE_KERNELS_SCRIPT = r"""
+import asyncio, json, sys, tempfile
+from pathlib import Path
+from numba.core import dispatcher
+from companion.app import run
+from companion.flight import step as step_mod
+from companion.mission.load import load_mission
+
+flying = [False]
+late = []
+_step = step_mod.MissionStep.step
+def step(self, state):
+    flying[0] = True
+    return _step(self, state)
+step_mod.MissionStep.step = step
+_compile = dispatcher.Dispatcher._compile_for_args
+def compile_for_args(self, *args, **kws):
+    if flying[0]:
+        late.append(f"{self.py_func.__module__}.{self.py_func.__qualname__}")
+    return _compile(self, *args, **kws)
+dispatcher.Dispatcher._compile_for_args = compile_for_args
+with tempfile.TemporaryDirectory() as out:
+    res = asyncio.run(run.run_fly(load_mission(sys.argv[1]), connect=None, out_dir=Path(out)))
+json.dump({"late": late, "exit_code": res.exit_code, "steps": flying[0]}, sys.stdout)
+"""
+
+
+@pytest.mark.skipif(bool(os.environ.get("CARGO_DQ_NO_JIT")), reason="numba not in use (CARGO_DQ_NO_JIT set)")
+@pytest.mark.parametrize("mission", [SIM1, DELIVERY], ids=["paper_sim1", "delivery"])
+def test_no_kernel_is_loaded_once_the_control_loop_runs(mission: Path) -> None:
+    """Everything compiled is loaded before the first control step (the controllers, boundary
+    and trajectories by build_machine, the run log's row kernels by RunLog, the bundled plant's
+    event kernels by Plant): a flight never waits for numba, at its first row or its first
+    taut-cable event."""
+    done = subprocess.run([sys.executable, "-c", _LATE_KERNELS_SCRIPT, str(mission)], cwd=REPO,
+                          capture_output=True, text=True, timeout=300, check=True)
+    out = json.loads(done.stdout)
+    assert out["steps"] and out["exit_code"] == options.EXIT_COMPLETED, out
+    assert out["late"] == [], out

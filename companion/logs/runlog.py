@@ -32,6 +32,7 @@ from companion.flight.mode_state import Transition
 from companion.logs import float_text
 from companion.logs.column_text import ColumnText
 from companion.logs.columns import G_M_S2, RunColumns
+from companion.logs.columns import warm_up as columns_warm_up
 from companion.logs.float_text import G10Template
 from companion.logs.rows import COLUMNS
 from companion.logs.summary import compute_summary, write_summary
@@ -261,7 +262,10 @@ class RunLog:
         self.closed = False
         self._warned_keys: set[str] = set()
         self._t_wall0 = time.perf_counter()
-        float_text.warm_up()  # before the first row: a live control loop must not wait for numba
+        # before the first row: a live control loop must not wait for numba (fly's rows are derived
+        # by columns' kernel, written by float_text's)
+        float_text.warm_up()
+        columns_warm_up()
         self._fh = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
         self._plans: dict[tuple[type, ...], _RowPlan] = {}
         self._shapes: dict[tuple[tuple[str, ...], tuple[str, ...] | None], _ShapePlan] = {}

@@ -98,6 +98,9 @@ StepKernel = Callable[
 ]
 
 
+_event_kernels_loaded = False  # Plant._load_event_kernels ran in this process
+
+
 class Plant:
     """UAV + cable + load + ground. Drive it with `step_rotors` or `step_wrench`; read `state`."""
 
@@ -122,6 +125,24 @@ class Plant:
         self.max_constraint_drift_m = 0.0  # largest | |T_v − T_l| − l | seen before projection
         self.event_log: list[tuple[float, str]] = []
         self.set_state(uav_pos_enu_m=(0.0, 0.0, p.cable_length_m), load_pos_enu_m=(0.0, 0.0, 0.0))
+        self._load_event_kernels()
+
+    def _load_event_kernels(self) -> None:
+        """Load (or compile, the first time on a machine) the kernels a plant calls only at a mode
+        event (the cable going taut or slack, a touchdown), once per process, on copies of this
+        plant's arrays: otherwise the first event of a flight waits for numba (0.3 s from its
+        cache, seconds when cold), found with a hook on numba's dispatcher during `companion fly`
+        on the bundled simulator (tests/test_fly_e2e.py)."""
+        global _event_kernels_loaded
+        if _event_kernels_loaded:
+            return
+        x = self._x.copy()
+        K.rk4(x, self.dt_s, self._P, self._M, self._U)
+        K.after_step(x.copy(), self._P, self._M)
+        K.project_taut(x.copy(), self._P, self._M)
+        t, nrm = K.deriv(x, self._P, self._M, self._U, np.zeros(_N))
+        K.mode_violation(x, self._P, self._M, self._U, t, nrm)
+        _event_kernels_loaded = True
 
     # ------------------------------------------------------------------ discrete modes (in self._M)
     @property
