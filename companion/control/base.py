@@ -57,6 +57,19 @@ EstimateArrays = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDA
 DebugEntries = tuple[tuple[str, float], ...]
 
 
+def with_estimate(debug: dict[str, float], extra: DebugEntries, sigma: float, force_x_n: float,
+                  force_y_n: float) -> dict[str, float]:
+    """`debug` (a fresh dict of this step's command) extended in the order every estimated
+    command has (FusesEstimate): `extra`'s entries, then est_thrust_frac, est_force_x_n,
+    est_force_y_n."""
+    for key, value in extra:
+        debug[key] = value
+    debug["est_thrust_frac"] = sigma
+    debug["est_force_x_n"] = force_x_n
+    debug["est_force_y_n"] = force_y_n
+    return debug
+
+
 @runtime_checkable
 class FusesEstimate(Protocol):
     """A law that runs one step of the integral action (companion.control.estimation) and itself

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from companion.algebra.quaternion import Quaternion
-from companion.control.base import CommandParts, DebugEntries, EstimateArrays
+from companion.control.base import CommandParts, DebugEntries, EstimateArrays, with_estimate
 from companion.control.gains import DQGains
 from companion.control.kernels import dq_pose_est_k, dq_pose_k
 from companion.model.state import CargoParams, CargoState, Command, Reference, Vec3
@@ -90,12 +90,7 @@ class DQPoseController:
                           *state.uav_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s,
                           *f.pos_enu_m, *f.vel_enu_m_s, *f.acc_enu_m_s2, *f.jerk_enu_m_s3, f.yaw_rad,
                           f.yaw_rate_rad_s)
-        debug = _debug(o)
-        for key, value in extra:
-            debug[key] = value
-        debug["est_thrust_frac"] = o[17]
-        debug["est_force_x_n"] = o[18]
-        debug["est_force_y_n"] = o[19]
+        debug = with_estimate(_debug(o), extra, o[17], o[18], o[19])
         return Command((o[0], o[1], o[2], o[3]), o[4], (o[5], o[6], o[7]), (o[8], o[9], o[10]), debug)
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,

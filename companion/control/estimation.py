@@ -42,6 +42,7 @@ from companion.control.base import (
     EstimateArrays,
     FusesEstimate,
     offset_reference,
+    with_estimate,
 )
 from companion.control.estimation_kernels import estimate_k, estimate_thrust_k
 from companion.model.state import ZERO3, CargoState, Command, Reference, Vec3
@@ -165,7 +166,5 @@ class IntegralController:
             q, thrust_raw = cmd.quat_wxyz, cmd.thrust_n
             rates, tau = cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm
             debug = cmd.debug  # a fresh dict of this call's command: extended, not copied
-        debug["est_thrust_frac"] = sigma
-        debug["est_force_x_n"] = fx
-        debug["est_force_y_n"] = fy
-        return Command(q, estimate_thrust_k(own, sigma, thrust_raw, *state.uav_quat_wxyz), rates, tau, debug)
+        return Command(q, estimate_thrust_k(own, sigma, thrust_raw, *state.uav_quat_wxyz), rates, tau,
+                       with_estimate(debug, (), sigma, fx, fy))

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.control.base import CommandParts, DebugEntries, EstimateArrays
+from companion.control.base import CommandParts, DebugEntries, EstimateArrays, with_estimate
 from companion.control.geometric_kernels import (
     geo_load_est_k,
     geo_load_flat_k,
@@ -148,12 +148,7 @@ class GeometricPoseController:
             self._c, *est, state.t_s, *ref.pos_enu_m, *ref.vel_enu_m_s, *state.uav_pos_enu_m,
             *state.uav_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s, *f.pos_enu_m,
             *f.vel_enu_m_s, *f.acc_enu_m_s2, *f.jerk_enu_m_s3, f.yaw_rad, f.yaw_rate_rad_s)
-        debug = {"uav_pos_err_m": ex, "att_err_rad": er}
-        for key, value in extra:
-            debug[key] = value
-        debug["est_thrust_frac"] = sigma
-        debug["est_force_x_n"] = fx
-        debug["est_force_y_n"] = fy
+        debug = with_estimate({"uav_pos_err_m": ex, "att_err_rad": er}, extra, sigma, fx, fy)
         return Command(q, thrust, om_c, m, debug)
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
@@ -225,12 +220,7 @@ class GeometricLoadController:
             *state.uav_pos_enu_m, *state.uav_vel_enu_m_s, *state.uav_quat_wxyz, *state.uav_omega_flu_rad_s,
             *state.load_pos_enu_m, *state.load_vel_enu_m_s, *f.pos_enu_m, *f.vel_enu_m_s, *f.acc_enu_m_s2,
             *f.jerk_enu_m_s3, *f.snap_enu_m_s4, f.yaw_rad, f.yaw_rate_rad_s)
-        debug = _load_debug(ex, cable_err, er, p_c, F)
-        for key, value in extra:
-            debug[key] = value
-        debug["est_thrust_frac"] = sigma
-        debug["est_force_x_n"] = fx
-        debug["est_force_y_n"] = fy
+        debug = with_estimate(_load_debug(ex, cable_err, er, p_c, F), extra, sigma, fx, fy)
         return Command(q, thrust, om_c, m, debug)
 
     def command_parts(self, state: CargoState, ref: Reference, acc_off: Vec3, jerk_off: Vec3,
