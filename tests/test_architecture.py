@@ -12,7 +12,8 @@ import ast
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import REPO
+
 PACKAGES = ("companion", "sitl_sim")
 CORE = (
     "companion.algebra",
@@ -37,8 +38,8 @@ class Import:
 def _module_files() -> dict[str, Path]:
     found: dict[str, Path] = {}
     for pkg in PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+        for path in sorted((REPO / pkg).rglob("*.py")):
+            parts = list(path.relative_to(REPO).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]
             found[".".join(parts)] = path
@@ -141,7 +142,7 @@ def _offences(
             if (banned is not None and top in banned) or (
                 banned_prefix is not None and _in(imp.target, (banned_prefix,))
             ):
-                line = f"{MODULES[m].relative_to(ROOT)}:{imp.line}: {m} imports {imp.target}"
+                line = f"{MODULES[m].relative_to(REPO)}:{imp.line}: {m} imports {imp.target}"
                 if line not in out:  # `from a import b, c` is one offence
                     out.append(line)
     return out

@@ -10,10 +10,10 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import REPO
 
 from companion.control import kernels
 from companion.control.base import AcceptsReferenceOffset
@@ -24,7 +24,6 @@ from companion.control.samples import random_inputs
 from companion.model.state import CargoParams, CargoState, Command, Reference
 
 PARAMS = CargoParams()
-REPO = Path(__file__).resolve().parent.parent
 
 # run in both processes: every law (pose and load, each kind, with and without integral action,
 # with integral action over preview, the geometric nominal feed-forward) over random inputs, in

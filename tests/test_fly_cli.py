@@ -6,12 +6,12 @@ import json
 from pathlib import Path
 
 import pytest
+from helpers import REPO
 
 from companion.cli import main
 
-ROOT = Path(__file__).resolve().parent.parent
-SIM1 = str(ROOT / "config" / "missions" / "paper_sim1.yaml")
-BAD = sorted((ROOT / "tests" / "bad_missions").glob("*.yaml"))
+SIM1 = str(REPO / "config" / "missions" / "paper_sim1.yaml")
+BAD = sorted((REPO / "tests" / "bad_missions").glob("*.yaml"))
 
 
 def one_line_error(capsys) -> str:
@@ -102,11 +102,11 @@ def test_precedence_defaults_file_cli(tmp_path):
     assert (s["connect"], s["backend"], s["rate_hz"], s["real_hardware"], s["seed"]) == (
         None, "pymavlink", 100.0, False, 0
     )
-    text = (ROOT / "config" / "missions" / "paper_sim1.yaml").read_text()
+    text = (REPO / "config" / "missions" / "paper_sim1.yaml").read_text()
     text = text.replace("  rate_hz: 100", "  rate_hz: 125\n  connect: udpout://127.0.0.1:14600")
     text = text.replace("  control_rate_hz: 100", "  control_rate_hz: 125")  # one rate, two keys
     text = text.replace("  duration_max_s: 40.0", "  duration_max_s: 40.0\n  seed: 11")
-    filed = mission_from_text(text, str(tmp_path / "m.yaml"), ROOT / "config" / "missions")
+    filed = mission_from_text(text, str(tmp_path / "m.yaml"), REPO / "config" / "missions")
     s = resolve(_fly_args(), filed)
     assert isinstance(s, dict)
     assert (s["connect"], s["rate_hz"], s["seed"]) == ("udpout://127.0.0.1:14600", 125.0, 11)

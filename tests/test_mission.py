@@ -14,14 +14,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import REPO
 
 from companion import cli
 from companion.flight.modes import ModeMachine
 from companion.mission.load import MissionError, apply_overrides, load_mission, mission_from_text
 from companion.model.state import CargoParams
 
-ROOT = Path(__file__).resolve().parent.parent
-MISSIONS = ROOT / "config" / "missions"
+MISSIONS = REPO / "config" / "missions"
 BAD = sorted((Path(__file__).resolve().parent / "bad_missions").glob("*.yaml"))
 
 
@@ -66,7 +66,7 @@ def test_bad_mission_through_the_cli(path: Path, capsys):
 def test_bad_mission_subprocess_has_no_traceback():
     path = next(p for p in BAD if "gain_negative" in p.name)
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "simulate", str(path)],
-                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+                          capture_output=True, text=True, timeout=60, cwd=REPO)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
     assert f"{path}:5: controller.gains.k_pv.dual[2]:" in proc.stderr
@@ -74,7 +74,7 @@ def test_bad_mission_subprocess_has_no_traceback():
 
 def test_missing_file():
     with pytest.raises(MissionError) as ei:
-        load_mission(ROOT / "nope.yaml")
+        load_mission(REPO / "nope.yaml")
     assert str(ei.value).endswith("nope.yaml: <file>: no such mission file")
 
 
@@ -128,7 +128,7 @@ def test_defaults_and_partial_gains():
 
 
 def test_inline_vehicle_overrides(tmp_path: Path):
-    text = "vehicle:\n  file: " + str(ROOT / "config/vehicles/paper_table1.yaml") + "\n  m_l_kg: 0.1\n"
+    text = "vehicle:\n  file: " + str(REPO / "config/vehicles/paper_table1.yaml") + "\n  m_l_kg: 0.1\n"
     m = mission_from_text(text, str(tmp_path / "m.yaml"), tmp_path)
     assert m.params.m_l_kg == 0.1 and m.vehicle.m_l_kg == 0.1 and m.params.m_v_kg == 0.7
 
@@ -250,7 +250,7 @@ def test_simulate_cli_precedence(tmp_path, capsys):
     text = text.replace("  type: dq", "  type: geometric")
     text = text.replace("attitude_path: inner_loop", "attitude_path: torque")
     text = text.replace("  duration_max_s: 40.0", "  duration_max_s: 3.0\n  seed: 9")
-    vehicle = ROOT / "config" / "vehicles" / "paper_table1.yaml"
+    vehicle = REPO / "config" / "vehicles" / "paper_table1.yaml"
     mfile = tmp_path / "m.yaml"
     mfile.write_text(text.replace("../vehicles/paper_table1.yaml", str(vehicle)), encoding="utf-8")
     import json

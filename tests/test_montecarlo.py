@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import REPO
 
 from companion.offline.montecarlo import (
     MONTECARLO_JSON,
@@ -22,7 +23,6 @@ from companion.offline.montecarlo import (
 )
 from sitl_sim.plant.params import load_vehicle
 
-REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "config" / "missions"
 
 

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import REPO
 
 from companion.algebra.frames import enu_to_ned
 from sitl_sim.hil.actuators import rotor_commands
@@ -35,13 +36,11 @@ from sitl_sim.hil.sensors import (
 from sitl_sim.plant.params import DEFAULT_VEHICLE_PATH, ParamsError, load_px4_params, load_vehicle
 from sitl_sim.plant.physics import Plant
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def _px4_dir() -> Path | None:
     env = os.environ.get("PX4_SITL_DIR")
     candidates = ([Path(env)] if env
-                  else [ROOT.parent / "shared" / "px4-sitl", ROOT.parent.parent / "shared" / "px4-sitl"])
+                  else [REPO.parent / "shared" / "px4-sitl", REPO.parent.parent / "shared" / "px4-sitl"])
     for c in candidates:
         if (c / "bin" / "px4").exists():
             return c
@@ -209,10 +208,10 @@ COMPANION_INSTANCE = 8
 
 def _companion(mission: str, out_dir: Path) -> subprocess.Popen[str]:
     """`companion fly MISSION` against PX4 COMPANION_INSTANCE, as a user runs it (its own process)."""
-    cmd = [sys.executable, "-m", "companion.cli", "fly", str(ROOT / "config" / "missions" / mission),
+    cmd = [sys.executable, "-m", "companion.cli", "fly", str(REPO / "config" / "missions" / mission),
            "--connect", f"udpin://127.0.0.1:{14540 + COMPANION_INSTANCE}", "--real-hardware",
            "--target-system", str(COMPANION_INSTANCE + 1), "--out", str(out_dir)]
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def _wait_ready(session) -> None:  # type: ignore[no-untyped-def]
@@ -241,7 +240,7 @@ def _stand_in_track_max_m(mission: str) -> float:
     from companion.mission.load import load_mission
     from companion.offline.simulate import simulate
 
-    res = simulate(load_mission(ROOT / "config" / "missions" / mission), plots=False)
+    res = simulate(load_mission(REPO / "config" / "missions" / mission), plots=False)
     assert res.summary["completed"], res.summary["reason"]
     return float(res.summary["track"]["load_pos_err_max_m"])
 

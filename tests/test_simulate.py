@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import REPO
 
 from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeStep
@@ -26,7 +27,6 @@ from companion.offline.measure import MeasurementNoise, add_noise, cargo_state_f
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.physics import Plant
 
-REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "config" / "missions"
 
 

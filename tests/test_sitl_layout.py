@@ -7,6 +7,7 @@ import ast
 from pathlib import Path
 
 import pytest
+from helpers import REPO
 
 from companion.errors import CargoDqError
 from sitl_sim.errors import SitlConfigError
@@ -14,7 +15,7 @@ from sitl_sim.plant.params import ParamsError
 from sitl_sim.plant.scenario import ScenarioError
 from sitl_sim.server import SitlConfig
 
-ROOT = Path(__file__).resolve().parents[1] / "sitl_sim"
+ROOT = REPO / "sitl_sim"
 
 # folder -> module prefixes it must not import (exceptions: allowed prefixes)
 RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {

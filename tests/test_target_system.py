@@ -8,13 +8,13 @@ import argparse
 from pathlib import Path
 
 import pytest
+from helpers import REPO
 
 from companion.app import options, run
 from companion.mission.load import load_mission
 from sitl_sim.server import SitlConfig, SitlServer
 
-ROOT = Path(__file__).resolve().parent.parent
-SIM1 = ROOT / "config" / "missions" / "paper_sim1.yaml"
+SIM1 = REPO / "config" / "missions" / "paper_sim1.yaml"
 
 
 def _args(*argv: str) -> argparse.Namespace:

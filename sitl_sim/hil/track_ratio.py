@@ -7,10 +7,11 @@ Each run starts PX4 (`HilSession`: our physics in lockstep, mocap), waits for "R
 takeoff", runs `companion fly MISSION --connect udpin://127.0.0.1:14540+N --real-hardware
 --target-system N+1` as a user does (its own process) and reads its summary.json and run.csv.
 The stand-in's figure is `companion.offline.simulate` on the same mission (the bundled
-`companion fly` is within 1 mm of it: the 4 ms rate-loop samples' phase, tests/test_fly_e2e.py). Per run: Track load error max and RMS, their ratio to the
-stand-in's, the mean Track error (x, y) and the lag d of a least-squares fit
-error ≈ −d · v_ref + c on the Track rows. `--sensors` switches parts of the HIL sensor noise off
-(the stand-in has none); run k draws it with seed S + k. `--truth` adds the HIL side's truth
+`companion fly` is within 1 mm of it: the 4 ms rate-loop samples' phase, tests/test_fly_e2e.py).
+Per run: Track load error max and RMS, their ratio to the stand-in's, the mean Track error
+(x, y) and the lag d of a least-squares fit error ≈ −d · v_ref + c on the Track rows.
+`--sensors` switches parts of the HIL sensor noise off (the stand-in has none); run k draws it
+with seed S + k. `--truth` adds the HIL side's truth
 of every 4 ms step to each run folder (truth.csv, `sitl_sim.hil.truth_log`), which
 `sitl_sim.hil.track_compare` lays beside the companion's run.csv. Prints one line per flight;
 the run folders stay in --out.
