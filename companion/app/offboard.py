@@ -252,7 +252,12 @@ class OffboardApp:
         gc.freeze()
         try:
             if app.machine is None:
+                t_build = time.perf_counter()
                 app.machine = build_machine(app.mission)
+                t_build = time.perf_counter() - t_build
+                if t_build > 2.0:  # numba compiled the kernels: say why the start took that long
+                    app.progress(f"control kernels compiled in {t_build:.1f} s (numba, the first run "
+                                 "on this machine; cached from now on)")
             app.stepper = MissionStep(
                 app.machine, app.mapper, rate_ff=app.opts.rate_ff, lead_gains=app.lead_gains
             )
