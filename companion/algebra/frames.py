@@ -6,15 +6,17 @@ frame. MAVLink/PX4: inertial NED (x north, y east, z down) and body FRD (x forwa
 z down); the MAVLink attitude quaternion (q1..q4 = w, x, y, z) rotates FRD body vectors into
 NED. Only the MAVLink boundary (companion.link, the sitl_sim server) calls these.
 
-Plain tuples in and out; stdlib only. Every map here is its own inverse for vectors, and
-ENU↔NED, FLU↔FRD are proper rotations (half turns), so cross products and angular velocities
-convert with the same formulas as positions.
+Plain tuples in and out; stdlib only (and the algebra's Hamilton product). Every map here is
+its own inverse for vectors, and ENU↔NED, FLU↔FRD are proper rotations (half turns), so cross
+products and angular velocities convert with the same formulas as positions.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+
+from companion.algebra.quaternion import hamilton_product
 
 Vec3 = tuple[float, float, float]
 QuatWXYZ = tuple[float, float, float, float]
@@ -42,17 +44,6 @@ def frd_to_flu(v: Sequence[float]) -> Vec3:
     return (float(v[0]), -float(v[1]), -float(v[2]))
 
 
-def _mul(a: Sequence[float], b: Sequence[float]) -> QuatWXYZ:
-    a0, a1, a2, a3 = a
-    b0, b1, b2, b3 = b
-    return (
-        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-    )
-
-
 # R_ned_enu: half turn about (1, 1, 0)/√2 (sign chosen so identity maps to a w > 0 quaternion)
 Q_NED_FROM_ENU: QuatWXYZ = (0.0, -_S, -_S, 0.0)
 # R_flu_frd: half turn about body x
@@ -60,22 +51,10 @@ Q_FLU_FROM_FRD: QuatWXYZ = (0.0, 1.0, 0.0, 0.0)
 
 
 def _sandwich(w: float, x: float, y: float, z: float) -> QuatWXYZ:
-    """q_NE ⊗ q ⊗ q_LF, written out: the two Hamilton products of `_mul` with every operation
-    kept (the zeros too: signed zeros and rounding as `_mul(_mul(Q_NED_FROM_ENU, q),
-    Q_FLU_FROM_FRD)`), without its calls and intermediate tuples (the MAVLink boundary calls this
-    every control step)."""
+    """q_NE ⊗ q ⊗ q_LF: the two Hamilton products (the project's one product)."""
     a0, a1, a2, a3 = Q_NED_FROM_ENU
-    p0 = a0 * w - a1 * x - a2 * y - a3 * z
-    p1 = a0 * x + a1 * w + a2 * z - a3 * y
-    p2 = a0 * y - a1 * z + a2 * w + a3 * x
-    p3 = a0 * z + a1 * y - a2 * x + a3 * w
     b0, b1, b2, b3 = Q_FLU_FROM_FRD
-    return (
-        p0 * b0 - p1 * b1 - p2 * b2 - p3 * b3,
-        p0 * b1 + p1 * b0 + p2 * b3 - p3 * b2,
-        p0 * b2 - p1 * b3 + p2 * b0 + p3 * b1,
-        p0 * b3 + p1 * b2 - p2 * b1 + p3 * b0,
-    )
+    return hamilton_product(*hamilton_product(a0, a1, a2, a3, w, x, y, z), b0, b1, b2, b3)
 
 
 def quat_enu_flu_to_ned_frd(q_wxyz: Sequence[float]) -> QuatWXYZ:

@@ -56,15 +56,14 @@ module joins them into `ModeMachine` and runs one step.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from functools import partial
-from typing import TYPE_CHECKING, NamedTuple, cast
+from typing import TYPE_CHECKING, NamedTuple
 
 from companion.flight.guards import level_quat
 from companion.flight.limits import Envelope
 from companion.flight.mode_guards import ModeGuards
 from companion.flight.mode_handover import ModeHandover, tension_not_positive
 from companion.flight.mode_state import DONE, HOVER, IDLE, LAND, PULL, SETDOWN, TAUT_MODES
+from companion.model.named_tuples import from_fields
 from companion.model.state import CargoParams, CargoState, Command, Reference
 
 if TYPE_CHECKING:
@@ -90,12 +89,7 @@ class ModeStep(NamedTuple):
     reason: str
 
 
-# ModeStep from its fields as one tuple, without the Python frame of the NamedTuple's generated
-# __new__ (tuple.__new__ is what that __new__ calls): about half the cost, every control step
-_mode_step = cast(
-    "Callable[[tuple[float, str, Reference, Command, bool, bool, str]], ModeStep]",
-    partial(tuple.__new__, ModeStep),
-)
+_mode_step = from_fields(ModeStep)
 
 
 class ModeMachine(ModeGuards, ModeHandover):

@@ -19,9 +19,7 @@ Pure core: no I/O, no asyncio, no printing.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from functools import partial
-from typing import Literal, NamedTuple, cast
+from typing import Literal, NamedTuple
 
 from companion.control.factory import GainsError, make_controller_set
 from companion.control.kernels import warm_up
@@ -36,6 +34,7 @@ from companion.link.boundary import (
     attitude_target,
 )
 from companion.mission.schema import Mission, MissionError
+from companion.model.named_tuples import from_fields
 from companion.model.state import CargoState, Vec3
 
 # how the attitude setpoint's rate reaches the autopilot: "lead" rotates the setpoint ahead by
@@ -82,11 +81,7 @@ class StepOutput(NamedTuple):
     transitions: tuple[Transition, ...]  # the mode changes this step made
 
 
-# StepOutput without the Python frame of its generated __new__ (see modes._mode_step)
-_step_output = cast(
-    "Callable[[tuple[ModeStep, AttitudeTargetNedFrd, tuple[Transition, ...]]], StepOutput]",
-    partial(tuple.__new__, StepOutput),
-)
+_step_output = from_fields(StepOutput)
 
 
 class MissionStep:

@@ -29,10 +29,8 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
-from typing import NamedTuple, cast
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -40,6 +38,7 @@ import numpy.typing as npt
 from companion.algebra import frames
 from companion.algebra.quaternion import hamilton_product
 from companion.jit import jit
+from companion.model.named_tuples import from_fields
 from companion.model.state import ZERO3, Command, QuatWXYZ, Vec3
 
 log = logging.getLogger(__name__)
@@ -306,12 +305,7 @@ class AttitudeTargetNedFrd(NamedTuple):
     thrust_norm_raw: float
 
 
-# AttitudeTargetNedFrd from its fields as one tuple, without the Python frame of the NamedTuple's
-# generated __new__ (tuple.__new__ is what that __new__ calls): about half the cost, every step
-_attitude_target_ned_frd = cast(
-    "Callable[[tuple[QuatWXYZ, Vec3, float, int, bool, float]], AttitudeTargetNedFrd]",
-    partial(tuple.__new__, AttitudeTargetNedFrd),
-)
+_attitude_target_ned_frd = from_fields(AttitudeTargetNedFrd)
 
 
 def rotated_ahead(quat_wxyz: QuatWXYZ, theta_flu_rad: Vec3) -> QuatWXYZ:
