@@ -228,6 +228,18 @@ def test_from_two_vectors_parallel_and_antiparallel(a):
     close(Quaternion.from_two_vectors(a, b).rotate(an), b / np.linalg.norm(b), 1e-7)
 
 
+
+@pytest.mark.parametrize("offset", [1e-4, 1e-6, 1e-9, 1e-12])
+def test_from_two_vectors_close_to_antiparallel(offset):
+    """b within `offset` of −a: a onto b to 1e-14 (hypothesis found a = (1, 0, 1e-6),
+    b = (−1, 0, 0) missed by 1e-6 when 1 + a·b and a × b were taken directly)."""
+    for a, b in (((1.0, 0.0, offset), (-1.0, 0.0, 0.0)), ((1.0, 2.0, 3.0), (-1.0, -2.0 + offset, -3.0)),
+                 ((0.3, -0.4, 0.5), (-0.3 - offset, 0.4, -0.5 + offset))):
+        an, bn = np.array(a) / np.linalg.norm(a), np.array(b) / np.linalg.norm(b)
+        q = Quaternion.from_two_vectors(a, b)
+        close(q.rotate(an), bn, 1e-14)
+        assert abs(q.norm() - 1) < 1e-12
+
 # -- quaternion log / exp --------------------------------------------------------------------
 @given(axis, st.floats(0.0, 2 * math.pi))
 def test_quat_log_exp(ax, th):

@@ -247,22 +247,32 @@ class Quaternion(tuple[float, float, float, float]):
             raise ValueError("from_two_vectors: zero-length vector")
         ax, ay, az = ax / na, ay / na, az / na
         bx, by, bz = bx / nb, by / nb, bz / nb
-        w = 1.0 + ax * bx + ay * by + az * bz
-        cx = ay * bz - az * by
-        cy = az * bx - ax * bz
-        cz = ax * by - ay * bx
-        if w < 1e-12:
-            # antiparallel: half turn about any axis perpendicular to a (cross with the basis
-            # vector least aligned with a)
+        if ax * bx + ay * by + az * bz >= 0.0:
+            w = 1.0 + ax * bx + ay * by + az * bz
+            cx = ay * bz - az * by
+            cy = az * bx - ax * bz
+            cz = ax * by - ay * bx
+        else:
+            # pointing apart, 1 + a·b and a × b both cancel as b nears −a (a 1e-6 rad miss at
+            # 1e-6 from antiparallel, found by test_from_two_vectors): from s = a + b instead,
+            # computed without loss there, 1 + a·b = |s|²/2 and a × b = a × s
+            sx, sy, sz = ax + bx, ay + by, az + bz
+            w = 0.5 * (sx * sx + sy * sy + sz * sz)
+            cx = ay * sz - az * sy
+            cy = az * sx - ax * sz
+            cz = ax * sy - ay * sx
+        n = _sqrt(w * w + cx * cx + cy * cy + cz * cz)
+        if n < 1e-150:
+            # antiparallel (b = −a to the last bit): half turn about any axis perpendicular to a
+            # (cross with the basis vector least aligned with a)
             if abs(ax) <= abs(ay) and abs(ax) <= abs(az):
                 px, py, pz = 0.0, -az, ay  # e_x × a
             elif abs(ay) <= abs(az):
                 px, py, pz = az, 0.0, -ax  # e_y × a
             else:
                 px, py, pz = -ay, ax, 0.0  # e_z × a
-            n = _hypot(px, py, pz)
-            return _new(cls, (0.0, px / n, py / n, pz / n))
-        n = _sqrt(w * w + cx * cx + cy * cy + cz * cz)
+            m = _hypot(px, py, pz)
+            return _new(cls, (0.0, px / m, py / m, pz / m))
         return _new(cls, (w / n, cx / n, cy / n, cz / n))
 
     # -- algebra ----------------------------------------------------------------------------
