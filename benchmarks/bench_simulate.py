@@ -22,7 +22,8 @@ given as a ratio against a baseline measured right beside it):
    the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
    of the loop (the clock calls add a little to every part; the shares are what to compare);
 5. with `--dask-runs N`: the same study of N runs × 2 controllers on the process pool and on a
-   2-worker Dask LocalCluster, back to back: the study walls, each engine's use of its workers
+   2-worker Dask LocalCluster, back to back, each engine started and warmed by a 2-run study first
+   (its start and warm-up given beside it): the study walls, each engine's use of its workers
    (Σ per-run wall / workers / study wall: robust to the machine's load, which back-to-back walls
    are not), and whether the per-run metrics of the two `runs.jsonl` are identical.
 
@@ -201,23 +202,33 @@ def _dask_vs_pool(mission, runs: int, workers: int) -> None:
         print("dask vs pool: skipped (Dask distributed not installed: pip install -e '.[cluster]')")
         return
     per_run: dict[str, list[dict]] = {}
+    walls: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, kw in (("pool", {"workers": workers}), ("dask", {"scheduler": f"local:{workers}"})):
             t0 = time.perf_counter()
             with make_engine(**kw) as eng:
                 t1 = time.perf_counter()
+                # both engines warm before the timed study: the pool's parent and the Dask workers
+                # load the kernels here (a 2-run study), so the study walls compare the engines
+                # running, and each one's start + warm-up is given beside it
+                montecarlo(mission, runs=2, controllers=("dq", "geometric"), seed=2,
+                           out_dir=Path(tmp) / f"{name}-warm", plots=False, engine=eng)
+                t2 = time.perf_counter()
                 montecarlo(mission, runs=runs, controllers=("dq", "geometric"), seed=1,
                            out_dir=Path(tmp) / name, plots=False, engine=eng)
-                wall = time.perf_counter() - t1
+                wall = time.perf_counter() - t2
             lines = (Path(tmp) / name / RUNS_JSONL).read_text().splitlines()
             rows = sorted((r for r in map(json.loads, lines) if "run" in r), key=lambda r: r["run"])
             busy = sum(r[c]["wall_s"] for r in rows for c in ("dq", "geometric"))
             per_run[name] = [{k: ({kk: vv for kk, vv in v.items() if kk != "wall_s"} if isinstance(v, dict)
                                   else v) for k, v in r.items()} for r in rows]
             print(f"{name:<4} {runs} runs x 2, {workers} workers: study {wall:.2f} s wall (engine start "
-                  f"{t1 - t0:.2f} s); workers busy {busy / workers / wall:.2f} of the wall")
+                  f"{t1 - t0:.2f} s, then a warm-up study of 2 runs {t2 - t1:.2f} s); workers busy "
+                  f"{busy / workers / wall:.2f} of the wall")
+            walls[name] = wall
     same = per_run["pool"] == per_run["dask"]
-    print(f"dask vs pool: per-run metrics identical for all {len(per_run['pool'])} runs: {same}")
+    print(f"dask vs pool: study wall {walls['dask'] / walls['pool']:.2f}x the pool's; per-run metrics "
+          f"identical for all {len(per_run['pool'])} runs: {same}")
 
 
 def _cpu_s() -> float:

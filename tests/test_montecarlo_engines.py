@@ -21,11 +21,13 @@ from companion.offline.montecarlo import (
     DaskEngine,
     MonteCarloError,
     check_scheduler,
+    engines,
     montecarlo,
     parse_sweep,
     sweep_study,
 )
-from companion.offline.montecarlo.engines import PoolEngine
+from companion.offline.montecarlo.engines import PoolEngine, task_chunks
+from companion.offline.montecarlo.store import decode, encode
 from companion.offline.montecarlo.study import PLOTS_EXTRA
 from companion.offline.montecarlo.sweep import mission_variant
 
@@ -56,6 +58,46 @@ def test_dask_local_cluster_matches_the_process_pool(sim1) -> None:
     assert dask["engine"] == "Dask local:2" and pool["engine"].startswith("2 worker")
     assert [r["run"] for r in dask["runs_detail"]] == [0, 1, 2, 3]
     _same_study(pool, dask)
+
+
+def test_dask_tasks_of_several_runs_match_the_process_pool(sim1, monkeypatch) -> None:
+    """Runs sent to the cluster several to a task come back as the pool's, in run order."""
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(engines, "TASKS_PER_WORKER", 1)  # 6 runs on 2 workers: tasks of 3, 2, 1
+    assert task_chunks(range(6), 2) == [[0, 1, 2], [3, 4], [5]]
+    pool = montecarlo(sim1, runs=6, controllers=("dq",), seed=4, workers=2, plots=False)
+    dask = montecarlo(sim1, runs=6, controllers=("dq",), seed=4, scheduler="local:2", plots=False)
+    assert [r["run"] for r in dask["runs_detail"]] == list(range(6))
+    _same_study(pool, dask)
+
+
+def test_task_chunks_cover_every_run_once_in_order() -> None:
+    for n, workers in ((1, 2), (7, 2), (100, 2), (1000, 2), (1000, 64), (333, 3), (50, 0)):
+        chunks = task_chunks(list(range(5, 5 + n)), workers)
+        assert [i for c in chunks for i in c] == list(range(5, 5 + n))
+        assert all(1 <= len(c) <= engines.MAX_RUNS_PER_TASK for c in chunks)
+        assert [len(c) for c in chunks] == sorted((len(c) for c in chunks), reverse=True)  # big first
+        assert len(chunks[-1]) == 1
+    # a few runs per worker: one run a task; many: full tasks, far fewer than runs
+    assert all(len(c) == 1 for c in task_chunks(range(8), 2))
+    assert len(task_chunks(range(1000), 2)) < 1000 / 4
+
+
+def test_run_series_round_trip_exactly_and_old_lists_still_read() -> None:
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    series = {"dt": 0.01, "err_norm": rng.normal(size=1500) * 1e-3, "load_speed": rng.random(1500),
+              "ref_speed": np.array([0.0, -0.0, 5e-324, 1.7976931348623157e308, np.nan])}
+    result = {"run": 4, "dq": {"err_max_m": 0.05, "_series": series}}
+    back = decode(encode(result))
+    for k in ("err_norm", "load_speed", "ref_speed"):
+        assert back["dq"]["_series"][k].tobytes() == np.asarray(series[k], dtype=float).tobytes(), k
+    assert back["dq"]["err_max_m"] == 0.05 and back["dq"]["_series"]["dt"] == 0.01
+    assert isinstance(result["dq"]["_series"]["err_norm"], np.ndarray)  # the result itself untouched
+    old = json.dumps({"run": 4, "dq": {"_series": {"dt": 0.01, "err_norm": [1.5, 2.0], "load_speed": [0.0],
+                                                   "ref_speed": []}}})
+    assert decode(old)["dq"]["_series"]["err_norm"].tolist() == [1.5, 2.0]
 
 
 def test_dask_lost_worker_runs_are_redone_with_the_same_results(sim1) -> None:

@@ -12,7 +12,9 @@ are the same bit for bit whichever engine, worker count or finishing order:
   scheduler `tcp://HOST:PORT` or on `local:N`, a LocalCluster of N single-threaded worker
   processes bound to 127.0.0.1. Each worker warms numba up once (a worker plugin, so workers
   that join later do too); a run whose worker is lost is rescheduled by the scheduler, and
-  retried up to `retries` times more if it raises.
+  retried up to `retries` times more if it raises. Runs go to the cluster in tasks of a few
+  runs (`task_chunks`): one task per run cost the scheduler and the workers ~5 ms a run of
+  CPU, which on a machine whose cores all run workers comes off the study's wall.
 """
 
 from __future__ import annotations
@@ -38,6 +40,12 @@ _LOCAL = re.compile(r"^local:(\d+)$")
 log = logging.getLogger(__name__)
 
 _POOL_SPEC: dict[str, RunSpec] = {}
+
+# Dask task sizes (`task_chunks`): about this many tasks per worker while many runs are left,
+# so the last ones are small and no worker idles long at the end; at most this many runs a
+# task, so results reach runs.jsonl (and the progress bar) every second or so
+TASKS_PER_WORKER = 4
+MAX_RUNS_PER_TASK = 8
 
 
 def _pool_init(spec: RunSpec) -> None:
@@ -119,6 +127,26 @@ class PoolEngine:
 def _runs_text(indices: Sequence[int]) -> str:
     shown = ", ".join(str(i) for i in indices[:5])
     return shown + (f" and {len(indices) - 5} more" if len(indices) > 5 else "")
+
+
+def task_chunks(indices: Sequence[int], workers: int) -> list[list[int]]:
+    """`indices` in order, cut into tasks of ceil(left / (TASKS_PER_WORKER × workers)) runs,
+    at most MAX_RUNS_PER_TASK, at least 1 (guided scheduling: big tasks first, single runs at
+    the end). A few runs give single-run tasks."""
+    todo = list(indices)
+    per = max(1, workers) * TASKS_PER_WORKER
+    chunks: list[list[int]] = []
+    j = 0
+    while j < len(todo):
+        n = min(MAX_RUNS_PER_TASK, max(1, -(-(len(todo) - j) // per)))
+        chunks.append(todo[j:j + n])
+        j += n
+    return chunks
+
+
+def run_chunk(spec: RunSpec, indices: Sequence[int]) -> list[dict[str, Any]]:
+    """One Dask task: `run_one` for each index, in order."""
+    return [run_one(spec, i) for i in indices]
 
 
 def check_scheduler(text: str) -> str:
@@ -217,17 +245,19 @@ class DaskEngine:
         self._warm(spec)
         [spec_f] = client.scatter([spec], broadcast=True)
         tag = uuid.uuid4().hex[:8]
-        futures = [client.submit(run_one, spec_f, i, key=f"mc-run-{tag}-{i}", retries=self.retries,
-                                 pure=False) for i in indices]
+        workers = len(client.scheduler_info().get("workers", {}))
+        futures = [client.submit(run_chunk, spec_f, chunk, key=f"mc-runs-{tag}-{chunk[0]}-{chunk[-1]}",
+                                 retries=self.retries, pure=False)
+                   for chunk in task_chunks(indices, workers)]
         try:
             for fut in d.as_completed(futures):
                 try:
-                    r = fut.result()
+                    rs = fut.result()
                 except Exception as exc:  # run_one catches the run's own errors: this is the cluster
                     raise MonteCarloError(
                         f"a run was lost by the cluster ({type(exc).__name__}: {exc}); the finished runs "
                         "are kept: rerun with --resume", field="--scheduler") from None
-                yield r
+                yield from rs
                 fut.release()
         finally:
             client.cancel([f for f in futures if not f.done()])

@@ -1,19 +1,26 @@
 """The resume store: every finished run is appended to `DIR/runs.jsonl` as one JSON line the
-moment it arrives (flushed and fsync'ed), after a header line that fingerprints the study. A
-study that is interrupted, crashes or loses its machine resumes (`resume=True`) from the runs on
-disk and redoes only the missing ones; a torn last line (a crash mid-write) is dropped.
+moment it arrives (flushed at once, so a crash or kill of the study loses nothing; fsync'ed at
+most every `FSYNC_EVERY_S` and at the end, so a lost machine loses at most that much), after a
+header line that fingerprints the study. A study that is interrupted, crashes or loses its
+machine resumes (`resume=True`) from the runs on disk and redoes only the missing ones; a torn
+last line (a crash mid-write) is dropped.
 
 Every run goes through the same encode → decode round trip whether it came from a worker or
 from the file (JSON floats round-trip exactly), so a resumed study aggregates bit for bit what a
-fresh one would.
+fresh one would. A run's time series (`_series`: ~1,500 samples each, the ensemble figure's
+input) are written as base64 of their little-endian float64 bytes, exact like the JSON floats
+and ~30× cheaper to encode (as JSON lists they were ~4 ms a run in the study's own process, which
+shares the cores with the workers); lists, as files before 18 Dec 2026 have them, read too.
 """
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import hashlib
 import json
 import os
+import time
 from pathlib import Path
 from typing import IO, Any
 
@@ -24,6 +31,7 @@ from companion.offline.montecarlo.runner import RunSpec
 
 RUNS_JSONL = "runs.jsonl"
 _SERIES = ("err_norm", "load_speed", "ref_speed")
+FSYNC_EVERY_S = 1.0
 
 
 class MonteCarloError(CargoDqError):
@@ -63,8 +71,25 @@ def _default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def _series_text(a: Any) -> str:
+    return base64.b64encode(np.ascontiguousarray(a, dtype="<f8").tobytes()).decode("ascii")
+
+
+def _series_array(v: Any) -> np.ndarray:
+    if isinstance(v, str):
+        return np.frombuffer(base64.b64decode(v), dtype="<f8").astype(float)
+    return np.array(v, dtype=float)  # a list: a file written before the base64 series
+
+
 def encode(result: dict[str, Any]) -> str:
-    return json.dumps(result, default=_default, separators=(",", ":"))
+    out = dict(result)
+    for key, v in result.items():
+        if isinstance(v, dict) and "_series" in v:
+            series = dict(v["_series"])
+            for k in _SERIES:
+                series[k] = _series_text(series[k])
+            out[key] = {**v, "_series": series}
+    return json.dumps(out, default=_default, separators=(",", ":"))
 
 
 def decode(line: str) -> dict[str, Any]:
@@ -73,7 +98,7 @@ def decode(line: str) -> dict[str, Any]:
         if isinstance(v, dict) and "_series" in v:
             s = v["_series"]
             for k in _SERIES:
-                s[k] = np.array(s[k], dtype=float)
+                s[k] = _series_array(s[k])
     return r
 
 
@@ -84,6 +109,7 @@ class RunStore:
         self.done: dict[int, dict[str, Any]] = {}
         self.restored = 0
         self._fh: IO[str] | None = None
+        self._synced_at = time.monotonic()
         self.path = None if out_dir is None else Path(out_dir) / RUNS_JSONL
         if self.path is None:
             if resume:
@@ -132,7 +158,10 @@ class RunStore:
         assert self._fh is not None
         self._fh.write(line + "\n")
         self._fh.flush()
-        os.fsync(self._fh.fileno())
+        now = time.monotonic()
+        if now - self._synced_at >= FSYNC_EVERY_S:
+            os.fsync(self._fh.fileno())
+            self._synced_at = now
 
     def todo(self, runs: int) -> list[int]:
         return [i for i in range(runs) if i not in self.done]
@@ -151,5 +180,7 @@ class RunStore:
 
     def close(self) -> None:
         if self._fh is not None:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
             self._fh.close()
             self._fh = None
