@@ -182,6 +182,33 @@ def test_hover_through_the_inner_loop_at_the_published_thrust() -> None:
     assert s.cable_tension_n == pytest.approx(P.m_l_kg * G, rel=1e-9)
 
 
+def test_a_rate_feed_forward_is_not_kept_by_the_next_setpoint_without_one() -> None:
+    """step_attitude without a feed-forward flies as with an explicit zero one, also right after
+    a step with a feed-forward, and a changed physics step changes the step count."""
+    def flown(later_ff: tuple[float, float, float] | None) -> tuple[float, ...]:
+        plant = Plant(P)
+        plant.set_state(uav_pos_enu_m=(0, 0, 2.3), load_pos_enu_m=(0, 0, 2.0))
+        loop = InnerLoopSim(plant)
+        thr = loop.thrust_curve.hover_thrust_norm_with_load(P.m_l_kg)
+        loop.step_attitude((1, 0, 0, 0), thr, 0.01, (0.5, -0.2, 0.1))
+        for _ in range(20):
+            if later_ff is None:
+                loop.step_attitude((1, 0, 0, 0), thr, 0.01)
+            else:
+                loop.step_attitude((1, 0, 0, 0), thr, 0.01, later_ff)
+        return plant.kinematics
+
+    assert flown(None) == flown((0.0, 0.0, 0.0))
+    assert flown(None) != flown((0.5, -0.2, 0.1))
+    plant = Plant(P)
+    loop = InnerLoopSim(plant)
+    loop.step_attitude((1, 0, 0, 0), 0.4, 0.01)
+    assert plant.t_s == pytest.approx(0.01)
+    plant.dt_s = 0.002
+    loop.step_attitude((1, 0, 0, 0), 0.4, 0.01)
+    assert plant.t_s == pytest.approx(0.02)
+
+
 # Documented bounds (docs/physics.md "Inner loop"): measured values in the comments.
 @pytest.mark.parametrize("axis", ["roll", "pitch"])
 def test_roll_pitch_attitude_step_response(axis: str) -> None:

@@ -192,6 +192,8 @@ class InnerLoopSim:
         self._last = np.zeros(10)
         self._qd = np.array([1.0, 0.0, 0.0, 0.0])
         self._sp = np.zeros(3)
+        self._sp_nonzero = False  # _sp may hold a non-zero feed-forward (else step_attitude skips zeroing it)
+        self._last_steps: tuple[float, int, float] = (-1.0, 0, 0.0)
 
     @property
     def _int(self) -> list[float]:
@@ -213,9 +215,14 @@ class InnerLoopSim:
         return (v[6], v[7], v[8], v[9])
 
     def _n_steps(self, duration_s: float) -> int:
+        last = self._last_steps  # (duration_s, steps, dt_s) of the last call: every control period the same
+        if duration_s == last[0] and self._plant.dt_s == last[2]:
+            return last[1]
         if not math.isfinite(duration_s) or duration_s < 0.0:
             raise ValueError(f"duration_s must be >= 0, got {duration_s!r}")
-        return round(duration_s / self._plant.dt_s)
+        n = round(duration_s / self._plant.dt_s)
+        self._last_steps = (duration_s, n, self._plant.dt_s)
+        return n
 
     def step_attitude(self, quat_wxyz: Sequence[float], thrust_norm: float, duration_s: float,
                       body_rate_ff_flu_rad_s: Sequence[float] = ZERO3) -> None:
@@ -225,12 +232,15 @@ class InnerLoopSim:
         if not n > 0.0 or not math.isfinite(n):
             raise ValueError("quat_wxyz must be a finite non-zero 4-vector")
         self._qd[:] = (w / n, x / n, y / n, z / n)
-        self._sp[:] = body_rate_ff_flu_rad_s
+        if body_rate_ff_flu_rad_s is not ZERO3 or self._sp_nonzero:  # the array holds zeros already
+            self._sp[:] = body_rate_ff_flu_rad_s
+            self._sp_nonzero = body_rate_ff_flu_rad_s is not ZERO3
         self._run(True, float(thrust_norm), self._n_steps(duration_s))
 
     def step_rates(self, omega_flu_rad_s: Sequence[float], thrust_norm: float, duration_s: float) -> None:
         """Hold a body-rate setpoint (FLU, rad/s) and normalised thrust for duration_s."""
         self._sp[:] = omega_flu_rad_s
+        self._sp_nonzero = True
         self._run(False, float(thrust_norm), self._n_steps(duration_s))
 
     def _run(self, use_att: bool, thr: float, n: int) -> None:

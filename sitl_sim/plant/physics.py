@@ -60,9 +60,14 @@ def rotor_positions_flu_m(params: VehicleParams) -> tuple[Vec3, Vec3, Vec3, Vec3
 def wrench_to_rotor_thrusts(params: VehicleParams, thrust_n: float, torque_flu_nm: Sequence[float]
                             ) -> tuple[float, float, float, float]:
     """Rotor thrusts that produce a collective thrust and body torque (no saturation)."""
-    s = params.arm_length_m / math.sqrt(2.0)
-    c = params.torque_to_thrust_m
     tx, ty, tz = torque_flu_nm
+    s = params.arm_length_m / math.sqrt(2.0)
+    return _split_wrench(s, params.torque_to_thrust_m, thrust_n, tx, ty, tz)
+
+
+def _split_wrench(s: float, c: float, thrust_n: float, tx: float, ty: float, tz: float
+                  ) -> tuple[float, float, float, float]:
+    """`wrench_to_rotor_thrusts` with its constants given: s = arm / √2, c = torque_to_thrust_m."""
     # roll = s(-T1+T2+T3-T4), pitch = s(-T1+T2-T3+T4), yaw = c(-T1-T2+T3+T4): orthogonal rows
     a, b, d = tx / s, ty / s, tz / c
     return ((thrust_n - a - b - d) / 4.0, (thrust_n + a + b - d) / 4.0,
@@ -112,6 +117,8 @@ class Plant:
         self.dt_s = float(dt_s)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.disturbance = disturbance
+        self._wrench_params: VehicleParams | None = None
+        self._wrench_sc = (1.0, 1.0)
         p = params
         self._P = np.array([p.m_v_kg, p.m_l_kg, p.cable_length_m, *p.inertia_diag_kg_m2, p.g_m_s2,
                             p.arm_length_m / math.sqrt(2.0), p.torque_to_thrust_m, p.motor_time_constant_s,
@@ -337,7 +344,11 @@ class Plant:
         a, b, c = torque_flu_nm  # unpacked, not a generator: the torque path calls this every control step
         tx, ty, tz = float(a), float(b), float(c)
         f = float(thrust_n)
-        self._x[_T:_T + 4] = wrench_to_rotor_thrusts(self.params, f, (tx, ty, tz))
+        params = self.params
+        if params is not self._wrench_params:  # the constants of wrench_to_rotor_thrusts, once per params
+            self._wrench_params = params
+            self._wrench_sc = (params.arm_length_m / math.sqrt(2.0), params.torque_to_thrust_m)
+        self._x[_T:_T + 4] = _split_wrench(*self._wrench_sc, f, tx, ty, tz)
         U = self._U
         U[0] = 1.0
         U[5], U[6], U[7], U[8] = f, tx, ty, tz
@@ -372,7 +383,10 @@ class Plant:
         h = self.dt_s
         block = getattr(d, "sample_block", None)
         if block is not None:
-            return np.asarray(block(self._t, h, n, self.rng), dtype=float).reshape(n, 9)
+            b = block(self._t, h, n, self.rng)
+            if type(b) is np.ndarray and b.dtype == np.float64 and b.shape == (n, 9):
+                return b  # every control period of a buffered disturbance (Monte Carlo's OU): as it is
+            return np.asarray(b, dtype=float).reshape(n, 9)
         out = np.empty((n, 9))
         t0 = self._t
         for k in range(n):
