@@ -50,3 +50,24 @@ def test_the_cached_debug_format_writes_the_text_of_the_per_item_one() -> None:
     for odd in ({"a": float("nan"), "b": 1.0}, {"a": 1, "b": 2.0}, {"a b": 1.0}, {"a": [1.0, 2.0]},
                 {"a": 1e308, "b": 1e308}):
         assert _debug_json(odd) == _debug_json_items(odd)
+
+
+def test_the_torque_path_makes_no_setpoint_and_the_inner_loop_refuses_a_step_without_one(sim1) -> None:
+    """The torque path's plant takes the Command's thrust and torque: its step makes no MAVLink
+    setpoint; the stand-in inner loop, which flies setpoints, says so in one line if given one."""
+    from companion.offline.closed_loop import InnerLoopActuator, SimulationError
+
+    torque = build_closed_loop(sim1, controller="dq", plant_params=None, disturbance=None,
+                               rng=run_generators(0)["plant"], attitude_path="torque")
+    inner = build_closed_loop(sim1, controller="dq", plant_params=None, disturbance=None,
+                              rng=run_generators(0)["plant"], attitude_path="inner_loop")
+    s = cargo_state_from_kinematics(torque.plant.kinematics)
+    out = torque.stepper.step(s)
+    assert out.setpoint is None and out.mode_step.command.thrust_n > 0.0
+    torque.actuator.apply(out, torque.control_dt_s)  # flies on
+    assert torque.plant.t_s == pytest.approx(torque.control_dt_s)
+    flown = inner.stepper.step(cargo_state_from_kinematics(inner.plant.kinematics))
+    assert flown.setpoint is not None and flown.mode_step.command == out.mode_step.command
+    assert isinstance(inner.actuator, InnerLoopActuator)
+    with pytest.raises(SimulationError, match="no setpoint"):
+        inner.actuator.apply(out, inner.control_dt_s)

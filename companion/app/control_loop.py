@@ -154,6 +154,9 @@ class ControlLoop:
             self.on_trip(Trip("controller", f"controller error: {type(exc).__name__}: {exc}", "hold"))
             return
         step, sp = out.mode_step, out.setpoint
+        if sp is None:  # a step built without the wire (offline only): never fly on without a setpoint
+            self.on_trip(Trip("controller", "controller error: the mission step made no setpoint", "hold"))
+            return
         self.send(sp, t_ms)
         t_sent = time.monotonic()
         lat_us = (t_sent - app.trigger.t_rx) * 1e6

@@ -35,7 +35,7 @@ from companion.link.boundary import (
 )
 from companion.mission.schema import Mission, MissionError
 from companion.model.named_tuples import from_fields
-from companion.model.state import CargoState, Vec3
+from companion.model.state import CargoState, Command, Vec3
 
 # how the attitude setpoint's rate reaches the autopilot: "lead" rotates the setpoint ahead by
 # its measured rate of change through the autopilot's attitude P gains (boundary.SetpointRateLead;
@@ -77,7 +77,9 @@ class StepOutput(NamedTuple):
     """One mission step's output (a NamedTuple, built every control step: see ModeStep)."""
 
     mode_step: ModeStep  # mode, reference, Command (ENU/FLU, newtons), done/aborted
-    setpoint: AttitudeTargetNedFrd  # what goes on the wire (NED/FRD, normalised thrust)
+    # what goes on the wire (NED/FRD, normalised thrust); None from a step built without the wire
+    # (`MissionStep(wire=False)`: the offline torque path flies the Command itself)
+    setpoint: AttitudeTargetNedFrd | None
     transitions: tuple[Transition, ...]  # the mode changes this step made
 
 
@@ -86,7 +88,10 @@ _step_output = from_fields(StepOutput)
 
 class MissionStep:
     """One control step of a mission; see the module docstring. `mapper` and `lead_gains` may
-    be replaced before the first step (fly reads MPC_THR_HOVER and MC_*_P from the autopilot)."""
+    be replaced before the first step (fly reads MPC_THR_HOVER and MC_*_P from the autopilot).
+    With `wire=False` no setpoint is made (StepOutput.setpoint None): for the paper's torque-level
+    path offline, whose plant takes the Command's thrust and torque and no attitude setpoint (the
+    boundary was ~7 % of that path's step)."""
 
     def __init__(
         self,
@@ -95,6 +100,7 @@ class MissionStep:
         *,
         rate_ff: RateFeedForward = "lead",
         lead_gains: Vec3 | None = None,
+        wire: bool = True,
     ) -> None:
         if rate_ff not in RATE_FF_CHOICES:
             raise ValueError(f"rate_ff must be one of {RATE_FF_CHOICES}, got {rate_ff!r}")
@@ -104,11 +110,21 @@ class MissionStep:
         self.lead_gains = lead_gains
         self._lead: SetpointRateLead | None = None
         self._n_transitions = 0
+        self.wire = wire
 
     def step(self, state: CargoState) -> StepOutput:
         machine = self.machine
         ms = machine.step(state)
-        cmd = ms.command
+        sp = self._setpoint(ms.command, state.t_s) if self.wire else None
+        # the transitions list only grows: slice it only when it did
+        n = len(machine.transitions)
+        if n == self._n_transitions:
+            return _step_output((ms, sp, ()))
+        new = tuple(machine.transitions[self._n_transitions:])
+        self._n_transitions = n
+        return _step_output((ms, sp, new))
+
+    def _setpoint(self, cmd: Command, t_s: float) -> AttitudeTargetNedFrd:
         lead = self._lead
         if lead is None or lead.att_p_gains is not self.lead_gains or self.rate_ff != "lead":
             # not the lead of the last step (first step, or gains or rate_ff replaced)
@@ -119,14 +135,6 @@ class MissionStep:
                 lead = None
         if lead is not None:
             # the lead, the frames and the thrust map in one compiled call
-            sp = lead.setpoint(cmd.quat_wxyz, state.t_s, cmd.thrust_n, self.mapper)
-        else:
-            sp = attitude_target(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, self.mapper,
-                                 self.rate_ff == "rates")
-        # the transitions list only grows: slice it only when it did
-        n = len(machine.transitions)
-        if n == self._n_transitions:
-            return _step_output((ms, sp, ()))
-        new = tuple(machine.transitions[self._n_transitions:])
-        self._n_transitions = n
-        return _step_output((ms, sp, new))
+            return lead.setpoint(cmd.quat_wxyz, t_s, cmd.thrust_n, self.mapper)
+        return attitude_target(cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, self.mapper,
+                               self.rate_ff == "rates")

@@ -39,6 +39,8 @@ class InnerLoopActuator:
 
     def apply(self, out: StepOutput, duration_s: float) -> None:
         sp = out.setpoint
+        if sp is None:
+            raise SimulationError("the mission step made no setpoint (built without the wire)")
         if sp.type_mask & TYPEMASK_IGNORE_ATTITUDE:
             raise SimulationError("the mission step sent a rates-only setpoint: not flown offline")
         q_enu_flu = frames.quat_ned_frd_to_enu_flu(sp.quat_ned_frd_wxyz)
@@ -128,7 +130,9 @@ def build_closed_loop(
         g = inner.gains
         lead_gains = (float(g.MC_ROLL_P), float(g.MC_PITCH_P), float(g.MC_YAW_P))
         actuator = InnerLoopActuator(inner)
-    stepper = MissionStep(machine, thrust_mapper(mission), rate_ff="lead", lead_gains=lead_gains)
+    # the torque path flies the Command's thrust and torque: no attitude setpoint to make
+    stepper = MissionStep(machine, thrust_mapper(mission), rate_ff="lead", lead_gains=lead_gains,
+                          wire=attitude_path != "torque")
     return ClosedLoop(
         stepper=stepper,
         plant=plant,
