@@ -232,7 +232,7 @@ async def fly(tmp_path, mission=None, fake_cls=FakePx4, **fake_kw):
     machine = StandInMachine(mission.params.m_total_kg * mission.params.g_m_s2)
     lines: list[str] = []
     app = appmod.OffboardApp(
-        mission, backend, opts, progress=lines.append, machine=machine, runlog=runlog, tlog=tlog
+        mission, backend, opts, progress=lines.append, machine=machine, runlog=runlog
     )
     fake_task = asyncio.create_task(fake.run(), name="fake-px4")
     try:

@@ -28,7 +28,6 @@ from companion.flight.step import MissionStep
 from companion.link.backend import Backend, VehicleStatus
 from companion.link.boundary import ThrustMapper
 from companion.link.intake import StateIntake
-from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
 
 if TYPE_CHECKING:
@@ -109,7 +108,6 @@ class AppState:
     machine: ModeMachine | None = None  # built from the mission in OffboardApp.run when None
     stepper: MissionStep | None = None  # the one mission step (companion.flight.step)
     runlog: RunLog | None = None
-    tlog: TlogWriter | None = None
     lead_gains: tuple[float, float, float] | None = None  # MC_ROLL_P/PITCH_P/YAW_P, when read
     link_setup: LinkSetupReport | None = None  # telemetry rates and parameters read
     phase: Phase = "idle"

@@ -61,7 +61,6 @@ from companion.flight.modes import ModeMachine
 from companion.flight.step import MissionStep, build_machine, thrust_mapper
 from companion.link.backend import Backend, BackendError, VehicleStatus
 from companion.link.intake import LoadChecks, StateIntake
-from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
 
 if TYPE_CHECKING:
@@ -98,7 +97,6 @@ class OffboardApp:
         progress: Callable[[str], None] | None = None,
         machine: ModeMachine | None = None,
         runlog: RunLog | None = None,
-        tlog: TlogWriter | None = None,
     ) -> None:
         sign = mission.link.signing
         intake = StateIntake(
@@ -130,7 +128,6 @@ class OffboardApp:
             period_s=1.0 / options.rate_hz,
             machine=machine,
             runlog=runlog,
-            tlog=tlog,
         )
         self.control = ControlLoop(self.state)
         backend.on_message = self._on_message

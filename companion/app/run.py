@@ -124,7 +124,7 @@ async def run_fly(
         except BackendError as exc:
             raise FlyError(str(exc)) from exc
         try:
-            app = OffboardApp(mission, be, opts, progress=say, runlog=runlog, tlog=tlog)
+            app = OffboardApp(mission, be, opts, progress=say, runlog=runlog)  # the backend writes the tlog
             if on_app is not None:
                 on_app(app)
             result = await app.run()

@@ -156,8 +156,8 @@ def mc(estimation: bool, out: str, attitude_path: str = "torque", runs: int = 10
     from companion.offline.montecarlo import montecarlo
 
     m = load_mission(MISSION)
-    if estimation:
-        m = with_options(with_options(m, "dq", {"estimation": True}), "geometric", {"estimation": True})
+    # set either way: missions have estimation on by default since 17 Dec, so "off" must say so
+    m = with_options(with_options(m, "dq", {"estimation": estimation}), "geometric", {"estimation": estimation})
     res = montecarlo(m, runs=runs, controllers=("dq", "geometric"), seed=1, workers=1, out_dir=out, plots=True,
                      attitude_path=attitude_path)
     print(out, {k: res[k] for k in res if k not in ("runs",)})
