@@ -100,10 +100,13 @@ def test_run_series_round_trip_exactly_and_old_lists_still_read() -> None:
     assert decode(old)["dq"]["_series"]["err_norm"].tolist() == [1.5, 2.0]
 
 
-def test_dask_lost_worker_runs_are_redone_with_the_same_results(sim1) -> None:
+@pytest.mark.parametrize("tasks_per_worker", [4, 1])  # 6 runs: single-run tasks; tasks of 3, 2, 1
+def test_dask_lost_worker_runs_are_redone_with_the_same_results(sim1, monkeypatch, tasks_per_worker) -> None:
     """A worker process dies mid-study: its runs are rescheduled on the others (the nanny
-    restarts it), and the study is still the pool's, run for run."""
+    restarts it), and the study is still the pool's, run for run — also when the lost task
+    held several runs."""
     pytest.importorskip("distributed")
+    monkeypatch.setattr(engines, "TASKS_PER_WORKER", tasks_per_worker)
     pool = montecarlo(sim1, runs=6, controllers=("dq",), seed=8, workers=1, plots=False)
     with DaskEngine("local:2") as eng:
         pids = eng._client.run(os.getpid)  # {worker address: pid} of the cluster this test started
