@@ -245,7 +245,9 @@ class DaskEngine:
         self._warm(spec)
         [spec_f] = client.scatter([spec], broadcast=True)
         tag = uuid.uuid4().hex[:8]
-        workers = len(client.scheduler_info().get("workers", {}))
+        # the cluster's task slots now (threads over all workers; `scheduler_info` lists only a
+        # few workers on some Dask versions)
+        workers = sum(client.nthreads().values())
         futures = [client.submit(run_chunk, spec_f, chunk, key=f"mc-runs-{tag}-{chunk[0]}-{chunk[-1]}",
                                  retries=self.retries, pure=False)
                    for chunk in task_chunks(indices, workers)]
