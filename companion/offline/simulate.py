@@ -13,7 +13,7 @@ where the state comes from (the plant, optionally with noise) and where the setp
   NED/FRD as the simulator's MAVLink handler does; as PX4, body rates beside a quaternion are
   ignored;
 - `attitude_path="torque"`: the paper's own torque-level law, `Plant.step_wrench(thrust, torque)`
-  of the controller's Command (the boundary's setpoint is made and logged but not flown).
+  of the controller's Command (no MAVLink setpoint is made: `MissionStep(wire=False)`).
 
 Measurements: a `CargoState` built from the plant state, with optional white noise drawn from
 a Generator spawned from `seed`. Everything random comes from `numpy.random.SeedSequence(seed)`,
