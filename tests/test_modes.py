@@ -851,6 +851,70 @@ def test_the_preview_sees_the_planned_reference_including_the_next_phase():
     assert sum(1 for p in on if p == 1.0) >= 0.95 * len(on)
 
 
+def test_the_planned_window_is_the_planned_reference_and_the_preview_flies_the_same_with_it():
+    """ModeMachine.planned_window's rows are planned_reference's samples bit for bit, across the
+    phases' hand-overs (Raise → Track → Hold), and a preview fed sample by sample (no window)
+    commands the very same bits over the whole flight."""
+    import numpy as np
+
+    from companion.control.factory import set_preview_source
+    from companion.flight.step import build_machine
+
+    m = mission_from_text(PAPER.replace("name: t\n", "name: t\ncontroller: {preview: {horizon_s: 0.4}}\n"))
+    m = dataclasses.replace(m, limits=dataclasses.replace(m.limits, speed_max_m_s=100.0))
+    windowed, sampled = build_machine(m), build_machine(m)
+    assert set_preview_source(sampled.controllers, sampled.planned_reference)  # the same, no window
+    offs = np.array([-0.2 + (k + 0.5) * 0.4 / 24 for k in range(24)])
+    w = World()
+    checked = crossed = 0
+    while not windowed.done and w.t < 40.0:
+        s = w.state()
+        a, b = windowed.step(s), sampled.step(s)
+        assert a.mode == b.mode and a.command.quat_wxyz == b.command.quat_wxyz
+        assert a.command.thrust_n == b.command.thrust_n
+        assert a.command.debug == b.command.debug
+        if a.mode in (RAISE, TRACK, HOLD):
+            rows = windowed.planned_window(s.t_s, offs, a.reference.target)
+            samples = [windowed.planned_reference(s.t_s + float(o)) for o in offs]
+            if rows is None:
+                assert any(r.target != a.reference.target for r in samples)
+            else:
+                want = np.array([(*r.pos_enu_m, *r.vel_enu_m_s, *r.acc_enu_m_s2) for r in samples])
+                assert rows.tobytes() == want.tobytes()
+                checked += 1
+                # a window over a phase's end: its samples come from two planned segments
+                starts = [seg[0] for seg in windowed._plan[1:]]
+                crossed += any(s.t_s + offs[0] < t0 <= s.t_s + offs[-1] for t0 in starts)
+        w.advance(a.reference)
+    assert modes_of(windowed) == [SETUP, PULL, RAISE, TRACK, HOLD, DONE]
+    assert checked > 500 and crossed >= 20
+
+
+@pytest.mark.parametrize("starts", [(0.0, 2.0, 7.0), (0.0, 3.0, 3.0), (5.0, 2.0, 7.0), (1.0,)])
+def test_the_window_s_segments_are_chosen_as_planned_reference_chooses(starts) -> None:
+    """Each sample of a window lies in the last segment starting at or before it, else the first
+    (planned_reference's rule), also for starts out of time order."""
+    import numpy as np
+
+    from companion.flight.mode_plan import _runs
+    from companion.flight.trajectories import Hold
+
+    plan = [(t0, Hold((float(m), 0.0, 0.0))) for m, t0 in enumerate(starts)]
+    offs = np.array([-4.0 + 0.25 * k for k in range(40)])
+    t = 4.5
+    got = [None] * len(offs)
+    for t0, traj, i, j in _runs(plan, t, offs):
+        for k in range(i, j):
+            assert got[k] is None
+            got[k] = (t0, traj)
+    for k, o in enumerate(offs):
+        want = plan[0]
+        for seg in plan[1:]:
+            if seg[0] <= t + float(o):
+                want = seg
+        assert got[k] == want, k
+
+
 def test_the_shared_estimate_survives_every_hand_over_and_a_new_flight_starts_from_zero():
     """reset() semantics: a controller's reset() (at each slack/taut hand-over) restarts its
     integration clock only; the thrust-scale / force estimate is the vehicle's, carried from

@@ -386,3 +386,19 @@ def test_waypoints_with_an_absurd_duration_build_and_fail_only_where_they_sample
     assert w.sample(-1.0).pos_enu_m == P0 and w.duration_s == 1e80
     with pytest.raises(OverflowError):
         w.sample(1.0)
+
+
+@pytest.mark.parametrize("traj", _every_kind(), ids=lambda t: type(t).__name__)
+def test_a_window_fill_is_the_samples_to_the_last_bit(traj):
+    """fill_pva's rows are sample(max(0, t + offset − t0))'s position, velocity and acceleration,
+    bit for bit (signed zeros too), before the start, inside, across the end and beyond."""
+    offs = np.array([-0.31 + 0.0137 * k for k in range(60)])
+    for t, t0 in ((0.2, 0.0), (3.3, 1.1), (traj.duration_s + 0.05, 0.25), (50.0, 48.7), (-1.0, 0.0)):
+        out = np.full((offs.shape[0] + 4, 9), np.nan)
+        traj.fill_pva(t, offs, 2, 2 + offs.shape[0] - 10, t0, out)
+        for k in range(2, 2 + offs.shape[0] - 10):
+            t_abs = t + float(offs[k])
+            r = traj.sample(max(0.0, t_abs - t0), t_abs)
+            want = np.array((*r.pos_enu_m, *r.vel_enu_m_s, *r.acc_enu_m_s2))
+            assert out[k].tobytes() == want.tobytes(), (t, t0, k)
+        assert np.isnan(out[:2]).all() and np.isnan(out[2 + offs.shape[0] - 10:]).all()  # only rows i..j

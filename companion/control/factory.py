@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from companion.control.base import Controller, ControllerSet
 from companion.control.dq_load import DQLoadController
@@ -37,6 +37,9 @@ from companion.control.gains import (
     parse_geometric_gains,
 )
 from companion.model.state import CargoParams, Reference, Vec3
+
+if TYPE_CHECKING:
+    from companion.control.preview import WindowSource
 
 __all__ = [
     "KINDS", "ControlOptions", "GainsError", "default_gains", "make_controller_set", "paper_gains",
@@ -171,9 +174,11 @@ def make_controller_set(
     return ControllerSet(name=kind, pose=pose, load=load)
 
 
-def set_preview_source(cs: ControllerSet, source: Callable[[float], Reference] | None) -> bool:
-    """Hand the planned reference (absolute time → Reference) to the set's preview, wherever it
-    sits in the wrappers; False when the set has no preview."""
+def set_preview_source(cs: ControllerSet, source: Callable[[float], Reference] | None,
+                       window: WindowSource | None = None) -> bool:
+    """Hand the planned reference (absolute time → Reference; and, optionally, its window, see
+    `PreviewController.set_source`) to the set's preview, wherever it sits in the wrappers; False
+    when the set has no preview."""
     from companion.control.preview import PreviewController
 
     ctl: object = cs.load
@@ -181,7 +186,7 @@ def set_preview_source(cs: ControllerSet, source: Callable[[float], Reference] |
         if not isinstance(ctl, IntegralController):
             return False
         ctl = ctl.inner
-    ctl.set_source(source)
+    ctl.set_source(source, window)
     return True
 
 

@@ -430,4 +430,7 @@ def warm_up() -> None:
     geo_pose_k(np.ones(17), z3, z3, q1, z3, z3, z3, z3, z3, 0.0, 0.0, z3, z3)
     estimate_k(ce, shared, own, 0.0, False, False, *z3, *z3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     estimate_thrust_k(own, 0.0, 1.0, *q1)
+    from companion.control.preview import warm_up as preview_warm_up
+
+    preview_warm_up()
     _warmed = True

@@ -10,7 +10,11 @@ with k; jerk and snap come from differentiating the kernel, j̃ = −∫ k′ a,
 (whose jerk is a Dirac the samples never see) still gives a consistent, bounded feed-forward.
 
 The future reference comes from a `source(t_abs) → Reference` set with `set_source` by whoever
-plans the flight (the mode machine knows its next phases). Without a source, when a sample targets
+plans the flight (the mode machine knows its next phases), and, where the planner has it, a
+`window(t, offsets, target)` giving the same samples' position, velocity and acceleration as rows
+of an array (`ModeMachine.planned_window`: no Reference per sample, the trajectories' compiled
+profiles filling it). Either way the weighted sums are one compiled function, in the order of the
+samples, so both give the same r̃ to the last bit. Without a source, when a sample targets
 another body (a slack/taut hand-over inside the window) or when the source disagrees with the
 reference given at t by more than `SOURCE_TOL_M` (the plan changed, e.g. an abort), the controller
 flies the reference unchanged: preview never replaces what the mode machine commands.
@@ -19,6 +23,9 @@ flies the reference unchanged: preview never replaces what the mode machine comm
 from __future__ import annotations
 
 from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
 
 from companion.control.base import (
     AcceptsForceFeedforward,
@@ -30,13 +37,18 @@ from companion.control.base import (
     FusesEstimate,
     offset_reference,
 )
+from companion.jit import jit
 from companion.model.state import CargoState, Command, Reference, Vec3
 
-__all__ = ["SOURCE_TOL_M", "PreviewController", "kernel_weights"]
+__all__ = ["SOURCE_TOL_M", "PreviewController", "WindowSource", "kernel_weights", "warm_up"]
 
 SOURCE_TOL_M = 1e-3
 
 ReferenceSource = Callable[[float], Reference]
+Rows = npt.NDArray[np.float64]
+# (t, offsets, target) → rows (position, velocity, acceleration) of source(t + offset), or None
+# when a sample targets another body than `target`
+WindowSource = Callable[[float, Rows, str], Rows | None]
 
 
 Weights = tuple[float, ...]
@@ -76,15 +88,21 @@ class PreviewController:
         self.fused_target = fused.fused_target if fused is not None else None
         self.horizon_s = horizon_s
         self._offs, self._w0, self._w1, self._w2 = kernel_weights(0.5 * horizon_s, n_points)
+        self._offs_a = np.array(self._offs)
+        self._w0a, self._w1a, self._w2a = np.array(self._w0), np.array(self._w1), np.array(self._w2)
         self._source: ReferenceSource | None = None
+        self._window: WindowSource | None = None
 
     def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
         """Forwarded to the wrapped law (companion.control.estimation)."""
         if self._law_ff is not None:
             self._law_ff.set_uav_force_ff(force_enu_n)
 
-    def set_source(self, source: ReferenceSource | None) -> None:
+    def set_source(self, source: ReferenceSource | None, window: WindowSource | None = None) -> None:
+        """The planned reference; `window` (optional) its samples over the preview's window at
+        once, the same numbers as `source` (see the module docstring)."""
         self._source = source
+        self._window = window if source is not None else None
 
     def reset(self) -> None:
         self.inner.reset()
@@ -99,31 +117,26 @@ class PreviewController:
         gap = max(abs(np_[0] - rp_[0]), abs(np_[1] - rp_[1]), abs(np_[2] - rp_[2]))
         if now.target != ref.target or gap > SOURCE_TOL_M:
             return None
-        # unrolled per axis (plain locals, not lists): the same sums in the same order, cheaper
-        p0 = p1 = p2 = v0 = v1 = v2 = a0 = a1 = a2 = j0 = j1 = j2 = s0 = s1 = s2 = 0.0
         t, target = ref.t_s, ref.target
-        for off, w0, w1, w2 in zip(self._offs, self._w0, self._w1, self._w2, strict=True):
+        window = self._window
+        rows = window(t, self._offs_a, target) if window is not None else self._sampled(src, t, target)
+        if rows is None:
+            return None
+        o = _smoothed_sums(rows, self._w0a, self._w1a, self._w2a)
+        return Reference(t, (o[0], o[1], o[2]), (o[3], o[4], o[5]), (o[6], o[7], o[8]), (o[9], o[10], o[11]),
+                         (o[12], o[13], o[14]), ref.yaw_rad, ref.yaw_rate_rad_s, target)
+
+    def _sampled(self, src: ReferenceSource, t: float, target: str) -> Rows | None:
+        """The window's rows from the source, sample by sample (a source without a window)."""
+        vals: list[float] = []
+        for off in self._offs:
             r = src(t + off)
             if r.target != target:
                 return None
-            rp, rv, ra = r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2
-            p0 += w0 * rp[0]
-            p1 += w0 * rp[1]
-            p2 += w0 * rp[2]
-            v0 += w0 * rv[0]
-            v1 += w0 * rv[1]
-            v2 += w0 * rv[2]
-            a0 += w0 * ra[0]
-            a1 += w0 * ra[1]
-            a2 += w0 * ra[2]
-            j0 += w1 * ra[0]
-            j1 += w1 * ra[1]
-            j2 += w1 * ra[2]
-            s0 += w2 * ra[0]
-            s1 += w2 * ra[1]
-            s2 += w2 * ra[2]
-        return Reference(t, (p0, p1, p2), (v0, v1, v2), (a0, a1, a2), (j0, j1, j2), (s0, s1, s2),
-                         ref.yaw_rad, ref.yaw_rate_rad_s, target)
+            vals += r.pos_enu_m
+            vals += r.vel_enu_m_s
+            vals += r.acc_enu_m_s2
+        return np.array(vals).reshape(len(self._offs), 9)
 
     def update(self, state: CargoState, ref: Reference) -> Command:
         r = self.smoothed(ref)
@@ -156,3 +169,38 @@ class PreviewController:
             parts = (cmd.quat_wxyz, cmd.thrust_n, cmd.body_rate_ff_flu_rad_s, cmd.torque_flu_nm, cmd.debug)
         parts[4]["preview_on"] = 0.0 if r is None else 1.0  # this call's fresh dict
         return parts
+
+
+_Sums = tuple[float, float, float, float, float, float, float, float, float, float, float, float, float,
+              float, float]
+
+
+@jit
+def _smoothed_sums(rows: Rows, w0: Rows, w1: Rows, w2: Rows) -> _Sums:
+    """Σ w0·p, Σ w0·v, Σ w0·a, Σ w1·a (jerk), Σ w2·a (snap), per axis, summed in the samples'
+    order (every partial sum rounds as the written-out Python loop did)."""
+    p0 = p1 = p2 = v0 = v1 = v2 = a0 = a1 = a2 = j0 = j1 = j2 = s0 = s1 = s2 = 0.0
+    for k in range(rows.shape[0]):
+        c0, c1, c2 = w0[k], w1[k], w2[k]
+        p0 += c0 * rows[k, 0]
+        p1 += c0 * rows[k, 1]
+        p2 += c0 * rows[k, 2]
+        v0 += c0 * rows[k, 3]
+        v1 += c0 * rows[k, 4]
+        v2 += c0 * rows[k, 5]
+        a0 += c0 * rows[k, 6]
+        a1 += c0 * rows[k, 7]
+        a2 += c0 * rows[k, 8]
+        j0 += c1 * rows[k, 6]
+        j1 += c1 * rows[k, 7]
+        j2 += c1 * rows[k, 8]
+        s0 += c2 * rows[k, 6]
+        s1 += c2 * rows[k, 7]
+        s2 += c2 * rows[k, 8]
+    return (p0, p1, p2, v0, v1, v2, a0, a1, a2, j0, j1, j2, s0, s1, s2)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the window's sums."""
+    z = np.zeros(4)
+    _smoothed_sums(np.zeros((4, 9)), z, z, z)

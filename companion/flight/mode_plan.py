@@ -4,12 +4,17 @@ fixed) next phase's trajectories as absolute-time segments. Part of
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
+from itertools import pairwise
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from companion.control.base import ControllerSet
 from companion.control.factory import set_preview_source
 from companion.flight.mode_state import HOLD, LOWER, RAISE, TRACK, ModeState
 from companion.flight.trajectories import Hold, Trajectory, Waypoints, blend_yaw_from, make_trajectory
+from companion.flight.trajectories.base import Window
 from companion.model.state import CargoParams, Reference, Vec3
 
 if TYPE_CHECKING:
@@ -25,7 +30,8 @@ class ModePlan(ModeState):
         # the previous, current and (once its start is fixed) next phase, one target
         self._plan: list[tuple[float, Trajectory]] = []
         self._next: tuple[str, float, Trajectory] | None = None
-        self._has_preview = set_preview_source(controllers, self.planned_reference)
+        self._has_preview = set_preview_source(controllers, self.planned_reference, self.planned_window)
+        self._target_memo: tuple[Trajectory | None, str] = (None, "")
 
     def planned_reference(self, t_abs_s: float) -> Reference:
         """The planned reference at an absolute time (the preview's source): the segment of the
@@ -37,6 +43,30 @@ class ModePlan(ModeState):
             if seg[0] <= t_abs_s:
                 t0, traj = seg
         return traj.sample(max(0.0, t_abs_s - t0), t_abs_s)
+
+    def planned_window(self, t_s: float, offsets_s: Window, target: str) -> Window | None:
+        """The position, velocity and acceleration (rows of 9) of `planned_reference(t_s + offset)`
+        for each offset, bit for bit, filled segment by segment (`Trajectory.fill_pva`) without a
+        Reference per sample; None when a sample's target is not `target` (the preview then
+        flies the reference unchanged)."""
+        plan = self._plan or [(self._t_enter, self._traj)]
+        n = offsets_s.shape[0]
+        out = np.empty((n, 9))
+        for t0, traj, i, j in _runs(plan, t_s, offsets_s):
+            if i == j:
+                continue
+            if self._target_of(traj) != target:
+                return None
+            traj.fill_pva(t_s, offsets_s, i, j, t0, out)
+        return out
+
+    def _target_of(self, traj: Trajectory) -> str:
+        memo_traj, memo_target = self._target_memo
+        if traj is memo_traj:
+            return memo_target
+        target = traj.sample(0.0).target  # a trajectory's samples all have its one target
+        self._target_memo = (traj, target)
+        return target
 
     def _update_plan(self, prev: tuple[float, Trajectory] | None) -> None:
         """Publish the plan to the preview: the phase just left if it flew the same body, this
@@ -76,3 +106,32 @@ class ModePlan(ModeState):
         assert lp is not None  # Lower is entered only on a delivery mission
         goal = (p[0], p[1], self._load_ground_z + lp.height_m)
         return Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=yaw_rad, target="load")
+
+
+def _runs(plan: Sequence[tuple[float, Trajectory]], t_s: float, offsets_s: Window
+          ) -> Iterator[tuple[float, Trajectory, int, int]]:
+    """(segment start, trajectory, i, j): samples i..j−1 of the window at t_s + offsets_s[k] (in
+    increasing order) lie in that segment, chosen as `planned_reference` does — the last segment
+    starting at or before the sample, else the first."""
+    n = offsets_s.shape[0]
+    starts = [seg[0] for seg in plan]
+    if any(b < a for a, b in pairwise(starts)):
+        # not in time order (never planned so): sample by sample, as planned_reference chooses
+        for k in range(n):
+            t_abs = t_s + float(offsets_s[k])
+            t0, traj = plan[0]
+            for seg in plan[1:]:
+                if seg[0] <= t_abs:
+                    t0, traj = seg
+            yield t0, traj, k, k + 1
+        return
+    # in time order: sample k is in segment m from the first k with start_m ≤ t_s + offsets_s[k]
+    first = [0]
+    k = 0
+    for start in starts[1:]:
+        while k < n and not start <= t_s + float(offsets_s[k]):
+            k += 1
+        first.append(k)
+    first.append(n)
+    for m, (t0, traj) in enumerate(plan):
+        yield t0, traj, first[m], first[m + 1]

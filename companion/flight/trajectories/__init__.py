@@ -47,10 +47,15 @@ from companion.flight.trajectories.waypoints import Waypoints
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the compiled profiles: Track's, the blends'."""
+    """Compile (or load from numba's cache) the compiled profiles: Track's, the blends', and
+    their preview-window fills."""
+    import numpy as np
+
     _warm_up_paper()
     for kind in ("min_snap", "min_jerk"):
-        Waypoints((0.0, 0.0, 0.0), ((1.0, 0.0, 0.0),), (1.0,), kind).sample(0.5)
+        wp = Waypoints((0.0, 0.0, 0.0), ((1.0, 0.0, 0.0),), (1.0,), kind)
+        wp.sample(0.5)
+        wp.fill_pva(0.5, np.zeros(2), 0, 2, 0.0, np.empty((2, 9)))
 
 
 __all__ = [

@@ -8,6 +8,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
+import numpy.typing as npt
+
 from companion.errors import CargoDqError
 from companion.model.state import ZERO3, Reference, Vec3
 
@@ -31,6 +34,25 @@ class Trajectory(Protocol):
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference: ...
     # `t_s` is the trajectory's own (local) time; `stamp_s` the `Reference.t_s` to give the sample
     # (the mode machine's clock; default `t_s`), so a caller on another clock builds one Reference
+
+    def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None: ...
+    # rows i..j−1 of `out` (n × 9): position, velocity and acceleration of `sample` at the local
+    # times max(0, (t_s + offsets_s[k]) − t0_s), the same numbers bit for bit, without building
+    # a Reference per sample (the preview's window: companion.flight.mode_plan.planned_window)
+
+
+Window = npt.NDArray[np.float64]
+
+
+def fill_pva_by_sampling(traj: Trajectory, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float,
+                         out: Window) -> None:
+    """`Trajectory.fill_pva` from `traj.sample`, for trajectories without a compiled one."""
+    for k in range(i, j):
+        t_abs = t_s + float(offsets_s[k])
+        r = traj.sample(max(0.0, t_abs - t0_s), t_abs)
+        out[k, 0:3] = r.pos_enu_m
+        out[k, 3:6] = r.vel_enu_m_s
+        out[k, 6:9] = r.acc_enu_m_s2
 
 
 Derivs = tuple[Vec3, Vec3, Vec3, Vec3, Vec3]  # position, velocity, acceleration, jerk, snap
@@ -94,3 +116,7 @@ class Hold:
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         return Reference(t_s if stamp_s is None else stamp_s, self.pos_enu_m, ZERO3, ZERO3, ZERO3, ZERO3,
                          self.yaw_rad, 0.0, self.target)
+
+    def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None:
+        out[i:j, 0:3] = self.pos_enu_m
+        out[i:j, 3:9] = 0.0

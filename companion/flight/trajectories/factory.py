@@ -14,6 +14,7 @@ from companion.flight.trajectories.base import (
     Hold,
     Trajectory,
     TrajectoryError,
+    Window,
     add3,
     param_number,
     param_positive,
@@ -51,6 +52,9 @@ class YawBlend:
         return Reference(r.t_s, r.pos_enu_m, r.vel_enu_m_s, r.acc_enu_m_s2, r.jerk_enu_m_s3, r.snap_enu_m_s4,
                          r.yaw_rad + self.delta_rad * (1.0 - s0),
                          r.yaw_rate_rad_s - self.delta_rad * s1 / self.blend_s, r.target)
+
+    def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None:
+        self.inner.fill_pva(t_s, offsets_s, i, j, t0_s, out)  # the blend changes the yaw only
 
 
 def blend_yaw_from(traj: Trajectory, yaw_rad: float, max_rate_rad_s: float = 1.0) -> Trajectory:

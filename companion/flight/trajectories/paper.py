@@ -13,7 +13,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from companion.flight.trajectories.base import Derivs, TrajectoryError, make_reference, rest_derivs
+from companion.flight.trajectories.base import (
+    Derivs,
+    TrajectoryError,
+    Window,
+    make_reference,
+    rest_derivs,
+)
 from companion.jit import jit
 from companion.model.state import Reference, Vec3
 
@@ -68,6 +74,30 @@ class PaperRaise:
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         return make_reference(t_s if stamp_s is None else stamp_s, self._derivs(t_s), self.yaw_rad, 0.0,
                               self.target)
+
+    def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None:
+        x0, y0, z0 = self.start_pos_enu_m
+        _raise_pva(t_s, offsets_s, i, j, t0_s, x0, y0, z0, self.climb_m, self.duration_s, out)
+
+
+@jit
+def _raise_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, x0: float, y0: float, z0: float,
+               climb_m: float, duration_s: float, out: Window) -> None:
+    """`PaperRaise.fill_pva`: the position, velocity and acceleration of `_derivs`, written out."""
+    w = math.pi / duration_s
+    a = 0.5 * climb_m
+    for n in range(i, j):
+        x = (t_s + offs[n]) - t0_s
+        t = x if x > 0.0 else 0.0  # max(0.0, x)
+        out[n, 0], out[n, 1] = x0, y0
+        out[n, 3], out[n, 4], out[n, 6], out[n, 7] = 0.0, 0.0, 0.0, 0.0
+        if t <= 0.0:
+            out[n, 2], out[n, 5], out[n, 8] = z0, 0.0, 0.0
+        elif t >= duration_s:
+            out[n, 2], out[n, 5], out[n, 8] = z0 + climb_m, 0.0, 0.0
+        else:
+            c, s = math.cos(w * t), math.sin(w * t)
+            out[n, 2], out[n, 5], out[n, 8] = z0 + a * (1.0 - c), a * w * s, a * w * w * c
 
 
 _Axis = tuple[float, float, float, float, float]
@@ -254,8 +284,28 @@ class PaperTrack:
         st = t_s if stamp_s is None else stamp_s
         return Reference(st, p, v, acc, j, sn, self.yaw_rad, 0.0, self.target)
 
+    def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None:
+        _track_pva(t_s, offsets_s, i, j, t0_s, self._k, out)
+
+
+@jit
+def _track_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, k: npt.NDArray[np.float64],
+               out: Window) -> None:
+    """`PaperTrack.fill_pva`'s rows from `_track_derivs`."""
+    for n in range(i, j):
+        x = (t_s + offs[n]) - t0_s
+        d = _track_derivs(x if x > 0.0 else 0.0, k)  # max(0.0, x): 0.0 for x ≤ 0 and NaN, as Python's
+        for c in range(3):
+            out[n, c] = d[0][c]
+            out[n, 3 + c] = d[1][c]
+            out[n, 6 + c] = d[2][c]
+
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the Track profile, literal and smoothed."""
+    """Compile (or load from numba's cache) the Track profile, literal and smoothed, and the
+    preview windows' fills of Track and Raise."""
+    offs, out = np.zeros(2), np.empty((2, 9))
     for blend_s in (0.0, 1.0):
         PaperTrack((0.0, 0.0, 0.0), blend_s=blend_s).sample(1.0)
+        PaperTrack((0.0, 0.0, 0.0), blend_s=blend_s).fill_pva(1.0, offs, 0, 2, 0.0, out)
+    PaperRaise((0.0, 0.0, 0.0), 1.0).fill_pva(1.0, offs, 0, 2, 0.0, out)

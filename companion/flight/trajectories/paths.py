@@ -6,7 +6,15 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from companion.flight.trajectories.base import Derivs, TrajectoryError, add3, make_reference, scale3
+from companion.flight.trajectories.base import (
+    Derivs,
+    TrajectoryError,
+    Window,
+    add3,
+    fill_pva_by_sampling,
+    make_reference,
+    scale3,
+)
 from companion.model.state import Reference, Vec3
 
 # ---------------------------------------------------------------------------------------------
@@ -137,3 +145,6 @@ class PathTrajectory:
                 yaw_rate = (f1[0] * f2[1] - f1[1] * f2[0]) / n2 * s1
         return make_reference(t_s if stamp_s is None else stamp_s, (pos, vel, acc, jerk, snap), yaw, yaw_rate,
                               self.target)
+
+    def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None:
+        fill_pva_by_sampling(self, t_s, offsets_s, i, j, t0_s, out)

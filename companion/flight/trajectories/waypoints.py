@@ -15,6 +15,7 @@ from companion.flight.trajectories.base import (
     MIN_SNAP_PEAK,
     Derivs,
     TrajectoryError,
+    Window,
 )
 from companion.jit import jit
 from companion.model.state import Reference, Vec3
@@ -145,6 +146,27 @@ class Waypoints:
         if not ok:
             raise OverflowError(f"a segment's duration of {self.durations_s} s overflows its powers")
         return Reference(t_s if stamp_s is None else stamp_s, p, v, acc, j, sn, yaw, 0.0, self.target)
+
+    def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None:
+        if not _waypoints_pva(t_s, offsets_s, i, j, t0_s, self._segments, self.dwell_s,
+                              self.kind == "min_snap", out):
+            raise OverflowError(f"a segment's duration of {self.durations_s} s overflows its powers")
+
+
+@jit
+def _waypoints_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, k: npt.NDArray[np.float64],
+                   dwell_s: float, snap: bool, out: Window) -> bool:
+    """`Waypoints.fill_pva`'s rows from `_waypoints_derivs`; False where `sample` would raise."""
+    for n in range(i, j):
+        x = (t_s + offs[n]) - t0_s
+        ok, d, _ = _waypoints_derivs(x if x > 0.0 else 0.0, k, dwell_s, snap)  # max(0.0, x)
+        if not ok:
+            return False
+        for c in range(3):
+            out[n, c] = d[0][c]
+            out[n, 3 + c] = d[1][c]
+            out[n, 6 + c] = d[2][c]
+    return True
 
 
 @jit
