@@ -388,7 +388,8 @@ json.dump({"late": late, "exit_code": res.exit_code, "steps": flying[0]}, sys.st
 
 
 @pytest.mark.skipif(bool(os.environ.get("CARGO_DQ_NO_JIT")), reason="numba not in use (CARGO_DQ_NO_JIT set)")
-@pytest.mark.parametrize("mission", [SIM1, DELIVERY], ids=["paper_sim1", "delivery"])
+@pytest.mark.parametrize("mission", [SIM1, DELIVERY, SIM1.with_name("paper_sim1_preview.yaml")],
+                         ids=["paper_sim1", "delivery", "preview"])
 def test_no_kernel_is_loaded_once_the_control_loop_runs(mission: Path) -> None:
     """Everything compiled is loaded before the first control step (the controllers, boundary
     and trajectories by build_machine, the run log's row kernels by RunLog, the bundled plant's
