@@ -37,22 +37,20 @@ class ModePlan(ModeState):
         """The planned reference at an absolute time (the preview's source): the segment of the
         plan that covers it — the previous phase, the current one, or the next once its start
         time is fixed; beyond the plan, the last segment's end holds."""
-        plan = self._plan or [(self._t_enter, self._traj)]
-        t0, traj = plan[0]
-        for seg in plan[1:]:
-            if seg[0] <= t_abs_s:
-                t0, traj = seg
+        t0, traj = _segment_at(self._segments(), t_abs_s)
         return traj.sample(max(0.0, t_abs_s - t0), t_abs_s)
+
+    def _segments(self) -> list[tuple[float, Trajectory]]:
+        """The plan's (absolute start, trajectory) segments; the current phase alone before any."""
+        return self._plan or [(self._t_enter, self._traj)]
 
     def planned_window(self, t_s: float, offsets_s: Window, target: str) -> Window | None:
         """The position, velocity and acceleration (rows of 9) of `planned_reference(t_s + offset)`
         for each offset, bit for bit, filled segment by segment (`Trajectory.fill_pva`) without a
         Reference per sample; None when a sample's target is not `target` (the preview then
         flies the reference unchanged)."""
-        plan = self._plan or [(self._t_enter, self._traj)]
-        n = offsets_s.shape[0]
-        out = np.empty((n, 9))
-        for t0, traj, i, j in _runs(plan, t_s, offsets_s):
+        out = np.empty((offsets_s.shape[0], 9))
+        for t0, traj, i, j in _runs(self._segments(), t_s, offsets_s):
             if i == j:
                 continue
             if self._target_of(traj) != target:
@@ -108,6 +106,16 @@ class ModePlan(ModeState):
         return Waypoints.from_speed(p, [goal], lp.speed_m_s, "min_snap", yaw_rad=yaw_rad, target="load")
 
 
+def _segment_at(plan: Sequence[tuple[float, Trajectory]], t_abs_s: float) -> tuple[float, Trajectory]:
+    """The segment of `plan` that covers `t_abs_s`: the last one starting at or before it, else
+    the first."""
+    seg = plan[0]
+    for later in plan[1:]:
+        if later[0] <= t_abs_s:
+            seg = later
+    return seg
+
+
 def _runs(plan: Sequence[tuple[float, Trajectory]], t_s: float, offsets_s: Window
           ) -> Iterator[tuple[float, Trajectory, int, int]]:
     """(segment start, trajectory, i, j): samples i..j−1 of the window at t_s + offsets_s[k] (in
@@ -116,13 +124,9 @@ def _runs(plan: Sequence[tuple[float, Trajectory]], t_s: float, offsets_s: Windo
     n = offsets_s.shape[0]
     starts = [seg[0] for seg in plan]
     if any(b < a for a, b in pairwise(starts)):
-        # not in time order (never planned so): sample by sample, as planned_reference chooses
+        # not in time order (never planned so): sample by sample, by planned_reference's rule
         for k in range(n):
-            t_abs = t_s + float(offsets_s[k])
-            t0, traj = plan[0]
-            for seg in plan[1:]:
-                if seg[0] <= t_abs:
-                    t0, traj = seg
+            t0, traj = _segment_at(plan, t_s + float(offsets_s[k]))
             yield t0, traj, k, k + 1
         return
     # in time order: sample k is in segment m from the first k with start_m ≤ t_s + offsets_s[k]

@@ -66,10 +66,6 @@ def scale3(k: float, a: Vec3) -> Vec3:
     return (k * a[0], k * a[1], k * a[2])
 
 
-def rest_derivs(p: Vec3) -> Derivs:
-    return (p, ZERO3, ZERO3, ZERO3, ZERO3)
-
-
 def make_reference(t_s: float, d: Derivs, yaw: float, yaw_rate: float, target: str) -> Reference:
     # positional: a sample per control step, and keyword arguments cost a little more
     return Reference(t_s, d[0], d[1], d[2], d[3], d[4], yaw, yaw_rate, target)

@@ -1,9 +1,10 @@
 """Table I's Raise and Track phases (`PaperRaise`, `PaperTrack`, literal or smoothed); see the
 package docstring and NOTES.md point 4. Pure: no I/O.
 
-The Track profile's formulas are compiled (numba via companion.jit, sampled once per control
+The Track and Raise profiles' formulas are compiled (numba via companion.jit, sampled once per control
 step); powers are written `x ** 3.0`, which numba leaves to the C library's pow as CPython's
-`x**3` does (an integer exponent would be unrolled into products, a different last bit)."""
+`x**3` does (an integer exponent would be unrolled into products, a different last bit); Raise's
+ω³ and ω⁴ are taken once, by Python."""
 
 from __future__ import annotations
 
@@ -18,13 +19,14 @@ from companion.flight.trajectories.base import (
     TrajectoryError,
     Window,
     make_reference,
-    rest_derivs,
 )
 from companion.jit import jit
 from companion.model.state import Reference, Vec3
 
 # ---------------------------------------------------------------------------------------------
 # Table I
+
+_Z3 = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +43,7 @@ class PaperRaise:
     duration_s: float = 3.0
     yaw_rad: float = 0.0
     target: str = "load"
+    _k: npt.NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     @staticmethod
     def literal(
@@ -54,50 +57,55 @@ class PaperRaise:
     ) -> PaperRaise:
         return PaperRaise(start_pos_enu_m, height_m, duration_s, yaw_rad)
 
-    def _derivs(self, t: float) -> Derivs:
-        x0, y0, z0 = self.start_pos_enu_m
-        if t <= 0.0:
-            return rest_derivs(self.start_pos_enu_m)
-        if t >= self.duration_s:
-            return rest_derivs((x0, y0, z0 + self.climb_m))
+    def __post_init__(self) -> None:
+        # the compiled profile's numbers, once: start, climb, T, ω = π/T, a = climb/2 and ω³, ω⁴
+        # (powers by Python: numba would take them by products, another last bit)
         w = math.pi / self.duration_s
-        a = 0.5 * self.climb_m
-        c, s = math.cos(w * t), math.sin(w * t)
-        return (
-            (x0, y0, z0 + a * (1.0 - c)),
-            (0.0, 0.0, a * w * s),
-            (0.0, 0.0, a * w * w * c),
-            (0.0, 0.0, -a * w**3 * s),
-            (0.0, 0.0, -a * w**4 * c),
-        )
+        k = np.array((*self.start_pos_enu_m, self.climb_m, self.duration_s, w, 0.5 * self.climb_m,
+                      w**3, w**4), np.float64)
+        object.__setattr__(self, "_k", k)
+
+    def _derivs(self, t: float) -> Derivs:
+        return _raise_derivs(t, self._k)
 
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         return make_reference(t_s if stamp_s is None else stamp_s, self._derivs(t_s), self.yaw_rad, 0.0,
                               self.target)
 
     def fill_pva(self, t_s: float, offsets_s: Window, i: int, j: int, t0_s: float, out: Window) -> None:
-        x0, y0, z0 = self.start_pos_enu_m
-        _raise_pva(t_s, offsets_s, i, j, t0_s, x0, y0, z0, self.climb_m, self.duration_s, out)
+        _raise_pva(t_s, offsets_s, i, j, t0_s, self._k, out)
 
 
 @jit
-def _raise_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, x0: float, y0: float, z0: float,
-               climb_m: float, duration_s: float, out: Window) -> None:
-    """`PaperRaise.fill_pva`: the position, velocity and acceleration of `_derivs`, written out."""
-    w = math.pi / duration_s
-    a = 0.5 * climb_m
+def _raise_derivs(t: float, k: npt.NDArray[np.float64]) -> Derivs:
+    """`PaperRaise`'s position and derivatives at its local time t (k: its numbers, __post_init__)."""
+    x0, y0, z0, climb_m, duration_s = float(k[0]), float(k[1]), float(k[2]), float(k[3]), float(k[4])
+    if t <= 0.0:
+        return ((x0, y0, z0), _Z3, _Z3, _Z3, _Z3)
+    if t >= duration_s:
+        return ((x0, y0, z0 + climb_m), _Z3, _Z3, _Z3, _Z3)
+    w, a, w3, w4 = float(k[5]), float(k[6]), float(k[7]), float(k[8])
+    c, s = math.cos(w * t), math.sin(w * t)
+    return (
+        (x0, y0, z0 + a * (1.0 - c)),
+        (0.0, 0.0, a * w * s),
+        (0.0, 0.0, a * w * w * c),
+        (0.0, 0.0, -a * w3 * s),
+        (0.0, 0.0, -a * w4 * c),
+    )
+
+
+@jit
+def _raise_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, k: npt.NDArray[np.float64],
+               out: Window) -> None:
+    """`PaperRaise.fill_pva`'s rows from `_raise_derivs`."""
     for n in range(i, j):
         x = (t_s + offs[n]) - t0_s
-        t = x if x > 0.0 else 0.0  # max(0.0, x)
-        out[n, 0], out[n, 1] = x0, y0
-        out[n, 3], out[n, 4], out[n, 6], out[n, 7] = 0.0, 0.0, 0.0, 0.0
-        if t <= 0.0:
-            out[n, 2], out[n, 5], out[n, 8] = z0, 0.0, 0.0
-        elif t >= duration_s:
-            out[n, 2], out[n, 5], out[n, 8] = z0 + climb_m, 0.0, 0.0
-        else:
-            c, s = math.cos(w * t), math.sin(w * t)
-            out[n, 2], out[n, 5], out[n, 8] = z0 + a * (1.0 - c), a * w * s, a * w * w * c
+        d = _raise_derivs(x if x > 0.0 else 0.0, k)  # max(0.0, x)
+        for c in range(3):
+            out[n, c] = d[0][c]
+            out[n, 3 + c] = d[1][c]
+            out[n, 6 + c] = d[2][c]
 
 
 _Axis = tuple[float, float, float, float, float]
@@ -302,10 +310,12 @@ def _track_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, k: npt.NDA
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the Track profile, literal and smoothed, and the
-    preview windows' fills of Track and Raise."""
+    """Compile (or load from numba's cache) the Track and Raise profiles (Track literal and
+    smoothed) and their preview-window fills."""
     offs, out = np.zeros(2), np.empty((2, 9))
     for blend_s in (0.0, 1.0):
         PaperTrack((0.0, 0.0, 0.0), blend_s=blend_s).sample(1.0)
         PaperTrack((0.0, 0.0, 0.0), blend_s=blend_s).fill_pva(1.0, offs, 0, 2, 0.0, out)
-    PaperRaise((0.0, 0.0, 0.0), 1.0).fill_pva(1.0, offs, 0, 2, 0.0, out)
+    raise_ = PaperRaise((0.0, 0.0, 0.0), 1.0)
+    raise_.sample(1.0)
+    raise_.fill_pva(1.0, offs, 0, 2, 0.0, out)

@@ -9,8 +9,9 @@ Every run goes through the same encode → decode round trip whether it came fro
 from the file (JSON floats round-trip exactly), so a resumed study aggregates bit for bit what a
 fresh one would. A run's time series (`_series`: ~1,500 samples each, the ensemble figure's
 input) are written as base64 of their little-endian float64 bytes, exact like the JSON floats
-and ~30× cheaper to encode (as JSON lists they were ~4 ms a run in the study's own process, which
-shares the cores with the workers); lists, as files before 18 Dec 2026 have them, read too.
+and ~18× cheaper to encode (0.33 against 6.1 ms a run of two controllers, in the study's own
+process, which shares the cores with the workers); lists, as files before 18 Dec 2026 have
+them, read too.
 """
 
 from __future__ import annotations
