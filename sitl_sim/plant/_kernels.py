@@ -186,16 +186,25 @@ def deriv(x, P, M, U, out):
     return t, nrm
 
 
+# rows of an RK4 work array W (N_W x state size): the four stages, the stage state, the result
+N_W = 6
+
+
 @njit(cache=True)
 def rk4(x, h, P, M, U):
     """One classic RK4 step of size h from x (returns a new array)."""
+    W = np.empty((N_W, x.shape[0]))
+    deriv(x, P, M, U, W[0])
+    rk4_into(x, h, P, M, U, W)
+    return W[5].copy()
+
+
+@njit(cache=True)
+def rk4_into(x, h, P, M, U, W):
+    """One classic RK4 step of size h from x into W[5], with W[0] already holding deriv(x) (the
+    fast step has it from the mode check: evaluated once, not twice); no allocation, the hot path."""
     n = x.shape[0]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    xt = np.empty(n)
-    deriv(x, P, M, U, k1)
+    k1, k2, k3, k4, xt, out = W[0], W[1], W[2], W[3], W[4], W[5]
     h2 = 0.5 * h
     for i in range(n):
         xt[i] = x[i] + h2 * k1[i]
@@ -207,10 +216,8 @@ def rk4(x, h, P, M, U):
         xt[i] = x[i] + h * k3[i]
     deriv(xt, P, M, U, k4)
     h6 = h / 6.0
-    out = np.empty(n)
     for i in range(n):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-    return out
 
 
 @njit(cache=True)
@@ -317,13 +324,15 @@ def after_step(x, P, M):
 
 
 @njit(cache=True)
-def fast_step(x, h, P, M, U, scratch):
+def fast_step(x, h, P, M, U, W):
     """One step if nothing happens: returns (status, drift). status 0: x advanced in place;
-    1: a mode is inconsistent at the start; 2: an event happens inside the step (x untouched)."""
-    t, nrm = deriv(x, P, M, U, scratch)
+    1: a mode is inconsistent at the start; 2: an event happens inside the step (x untouched).
+    W: an RK4 work array (N_W x state size)."""
+    t, nrm = deriv(x, P, M, U, W[0])
     if mode_violation(x, P, M, U, t, nrm) != 0:
         return 1, 0.0
-    x1 = rk4(x, h, P, M, U)
+    rk4_into(x, h, P, M, U, W)
+    x1 = W[5]
     if any_event(x1, P, M):
         return 2, 0.0
     drift = after_step(x1, P, M)
@@ -344,12 +353,12 @@ def fast_steps(x, h, P, M, U, n, D, use_d):
     """Up to n fast steps; returns (steps done, status of the step that stopped, max drift).
     With use_d, step k first loads the disturbance row D[k] (force ENU, torque FLU, load force)
     into U[9:18]."""
-    scratch = np.empty(x.shape[0])
+    W = np.empty((N_W, x.shape[0]))
     worst = 0.0
     for k in range(n):
         if use_d:
             load_disturbance(U, D, k)
-        status, drift = fast_step(x, h, P, M, U, scratch)
+        status, drift = fast_step(x, h, P, M, U, W)
         if status != 0:
             return k, status, worst
         if drift > worst:
@@ -578,7 +587,7 @@ def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, e
     motor outputs are between gyro samples. Returns (steps done, status, max drift); when
     status != 0 U holds the failing step's rotor commands and disturbance. D, use_d as in
     fast_steps."""
-    scratch = np.empty(x.shape[0])
+    W = np.empty((N_W, x.shape[0]))
     nc = max(1, round(G[24] / h))
     F = filter_coeffs(G, nc * h)
     worst = 0.0
@@ -587,7 +596,7 @@ def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, e
             load_disturbance(U, D, k)
         if S[S_STARTED] < 0.5 or (k0 + k) % nc == 0:
             controller_step(x, nc * h, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax, eta, last)
-        status, drift = fast_step(x, h, P, M, U, scratch)
+        status, drift = fast_step(x, h, P, M, U, W)
         if status != 0:
             return k, status, worst
         if drift > worst:
