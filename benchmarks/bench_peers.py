@@ -22,7 +22,9 @@ in its own venv, run as a subprocess of this script in the same run:
 a CUDA build of several GB.) The batched simulator runs `--batch` vehicles (default 1,000) for
 `--batch-s` simulated seconds with its SE3 controller at 100 Hz, RK4, on as many torch threads as
 our study has workers (the same cores) and on one
-(the better of the two is the peer's figure). Without rotorpy the lines say why they are skipped.
+(the better of the two is the peer's figure); then once more at our steps, the matched comparison:
+its RK4 at 1 kHz with its controller held at 100 Hz, as ours runs (for a quarter of `--batch-s`:
+ten times the steps a simulated second). Without rotorpy the lines say why they are skipped.
 
     python -m benchmarks peers
 """
@@ -82,9 +84,12 @@ def _rotorpy_single(rate_hz: float) -> float:
     return ROTORPY_FLIGHT_S / (time.perf_counter() - t0)
 
 
-def _rotorpy_batched(n: int, flight_s: float, rate_hz: float, threads: int) -> float:
+def _rotorpy_batched(n: int, flight_s: float, rate_hz: float, threads: int,
+                     physics_hz: float | None = None) -> float:
     """Simulated vehicle-seconds per wall second of rotorpy's batched simulator (BatchedMultirotor,
-    RK4, aero on; BatchedSE3Control at `rate_hz`; a circle per vehicle; no cable, no wind)."""
+    RK4, aero on; BatchedSE3Control at `rate_hz`; a circle per vehicle; no cable, no wind). The
+    physics steps at `physics_hz` (default `rate_hz`: one RK4 step per control update, rotorpy's
+    own way), the command held between control updates as ours is."""
     import numpy as np
     import torch
     from rotorpy.controllers.quadrotor_control import BatchedSE3Control
@@ -104,16 +109,18 @@ def _rotorpy_batched(n: int, flight_s: float, rate_hz: float, threads: int) -> f
     controller = BatchedSE3Control(params, n, dev)
     traj = BatchedThreeDCircularTraj([[0.0, 0.0, 0.0]] * n, [[1.0, 1.0, 0.0]] * n, [[0.2, 0.2, 0.2]] * n,
                                      [False] * n, device=dev)
-    dt = 1.0 / rate_hz
+    per_control = max(1, round((physics_hz or rate_hz) / rate_hz))  # physics steps a control period
+    dt = 1.0 / (rate_hz * per_control)
     idxs = np.arange(n)
     state = {k: v.clone() for k, v in init.items()}
     t = 0.0
     control = controller.update(t, state, traj.update(t), idxs=idxs)
     t0 = time.perf_counter()
-    for _ in range(round(flight_s / dt)):
+    for k in range(1, round(flight_s / dt) + 1):
         state = vehicle.step(state, control, dt, idxs=idxs)
         t += dt
-        control = controller.update(t, state, traj.update(t), idxs=idxs)
+        if k % per_control == 0:
+            control = controller.update(t, state, traj.update(t), idxs=idxs)
     return n * flight_s / (time.perf_counter() - t0)
 
 
@@ -131,6 +138,10 @@ def _rotorpy_figures(args: argparse.Namespace) -> dict[str, object]:
         # badly on a shared, oversubscribed machine; the peer gets its better figure)
         out["batched"] = {str(k): _rotorpy_batched(args.batch, args.batch_s, 100.0, k)
                           for k in sorted({1, args.workers})}
+        # the matched comparison: its physics at our step (1 kHz RK4), its controller at our 100 Hz
+        # (shorter flight: ten times the steps a second)
+        out["batched_1khz"] = {str(k): _rotorpy_batched(args.batch, args.batch_s / 4.0, 100.0, k, 1000.0)
+                               for k in sorted({1, args.workers})}
     return out
 
 
@@ -182,6 +193,10 @@ def main(argv: list[str] | None = None) -> int:
         for threads, b in rp["batched"].items():
             print(f"rotorpy: batched simulator, {args.batch} vehicles, RK4, SE3 control at 100 Hz, "
                   f"{threads} torch thread(s): {float(b):7.1f} vehicle-s per wall s; "
+                  f"our study / that = {ours_tp / float(b):.2f}")
+        for threads, b in rp.get("batched_1khz", {}).items():
+            print(f"rotorpy: batched simulator at our steps (physics RK4 at 1 kHz, SE3 control at 100 Hz), "
+                  f"{args.batch} vehicles, {threads} torch thread(s): {float(b):7.1f} vehicle-s per wall s; "
                   f"our study / that = {ours_tp / float(b):.2f}")
     else:
         print(f"rotorpy: batched simulator skipped ({rp['batched_skipped']})")
