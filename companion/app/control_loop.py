@@ -114,10 +114,7 @@ class ControlLoop:
         app = self.state
         if not app.streaming and not force:
             return
-        send = getattr(app.backend, "send_attitude_target_nowait", None)
-        if send is not None:
-            send(sp, t_ms)
-        else:
+        if not app.backend.send_attitude_target_nowait(sp, t_ms):
             task = asyncio.ensure_future(app.backend.send_attitude_target(sp, t_ms))
             task.add_done_callback(_log_task_error)
             if app.phase == "mission":

@@ -158,7 +158,7 @@ async def _preflight(app: AppState) -> None:
             f"no heartbeat from the vehicle within {app.opts.heartbeat_timeout_s:.0f} s"
             + _refusals(b.link_errors())
         )
-    if getattr(b, "rx_signed_without_key", 0) and app.mission.link.signing is None:
+    if b.rx_signed_without_key and app.mission.link.signing is None:
         raise FlyError(
             "the vehicle signs its MAVLink messages and this run has no key, so it would "
             "refuse our commands: pass --signing-key FILE (or link.signing in the mission)",
@@ -186,7 +186,7 @@ async def _preflight(app: AppState) -> None:
             EXIT_USAGE,
         )
     app.trigger.lockstep = bool(lockstep) if lockstep is not None else False
-    if app.trigger.lockstep and not getattr(b, "supports_lockstep", True):
+    if app.trigger.lockstep and not b.supports_lockstep:
         raise FlyError(
             f"the simulator runs in lockstep, which the {b.name} backend cannot drive "
             "(use --backend pymavlink, or run sitl-sim without --lockstep)",

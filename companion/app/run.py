@@ -21,7 +21,7 @@ from companion.app.options import (
     FlyOptions,
     FlyResult,
 )
-from companion.link.backend import BackendError
+from companion.link.backend import Backend, BackendError
 from companion.link.tlog import TlogWriter
 from companion.mission.schema import Mission
 
@@ -79,7 +79,7 @@ async def run_fly(
     result: FlyResult | None = None
     sim_cm: Any = None
     sim_server: Any = None
-    be: Any = None
+    be: Backend | None = None
     sign = mission.link.signing
     security = LinkSecurity(
         signing_key_path=sign.key_file if sign is not None else None,
@@ -162,18 +162,16 @@ async def run_fly(
 
 
 def link_summary(
-    backend: Any, stats: dict[str, Any], security: Any, sim: Any = None
+    backend: Backend | None, stats: dict[str, Any], security: Any, sim: Any = None
 ) -> dict[str, Any]:
     """`summary.json`'s `link`: what went out and came in, what was refused and why, and the
     rate the control loop achieved (companion.logs.summary.link_section names the fields)."""
     from companion.logs.summary import link_section
 
-    counters = None
-    if backend is not None and hasattr(backend, "link_counters"):
-        counters = backend.link_counters()
+    counters = backend.link_counters() if backend is not None else None
     return link_section(
         counters,
-        setpoints_sent=stats.get("setpoints_sent", getattr(backend, "sent_setpoints", 0) if backend else 0),
+        setpoints_sent=stats.get("setpoints_sent", backend.sent_setpoints if backend is not None else 0),
         setpoints_received=None if sim is None else sim.setpoints_received,
         load_rejected=dict(stats.get("load_rejected", {}) or {}),
         rate_requested_hz=stats.get("control_rate_hz"),

@@ -33,6 +33,7 @@ from typing import Any
 
 from companion.errors import CargoDqError
 from companion.link.boundary import AttitudeTargetNedFrd
+from companion.link.transport.base import LinkCounters
 
 log = logging.getLogger(__name__)
 
@@ -129,6 +130,9 @@ class Backend(ABC):
     """Common state and the contract; subclasses do the I/O."""
 
     name = "abstract"
+    # whether the backend can drive a lockstep simulator (every setpoint answered before the
+    # simulator steps on); MAVSDK's own loop cannot
+    supports_lockstep = True
 
     def __init__(self, vehicle_sysid: int = 1, vehicle_compid: int = 1) -> None:
         self.vehicle_sysid = vehicle_sysid
@@ -141,6 +145,9 @@ class Backend(ABC):
         self.statustexts: list[str] = []
         self.params: dict[str, float] = {}
         self.sent_setpoints = 0
+        # signed frames received while this run has no key (the vehicle would refuse our
+        # unsigned commands); stays 0 where the library does not show signing
+        self.rx_signed_without_key = 0
         self.autopilot_version: Any = None
         self._status_changed = asyncio.Event()
         self._joiner = StatusTextJoiner()
@@ -203,6 +210,16 @@ class Backend(ABC):
     def link_errors(self) -> dict[str, int]:
         """Counters of link trouble (bad packets, drops); empty when the library hides them."""
         return {}
+
+    def link_counters(self) -> LinkCounters | None:
+        """Every frame counted (summary.json's link section); None when the library hides them."""
+        return None
+
+    def send_attitude_target_nowait(self, sp: AttitudeTargetNedFrd, time_boot_ms: int) -> bool:
+        """Send the setpoint now, without a coroutine hop (the control loop's hot path), and
+        return True; False where the library only sends from a coroutine (then the caller awaits
+        `send_attitude_target`)."""
+        return False
 
     def heartbeat_age_s(self) -> float:
         return float("inf") if self.status is None else time.monotonic() - self.status.t_rx_s

@@ -127,7 +127,6 @@ class PymavlinkBackend(Backend):
         self.rx_unsigned_rejected = 0
         self.rx_replay_rejected = 0
         self.rx_before_lock = 0  # frames ignored on udpin before the autopilot was found
-        self.rx_signed_without_key = 0  # signed frames received while we have no key
         self._t0_mono = time.monotonic()
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -299,7 +298,7 @@ class PymavlinkBackend(Backend):
     async def send_attitude_target(self, sp: AttitudeTargetNedFrd, time_boot_ms: int) -> None:
         self.send_attitude_target_nowait(sp, time_boot_ms)
 
-    def send_attitude_target_nowait(self, sp: AttitudeTargetNedFrd, time_boot_ms: int) -> None:
+    def send_attitude_target_nowait(self, sp: AttitudeTargetNedFrd, time_boot_ms: int) -> bool:
         """Same as send_attitude_target without a coroutine hop (the control loop's hot path)."""
         q = sp.quat_ned_frd_wxyz
         r = sp.body_rate_frd_rad_s
@@ -317,6 +316,7 @@ class PymavlinkBackend(Backend):
             )
         )
         self.sent_setpoints += 1
+        return True
 
     async def command_long(
         self, command: int, params: list[float], timeout_s: float = 1.0, compid: int | None = None
