@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sitl_sim.plant.disturbance import WhiteNoiseDisturbance
+from sitl_sim.plant.disturbance import ConstantDisturbance, WhiteNoiseDisturbance
 from sitl_sim.plant.inner_loop import InnerLoopSim
 from sitl_sim.plant.params import load_vehicle
 from sitl_sim.plant.physics import Plant
@@ -65,3 +65,31 @@ def test_inner_loop_steps_do_not_depend_on_how_they_are_cut(disturbed: bool) -> 
         results.append((*_snapshot(plant), inner.last_rotor_cmd))
     assert results[0] == results[1] == results[2]
     assert results[0][4]  # events inside the span
+
+
+@pytest.mark.parametrize("path", ["wrench", "inner_loop"])
+def test_a_disturbance_taken_away_acts_no_more_however_it_is_taken(path: str) -> None:
+    # the disturbance inputs are cleared before the next undisturbed step whether the disturbance
+    # goes through set_disturbance(None) or the attribute is set to None
+    push = ConstantDisturbance(force_enu_n=(0.8, -0.5, 0.3), torque_flu_nm=(2e-3, 0.0, -1e-3))
+    thrust = 1.3 * load_vehicle().m_total_kg * 9.81
+
+    def fly(plant: Plant, steps: int) -> None:
+        if path == "wrench":
+            plant.step_wrench(thrust, (0.0, 1e-4, 0.0), steps)
+        else:
+            InnerLoopSim(plant).step_attitude((0.999, 0.02, -0.03, 0.01), 0.75, steps * plant.dt_s)
+
+    finals = {}
+    for how in ("set_disturbance", "attribute", "kept"):
+        plant = _plant(False)
+        plant.set_disturbance(push)
+        fly(plant, 300)
+        if how == "set_disturbance":
+            plant.set_disturbance(None)
+        elif how == "attribute":
+            plant.disturbance = None
+        fly(plant, 300)
+        finals[how] = plant.kinematics
+    assert finals["set_disturbance"] == finals["attribute"]
+    assert finals["kept"] != finals["attribute"]  # the push matters in the second span

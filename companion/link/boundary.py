@@ -82,7 +82,10 @@ def rates_flu_to_frd(omega_flu_rad_s: Vec3) -> Vec3:
 
 
 def quat_ned_frd_to_enu_flu(q_ned_frd_wxyz: QuatWXYZ) -> QuatWXYZ:
-    return frames.quat_ned_frd_to_enu_flu(q_ned_frd_wxyz)
+    """frames.quat_ned_frd_to_enu_flu, compiled (the same two products: every attitude that
+    comes in, and every setpoint the offline inner loop reads back)."""
+    w, x, y, z = q_ned_frd_wxyz
+    return _sandwich_k(float(w), float(x), float(y), float(z))
 
 
 def quat_enu_flu_to_ned_frd(q_enu_flu_wxyz: QuatWXYZ) -> QuatWXYZ:
@@ -97,6 +100,14 @@ _qmul = jit(hamilton_product)
 _NE0, _NE1, _NE2, _NE3 = frames.Q_NED_FROM_ENU
 _LF0, _LF1, _LF2, _LF3 = frames.Q_FLU_FROM_FRD
 _QUAT4 = tuple[bool, QuatWXYZ]
+
+
+@jit
+def _sandwich_k(w: float, x: float, y: float, z: float) -> QuatWXYZ:
+    """q_NE ⊗ q ⊗ q_LF: frames' sandwich, which maps NED/FRD to ENU/FLU and back (both fixed
+    quaternions square to −1)."""
+    a0, a1, a2, a3 = _qmul(_NE0, _NE1, _NE2, _NE3, w, x, y, z)
+    return _qmul(a0, a1, a2, a3, _LF0, _LF1, _LF2, _LF3)
 
 
 @jit
@@ -493,6 +504,7 @@ def warm_up() -> None:
     attitude_target((1.0, 0.0, 0.0, 0.0), 1.0, ZERO3, mapper)
     body_rotation_vector((1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
     normalize_quat((1.0, 0.0, 0.0, 0.0))
+    quat_ned_frd_to_enu_flu((1.0, 0.0, 0.0, 0.0))
 
 
 def attitude_target_from_command(

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from companion.algebra import frames
 from companion.errors import CargoDqError
 from companion.flight.step import MissionStep, StepOutput, build_machine, thrust_mapper
+from companion.link import boundary
 from companion.link.boundary import TYPEMASK_IGNORE_ATTITUDE
 from companion.mission.schema import Mission, MissionError
 from companion.offline.loop import Actuator
@@ -43,7 +43,7 @@ class InnerLoopActuator:
             raise SimulationError("the mission step made no setpoint (built without the wire)")
         if sp.type_mask & TYPEMASK_IGNORE_ATTITUDE:
             raise SimulationError("the mission step sent a rates-only setpoint: not flown offline")
-        q_enu_flu = frames.quat_ned_frd_to_enu_flu(sp.quat_ned_frd_wxyz)
+        q_enu_flu = boundary.quat_ned_frd_to_enu_flu(sp.quat_ned_frd_wxyz)
         self.inner.step_attitude(q_enu_flu, sp.thrust_norm, duration_s)
 
 

@@ -579,14 +579,16 @@ def controller_step(x, hc, M, U, use_att, qd, sp_in, thrust_norm, G, S, F, tmax,
 
 
 @njit(cache=True)
-def inner_steps(x, h, P, M, U, n, use_att, qd, sp_in, thrust_norm, G, S, tmax, eta,
+def inner_steps(x, h, P, M, U, n, use_att, qw, qx, qy, qz, qd, sp_in, thrust_norm, G, S, tmax, eta,
                 last, D, use_d, k0):
     """Up to n physics steps from the plant's step number k0 (t / h), the rate loop updating at the
     steps whose number is a multiple of round(G[24] / h) (gyro samples at fixed times, whatever the
     caller's chunks), and at the first step after a reset; its output held in between, as PX4's
     motor outputs are between gyro samples. Returns (steps done, status, max drift); when
     status != 0 U holds the failing step's rotor commands and disturbance. D, use_d as in
-    fast_steps."""
+    fast_steps. The attitude setpoint (qw, qx, qy, qz) is written into qd first (the caller's
+    record of it; four floats cross from Python faster than a filled array)."""
+    qd[0], qd[1], qd[2], qd[3] = qw, qx, qy, qz
     W = np.empty((N_W, x.shape[0]))
     nc = max(1, round(G[24] / h))
     F = filter_coeffs(G, nc * h)

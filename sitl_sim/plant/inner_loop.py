@@ -191,6 +191,7 @@ class InnerLoopSim:
         self._S = np.zeros(K.N_S)
         self._last = np.zeros(10)
         self._qd = np.array([1.0, 0.0, 0.0, 0.0])
+        self._q = (1.0, 0.0, 0.0, 0.0)  # the setpoint the next kernel call writes into _qd
         self._sp = np.zeros(3)
         self._sp_nonzero = False  # _sp may hold a non-zero feed-forward (else step_attitude skips zeroing it)
         self._last_steps: tuple[float, int, float] = (-1.0, 0, 0.0)
@@ -231,7 +232,9 @@ class InnerLoopSim:
         n = math.sqrt(w * w + x * x + y * y + z * z)
         if not n > 0.0 or not math.isfinite(n):
             raise ValueError("quat_wxyz must be a finite non-zero 4-vector")
-        self._qd[:] = (w / n, x / n, y / n, z / n)
+        # the unit setpoint goes to the kernel as four floats (it writes _qd): a numpy slice
+        # assignment from Python costs more than the kernel's arguments
+        self._q = (w / n, x / n, y / n, z / n)
         if body_rate_ff_flu_rad_s is not ZERO3 or self._sp_nonzero:  # the array holds zeros already
             self._sp[:] = body_rate_ff_flu_rad_s
             self._sp_nonzero = body_rate_ff_flu_rad_s is not ZERO3
@@ -248,7 +251,7 @@ class InnerLoopSim:
         self._use_att = use_att
         self._thr = thr
         self._tmax = self._plant.params.max_thrust_per_rotor_n
-        self._plant.advance_with_kernel(n, self._kernel, kernel_sets_inputs=True)
+        self._plant.advance_with_kernel(n, self._kernel, True)
 
     def _kernel(self, x: np.ndarray, h: float, P: np.ndarray, M: np.ndarray, U: np.ndarray, eta: np.ndarray,
                 m: int, D: np.ndarray, use_d: bool) -> tuple[int, int, float]:
@@ -256,5 +259,6 @@ class InnerLoopSim:
         the controller runs inside it, so a step it stops at has its inputs in U already; k0, the
         plant's step number, puts the rate loop's samples at fixed times."""
         k0 = round(self._plant.t_s / h)
-        return K.inner_steps(x, h, P, M, U, m, self._use_att, self._qd, self._sp, self._thr, self._G,  # type: ignore[no-any-return]
-                             self._S, self._tmax, eta, self._last, D, use_d, k0)
+        qw, qx, qy, qz = self._q
+        return K.inner_steps(x, h, P, M, U, m, self._use_att, qw, qx, qy, qz, self._qd, self._sp,  # type: ignore[no-any-return]
+                             self._thr, self._G, self._S, self._tmax, eta, self._last, D, use_d, k0)

@@ -125,6 +125,9 @@ class Plant:
                             p.uav_drag_coeff_n_s_m, p.load_drag_coeff_n_s_m, p.ground_friction_coeff])
         self._M = np.zeros(7)
         self._U = np.zeros(18)
+        # U[9:18] (the disturbance inputs) may hold a disturbance's values: zeroed before the next
+        # undisturbed step only then (the fill is half a microsecond, every control period)
+        self._u_disturbed = False
         self._x = np.zeros(_N)
         self._dx = np.zeros(_N)
         self._eta = np.ones(4)
@@ -265,6 +268,7 @@ class Plant:
             if self._taut:
                 K.project_taut(self._x, self._P, self._M)
         self._U[:] = 0.0
+        self._u_disturbed = False
         self._settle_modes()
 
     @property
@@ -309,6 +313,7 @@ class Plant:
         self.disturbance = disturbance
         if disturbance is None:
             self._U[9:18] = 0.0
+            self._u_disturbed = False
 
     def cut_cable(self) -> None:
         """The cable snaps: from now on the bodies are independent."""
@@ -335,7 +340,7 @@ class Plant:
         a, b, c, d = rotor_cmd
         self._U[0:5] = (0.0, min(1.0, max(0.0, a)) * tmax * e[0], min(1.0, max(0.0, b)) * tmax * e[1],
                         min(1.0, max(0.0, c)) * tmax * e[2], min(1.0, max(0.0, d)) * tmax * e[3])
-        self._advance(n_steps)
+        self.advance_with_kernel(n_steps, None, False)
 
     def step_wrench(self, thrust_n: float, torque_flu_nm: Sequence[float] = ZERO3, n_steps: int = 1) -> None:
         """Advance with an ideal collective thrust (along body z, N) and body torque (FLU, N·m),
@@ -352,7 +357,7 @@ class Plant:
         U = self._U
         U[0] = 1.0
         U[5], U[6], U[7], U[8] = f, tx, ty, tz
-        self._advance(n_steps)
+        self.advance_with_kernel(n_steps, None, False)
 
     def wrench_accelerations(self, thrust_n: float, torque_flu_nm: Sequence[float] = ZERO3
                              ) -> tuple[Vec3, Vec3, Vec3, float, bool]:
@@ -379,7 +384,7 @@ class Plant:
         """Disturbance samples for the next n steps (rows: force ENU, torque FLU, load force ENU),
         drawn in step order at t_k = t + k·dt — the same draws as one `sample` call per step."""
         d = self.disturbance
-        assert d is not None  # only called when a disturbance is set (see _advance_by)
+        assert d is not None  # only called when a disturbance is set (see advance_with_kernel)
         h = self.dt_s
         block = getattr(d, "sample_block", None)
         if block is not None:
@@ -394,28 +399,24 @@ class Plant:
             out[k] = (*smp.force_enu_n, *smp.torque_flu_nm, *smp.load_force_enu_n)
         return out
 
-    def _advance(self, n_steps: int) -> None:
-        """n_steps physics steps with the held inputs: fast kernel while nothing happens."""
-        self._advance_by(n_steps, None, False)
-
-    def advance_with_kernel(self, n_steps: int, kernel: StepKernel, *, kernel_sets_inputs: bool) -> None:
+    def advance_with_kernel(self, n_steps: int, kernel: StepKernel | None, kernel_sets_inputs: bool) -> None:
         """n_steps physics steps, run by `kernel` while no mode changes or event happens; a step the
         kernel stops at (status != 0) is redone by the Python event logic here. With
         `kernel_sets_inputs` the kernel has already written that step's inputs (controller output
-        and disturbance) into U; otherwise the step's disturbance row is copied in first."""
-        self._advance_by(n_steps, kernel, kernel_sets_inputs)
-
-    def _advance_by(self, n_steps: int, kernel: StepKernel | None, kernel_sets_inputs: bool) -> None:
-        """`advance_with_kernel`; kernel None: the held inputs (`_kernels.fast_steps`, called
-        directly). Without a disturbance, one chunk; with one, chunks of at most 1024 steps, each
-        with its block of disturbance samples drawn as the chunk is reached (in step order). This
-        runs every control period: no generator, no wrapper layer that is not needed."""
+        and disturbance) into U; otherwise the step's disturbance row is copied in first. Kernel
+        None: the held inputs (`_kernels.fast_steps`, called directly; step_rotors, step_wrench).
+        Without a disturbance, one chunk; with one, chunks of at most 1024 steps, each with its
+        block of disturbance samples drawn as the chunk is reached (in step order). This runs
+        every control period: no generator, no wrapper layer that is not needed."""
         left = int(n_steps)
         if self.disturbance is None:
-            self._U[9:18] = 0.0
+            if self._u_disturbed:
+                self._U[9:18] = 0.0
+                self._u_disturbed = False
             if left > 0:
                 self._chunk(left, _NO_D, False, kernel, kernel_sets_inputs)
             return
+        self._u_disturbed = True
         while left > 0:
             m = left if left < _D_CHUNK else _D_CHUNK
             self._chunk(m, self._disturbance_block(m), True, kernel, kernel_sets_inputs)
