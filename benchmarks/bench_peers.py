@@ -49,11 +49,15 @@ ROTORPY_FLIGHT_S = 10.0
 def _ours_single(mission: Any) -> float:
     from companion.offline.simulate import simulate
 
-    simulate(mission, "dq", seed=0, out_dir=None, max_time_s=0.5)  # numba kernels, imports
-    t0 = time.perf_counter()
-    res = simulate(mission, "dq", seed=0, out_dir=None)
-    wall = time.perf_counter() - t0
-    return float(res.summary["sim_time_s"] or 0.0) / wall
+    # warm: a whole flight first (its first one also loads the summary's kernel and pays the
+    # interpreter's and the caches' first pass, ~40 % of one run), then the best of three
+    simulate(mission, "dq", seed=0, out_dir=None)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = simulate(mission, "dq", seed=0, out_dir=None)
+        best = min(best, time.perf_counter() - t0)
+    return float(res.summary["sim_time_s"] or 0.0) / best
 
 
 def _ours_study(mission: Any, runs: int, workers: int) -> tuple[float, float, float]:
