@@ -250,8 +250,9 @@ def _measure(args: argparse.Namespace) -> dict[str, float]:
           f"load average {os.getloadavg()[0]:.1f}")
     single: dict[str, float] = {}
     for path in ("inner_loop", "torque"):
-        # warm-up (numba kernels of the plant compile on first use; imports)
-        simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None, max_time_s=0.5)
+        # warm-up: a whole flight (numba kernels load on first use, the summary's among them, and
+        # a process's first flight pays the interpreter's and the caches' first pass, ~40 %)
+        simulate(mission, "dq", seed=0, attitude_path=path, out_dir=None)
         _physics_alone(mission, 0.5, path)
         res, wall = _best(args.repeat, lambda path=path: simulate(mission, "dq", seed=0, attitude_path=path,
                                                                    out_dir=None))
