@@ -30,8 +30,9 @@ from sitl_sim.plant.physics import Plant
 from sitl_sim.plant.step_response import attitude_step_response, rate_step_response
 
 
-def _hover(dt: float) -> Plant:
-    p = load_vehicle()
+def _hover(p, dt: float) -> Plant:  # type: ignore[no-untyped-def]
+    # the vehicle comes in already loaded: reading its YAML (~10 ms) inside a timed case was most
+    # of the 1000-steps-a-call figure (3.0 us a step reported against 0.8 us)
     plant = Plant(p, dt)
     per = p.m_total_kg * p.g_m_s2 / 4
     plant.set_state(uav_pos_enu_m=(0, 0, 5.3), load_pos_enu_m=(0, 0, 5.0), rotor_thrust_n=(per,) * 4)
@@ -58,13 +59,13 @@ def main(argv: list[str] | None = None) -> int:
     hover_norm = p.m_total_kg * p.g_m_s2 / p.max_total_thrust_n
 
     def rotors_single() -> None:
-        plant = _hover(dt)
+        plant = _hover(p, dt)
         step = plant.step_rotors
         for _ in range(n):
             step(cmd)
 
     def rotors_batch() -> None:
-        plant = _hover(dt)
+        plant = _hover(p, dt)
         for _ in range(n // 1000):
             plant.step_rotors(cmd, 1000)
 
@@ -77,26 +78,26 @@ def main(argv: list[str] | None = None) -> int:
             plant.step_wrench(p.m_total_kg * p.g_m_s2, (0.0, 0.0, 0.0))
 
     def inner_attitude() -> None:
-        loop = InnerLoopSim(_hover(dt))
+        loop = InnerLoopSim(_hover(p, dt))
         a = math.radians(5)
         q = (math.cos(a / 2), math.sin(a / 2), 0.0, 0.0)
         for k in range(n):
             loop.step_attitude(q if (k // 500) % 2 else (1.0, 0.0, 0.0, 0.0), hover_norm, dt)
 
     def inner_rates() -> None:
-        loop = InnerLoopSim(_hover(dt))
+        loop = InnerLoopSim(_hover(p, dt))
         for k in range(n):
             loop.step_rates((0.2 if (k // 200) % 2 else -0.2, 0.0, 0.0), hover_norm, dt)
 
     def inner_attitude_noise() -> None:
-        plant = _hover(dt)
+        plant = _hover(p, dt)
         plant.set_disturbance(WhiteNoiseDisturbance((0.2, 0.2, 0.2), (0.002, 0.002, 0.002)))
         loop = InnerLoopSim(plant)
         for _ in range(n):
             loop.step_attitude((1.0, 0.0, 0.0, 0.0), hover_norm, dt)
 
     def state_reads() -> None:
-        plant = _hover(dt)
+        plant = _hover(p, dt)
         for _ in range(n):
             _ = plant.state
 
@@ -111,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     from sitl_sim.plant import _kernels
     t0 = time.perf_counter()
-    warm = InnerLoopSim(_hover(dt))
+    warm = InnerLoopSim(_hover(p, dt))
     warm.step_attitude((1.0, 0.0, 0.0, 0.0), hover_norm, 10 * dt)
     warm.step_rates((0.0, 0.0, 0.0), hover_norm, 10 * dt)
     warm.plant.step_wrench(1.0, (0.0, 0.0, 0.0), 10)
