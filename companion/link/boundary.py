@@ -95,8 +95,9 @@ def quat_enu_flu_to_ned_frd(q_enu_flu_wxyz: QuatWXYZ) -> QuatWXYZ:
 # --- the compiled formulas ------------------------------------------------------------------
 
 _qmul = jit(hamilton_product)
-# MAVLink's attitude from ours: q_ned_frd = q_NE ⊗ q ⊗ q_LF (companion.algebra.frames; the same
-# two products, compiled here for the per-step chain, frames' functions serve every other caller)
+# MAVLink's attitude from ours and back: q_NE ⊗ q ⊗ q_LF (companion.algebra.frames; the same two
+# products, compiled here (`_sandwich_k`) for the per-step chain and the telemetry, frames'
+# functions serve every other caller)
 _NE0, _NE1, _NE2, _NE3 = frames.Q_NED_FROM_ENU
 _LF0, _LF1, _LF2, _LF3 = frames.Q_FLU_FROM_FRD
 _QUAT4 = tuple[bool, QuatWXYZ]
@@ -211,8 +212,7 @@ def _wire_quat_k(w: float, x: float, y: float, z: float) -> _QUAT4:
     ok, q = _normalized_k(w, x, y, z)
     if not ok:
         return ok, q
-    a0, a1, a2, a3 = _qmul(_NE0, _NE1, _NE2, _NE3, q[0], q[1], q[2], q[3])
-    b0, b1, b2, b3 = _qmul(a0, a1, a2, a3, _LF0, _LF1, _LF2, _LF3)
+    b0, b1, b2, b3 = _sandwich_k(q[0], q[1], q[2], q[3])
     return _normalized_k(b0, b1, b2, b3)
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.errors import CargoDqError
+from companion.jit import jit
 from companion.model.state import ZERO3, Reference, Vec3
 
 # rest-to-rest peak speed of s(τ) per unit distance and unit time
@@ -56,6 +57,15 @@ def fill_pva_by_sampling(traj: Trajectory, t_s: float, offsets_s: Window, i: int
 
 
 Derivs = tuple[Vec3, Vec3, Vec3, Vec3, Vec3]  # position, velocity, acceleration, jerk, snap
+
+
+@jit
+def put_pva(out: Window, n: int, d: Derivs) -> None:
+    """Row n of a preview window (`Trajectory.fill_pva`): d's position, velocity, acceleration."""
+    for c in range(3):
+        out[n, c] = d[0][c]
+        out[n, 3 + c] = d[1][c]
+        out[n, 6 + c] = d[2][c]
 
 
 def add3(a: Vec3, b: Vec3) -> Vec3:

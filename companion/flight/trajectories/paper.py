@@ -19,6 +19,7 @@ from companion.flight.trajectories.base import (
     TrajectoryError,
     Window,
     make_reference,
+    put_pva,
 )
 from companion.jit import jit
 from companion.model.state import Reference, Vec3
@@ -102,10 +103,7 @@ def _raise_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, k: npt.NDA
     for n in range(i, j):
         x = (t_s + offs[n]) - t0_s
         d = _raise_derivs(x if x > 0.0 else 0.0, k)  # max(0.0, x)
-        for c in range(3):
-            out[n, c] = d[0][c]
-            out[n, 3 + c] = d[1][c]
-            out[n, 6 + c] = d[2][c]
+        put_pva(out, n, d)
 
 
 _Axis = tuple[float, float, float, float, float]
@@ -303,10 +301,7 @@ def _track_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, k: npt.NDA
     for n in range(i, j):
         x = (t_s + offs[n]) - t0_s
         d = _track_derivs(x if x > 0.0 else 0.0, k)  # max(0.0, x): 0.0 for x ≤ 0 and NaN, as Python's
-        for c in range(3):
-            out[n, c] = d[0][c]
-            out[n, 3 + c] = d[1][c]
-            out[n, 6 + c] = d[2][c]
+        put_pva(out, n, d)
 
 
 def warm_up() -> None:

@@ -16,6 +16,7 @@ from companion.flight.trajectories.base import (
     Derivs,
     TrajectoryError,
     Window,
+    put_pva,
 )
 from companion.jit import jit
 from companion.model.state import Reference, Vec3
@@ -162,10 +163,7 @@ def _waypoints_pva(t_s: float, offs: Window, i: int, j: int, t0_s: float, k: npt
         ok, d, _ = _waypoints_derivs(x if x > 0.0 else 0.0, k, dwell_s, snap)  # max(0.0, x)
         if not ok:
             return False
-        for c in range(3):
-            out[n, c] = d[0][c]
-            out[n, 3 + c] = d[1][c]
-            out[n, 6 + c] = d[2][c]
+        put_pva(out, n, d)
     return True
 
 
