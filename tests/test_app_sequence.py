@@ -49,6 +49,9 @@ class FakePx4:
     identifies_as_sim: bool = True  # answers sitl-sim's SIM_* parameters
     offboard_refusals: int = 0  # first N OFFBOARD requests: ACCEPTED then TEMPORARILY_REJECTED, mode kept
     arm_denials: int = 0  # first N arm requests: DENIED with a STATUSTEXT
+    # a lossy link: every heartbeat for this long (wall time) after OFFBOARD is granted is lost
+    heartbeat_gap_s: float = 0.0
+    offboard_granted_at: float | None = None
     switch_k: int | None = None
     blackout_at: int | None = None
     main_mode: int = 4
@@ -70,6 +73,9 @@ class FakePx4:
         self.transport.send_nowait(msg.pack(mav or self.mav))
 
     def heartbeat(self) -> None:
+        t0 = self.offboard_granted_at
+        if t0 is not None and self.loop.time() - t0 < self.heartbeat_gap_s:
+            return  # lost on the way
         cm = (self.main_mode << 16) | (self.sub_mode << 24)
         self.send(self.mav.heartbeat_encode(2, 12, 1 + (128 if self.armed else 0), cm, 3))
 
@@ -148,6 +154,8 @@ class FakePx4:
                     self.k_armed = self.k
             elif m.command == 176:
                 result = 0
+                if int(m.param2) == 6 and self.main_mode != 6:
+                    self.offboard_granted_at = self.loop.time()
                 self.main_mode, self.sub_mode = int(m.param2), int(m.param3)
             else:
                 result = 0
@@ -414,6 +422,20 @@ def test_duplicate_acks_and_denials_are_judged_by_heartbeat_with_bounded_retries
     full = ARM_DENIED_TEXT
     assert f"vehicle: {full}" in lines
     assert any(ln.startswith("arm: attempt 1/3: ACK DENIED") and full in ln for ln in lines)
+
+
+def test_a_granted_offboard_is_confirmed_by_a_late_heartbeat_without_asking_again(tmp_path, run_async):
+    """Heartbeats lost for 1.5 s after OFFBOARD is granted (a lossy link, PX4's 1 Hz heartbeat):
+    the one request stands, confirmed by the first heartbeat that gets through, instead of being
+    read as a refusal after 1 s and asked again (three such attempts ended flights on a 30 %-loss
+    link)."""
+    result, fake, _app, _machine, lines = run_async(fly(tmp_path, heartbeat_gap_s=1.5), timeout_s=30)
+    assert result.exit_code == options.EXIT_COMPLETED, (result.reason, lines)
+    offboard_reqs = [
+        m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176 and m.param2 == 6
+    ]
+    assert fake.offboard_granted_at is not None and len(offboard_reqs) == 1, lines
+    assert not any("offboard: attempt" in ln for ln in lines)
 
 
 def test_offboard_never_granted_gives_a_clear_error(tmp_path, run_async):

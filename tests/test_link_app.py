@@ -403,7 +403,9 @@ def test_thirty_percent_loss_ends_commanded_and_loses_nothing(tmp_path, run_asyn
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["exit_code"] == res.exit_code and summary["reason"] == res.reason
     rows = read_csv(tmp_path / "run.csv")["t_s"]
-    assert len(rows) > 100
+    # the mission started (OFFBOARD and arming got through the loss) and every step has its row
+    assert summary["fly"]["steps"] > 0, res.reason
+    assert len(rows) == summary["fly"]["steps"], res.reason
     log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
     n = 0
     while log.recv_match() is not None:

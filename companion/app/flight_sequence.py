@@ -81,7 +81,7 @@ async def _command_mode(app: AppState, main: int, sub: int, name: str) -> bool:
 
     for attempt in range(1, app.opts.command_retries + 1):
         result = await app.backend.set_mode(main, sub, app.opts.command_timeout_s)
-        if await app.backend.wait_status(reached, app.opts.command_timeout_s):
+        if await app.backend.wait_status(reached, _confirm_s(app)):
             return True
         now = app.backend.status.mode_name if app.backend.status else "?"
         app.progress(
@@ -94,7 +94,7 @@ async def _command_mode(app: AppState, main: int, sub: int, name: str) -> bool:
 async def _command_arm(app: AppState) -> bool:
     for attempt in range(1, app.opts.command_retries + 1):
         result = await app.backend.arm(True, app.opts.command_timeout_s)
-        if await app.backend.wait_status(lambda s: s.armed, app.opts.command_timeout_s):
+        if await app.backend.wait_status(lambda s: s.armed, _confirm_s(app)):
             return True
         hint = ""
         if app.backend.statustexts:
@@ -109,6 +109,11 @@ async def _command_arm(app: AppState) -> bool:
         ):
             await _periods(app, 10)
     return False
+
+
+def _confirm_s(app: AppState) -> float:
+    """How long the heartbeat has to show a commanded mode or arming (FlyOptions)."""
+    return max(app.opts.confirm_timeout_s, app.opts.command_timeout_s)
 
 
 async def _periods(app: AppState, n: int) -> None:

@@ -37,6 +37,11 @@ class FlyOptions:
     telemetry_wait_s: float = 5.0
     command_timeout_s: float = 1.0
     command_retries: int = 3
+    # after OFFBOARD or arming is asked, how long the heartbeat may take to show it before the
+    # command is sent again: 2.5 heartbeat periods at MAVLink's 1 Hz, so that a lossy link that
+    # drops one or two heartbeats (30 % loss drops both of two 3 % of the time) is not read as
+    # a refusal; not shorter than command_timeout_s
+    confirm_timeout_s: float = 2.5
     health_interval_s: float = 2.0
     max_flight_s: float = 300.0
     thr_hover_default: float | None = None  # else the vehicle model's
