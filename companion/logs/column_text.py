@@ -89,6 +89,54 @@ class ColumnText:
         self._kinds[(mode, target, keys)] = kd
         return kd
 
+    def _kinds_and_debug(self, table: RunColumns, a: int, b: int) -> tuple[list[int], list[int], list[float]]:
+        """Rows a..b: each row's kind, the offset of its debug values in the flat list of them,
+        and that list (Python lists: one numpy conversion each; array.extend is slow). A row
+        whose debug values are not all floats is of kind -1 (the general path writes it).
+
+        This runs once per row written: consecutive rows mostly share their kind, so the last
+        one is kept (the same mode and target objects, equal debug names), and the values' types
+        are checked once over the whole block, row by row only when that check fails."""
+        kinds = self._kinds
+        kind_l: list[int] = []
+        doff_l: list[int] = []
+        dv: list[float] = []
+        has_debug = self.has_debug
+        last: tuple[str, str, tuple[str, ...]] | None = None
+        last_kd = -1
+        counts: list[int] = []  # debug values of each row in dv (0: none taken)
+        for st, mode in zip(table.steps[a:b], table.modes[a:b], strict=True):
+            dbg = st[3].debug
+            keys = tuple(dbg) if has_debug else ()
+            target = st[2].target
+            if last is not None and mode is last[0] and target is last[1] and keys == last[2]:
+                kd = last_kd
+            else:
+                key = (mode, target, keys)
+                kd = kinds.get(key)
+                if kd is None:
+                    kd = self._kind(*key)
+                last, last_kd = key, kd
+            doff_l.append(len(dv))
+            if keys and kd >= 0:
+                dv.extend(dbg.values())
+                counts.append(len(keys))
+            else:
+                counts.append(0)
+            kind_l.append(kd)
+        if dv and set(map(type, dv)) != {float}:
+            # some row has a value that is not a float: find the rows, take their values out
+            kept: list[float] = []
+            for r, n in enumerate(counts):
+                vals = dv[doff_l[r]:doff_l[r] + n]
+                doff_l[r] = len(kept)
+                if n and set(map(type, vals)) == {float}:
+                    kept.extend(vals)
+                elif n:
+                    kind_l[r] = -1
+            dv = kept
+        return kind_l, doff_l, dv
+
     def text(self, table: RunColumns, start: int, stop: int, general: Callable[[int], str]) -> str:
         """The lines of rows start..stop of `table`; `general(i)` gives row i's line the slow way."""
         parts: list[str] = []
@@ -99,29 +147,7 @@ class ColumnText:
 
     def _block(self, table: RunColumns, a: int, b: int, general: Callable[[int], str]) -> str:
         f = table.floats(b)[a:b]
-        modes, steps = table.modes, table.steps
-        kinds = self._kinds
-        kind_l: list[int] = []
-        doff_l: list[int] = []
-        dv: list[float] = []  # Python lists, one numpy conversion each below (array.extend is slow)
-        has_debug = self.has_debug
-        only_floats = {float}
-        for i in range(a, b):
-            st = steps[i]
-            dbg = st[3].debug
-            keys = tuple(dbg) if has_debug else ()
-            key = (modes[i], st[2].target, keys)
-            kd = kinds.get(key)
-            if kd is None:
-                kd = self._kind(*key)
-            doff_l.append(len(dv))
-            if keys and kd >= 0:
-                vals = dbg.values()
-                if set(map(type, vals)) == only_floats:
-                    dv.extend(vals)
-                else:
-                    kd = -1
-            kind_l.append(kd)
+        kind_l, doff_l, dv = self._kinds_and_debug(table, a, b)
         kind = np.array(kind_l, dtype=np.int64)
         doff = np.array(doff_l, dtype=np.int64)
         seps = np.frombuffer(bytes(self._seps), dtype=np.uint8)
