@@ -113,9 +113,8 @@ class ColumnText:
                 kd = last_kd
             else:
                 key = (mode, target, keys)
-                kd = kinds.get(key)
-                if kd is None:
-                    kd = self._kind(*key)
+                known = kinds.get(key)
+                kd = self._kind(*key) if known is None else known
                 last, last_kd = key, kd
             doff_l.append(len(dv))
             if keys and kd >= 0:
