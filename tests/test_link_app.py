@@ -404,8 +404,9 @@ def test_thirty_percent_loss_ends_commanded_and_loses_nothing(tmp_path, run_asyn
     assert summary["exit_code"] == res.exit_code and summary["reason"] == res.reason
     rows = read_csv(tmp_path / "run.csv")["t_s"]
     # the mission started (OFFBOARD and arming got through the loss) and every step has its row
-    assert summary["fly"]["steps"] > 0, res.reason
-    assert len(rows) == summary["fly"]["steps"], res.reason
+    steps = (summary.get("fly") or {}).get("steps", 0)
+    assert steps > 0, res.reason
+    assert len(rows) == steps, res.reason
     log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
     n = 0
     while log.recv_match() is not None:
