@@ -52,6 +52,7 @@ class FakePx4:
     # a lossy link: every heartbeat for this long (wall time) after OFFBOARD is granted is lost
     heartbeat_gap_s: float = 0.0
     offboard_granted_at: float | None = None
+    lose_offboard_heartbeats: bool = False  # every heartbeat that would show OFFBOARD is lost
     switch_k: int | None = None
     blackout_at: int | None = None
     main_mode: int = 4
@@ -76,6 +77,8 @@ class FakePx4:
         t0 = self.offboard_granted_at
         if t0 is not None and self.loop.time() - t0 < self.heartbeat_gap_s:
             return  # lost on the way
+        if self.lose_offboard_heartbeats and self.main_mode == 6:
+            return
         cm = (self.main_mode << 16) | (self.sub_mode << 24)
         self.send(self.mav.heartbeat_encode(2, 12, 1 + (128 if self.armed else 0), cm, 3))
 
@@ -443,7 +446,26 @@ def test_offboard_never_granted_gives_a_clear_error(tmp_path, run_async):
     assert result.exit_code == options.EXIT_ERROR
     assert "refused OFFBOARD after retries" in result.reason
     assert not fake.armed
-    assert len([m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176]) == 3
+    cmds = sent_by_client(fake, "COMMAND_LONG")
+    modes = [(int(m.param2), int(m.param3)) for _, _, m in cmds if m.command == 176]
+    # three OFFBOARD requests (each ACKed ACCEPTED), then Hold: an accepted request may have
+    # switched the vehicle whatever the heartbeat said, so the sequence leaves it in Hold
+    assert modes == [(6, 0)] * 3 + [(4, 3)], modes
+    assert (fake.main_mode, fake.sub_mode) == (4, 3)
+
+
+def test_offboard_granted_but_never_seen_ends_in_a_confirmed_hold(tmp_path, run_async):
+    """The vehicle switches to OFFBOARD, but no heartbeat showing it gets through: the sequence
+    gives up after its retries, and since the vehicle may be in OFFBOARD with the stream stopped,
+    it commands Hold and waits for a heartbeat that comes after that request (the stale one
+    already says HOLD and must not count)."""
+    flight = fly(tmp_path, lose_offboard_heartbeats=True)
+    result, fake, _app, _machine, lines = run_async(flight, timeout_s=40)
+    assert result.exit_code == options.EXIT_ERROR and "refused OFFBOARD" in result.reason, result.reason
+    holds = [m for _, _, m in sent_by_client(fake, "COMMAND_LONG") if m.command == 176 and m.param2 == 4]
+    assert fake.offboard_granted_at is not None and holds
+    assert (fake.main_mode, fake.sub_mode) == (4, 3) and not fake.armed
+    assert any(ln.startswith("vehicle in Hold (heartbeat: HOLD") for ln in lines), lines
 
 
 def test_mission_path_outside_the_geofence_is_refused_before_arming(tmp_path, run_async):

@@ -112,6 +112,9 @@ class AppState:
     link_setup: LinkSetupReport | None = None  # telemetry rates and parameters read
     phase: Phase = "idle"
     streamed: bool = False  # setpoints have gone out: every exit commands the vehicle
+    # an OFFBOARD request went out: the vehicle may be in OFFBOARD whatever the last heartbeat
+    # said (the one that would show it may have been lost), so a failed sequence commands Hold
+    offboard_requested: bool = False
     t_last_rx_mono: float = 0.0
     trigger: ControlTrigger = field(default_factory=ControlTrigger)
     outcome: FlightOutcome = field(default_factory=FlightOutcome)

@@ -6,6 +6,7 @@ what the vehicle does on its own and record it for summary.json (`vehicle_after_
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 from companion.app.app_state import AppState, log
@@ -68,10 +69,13 @@ async def disarm_on_ground(app: AppState) -> bool:
     return ok
 
 
-async def safe_mode(app: AppState, action: str) -> bool:
+async def safe_mode(app: AppState, action: str, *, confirm_fresh: bool = False) -> bool:
     """Command Hold or Land and confirm it by heartbeat, re-sending until it holds or
     `safe_mode_budget_s` passes (a lost command, a blackout, is sent again). Land or
-    disarmed also counts as safe when Hold was asked for (PX4's own failsafe may be ahead)."""
+    disarmed also counts as safe when Hold was asked for (PX4's own failsafe may be ahead).
+    `confirm_fresh`: the last heartbeat may be out of date (a mode request whose answer was
+    lost), so the command is sent at least once and only a heartbeat received after a request
+    confirms it."""
     sub = PX4_SUB_AUTO_LAND if action == "land" else PX4_SUB_AUTO_LOITER
     name = "Land" if action == "land" else "Hold"
     if app.backend.status is None:
@@ -86,15 +90,23 @@ async def safe_mode(app: AppState, action: str) -> bool:
     deadline = loop.time() + app.opts.safe_mode_budget_s
     attempt = 0
     ok = False
+    # heartbeats received before this (monotonic, as VehicleStatus.t_rx_s) do not confirm
+    heard_after = math.inf if confirm_fresh else -math.inf
+
+    def confirmed(s: VehicleStatus) -> bool:
+        return s.t_rx_s > heard_after and safe(s)
+
     while not ok and loop.time() < deadline:
         attempt += 1
         st = app.backend.status
-        if st is not None and safe(st):
+        if st is not None and confirmed(st):
             ok = True
             break
+        if confirm_fresh and attempt == 1:
+            heard_after = time.monotonic()
         await app.backend.set_mode(PX4_MAIN_AUTO, sub, app.opts.command_timeout_s)
         remaining = max(0.0, deadline - loop.time())
-        ok = await app.backend.wait_status(safe, min(app.opts.command_timeout_s, remaining))
+        ok = await app.backend.wait_status(confirmed, min(app.opts.command_timeout_s, remaining))
     st = app.backend.status
     now = f"{st.mode_name}, {'armed' if st.armed else 'disarmed'}" if st is not None else "?"
     record_vehicle(app, st, f"{name} requested")

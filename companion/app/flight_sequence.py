@@ -50,6 +50,7 @@ async def run_sequence(app: AppState) -> None:
         app.streamed = True
         app.progress(f"streaming setpoints for {PRESTREAM_S:.1f} s before OFFBOARD")
         await _wait_finished_or(app, _stream_for(app, PRESTREAM_S))
+        app.offboard_requested = True
         ok = await _wait_finished_or(app, _command_mode(app, PX4_MAIN_OFFBOARD, 0, "offboard"))
         if not ok:
             raise FlyError("vehicle refused OFFBOARD after retries (is the setpoint stream reaching it?)")
@@ -64,11 +65,15 @@ async def run_sequence(app: AppState) -> None:
         pass
     except FlyError:
         # the sequence failed after setpoints went out (OFFBOARD granted, arming refused...):
-        # never leave the vehicle in OFFBOARD with the stream stopped
+        # never leave the vehicle in OFFBOARD with the stream stopped. After an OFFBOARD request
+        # the last heartbeat may predate the switch (the one showing it lost): Hold is then
+        # sent anyway and confirmed only by a heartbeat that comes after it
         app.stop()
         st = app.backend.status
         if app.streamed and st is not None and (st.offboard or st.armed):
             await safe_mode(app, "hold")
+        elif app.streamed and st is not None and app.offboard_requested:
+            await safe_mode(app, "hold", confirm_fresh=True)
         raise
     await wind_down(app)
 
