@@ -90,8 +90,9 @@ async def safe_mode(app: AppState, action: str, *, confirm_fresh: bool = False) 
     deadline = loop.time() + app.opts.safe_mode_budget_s
     attempt = 0
     ok = False
-    # heartbeats received before this (monotonic, as VehicleStatus.t_rx_s) do not confirm
-    heard_after = math.inf if confirm_fresh else -math.inf
+    # heartbeats received before this (monotonic, as VehicleStatus.t_rx_s) do not confirm: the
+    # first request goes out before any later one can arrive
+    heard_after = time.monotonic() if confirm_fresh else -math.inf
 
     def confirmed(s: VehicleStatus) -> bool:
         return s.t_rx_s > heard_after and safe(s)
@@ -102,8 +103,6 @@ async def safe_mode(app: AppState, action: str, *, confirm_fresh: bool = False) 
         if st is not None and confirmed(st):
             ok = True
             break
-        if confirm_fresh and attempt == 1:
-            heard_after = time.monotonic()
         await app.backend.set_mode(PX4_MAIN_AUTO, sub, app.opts.command_timeout_s)
         remaining = max(0.0, deadline - loop.time())
         ok = await app.backend.wait_status(confirmed, min(app.opts.command_timeout_s, remaining))

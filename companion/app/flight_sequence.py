@@ -70,10 +70,10 @@ async def run_sequence(app: AppState) -> None:
         # sent anyway and confirmed only by a heartbeat that comes after it
         app.stop()
         st = app.backend.status
-        if app.streamed and st is not None and (st.offboard or st.armed):
-            await safe_mode(app, "hold")
-        elif app.streamed and st is not None and app.offboard_requested:
-            await safe_mode(app, "hold", confirm_fresh=True)
+        if app.streamed and st is not None:
+            seen = st.offboard or st.armed
+            if seen or app.offboard_requested:
+                await safe_mode(app, "hold", confirm_fresh=not seen)
         raise
     await wind_down(app)
 

@@ -104,7 +104,6 @@ class ColumnText:
         has_debug = self.has_debug
         last: tuple[str, str, tuple[str, ...]] | None = None
         last_kd = -1
-        counts: list[int] = []  # debug values of each row in dv (0: none taken)
         for st, mode in zip(table.steps[a:b], table.modes[a:b], strict=True):
             dbg = st[3].debug
             keys = tuple(dbg) if has_debug else ()
@@ -119,19 +118,18 @@ class ColumnText:
             doff_l.append(len(dv))
             if keys and kd >= 0:
                 dv.extend(dbg.values())
-                counts.append(len(keys))
-            else:
-                counts.append(0)
             kind_l.append(kd)
         if dv and set(map(type, dv)) != {float}:
-            # some row has a value that is not a float: find the rows, take their values out
+            # some row has a value that is not a float: find the rows (row r's values run from
+            # its offset to the next row's), take their values out
             kept: list[float] = []
-            for r, n in enumerate(counts):
-                vals = dv[doff_l[r]:doff_l[r] + n]
+            ends = [*doff_l[1:], len(dv)]
+            for r, end in enumerate(ends):
+                vals = dv[doff_l[r]:end]
                 doff_l[r] = len(kept)
-                if n and set(map(type, vals)) == {float}:
+                if set(map(type, vals)) == {float}:
                     kept.extend(vals)
-                elif n:
+                elif vals:
                     kind_l[r] = -1
             dv = kept
         return kind_l, doff_l, dv
