@@ -66,6 +66,11 @@ class DQLoadController:
         )
         self._force_ff = (0.0, 0.0, 0.0)
 
+    @property
+    def kernel_constants(self) -> np.ndarray:
+        """The law's constants as its kernels take them (what a compiled caller passes)."""
+        return self._c
+
     def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
         """A force added to the commanded UAV force before attitude, thrust and torque (an
         estimate of an external force on the UAV, cancelled; companion.control.estimation)."""

@@ -189,6 +189,16 @@ class GeometricLoadController:
         self._commanded = feedforward == "commanded"
         self._force_ff: Vec3 = (0.0, 0.0, 0.0)
 
+    @property
+    def kernel_constants(self) -> np.ndarray:
+        """The law's constants as its kernels take them (what a compiled caller passes)."""
+        return self._c
+
+    @property
+    def kernel_flags(self) -> tuple[bool, bool]:
+        """(flat cable feed-forward, commanded feed-forward): the kernels' two switches."""
+        return self._flat, self._commanded
+
     def set_uav_force_ff(self, force_enu_n: Vec3) -> None:
         """A force added to the commanded UAV force before attitude, thrust and torque (an
         estimate of an external force on the UAV, cancelled; companion.control.estimation)."""

@@ -73,6 +73,12 @@ class Envelope:
         lo, hi = limits.geofence.min_enu_m, limits.geofence.max_enu_m
         self._fence = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
 
+    @property
+    def cheap_bounds(self) -> tuple[float, float, tuple[float, ...], float]:
+        """(cos tilt, squared speed, geofence x0, x1, y0, y1, z0, z1, cos swing): the bounds
+        `exceeded` skips the exact tests within (a compiled caller stops short of any of them)."""
+        return self._cos_tilt_ok, self._speed2_ok, self._fence, self._cos_swing_ok
+
     def exceeded(self, state: CargoState, *, load_hangs: bool) -> str | None:
         # unrolled over UAV and load on unpacked floats (no per-step tuples of pairs, no calls
         # while every limit holds): this runs at the control rate

@@ -56,13 +56,27 @@ module joins them into `ModeMachine` and runs one step.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 from companion.flight.guards import level_quat
 from companion.flight.limits import Envelope
 from companion.flight.mode_guards import ModeGuards
 from companion.flight.mode_handover import ModeHandover, tension_not_positive
-from companion.flight.mode_state import DONE, HOVER, IDLE, LAND, PULL, SETDOWN, TAUT_MODES
+from companion.flight.mode_state import (
+    DONE,
+    HOLD,
+    HOVER,
+    IDLE,
+    LAND,
+    LOWER,
+    PULL,
+    RAISE,
+    SETDOWN,
+    TAUT_MODES,
+    TRACK,
+)
+from companion.flight.trajectories import Trajectory
 from companion.model.named_tuples import from_fields
 from companion.model.state import CargoParams, CargoState, Command, Reference
 
@@ -73,7 +87,12 @@ if TYPE_CHECKING:
 __all__ = [
     "ModeMachine",
     "ModeStep",
+    "TautSpanView",
 ]
+
+# the modes whose steps a compiled span may take (companion.offline.span): the load hangs, the
+# load law flies a trajectory, and the guards are the tension, the track error and the move's end
+SPAN_MODES = frozenset({RAISE, TRACK, HOLD, LOWER})
 
 
 class ModeStep(NamedTuple):
@@ -90,6 +109,25 @@ class ModeStep(NamedTuple):
 
 
 _mode_step = from_fields(ModeStep)
+
+
+@dataclass(frozen=True, slots=True)
+class TautSpanView:
+    """What a compiled span of a taut mode needs of the machine (`ModeMachine.taut_span_view`):
+    the mode and its trajectory (its local time is t − t_enter_s; its move ends at t_enter_s +
+    duration), and the numbers of its guards and of the envelope."""
+
+    mode: str
+    trajectory: Trajectory
+    t_enter_s: float
+    cable_length_m: float
+    slack_tol_m: float  # the tension-lost guard: | |Tv − Tl| − l | > this starts it
+    track_error_max_m: float  # Track and Hold: a load error > this starts the track-error guard
+    load_ground_z_m: float
+    load_max_z_m: float  # Raise: the load's highest z so far
+    liftoff_m: float  # Raise: the lift that counts as off the ground
+    liftoff_timeout_s: float
+    envelope: Envelope
 
 
 class ModeMachine(ModeGuards, ModeHandover):
@@ -136,6 +174,28 @@ class ModeMachine(ModeGuards, ModeHandover):
     @property
     def slack_recoveries(self) -> int:
         return self._slack_recoveries
+
+    def taut_span_view(self) -> TautSpanView | None:
+        """The machine's state when its next steps may be taken by a compiled span (a taut mode
+        of SPAN_MODES flown by the load law, no abort asked or under way, the guards' dwell
+        timers idle), else None. Those steps then change only what `taut_span_flown` sets."""
+        mode = self._mode
+        if (mode not in SPAN_MODES or self._abort_path or self._aborted or self._pending_abort is not None
+                or self._controller is not self.controllers.load or self._slack.since is not None
+                or (mode in (TRACK, HOLD) and self._track_err.since is not None)):
+            return None
+        rp = self.mission.phases.raise_
+        return TautSpanView(mode, self._traj, self._t_enter, self._l, self._slack_tol, self._track_err_max,
+                            self._load_ground_z, self._load_max_z, rp.liftoff_m, rp.liftoff_timeout_s,
+                            self._envelope)
+
+    def taut_span_flown(self, load_max_z_m: float, last_thrust_n: float, yaw_rad: float) -> None:
+        """What steps taken by a compiled span leave behind: the load's highest z (Raise), the
+        last commanded thrust, the reference's yaw at the last step, no slack recovery under way."""
+        self._load_max_z = load_max_z_m
+        self._last_thrust_n = last_thrust_n
+        self._yaw = yaw_rad
+        self._recovering = False
 
     def step(self, state: CargoState) -> ModeStep:
         t = state.t_s

@@ -124,6 +124,15 @@ class MissionStep:
         self._n_transitions = n
         return _step_output((ms, sp, new))
 
+    @property
+    def lead(self) -> SetpointRateLead | None:
+        """The lead the next step's setpoint goes through when it is the last step's (same gains,
+        rate_ff "lead"), else None (the next step makes it, or flies without one)."""
+        lead = self._lead
+        if lead is None or lead.att_p_gains is not self.lead_gains or self.rate_ff != "lead":
+            return None
+        return lead
+
     def _setpoint(self, cmd: Command, t_s: float) -> AttitudeTargetNedFrd:
         lead = self._lead
         if lead is None or lead.att_p_gains is not self.lead_gains or self.rate_ff != "lead":

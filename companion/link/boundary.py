@@ -419,6 +419,11 @@ class SetpointRateLead:
             raise ValueError(f"quaternion {quat_wxyz} cannot be normalised")
         return q
 
+    def kernel_state(self, mapper: ThrustMapper) -> npt.NDArray[np.float64] | None:
+        """The state `_led_setpoint_k` reads and updates, when it holds `mapper`'s thrust curve
+        (a `setpoint` with it came before), else None: for a caller that runs the kernel itself."""
+        return self._st if mapper is self._mapper else None
+
     def setpoint(self, quat_wxyz: QuatWXYZ, t_s: float, thrust_n: float,
                  mapper: ThrustMapper) -> AttitudeTargetNedFrd:
         """`attitude_target(self.lead(quat_wxyz, t_s), thrust_n, ZERO3, mapper)` in one compiled

@@ -104,10 +104,8 @@ class ColumnText:
         has_debug = self.has_debug
         last: tuple[str, str, tuple[str, ...]] | None = None
         last_kd = -1
-        for st, mode in zip(table.steps[a:b], table.modes[a:b], strict=True):
-            dbg = st[3].debug
+        for dbg, target, mode in zip(table.debugs[a:b], table.targets[a:b], table.modes[a:b], strict=True):
             keys = tuple(dbg) if has_debug else ()
-            target = st[2].target
             if last is not None and mode is last[0] and target is last[1] and keys == last[2]:
                 kd = last_kd
             else:

@@ -1,10 +1,11 @@
-"""The rows of a run as columns: `RunColumns` keeps, per control step, the measured `CargoState`,
-the active `Reference` and the `Command` sent (one `append` per step keeps the step's frozen
-objects, a reference each: no number is copied in the loop) and the mode; their numbers become
-float64 columns a block of rows at a time (the raw layout `R_*`, `raw`), and the derived columns
-of `companion.logs.rows` (errors, cable direction and its rate, the desired cable direction,
-swing and direction-error angles) come from one compiled pass over many rows, `derive_rows`, the
-one implementation of those formulas (`rows.make_row` calls it too).
+"""The rows of a run as columns: `RunColumns` keeps, per control step, the numbers of the measured
+`CargoState`, the active `Reference` and the `Command` sent in one flat list (one `append` per
+step, or `append_block` for many steps of one mode at once), the mode, the reference's target and
+the command's debug dict; the numbers become float64 columns a block of rows at a time (the raw
+layout `R_*`, `raw`), and the derived columns of `companion.logs.rows` (errors, cable direction
+and its rate, the desired cable direction, swing and direction-error angles) come from one
+compiled pass over many rows, `derive_rows`, the one implementation of those formulas
+(`rows.make_row` calls it too).
 
 `column(name)` is one standard column as a float array (`FLOAT_COLUMNS`), `modes` / `targets`
 the string columns, `as_dicts()` the rows as `make_row` gives them (for tests and scripts).
@@ -14,7 +15,7 @@ Pure: no I/O.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -75,11 +76,12 @@ R_HAS_CMD = 35
 R_CQ, R_THRUST, R_RF, R_TQ = 36, 40, 41, 44
 N_RAW = 47
 
-# the numbers append keeps per row, in raw order without the flags: t and the state (20), the
+# the numbers append keeps per row (ROW_NUMBERS), in raw order without the flags: t and the state (20), the
 # reference's vectors and yaw (13), the command (11)
 _K_REF = R_HAS_REF
 _K_CMD = _K_REF + (R_HAS_CMD - R_RP)
 _N_KEPT = _K_CMD + (N_RAW - R_CQ)
+ROW_NUMBERS = _N_KEPT
 
 N_FLOAT = len(FLOAT_COLUMNS)
 FLOAT_INDEX = {c: i for i, c in enumerate(FLOAT_COLUMNS)}
@@ -214,19 +216,24 @@ def raw_row(t_s: float, state: CargoState, ref: Reference | None, cmd: Command |
             *s.load_pos_enu_m, *s.load_vel_enu_m_s, *rpart, *cpart)
 
 
+# the signature of `RunColumns.append_block` (and RunLog's), for whoever hands rows over in blocks
+AppendBlock = Callable[[str, str, np.ndarray, tuple[str, ...], np.ndarray], None]
+
+
 class RunColumns:
     """The standard rows of one run, kept as columns (see the module docstring). `keep_mode`
     keeps only the rows of that mode (Monte Carlo keeps Track). Rows appended by `append` have
     a reference and a command (as every mission step has)."""
 
-    __slots__ = ("_derived", "_n_derived", "_nums", "g_m_s2", "keep_mode", "modes", "steps")
+    __slots__ = ("_derived", "_n_derived", "_nums", "debugs", "g_m_s2", "keep_mode", "modes", "targets")
 
     def __init__(self, *, g_m_s2: float = G_M_S2, keep_mode: str | None = None) -> None:
         self.g_m_s2 = float(g_m_s2)
         self.keep_mode = keep_mode
-        self.steps: list[tuple[float, CargoState, Reference, Command]] = []  # (t_s, state, ref, cmd)
         self._nums: list[float] = []  # _N_KEPT numbers per row
         self.modes: list[str] = []
+        self.targets: list[str] = []  # the reference's target of every row
+        self.debugs: list[dict[str, Any]] = []  # the command's debug dict of every row
         self._derived = np.empty((0, N_FLOAT))
         self._n_derived = 0
 
@@ -234,14 +241,15 @@ class RunColumns:
         return len(self.modes)
 
     def append(self, t_s: float, mode: str, s: CargoState, ref: Reference, cmd: Command) -> None:
-        """One control step's row (runs every step): the step's objects kept (they are frozen, and
-        the command's debug dict is that call's own) and their numbers added to one flat list, a
-        tuple at a time (list.extend of a tuple only counts references: no conversion, no new
-        tuple; the numbers become float64 once, a block at a time, in `raw`)."""
+        """One control step's row (runs every step): its numbers added to one flat list, a tuple
+        at a time (list.extend of a tuple only counts references: no conversion, no new tuple;
+        the numbers become float64 once, a block at a time, in `raw`), the reference's target and
+        the command's debug dict (that call's own) kept."""
         if self.keep_mode is not None and mode != self.keep_mode:
             return
-        self.steps.append((t_s, s, ref, cmd))
         self.modes.append(mode)
+        self.targets.append(ref.target)
+        self.debugs.append(cmd.debug)
         nums = self._nums
         ext = nums.extend
         nums.append(t_s)
@@ -261,15 +269,18 @@ class RunColumns:
         ext(cmd.body_rate_ff_flu_rad_s)
         ext(cmd.torque_flu_nm)
 
-    @property
-    def targets(self) -> list[str]:
-        """The reference's target of every row."""
-        return [st[2].target for st in self.steps]
-
-    @property
-    def debugs(self) -> list[dict[str, Any]]:
-        """The command's debug dict of every row."""
-        return [st[3].debug for st in self.steps]
+    def append_block(self, mode: str, target: str, nums: np.ndarray, debug_keys: tuple[str, ...],
+                     debug: np.ndarray) -> None:
+        """Rows of one mode and target at once (the compiled spans of companion.offline.span):
+        `nums` (n, ROW_NUMBERS) the numbers `append` keeps, in its order; `debug` (n, k) the
+        values of each row's debug dict under `debug_keys`. The same rows as n `append` calls."""
+        if self.keep_mode is not None and mode != self.keep_mode:
+            return
+        n = nums.shape[0]
+        self.modes.extend([mode] * n)
+        self.targets.extend([target] * n)
+        self.debugs.extend([dict(zip(debug_keys, r)) for r in debug.tolist()])
+        self._nums.extend(nums.ravel().tolist())
 
     def raw(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Rows start..stop in the raw layout, (n, N_RAW): one numpy conversion of the flat list."""
@@ -283,7 +294,7 @@ class RunColumns:
         out[:, R_RP:R_HAS_CMD] = k[:, _K_REF:_K_CMD]  # the reference's vectors and yaw
         out[:, R_CQ:N_RAW] = k[:, _K_CMD:]  # the command
         out[:, R_HAS_REF] = 1.0
-        out[:, R_TARGET_UAV] = [1.0 if st[2].target == "uav" else 0.0 for st in self.steps[start:stop]]
+        out[:, R_TARGET_UAV] = [1.0 if tg == "uav" else 0.0 for tg in self.targets[start:stop]]
         out[:, R_HAS_CMD] = 1.0
         return out
 
@@ -306,8 +317,7 @@ class RunColumns:
     def row_dict(self, i: int, f: np.ndarray | None = None) -> dict[str, Any]:
         """Row i as `make_row` gives it (floats as Python floats; the debug dict as `debug`)."""
         vals = (self.floats(i + 1) if f is None else f)[i].tolist()
-        _, _, ref, cmd = self.steps[i]
-        return as_row_dict(vals, self.modes[i], ref.target, cmd.debug, True, True)
+        return as_row_dict(vals, self.modes[i], self.targets[i], self.debugs[i], True, True)
 
     def as_dicts(self) -> list[dict[str, Any]]:
         """Every row as `make_row` gives it."""

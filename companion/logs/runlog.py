@@ -294,6 +294,16 @@ class RunLog:
     def append_step(self, t_s: float, mode: str, state: CargoState, ref: Reference, cmd: Command) -> None:
         """One control step's standard row (kept in `table`; written in blocks)."""
         self.table.append(t_s, mode, state, ref, cmd)
+        self._flush_due()
+
+    def append_block(self, mode: str, target: str, nums: np.ndarray, debug_keys: tuple[str, ...],
+                     debug: np.ndarray) -> None:
+        """Many control steps' standard rows at once (`RunColumns.append_block`)."""
+        self.table.append_block(mode, target, nums, debug_keys, debug)
+        self._flush_due()
+
+    def _flush_due(self) -> None:
+        """Write and flush the rows not yet written once flush_interval_s has passed."""
         now = time.perf_counter()
         if now - self._last_flush >= self.flush_interval_s:
             self._write_table()

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 from companion.flight.mode_state import Transition
 from companion.flight.modes import ModeStep
 from companion.flight.step import StepOutput
-from companion.logs.columns import RunColumns
+from companion.logs.columns import AppendBlock, RunColumns
 from companion.logs.runlog import RunLog
 from companion.model.state import CargoState
 from companion.offline.measure import diverged_reason
@@ -25,6 +25,14 @@ class Stepper(Protocol):
     """The mission step (`companion.flight.step.MissionStep`, or a stand-in in tests)."""
 
     def step(self, state: CargoState) -> StepOutput: ...
+
+
+class Spans(Protocol):
+    """Many control steps at once where that gives the same flight (companion.offline.span)."""
+
+    last_t_s: float  # the time of the last step a span flew
+
+    def run(self, n_max: int, append_block: AppendBlock) -> int: ...
 
 
 class Actuator(Protocol):
@@ -65,6 +73,7 @@ def run_loop(
     stop_on_abort: bool = False,
     row_fn: RowFn | None = None,
     stop_request: Callable[[], str | None] | None = None,
+    spans: Spans | None = None,
 ) -> LoopOutcome:
     """Measure → mission step → actuate, every `control_dt_s`, until the machine says done,
     the state diverges or `max_time_s` of simulated time pass. With `stop_after_mode`, the run
@@ -75,7 +84,9 @@ def run_loop(
     Track; not with a runlog). `row_fn(t_s, mode, state, step)` makes rows of its own instead
     (returned as dicts and written to `runlog`; None skips a row). `stop_request()` is asked
     before every step; a reason it returns ends the run there, not completed (how the CLI turns
-    Ctrl-C / SIGTERM into a clean stop at a step boundary).
+    Ctrl-C / SIGTERM into a clean stop at a step boundary). `spans` (not with a row_fn) flies
+    the steps it can many at a time, the same flight (asked before every Python step; a stop
+    request is then seen between spans, at most a block of steps apart).
     Exceptions propagate; the caller closes the log."""
     if runlog is not None and keep_mode is not None:
         raise ValueError("keep_mode is not for a run log (its CSV has every row)")
@@ -87,11 +98,24 @@ def run_loop(
     n_max = math.ceil(max_time_s / control_dt_s) + 1
     t_s = 0.0
     step_fn, apply, diverged = stepper.step, actuator.apply, diverged_reason  # bound once, called every step
-    for _ in range(n_max):
+    append_block = runlog.append_block if runlog is not None else cols.append_block
+    if row_fn is not None:
+        spans = None
+    left = n_max
+    while left > 0:
         if stop_request is not None:
             why = stop_request()
             if why:
                 return LoopOutcome(False, why, cols, rows, transitions, t_s)
+        if spans is not None:
+            # (a span never changes mode, nor starts one: the step that entered it was Python's,
+            # and set seen_stop_mode)
+            flown = spans.run(left, append_block)
+            if flown:
+                left -= flown
+                t_s = spans.last_t_s
+                continue
+        left -= 1
         state = measure()
         t_s = state.t_s
         div = diverged(state)

@@ -53,6 +53,7 @@ from companion.offline.measure import (
     cargo_state_from_kinematics,
     cargo_state_from_plant,
 )
+from companion.offline.span import TautSpans
 
 log = logging.getLogger(__name__)
 
@@ -114,6 +115,7 @@ def simulate(
     keep_mode: str | None = None,
     row_fn: RowFn | None = None,
     stop_request: Callable[[], str | None] | None = None,
+    spans: bool = True,
 ) -> SimResult:
     """Fly `mission` offline; see the module docstring. `controller` overrides the mission's
     ("dq" or "geometric"); `plant_params` replaces the plant's `VehicleParams` (the controller
@@ -125,7 +127,8 @@ def simulate(
     stops after Track); `stop_on_abort` ends it at the first abort (Monte Carlo: a failed run
     need not fly its hover-and-land); `keep_mode` keeps only that mode's rows (Monte Carlo:
     Track; not with `out_dir`), `row_fn` replaces the standard row and `stop_request` can end
-    the run cleanly (see `run_loop`)."""
+    the run cleanly (see `run_loop`). `spans` False flies every step in Python (the compiled
+    spans of companion.offline.span give the same flight; the tests compare the two)."""
     if attitude_path is not None and attitude_path not in ATTITUDE_PATHS:
         raise SimulationError(
             f"expected one of {', '.join(ATTITUDE_PATHS)}, got {attitude_path!r}", field="attitude_path"
@@ -174,7 +177,8 @@ def simulate(
         outcome = run_loop(built.stepper, built.actuator, measure, control_dt_s=built.control_dt_s,
                            max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2, keep_mode=keep_mode,
                            stop_after_mode=stop_after_mode, stop_on_abort=stop_on_abort,
-                           row_fn=row_fn, stop_request=stop_request)
+                           row_fn=row_fn, stop_request=stop_request,
+                           spans=TautSpans.for_loop(built) if spans and not noise.enabled else None)
         completed, reason = outcome.completed, outcome.reason
     except KeyboardInterrupt:
         reason = "interrupted"

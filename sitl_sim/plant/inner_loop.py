@@ -215,6 +215,17 @@ class InnerLoopSim:
         v = self._last.tolist()
         return (v[6], v[7], v[8], v[9])
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(G, S, qd, sp, last): the gains, state, attitude setpoint, rate feed-forward and last
+        outputs `_kernels.inner_steps` reads and writes, for a caller that runs it itself."""
+        return self._G, self._S, self._qd, self._sp, self._last
+
+    @property
+    def holds_rate_ff(self) -> bool:
+        """Whether the rate feed-forward array may hold non-zero values (a step_attitude
+        without feed-forward zeroes it first)."""
+        return self._sp_nonzero
+
     def _n_steps(self, duration_s: float) -> int:
         last = self._last_steps  # (duration_s, steps, dt_s) of the last call: every control period the same
         if duration_s == last[0] and self._plant.dt_s == last[2]:

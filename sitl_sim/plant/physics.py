@@ -342,6 +342,32 @@ class Plant:
                         min(1.0, max(0.0, c)) * tmax * e[2], min(1.0, max(0.0, d)) * tmax * e[3])
         self.advance_with_kernel(n_steps, None, False)
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x, P, M, U, eta): the state, parameters, modes, inputs and motor efficiencies the
+        compiled steps read and write, for a caller that runs `_kernels.fast_steps` or
+        `inner_steps` itself (then `kernel_advanced`); only while `undisturbed`."""
+        return self._x, self._P, self._M, self._U, self._eta
+
+    @property
+    def undisturbed(self) -> bool:
+        """No disturbance, and none left in the inputs: a step's inputs are only the command."""
+        return self.disturbance is None and not self._u_disturbed
+
+    def kernel_advanced(self, t_s: float, max_drift_m: float) -> None:
+        """After fast steps taken by a caller on `kernel_arrays` (none stopped at an event): the
+        plant's time and the largest constraint drift they had."""
+        self._t = t_s
+        if max_drift_m > self.max_constraint_drift_m:
+            self.max_constraint_drift_m = float(max_drift_m)
+
+    def wrench_constants(self) -> tuple[float, float]:
+        """(arm / √2, torque_to_thrust_m): how `step_wrench` splits a wrench into rotor thrusts."""
+        params = self.params
+        if params is not self._wrench_params:  # once per params
+            self._wrench_params = params
+            self._wrench_sc = (params.arm_length_m / math.sqrt(2.0), params.torque_to_thrust_m)
+        return self._wrench_sc
+
     def step_wrench(self, thrust_n: float, torque_flu_nm: Sequence[float] = ZERO3, n_steps: int = 1) -> None:
         """Advance with an ideal collective thrust (along body z, N) and body torque (FLU, N·m),
         bypassing motors and mixer (the paper's torque-level input). Rotor states are set to the
@@ -349,11 +375,7 @@ class Plant:
         a, b, c = torque_flu_nm  # unpacked, not a generator: the torque path calls this every control step
         tx, ty, tz = float(a), float(b), float(c)
         f = float(thrust_n)
-        params = self.params
-        if params is not self._wrench_params:  # the constants of wrench_to_rotor_thrusts, once per params
-            self._wrench_params = params
-            self._wrench_sc = (params.arm_length_m / math.sqrt(2.0), params.torque_to_thrust_m)
-        self._x[_T:_T + 4] = _split_wrench(*self._wrench_sc, f, tx, ty, tz)
+        self._x[_T:_T + 4] = _split_wrench(*self.wrench_constants(), f, tx, ty, tz)
         U = self._U
         U[0] = 1.0
         U[5], U[6], U[7], U[8] = f, tx, ty, tz

@@ -66,6 +66,11 @@ class PaperRaise:
                       w**3, w**4), np.float64)
         object.__setattr__(self, "_k", k)
 
+    @property
+    def kernel_numbers(self) -> npt.NDArray[np.float64]:
+        """The numbers `_raise_derivs` takes (what a compiled caller samples it with)."""
+        return self._k
+
     def _derivs(self, t: float) -> Derivs:
         return _raise_derivs(t, self._k)
 
@@ -284,6 +289,11 @@ class PaperTrack:
         assert k.shape == (_TRACK_LEN,)
         object.__setattr__(self, "duration_s", self.table_duration_s + self.blend_s)
         object.__setattr__(self, "_k", k)
+
+    @property
+    def kernel_numbers(self) -> npt.NDArray[np.float64]:
+        """The numbers `_track_derivs` takes (what a compiled caller samples it with)."""
+        return self._k
 
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         p, v, acc, j, sn = _track_derivs(t_s, self._k)

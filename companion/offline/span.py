@@ -1,0 +1,179 @@
+"""Compiled spans of the offline closed loop: while the mission flies a taut mode (Raise, Track,
+Hold, Lower) on a trajectory with compiled derivatives, with the project's load law (dq or
+geometric) under integral action, on the nominal measurement (no noise) and an undisturbed
+plant, the loop's control steps run many at a time in one compiled call
+(`companion.offline.span_kernel.taut_span`) instead of one Python step each. The same floats:
+the kernel is composed of the very kernels the Python step calls, in the same order, and it
+stops before any step on which something other than "stay in the mode" could happen (a guard's
+condition, a limit near, a slack command, a physics event), which the Python step then takes
+with all its rules. tests/test_offline_span.py holds every mission's run.csv, with and without
+spans, to the last bit.
+
+`TautSpans.for_loop(built).run(n_max, append_block)` flies up to n_max steps (at most a block of
+256) and hands their rows over as one block (`RunColumns.append_block`); 0 means the Python step
+must take the next step. What the span reads and leaves behind goes through each object's own
+accessors (`ModeMachine.taut_span_view` / `taut_span_flown`, `IntegralController.fused_kernel`,
+`MissionStep.lead`, `Plant.kernel_arrays` / `kernel_advanced`, `InnerLoopSim.kernel_arrays`): the
+compiled twin of their steps for this one case.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from companion.control.dq_load import DQLoadController
+from companion.control.estimation import IntegralController
+from companion.control.geometric import GeometricLoadController
+from companion.flight.mode_state import HOLD, LOWER, RAISE, TRACK
+from companion.flight.modes import TautSpanView
+from companion.flight.trajectories.base import Hold
+from companion.flight.trajectories.paper import PaperRaise, PaperTrack
+from companion.logs.columns import AppendBlock
+from companion.offline import span_kernel as SK
+from companion.offline.closed_loop import ClosedLoop, InnerLoopActuator, TorqueActuator
+from companion.offline.measure import DIVERGED_DIST_M, DIVERGED_SPEED_M_S
+
+_MODE_CODES = {RAISE: SK.RAISE, TRACK: SK.TRACK, HOLD: SK.HOLD, LOWER: SK.LOWER}
+_DQ_DEBUG = ("load_pos_err_m", "cable_dir_err_deg", "swing_deg", "att_err_deg", "qcd_x", "qcd_y", "qcd_z",
+             "force_x_n", "force_y_n", "force_z_n", "est_thrust_frac", "est_force_x_n", "est_force_y_n")
+_GEO_DEBUG = ("load_pos_err_m", "cable_dir_err_rad", "att_err_rad", "p_c_x", "p_c_y", "p_c_z", "qcd_x",
+              "qcd_y", "qcd_z", "force_x_n", "force_y_n", "force_z_n", "est_thrust_frac", "est_force_x_n",
+              "est_force_y_n")
+_EMPTY = np.zeros(1)
+_NO_D = np.zeros((1, 9))  # the disturbance rows of an undisturbed plant (not read)
+
+class TautSpans:
+    """See the module docstring. Built once per closed loop by `for_loop` (None when the loop is
+    not of the kind a span flies: another actuator or law, a disturbed plant)."""
+
+    def __init__(self, built: ClosedLoop, law: int, law_arrays: tuple[Any, ...], debug_keys: tuple[str, ...],
+                 block: int) -> None:
+        self.stepper = built.stepper
+        self.machine = built.stepper.machine
+        self.plant: Any = built.plant
+        act = built.actuator
+        self.inner: Any = act.inner if isinstance(act, InnerLoopActuator) else None
+        self.law = law
+        # (constants, flat, commanded, the estimate's constants, shared and own state, at_uav): the
+        # law's, fixed for the loop (the state arrays are updated in place)
+        self._law_arrays = law_arrays
+        self.debug_keys = debug_keys
+        self.block = block
+        self.per_step = round(built.control_dt_s / self.plant.dt_s)
+        self._rows = np.empty((block, SK.ROW_LEN))
+        self._dbg = np.empty((block, SK.DEBUG_LEN))
+        self._plan_key: tuple[Any, ...] | None = None
+        self._plan: tuple[Any, ...] | None = None
+        self.steps = 0  # control steps flown in spans (what a test or benchmark reads)
+        self.last_t_s = 0.0  # the time of the last of them
+
+    @classmethod
+    def for_loop(cls, built: ClosedLoop, block: int = 256) -> TautSpans | None:
+        ctrl = built.stepper.machine.controllers.load
+        fused = ctrl.fused_kernel() if type(ctrl) is IntegralController else None
+        if fused is None:
+            return None
+        keys: tuple[str, ...]
+        inner, (ce, shared, own), at_uav = fused
+        if isinstance(inner, DQLoadController):
+            law, keys, flags = SK.LAW_DQ, _DQ_DEBUG, (False, False)
+        elif isinstance(inner, GeometricLoadController):
+            law, keys, flags = SK.LAW_GEOMETRIC, _GEO_DEBUG, inner.kernel_flags
+        else:
+            return None
+        act, st = built.actuator, built.stepper
+        if type(act) is TorqueActuator:
+            if st.wire:
+                return None
+        elif type(act) is InnerLoopActuator:
+            if not st.wire or st.rate_ff != "lead" or st.lead_gains is None:
+                return None
+        else:
+            return None
+        if built.plant.disturbance is not None:
+            return None
+        return cls(built, law, (inner.kernel_constants, *flags, ce, shared, own, at_uav), keys, block)
+
+    def _plan_for(self, view: TautSpanView) -> tuple[Any, ...] | None:
+        """(trajectory kind, its numbers, its start, duration and yaw, the guards' numbers) of the
+        mode `view` shows, made once per mode entry; None when its trajectory has no compiled
+        sample."""
+        traj = view.trajectory
+        key = (view.mode, traj, view.t_enter_s, view.load_ground_z_m)
+        if key == self._plan_key:
+            return self._plan
+        tk: np.ndarray
+        if isinstance(traj, PaperTrack):
+            tkind, tk, target, yaw = SK.TRAJ_TRACK, traj.kernel_numbers, traj.target, traj.yaw_rad
+        elif isinstance(traj, PaperRaise):
+            tkind, tk, target, yaw = SK.TRAJ_RAISE, traj.kernel_numbers, traj.target, traj.yaw_rad
+        elif isinstance(traj, Hold):
+            tkind, tk = SK.TRAJ_HOLD, np.array(traj.pos_enu_m, np.float64)
+            target, yaw = traj.target, traj.yaw_rad
+        else:
+            tkind, target, yaw = -1, "", 0.0
+        plan = None
+        if tkind >= 0 and target == "load":
+            cos_tilt, speed2, fence, cos_swing = view.envelope.cheap_bounds
+            gp = np.zeros(SK.G_LEN)
+            gp[SK.G_MODE] = _MODE_CODES[view.mode]
+            gp[SK.G_L] = view.cable_length_m
+            gp[SK.G_SLACK_TOL] = view.slack_tol_m
+            gp[SK.G_TRACK_ERR] = view.track_error_max_m
+            gp[SK.G_COS_TILT] = cos_tilt
+            gp[SK.G_SPEED2] = speed2
+            gp[SK.G_FENCE:SK.G_FENCE + 6] = fence
+            gp[SK.G_COS_SWING] = cos_swing
+            gp[SK.G_LIFTOFF_M] = view.liftoff_m
+            gp[SK.G_LIFTOFF_T] = view.liftoff_timeout_s
+            gp[SK.G_GROUND_Z] = view.load_ground_z_m
+            gp[SK.G_DIV_D] = DIVERGED_DIST_M
+            gp[SK.G_DIV_V] = DIVERGED_SPEED_M_S
+            plan = (tkind, tk, float(view.t_enter_s), float(traj.duration_s), float(yaw), gp)
+        self._plan_key, self._plan = key, plan
+        return plan
+
+    def run(self, n_max: int, append_block: AppendBlock) -> int:
+        """Up to n_max (at most one block of) control steps in one span; their rows to
+        `append_block`. Returns the steps flown (0: the Python step takes the next one)."""
+        p = self.plant
+        view = self.machine.taut_span_view() if n_max > 0 and p.undisturbed else None
+        if view is None:
+            return 0
+        plan = self._plan_for(view)
+        if plan is None:
+            return 0
+        tkind, tk, t_enter, t_dur, yaw, gp = plan
+        if p.t_s - t_enter - t_dur + 1e-9 >= 0.0:
+            return 0  # the move has ended: the Python guards settle it (mode_guards._past_move)
+        c, flat, commanded, ce, shared, own, at_uav = self._law_arrays
+        inner = self.inner
+        if inner is not None:
+            lead_obj = self.stepper.lead
+            lead = lead_obj.kernel_state(self.stepper.mapper) if lead_obj is not None else None
+            if lead is None or inner.holds_rate_ff:
+                return 0  # the Python step makes the lead, or loads the thrust curve, first
+            G, S, qd, sp, last = inner.kernel_arrays()
+            tmax = float(p.params.max_thrust_per_rotor_n)
+            ws, wc = 1.0, 1.0
+        else:
+            G = S = qd = sp = last = lead = _EMPTY
+            tmax = 0.0
+            ws, wc = p.wrench_constants()
+        x, P, M, U, eta = p.kernel_arrays()
+        done, t_plant, max_z, drift, sats, thrust = SK.taut_span(
+            x, P, M, U, eta, p.dt_s, self.per_step, p.t_s, min(self.block, n_max), inner is not None, G, S,
+            qd, sp, last, tmax, lead, ws, wc, self.law, c, ce, shared, own, at_uav, flat, commanded, tkind,
+            tk, t_enter, t_dur, yaw, view.load_max_z_m, gp, self._rows, self._dbg, _NO_D)
+        if done:
+            p.kernel_advanced(t_plant, drift)
+            self.machine.taut_span_flown(max_z, thrust, yaw)
+            if sats:
+                self.stepper.mapper.saturation_count += sats
+            self.last_t_s = float(self._rows[done - 1, 0])
+            append_block(view.mode, "load", self._rows[:done], self.debug_keys,
+                         self._dbg[:done, :len(self.debug_keys)])
+            self.steps += done
+        return int(done)
