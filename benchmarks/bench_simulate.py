@@ -17,8 +17,10 @@ given as a ratio against a baseline measured right beside it):
    100 runs × 2 controllers on 2 cores) in its default setup (torque path, the mission's
    physics step, stopped after Track, Track rows only), and its ratio to runs × (one nominal
    run of each controller in that setup) / workers, the ideal parallel time;
-4. where the time of one closed-loop run goes (off with `--no-breakdown`): the loop of
-   `run_loop` taken apart (measurement, mode machine with its controller, the controller alone,
+4. where the time of one closed-loop run goes (off with `--no-breakdown`): the Python loop of
+   `run_loop` (every step in Python: what runs outside the compiled spans of
+   companion.offline.span — Setup, Pull, each move's end, any run with noise or a disturbance)
+   taken apart (measurement, mode machine with its controller, the controller alone,
    the MAVLink boundary, the run-log row, the physics) with a clock around each part, as shares
    of the loop (the clock calls add a little to every part; the shares are what to compare);
 5. with `--dask-runs N`: the same study of N runs × 2 controllers on the process pool and on a
@@ -282,8 +284,8 @@ def _measure(args: argparse.Namespace) -> dict[str, float]:
             loop = sum(v for k, v in parts.items() if not k.startswith("controller"))
             for k, v in parts.items():
                 fig[f"share of the loop ({path}): {k}, %"] = 100 * v / loop
-            print(f"where one dq run's loop goes ({path}, {loop:.3f} s, best of {args.repeat}): " + ", ".join(
-                f"{k} {100 * v / loop:.0f} %" for k, v in parts.items()))
+            print(f"where one dq run's Python loop goes ({path}, every step in Python, {loop:.3f} s, best of "
+                  f"{args.repeat}): " + ", ".join(f"{k} {100 * v / loop:.0f} %" for k, v in parts.items()))
     if not args.skip_mc:
         from companion.offline.montecarlo import MC_ATTITUDE_PATH, MC_STOP_AFTER
 
