@@ -97,20 +97,74 @@ def test_spans_stop_where_the_python_guards_act(monkeypatch: pytest.MonkeyPatch)
     assert not aborted.summary["completed"] and "error" in aborted.summary["reason"]
 
 
-def test_a_disturbed_plant_or_a_noisy_measurement_flies_without_spans(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    from companion.offline.measure import MeasurementNoise
-    from sitl_sim.plant.disturbance import ConstantDisturbance
+@pytest.mark.parametrize("model", ["ou", "constant", "white"])
+@pytest.mark.parametrize("path", ["inner_loop", "torque"])
+def test_a_disturbance_read_ahead_flies_in_spans_and_one_that_cannot_flies_in_python(
+        model: str, path: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Monte Carlo's Ornstein-Uhlenbeck and constant disturbances are read ahead by the spans
+    (the same flight); its held white noise draws in Python as it goes: no span steps."""
+    from companion.offline.montecarlo.draws import make_disturbance
 
     mission = load_mission(SIM1)
+    runs = []
     made = _span_steps(monkeypatch)
-    simulate(mission, "dq", attitude_path="torque", disturbance=ConstantDisturbance((0.1, 0.0, 0.0)),
-             max_time_s=1.0)
-    assert made[-1] is None
-    made.clear()
-    simulate(mission, "dq", attitude_path="torque", measurement_noise=MeasurementNoise(pos_m=0.001),
-             max_time_s=1.0)
+    for spans in (False, True):
+        dist = make_disturbance(model, 0.1, 0.002, 0.5, 0.01, np.random.default_rng(7))
+        runs.append(simulate(mission, "geometric", attitude_path=path, disturbance=dist, seed=3, spans=spans))
+    _same_run(*runs)
+    sp = made[-1]
+    assert sp is not None
+    assert (sp.steps > 0.6 * len(runs[1].columns)) if model != "white" else sp.steps == 0
+
+
+def test_a_noisy_measurement_flies_without_spans(monkeypatch: pytest.MonkeyPatch) -> None:
+    from companion.offline.measure import MeasurementNoise
+
+    made = _span_steps(monkeypatch)
+    simulate(load_mission(SIM1), "dq", attitude_path="torque",
+             measurement_noise=MeasurementNoise(pos_m=0.001), max_time_s=1.0)
     assert made == []  # not even built
+
+
+def test_the_ou_read_ahead_hands_out_the_values_of_sample_block() -> None:
+    from companion.offline.montecarlo.draws import OUDisturbance
+
+    a = OUDisturbance(0.1, 0.002, 0.5, np.random.default_rng(1))
+    b = OUDisturbance(0.1, 0.002, 0.5, np.random.default_rng(1))
+    got, want = [], []
+    rng = np.random.default_rng(0)
+    for k in (10, 2560, 7, 3000, 10, 513):
+        want.append(a.sample_block(0.0, 0.001, k, rng))
+    for k in (10, 2560, 7, 3000, 10, 513):
+        left = k
+        while left:
+            ahead = b.peek_block(0.001, left)
+            used = min(len(ahead), left, 37)  # read ahead, use part of it
+            got.append(ahead[:used].copy())
+            b.skip(used)
+            left -= used
+    assert np.array_equal(np.concatenate(want), np.concatenate(got))
+    with pytest.raises(ValueError):
+        b.skip(10**6)
+
+
+def test_a_study_with_spans_is_the_study_without(tmp_path: Path) -> None:
+    import json
+
+    from companion.offline.montecarlo import RUNS_JSONL, montecarlo
+
+    mission = load_mission(SIM1)
+    runs = []
+    for spans in (False, True):
+        out = tmp_path / str(spans)
+        montecarlo(mission, runs=6, seed=4, workers=1, out_dir=out, plots=False, sim_kwargs={"spans": spans})
+        lines = [json.loads(ln) for ln in (out / RUNS_JSONL).read_text().splitlines() if ln.strip()]
+        for r in lines:
+            for c in ("dq", "geometric"):
+                if isinstance(r.get(c), dict):
+                    r[c].pop("wall_s")
+        runs.append([r for r in lines if "study" not in r])
+    assert len(runs[0]) == 6 and runs[0] == runs[1]
 
 
 def test_a_stop_request_ends_a_run_flown_in_spans_within_a_block() -> None:

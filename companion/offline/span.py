@@ -1,20 +1,21 @@
 """Compiled spans of the offline closed loop: while the mission flies a taut mode (Raise, Track,
 Hold, Lower) on a trajectory with compiled derivatives, with the project's load law (dq or
-geometric) under integral action, on the nominal measurement (no noise) and an undisturbed
-plant, the loop's control steps run many at a time in one compiled call
-(`companion.offline.span_kernel.taut_span`) instead of one Python step each. The same floats:
-the kernel is composed of the very kernels the Python step calls, in the same order, and it
-stops before any step on which something other than "stay in the mode" could happen (a guard's
-condition, a limit near, a slack command, a physics event), which the Python step then takes
-with all its rules. tests/test_offline_span.py holds every mission's run.csv, with and without
-spans, to the last bit.
+geometric) under integral action, on the nominal measurement (no noise), with no disturbance or
+one whose values can be read ahead (Monte Carlo's Ornstein-Uhlenbeck and constant ones:
+`sitl_sim.plant.disturbance.ReadAheadDisturbance`), the loop's control steps run many at a time
+in one compiled call (`companion.offline.span_kernel.taut_span`) instead of one Python step each.
+The same floats: the kernel is composed of the very kernels the Python step calls, in the same
+order, and it stops before any step on which something other than "stay in the mode" could
+happen (a guard's condition, a limit near, a slack command, a physics event), which the Python
+step then takes with all its rules. tests/test_offline_span.py holds every mission's rows, with
+and without spans, to the last bit (run.csv byte for byte, a Monte Carlo study run for run).
 
 `TautSpans.for_loop(built).run(n_max, append_block)` flies up to n_max steps (at most a block of
 256) and hands their rows over as one block (`RunColumns.append_block`); 0 means the Python step
 must take the next step. What the span reads and leaves behind goes through each object's own
 accessors (`ModeMachine.taut_span_view` / `taut_span_flown`, `IntegralController.fused_kernel`,
-`MissionStep.lead`, `Plant.kernel_arrays` / `kernel_advanced`, `InnerLoopSim.kernel_arrays`): the
-compiled twin of their steps for this one case.
+`MissionStep.lead`, `Plant.kernel_arrays` / `disturbance_ahead` / `kernel_advanced`,
+`InnerLoopSim.kernel_arrays`): the compiled twin of their steps for this one case.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ _NO_D = np.zeros((1, 9))  # the disturbance rows of an undisturbed plant (not re
 
 class TautSpans:
     """See the module docstring. Built once per closed loop by `for_loop` (None when the loop is
-    not of the kind a span flies: another actuator or law, a disturbed plant)."""
+    not of the kind a span flies: another actuator or law)."""
 
     def __init__(self, built: ClosedLoop, law: int, law_arrays: tuple[Any, ...], debug_keys: tuple[str, ...],
                  block: int) -> None:
@@ -91,8 +92,6 @@ class TautSpans:
             if not st.wire or st.rate_ff != "lead" or st.lead_gains is None:
                 return None
         else:
-            return None
-        if built.plant.disturbance is not None:
             return None
         return cls(built, law, (inner.kernel_constants, *flags, ce, shared, own, at_uav), keys, block)
 
@@ -139,7 +138,7 @@ class TautSpans:
         """Up to n_max (at most one block of) control steps in one span; their rows to
         `append_block`. Returns the steps flown (0: the Python step takes the next one)."""
         p = self.plant
-        view = self.machine.taut_span_view() if n_max > 0 and p.undisturbed else None
+        view = self.machine.taut_span_view() if n_max > 0 else None
         if view is None:
             return 0
         plan = self._plan_for(view)
@@ -162,13 +161,24 @@ class TautSpans:
             G = S = qd = sp = last = lead = _EMPTY
             tmax = 0.0
             ws, wc = p.wrench_constants()
+        n = min(self.block, n_max)
+        D = p.disturbance_ahead(n * self.per_step)
+        if D is None:
+            return 0  # a disturbance that cannot be read ahead: every step in Python
+        use_d = D.shape[0] > 0
+        if use_d:
+            n = min(n, D.shape[0] // self.per_step)
+            if n == 0:
+                return 0  # the read-ahead ends inside this control period: the plant's own step
+        else:
+            D = _NO_D
         x, P, M, U, eta = p.kernel_arrays()
         done, t_plant, max_z, drift, sats, thrust = SK.taut_span(
-            x, P, M, U, eta, p.dt_s, self.per_step, p.t_s, min(self.block, n_max), inner is not None, G, S,
-            qd, sp, last, tmax, lead, ws, wc, self.law, c, ce, shared, own, at_uav, flat, commanded, tkind,
-            tk, t_enter, t_dur, yaw, view.load_max_z_m, gp, self._rows, self._dbg, _NO_D)
+            x, P, M, U, eta, p.dt_s, self.per_step, p.t_s, n, inner is not None, G, S, qd, sp, last, tmax,
+            lead, ws, wc, self.law, c, ce, shared, own, at_uav, flat, commanded, tkind, tk, t_enter, t_dur,
+            yaw, view.load_max_z_m, gp, self._rows, self._dbg, D, use_d)
         if done:
-            p.kernel_advanced(t_plant, drift)
+            p.kernel_advanced(t_plant, drift, done * self.per_step if use_d else 0)
             self.machine.taut_span_flown(max_z, thrust, yaw)
             if sats:
                 self.stepper.mapper.saturation_count += sats

@@ -51,12 +51,14 @@ def taut_span(x: Arr, P: Arr, M: Arr, U: Arr, eta: Arr, h: float, per_step: int,
               wrench_s: float, wrench_c: float,
               law: int, c: Arr, ce: Arr, shared: Arr, own: Arr, at_uav: bool, flat: bool, commanded: bool,
               traj: int, tk: Arr, t_enter: float, t_dur: float, yaw: float, load_max_z: float,
-              gp: Arr, rows: Arr, dbg: Arr, D: Arr
+              gp: Arr, rows: Arr, dbg: Arr, D: Arr, use_d: bool
               ) -> tuple[int, float, float, float, int, float]:
     """Up to n_max control steps (see the module docstring); fewer when the next one is the
     Python step's. Returns (steps done, the plant's time, the load's highest z, the largest
     constraint drift, thrust saturations, the last step's thrust (N)). Rows i < steps done hold
-    each step's numbers (`rows`) and debug values (`dbg`)."""
+    each step's numbers (`rows`) and debug values (`dbg`). With use_d, D holds the disturbance
+    rows of the n_max control periods' physics steps (the plant's read-ahead), loaded step by
+    step as the plant's own stepping loads them."""
     mode = int(gp[G_MODE])
     l, slack_tol, err_max = gp[G_L], gp[G_SLACK_TOL], gp[G_TRACK_ERR]
     cos_tilt_ok, speed2_ok, cos_swing_ok = gp[G_COS_TILT], gp[G_SPEED2], gp[G_COS_SWING]
@@ -174,6 +176,8 @@ def taut_span(x: Arr, P: Arr, M: Arr, U: Arr, eta: Arr, h: float, per_step: int,
         Us[:] = U
         sat = False
         done, status, drift = 0, 0, 0.0
+        # this control period's disturbance rows (the plant's read-ahead; unused without use_d)
+        Dk = D[done_steps * per_step:] if use_d else D
         a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = norm = qnorm = 0.0
         if inner:
             leads[:] = lead
@@ -189,7 +193,7 @@ def taut_span(x: Arr, P: Arr, M: Arr, U: Arr, eta: Arr, h: float, per_step: int,
                 b0, b1, b2, b3 = a0 / qnorm, a1 / qnorm, a2 / qnorm, a3 / qnorm
                 k0 = int(np.rint(t_plant / h))
                 done, status, drift = K.inner_steps(x, h, P, M, U, per_step, True, b0, b1, b2, b3, qd, sp,
-                                                    norm, G, S, tmax, eta, last, D, False, k0)
+                                                    norm, G, S, tmax, eta, last, Dk, use_d, k0)
             if not ok or status != 0:
                 lead[:] = leads
                 S[:] = Ss
@@ -205,7 +209,7 @@ def taut_span(x: Arr, P: Arr, M: Arr, U: Arr, eta: Arr, h: float, per_step: int,
             x[_ROTORS + 3] = (f - a + b + e) / 4.0
             U[0] = 1.0
             U[5], U[6], U[7], U[8] = f, tq0, tq1, tq2
-            done, status, drift = K.fast_steps(x, h, P, M, U, per_step, D, False)
+            done, status, drift = K.fast_steps(x, h, P, M, U, per_step, Dk, use_d)
             ok = True
         if not ok or status != 0 or done != per_step:
             x[:] = xs

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -54,6 +54,18 @@ def _vec3(v: Sequence[float], name: str) -> Vec3:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
+@runtime_checkable
+class ReadAheadDisturbance(Protocol):
+    """A disturbance whose next values can be read before they are handed out: `peek_block(dt_s,
+    n)` gives up to n (at least one) of the next steps' rows, the values `sample_block` would
+    give next, without handing them out; `skip(k)` hands out the first k of them. For a caller
+    that steps the plant itself for a number of steps it learns only as it goes."""
+
+    def peek_block(self, dt_s: float, n: int) -> np.ndarray: ...
+
+    def skip(self, n: int) -> None: ...
+
+
 @dataclass(frozen=True)
 class ConstantDisturbance:
     force_enu_n: Vec3 = ZERO3
@@ -63,6 +75,12 @@ class ConstantDisturbance:
     def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
         row = [*self.force_enu_n, *self.torque_flu_nm, *self.load_force_enu_n]
         return np.tile(np.array(row, dtype=float), (n, 1))
+
+    def peek_block(self, dt_s: float, n: int) -> np.ndarray:
+        return self.sample_block(0.0, dt_s, n, np.random.default_rng(0))
+
+    def skip(self, n: int) -> None:
+        return None
 
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
         return DisturbanceSample(_vec3(self.force_enu_n, "force_enu_n"),

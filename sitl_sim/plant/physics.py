@@ -29,7 +29,7 @@ from typing import ClassVar
 import numpy as np
 
 from sitl_sim.plant import _kernels as K
-from sitl_sim.plant.disturbance import Disturbance, DisturbanceSample
+from sitl_sim.plant.disturbance import Disturbance, DisturbanceSample, ReadAheadDisturbance
 from sitl_sim.plant.params import VehicleParams
 from sitl_sim.plant.types import IDENTITY_Q, ZERO3, QuatWXYZ, Vec3
 
@@ -348,17 +348,32 @@ class Plant:
         `inner_steps` itself (then `kernel_advanced`); only while `undisturbed`."""
         return self._x, self._P, self._M, self._U, self._eta
 
-    @property
-    def undisturbed(self) -> bool:
-        """No disturbance, and none left in the inputs: a step's inputs are only the command."""
-        return self.disturbance is None and not self._u_disturbed
+    def disturbance_ahead(self, n: int) -> np.ndarray | None:
+        """Up to n of the next steps' disturbance rows (force ENU, torque FLU, load force ENU),
+        read ahead, not drawn for good (`kernel_advanced` hands out those used), for a caller that
+        runs the fast steps itself: an empty block with no disturbance (and none left in the
+        inputs), None when the disturbance cannot be read ahead (disturbance.ReadAheadDisturbance)."""
+        d = self.disturbance
+        if d is None:
+            return None if self._u_disturbed else _NO_D[:0]
+        if not isinstance(d, ReadAheadDisturbance):
+            return None
+        b = d.peek_block(self.dt_s, n)
+        if type(b) is np.ndarray and b.dtype == np.float64:
+            return b
+        return np.asarray(b, dtype=float).reshape(-1, 9)
 
-    def kernel_advanced(self, t_s: float, max_drift_m: float) -> None:
+    def kernel_advanced(self, t_s: float, max_drift_m: float, disturbed_steps: int = 0) -> None:
         """After fast steps taken by a caller on `kernel_arrays` (none stopped at an event): the
-        plant's time and the largest constraint drift they had."""
+        plant's time, the largest constraint drift they had, and the disturbance rows they used
+        (the first `disturbed_steps` of `disturbance_ahead`'s)."""
         self._t = t_s
         if max_drift_m > self.max_constraint_drift_m:
             self.max_constraint_drift_m = float(max_drift_m)
+        d = self.disturbance
+        if disturbed_steps and isinstance(d, ReadAheadDisturbance):  # disturbance_ahead read it ahead
+            d.skip(disturbed_steps)
+            self._u_disturbed = True
 
     def wrench_constants(self) -> tuple[float, float]:
         """(arm / √2, torque_to_thrust_m): how `step_wrench` splits a wrench into rotor thrusts."""

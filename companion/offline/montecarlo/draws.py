@@ -183,6 +183,23 @@ class OUDisturbance:
         self._used += n
         return out
 
+    def peek_block(self, dt_s: float, n: int) -> np.ndarray:
+        """Up to n of the next values (what `sample_block` gives next), not handed out: the rest
+        of the buffer (a fresh one when it is used up); `skip(k)` hands out the first k. The
+        values do not depend on how they are read (one generator's normal draws in order)."""
+        if dt_s != self._dt:
+            if self._dt is not None:
+                self._rewind()
+            self._coef(dt_s)
+        if self._used >= self._buf.shape[0]:
+            self._refill(n)
+        return self._buf[self._used:self._used + n]
+
+    def skip(self, n: int) -> None:
+        if not 0 <= n <= self._buf.shape[0] - self._used:
+            raise ValueError(f"skip({n}): only {self._buf.shape[0] - self._used} values were read ahead")
+        self._used += n
+
     def sample(self, t_s: float, dt_s: float, rng: np.random.Generator) -> DisturbanceSample:
         r = self.sample_block(t_s, dt_s, 1, rng)[0].tolist()
         return DisturbanceSample(force_enu_n=(r[0], r[1], r[2]), torque_flu_nm=(r[3], r[4], r[5]))
