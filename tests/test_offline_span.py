@@ -1,4 +1,4 @@
-"""The compiled taut spans of the offline loop (companion.offline.span) fly the Python step's
+"""The compiled spans of the offline loop (companion.offline.span) fly the Python step's
 flight to the last bit: every mission, both load laws, both attitude paths, with and without
 spans — the rows (every number, mode, target and debug value), the transitions and the summary
 equal; run.csv byte for byte; and the spans do fly most of the steps where they apply."""
@@ -21,16 +21,16 @@ MISSIONS = sorted((Path(__file__).resolve().parent.parent / "config" / "missions
 SIM1 = next(p for p in MISSIONS if p.name == "paper_sim1.yaml")
 
 
-def _span_steps(monkeypatch: pytest.MonkeyPatch) -> list[span_mod.TautSpans | None]:
-    """Every TautSpans the runs build (to read how many steps they flew)."""
-    made: list[span_mod.TautSpans | None] = []
-    real = span_mod.TautSpans.for_loop.__func__  # type: ignore[attr-defined]
+def _span_steps(monkeypatch: pytest.MonkeyPatch) -> list[span_mod.CompiledSpans | None]:
+    """Every CompiledSpans the runs build (to read how many steps they flew)."""
+    made: list[span_mod.CompiledSpans | None] = []
+    real = span_mod.CompiledSpans.for_loop.__func__  # type: ignore[attr-defined]
 
     def for_loop(cls, built, block=256):  # type: ignore[no-untyped-def]
         made.append(real(cls, built, block))
         return made[-1]
 
-    monkeypatch.setattr(span_mod.TautSpans, "for_loop", classmethod(for_loop))
+    monkeypatch.setattr(span_mod.CompiledSpans, "for_loop", classmethod(for_loop))
     return made
 
 
@@ -59,15 +59,14 @@ def test_spans_fly_the_python_steps_flight(mission_path: Path, controller: str, 
     made = _span_steps(monkeypatch)
     fast = simulate(mission, controller, attitude_path=path)
     _same_run(slow, fast)
-    # the spans apply to the paper's trajectories (Raise, Track, Hold), not the waypoint ones,
-    # and not through the preview wrapper
+    # spans fly Setup's move and the taut modes on the paper's and waypoint trajectories, not the
+    # paths (circle, lemniscate) nor a law behind the preview wrapper (paper_sim1_preview: Setup only)
     sp = made[-1]
+    assert sp is not None and sp.steps > 0
     if mission_path.stem in ("paper_sim1", "paper_sim1_smoothed"):
-        assert sp is not None and sp.steps > 0.6 * len(fast.columns)
-    if mission_path.stem == "paper_sim1_literal":  # aborts in Track: hovers and lands in Python
-        assert sp is not None and sp.steps > 0
-    if mission_path.stem == "paper_sim1_preview":
-        assert sp is None
+        assert sp.steps > 0.9 * len(fast.columns)
+    if mission_path.stem == "delivery":
+        assert sp.steps > 0.7 * len(fast.columns)
 
 
 def test_a_run_log_writes_the_same_bytes_with_spans(tmp_path: Path) -> None:
@@ -173,12 +172,12 @@ def test_a_stop_request_ends_a_run_flown_in_spans_within_a_block() -> None:
     from companion.offline.closed_loop import build_closed_loop, run_generators
     from companion.offline.loop import run_loop
     from companion.offline.measure import cargo_state_from_kinematics
-    from companion.offline.span import TautSpans
+    from companion.offline.span import CompiledSpans
 
     mission = load_mission(SIM1)
     built = build_closed_loop(mission, controller="dq", plant_params=None, disturbance=None,
                               rng=run_generators(0)["plant"], attitude_path="torque")
-    spans = TautSpans.for_loop(built)
+    spans = CompiledSpans.for_loop(built)
     assert spans is not None
     plant = built.plant
 

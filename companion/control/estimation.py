@@ -129,13 +129,13 @@ class IntegralController:
         # the fused path's `at_uav` (its target is fixed): a load law cancels the observed force
         self._fused_at_uav = self._observer_at_uav and self._fused_target != "uav"
 
-    def fused_kernel(self) -> tuple[Controller, EstimateArrays, bool] | None:
-        """(the wrapped law, the estimate's arrays, at_uav) when a load reference's step is the
-        law's one fused call (`update_estimated(state, ref, est, at_uav)`), else None: what a
-        compiled caller needs to take that step itself."""
-        if self._fused is None or self._fused_target != "load":
+    def fused_kernel(self) -> tuple[Controller, EstimateArrays, bool, str] | None:
+        """(the wrapped law, the estimate's arrays, at_uav, the reference target) when a step on a
+        reference of that target is the law's one fused call (`update_estimated(state, ref, est,
+        at_uav)`), else None: what a compiled caller needs to take that step itself."""
+        if self._fused is None or self._fused_target is None:
             return None
-        return self.inner, self._est, self._fused_at_uav
+        return self.inner, self._est, self._fused_at_uav, self._fused_target
 
     def reset(self) -> None:
         """A fresh integration clock and observer (the estimate itself carries over; the last

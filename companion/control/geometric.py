@@ -129,6 +129,10 @@ class GeometricPoseController:
         self._c = np.array((params.m_v_kg, params.g_m_s2, *params.inertia_diag_kg_m2, *self.k_x, *self.k_v,
                             *self.k_R, *self.k_Om), dtype=np.float64)
 
+    @property
+    def kernel_constants(self) -> np.ndarray:
+        """The law's constants as its kernels take them (what a compiled caller passes)."""
+        return self._c
     def reset(self) -> None:
         """Stateless."""
 

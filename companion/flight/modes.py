@@ -73,6 +73,7 @@ from companion.flight.mode_state import (
     PULL,
     RAISE,
     SETDOWN,
+    SETUP,
     TAUT_MODES,
     TRACK,
 )
@@ -87,12 +88,14 @@ if TYPE_CHECKING:
 __all__ = [
     "ModeMachine",
     "ModeStep",
-    "TautSpanView",
+    "SpanView",
 ]
 
-# the modes whose steps a compiled span may take (companion.offline.span): the load hangs, the
-# load law flies a trajectory, and the guards are the tension, the track error and the move's end
-SPAN_MODES = frozenset({RAISE, TRACK, HOLD, LOWER})
+# the modes whose steps a compiled span may take (companion.offline.span): the taut ones in which
+# the load hangs and the load law flies a trajectory (their guards: the tension, the track error,
+# the move's end), and Setup while it moves (the pose law; its guard waits for the move's end)
+SPAN_TAUT_MODES = frozenset({RAISE, TRACK, HOLD, LOWER})
+SPAN_MODES = SPAN_TAUT_MODES | {SETUP}
 
 
 class ModeStep(NamedTuple):
@@ -112,10 +115,10 @@ _mode_step = from_fields(ModeStep)
 
 
 @dataclass(frozen=True, slots=True)
-class TautSpanView:
-    """What a compiled span of a taut mode needs of the machine (`ModeMachine.taut_span_view`):
-    the mode and its trajectory (its local time is t − t_enter_s; its move ends at t_enter_s +
-    duration), and the numbers of its guards and of the envelope."""
+class SpanView:
+    """What a compiled span of a mode needs of the machine (`ModeMachine.span_view`): the mode
+    and its trajectory (its local time is t − t_enter_s; its move ends at t_enter_s + duration),
+    and the numbers of its guards and of the envelope."""
 
     mode: str
     trajectory: Trajectory
@@ -127,6 +130,7 @@ class TautSpanView:
     load_max_z_m: float  # Raise: the load's highest z so far
     liftoff_m: float  # Raise: the lift that counts as off the ground
     liftoff_timeout_s: float
+    setup_timeout_s: float  # Setup: how long after its move it may take to converge
     envelope: Envelope
 
 
@@ -175,27 +179,34 @@ class ModeMachine(ModeGuards, ModeHandover):
     def slack_recoveries(self) -> int:
         return self._slack_recoveries
 
-    def taut_span_view(self) -> TautSpanView | None:
-        """The machine's state when its next steps may be taken by a compiled span (a taut mode
-        of SPAN_MODES flown by the load law, no abort asked or under way, the guards' dwell
-        timers idle), else None. Those steps then change only what `taut_span_flown` sets."""
+    def span_view(self) -> SpanView | None:
+        """The machine's state when its next steps may be taken by a compiled span (a mode of
+        SPAN_MODES flown by its law: the load law in the taut ones, the pose law in Setup; no
+        abort asked or under way; the guards' dwell timers idle), else None. Those steps then
+        change only what `span_flown` sets."""
         mode = self._mode
-        if (mode not in SPAN_MODES or self._abort_path or self._aborted or self._pending_abort is not None
-                or self._controller is not self.controllers.load or self._slack.since is not None
+        if mode not in SPAN_MODES or self._abort_path or self._aborted or self._pending_abort is not None:
+            return None
+        if mode == SETUP:
+            if self._controller is not self.controllers.pose or self._guard.since is not None:
+                return None
+        elif (self._controller is not self.controllers.load or self._slack.since is not None
                 or (mode in (TRACK, HOLD) and self._track_err.since is not None)):
             return None
-        rp = self.mission.phases.raise_
-        return TautSpanView(mode, self._traj, self._t_enter, self._l, self._slack_tol, self._track_err_max,
-                            self._load_ground_z, self._load_max_z, rp.liftoff_m, rp.liftoff_timeout_s,
-                            self._envelope)
+        ph = self.mission.phases
+        return SpanView(mode, self._traj, self._t_enter, self._l, self._slack_tol, self._track_err_max,
+                        self._load_ground_z, self._load_max_z, ph.raise_.liftoff_m,
+                        ph.raise_.liftoff_timeout_s, ph.setup.timeout_s, self._envelope)
 
-    def taut_span_flown(self, load_max_z_m: float, last_thrust_n: float, yaw_rad: float) -> None:
+    def span_flown(self, load_max_z_m: float, last_thrust_n: float, yaw_rad: float) -> None:
         """What steps taken by a compiled span leave behind: the load's highest z (Raise), the
-        last commanded thrust, the reference's yaw at the last step, no slack recovery under way."""
+        last commanded thrust, the reference's yaw at the last step, and in a taut mode no slack
+        recovery under way."""
         self._load_max_z = load_max_z_m
         self._last_thrust_n = last_thrust_n
         self._yaw = yaw_rad
-        self._recovering = False
+        if self._mode in SPAN_TAUT_MODES:
+            self._recovering = False
 
     def step(self, state: CargoState) -> ModeStep:
         t = state.t_s

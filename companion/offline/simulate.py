@@ -53,7 +53,7 @@ from companion.offline.measure import (
     cargo_state_from_kinematics,
     cargo_state_from_plant,
 )
-from companion.offline.span import TautSpans
+from companion.offline.span import CompiledSpans
 
 log = logging.getLogger(__name__)
 
@@ -178,7 +178,7 @@ def simulate(
                            max_time_s=limit, runlog=runlog, g_m_s2=built.g_m_s2, keep_mode=keep_mode,
                            stop_after_mode=stop_after_mode, stop_on_abort=stop_on_abort,
                            row_fn=row_fn, stop_request=stop_request,
-                           spans=TautSpans.for_loop(built) if spans and not noise.enabled else None)
+                           spans=CompiledSpans.for_loop(built) if spans and not noise.enabled else None)
         completed, reason = outcome.completed, outcome.reason
     except KeyboardInterrupt:
         reason = "interrupted"

@@ -141,6 +141,11 @@ class Waypoints:
             return self.yaw_rad if i == 0 else self._segment_yaw(i - 1)
         return math.atan2(dy, dx)
 
+    @property
+    def kernel_numbers(self) -> npt.NDArray[np.float64]:
+        """The segments' rows `_waypoints_derivs` takes (what a compiled caller samples with)."""
+        return self._segments
+
     def sample(self, t_s: float, stamp_s: float | None = None) -> Reference:
         snap = self.kind == "min_snap"
         ok, (p, v, acc, j, sn), yaw = _waypoints_derivs(t_s, self._segments, self.dwell_s, snap)
