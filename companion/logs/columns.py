@@ -225,7 +225,8 @@ class RunColumns:
     keeps only the rows of that mode (Monte Carlo keeps Track). Rows appended by `append` have
     a reference and a command (as every mission step has)."""
 
-    __slots__ = ("_derived", "_n_derived", "_nums", "debugs", "g_m_s2", "keep_mode", "modes", "targets")
+    __slots__ = ("_debug_blocks", "_debugs", "_derived", "_n_derived", "_nums", "g_m_s2", "keep_mode",
+                 "modes", "targets")
 
     def __init__(self, *, g_m_s2: float = G_M_S2, keep_mode: str | None = None) -> None:
         self.g_m_s2 = float(g_m_s2)
@@ -233,7 +234,10 @@ class RunColumns:
         self._nums: list[float] = []  # _N_KEPT numbers per row
         self.modes: list[str] = []
         self.targets: list[str] = []  # the reference's target of every row
-        self.debugs: list[dict[str, Any]] = []  # the command's debug dict of every row
+        # the command's debug dict of every row (`debugs`); a block's are made when first read:
+        # (first row, names, values) of each block not made yet, its rows None until then
+        self._debugs: list[dict[str, Any] | None] = []
+        self._debug_blocks: list[tuple[int, tuple[str, ...], np.ndarray]] = []
         self._derived = np.empty((0, N_FLOAT))
         self._n_derived = 0
 
@@ -249,7 +253,7 @@ class RunColumns:
             return
         self.modes.append(mode)
         self.targets.append(ref.target)
-        self.debugs.append(cmd.debug)
+        self._debugs.append(cmd.debug)
         nums = self._nums
         ext = nums.extend
         nums.append(t_s)
@@ -277,10 +281,20 @@ class RunColumns:
         if self.keep_mode is not None and mode != self.keep_mode:
             return
         n = nums.shape[0]
+        self._debug_blocks.append((len(self._debugs), debug_keys, debug.copy()))
         self.modes.extend([mode] * n)
         self.targets.extend([target] * n)
-        self.debugs.extend([dict(zip(debug_keys, r)) for r in debug.tolist()])
+        self._debugs.extend([None] * n)
         self._nums.extend(nums.ravel().tolist())
+
+    @property
+    def debugs(self) -> list[dict[str, Any]]:
+        """The command's debug dict of every row (a block's made the first time they are read)."""
+        if self._debug_blocks:
+            for first, keys, vals in self._debug_blocks:
+                self._debugs[first:first + vals.shape[0]] = [dict(zip(keys, r)) for r in vals.tolist()]
+            self._debug_blocks.clear()
+        return self._debugs  # type: ignore[return-value]  # every entry made above
 
     def raw(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Rows start..stop in the raw layout, (n, N_RAW): one numpy conversion of the flat list."""

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, cast
 
 import numpy as np
 
@@ -117,6 +117,8 @@ class Plant:
         self.dt_s = float(dt_s)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.disturbance = disturbance
+        # (the disturbance, whether it can be read ahead): a runtime Protocol check costs ~30 µs
+        self._read_ahead: tuple[object, bool] = (None, False)
         self._wrench_params: VehicleParams | None = None
         self._wrench_sc = (1.0, 1.0)
         p = params
@@ -356,9 +358,11 @@ class Plant:
         d = self.disturbance
         if d is None:
             return None if self._u_disturbed else _NO_D[:0]
-        if not isinstance(d, ReadAheadDisturbance):
+        if self._read_ahead[0] is not d:
+            self._read_ahead = (d, isinstance(d, ReadAheadDisturbance))
+        if not self._read_ahead[1]:
             return None
-        b = d.peek_block(self.dt_s, n)
+        b = cast(ReadAheadDisturbance, d).peek_block(self.dt_s, n)
         if type(b) is np.ndarray and b.dtype == np.float64:
             return b
         return np.asarray(b, dtype=float).reshape(-1, 9)
@@ -370,9 +374,8 @@ class Plant:
         self._t = t_s
         if max_drift_m > self.max_constraint_drift_m:
             self.max_constraint_drift_m = float(max_drift_m)
-        d = self.disturbance
-        if disturbed_steps and isinstance(d, ReadAheadDisturbance):  # disturbance_ahead read it ahead
-            d.skip(disturbed_steps)
+        if disturbed_steps:  # rows disturbance_ahead read ahead
+            cast(ReadAheadDisturbance, self.disturbance).skip(disturbed_steps)
             self._u_disturbed = True
 
     def wrench_constants(self) -> tuple[float, float]:
