@@ -191,22 +191,42 @@ def test_a_stop_request_ends_a_run_flown_in_spans_within_a_block() -> None:
     assert 8.0 < plant.t_s <= 8.0 + 256 * built.control_dt_s + 1e-9
 
 
+def _row_objects(r: list[float], keys: tuple[str, ...],
+                 d: list[float]) -> tuple[CargoState, Reference, Command]:
+    s = CargoState(r[0], tuple(r[1:4]), tuple(r[4:7]), tuple(r[7:11]), tuple(r[11:14]), tuple(r[14:17]),
+                   tuple(r[17:20]))
+    ref = Reference(r[0], tuple(r[20:23]), tuple(r[23:26]), tuple(r[26:29]), tuple(r[29:32]), (0.0,) * 3,
+                    r[32], 0.0, "load")
+    cmd = Command(tuple(r[33:37]), r[37], tuple(r[38:41]), tuple(r[41:44]), dict(zip(keys, d)))
+    return s, ref, cmd
+
+
 def test_a_block_of_rows_is_the_rows_of_its_appends() -> None:
+    """Blocks between rows appended one by one, read whole, in ranges across their edges and
+    derived a part at a time (as the run log does), are the rows of the appends alone."""
     rng = np.random.default_rng(3)
-    one, block = RunColumns(), RunColumns()
-    nums = rng.normal(size=(5, ROW_NUMBERS))
+    one, mixed = RunColumns(), RunColumns()
+    nums = rng.normal(size=(23, ROW_NUMBERS))
     keys = ("a", "b")
-    dbg = rng.normal(size=(5, 2))
+    dbg = rng.normal(size=(23, 2))
     for r, d in zip(nums.tolist(), dbg.tolist(), strict=True):
-        s = CargoState(r[0], tuple(r[1:4]), tuple(r[4:7]), tuple(r[7:11]), tuple(r[11:14]), tuple(r[14:17]),
-                       tuple(r[17:20]))
-        ref = Reference(r[0], tuple(r[20:23]), tuple(r[23:26]), tuple(r[26:29]), tuple(r[29:32]), (0.0,) * 3,
-                        r[32], 0.0, "load")
-        cmd = Command(tuple(r[33:37]), r[37], tuple(r[38:41]), tuple(r[41:44]), dict(zip(keys, d)))
-        one.append(r[0], "Track", s, ref, cmd)
-    block.append_block("Track", "load", nums, keys, dbg)
-    assert np.array_equal(one.floats(), block.floats())
-    assert one.modes == block.modes and one.targets == block.targets and one.debugs == block.debugs
+        one.append(r[0], "Track", *_row_objects(r, keys, d))
+    # rows 0-2 one by one, 3-9 a block, 10 alone, 11-16 and 17-19 two blocks, 20-22 one by one
+    for a, b, block in ((0, 3, False), (3, 10, True), (10, 11, False), (11, 17, True), (17, 20, True),
+                        (20, 23, False)):
+        if block:
+            buf = nums[a:b].copy()
+            mixed.append_block("Track", "load", buf, keys, dbg[a:b])
+            buf[:] = 0.0  # the caller reuses its array: the rows must have been copied
+        else:
+            for r, d in zip(nums[a:b].tolist(), dbg[a:b].tolist(), strict=True):
+                mixed.append(r[0], "Track", *_row_objects(r, keys, d))
+        mixed.floats()  # derived a part at a time
+    assert np.array_equal(one.floats(), mixed.floats())
+    for a, b in ((0, 23), (2, 4), (3, 10), (9, 12), (5, 21), (16, 18), (21, 23), (22, 23)):
+        assert np.array_equal(one.raw(a, b), mixed.raw(a, b))
+    assert one.modes == mixed.modes and one.targets == mixed.targets and one.debugs == mixed.debugs
+    assert one.as_dicts() == mixed.as_dicts()
     kept = RunColumns(keep_mode="Track")
     kept.append_block("Raise", "load", nums, keys, dbg)
     assert len(kept) == 0

@@ -225,13 +225,19 @@ class RunColumns:
     keeps only the rows of that mode (Monte Carlo keeps Track). Rows appended by `append` have
     a reference and a command (as every mission step has)."""
 
-    __slots__ = ("_debug_blocks", "_debugs", "_derived", "_n_derived", "_nums", "g_m_s2", "keep_mode",
-                 "modes", "targets")
+    __slots__ = ("_debug_blocks", "_debugs", "_derived", "_n_derived", "_nums", "_open_start", "_seg_ends",
+                 "_segments", "g_m_s2", "keep_mode", "modes", "targets")
 
     def __init__(self, *, g_m_s2: float = G_M_S2, keep_mode: str | None = None) -> None:
         self.g_m_s2 = float(g_m_s2)
         self.keep_mode = keep_mode
-        self._nums: list[float] = []  # _N_KEPT numbers per row
+        # the rows' numbers (_N_KEPT a row): blocks as arrays (`_segments`, each ending at row
+        # `_seg_ends[i]`), and the rows appended one by one since the last block from row
+        # `_open_start` as one flat list (`append` runs every step: list.extend is its cheapest)
+        self._segments: list[np.ndarray] = []
+        self._seg_ends: list[int] = []
+        self._nums: list[float] = []
+        self._open_start = 0
         self.modes: list[str] = []
         self.targets: list[str] = []  # the reference's target of every row
         # the command's debug dict of every row (`debugs`); a block's are made when first read:
@@ -281,11 +287,18 @@ class RunColumns:
         if self.keep_mode is not None and mode != self.keep_mode:
             return
         n = nums.shape[0]
-        self._debug_blocks.append((len(self._debugs), debug_keys, debug.copy()))
+        first = len(self.modes)
+        if self._nums:  # the rows appended since the last block become a segment of their own
+            self._segments.append(np.array(self._nums, dtype=np.float64).reshape(-1, _N_KEPT))
+            self._seg_ends.append(first)
+            self._nums = []
+        self._segments.append(np.array(nums, dtype=np.float64))  # a copy: the caller reuses its array
+        self._seg_ends.append(first + n)
+        self._open_start = first + n
+        self._debug_blocks.append((first, debug_keys, debug.copy()))
         self.modes.extend([mode] * n)
         self.targets.extend([target] * n)
         self._debugs.extend([None] * n)
-        self._nums.extend(nums.ravel().tolist())
 
     @property
     def debugs(self) -> list[dict[str, Any]]:
@@ -296,14 +309,30 @@ class RunColumns:
             self._debug_blocks.clear()
         return self._debugs  # type: ignore[return-value]  # every entry made above
 
+    def _kept(self, start: int, stop: int) -> np.ndarray:
+        """The kept numbers of rows start..stop (stop > start), (n, _N_KEPT)."""
+        parts = []
+        a = 0
+        for seg, end in zip(self._segments, self._seg_ends, strict=True):
+            if end > start and a < stop:
+                parts.append(seg[max(start, a) - a:min(stop, end) - a])
+            a = end
+        o = self._open_start
+        if stop > o:
+            lo = max(start, o)
+            parts.append(np.array(self._nums[(lo - o) * _N_KEPT:(stop - o) * _N_KEPT],
+                                  dtype=np.float64).reshape(stop - lo, _N_KEPT))
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
     def raw(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Rows start..stop in the raw layout, (n, N_RAW): one numpy conversion of the flat list."""
+        """Rows start..stop in the raw layout, (n, N_RAW): one numpy conversion of the rows
+        appended one by one, the blocks' arrays as they are."""
         stop = len(self) if stop is None else stop
         n = max(0, stop - start)
         out = np.empty((n, N_RAW))
         if not n:
             return out
-        k = np.array(self._nums[start * _N_KEPT:stop * _N_KEPT], dtype=np.float64).reshape(n, _N_KEPT)
+        k = self._kept(start, stop)
         out[:, R_T:R_HAS_REF] = k[:, :_K_REF]  # t and the state
         out[:, R_RP:R_HAS_CMD] = k[:, _K_REF:_K_CMD]  # the reference's vectors and yaw
         out[:, R_CQ:N_RAW] = k[:, _K_CMD:]  # the command
