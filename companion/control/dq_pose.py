@@ -61,6 +61,7 @@ class DQPoseController:
     def kernel_constants(self) -> np.ndarray:
         """The law's constants as its kernels take them (what a compiled caller passes)."""
         return self._c
+
     def reset(self) -> None:
         return None
 

@@ -133,6 +133,7 @@ class GeometricPoseController:
     def kernel_constants(self) -> np.ndarray:
         """The law's constants as its kernels take them (what a compiled caller passes)."""
         return self._c
+
     def reset(self) -> None:
         """Stateless."""
 

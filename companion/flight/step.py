@@ -134,9 +134,10 @@ class MissionStep:
         return lead
 
     def _setpoint(self, cmd: Command, t_s: float) -> AttitudeTargetNedFrd:
-        lead = self._lead
-        if lead is None or lead.att_p_gains is not self.lead_gains or self.rate_ff != "lead":
+        lead = self.lead
+        if lead is None:
             # not the lead of the last step (first step, or gains or rate_ff replaced)
+            lead = self._lead
             if self.rate_ff == "lead" and self.lead_gains is not None:
                 if lead is None or lead.att_p_gains != self.lead_gains:
                     lead = self._lead = SetpointRateLead(self.lead_gains)

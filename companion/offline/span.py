@@ -51,6 +51,7 @@ _LAWS: dict[type, tuple[int, tuple[str, ...]]] = {
                                         "force_y_n", "force_z_n", *_EST)),
     GeometricPoseController: (SK.LAW_GEOMETRIC_POSE, ("uav_pos_err_m", "att_err_rad", *_EST)),
 }
+# the same classes, for mypy's narrowing of the law that `_law` looks up in _LAWS
 _KNOWN = (DQLoadController, GeometricLoadController, DQPoseController, GeometricPoseController)
 _EMPTY = np.zeros(1)
 _NO_D = np.zeros((1, 9))  # the disturbance rows of an undisturbed plant (not read)

@@ -212,7 +212,7 @@ def span_steps(x: Arr, P: Arr, M: Arr, U: Arr, eta: Arr, h: float, per_step: int
         done, status, drift = 0, 0, 0.0
         # this control period's disturbance rows (the plant's read-ahead; unused without use_d)
         Dk = D[done_steps * per_step:] if use_d else D
-        a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = norm = qnorm = 0.0
+        a0 = a1 = a2 = a3 = qnorm = 0.0
         if inner:
             leads[:] = lead
             Ss[:] = S
@@ -234,13 +234,8 @@ def span_steps(x: Arr, P: Arr, M: Arr, U: Arr, eta: Arr, h: float, per_step: int
                 qd[:] = qds
                 last[:] = lasts
         else:
-            a = tq0 / wrench_s
-            b = tq1 / wrench_s
-            e = tq2 / wrench_c
-            x[_ROTORS] = (f - a - b - e) / 4.0
-            x[_ROTORS + 1] = (f + a + b - e) / 4.0
-            x[_ROTORS + 2] = (f + a - b + e) / 4.0
-            x[_ROTORS + 3] = (f - a + b + e) / 4.0
+            x[_ROTORS], x[_ROTORS + 1], x[_ROTORS + 2], x[_ROTORS + 3] = K.split_wrench(
+                wrench_s, wrench_c, f, tq0, tq1, tq2)
             U[0] = 1.0
             U[5], U[6], U[7], U[8] = f, tq0, tq1, tq2
             done, status, drift = K.fast_steps(x, h, P, M, U, per_step, Dk, use_d)

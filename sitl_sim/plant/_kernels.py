@@ -43,6 +43,16 @@ if not os.environ.get("SITL_SIM_NO_JIT"):
         pass
 
 
+@njit(cache=True)
+def split_wrench(s, c, thrust_n, tx, ty, tz):
+    """Rotor thrusts (T1..T4) of a collective thrust and body torque, with s = arm / √2 and
+    c = torque_to_thrust_m. roll = s(-T1+T2+T3-T4), pitch = s(-T1+T2-T3+T4), yaw = c(-T1-T2+T3+T4):
+    orthogonal rows, so each thrust is a quarter of a signed sum."""
+    a, b, d = tx / s, ty / s, tz / c
+    return ((thrust_n - a - b - d) / 4.0, (thrust_n + a + b - d) / 4.0,
+            (thrust_n + a - b + d) / 4.0, (thrust_n - a + b + d) / 4.0)
+
+
 @njit(cache=True, fastmath=False)
 def deriv(x, P, M, U, out):
     """Write dx/dt into `out` for fixed modes M and held inputs U; return (tension, load normal force)."""

@@ -73,11 +73,11 @@ class ConstantDisturbance:
     load_force_enu_n: Vec3 = ZERO3
 
     def sample_block(self, t0_s: float, dt_s: float, n: int, rng: np.random.Generator) -> np.ndarray:
-        row = [*self.force_enu_n, *self.torque_flu_nm, *self.load_force_enu_n]
-        return np.tile(np.array(row, dtype=float), (n, 1))
+        return self.peek_block(dt_s, n)
 
     def peek_block(self, dt_s: float, n: int) -> np.ndarray:
-        return self.sample_block(0.0, dt_s, n, np.random.default_rng(0))
+        row = [*self.force_enu_n, *self.torque_flu_nm, *self.load_force_enu_n]
+        return np.tile(np.array(row, dtype=float), (n, 1))
 
     def skip(self, n: int) -> None:
         return None

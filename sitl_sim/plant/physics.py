@@ -62,16 +62,8 @@ def wrench_to_rotor_thrusts(params: VehicleParams, thrust_n: float, torque_flu_n
     """Rotor thrusts that produce a collective thrust and body torque (no saturation)."""
     tx, ty, tz = torque_flu_nm
     s = params.arm_length_m / math.sqrt(2.0)
-    return _split_wrench(s, params.torque_to_thrust_m, thrust_n, tx, ty, tz)
-
-
-def _split_wrench(s: float, c: float, thrust_n: float, tx: float, ty: float, tz: float
-                  ) -> tuple[float, float, float, float]:
-    """`wrench_to_rotor_thrusts` with its constants given: s = arm / √2, c = torque_to_thrust_m."""
-    # roll = s(-T1+T2+T3-T4), pitch = s(-T1+T2-T3+T4), yaw = c(-T1-T2+T3+T4): orthogonal rows
-    a, b, d = tx / s, ty / s, tz / c
-    return ((thrust_n - a - b - d) / 4.0, (thrust_n + a + b - d) / 4.0,
-            (thrust_n + a - b + d) / 4.0, (thrust_n - a + b + d) / 4.0)
+    out = K.split_wrench(s, params.torque_to_thrust_m, float(thrust_n), float(tx), float(ty), float(tz))
+    return out  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True, slots=True)
@@ -347,7 +339,8 @@ class Plant:
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, P, M, U, eta): the state, parameters, modes, inputs and motor efficiencies the
         compiled steps read and write, for a caller that runs `_kernels.fast_steps` or
-        `inner_steps` itself (then `kernel_advanced`); only while `undisturbed`."""
+        `inner_steps` itself (the disturbance rows from `disturbance_ahead`; then
+        `kernel_advanced`)."""
         return self._x, self._P, self._M, self._U, self._eta
 
     def disturbance_ahead(self, n: int) -> np.ndarray | None:
@@ -393,7 +386,7 @@ class Plant:
         a, b, c = torque_flu_nm  # unpacked, not a generator: the torque path calls this every control step
         tx, ty, tz = float(a), float(b), float(c)
         f = float(thrust_n)
-        self._x[_T:_T + 4] = _split_wrench(*self.wrench_constants(), f, tx, ty, tz)
+        self._x[_T:_T + 4] = K.split_wrench(*self.wrench_constants(), f, tx, ty, tz)
         U = self._U
         U[0] = 1.0
         U[5], U[6], U[7], U[8] = f, tx, ty, tz

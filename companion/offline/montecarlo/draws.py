@@ -139,6 +139,14 @@ class OUDisturbance:
         self._a = a
         self._c = self.sig * math.sqrt(1.0 - a * a)
 
+    def _step(self, dt_s: float) -> None:
+        """Values for steps of dt_s from here on: another step than the buffer's rewinds to the
+        first value not handed out and takes the new step's coefficients."""
+        if dt_s != self._dt:
+            if self._dt is not None:
+                self._rewind()
+            self._coef(dt_s)
+
     def _rewind(self) -> None:
         """Back to the first value not handed out: replay the used part of the buffer."""
         used = self._used
@@ -165,10 +173,7 @@ class OUDisturbance:
         if dt_s == self._dt and used + n <= len(self._buf):  # every control period: a view of the buffer
             self._used = used + n
             return self._buf[used:used + n]
-        if dt_s != self._dt:
-            if self._dt is not None:
-                self._rewind()
-            self._coef(dt_s)
+        self._step(dt_s)
         if self._used + n > self._buf.shape[0]:
             left = self._buf[self._used:]
             if left.shape[0]:  # the rest of this buffer first, then a fresh one
@@ -187,10 +192,7 @@ class OUDisturbance:
         """Up to n of the next values (what `sample_block` gives next), not handed out: the rest
         of the buffer (a fresh one when it is used up); `skip(k)` hands out the first k. The
         values do not depend on how they are read (one generator's normal draws in order)."""
-        if dt_s != self._dt:
-            if self._dt is not None:
-                self._rewind()
-            self._coef(dt_s)
+        self._step(dt_s)
         if self._used >= self._buf.shape[0]:
             self._refill(n)
         return self._buf[self._used:self._used + n]
